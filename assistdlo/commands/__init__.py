@@ -1,0 +1,1 @@
+"""Subcommands of the ``assistdlo`` CLI, one module each (see :mod:`assistdlo.cli`)."""

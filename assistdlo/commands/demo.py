@@ -1,0 +1,56 @@
+"""``assistdlo demo``: run every capability on bundled or synthetic data into ``reports/``.
+
+Each capability contributes one step, a function ``demo(out, params) -> list[str]``
+that writes its outputs under ``out`` and returns lines to print.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import time
+from pathlib import Path
+
+from assistdlo.params import load_params
+
+#: (label, "module:function") in the order the pipeline runs.
+DEMO_STEPS: tuple[tuple[str, str], ...] = (
+    ("parameters", "assistdlo.commands.demo:demo_params"),
+)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("demo", help="run every capability on bundled data, results into reports/")
+    p.add_argument("--out", default="reports", help="output folder (default: reports)")
+    p.add_argument("--params", metavar="FILE", help="TOML file of parameter overrides")
+    p.add_argument("--only", action="append", metavar="STEP", help="run only these steps")
+    p.set_defaults(func=run)
+
+
+def demo_params(out: Path, params) -> list[str]:
+    """Write the parameter table actually used as JSON."""
+    import json
+
+    from assistdlo.files import atomic_write_text
+    from assistdlo.params import describe
+
+    path = out / "params.json"
+    atomic_write_text(path, json.dumps(describe(params), indent=2, default=list) + "\n")
+    return [f"{len(describe(params))} parameters -> {path}"]
+
+
+def run(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    params = load_params(args.params)
+    for label, target in DEMO_STEPS:
+        if args.only and label not in args.only:
+            continue
+        module_name, func_name = target.split(":")
+        func = getattr(importlib.import_module(module_name), func_name)
+        t0 = time.perf_counter()
+        lines = func(out, params)
+        print(f"[{label}] done in {time.perf_counter() - t0:.1f} s")
+        for line in lines:
+            print(f"  {line}")
+    return 0

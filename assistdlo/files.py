@@ -1,0 +1,76 @@
+"""Atomic file output: write to a temporary sibling, then rename over the target.
+
+A reader never sees a half-written file, and an interrupted or failed write
+leaves the previous file (or nothing) in place.
+
+>>> from assistdlo.files import atomic_write_text
+>>> import tempfile, pathlib
+>>> d = pathlib.Path(tempfile.mkdtemp())
+>>> atomic_write_text(d / "a.txt", "hello")
+>>> (d / "a.txt").read_text()
+'hello'
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+__all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_text"]
+
+
+@contextlib.contextmanager
+def atomic_path(target: str | Path, *, suffix: str | None = None, is_dir: bool = False) -> Iterator[Path]:
+    """Yield a temporary path next to ``target``; rename it to ``target`` on success.
+
+    Use it for libraries that write to a path themselves (bag writers,
+    ``savefig``). The temporary path does not exist when yielded (some writers
+    refuse to overwrite). On an exception it is removed and ``target`` is
+    untouched.
+
+    Parameters
+    ----------
+    target : str or Path
+        Final path.
+    suffix : str, optional
+        Suffix of the temporary name (defaults to the target's, so format
+        detection by extension keeps working).
+    is_dir : bool
+        The writer creates a directory (e.g. a ROS 2 bag folder).
+    """
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    suffix = target.suffix if suffix is None else suffix
+    fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=f".tmp{suffix}", dir=target.parent)
+    os.close(fd)
+    tmp = Path(name)
+    tmp.unlink()
+    try:
+        yield tmp
+        if is_dir and target.exists():
+            shutil.rmtree(target)
+        os.replace(tmp, target)
+    except BaseException:
+        if tmp.is_dir():
+            shutil.rmtree(tmp, ignore_errors=True)
+        elif tmp.exists():
+            tmp.unlink()
+        raise
+
+
+def atomic_write_bytes(target: str | Path, data: bytes) -> None:
+    """Write ``data`` to ``target`` atomically (fsync'd temp file + rename)."""
+    with atomic_path(target) as tmp:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+
+
+def atomic_write_text(target: str | Path, text: str, encoding: str = "utf-8") -> None:
+    """Write ``text`` to ``target`` atomically."""
+    atomic_write_bytes(target, text.encode(encoding))

@@ -1,0 +1,1 @@
+"""Perception: RGB-D frame -> rope mask -> Voronoi trace -> 3D points -> fused RopeState."""

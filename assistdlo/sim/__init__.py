@@ -1,0 +1,1 @@
+"""Synthetic RGB-D rope scenes with exact ground truth, and the sample-trial recorder."""
