@@ -42,11 +42,14 @@ else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 __all__ = [
+    "AnalysisParams",
     "ControlParams",
     "ElasticaParams",
     "IntentParams",
+    "OnlineParams",
     "Params",
     "PerceptionParams",
+    "ReplayParams",
     "SACBFParams",
     "SALBParams",
     "SimParams",
@@ -271,6 +274,37 @@ class ElasticaParams:
     k_count: int = P(200, "-", "ours", "log-spaced K samples in the table")
 
 
+# --------------------------------------------------------------------------- replay (logged trials)
+@dataclass(frozen=True)
+class ReplayParams:
+    """Replay of logged trials (ROS 1 / ROS 2 bags, MCAP)."""
+
+    tf_max_gap_s: float = P(
+        0.5, "s", "ours", "TF samples further apart than this are not interpolated across"
+    )
+    workers: int = P(1, "-", "ours", "default number of worker processes for batch replay")
+
+
+# --------------------------------------------------------------------------- online runner
+@dataclass(frozen=True)
+class OnlineParams:
+    """The live runner and its Foxglove server."""
+
+    foxglove_host: str = P("127.0.0.1", "-", "ours", "bind address of the live Foxglove server")
+    foxglove_port: int = P(8765, "-", "ours", "port of the live Foxglove server (Foxglove's default)")
+
+
+# --------------------------------------------------------------------------- study analysis
+@dataclass(frozen=True)
+class AnalysisParams:
+    """Statistical models of the study analysis."""
+
+    ci_level: float = P(0.95, "-", "ours", "confidence level of plotted intervals")
+    separation_abs_coef: float = P(
+        10.0, "-", "ours", "a GEE logit coefficient beyond this flags (quasi-)separation"
+    )
+
+
 # --------------------------------------------------------------------------- all of it
 @dataclass(frozen=True)
 class Params:
@@ -285,6 +319,9 @@ class Params:
     study: StudyParams = field(default_factory=StudyParams)
     sim: SimParams = field(default_factory=SimParams)
     elastica: ElasticaParams = field(default_factory=ElasticaParams)
+    replay: ReplayParams = field(default_factory=ReplayParams)
+    online: OnlineParams = field(default_factory=OnlineParams)
+    analysis: AnalysisParams = field(default_factory=AnalysisParams)
 
     def replace(self, **sections: Any) -> Params:
         """Return a copy with whole sections or ``{"section": {"field": value}}`` replaced."""
