@@ -10,12 +10,11 @@ import pytest
 from assistdlo.errors import AssistDLOError, ConfigError
 from assistdlo.params import Params, describe, load_params
 
-PUBLISHED = Path(__file__).resolve().parents[2] / "shared" / "published" / "assistdlo_published.json"
+# The paper's numbers: a copy ships in data/study/ (shared/ is the source of truth).
+PUBLISHED = Path(__file__).resolve().parents[1] / "data" / "study" / "published.json"
 
 
 def published_parameters() -> dict:
-    if not PUBLISHED.exists():
-        pytest.skip(f"published numbers not found at {PUBLISHED}")
     return json.loads(PUBLISHED.read_text())["parameters"]
 
 
