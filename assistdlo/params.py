@@ -108,8 +108,57 @@ class PerceptionParams:
     )
     min_branch_px: float = P(
         0.0, "px", "ours",
-        "terminal branches shorter than this are pruned even when they are not "
-        "on the longest geodesic path (0 = keep only the main path and loops)",
+        "terminal branches off the longest geodesic path are pruned when shorter than this; "
+        "longer ones are kept as rope (0 = prune every terminal branch: main path and loops only)",
+    )
+    min_trace_px: float = P(
+        15.0, "px", "ours",
+        "a mask component whose longest geodesic trace is shorter than this (about 1.5 rope "
+        "widths at 0.4 m) is not traced",
+    )
+    node_spacing_px: float = P(
+        2.0, "px", "ours",
+        "trace edges longer than this are resampled so consecutive nodes are at most this far "
+        "apart (keeps 3 px recall on straight runs where Voronoi vertices are sparse)",
+    )
+    otsu_min_saturation: int = P(
+        60, "0-255", "ours",
+        "floor on the Otsu saturation threshold of B(I): a scene without a saturated rope "
+        "must not split table noise (the four ropes have S > 180, a grey table < 40)",
+    )
+    otsu_min_value: int = P(
+        35, "0-255", "ours",
+        "pixels darker than this are never rope in B(I): their hue and saturation are noise",
+    )
+    min_hole_px: int = P(
+        12, "px", "ours",
+        "holes of M smaller than this are filled (specular or noise gaps); larger holes are "
+        "the inside of loops and stay, so loops at crossings survive",
+    )
+    min_elongation: float = P(
+        10.0, "-", "ours",
+        "components with area / (max inscribed radius)^2 below this are blobs, not rope "
+        "(a rope of length L and width w gives 4 L / w; a square box gives 4)",
+    )
+    colour_bins: int = P(
+        64, "-", "ours", "bins per Lab axis of the colour model's lookup histogram (4 units each)"
+    )
+    colour_threshold_sq: float = P(
+        16.27, "-", "ours",
+        "squared Mahalanobis distance accepted by the colour model: chi-square 3 dof at 99.9%",
+    )
+    colour_min_std_L: float = P(
+        18.0, "0-255", "ours",
+        "floor on the colour model's lightness std: shaded rope flanks are much darker than the "
+        "prompted top surface",
+    )
+    colour_min_std_ab: float = P(
+        5.0, "0-255", "ours", "floor on the colour model's a/b (chroma) std: sensor noise and dye variation"
+    )
+    surface_offset_m: float = P(
+        0.006, "m", "ours",
+        "a depth camera sees the rope's near surface: each node is moved this far along its "
+        "viewing ray to the axis (mean radius of the four ropes, 5.7-6.4 mm; 0 = surface points)",
     )
     depth_window_px: int = P(
         5, "px", "ours", "odd window whose valid-depth median gives a node's depth"
@@ -138,6 +187,12 @@ class IntentParams:
     eps_robot_m: float = P(
         0.03, "m", "ours",
         "robot within this L2 distance of the previous target locks the selection",
+    )
+    eps_human_m: float = P(
+        0.05, "m", "ours",
+        "human input within this L2 distance of the previous target also locks it: a "
+        "global reselection needs both human and robot to have left (paper text); "
+        "r_step-sized so the lock holds while the operator hovers over the strand",
     )
     pca_k: int = P(
         8, "-", "ours",
@@ -177,6 +232,11 @@ class SACBFParams:
     beta: float = P(20.0, "1/(s m^2)", "paper", "cubic gain of kappa(h)")
     v_max_m_per_s: float = P(0.2, "m/s", "paper", "per-axis speed cap |v|_inf <= v_max")
     orientation_weight: float = P(0.1, "-", "paper", "scales alpha(d) in the orientation SLERP")
+    attraction_dt_s: float = P(
+        0.0, "s", "ours",
+        "dt in v_target = (x_a - x_r) / dt; 0 means one control period (the paper's "
+        "Delta t), which closes the whole gap in one step and dominates 2 v_h on breakaway",
+    )
     handover_s: float = P(
         0.5, "s", "ours",
         "post-grasp ramp of eta from 0 to 1: half a second removes the snap-back "
@@ -261,6 +321,64 @@ class SimParams:
     )
     depth_scale_m: float = P(0.001, "m", "ours", "uint16 depth unit (16UC1 millimetres)")
     seed: int = P(0, "-", "ours", "default seed of scene generators")
+    visible_length_m: float = P(
+        0.8, "m", "ours",
+        "modelled rope piece lying in the cameras' table area; the rest of the 2-4 m rope is "
+        "assumed out of view or coiled away",
+    )
+    centreline_spacing_m: float = P(
+        0.0015, "m", "ours", "largest centreline sample spacing (< r/3, so the swept spheres form a smooth tube)"
+    )
+    max_yaw_deg: float = P(
+        25.0, "deg", "ours", "rope chord yaw drawn uniformly within +-this of the y (left-right) axis"
+    )
+    knot_lift_diameters: float = P(
+        1.1, "-", "ours", "upper strand at a knot crossing raised by this many diameters (tubes clear)"
+    )
+    knot_bump_sigma_diameters: float = P(
+        2.0, "-", "ours", "std of the Gaussian lift bump along the upper strand, in diameters"
+    )
+    table_size_m: float = P(1.6, "m", "ours", "side of the square textured table around the rope")
+    table_texel_m: float = P(0.003, "m", "ours", "table texture resolution (bilinear sampled)")
+    floor_drop_m: float = P(0.75, "m", "ours", "floor plane this far below the table top")
+    distractor_clearance_m: float = P(
+        0.06, "m", "ours",
+        "distractor footprint keeps this xy distance to the rope centreline (no overlap, and "
+        "no occlusion of the rope in the top-down wrist views)",
+    )
+    distractor_region_m: float = P(
+        0.15, "m", "ours", "distractors are placed within the rope's xy bounding box grown by this"
+    )
+    wrist_camera_height_m: float = P(
+        0.40, "m", "ours", "default wrist-camera optical centre height above the table"
+    )
+    hand_eye_x_m: float = P(0.05, "m", "ours", "wrist camera offset from the EE (TCP) along EE x")
+    hand_eye_y_m: float = P(0.0, "m", "ours", "wrist camera offset from the EE along EE y")
+    hand_eye_z_m: float = P(
+        -0.06, "m", "ours", "wrist camera offset along EE z (approach axis); negative = behind the fingertips"
+    )
+    ee_view_offset_frac: float = P(
+        0.3, "-", "ours",
+        "default wrist views centred at +-this fraction of the rope extent from its middle, so "
+        "each camera sees only part of the rope",
+    )
+    main_camera_back_m: float = P(
+        0.6, "m", "ours", "fixed main camera this far beyond the rope centre along +x, facing the robots"
+    )
+    main_camera_height_m: float = P(0.75, "m", "ours", "fixed main camera height above the table")
+    ambient: float = P(0.35, "-", "ours", "ambient share of the Lambertian shading (rest is diffuse)")
+    colour_noise_std: float = P(3.0, "DN", "ours", "per-pixel RGB noise std in 0-255 levels")
+    rgb_blur_sigma_px: float = P(0.6, "px", "ours", "Gaussian optical blur of the RGB image (0 = none)")
+    depth_edge_jump_m: float = P(
+        0.004, "m", "ours", "a pixel whose 3x3 depth range exceeds this is a depth edge (dropouts)"
+    )
+    depth_min_m: float = P(0.07, "m", "ours", "closer depth is invalid (D405-class minimum range)")
+    depth_max_m: float = P(3.0, "m", "ours", "farther depth is invalid")
+    visibility_tol_radii: float = P(
+        1.0, "-", "ours",
+        "a centreline sample is visible when the z-buffer at its pixel is no nearer than its tube "
+        "surface minus this many radii",
+    )
 
 
 # --------------------------------------------------------------------------- elastica
@@ -272,6 +390,19 @@ class ElasticaParams:
     k_min: float = P(1e-3, "-", "ours", "smallest K of the lookup table (nearly straight)")
     k_max: float = P(1e4, "-", "ours", "largest K of the lookup table (nearly vertical)")
     k_count: int = P(200, "-", "ours", "log-spaced K samples in the table")
+    bvp_tol: float = P(
+        1e-6, "-", "ours",
+        "solve_bvp residual tolerance on the scaled state (all components O(1)): "
+        "b/L to ~1e-7 relative vs shooting and a 200-K table in ~1.3 s; 1e-9 gives 1e-11 at 10x the cost",
+    )
+    bvp_max_nodes: int = P(20000, "-", "ours", "solve_bvp mesh limit (the K=1e4 clamp layer needs a few hundred)")
+    guess_nodes: int = P(
+        161, "-", "ours", "s mesh (clustered at the clamp, s = t^2) of the stored initial guesses"
+    )
+    continuation_per_decade: int = P(
+        8, "-", "ours", "continuation steps per decade of K when solving one K from scratch"
+    )
+    shoot_rtol: float = P(1e-12, "-", "ours", "solve_ivp rtol (atol 1e-2 x) of the shooting method")
 
 
 # --------------------------------------------------------------------------- replay (logged trials)
@@ -292,6 +423,95 @@ class OnlineParams:
 
     foxglove_host: str = P("127.0.0.1", "-", "ours", "bind address of the live Foxglove server")
     foxglove_port: int = P(8765, "-", "ours", "port of the live Foxglove server (Foxglove's default)")
+    camera_rate_hz: float = P(
+        10.0, "Hz", "ours",
+        "frame rate of each simulated camera: perception's rate (10 Hz), so no frame is rendered "
+        "only to be dropped",
+    )
+    sim_perception_latency_s: float = P(
+        0.05, "s", "ours",
+        "simulated-time mode: a frame's perception result is applied this long after its stamp "
+        "(about half the measured CPU pipeline time)",
+    )
+    sim_width_px: int = P(640, "px", "ours", "simulator render width (tests use 320)")
+    sim_height_px: int = P(360, "px", "ours", "simulator render height (tests use 180)")
+    sim_fovy_deg: float = P(
+        56.0, "deg", "ours", "vertical field of view of the simulated cameras: 87 deg horizontal at 16:9"
+    )
+    sim_timestep_s: float = P(
+        0.005, "s", "ours",
+        "MuJoCo physics step: 2 steps per 100 Hz control period; stable with the armature below "
+        "and ~0.1 s of CPU per simulated second",
+    )
+    sim_rope_length_m: float = P(
+        0.9, "m", "ours",
+        "simulated rope length: a manipulable piece of the 2.2-3.9 m study ropes that fits the "
+        "wrist cameras' view",
+    )
+    sim_rope_segments: int = P(
+        24, "-", "ours", "capsules of the simulated rope (3.75 cm each: three rope diameters)"
+    )
+    sim_rope_centre_x_m: float = P(0.45, "m", "ours", "rope centre on the table, x (the scene centre)")
+    sim_rope_centre_y_m: float = P(0.0, "m", "ours", "rope centre on the table, y")
+    sim_rope_damping: float = P(
+        0.002, "N m s/rad", "ours", "ball-joint damping: settles bending oscillations in ~0.1 s"
+    )
+    sim_rope_armature: float = P(
+        1e-4, "kg m^2", "ours",
+        "ball-joint armature: keeps k = EI/l stable at the 2 ms step (tiny capsule inertia otherwise)",
+    )
+    sim_rope_friction: float = P(0.8, "-", "ours", "sliding friction of rope and table (cotton on wood)")
+    sim_gripper_start_height_m: float = P(
+        0.35, "m", "ours", "initial TCP height above the table: both wrist cameras see the rope"
+    )
+    sim_gripper_open_m: float = P(0.08, "m", "ours", "finger opening of the simulated gripper")
+    sim_finger_gap_m: float = P(
+        0.004, "m", "ours", "gap left between the simulated fingers when closing on nothing"
+    )
+    sim_curl_deg: float = P(
+        15.0, "deg", "ours",
+        "amplitude of the rope's set S-curl (turning per full curvature period): a rope "
+        "that was coiled never lies straight",
+    )
+    sim_settle_s: float = P(
+        0.5, "s", "ours", "physics run before the session starts so the rope rests on the table"
+    )
+    sim_wrist_camera_height_m: float = P(
+        0.12, "m", "ours", "wrist camera above the TCP along the approach axis (hand-eye offset)"
+    )
+    sim_wrist_camera_offset_m: float = P(
+        0.07, "m", "ours",
+        "wrist camera offset from the approach axis along the gripper's y axis, clear of the palm",
+    )
+    sim_grasp_radius_m: float = P(
+        0.025, "m", "ours",
+        "closing the gripper grasps the nearest rope segment when its centre is within this "
+        "distance of the TCP (about half the finger opening)",
+    )
+    operator_speed_m_per_s: float = P(
+        0.12, "m/s", "ours", "scripted operator's hand speed between waypoints (calm VR motion)"
+    )
+    operator_hover_m: float = P(
+        0.08, "m", "ours", "scripted operator: hover height above the rope before descending"
+    )
+    operator_lift_m: float = P(0.15, "m", "ours", "scripted operator: lift after the grasp")
+    operator_reach_tol_m: float = P(
+        0.012, "m", "ours", "scripted operator closes once the TCP is this close to the rope (1 diameter)"
+    )
+    operator_settle_timeout_s: float = P(
+        1.5, "s", "ours", "scripted operator closes anyway after waiting this long at the bottom"
+    )
+    operator_expert_noise_m: float = P(
+        0.001, "m", "ours", "expert hand tremor (std of a smoothed random walk)"
+    )
+    operator_naive_noise_m: float = P(0.004, "m", "ours", "naive hand tremor (std)")
+    operator_naive_hesitation_s: float = P(
+        0.6, "s", "ours", "naive operator pauses this long before descending and before closing"
+    )
+    operator_naive_depth_error_m: float = P(
+        -0.015, "m", "ours",
+        "naive depth misestimate from the 2D feed: aims this far below the rope (into the table)",
+    )
 
 
 # --------------------------------------------------------------------------- study analysis
@@ -302,6 +522,25 @@ class AnalysisParams:
     ci_level: float = P(0.95, "-", "ours", "confidence level of plotted intervals")
     separation_abs_coef: float = P(
         10.0, "-", "ours", "a GEE logit coefficient beyond this flags (quasi-)separation"
+    )
+    star_1: float = P(0.05, "-", "paper", "p below this earns one star (*)")
+    star_2: float = P(0.01, "-", "paper", "p below this earns two stars (**)")
+    star_3: float = P(0.001, "-", "paper", "p below this earns three stars (***)")
+    gee_stars_cov: str = P(
+        "bias_reduced", "-", "ours",
+        "GEE covariance behind the stars: with 22 clusters the robust sandwich is "
+        "anti-conservative, the Mancl-DeRouen bias-reduced one less so",
+        choices=("bias_reduced", "robust"),
+    )
+    lmm_optimizers: tuple[str, ...] = P(
+        ("lbfgs", "bfgs", "powell"), "-", "ours",
+        "MixedLM is fitted with each optimizer and the highest REML llf kept: the "
+        "default optimizer can stop short without failing (NOTES.md)",
+    )
+    firth_max_iter: int = P(100, "-", "ours", "Newton iterations of the Firth logistic fit")
+    firth_tol: float = P(1e-10, "-", "ours", "Firth fit stops when the max |step| is below this")
+    reconstruction_seed: int = P(
+        20240, "-", "ours", "seed of the latent model behind the bundled study reconstruction"
     )
 
 

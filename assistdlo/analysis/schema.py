@@ -1,0 +1,364 @@
+"""Trial-log schema and validation (CSV, Parquet, or ``assistdlo replay`` JSON summaries).
+
+Trial table, one row per trial:
+
+=====================  =======  ==========================================================
+column                 type     meaning
+=====================  =======  ==========================================================
+participant            str      participant id (numbers are read as text)
+expertise              str      ``naive`` or ``expert``, constant per participant
+mode                   str      ``PT``, ``VA``, ``SA-LB`` or ``SA-CBF`` (``params.study.modes``)
+rope                   str      ``Green``, ``Blue``, ``Red`` or ``Orange`` (``params.study.ropes``)
+order                  int      presentation order within the participant, 1-based
+success                bool     ``True``/``False`` (also ``1/0``, ``yes/no``, ``success/failure``)
+completion_time_s      float    s, in (0, time limit]; required for successful trials
+safety_stops           int      hardware safety stops in the trial, >= 0
+(optional)             any      e.g. ``failure_reason`` or replay-summary keys, passed through
+=====================  =======  ==========================================================
+
+Questionnaire table, one row per trial: ``participant``, ``mode``, ``rope`` and the
+answers ``MD PD TD PS EF`` (NASA-TLX, integers 0-10) and ``CTRL HELP UND INT WANT
+FGHT SAVE R-EXP R-PROP`` (Likert, integers 1-7). Empty answers are allowed (left
+out of that item's model); every row must match a trial.
+
+Each participant must have exactly one trial per mode x rope. Every problem is
+reported as ``<file> row <n> (line <n+1>), column '<col>': ...`` in one
+:class:`TrialLogError` (an :class:`~assistdlo.errors.InputError`).
+
+Replay summaries: :func:`trials_from_summaries` reads the per-trial ``summary.json``
+that ``assistdlo replay`` writes and maps these keys (top level, or inside a
+``"trial"`` object) onto the trial columns:
+
+- ``participant`` (or ``participant_id``), ``expertise``, ``mode``, ``rope``, ``order`` (or
+  ``trial_index``)
+- ``success`` (bool) or ``outcome``: ``success``/``failure``/``time_limit``/``safety_stops``
+  (anything but ``success`` is a failure; ``time_limit``/``safety_stops`` also fill
+  ``failure_reason``)
+- ``completion_time_s`` (or ``duration_s``), ``safety_stops`` (or ``safety_stop_count``)
+
+Other top-level scalar keys are kept as extra columns.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from assistdlo.errors import InputError, format_choices
+from assistdlo.params import Params
+
+__all__ = [
+    "EXPERTISE",
+    "LIKERT_ITEMS",
+    "SUBJECTIVE_ITEMS",
+    "SURVEY_ITEMS",
+    "TLX_ITEMS",
+    "TRIAL_COLUMNS",
+    "TrialLogError",
+    "item_scale",
+    "read_table",
+    "trials_from_summaries",
+    "validate_survey",
+    "validate_trials",
+]
+
+TRIAL_COLUMNS = ("participant", "expertise", "mode", "rope", "order", "success",
+                 "completion_time_s", "safety_stops")
+EXPERTISE = ("naive", "expert")
+TLX_ITEMS = ("MD", "PD", "TD", "PS", "EF")
+LIKERT_ITEMS = ("CTRL", "HELP", "UND", "INT", "WANT", "FGHT", "SAVE", "R-EXP", "R-PROP")
+SURVEY_ITEMS = TLX_ITEMS + LIKERT_ITEMS
+#: The 12 per-mode subjective metrics of the paper's table, in its column order.
+SUBJECTIVE_ITEMS = ("MD", "PD", "TD", "PS", "EF", "CTRL", "INT", "FGHT", "SAVE", "UND", "HELP", "WANT")
+_MAX_LISTED = 20
+_TRUE = {"true", "1", "yes", "success", "t", "y"}
+_FALSE = {"false", "0", "no", "failure", "f", "n"}
+
+
+class TrialLogError(InputError):
+    """A trial or questionnaire table breaks the schema; ``problems`` lists each (row, column, text)."""
+
+    def __init__(self, source: str, problems: list[tuple[int | None, str | None, str]]):
+        self.source = source
+        self.problems = problems
+        lines = [_where(source, r, c) + msg for r, c, msg in problems[:_MAX_LISTED]]
+        more = len(problems) - _MAX_LISTED
+        if more > 0:
+            lines.append(f"... and {more} more")
+        head = f"{source}: {len(problems)} problem(s) in the trial log" if len(problems) > 1 else ""
+        super().__init__("\n".join([head, *lines]) if head else lines[0])
+
+
+def _where(source: str, row: int | None, col: str | None) -> str:
+    parts = [source]
+    if row is not None:
+        parts.append(f"row {row} (line {row + 1})")
+    if col is not None:
+        parts.append(f"column {col!r}")
+    return ", ".join(parts) + ": "
+
+
+def item_scale(item: str) -> tuple[int, int]:
+    """(min, max) of a questionnaire item's scale."""
+    return (0, 10) if item in TLX_ITEMS else (1, 7)
+
+
+def read_table(path: str | Path) -> pd.DataFrame:
+    """Read a CSV (``.csv``/``.tsv``) or Parquet (``.parquet``/``.pq``) table.
+
+    Raises
+    ------
+    InputError
+        Missing file, unknown extension or unreadable content.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"table {str(p)!r} does not exist")
+    ext = p.suffix.lower()
+    try:
+        if ext in (".csv", ".tsv"):
+            return pd.read_csv(p, sep="\t" if ext == ".tsv" else ",",
+                               dtype={"participant": str}, keep_default_na=True)
+        if ext in (".parquet", ".pq"):
+            return pd.read_parquet(p)
+    except (OSError, ValueError, pd.errors.ParserError) as err:
+        raise InputError(f"table {str(p)!r} could not be read: {err}") from err
+    raise InputError(f"table {str(p)!r}: unknown format {ext!r}; valid are "
+                     f"{format_choices(['.csv', '.tsv', '.parquet', '.pq'])}")
+
+
+def _text(series: pd.Series) -> pd.Series:
+    """Stripped text (pandas 3 string dtype safe); missing stays NA."""
+    return series.map(lambda v: v if v is None or (isinstance(v, float) and np.isnan(v))
+                      else str(v).strip())
+
+
+def _missing(v: object) -> bool:
+    return v is None or v is pd.NA or (isinstance(v, float) and np.isnan(v))
+
+
+def _parse_bool(v: object) -> bool | None:
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)) and int(v) in (0, 1):
+        return bool(v)
+    if isinstance(v, (float, np.floating)) and float(v) in (0.0, 1.0):
+        return bool(v)
+    if isinstance(v, str):
+        s = v.strip().lower()
+        if s in _TRUE:
+            return True
+        if s in _FALSE:
+            return False
+    return None
+
+
+def _as_int(v: object) -> int | None:
+    try:
+        f = float(v)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return None
+    return int(f) if np.isfinite(f) and f == int(f) else None
+
+
+def validate_trials(df: pd.DataFrame, params: Params | None = None,
+                    source: str = "trials") -> pd.DataFrame:
+    """Check a trial table against the schema and return a normalised copy.
+
+    Returns
+    -------
+    DataFrame
+        The trial columns with types ``str, str, str, str, int, bool, float, int``
+        (plus optional columns unchanged), index 0..N-1.
+
+    Raises
+    ------
+    TrialLogError
+        Naming the row and column of every problem found.
+    """
+    params = params or Params()
+    modes, ropes = params.study.modes, params.study.ropes
+    limit, k_fail = params.study.time_limit_s, params.study.safety_stops_for_failure
+    missing_cols = [c for c in TRIAL_COLUMNS if c not in df.columns]
+    if missing_cols:
+        raise TrialLogError(source, [(None, c, f"required column missing; the table has "
+                                      f"{format_choices(map(str, df.columns))}")
+                                     for c in missing_cols])
+    df = df.reset_index(drop=True)
+    out = df.copy()
+    problems: list[tuple[int | None, str | None, str]] = []
+    for col in ("participant", "expertise", "mode", "rope"):
+        out[col] = _text(df[col])
+    valid = {"expertise": EXPERTISE, "mode": modes, "rope": ropes}
+    success, time_s, stops, order = [], [], [], []
+    for i in range(len(df)):
+        row = i + 1
+        if _missing(out.at[i, "participant"]) or out.at[i, "participant"] == "":
+            problems.append((row, "participant", "empty participant id"))
+        for col, choices in valid.items():
+            v = out.at[i, col]
+            if _missing(v) or v not in choices:
+                problems.append((row, col, f"got {v!r}; valid are {format_choices(choices)}"))
+        o = _as_int(df.at[i, "order"])
+        if o is None or o < 1:
+            problems.append((row, "order", f"got {df.at[i, 'order']!r}; must be an integer >= 1"))
+        order.append(o if o is not None else -1)
+        s = _parse_bool(df.at[i, "success"])
+        if s is None:
+            problems.append((row, "success", f"got {df.at[i, 'success']!r}; valid are "
+                             "True/False, 1/0, yes/no or success/failure"))
+        success.append(bool(s))
+        k = _as_int(df.at[i, "safety_stops"])
+        if k is None or k < 0:
+            problems.append((row, "safety_stops", f"got {df.at[i, 'safety_stops']!r}; must be an "
+                             "integer >= 0"))
+            k = 0
+        elif s and k >= k_fail:
+            problems.append((row, "safety_stops", f"success=True with {k} safety stops; "
+                             f"{k_fail} or more stops fail a trial"))
+        stops.append(k)
+        raw_t = df.at[i, "completion_time_s"]
+        try:
+            t = float(raw_t)
+        except (TypeError, ValueError):
+            problems.append((row, "completion_time_s", f"got {raw_t!r}; must be a number of seconds"))
+            t = float("nan")
+        if np.isnan(t):
+            if s:
+                problems.append((row, "completion_time_s", "missing for a successful trial"))
+        elif not 0.0 < t <= limit:
+            problems.append((row, "completion_time_s", f"got {t!r} s; valid is (0, {limit:g}] s "
+                             "(the trial time limit)"))
+        time_s.append(t)
+    out["order"] = order
+    out["success"] = success
+    out["completion_time_s"] = np.asarray(time_s, dtype=float)
+    out["safety_stops"] = np.asarray(stops, dtype=int)
+    problems += _check_design(out, modes, ropes)
+    if problems:
+        raise TrialLogError(source, problems)
+    return out
+
+
+def _check_design(df: pd.DataFrame, modes: Iterable[str], ropes: Iterable[str]
+                  ) -> list[tuple[int | None, str | None, str]]:
+    problems: list[tuple[int | None, str | None, str]] = []
+    expected = {(m, r) for m in modes for r in ropes}
+    for pid, g in df.groupby("participant", sort=True, dropna=True):
+        levels = g["expertise"].dropna().unique()
+        if len(levels) > 1:
+            first = g["expertise"].iloc[0]
+            for i in g.index[g["expertise"] != first]:
+                problems.append((i + 1, "expertise", f"participant {pid!r} is {first!r} in row "
+                                 f"{g.index[0] + 1} but {g.at[i, 'expertise']!r} here"))
+        seen: dict[tuple[str, str], int] = {}
+        for i in g.index:
+            key = (g.at[i, "mode"], g.at[i, "rope"])
+            if key in seen:
+                problems.append((i + 1, "mode", f"duplicate trial: participant {pid!r}, mode "
+                                 f"{key[0]!r}, rope {key[1]!r} already in row {seen[key] + 1}"))
+            else:
+                seen[key] = i
+        for m, r in sorted(expected - set(seen)):
+            problems.append((None, "participant", f"participant {pid!r} has no trial for mode "
+                             f"{m!r} with rope {r!r}"))
+    return problems
+
+
+def validate_survey(df: pd.DataFrame, trials: pd.DataFrame | None = None,
+                    source: str = "survey") -> pd.DataFrame:
+    """Check a questionnaire table (integers on each item's scale, one row per known trial).
+
+    Returns a normalised copy with float item columns (NaN where unanswered).
+
+    Raises
+    ------
+    TrialLogError
+        Naming the row and column of every problem found.
+    """
+    need = ("participant", "mode", "rope", *SURVEY_ITEMS)
+    missing_cols = [c for c in need if c not in df.columns]
+    if missing_cols:
+        raise TrialLogError(source, [(None, c, "required column missing") for c in missing_cols])
+    df = df.reset_index(drop=True)
+    out = df.copy()
+    for col in ("participant", "mode", "rope"):
+        out[col] = _text(df[col])
+    problems: list[tuple[int | None, str | None, str]] = []
+    for item in SURVEY_ITEMS:
+        lo, hi = item_scale(item)
+        vals = np.full(len(df), np.nan)
+        for i, v in enumerate(df[item].tolist()):
+            if _missing(v) or (isinstance(v, str) and v.strip() == ""):
+                continue
+            k = _as_int(v)
+            if k is None or not lo <= k <= hi:
+                problems.append((i + 1, item, f"got {v!r}; valid are integers {lo}..{hi}"))
+            else:
+                vals[i] = k
+        out[item] = vals
+    known = None
+    if trials is not None:
+        known = set(zip(trials["participant"], trials["mode"], trials["rope"], strict=True))
+    seen: dict[tuple[str, str, str], int] = {}
+    for i, key in enumerate(zip(out["participant"], out["mode"], out["rope"], strict=True)):
+        if key in seen:
+            problems.append((i + 1, "participant", f"duplicate answers for participant {key[0]!r}, "
+                             f"mode {key[1]!r}, rope {key[2]!r} (also row {seen[key] + 1})"))
+        seen.setdefault(key, i)
+        if known is not None and key not in known:
+            problems.append((i + 1, "participant", f"no trial for participant {key[0]!r}, mode "
+                             f"{key[1]!r}, rope {key[2]!r} in the trial table"))
+    if problems:
+        raise TrialLogError(source, problems)
+    return out
+
+
+_KEYMAP = {"participant_id": "participant", "trial_index": "order", "duration_s": "completion_time_s",
+           "safety_stop_count": "safety_stops"}
+
+
+def trials_from_summaries(paths: Iterable[str | Path], params: Params | None = None) -> pd.DataFrame:
+    """Build and validate a trial table from replay ``summary.json`` files (keys: module doc).
+
+    Raises
+    ------
+    InputError
+        A file is missing or not a JSON object; TrialLogError for schema problems.
+    """
+    rows = []
+    names = []
+    for path in paths:
+        p = Path(path)
+        try:
+            data = json.loads(p.read_text(encoding="utf-8"))
+        except FileNotFoundError as err:
+            raise InputError(f"replay summary {str(p)!r} does not exist") from err
+        except json.JSONDecodeError as err:
+            raise InputError(f"replay summary {str(p)!r} is not valid JSON: {err}") from err
+        if not isinstance(data, dict):
+            raise InputError(f"replay summary {str(p)!r} must be a JSON object, got {type(data).__name__}")
+        flat = {k: v for k, v in data.items() if not isinstance(v, (dict, list))}
+        if isinstance(data.get("trial"), dict):
+            flat.update({k: v for k, v in data["trial"].items() if not isinstance(v, (dict, list))})
+        row = {_KEYMAP.get(k, k): v for k, v in flat.items()}
+        if "success" not in row and "outcome" in row:
+            outcome = str(row["outcome"]).strip().lower()
+            row["success"] = outcome == "success"
+            if outcome in ("time_limit", "safety_stops"):
+                row.setdefault("failure_reason", outcome)
+        row["source_file"] = str(p)
+        rows.append(row)
+        names.append(p.name)
+    if not rows:
+        raise InputError("trials_from_summaries: no summary files given")
+    df = pd.DataFrame(rows)
+    for c in TRIAL_COLUMNS:
+        if c not in df.columns:
+            raise TrialLogError("replay summaries", [(None, c, "no summary has this key (or an alias: "
+                                                      f"{format_choices(k for k, v in _KEYMAP.items() if v == c) if c in _KEYMAP.values() else 'none'})")])
+    return validate_trials(df, params, source="replay summaries")
