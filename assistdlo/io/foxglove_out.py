@@ -1,0 +1,181 @@
+"""Per-trial MCAP output for Foxglove, written with the ``foxglove-sdk`` schemas.
+
+Topics (all in the task frame ``world``; log time = the source stamp, so two
+replays of one log give byte-identical files):
+
+========================  ======================  ===========================================
+topic                     schema                  content
+========================  ======================  ===========================================
+``/rope/fine``            foxglove.PointCloud     fine rope cloud (display), float32 x y z
+``/rope/coarse``          foxglove.PointCloud     coarse rope cloud (control)
+``/assist/scene``         foxglove.SceneUpdate    ghost target per arm; SA-CBF barrier mesh
+``/assist/<arm>/command`` foxglove.PoseInFrame    commanded end-effector pose
+``/assist/<arm>/human``   foxglove.PoseInFrame    the operator's input pose
+``/tf``                   foxglove.FrameTransforms camera poses at each image stamp
+========================  ======================  ===========================================
+
+The file is written to a temporary sibling and renamed on a clean exit.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from pathlib import Path
+
+import numpy as np
+
+from assistdlo.files import atomic_path
+from assistdlo.types import ArmCommand, Pose, RopeState
+
+__all__ = ["ReplayMcapWriter"]
+
+_GHOST_RGBA = {"left": (0.2, 0.6, 1.0, 0.5), "right": (1.0, 0.5, 0.1, 0.5)}
+_BARRIER_RGBA = (0.6, 0.2, 0.8, 0.35)
+_GHOST_SIZE_M = (0.06, 0.02, 0.02)  # a flat box along the gripper's x axis
+
+
+def _ts(t_ns: int):
+    from foxglove.messages import Timestamp
+
+    return Timestamp(int(t_ns // 1_000_000_000), int(t_ns % 1_000_000_000))
+
+
+def _pose(p: Pose):
+    from foxglove.messages import Pose as FPose
+    from foxglove.messages import Quaternion, Vector3
+
+    x, y, z = (float(v) for v in p.position)
+    qx, qy, qz, qw = (float(v) for v in p.quaternion)
+    return FPose(position=Vector3(x=x, y=y, z=z), orientation=Quaternion(x=qx, y=qy, z=qz, w=qw))
+
+
+class ReplayMcapWriter:
+    """Write one trial's replay outputs to an MCAP file atomically.
+
+    Parameters
+    ----------
+    path : str or Path
+        Final ``.mcap`` path.
+    world_frame : str
+        Frame id of every message (the task frame).
+    """
+
+    def __init__(self, path: str | Path, world_frame: str = "world") -> None:
+        self.path = Path(path)
+        self.world_frame = world_frame
+        self._stack = contextlib.ExitStack()
+        self._channels: dict[str, object] = {}
+        self.messages_written = 0
+
+    def __enter__(self) -> ReplayMcapWriter:
+        import foxglove
+
+        tmp = self._stack.enter_context(atomic_path(self.path))
+        self._ctx = foxglove.Context()
+        self._writer = foxglove.open_mcap(tmp, context=self._ctx)
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        try:
+            self._writer.close()
+        finally:
+            self._stack.__exit__(exc_type, exc, tb)
+
+    def _channel(self, topic: str, kind: str):
+        if topic not in self._channels:
+            from foxglove import channels
+
+            self._channels[topic] = getattr(channels, f"{kind}Channel")(topic, context=self._ctx)
+        return self._channels[topic]
+
+    def _log(self, topic: str, kind: str, msg: object, t_ns: int) -> None:
+        self._channel(topic, kind).log(msg, log_time=int(t_ns))
+        self.messages_written += 1
+
+    # ------------------------------------------------------------------ content
+    def rope(self, t_ns: int, state: RopeState) -> None:
+        """Fine and coarse rope clouds as ``foxglove.PointCloud``."""
+        from foxglove.messages import PackedElementField, PackedElementFieldNumericType, PointCloud
+
+        f32 = PackedElementFieldNumericType.Float32
+        fields = [PackedElementField(name=n, offset=4 * i, type=f32) for i, n in enumerate("xyz")]
+        for name, pts in (("fine", state.fine), ("coarse", state.coarse)):
+            data = np.ascontiguousarray(pts, dtype="<f4").tobytes()  # (N, 3) float32
+            msg = PointCloud(timestamp=_ts(t_ns), frame_id=self.world_frame, pose=_pose(Pose.identity()),
+                             point_stride=12, fields=fields, data=data)
+            self._log(f"/rope/{name}", "PointCloud", msg, t_ns)
+
+    def command(self, t_ns: int, cmd: ArmCommand, human: Pose) -> None:
+        """Commanded and human poses of one arm as ``foxglove.PoseInFrame``."""
+        from foxglove.messages import PoseInFrame
+
+        for name, pose in (("command", cmd.pose), ("human", human)):
+            msg = PoseInFrame(timestamp=_ts(t_ns), frame_id=self.world_frame, pose=_pose(pose))
+            self._log(f"/assist/{cmd.arm}/{name}", "PoseInFrame", msg, t_ns)
+
+    def scene(self, t_ns: int, targets: dict[str, Pose | None],
+              mesh: tuple[np.ndarray, np.ndarray] | None) -> None:
+        """Ghost target per arm (a translucent box) and the barrier surface mesh.
+
+        Parameters
+        ----------
+        targets : dict
+            Arm -> target pose, or None to remove that arm's ghost.
+        mesh : (vertices (V, 3), triangles (F, 3) int) or None
+            The SA-CBF barrier surface ``h = 0``; None removes it.
+        """
+        from foxglove.messages import (
+            Color,
+            CubePrimitive,
+            Point3,
+            SceneEntity,
+            SceneEntityDeletion,
+            SceneEntityDeletionType,
+            SceneUpdate,
+            TriangleListPrimitive,
+            Vector3,
+        )
+
+        entities, deletions = [], []
+        for arm in sorted(targets):
+            target = targets[arm]
+            if target is None:
+                deletions.append(SceneEntityDeletion(timestamp=_ts(t_ns), id=f"ghost_{arm}",
+                                                     type=SceneEntityDeletionType.MatchingId))
+                continue
+            r, g, b, a = _GHOST_RGBA.get(arm, (0.5, 0.5, 0.5, 0.5))
+            cube = CubePrimitive(pose=_pose(target), size=Vector3(x=_GHOST_SIZE_M[0], y=_GHOST_SIZE_M[1],
+                                                                  z=_GHOST_SIZE_M[2]),
+                                 color=Color(r=r, g=g, b=b, a=a))
+            entities.append(SceneEntity(timestamp=_ts(t_ns), frame_id=self.world_frame,
+                                        id=f"ghost_{arm}", cubes=[cube]))
+        if mesh is None:
+            deletions.append(SceneEntityDeletion(timestamp=_ts(t_ns), id="barrier",
+                                                 type=SceneEntityDeletionType.MatchingId))
+        else:
+            vertices, triangles = mesh
+            r, g, b, a = _BARRIER_RGBA
+            tri = TriangleListPrimitive(
+                pose=_pose(Pose.identity()),
+                points=[Point3(x=float(v[0]), y=float(v[1]), z=float(v[2])) for v in vertices],
+                color=Color(r=r, g=g, b=b, a=a),
+                indices=[int(i) for i in np.asarray(triangles).ravel()],
+            )
+            entities.append(SceneEntity(timestamp=_ts(t_ns), frame_id=self.world_frame,
+                                        id="barrier", triangles=[tri]))
+        self._log("/assist/scene", "SceneUpdate", SceneUpdate(deletions=deletions, entities=entities),
+                  t_ns)
+
+    def transforms(self, t_ns: int, transforms: list[tuple[str, str, np.ndarray]]) -> None:
+        """``(parent, child, T_parent_child (4, 4))`` list as ``foxglove.FrameTransforms``."""
+        from foxglove.messages import FrameTransform, FrameTransforms, Quaternion, Vector3
+
+        out = []
+        for parent, child, T in transforms:
+            p = Pose.from_matrix(T)
+            x, y, z = (float(v) for v in p.position)
+            qx, qy, qz, qw = (float(v) for v in p.quaternion)
+            out.append(FrameTransform(timestamp=_ts(t_ns), parent_frame_id=parent, child_frame_id=child,
+                                      translation=Vector3(x=x, y=y, z=z),
+                                      rotation=Quaternion(x=qx, y=qy, z=qz, w=qw)))
+        self._log("/tf", "FrameTransforms", FrameTransforms(transforms=out), t_ns)

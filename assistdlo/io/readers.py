@@ -1,0 +1,257 @@
+"""Log readers: one interface over ROS 1 bags, ROS 2 bag folders and MCAP files.
+
+* ROS 1 ``.bag`` and ROS 2 bag folders (sqlite3 or mcap storage) are read with
+  ``rosbags``' :class:`~rosbags.highlevel.AnyReader` (ROS 1 type store with
+  ``tf2_msgs`` registered; ROS 2 Humble store for folders without definitions).
+* Plain MCAP files (profiles ``ros1``, ``ros2`` or protobuf, e.g. our own
+  Foxglove outputs) are read with ``mcap`` and its decoder plug-ins.
+
+The format is detected from the file's magic bytes, not its name
+(:func:`detect_format`). Each reader yields :class:`LogMessage` in log-time
+order; :func:`merge_messages` merges several readers deterministically on
+``(log time, bag index, sequence)``, so ties never depend on a heap's mood.
+
+Every failure of the underlying library is re-raised as
+:class:`~assistdlo.errors.BagFormatError` with the file name in one line.
+"""
+
+from __future__ import annotations
+
+import heapq
+from abc import ABC, abstractmethod
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from assistdlo.errors import AssistDLOError, BagFormatError, format_choices
+from assistdlo.io.typestore import normalise_msgtype, ros_typestore
+
+__all__ = ["READERS", "LogMessage", "LogReader", "McapReader", "RosbagsReader",
+           "detect_format", "merge_messages", "open_log"]
+
+_ROSBAG1_MAGIC = b"#ROSBAG V2.0\n"
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+@dataclass(frozen=True)
+class LogMessage:
+    """One decoded message of a log.
+
+    Attributes
+    ----------
+    topic : str
+    log_time_ns : int
+        Receive/record time in nanoseconds (bag time).
+    msgtype : str
+        ROS 2-style type name (``sensor_msgs/msg/Image``) or protobuf schema name.
+    msg : object
+        The decoded message (rosbags dataclass, genpy-like or protobuf object).
+    bag_index : int
+        Index of the log among the logs being merged.
+    sequence : int
+        Position of the message in its log's time-ordered stream.
+    """
+
+    topic: str
+    log_time_ns: int
+    msgtype: str
+    msg: Any
+    bag_index: int = 0
+    sequence: int = 0
+
+    @property
+    def log_time(self) -> float:
+        """Log time in seconds."""
+        return self.log_time_ns * 1e-9
+
+
+def _fail(path: Path, what: str, err: BaseException) -> BagFormatError:
+    detail = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+    return BagFormatError(f"{path}: {what}: {detail}")
+
+
+class LogReader(ABC):
+    """Base class of the log readers; use as a context manager.
+
+    Parameters
+    ----------
+    path : str or Path
+        The log file or ROS 2 bag folder.
+    bag_index : int
+        Its index when several logs are merged (tie-breaker after log time).
+    """
+
+    format_name: str = ""
+
+    def __init__(self, path: str | Path, bag_index: int = 0) -> None:
+        self.path = Path(path)
+        self.bag_index = int(bag_index)
+
+    def __enter__(self) -> LogReader:
+        try:
+            self.open()
+        except AssistDLOError:
+            raise
+        except Exception as err:
+            raise _fail(self.path, f"cannot open {self.format_name} log", err) from err
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @abstractmethod
+    def open(self) -> None: ...
+
+    @abstractmethod
+    def close(self) -> None: ...
+
+    @abstractmethod
+    def topics(self) -> dict[str, str]:
+        """Topic -> message type of every topic in the log."""
+
+    @abstractmethod
+    def message_count(self) -> int:
+        """Number of messages in the log."""
+
+    @abstractmethod
+    def _iter(self, topics: set[str] | None) -> Iterator[tuple[str, int, str, Any]]:
+        """(topic, log_time_ns, msgtype, decoded msg) in log-time order."""
+
+    def messages(self, topics: Iterable[str] | None = None) -> Iterator[LogMessage]:
+        """Decoded messages of ``topics`` (all when None) in log-time order."""
+        wanted = None if topics is None else set(topics)
+        it = self._iter(wanted)
+        seq = 0
+        while True:
+            try:
+                topic, t_ns, msgtype, msg = next(it)
+            except StopIteration:
+                return
+            except AssistDLOError:
+                raise
+            except Exception as err:
+                raise _fail(self.path, f"corrupt or truncated after {seq} messages", err) from err
+            yield LogMessage(topic, int(t_ns), msgtype, msg, self.bag_index, seq)
+            seq += 1
+
+
+class RosbagsReader(LogReader):
+    """ROS 1 bags and ROS 2 bag folders through ``rosbags.highlevel.AnyReader``."""
+
+    format_name = "rosbag"
+
+    def open(self) -> None:
+        from rosbags.highlevel import AnyReader
+
+        ros2 = self.path.is_dir() or self.path.suffix == ".mcap"
+        self._reader = AnyReader([self.path], default_typestore=ros_typestore(2 if ros2 else 1))
+        self._reader.open()
+        self._is_open = True
+
+    def close(self) -> None:
+        if getattr(self, "_is_open", False):
+            self._is_open = False
+            self._reader.close()
+
+    def topics(self) -> dict[str, str]:
+        return {c.topic: normalise_msgtype(c.msgtype) for c in self._reader.connections}
+
+    def message_count(self) -> int:
+        return int(self._reader.message_count)
+
+    def _iter(self, topics: set[str] | None) -> Iterator[tuple[str, int, str, Any]]:
+        conns = [c for c in self._reader.connections if topics is None or c.topic in topics]
+        if not conns:
+            return
+        for conn, t_ns, raw in self._reader.messages(connections=conns):
+            yield conn.topic, t_ns, conn.msgtype, self._reader.deserialize(raw, conn.msgtype)
+
+
+class McapReader(LogReader):
+    """Plain MCAP files via ``mcap`` with ros1, ros2 and protobuf decoders."""
+
+    format_name = "MCAP"
+
+    def open(self) -> None:
+        from mcap.reader import make_reader
+        from mcap_protobuf.decoder import DecoderFactory as PbDecoder
+        from mcap_ros1.decoder import DecoderFactory as Ros1Decoder
+        from mcap_ros2.decoder import DecoderFactory as Ros2Decoder
+
+        self._fh = open(self.path, "rb")
+        self._reader = make_reader(
+            self._fh, decoder_factories=[Ros1Decoder(), Ros2Decoder(), PbDecoder()])
+        self._summary = self._reader.get_summary()
+        if self._summary is None:
+            raise BagFormatError(f"{self.path}: MCAP file has no summary section (truncated?)")
+        self.profile = self._reader.get_header().profile
+
+    def close(self) -> None:
+        fh = getattr(self, "_fh", None)
+        if fh is not None:
+            fh.close()
+
+    def _type_of(self, schema: Any) -> str:
+        if schema is None:
+            return ""
+        return normalise_msgtype(schema.name) if schema.encoding.startswith("ros") else schema.name
+
+    def topics(self) -> dict[str, str]:
+        schemas = self._summary.schemas
+        return {c.topic: self._type_of(schemas.get(c.schema_id))
+                for c in self._summary.channels.values()}
+
+    def message_count(self) -> int:
+        stats = self._summary.statistics
+        return int(stats.message_count) if stats is not None else -1
+
+    def _iter(self, topics: set[str] | None) -> Iterator[tuple[str, int, str, Any]]:
+        if topics is not None and not topics:
+            return
+        for schema, channel, message, decoded in self._reader.iter_decoded_messages(
+                topics=None if topics is None else sorted(topics), log_time_order=True):
+            yield channel.topic, message.log_time, self._type_of(schema), decoded
+
+
+#: detected format -> reader class
+READERS: dict[str, type[LogReader]] = {
+    "rosbag1": RosbagsReader,
+    "rosbag2": RosbagsReader,
+    "mcap": McapReader,
+}
+
+
+def detect_format(path: str | Path) -> str:
+    """``'rosbag1'``, ``'rosbag2'`` or ``'mcap'`` from the magic bytes (or folder layout)."""
+    path = Path(path)
+    if path.is_dir():
+        if (path / "metadata.yaml").exists():
+            return "rosbag2"
+        raise BagFormatError(f"{path}: folder is not a ROS 2 bag (no metadata.yaml)")
+    if not path.exists():
+        raise BagFormatError(f"{path}: log file does not exist")
+    with open(path, "rb") as fh:
+        head = fh.read(16)
+    if not head:
+        raise BagFormatError(f"{path}: log file is empty (0 bytes)")
+    if head.startswith(_ROSBAG1_MAGIC):
+        return "rosbag1"
+    if head.startswith(_MCAP_MAGIC):
+        return "mcap"
+    raise BagFormatError(
+        f"{path}: not a ROS 1 bag, ROS 2 bag folder or MCAP file (starts with {head[:8]!r}); "
+        f"valid formats are {format_choices(READERS)}")
+
+
+def open_log(path: str | Path, bag_index: int = 0) -> LogReader:
+    """The right :class:`LogReader` for ``path``; use it in a ``with`` block."""
+    return READERS[detect_format(path)](path, bag_index)
+
+
+def merge_messages(readers: Iterable[LogReader],
+                   topics: Iterable[str] | None = None) -> Iterator[LogMessage]:
+    """Merge open readers on ``(log_time_ns, bag_index, sequence)``."""
+    wanted = None if topics is None else set(topics)
+    streams = [r.messages(wanted) for r in readers]
+    yield from heapq.merge(*streams, key=lambda m: (m.log_time_ns, m.bag_index, m.sequence))

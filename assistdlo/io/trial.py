@@ -1,0 +1,242 @@
+"""A logged trial as a stream of typed events in log-time order.
+
+:class:`TrialLog` opens one or several logs of one trial (e.g. a camera bag
+and a robot bag), checks their topics against the :class:`TopicMap`, loads TF,
+camera info and mode messages in a first pass, then yields :class:`Event`
+objects merged on ``(log time, bag index, sequence)``:
+
+=====================  ============  ==============================================
+kind                   source        value
+=====================  ============  ==============================================
+``frame``              camera        :class:`~assistdlo.types.CameraFrame` (colour +
+                                     aligned depth of one stamp, K, T_world_camera)
+``human``              arm           :class:`~assistdlo.types.Pose` (VR input)
+``robot``              arm           :class:`~assistdlo.types.Pose` (end effector)
+``gripper_cmd``        arm           bool
+``gripper_state``      arm           bool
+``mode``               ''            str, lower case (``pt``, ``sa-cbf``, ...)
+``trial``              ''            str (``start``, ``success``, ``failure``, ``safety_stop``)
+``perception_done``    camera        float, the stamp of the frame whose result became available
+=====================  ============  ==============================================
+
+Header stamps on image and pose topics must not decrease: a log whose stamps
+run backwards raises :class:`~assistdlo.errors.BagFormatError`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from assistdlo.errors import BagFormatError, MissingTopicError, format_choices
+from assistdlo.io import decode as D
+from assistdlo.io.readers import LogMessage, LogReader, merge_messages, open_log
+from assistdlo.io.tf import TFBuffer
+from assistdlo.io.topics import TopicMap, default_topic_map
+from assistdlo.params import Params
+from assistdlo.types import CameraFrame, Pose
+
+__all__ = ["Event", "TrialLog"]
+
+
+@dataclass(frozen=True)
+class Event:
+    """One event of a trial: ``kind`` from ``source`` at log time ``t`` (seconds)."""
+
+    t: float
+    kind: str
+    source: str
+    stamp: float
+    value: Any
+
+
+class TrialLog:
+    """Read one trial from one or more log files (see the module docstring).
+
+    Parameters
+    ----------
+    paths : path or sequence of paths
+        The trial's logs; merged deterministically in the given order.
+    params : Params
+        ``params.replay.tf_max_gap_s`` and ``params.sim.depth_scale_m`` are used.
+    topic_map : TopicMap, optional
+    """
+
+    def __init__(self, paths: str | Path | Sequence[str | Path], params: Params,
+                 topic_map: TopicMap | None = None) -> None:
+        if isinstance(paths, (str, Path)):
+            paths = [paths]
+        self.paths = [Path(p) for p in paths]
+        self.name = ",".join(str(p) for p in self.paths)
+        self.params = params
+        self.tm = topic_map or default_topic_map()
+        self._stack = contextlib.ExitStack()
+        self.readers: list[LogReader] = []
+        self.messages_read = 0
+
+    # ------------------------------------------------------------------ open / check
+    def __enter__(self) -> TrialLog:
+        try:
+            for i, p in enumerate(self.paths):
+                self.readers.append(self._stack.enter_context(open_log(p, bag_index=i)))
+            self._check()
+            self._prepass()
+        except BaseException:
+            self._stack.close()
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stack.close()
+
+    def _check(self) -> None:
+        self.topics: dict[str, str] = {}
+        for r in self.readers:
+            self.topics.update(r.topics())
+        if sum(max(r.message_count(), 0) for r in self.readers) == 0:
+            raise BagFormatError(f"{self.name}: log contains no messages")
+        have = self.topics
+        listing = format_choices(sorted(have)) if have else "(no topics)"
+        self.cameras = [c for c, ct in self.tm.cameras.items() if ct.color in have]
+        if not self.cameras:
+            wanted = [ct.color for ct in self.tm.cameras.values()]
+            raise MissingTopicError(f"{self.name}: no camera colour topic ({format_choices(wanted)}); "
+                                    f"the file has {listing}")
+        for c in self.cameras:
+            if self.tm.cameras[c].info not in have:
+                raise MissingTopicError(f"{self.name}: camera {c!r} has colour but no camera_info "
+                                        f"topic {self.tm.cameras[c].info!r}; the file has {listing}")
+        if self.tm.tf not in have and self.tm.tf_static not in have:
+            raise MissingTopicError(f"{self.name}: no TF topic ({self.tm.tf!r} or "
+                                    f"{self.tm.tf_static!r}); the file has {listing}")
+        self.arms = [a for a, at in self.tm.arms.items() if at.human_pose in have]
+        if not self.arms:
+            wanted = [at.human_pose for at in self.tm.arms.values()]
+            raise MissingTopicError(f"{self.name}: no human input topic ({format_choices(wanted)}); "
+                                    f"the file has {listing}")
+        self._roles: dict[str, tuple[str, str, str]] = {}  # topic -> (kind, source, role)
+        for c in self.cameras:
+            ct = self.tm.cameras[c]
+            self._roles[ct.color] = ("color", c, "image")
+            self._roles[ct.depth] = ("depth", c, "image")
+            self._roles[ct.info] = ("info", c, "camera_info")
+        for a in self.arms:
+            at = self.tm.arms[a]
+            self._roles[at.human_pose] = ("human", a, "pose")
+            self._roles[at.robot_pose] = ("robot", a, "pose")
+            self._roles[at.gripper_cmd] = ("gripper_cmd", a, "bool")
+            self._roles[at.gripper_state] = ("gripper_state", a, "bool")
+        self._roles[self.tm.tf] = ("tf", "", "tf")
+        self._roles[self.tm.tf_static] = ("tf_static", "", "tf")
+        self._roles[self.tm.mode] = ("mode", "", "string")
+        self._roles[self.tm.events] = ("trial", "", "string")
+        self._roles[self.tm.perception_done] = ("perception_done", "", "header")
+        self._roles = {t: r for t, r in self._roles.items() if t in have}
+        for topic, (_, _, role) in self._roles.items():
+            D.check_type(self.name, topic, have[topic], role)
+        self.has_perception_done = self.tm.perception_done in have
+        self.has_depth = {c: self.tm.cameras[c].depth in have for c in self.cameras}
+
+    def _prepass(self) -> None:
+        """Load TF, camera info and mode changes (needed before their log time)."""
+        self.tf = TFBuffer(self.params.replay.tf_max_gap_s)
+        self.camera_info: dict[str, list[tuple[float, np.ndarray]]] = {c: [] for c in self.cameras}
+        self.modes: list[tuple[float, str]] = []
+        pre = [t for t, (k, _, _) in self._roles.items() if k in ("tf", "tf_static", "info", "mode")]
+        for m in merge_messages(self.readers, pre):
+            kind, source, _ = self._roles[m.topic]
+            if kind in ("tf", "tf_static"):
+                for s in D.decode_tf(m.msg, m.msgtype):
+                    self.tf.add(s, static=kind == "tf_static")
+            elif kind == "info":
+                K, _, _, _ = D.decode_camera_info(m.msg, m.msgtype)
+                stamp, _ = D.decode_header(m.msg)
+                self.camera_info[source].append((stamp, K))
+            else:
+                self.modes.append((m.log_time, D.decode_string(m.msg).strip().lower()))
+        for c, infos in self.camera_info.items():
+            if not infos:
+                raise MissingTopicError(f"{self.name}: camera info topic "
+                                        f"{self.tm.cameras[c].info!r} has no messages")
+            infos.sort(key=lambda x: x[0])
+
+    @property
+    def time_range(self) -> tuple[float, float]:
+        """(first, last) log time in seconds over the logs' topics we read."""
+        return self._t_first, self._t_last
+
+    # ------------------------------------------------------------------ events
+    def _K_at(self, camera: str, stamp: float) -> np.ndarray:
+        infos = self.camera_info[camera]
+        best = infos[0][1]
+        for s, K in infos:
+            if s <= stamp + 1e-9:
+                best = K
+        return best
+
+    def _where(self, m: LogMessage) -> str:
+        return f"{self.paths[m.bag_index]}: topic {m.topic!r} at log time {m.log_time:.6f} s"
+
+    def _monotonic(self, m: LogMessage, stamp: float, last: dict[str, float]) -> None:
+        prev = last.get(m.topic)
+        if prev is not None and stamp < prev - 1e-9:
+            raise BagFormatError(f"{self.paths[m.bag_index]}: non-monotonic header stamps on topic "
+                                 f"{m.topic!r}: {stamp:.6f} s after {prev:.6f} s")
+        last[m.topic] = stamp
+
+    def _pose_in_world(self, frame_id: str, pose: Pose, stamp: float) -> Pose:
+        if frame_id.lstrip("/") in ("", self.tm.world_frame):
+            return pose
+        T = self.tf.lookup(self.tm.world_frame, frame_id, stamp) @ pose.as_matrix()
+        return Pose.from_matrix(T)
+
+    def events(self) -> Iterator[Event]:
+        """Every event of the trial in log-time order (see the module docstring)."""
+        main = [t for t, (k, _, _) in self._roles.items() if k not in ("tf", "tf_static", "info")]
+        pending: dict[tuple[str, float], dict[str, Any]] = {}
+        last_stamp: dict[str, float] = {}
+        depth_scale = self.params.sim.depth_scale_m
+        self._t_first = self._t_last = None
+        for m in merge_messages(self.readers, main):
+            self.messages_read += 1
+            t = m.log_time
+            self._t_first = t if self._t_first is None else self._t_first
+            self._t_last = t
+            kind, source, _ = self._roles[m.topic]
+            if kind in ("color", "depth"):
+                stamp, frame_id = D.decode_header(m.msg)
+                self._monotonic(m, stamp, last_stamp)
+                key = (source, round(stamp, 6))
+                slot = pending.setdefault(key, {"frame_id": frame_id})
+                if kind == "color":
+                    slot["rgb"] = D.decode_color(m.msg, m.msgtype, self._where(m))
+                else:
+                    slot["depth"] = D.decode_depth(m.msg, m.msgtype, self._where(m), depth_scale)
+                if "rgb" in slot and ("depth" in slot or not self.has_depth[source]):
+                    del pending[key]
+                    for k in [k for k in pending if k[0] == source and k[1] < key[1]]:
+                        del pending[k]  # colour or depth that never got its partner
+                    frame_id = slot["frame_id"] or self.tm.cameras[source].frame
+                    T = self.tf.lookup(self.tm.world_frame, frame_id, stamp)
+                    frame = CameraFrame(stamp, source, slot["rgb"], slot.get("depth"),
+                                        self._K_at(source, stamp), T)
+                    yield Event(t, "frame", source, stamp, frame)
+            elif kind in ("human", "robot"):
+                stamp, frame_id, pose = D.decode_pose_stamped(m.msg, m.msgtype)
+                self._monotonic(m, stamp, last_stamp)
+                yield Event(t, kind, source, stamp, self._pose_in_world(frame_id, pose, stamp))
+            elif kind in ("gripper_cmd", "gripper_state"):
+                yield Event(t, kind, source, t, D.decode_bool(m.msg))
+            elif kind in ("mode", "trial"):
+                yield Event(t, kind, "", t, D.decode_string(m.msg).strip().lower())
+            elif kind == "perception_done":
+                stamp, camera = D.decode_header(m.msg)
+                yield Event(t, kind, camera, stamp, stamp)
+        if self.messages_read == 0:
+            raise BagFormatError(f"{self.name}: no messages on the topics replay reads "
+                                 f"({format_choices(sorted(main))})")
