@@ -379,6 +379,12 @@ class SimParams:
         "a centreline sample is visible when the z-buffer at its pixel is no nearer than its tube "
         "surface minus this many radii",
     )
+    light_azimuth_deg: float = P(150.0, "deg", "ours", "azimuth of the directional light (from +x)")
+    light_elevation_deg: float = P(65.0, "deg", "ours", "elevation of the directional light above the table")
+    braid_amplitude: float = P(
+        0.06, "-", "ours", "relative brightness modulation of the rope's helical braid pattern"
+    )
+    braid_pitch_diameters: float = P(3.0, "-", "ours", "braid lay length in rope diameters")
 
 
 # --------------------------------------------------------------------------- elastica
@@ -403,6 +409,21 @@ class ElasticaParams:
         8, "-", "ours", "continuation steps per decade of K when solving one K from scratch"
     )
     shoot_rtol: float = P(1e-12, "-", "ours", "solve_ivp rtol (atol 1e-2 x) of the shooting method")
+    inverse_rtol: float = P(
+        1e-10, "-", "ours", "Newton refinement of the inverse stops when the log K step is below this"
+    )
+    inverse_max_iter: int = P(
+        8, "-", "ours", "Newton steps of the inverse (each one BVP solve; 2-3 usually suffice)"
+    )
+    warn_k_small: float = P(
+        0.5, "-", "ours",
+        "warn below this K: 1 - b/L < 2.2e-3 (b/L = 1 - K^2/112 to 1%), so a 1 mm error in "
+        "b_proj at L_free = 0.5 m moves EI by ~50%",
+    )
+    warn_k_large: float = P(
+        1000.0, "-", "ours",
+        "warn above this K: b/L < 0.046 (b/L ~ sqrt(2/K) to 3%), the rope hangs nearly vertically",
+    )
 
 
 # --------------------------------------------------------------------------- replay (logged trials)

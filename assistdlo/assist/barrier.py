@@ -1,0 +1,165 @@
+"""Control barrier functions for the SA-CBF mode.
+
+A :class:`Barrier` maps an end-effector position ``x`` (3,) to a scalar ``h``;
+the safe set is ``h >= 0``. :meth:`Barrier.compute_jacobian` gives ``dh/dx`` (3,).
+
+:class:`HeightFieldBarrier` is the paper's virtual surface over the table::
+
+    z_b(x, y) = z0 - zeta * exp(-min_i ||(x, y) - (p_ix, p_iy)||^2 / (2 sigma^2))
+    h(x)      = z - z_b(x, y) - eps
+
+with ``z0 = table_height + z0_above_table``. Away from the rope ``z_b = z0``, so
+the gripper is held at least ``eps`` above z0; over a rope point it may descend
+to ``z0 - zeta + eps``.
+
+The gradient is taken through the nearest point ``p*``:
+``dh/dx = -zeta E (x - p*_x) / sigma^2``, ``dh/dy = -zeta E (y - p*_y) / sigma^2``,
+``dh/dz = 1`` with ``E = exp(-d*^2 / (2 sigma^2))``. This is exact inside each
+point's Voronoi cell (in the table plane); ``h`` is continuous but not
+differentiable on the cell boundaries, where the nearest point switches and the
+gradient jumps. Between two close points the jump is small (both funnels are
+nearly equally deep there); it is one reason the discrete-time invariance holds
+only up to a tolerance (see tests/test_assist_properties.py).
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+from assistdlo.assist.ropeindex import RopeIndex
+from assistdlo.errors import InputError, format_choices
+from assistdlo.params import Params
+
+__all__ = ["FUNNELS", "Barrier", "HeightFieldBarrier"]
+
+FUNNELS = ("all", "target")
+
+
+class Barrier(ABC):
+    """A scalar safety function of the end-effector position; safe where ``h >= 0``."""
+
+    @abstractmethod
+    def compute_barrier(self, x: np.ndarray) -> float:
+        """Barrier value ``h(x)`` in metres for ``x`` of shape (3,)."""
+
+    @abstractmethod
+    def compute_jacobian(self, x: np.ndarray) -> np.ndarray:
+        """Gradient ``dh/dx``, shape (3,), dimensionless."""
+
+    def evaluate(self, x: np.ndarray) -> tuple[float, np.ndarray]:
+        """``(h(x), dh/dx)`` in one call (subclasses share the work)."""
+        return self.compute_barrier(x), self.compute_jacobian(x)
+
+
+class HeightFieldBarrier(Barrier):
+    """The paper's height field with a Gaussian funnel under rope points.
+
+    Parameters
+    ----------
+    points : ndarray, shape (N, 3)
+        Coarse rope points, metres (only x, y are used). Ignored when ``index`` is given.
+    params : Params
+        Uses ``sa_cbf`` (``zeta_m``, ``sigma_m``, ``epsilon_m``, ``z0_above_table_m``,
+        ``funnels``), ``workspace.table_height_m`` and ``intent.r_step_m``.
+    funnels : {'all', 'target'}, optional
+        Overrides ``params.sa_cbf.funnels``. ``'target'`` keeps only the points
+        within ``r_step`` (3-D) of ``target``.
+    target : ndarray, shape (3,), optional
+        The selected target; required for ``funnels='target'``.
+    index : RopeIndex, optional
+        Shared trees over the points (avoids rebuilding per step).
+    """
+
+    def __init__(
+        self,
+        points: np.ndarray | None,
+        params: Params,
+        *,
+        funnels: str | None = None,
+        target: np.ndarray | None = None,
+        index: RopeIndex | None = None,
+    ) -> None:
+        c = params.sa_cbf
+        self.zeta = c.zeta_m
+        self.sigma = c.sigma_m
+        self.eps = c.epsilon_m
+        self.z0 = params.workspace.table_height_m + c.z0_above_table_m
+        self._inv_2s2 = 1.0 / (2.0 * self.sigma * self.sigma)
+        self._inv_s2 = 1.0 / (self.sigma * self.sigma)
+        self.funnels = c.funnels if funnels is None else funnels
+        if self.funnels not in FUNNELS:
+            raise InputError(
+                f"funnels must be {format_choices(FUNNELS)}, got {self.funnels!r}"
+            )
+        if index is None and points is not None and len(points) > 0:
+            index = RopeIndex(points)
+        self._tree = None
+        self._xy = np.zeros((0, 2))
+        if index is not None:
+            if self.funnels == "all":
+                self._tree = index.tree_xy
+                self._xy = index.xy
+            else:
+                if target is None:
+                    raise InputError("funnels='target' needs the target position, got target=None")
+                keep = index.tree.query_ball_point(np.asarray(target, dtype=np.float64), params.intent.r_step_m)
+                # a handful of points: brute force beats building a tree each step
+                self._xy = index.xy[np.sort(np.asarray(keep, dtype=np.intp))]
+
+    @property
+    def funnel_points_xy(self) -> np.ndarray:
+        """The (M, 2) table-plane points that carry a funnel."""
+        return self._xy
+
+    def _nearest(self, x: np.ndarray) -> tuple[float, float, float]:
+        """(dx, dy, d^2) from the nearest funnel point to ``x`` in the table plane."""
+        if self._tree is not None:
+            _, i = self._tree.query(x[:2])
+            p = self._xy[i]
+        elif len(self._xy):
+            diff = self._xy - x[:2]
+            p = self._xy[int(np.argmin(np.einsum("ij,ij->i", diff, diff)))]
+        else:
+            return 0.0, 0.0, math.inf
+        dx = float(x[0] - p[0])
+        dy = float(x[1] - p[1])
+        return dx, dy, dx * dx + dy * dy
+
+    def surface(self, xy: np.ndarray) -> np.ndarray:
+        """Barrier height ``z_b`` at table-plane points.
+
+        Parameters
+        ----------
+        xy : ndarray, shape (M, 2)
+
+        Returns
+        -------
+        ndarray, shape (M,)
+            Metres.
+        """
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        if self._tree is not None:
+            d, _ = self._tree.query(xy)
+        elif len(self._xy):
+            d = np.sqrt(((xy[:, None, :] - self._xy[None]) ** 2).sum(axis=2).min(axis=1))
+        else:
+            return np.full(len(xy), self.z0)
+        return self.z0 - self.zeta * np.exp(-(d**2) * self._inv_2s2)
+
+    def evaluate(self, x: np.ndarray) -> tuple[float, np.ndarray]:
+        dx, dy, d2 = self._nearest(x)
+        if math.isinf(d2):
+            return float(x[2] - self.z0 - self.eps), np.array([0.0, 0.0, 1.0])
+        e = self.zeta * math.exp(-d2 * self._inv_2s2)
+        h = float(x[2]) - (self.z0 - e) - self.eps
+        g = -e * self._inv_s2
+        return h, np.array([g * dx, g * dy, 1.0])
+
+    def compute_barrier(self, x: np.ndarray) -> float:
+        return self.evaluate(np.asarray(x, dtype=np.float64))[0]
+
+    def compute_jacobian(self, x: np.ndarray) -> np.ndarray:
+        return self.evaluate(np.asarray(x, dtype=np.float64))[1]

@@ -1,0 +1,189 @@
+"""Human intent estimation: which rope point does the operator want to grasp?
+
+Algorithm 1 of the paper, per arm:
+
+1. the global candidate is the rope point nearest to the human target in the
+   L1 (Manhattan) metric (``cKDTree.query(..., p=1)``);
+2. hysteresis: while the robot (within ``eps_robot``) or the human input (within
+   ``eps_human``) is still near the previous target, the selection is restricted
+   to the previous target's ``r_step`` neighbourhood (``cKDTree.query_ball_point``),
+   again by L1 distance to the human; a global reselection happens only once
+   both have left;
+3. the tangent is the principal axis (PCA) of the target's k nearest points; the
+   yaw is its direction on the table plane and the orientation is the Euler
+   triple (0, 0, yaw), so the gripper approaches top-down with its x axis along
+   the strand and its fingers closing across it.
+
+Because a tangent and its negative are the same strand, yaw is defined modulo
+pi; the representative nearest to the previous yaw (or to the human's yaw on
+the first selection) is taken, so the gripper never flips by 180 degrees.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from assistdlo.assist.ropeindex import RopeIndex
+from assistdlo.assist.rotations import nearest_equivalent_yaw, yaw_quaternion
+from assistdlo.params import Params
+
+__all__ = ["FixedTarget", "IntentEstimator", "Target"]
+
+_MIN_HORIZONTAL = 1e-9  # a tangent with less horizontal extent than this has no yaw
+
+
+@dataclass(frozen=True)
+class Target:
+    """The autonomous target u_a of one arm.
+
+    Attributes
+    ----------
+    index : int
+        Row of the selected point in the coarse cloud.
+    position : ndarray, shape (3,)
+        x_a, the selected rope point, metres.
+    tangent : ndarray, shape (3,)
+        Unit local rope direction (sign arbitrary).
+    yaw : float
+        Top-down grasp yaw in [-pi, pi), radians.
+    quaternion : ndarray, shape (4,)
+        q_a = Euler (0, 0, yaw) as ``(x, y, z, w)``.
+    locked : bool
+        True when the hysteresis restricted the choice to the previous neighbourhood.
+    """
+
+    index: int
+    position: np.ndarray
+    tangent: np.ndarray
+    yaw: float
+    quaternion: np.ndarray
+    locked: bool = False
+
+
+class IntentEstimator:
+    """Per-arm target selection with spatio-temporal hysteresis (Algorithm 1).
+
+    Parameters
+    ----------
+    params : Params
+        Uses ``params.intent`` (``r_step_m``, ``eps_robot_m``, ``eps_human_m``, ``pca_k``).
+    """
+
+    def __init__(self, params: Params) -> None:
+        self.params = params.intent
+        self._prev_position: np.ndarray | None = None
+        self._prev_yaw: float | None = None
+        self._quat_memo: tuple[float, np.ndarray] | None = None
+
+    def reset(self) -> None:
+        """Forget the previous target (next selection is global)."""
+        self._prev_position = None
+        self._prev_yaw = None
+
+    @property
+    def previous_position(self) -> np.ndarray | None:
+        """Position of the last selected target, or None."""
+        return self._prev_position
+
+    def _quaternion(self, yaw: float) -> np.ndarray:
+        memo = self._quat_memo
+        if memo is not None and memo[0] == yaw:
+            return memo[1]
+        q = yaw_quaternion(yaw)
+        q.setflags(write=False)
+        self._quat_memo = (yaw, q)
+        return q
+
+    def select(
+        self,
+        points: np.ndarray,
+        x_human: np.ndarray,
+        x_robot: np.ndarray,
+        *,
+        index: RopeIndex | None = None,
+        yaw_reference: float | None = None,
+    ) -> Target | None:
+        """Select the target for this step.
+
+        Parameters
+        ----------
+        points : ndarray, shape (N, 3)
+            Coarse rope points, metres. Ignored when ``index`` is given.
+        x_human, x_robot : ndarray, shape (3,)
+            Human target position and robot end-effector position, metres.
+        index : RopeIndex, optional
+            Pre-built trees over the same points (shared between arms and steps).
+        yaw_reference : float, optional
+            Yaw to stay close to when there is no previous target (e.g. the
+            human's current yaw), radians.
+
+        Returns
+        -------
+        Target or None
+            None when there are no points (the previous target is forgotten).
+        """
+        if index is None:
+            if len(points) == 0:
+                self.reset()
+                return None
+            index = RopeIndex(points)
+        pts = index.points
+        p = self.params
+        prev = self._prev_position
+        locked = False
+        i = -1
+        if prev is not None:
+            robot_near = math.dist(x_robot, prev) < p.eps_robot_m
+            human_near = math.dist(x_human, prev) < p.eps_human_m
+            if robot_near or human_near:
+                nb = index.tree.query_ball_point(prev, p.r_step_m)
+                if nb:
+                    l1 = np.abs(pts[nb] - x_human).sum(axis=1)
+                    i = int(nb[int(np.argmin(l1))])
+                    locked = True
+        if i < 0:
+            _, i = index.tree.query(x_human, p=1)
+            i = int(i)
+        tangent = index.tangent(i, p.pca_k)
+        reference = self._prev_yaw if self._prev_yaw is not None else yaw_reference
+        if math.hypot(tangent[0], tangent[1]) < _MIN_HORIZONTAL:
+            yaw = reference if reference is not None else 0.0
+        else:
+            raw = math.atan2(tangent[1], tangent[0])
+            yaw = nearest_equivalent_yaw(raw, raw if reference is None else reference)
+        position = pts[i]
+        self._prev_position = position
+        self._prev_yaw = yaw
+        return Target(i, position, tangent, yaw, self._quaternion(yaw), locked)
+
+
+class FixedTarget(IntentEstimator):
+    """An intent that always returns the rope point nearest to a given position.
+
+    The paper's Figures 4 and 5 keep the autonomous target constant during the
+    approach; the funnel-versus-magnet experiment does the same with this class.
+
+    Parameters
+    ----------
+    params : Params
+    position : array_like, shape (3,)
+        The intended grasp point, metres.
+    """
+
+    def __init__(self, params: Params, position: np.ndarray) -> None:
+        super().__init__(params)
+        self.position = np.asarray(position, dtype=np.float64)
+
+    def select(self, points, x_human, x_robot, *, index=None, yaw_reference=None):  # type: ignore[override]
+        if index is None:
+            if len(points) == 0:
+                return None
+            index = RopeIndex(points)
+        _, i = index.tree.query(self.position)
+        return super().select(
+            index.points, index.points[int(i)], index.points[int(i)], index=index,
+            yaw_reference=yaw_reference,
+        )

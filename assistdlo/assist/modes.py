@@ -1,0 +1,284 @@
+"""The four control modes (PT, VA, SA-LB, SA-CBF) behind one per-arm interface.
+
+``mode.step(rope, inp, t) -> ArmCommand`` for one arm; :class:`BimanualAssist`
+runs one mode instance per arm with a shared KD-tree cache.
+
+Safety rules applied by every mode (:class:`Mode.step`):
+
+* the commanded position is clamped into the workspace box (never below the
+  table); a moved command carries the flag ``clamped``;
+* human input older than ``control.human_input_timeout_s`` at ``t``: the last
+  commanded pose is held (flag ``input_stale``);
+* the assisted modes with no usable rope (``None``, empty or older than
+  ``control.rope_timeout_s``) pass the human pose through (flag
+  ``assist_unavailable``);
+* a switch between a pass-through and an assisted command (assistance lost or
+  regained, SA-CBF leaving its engagement zone) never jumps: the position moves
+  towards the new command by at most ``v_max * dt`` per axis per step until it
+  has caught up (flag ``handover``). SA-CBF's own assisted command is
+  ``x_r + v* dt`` from the previous command, so it is rate limited by the QP box.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from assistdlo.assist.intent import IntentEstimator, Target
+from assistdlo.assist.ropeindex import IndexCache
+from assistdlo.assist.rotations import quat_slerp, yaw_of
+from assistdlo.assist.safety import WorkspaceBox, rope_usable
+from assistdlo.errors import InputError, format_choices
+from assistdlo.params import Params
+from assistdlo.types import ARMS, ArmCommand, ArmInput, Pose, RopeState
+
+__all__ = ["MODES", "BimanualAssist", "Mode", "make_mode"]
+
+MODES = ("pt", "va", "sa-lb", "sa-cbf")
+
+
+@dataclass
+class _Out:
+    """What a mode computes before the shared safety rules are applied."""
+
+    position: np.ndarray  # (3,)
+    quaternion: np.ndarray  # (4,)
+    kind: str  # "pass" | "assist" | "cbf" | "grasp"
+    target: Target | None = None
+    engaged: bool = False
+    flags: set[str] = field(default_factory=set)
+    diagnostics: dict[str, float] = field(default_factory=dict)
+
+
+class Mode(ABC):
+    """One arm's control mode.
+
+    Parameters
+    ----------
+    arm : {'left', 'right'}
+    params : Params
+    intent : IntentEstimator, optional
+        Target selection (default: Algorithm 1 with ``params.intent``).
+    cache : IndexCache, optional
+        KD-trees per rope state, shared between arms by :class:`BimanualAssist`.
+    """
+
+    name: str = ""
+    uses_rope: bool = False
+
+    def __init__(
+        self, arm: str, params: Params, *, intent: IntentEstimator | None = None,
+        cache: IndexCache | None = None,
+    ) -> None:
+        if arm not in ARMS:
+            raise InputError(f"arm must be {format_choices(ARMS)}, got {arm!r}")
+        self.arm = arm
+        self.params = params
+        self.box = WorkspaceBox(params)
+        self.intent = intent if intent is not None else IntentEstimator(params)
+        self.cache = cache if cache is not None else IndexCache()
+        self.dt = 1.0 / params.control.control_rate_hz
+        self.step_max = params.sa_cbf.v_max_m_per_s * self.dt  # per-axis catch-up step, m
+        self._last: tuple[np.ndarray, np.ndarray] | None = None
+        self._last_kind: str | None = None
+        self._catching_up = False
+        self._target_pose: tuple[int, float, Pose] | None = None
+
+    def reset(self) -> None:
+        """Forget all per-arm state (previous command, target, velocities)."""
+        self._last = None
+        self._last_kind = None
+        self._catching_up = False
+        self._target_pose = None
+        self.intent.reset()
+
+    @abstractmethod
+    def _compute(self, rope: RopeState | None, inp: ArmInput, t: float) -> _Out:
+        """The mode's command before clamping and transition limiting."""
+
+    def _pass(self, inp: ArmInput, flags: set[str] | None = None) -> _Out:
+        return _Out(inp.human.position, inp.human.quaternion, "pass", flags=flags or set())
+
+    def _ghost(self, target: Target | None) -> Pose | None:
+        if target is None:
+            return None
+        memo = self._target_pose
+        if memo is not None and memo[0] == target.index and memo[1] == target.yaw and (
+            np.array_equal(memo[2].position, target.position)
+        ):
+            return memo[2]
+        pose = Pose(target.position, target.quaternion)
+        self._target_pose = (target.index, target.yaw, pose)
+        return pose
+
+    def step(self, rope: RopeState | None, inp: ArmInput, t: float) -> ArmCommand:
+        """Command for one arm at time ``t`` (seconds).
+
+        Parameters
+        ----------
+        rope : RopeState or None
+            Latest fused rope estimate (may be None, empty or stale).
+        inp : ArmInput
+            Human pose, robot pose and gripper state of this arm.
+        t : float
+            Control time, seconds (same clock as the stamps).
+        """
+        if self._last is not None and t - inp.stamp > self.params.control.human_input_timeout_s:
+            x, q = self._last
+            return ArmCommand(
+                stamp=t, arm=self.arm, pose=Pose(x, q), gripper_closed=inp.gripper_closed,
+                flags=frozenset({"input_stale"}),
+            )
+        out = self._compute(rope, inp, t)
+        x = np.asarray(out.position, dtype=np.float64)
+        q = np.asarray(out.quaternion, dtype=np.float64)
+        flags = out.flags
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(q)) and float(q @ q) > 1e-12):
+            # defensive: never emit NaN; fall back to the human command
+            x, q = inp.human.position, inp.human.quaternion
+            flags.add("assist_unavailable")
+            out.kind = "pass"
+        last = self._last
+        if last is not None and self.uses_rope:
+            if out.kind != self._last_kind and out.kind in ("pass", "assist"):
+                self._catching_up = True
+            elif out.kind in ("cbf", "grasp"):
+                self._catching_up = False
+            if self._catching_up:
+                gap = x - last[0]
+                if float(np.max(np.abs(gap))) > self.step_max:
+                    x = last[0] + np.clip(gap, -self.step_max, self.step_max)
+                    flags.add("handover")
+                else:
+                    self._catching_up = False
+        x, changed = self.box.clamp(x)
+        if changed:
+            flags.add("clamped")
+        pose = Pose(x, q)
+        self._last = (pose.position, pose.quaternion)
+        self._last_kind = out.kind
+        return ArmCommand(
+            stamp=t, arm=self.arm, pose=pose, gripper_closed=inp.gripper_closed,
+            target=self._ghost(out.target), engaged=out.engaged, flags=frozenset(flags),
+            diagnostics=out.diagnostics,
+        )
+
+    def _target(self, rope: RopeState, inp: ArmInput) -> Target | None:
+        index = self.cache.get(rope)
+        return self.intent.select(
+            index.points, inp.human.position, inp.robot.position, index=index,
+            yaw_reference=yaw_of(inp.human.quaternion),
+        )
+
+
+class PassThrough(Mode):
+    """PT: the human pose is the command (u_f = u_h)."""
+
+    name = "pt"
+
+    def _compute(self, rope, inp, t):
+        return self._pass(inp)
+
+
+class VisualAssist(Mode):
+    """VA: the human pose is the command; the fine cloud is marked for display."""
+
+    name = "va"
+
+    def _compute(self, rope, inp, t):
+        return self._pass(inp, {"display_fine_cloud"})
+
+
+class LinearBlend(Mode):
+    """SA-LB: sigmoid blend of the human and the autonomous target (paper baseline).
+
+    ``alpha(d) = 1 / (1 + exp(-c (d / h - r)))`` with ``d = |x_h - x_a|``;
+    ``x = alpha x_h + (1 - alpha) x_a``; ``q = SLERP(q_a, q_h; alpha)``.
+    """
+
+    name = "sa-lb"
+    uses_rope = True
+
+    def _compute(self, rope, inp, t):
+        if not rope_usable(rope, t, self.params):
+            self.intent.reset()
+            return self._pass(inp, {"assist_unavailable", "display_fine_cloud"})
+        target = self._target(rope, inp)
+        if target is None:
+            return self._pass(inp, {"assist_unavailable", "display_fine_cloud"})
+        p = self.params.sa_lb
+        x_h = inp.human.position
+        d = math.dist(x_h, target.position)
+        alpha = 1.0 / (1.0 + math.exp(-p.c * (d / p.h - p.r)))
+        x = alpha * x_h + (1.0 - alpha) * target.position
+        q = quat_slerp(target.quaternion, inp.human.quaternion, alpha)
+        return _Out(
+            x, q, "assist", target=target, engaged=True, flags={"display_fine_cloud"},
+            diagnostics={"alpha": alpha, "d": d},
+        )
+
+
+def make_mode(name: str, arm: str, params: Params, **kwargs) -> Mode:
+    """Create the mode ``name`` for ``arm``.
+
+    Parameters
+    ----------
+    name : {'pt', 'va', 'sa-lb', 'sa-cbf'}
+    arm : {'left', 'right'}
+    params : Params
+    **kwargs
+        Passed to the mode (``intent=``, ``cache=``, and for SA-CBF ``solver=``,
+        ``funnels=``).
+
+    Raises
+    ------
+    InputError
+        Unknown mode name (the message lists the valid ones).
+    """
+    from assistdlo.assist.sacbf import ControlBarrierAssist
+
+    classes = {"pt": PassThrough, "va": VisualAssist, "sa-lb": LinearBlend, "sa-cbf": ControlBarrierAssist}
+    key = name.lower() if isinstance(name, str) else name
+    if key not in classes:
+        raise InputError(f"mode must be {format_choices(MODES)}, got {name!r}")
+    return classes[key](arm, params, **kwargs)
+
+
+class BimanualAssist:
+    """One mode per arm (left, right) sharing the rope's KD-trees.
+
+    Parameters
+    ----------
+    mode : {'pt', 'va', 'sa-lb', 'sa-cbf'}
+    params : Params
+    """
+
+    def __init__(self, mode: str, params: Params, **kwargs) -> None:
+        self.params = params
+        self._kwargs = kwargs
+        self.cache = IndexCache()
+        self.mode = ""
+        self.arms: dict[str, Mode] = {}
+        self.set_mode(mode)
+
+    def set_mode(self, mode: str) -> None:
+        """Switch both arms to ``mode``; per-arm state starts afresh."""
+        self.arms = {arm: make_mode(mode, arm, self.params, cache=self.cache, **self._kwargs) for arm in ARMS}
+        self.mode = mode.lower()
+
+    def reset(self) -> None:
+        """Reset both arms."""
+        for m in self.arms.values():
+            m.reset()
+
+    def step(self, rope: RopeState | None, inputs: dict[str, ArmInput], t: float) -> dict[str, ArmCommand]:
+        """Commands for the arms present in ``inputs`` at time ``t``."""
+        out = {}
+        for arm, inp in inputs.items():
+            if arm not in self.arms:
+                raise InputError(f"inputs keys must be {format_choices(ARMS)}, got {arm!r}")
+            out[arm] = self.arms[arm].step(rope, inp, t)
+        return out

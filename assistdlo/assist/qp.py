@@ -1,0 +1,427 @@
+"""The SA-CBF quadratic program and its solvers.
+
+The problem (paper: "Control Barrier Function Based Shared Autonomy")::
+
+    v* = argmin_v ||v - v_des||^2
+         s.t.  grad_h . v + kappa(h) >= 0,   kappa(h) = gamma h + beta h^3
+               |v|_inf <= v_max
+
+:func:`build_cbf_qp` writes it in the standard form
+``min 1/2 v'Pv + q'v  s.t.  G v <= h,  lb <= v <= ub`` (a :class:`QP`), kept
+apart from the solve so tests can inspect it. Solvers come from a registry
+(:func:`make_solver`): ``"exact"`` (default) and ``"osqp"``.
+
+Exact solution. With P = I the minimiser for a multiplier mu >= 0 of the
+halfspace ``a.v >= b`` (a = -G, b = -h) is ``v(mu) = clip(v_des + mu a, lb, ub)``;
+``g(mu) = a.v(mu)`` is continuous, non-decreasing and piecewise linear with at
+most 6 breakpoints (where a component reaches a bound). The solution is
+``mu = 0`` when ``g(0) >= b``, else the smallest mu with ``g(mu) = b``, found by
+sorting the breakpoints and interpolating on the bracketing segment. When even
+``sup g = sum |a_i| v_max < b`` (h < 0 and the required upward speed exceeds
+v_max) the problem is infeasible; the solvers then return the maximiser of
+``a.v`` over the box (the largest safe correction), ``clamped=True``, and never raise.
+"""
+
+from __future__ import annotations
+
+import time
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+
+from assistdlo.errors import BackendUnavailable, InputError, format_choices
+from assistdlo.params import Params
+
+__all__ = [
+    "QP",
+    "ExactSolver",
+    "OSQPSolver",
+    "QPSolver",
+    "Solution",
+    "available_solvers",
+    "build_cbf_qp",
+    "make_solver",
+    "register_solver",
+    "solve_exact",
+    "solve_exact_batch",
+]
+
+
+class QP(NamedTuple):
+    """``min 1/2 v'Pv + q'v`` s.t. ``G v <= h`` and ``lb <= v <= ub``."""
+
+    P: np.ndarray  # (3, 3)
+    q: np.ndarray  # (3,)
+    G: np.ndarray  # (1, 3)
+    h: np.ndarray  # (1,)
+    lb: np.ndarray  # (3,)
+    ub: np.ndarray  # (3,)
+
+
+_EYE3 = np.eye(3)
+_EYE3.setflags(write=False)
+
+
+def build_cbf_qp(
+    grad_h: np.ndarray, h_value: float, v_des: np.ndarray, *, gamma: float, beta: float, v_max: float
+) -> QP:
+    """Assemble the SA-CBF QP.
+
+    Parameters
+    ----------
+    grad_h : ndarray, shape (3,)
+        Barrier gradient at the current position.
+    h_value : float
+        Barrier value, metres.
+    v_des : ndarray, shape (3,)
+        Desired velocity, m/s.
+    gamma, beta : float
+        kappa(h) = gamma h + beta h^3 (1/s and 1/(s m^2)).
+    v_max : float
+        Per-axis speed cap, m/s.
+    """
+    kappa = gamma * h_value + beta * h_value**3
+    grad_h = np.asarray(grad_h, dtype=np.float64)
+    return QP(
+        P=_EYE3,
+        q=-np.asarray(v_des, dtype=np.float64),
+        G=-grad_h.reshape(1, 3),
+        h=np.array([kappa]),
+        lb=np.full(3, -v_max),
+        ub=np.full(3, v_max),
+    )
+
+
+@dataclass(frozen=True)
+class Solution:
+    """Result of one QP solve.
+
+    Attributes
+    ----------
+    found : bool
+        A point satisfying every constraint was found (False when infeasible).
+    v : ndarray, shape (3,)
+        The velocity (always finite and inside the box).
+    multiplier : float
+        Multiplier mu >= 0 of the CBF halfspace (stationarity
+        ``v - v_des - mu a + nu_ub - nu_lb = 0``).
+    duals : ndarray, shape (3,)
+        Net box multipliers ``nu_lb - nu_ub`` per axis.
+    active : tuple of str
+        Active constraints: ``'cbf'``, ``'x+'``, ``'x-'``, ``'y+'``, ...
+    solve_time_s : float
+        Measured with ``time.perf_counter`` (diagnostic only; never fed back).
+    clamped : bool
+        Infeasible problem: ``v`` is the largest safe correction.
+    solver : str
+    """
+
+    found: bool
+    v: np.ndarray
+    multiplier: float
+    duals: np.ndarray
+    active: tuple[str, ...]
+    solve_time_s: float
+    clamped: bool = False
+    solver: str = ""
+    info: dict = field(default_factory=dict)
+
+    def residuals(self, qp: QP) -> dict[str, float]:
+        """Constraint, box, stationarity and complementarity residuals of ``v`` for ``qp``.
+
+        Stationarity is the part of ``v - v_des - mu a`` that no valid
+        (sign-correct) box multiplier can explain; it is 0 at the exact optimum
+        of a feasible problem.
+        """
+        v = self.v
+        a = -qp.G[0]
+        b = -float(qp.h[0])
+        v_des = -qp.q
+        r = v - v_des - self.multiplier * a
+        tol_bound = 1e-12
+        at_ub = v >= qp.ub - tol_bound
+        at_lb = v <= qp.lb + tol_bound
+        unexplained = np.where(at_ub, np.maximum(r, 0.0), np.where(at_lb, np.maximum(-r, 0.0), np.abs(r)))
+        slack = float(a @ v - b)
+        return {
+            "constraint": max(0.0, -slack),
+            "box": float(max(0.0, np.max(v - qp.ub), np.max(qp.lb - v))),
+            "stationarity": float(np.max(unexplained)),
+            "complementarity": abs(self.multiplier * slack),
+        }
+
+
+def _active(v: np.ndarray, lb: float, ub: float, cbf: bool) -> tuple[str, ...]:
+    out = ["cbf"] if cbf else []
+    for axis, vi in zip("xyz", v, strict=True):
+        if vi >= ub - 1e-12:
+            out.append(axis + "+")
+        elif vi <= lb + 1e-12:
+            out.append(axis + "-")
+    return tuple(out)
+
+
+def solve_exact(a: np.ndarray, b: float, v_des: np.ndarray, v_max: float) -> tuple[np.ndarray, float, bool]:
+    """Closed-form minimiser of ``||v - v_des||^2`` s.t. ``a.v >= b``, ``|v|_inf <= v_max``.
+
+    Returns
+    -------
+    v : ndarray, shape (3,)
+    mu : float
+        Multiplier of the halfspace (the saturation value of mu when infeasible).
+    clamped : bool
+        True when infeasible; then ``v`` maximises ``a.v`` over the box.
+    """
+    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
+    d0, d1, d2 = float(v_des[0]), float(v_des[1]), float(v_des[2])
+    av = (a0, a1, a2)
+    dv = (d0, d1, d2)
+    lo, hi = -v_max, v_max
+
+    def clip(x: float) -> float:
+        return lo if x < lo else hi if x > hi else x
+
+    def g(mu: float) -> float:
+        return a0 * clip(d0 + mu * a0) + a1 * clip(d1 + mu * a1) + a2 * clip(d2 + mu * a2)
+
+    g0 = g(0.0)
+    if g0 >= b:
+        return np.array([clip(d0), clip(d1), clip(d2)]), 0.0, False
+    sup = v_max * (abs(a0) + abs(a1) + abs(a2))
+    bps = []
+    for ai, di in zip(av, dv, strict=True):
+        if ai != 0.0:
+            for bound in (lo, hi):
+                m = (bound - di) / ai
+                if m > 0.0:
+                    bps.append(m)
+    bps.sort()
+    if sup < b or not bps:
+        v = [hi if ai > 0 else lo if ai < 0 else clip(di) for ai, di in zip(av, dv, strict=True)]
+        return np.array(v), (bps[-1] if bps else 0.0), True
+    m_prev, g_prev = 0.0, g0
+    mu = bps[-1]
+    for m in bps:
+        gm = g(m)
+        if gm >= b:
+            mu = m_prev + (b - g_prev) * (m - m_prev) / (gm - g_prev)
+            break
+        m_prev, g_prev = m, gm
+    return np.array([clip(d0 + mu * a0), clip(d1 + mu * a1), clip(d2 + mu * a2)]), mu, False
+
+
+def solve_exact_batch(
+    a: np.ndarray, b: np.ndarray, v_des: np.ndarray, v_max: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`solve_exact` for many instances at once (numpy, no Python loop).
+
+    Parameters
+    ----------
+    a : ndarray, shape (N, 3)
+    b : ndarray, shape (N,)
+    v_des : ndarray, shape (N, 3)
+    v_max : float
+
+    Returns
+    -------
+    v : ndarray, shape (N, 3)
+    mu : ndarray, shape (N,)
+    clamped : ndarray, shape (N,), bool
+    """
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    d = np.asarray(v_des, dtype=np.float64)
+    n = len(a)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bp = np.concatenate([(-v_max - d) / a, (v_max - d) / a], axis=1)  # (N, 6)
+    bp = np.where(np.isfinite(bp) & (bp > 0.0), bp, np.inf)
+    mus = np.concatenate([np.zeros((n, 1)), np.sort(bp, axis=1)], axis=1)  # (N, 7), inf padded
+    finite = np.isfinite(mus)
+    mus_f = np.where(finite, mus, 0.0)
+    vv = np.clip(d[:, None, :] + mus_f[:, :, None] * a[:, None, :], -v_max, v_max)  # (N, 7, 3)
+    gs = np.einsum("nkj,nj->nk", vv, a)
+    gs = np.where(finite, gs, -np.inf)
+    ok = gs >= b[:, None]
+    feasible = ok.any(axis=1)
+    k = np.argmax(ok, axis=1)  # first breakpoint reaching b
+    rows = np.arange(n)
+    km1 = np.maximum(k - 1, 0)
+    m1, g1 = mus_f[rows, k], gs[rows, k]
+    m0, g0 = mus_f[rows, km1], gs[rows, km1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mu = np.where(k == 0, 0.0, m0 + (b - g0) * (m1 - m0) / (g1 - g0))
+    v = np.clip(d + mu[:, None] * a, -v_max, v_max)
+    best = np.where(a > 0, v_max, np.where(a < 0, -v_max, np.clip(d, -v_max, v_max)))
+    last = np.where(finite, mus_f, 0.0).max(axis=1)
+    v = np.where(feasible[:, None], v, best)
+    mu = np.where(feasible, mu, last)
+    return v, mu, ~feasible
+
+
+class QPSolver(ABC):
+    """A backend that solves the SA-CBF :class:`QP` (P must be the identity)."""
+
+    name: str = ""
+
+    @abstractmethod
+    def solve(self, qp: QP) -> Solution:
+        """Solve ``qp``; never raises on infeasibility (returns ``clamped=True``)."""
+
+    def reset(self) -> None:  # noqa: B027 - optional hook
+        """Drop warm-start state."""
+
+
+class ExactSolver(QPSolver):
+    """The closed-form solver (:func:`solve_exact`)."""
+
+    name = "exact"
+
+    def __init__(self, params: Params | None = None) -> None:
+        pass
+
+    def solve(self, qp: QP) -> Solution:
+        t0 = time.perf_counter()
+        a = -qp.G[0]
+        b = -float(qp.h[0])
+        v_des = -qp.q
+        v_max = float(qp.ub[0])
+        v, mu, clamped = solve_exact(a, b, v_des, v_max)
+        dt = time.perf_counter() - t0
+        duals = v - v_des - mu * a
+        return Solution(
+            found=not clamped, v=v, multiplier=mu, duals=duals,
+            active=_active(v, -v_max, v_max, mu > 0.0), solve_time_s=dt, clamped=clamped,
+            solver=self.name,
+        )
+
+
+class OSQPSolver(QPSolver):
+    """OSQP, set up once and then updated and warm-started every step.
+
+    The constraint matrix ``A = [a'; I]`` keeps a fixed sparsity pattern (built
+    from an all-ones first row) so ``update(Ax=...)`` works for any gradient.
+    Tolerances ``eps_abs = eps_rel = params.sa_cbf.osqp_eps`` with polishing:
+    OSQP's defaults violate the CBF constraint by ~1e-3 (shared/NOTES.md).
+    If OSQP does not report "solved" (e.g. primal infeasible), the exact
+    solver's answer is returned instead, flagged in ``info['fallback']``.
+    """
+
+    name = "osqp"
+
+    def __init__(self, params: Params | None = None) -> None:
+        import osqp
+        import scipy.sparse as sp
+
+        self._osqp = osqp
+        self._sp = sp
+        self.eps = params.sa_cbf.osqp_eps if params is not None else 1e-8
+        self._model = None
+        self._shape_v_max: float | None = None
+        self._inf = 1e30
+
+    def reset(self) -> None:
+        self._model = None
+
+    def _setup(self, qp: QP) -> None:
+        sp = self._sp
+        a = -qp.G[0]
+        pattern = np.vstack([np.ones((1, 3)), np.eye(3)])  # (4, 3), fixed sparsity
+        A = sp.csc_matrix(pattern)
+        A.data[:] = self._ax(a)
+        P = sp.triu(sp.csc_matrix(np.asarray(qp.P, dtype=np.float64)), format="csc")
+        m = self._osqp.OSQP()
+        m.setup(
+            P, np.asarray(qp.q, dtype=np.float64), A, self._l(qp), self._u(qp),
+            eps_abs=self.eps, eps_rel=self.eps, polishing=True, verbose=False,
+            warm_starting=True,
+        )
+        self._model = m
+
+    @staticmethod
+    def _ax(a: np.ndarray) -> np.ndarray:
+        # CSC data order: column j holds rows (0, j + 1)
+        return np.array([a[0], 1.0, a[1], 1.0, a[2], 1.0])
+
+    def _l(self, qp: QP) -> np.ndarray:
+        return np.concatenate([-qp.h, qp.lb])
+
+    def _u(self, qp: QP) -> np.ndarray:
+        return np.concatenate([[self._inf], qp.ub])
+
+    def solve(self, qp: QP) -> Solution:
+        t0 = time.perf_counter()
+        a = -qp.G[0]
+        if self._model is None:
+            self._setup(qp)
+        else:
+            self._model.update(q=np.asarray(qp.q, dtype=np.float64), l=self._l(qp), u=self._u(qp), Ax=self._ax(a))
+        res = self._model.solve()
+        dt = time.perf_counter() - t0
+        v_max = float(qp.ub[0])
+        status = str(res.info.status)
+        x = None if res.x is None else np.asarray(res.x, dtype=np.float64)
+        if status != "solved" or x is None or not np.all(np.isfinite(x)):
+            v, mu, clamped = solve_exact(a, -float(qp.h[0]), -qp.q, v_max)
+            return Solution(
+                found=not clamped, v=v, multiplier=mu, duals=v + qp.q - mu * a,
+                active=_active(v, -v_max, v_max, mu > 0.0), solve_time_s=time.perf_counter() - t0,
+                clamped=clamped, solver=self.name, info={"status": status, "fallback": True},
+            )
+        y = np.asarray(res.y, dtype=np.float64)
+        mu = max(0.0, -float(y[0]))
+        v = np.clip(x, qp.lb, qp.ub)  # OSQP's box residual is within eps; keep the box exact
+        return Solution(
+            found=True, v=v, multiplier=mu, duals=-y[1:4],
+            active=_active(v, -v_max, v_max, mu > 0.0), solve_time_s=dt, solver=self.name,
+            info={"status": status, "iterations": float(res.info.iter)},
+        )
+
+
+# --------------------------------------------------------------------------- registry
+_REGISTRY: dict[str, tuple[Callable[[Params | None], QPSolver], str | None, str]] = {}
+
+
+def register_solver(
+    name: str, factory: Callable[[Params | None], QPSolver], requires: str | None = None,
+    install: str = "",
+) -> None:
+    """Register a QP backend; ``requires`` names a module that must import."""
+    _REGISTRY[name] = (factory, requires, install)
+
+
+def available_solvers() -> list[str]:
+    """Names of the registered solvers whose dependencies import."""
+    import importlib.util
+
+    return [n for n, (_, req, _) in _REGISTRY.items() if req is None or importlib.util.find_spec(req)]
+
+
+def make_solver(name: str, params: Params | None = None) -> QPSolver:
+    """Instantiate a registered solver.
+
+    Raises
+    ------
+    InputError
+        Unknown name (the message lists the registered ones).
+    BackendUnavailable
+        The backend's package is not installed (the message says how to install it).
+    """
+    if name not in _REGISTRY:
+        raise InputError(f"QP solver must be {format_choices(_REGISTRY)}, got {name!r}")
+    factory, requires, install = _REGISTRY[name]
+    if requires is not None:
+        try:
+            __import__(requires)
+        except ImportError as err:
+            raise BackendUnavailable(
+                f"QP solver {name!r} needs the {requires!r} package: {install}"
+            ) from err
+    return factory(params)
+
+
+register_solver("exact", ExactSolver)
+register_solver("osqp", OSQPSolver, requires="osqp", install="pip install osqp")
+

@@ -1,0 +1,79 @@
+"""KD-trees over one rope state, built once and shared by intent and barrier.
+
+A :class:`RopeIndex` holds the coarse points of one :class:`~assistdlo.types.RopeState`
+with a 3-D ``cKDTree`` (intent: L1 nearest point, r_step neighbourhood, k
+nearest for the tangent) and a 2-D ``cKDTree`` over the table-plane projection
+(the height-field barrier's nearest funnel). Perception publishes a new state at
+about 10 Hz while control runs at 100 Hz, so :class:`IndexCache` rebuilds the
+trees only when the state object changes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from assistdlo.types import RopeState, as_points
+
+__all__ = ["IndexCache", "RopeIndex"]
+
+
+class RopeIndex:
+    """Spatial index of a rope point set.
+
+    Parameters
+    ----------
+    points : array_like, shape (N, 3)
+        Rope points in the task frame, metres; N >= 1.
+    """
+
+    def __init__(self, points: np.ndarray) -> None:
+        self.points = as_points("points", points)  # (N, 3)
+        self.xy = np.ascontiguousarray(self.points[:, :2])  # (N, 2)
+        self.tree = cKDTree(self.points)
+        self.tree_xy = cKDTree(self.xy)
+        self._tangents: dict[tuple[int, int], np.ndarray] = {}
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    def tangent(self, index: int, k: int) -> np.ndarray:
+        """Unit tangent at point ``index``: the principal axis of its k nearest points.
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            Sign is arbitrary (a strand has no direction). With fewer than two
+            points the result is ``(1, 0, 0)``.
+        """
+        key = (index, k)
+        cached = self._tangents.get(key)
+        if cached is not None:
+            return cached
+        k = min(k, len(self.points))
+        if k < 2:
+            t = np.array([1.0, 0.0, 0.0])
+        else:
+            _, nn = self.tree.query(self.points[index], k=k)
+            local = self.points[nn]  # (k, 3)
+            centred = local - local.mean(axis=0)
+            _, vecs = np.linalg.eigh(centred.T @ centred)  # ascending eigenvalues
+            t = vecs[:, -1]
+        t.setflags(write=False)
+        self._tangents[key] = t
+        return t
+
+
+class IndexCache:
+    """Remembers the :class:`RopeIndex` of the most recent rope state (by identity)."""
+
+    def __init__(self) -> None:
+        self._rope: RopeState | None = None
+        self._index: RopeIndex | None = None
+
+    def get(self, rope: RopeState) -> RopeIndex:
+        """Index of ``rope.coarse``; built on the first call for a new state object."""
+        if rope is not self._rope or self._index is None:
+            self._index = RopeIndex(rope.coarse)
+            self._rope = rope
+        return self._index

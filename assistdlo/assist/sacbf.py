@@ -1,0 +1,168 @@
+"""SA-CBF: shared autonomy with a height-field control barrier function (the paper's method).
+
+Per step and arm, with x_r the previous commanded position (the robot's
+measured position on the first step):
+
+1. target u_a = (x_a, q_a) from intent; ``d = |x_h - x_a|``;
+2. outside the engagement zone (``d >= eps_e``) the human pose passes through;
+3. inside, ``v_target = (x_a - x_r) / dt``; breakaway when ``v_h . v_target < 0``
+   and ``|v_h| > 5 mm/s`` gives ``v_des = 2 v_h + v_target``, else
+   ``v_des = v_h + v_target``;
+4. ``v*`` solves the CBF QP (:mod:`assistdlo.assist.qp`) with the height-field
+   barrier (:mod:`assistdlo.assist.barrier`) at x_r; ``x_cbf = x_r + v* dt``;
+5. ``q_cbf = SLERP(q_prev, q_a; w max(0, 1 - d / eps_e))``;
+6. when the gripper closes, the pose at that moment (x_grasp, q_grasp) is
+   blended back to the human pose with eta ramping 0 -> 1 over
+   ``sa_cbf.handover_s``; then the human pose is tracked until the gripper opens.
+
+The human velocity v_h is the finite difference of consecutive human positions
+over their stamps (kept per arm); a repeated stamp keeps the last estimate and
+a gap longer than ``control.human_input_timeout_s`` resets it to zero.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from assistdlo.assist.barrier import HeightFieldBarrier
+from assistdlo.assist.intent import IntentEstimator
+from assistdlo.assist.modes import Mode, _Out
+from assistdlo.assist.qp import QPSolver, build_cbf_qp, make_solver
+from assistdlo.assist.ropeindex import IndexCache
+from assistdlo.assist.rotations import quat_slerp
+from assistdlo.assist.safety import rope_usable
+from assistdlo.params import Params
+
+__all__ = ["ControlBarrierAssist"]
+
+
+class ControlBarrierAssist(Mode):
+    """SA-CBF for one arm.
+
+    Parameters
+    ----------
+    arm, params, intent, cache
+        See :class:`~assistdlo.assist.modes.Mode`.
+    solver : str or QPSolver, optional
+        QP backend (default ``params.sa_cbf.solver``); one instance per arm, so
+        OSQP's warm start follows this arm's problem.
+    funnels : {'all', 'target'}, optional
+        Overrides ``params.sa_cbf.funnels``.
+    """
+
+    name = "sa-cbf"
+    uses_rope = True
+
+    def __init__(
+        self, arm: str, params: Params, *, intent: IntentEstimator | None = None,
+        cache: IndexCache | None = None, solver: str | QPSolver | None = None,
+        funnels: str | None = None,
+    ) -> None:
+        super().__init__(arm, params, intent=intent, cache=cache)
+        c = params.sa_cbf
+        self.c = c
+        self.solver = make_solver(solver or c.solver, params) if not isinstance(solver, QPSolver) else solver
+        self.funnels = funnels or c.funnels
+        self.dt_attract = c.attraction_dt_s if c.attraction_dt_s > 0.0 else self.dt
+        self._barrier_key: tuple | None = None
+        self._barrier: HeightFieldBarrier | None = None
+        self._reset_arm()
+
+    def _reset_arm(self) -> None:
+        self._prev_h: tuple[float, np.ndarray] | None = None  # (stamp, position)
+        self._v_h = np.zeros(3)
+        self._grasp: tuple[float, np.ndarray, np.ndarray] | None = None  # (t, x, q)
+
+    def reset(self) -> None:
+        super().reset()
+        self._reset_arm()
+        self._barrier_key = None
+        self._barrier = None
+        self.solver.reset()
+
+    @property
+    def last_barrier(self) -> HeightFieldBarrier | None:
+        """The barrier used in the last engaged step (for display and tests)."""
+        return self._barrier
+
+    def _human_velocity(self, stamp: float, x_h: np.ndarray) -> np.ndarray:
+        prev = self._prev_h
+        if prev is not None:
+            gap = stamp - prev[0]
+            if gap > self.params.control.human_input_timeout_s or gap < 0.0:
+                self._v_h = np.zeros(3)
+            elif gap > 0.0:
+                self._v_h = (x_h - prev[1]) / gap
+        self._prev_h = (stamp, x_h)
+        return self._v_h
+
+    def _barrier_for(self, rope, target) -> HeightFieldBarrier:
+        index = self.cache.get(rope)
+        key = (id(index), -1 if self.funnels == "all" else target.index)
+        if key != self._barrier_key or self._barrier is None:
+            self._barrier = HeightFieldBarrier(
+                None, self.params, funnels=self.funnels, target=target.position, index=index,
+            )
+            self._barrier_key = key
+        return self._barrier
+
+    def _compute(self, rope, inp, t):
+        x_h = inp.human.position
+        q_h = inp.human.quaternion
+        v_h = self._human_velocity(inp.stamp, x_h)
+        last = self._last
+        x_r = last[0] if last is not None else inp.robot.position
+        q_prev = last[1] if last is not None else q_h
+
+        if inp.gripper_closed:  # post-grasp handover, then free tracking
+            if self._grasp is None:
+                self._grasp = (t, x_r, q_prev)
+            t0, x_g, q_g = self._grasp
+            eta = 1.0 if self.c.handover_s <= 0.0 else min(1.0, max(0.0, (t - t0) / self.c.handover_s))
+            x = (1.0 - eta) * x_g + eta * x_h
+            q = quat_slerp(q_g, q_h, eta)
+            flags = {"handover"} if eta < 1.0 else set()
+            return _Out(x, q, "grasp", engaged=eta < 1.0, flags=flags, diagnostics={"eta": eta})
+        self._grasp = None
+
+        if not rope_usable(rope, t, self.params):
+            self.intent.reset()
+            return self._pass(inp, {"assist_unavailable", "display_fine_cloud"})
+        target = self._target(rope, inp)
+        if target is None:
+            return self._pass(inp, {"assist_unavailable", "display_fine_cloud"})
+        x_a = target.position
+        d = math.dist(x_h, x_a)
+        eps_e = self.c.engagement_radius_m
+        if d >= eps_e:
+            out = self._pass(inp, {"display_fine_cloud"})
+            out.target = target
+            out.diagnostics = {"d": d}
+            return out
+
+        v_target = (x_a - x_r) / self.dt_attract
+        speed_h = math.sqrt(float(v_h @ v_h))
+        breakaway = float(v_h @ v_target) < 0.0 and speed_h > self.c.breakaway_speed_m_per_s
+        v_des = (self.c.breakaway_gain * v_h + v_target) if breakaway else (v_h + v_target)
+
+        barrier = self._barrier_for(rope, target)
+        h, grad = barrier.evaluate(x_r)
+        qp = build_cbf_qp(grad, h, v_des, gamma=self.c.gamma, beta=self.c.beta, v_max=self.c.v_max_m_per_s)
+        sol = self.solver.solve(qp)
+        x = x_r + sol.v * self.dt
+
+        alpha = max(0.0, 1.0 - d / eps_e) * self.c.orientation_weight
+        q = quat_slerp(q_prev, target.quaternion, alpha)
+        flags = {"display_fine_cloud"}
+        if sol.clamped:
+            flags.add("qp_clamped")
+        return _Out(
+            x, q, "cbf", target=target, engaged=True, flags=flags,
+            diagnostics={
+                "d": d, "h": h, "alpha": alpha, "mu": sol.multiplier,
+                "qp_active": 1.0 if sol.multiplier > 0.0 else 0.0,
+                "breakaway": 1.0 if breakaway else 0.0,
+            },
+        )
