@@ -40,7 +40,7 @@ class SyntheticLog:
 def write_synthetic_log(path: str | Path, fmt: str = "bag", *, seconds: float = 1.0,
                         seed: int = 0, color_encoding: str = "rgb8", depth_encoding: str = "16UC1",
                         width: int = 32, height: int = 24, topic_map: TopicMap | None = None,
-                        reverse_pose_stamps: bool = False) -> SyntheticLog:
+                        reverse_pose_stamps: bool = False, smooth: bool = False) -> SyntheticLog:
     """Write a seeded synthetic log to ``path`` in ``fmt`` (see ``WRITER_FORMATS``).
 
     Parameters
@@ -51,6 +51,8 @@ def write_synthetic_log(path: str | Path, fmt: str = "bag", *, seconds: float = 
     depth_encoding : {'16UC1', '32FC1'}
     reverse_pose_stamps : bool
         Make the human pose header stamps run backwards (bad-input tests).
+    smooth : bool
+        Colour images are smooth ramps (for lossy JPEG) instead of noise.
     """
     rng = np.random.default_rng(seed)
     tm = topic_map or default_topic_map()
@@ -84,6 +86,10 @@ def write_synthetic_log(path: str | Path, fmt: str = "bag", *, seconds: float = 
     for i in range(n_img):
         t = t0 + 0.05 + i / 10
         rgb = rng.integers(0, 256, size=(height, width, 3), dtype=np.uint8)
+        if smooth:
+            v, u = np.mgrid[0:height, 0:width]
+            rgb = np.stack([u * 255 // max(width - 1, 1), v * 255 // max(height - 1, 1),
+                            np.full_like(u, 40 + 20 * i)], axis=-1).astype(np.uint8)
         d_mm = rng.integers(300, 900, size=(height, width)).astype(np.uint16)
         d_mm[0, 0] = 0
         color[round(t, 6)] = rgb
