@@ -10,18 +10,20 @@ Read by the synthetic scenes, the simulator and the calibration tool.
 from __future__ import annotations
 
 import os
+import re
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 from assistdlo.errors import ConfigError, InputError, format_choices
+from assistdlo.files import atomic_write_text
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["DATA_DIR", "ROPES_FILE", "Rope", "data_dir", "get_rope", "load_ropes"]
+__all__ = ["DATA_DIR", "ROPES_FILE", "Rope", "data_dir", "get_rope", "load_ropes", "save_rope"]
 
 
 def data_dir() -> Path:
@@ -113,3 +115,60 @@ def get_rope(name: str, path: str | Path | None = None) -> Rope:
     if name not in ropes:
         raise InputError(f"unknown rope {name!r}; valid ropes are {format_choices(ropes)}")
     return ropes[name]
+
+
+def _entry(rope: Rope) -> dict:
+    entry = {
+        "length_m": float(rope.length_m),
+        "mass_kg": float(rope.mass_kg),
+        "diameter_m": float(rope.diameter_m),
+        "lambda_kg_per_m": float(rope.lambda_kg_per_m),
+        "EI_Nm2": float(rope.EI_Nm2),
+        "colour_rgb": [int(c) for c in rope.colour_rgb],
+    }
+    if rope.description:
+        entry["description"] = str(rope.description)
+    return entry
+
+
+def save_rope(rope: Rope, path: str | Path | None = None) -> Path:
+    """Add or update one rope in a rope file (default ``data/ropes.toml``), atomically.
+
+    The other entries (in their order) and the file's leading comment block are
+    kept; comments inside the tables are not (the file is re-serialised with
+    ``tomli_w``). The new entry is validated like :func:`load_ropes` would
+    before anything is written. A missing file is created.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    import tomli_w
+
+    p = Path(path) if path is not None else ROPES_FILE
+    if not isinstance(rope.name, str) or not rope.name.strip():
+        raise InputError(f"rope name must be a non-empty string, got {rope.name!r}")
+    entry = _entry(rope)
+    _parse(rope.name, entry, p)  # same checks as on reading
+    text = p.read_text(encoding="utf-8") if p.exists() else ""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"rope file {str(p)!r} is not valid TOML: {err}") from err
+    header = []
+    for line in text.splitlines():
+        if line.strip() and not line.lstrip().startswith("#"):
+            break
+        header.append(line)
+    while header and not header[-1].strip():
+        header.pop()
+    data[rope.name] = entry
+    # tomli_w writes every array one item per line; keep short number lists inline.
+    body = re.sub(
+        r"\[\n((?:\s+-?[\d.eE+-]+,\n)+)\]",
+        lambda m: "[" + ", ".join(v.strip().rstrip(",") for v in m.group(1).splitlines()) + "]",
+        tomli_w.dumps(data),
+    )
+    atomic_write_text(p, ("\n".join(header) + "\n\n" if header else "") + body)
+    return p
