@@ -1,0 +1,117 @@
+"""The auxiliary colour mask ``B(I)``, the refinement ``M = S AND B`` and mask clean-up.
+
+``B(I)``: the image is converted to HSV and the **saturation** channel
+(median-blurred, ``hsv_blur_px``) is split with Otsu's threshold. Saturation
+separates all four study ropes (blue, green, red, orange: S > 180 of 255)
+from a low-saturation table, whatever their hue, which a hue threshold could
+not do with one rule. Two guards keep Otsu honest: the threshold is never
+below ``otsu_min_saturation`` (an image without a saturated object would
+otherwise split table noise) and pixels darker than ``otsu_min_value`` are
+background (hue and saturation of near-black pixels are noise). ``B`` alone
+also accepts saturated distractors; the segmenter ``S`` removes them, and
+``B`` in turn removes background that ``S`` over-segments inside tight loops.
+
+:func:`clean_mask` removes components smaller than ``min_component_px``,
+blob-shaped components (area / max-inscribed-radius^2 < ``min_elongation``:
+boxes, cups) and fills holes smaller than ``min_hole_px`` (the inside of a
+real loop is larger and stays a hole, so the loop survives tracing).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from assistdlo.errors import InputError
+from assistdlo.params import Params, PerceptionParams
+from assistdlo.perception.segment import check_rgb, perception_params
+
+__all__ = ["check_mask", "clean_mask", "hsv_otsu_mask", "refine_mask"]
+
+
+def check_mask(mask: object, name: str = "mask") -> np.ndarray:
+    """Validate an (H, W) bool or uint8 mask; return it as bool."""
+    if not isinstance(mask, np.ndarray):
+        raise InputError(f"{name} must be a numpy array (H, W) bool, got {type(mask).__name__}")
+    if mask.ndim != 2:
+        raise InputError(f"{name} must be 2-D (H, W), got shape {mask.shape}")
+    if mask.dtype == np.bool_:
+        return mask
+    if mask.dtype == np.uint8:
+        return mask > 0
+    raise InputError(f"{name} must have dtype bool or uint8, got {mask.dtype}")
+
+
+def hsv_otsu_mask(rgb: np.ndarray, params: Params | PerceptionParams | None = None) -> np.ndarray:
+    """``B(I)``: Otsu threshold of the HSV saturation channel.
+
+    Parameters
+    ----------
+    rgb : ndarray, shape (H, W, 3), uint8
+    params : Params or PerceptionParams, optional
+
+    Returns
+    -------
+    ndarray, shape (H, W), bool
+    """
+    pp = perception_params(params)
+    rgb = check_rgb(rgb)
+    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
+    sat = hsv[:, :, 1]
+    k = int(pp.hsv_blur_px)
+    if k > 1:
+        sat = cv2.medianBlur(sat, k | 1)
+    thr, _ = cv2.threshold(sat, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    thr = max(float(thr), float(pp.otsu_min_saturation))
+    return (sat > thr) & (hsv[:, :, 2] >= pp.otsu_min_value)
+
+
+def refine_mask(S: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``M = S AND B`` for two (H, W) masks of the same shape."""
+    s = check_mask(S, "S")
+    b = check_mask(B, "B")
+    if s.shape != b.shape:
+        raise InputError(f"S and B must have the same shape, got {s.shape} and {b.shape}")
+    return s & b
+
+
+def clean_mask(mask: np.ndarray, params: Params | PerceptionParams | None = None) -> np.ndarray:
+    """Drop small and blob-shaped components and fill small holes.
+
+    Parameters
+    ----------
+    mask : ndarray, shape (H, W), bool or uint8
+
+    Returns
+    -------
+    ndarray, shape (H, W), bool
+    """
+    pp = perception_params(params)
+    m = check_mask(mask).astype(np.uint8)
+    if pp.min_hole_px > 0:
+        inv = (1 - m).astype(np.uint8)
+        n, lab, stats, _ = cv2.connectedComponentsWithStats(inv, connectivity=4)
+        h, w = m.shape
+        x0, y0 = stats[:, cv2.CC_STAT_LEFT], stats[:, cv2.CC_STAT_TOP]
+        x1 = x0 + stats[:, cv2.CC_STAT_WIDTH]
+        y1 = y0 + stats[:, cv2.CC_STAT_HEIGHT]
+        inner = (x0 > 0) & (y0 > 0) & (x1 < w) & (y1 < h)  # touching the border: not a hole
+        small = inner & (stats[:, cv2.CC_STAT_AREA] < pp.min_hole_px)
+        if small.any():
+            m[small[lab]] = 1
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+    if n <= 1:
+        return m.astype(bool)
+    area = stats[:, cv2.CC_STAT_AREA].astype(np.float64)
+    keep = area >= pp.min_component_px
+    keep[0] = False
+    if pp.min_elongation > 0 and np.any(keep):
+        dist = cv2.distanceTransform(m, cv2.DIST_L2, 3)
+        r_max = np.zeros(n)
+        idx = np.flatnonzero(keep)
+        r_max[idx] = ndimage.maximum(dist, labels=lab, index=idx)
+        keep &= area >= pp.min_elongation * np.maximum(r_max, 0.5) ** 2
+    if keep.all():
+        return m.astype(bool)
+    return keep[lab]

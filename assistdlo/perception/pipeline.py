@@ -1,0 +1,169 @@
+"""Per-camera pipeline and the two-camera rope estimator.
+
+``CameraPipeline.process(frame)``::
+
+    rgb ──> B(I) = HSV+Otsu ─┐
+       └──> S(I) segmenter ──┴─> M = clean(S AND B) ─> Voronoi trace ─> nodes_px
+    depth ───────────────────────────────────────────────> back-projection ─> T_world_camera ─> points_world
+
+``RopeEstimator`` runs one pipeline per camera and unites their latest clouds
+in a :class:`~assistdlo.perception.fusion.RopeFusion`. Results are
+deterministic for the same frames; only ``timings_s`` (``time.perf_counter``,
+diagnostic) differ between runs.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from assistdlo.errors import InputError, format_choices
+from assistdlo.params import Params, load_params
+from assistdlo.perception.fusion import RopeFusion
+from assistdlo.perception.mask import clean_mask, hsv_otsu_mask, refine_mask
+from assistdlo.perception.project import backproject, to_world
+from assistdlo.perception.segment import Segmenter, make_segmenter
+from assistdlo.perception.trace import Trace, extract_trace
+from assistdlo.types import CameraFrame, RopeState
+
+__all__ = ["CameraPipeline", "Observation", "RopeEstimator"]
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One camera's perception result for one frame.
+
+    Attributes
+    ----------
+    stamp : float
+        The frame's capture time, seconds.
+    camera : str
+    points_world : ndarray, shape (K, 3)
+        Rope points in the task frame, metres (nodes with a valid depth only).
+    nodes_px : ndarray, shape (K, 2)
+        The pixel nodes of those points, row for row.
+    mask : ndarray, shape (H, W), bool
+        The refined mask ``M``.
+    timings_s : dict[str, float]
+        ``"mask"``, ``"trace"``, ``"project"`` wall-clock seconds (diagnostic only).
+    trace : Trace or None
+        The full 2D trace (including nodes without depth).
+    """
+
+    stamp: float
+    camera: str
+    points_world: np.ndarray
+    nodes_px: np.ndarray
+    mask: np.ndarray
+    timings_s: dict[str, float] = field(default_factory=dict)
+    trace: Trace | None = None
+
+    @property
+    def is_empty(self) -> bool:
+        return len(self.points_world) == 0
+
+
+class CameraPipeline:
+    """Mask, trace and back-project the frames of one camera."""
+
+    def __init__(self, camera: str, params: Params | None = None, segmenter: Segmenter | None = None) -> None:
+        self.camera = camera
+        self.params = load_params() if params is None else params
+        pp = self.params.perception
+        if segmenter is None:
+            segmenter = (
+                make_segmenter(pp.segmenter, params=pp)
+                if pp.segmenter == "colour"
+                else make_segmenter(pp.segmenter)
+            )
+        self.segmenter = segmenter
+
+    def mask(self, rgb: np.ndarray) -> np.ndarray:
+        """The refined, cleaned rope mask ``M`` (H, W) bool of one image."""
+        pp = self.params.perception
+        B = hsv_otsu_mask(rgb, pp)
+        S = self.segmenter.segment(rgb)
+        return clean_mask(refine_mask(S, B), pp)
+
+    def process(self, frame: CameraFrame) -> Observation:
+        """Run the pipeline on ``frame``; an all-background frame gives an empty observation."""
+        if not isinstance(frame, CameraFrame):
+            raise InputError(f"frame must be a CameraFrame, got {type(frame).__name__}")
+        if frame.camera != self.camera:
+            raise InputError(f"frame.camera is {frame.camera!r}, but this pipeline is for {self.camera!r}")
+        pp = self.params.perception
+        t0 = time.perf_counter()
+        M = self.mask(frame.rgb)
+        t1 = time.perf_counter()
+        trace = extract_trace(M, pp)
+        t2 = time.perf_counter()
+        if frame.depth_m is None or trace.is_empty:
+            pts_w, nodes = np.zeros((0, 3)), np.zeros((0, 2))
+        else:
+            pts_c, valid = backproject(trace.nodes_px, frame.depth_m, frame.K, pp, mask=M)
+            pts_w = to_world(pts_c[valid], frame.T_world_camera)
+            nodes = trace.nodes_px[valid]
+        t3 = time.perf_counter()
+        return Observation(
+            float(frame.stamp),
+            self.camera,
+            pts_w,
+            nodes,
+            M,
+            {"mask": t1 - t0, "trace": t2 - t1, "project": t3 - t2},
+            trace,
+        )
+
+    def reset(self) -> None:
+        """Forget the segmenter's tracking state."""
+        self.segmenter.reset()
+
+
+class RopeEstimator:
+    """Both wrist cameras -> fused :class:`RopeState`."""
+
+    def __init__(
+        self,
+        params: Params | None = None,
+        cameras: Iterable[str] = ("left", "right"),
+        segmenters: dict[str, Segmenter] | None = None,
+    ) -> None:
+        self.params = load_params() if params is None else params
+        segs = dict(segmenters or {})
+        self.cameras = tuple(cameras)
+        unknown = sorted(set(segs) - set(self.cameras))
+        if unknown:
+            raise InputError(
+                f"segmenters names camera(s) {unknown}; valid: {format_choices(self.cameras)}"
+            )
+        self.pipelines = {c: CameraPipeline(c, self.params, segs.get(c)) for c in self.cameras}
+        self.fusion = RopeFusion(self.params)
+
+    def process(self, frame: CameraFrame) -> Observation:
+        """Perceive ``frame`` with its camera's pipeline and feed the result to fusion."""
+        pipe = self.pipelines.get(getattr(frame, "camera", None))  # type: ignore[arg-type]
+        if pipe is None:
+            raise InputError(
+                f"frame.camera {getattr(frame, 'camera', None)!r} is not one of "
+                f"{format_choices(self.cameras)}"
+            )
+        obs = pipe.process(frame)
+        self.add_observation(obs)
+        return obs
+
+    def add_observation(self, obs: Observation) -> None:
+        """Fuse an observation (e.g. one computed elsewhere and delivered later)."""
+        self.fusion.add(obs.camera, obs.stamp, obs.points_world)
+
+    def state(self, now: float) -> RopeState:
+        """The fused rope state at ``now`` (seconds)."""
+        return self.fusion.state(now)
+
+    def reset(self) -> None:
+        """Forget clouds and tracking state."""
+        self.fusion.reset()
+        for p in self.pipelines.values():
+            p.reset()

@@ -1,0 +1,357 @@
+"""Rope segmenters ``S(I)``: a pluggable interface, a registry and the default colour model.
+
+The paper initialises SAM 2 from labelled positive point prompts on reference
+images and then tracks. Here the same interface carries two backends:
+
+``"colour"`` (default)
+    :class:`ColourModelSegmenter`: a Gaussian in CIE Lab fitted to the pixels
+    around the positive prompts (negative prompts, if any, give a background
+    Gaussian and a pixel must be closer to the rope model). The model is
+    rendered into a ``colour_bins``^3 lookup histogram once and applied with
+    ``cv2.calcBackProject`` (about 1 ms per 640x360 frame). Temporal tracking:
+    the previous mask, dilated by ``tracking_dilate_px``, is the region of
+    interest of the next frame; when nothing is found inside it the whole
+    frame is searched again (re-detection). An unprompted colour segmenter
+    passes every pixel, so ``M = B(I)``.
+``"sam2"``
+    Registered with ``requires="sam2"``; :func:`make_segmenter` raises
+    :class:`~assistdlo.errors.BackendUnavailable` with the install hint while
+    the package (or its checkpoint) is absent.
+
+Add a backend with :func:`register_segmenter` (qpsolvers-style).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from assistdlo.errors import BackendUnavailable, InputError, format_choices
+from assistdlo.params import Params, PerceptionParams
+
+__all__ = [
+    "ColourModelSegmenter",
+    "Segmenter",
+    "available_segmenters",
+    "check_rgb",
+    "make_segmenter",
+    "perception_params",
+    "register_segmenter",
+    "registered_segmenters",
+]
+
+
+def perception_params(params: Params | PerceptionParams | None) -> PerceptionParams:
+    """The perception section of ``params`` (a full :class:`Params` or the section itself)."""
+    if params is None:
+        return PerceptionParams()
+    if isinstance(params, PerceptionParams):
+        return params
+    if isinstance(params, Params):
+        return params.perception
+    raise InputError(f"params must be Params or PerceptionParams, got {type(params).__name__}")
+
+
+def check_rgb(rgb: object, name: str = "rgb") -> np.ndarray:
+    """Validate an ``(H, W, 3)`` uint8 RGB image and return it as an ndarray."""
+    if not isinstance(rgb, np.ndarray):
+        raise InputError(f"{name} must be a numpy array (H, W, 3) uint8, got {type(rgb).__name__}")
+    if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+        raise InputError(f"{name} must be (H, W, 3) uint8, got shape {rgb.shape} dtype {rgb.dtype}")
+    if rgb.shape[0] < 2 or rgb.shape[1] < 2:
+        raise InputError(f"{name} must be at least 2x2 pixels, got shape {rgb.shape}")
+    return rgb
+
+
+def _check_points(points_xy: object, rgb: np.ndarray, name: str = "points_xy") -> np.ndarray:
+    pts = np.asarray(points_xy, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) == 0:
+        raise InputError(f"{name} must have shape (P, 2) with P >= 1, got shape {pts.shape}")
+    if not np.all(np.isfinite(pts)):
+        raise InputError(f"{name} must be finite, got {pts.tolist()}")
+    h, w = rgb.shape[:2]
+    out = (pts[:, 0] < 0) | (pts[:, 0] > w - 1) | (pts[:, 1] < 0) | (pts[:, 1] > h - 1)
+    if np.any(out):
+        raise InputError(
+            f"{name} must lie inside the {w}x{h} image, got {pts[out].tolist()} outside"
+        )
+    return pts
+
+
+class Segmenter(ABC):
+    """A rope segmenter ``S(I)``: prompted once, then tracking frame to frame."""
+
+    name: str = "base"
+
+    @abstractmethod
+    def prompt(self, rgb: np.ndarray, points_xy: np.ndarray, labels: np.ndarray | None = None) -> None:
+        """Initialise from point prompts on a reference image.
+
+        Parameters
+        ----------
+        rgb : ndarray, shape (H, W, 3), uint8
+            Reference image.
+        points_xy : array_like, shape (P, 2)
+            Prompt pixels ``(u, v)``.
+        labels : array_like, shape (P,), optional
+            1 = rope (positive), 0 = background (negative); all positive when omitted.
+        """
+
+    @abstractmethod
+    def segment(self, rgb: np.ndarray) -> np.ndarray:
+        """Rope mask of ``rgb`` (H, W, 3) uint8 -> (H, W) bool."""
+
+    @abstractmethod
+    def reset(self) -> None:
+        """Forget the temporal tracking state (the prompts stay)."""
+
+
+@dataclass(frozen=True)
+class _Gaussian:
+    mean: np.ndarray  # (3,)
+    cov_inv: np.ndarray  # (3, 3)
+
+    def d2(self, x: np.ndarray) -> np.ndarray:
+        """Squared Mahalanobis distance of rows of ``x`` (N, 3) -> (N,)."""
+        d = x - self.mean
+        return np.einsum("ni,ij,nj->n", d, self.cov_inv, d)
+
+
+def _fit_gaussian(samples: np.ndarray, pp: PerceptionParams) -> _Gaussian:
+    """Gaussian of Lab samples (N, 3) with std floors; one trimming pass (robust to stray pixels)."""
+    floor = np.array([pp.colour_min_std_L, pp.colour_min_std_ab, pp.colour_min_std_ab]) ** 2
+
+    def fit(x: np.ndarray) -> _Gaussian:
+        mean = x.mean(axis=0)
+        cov = np.cov(x, rowvar=False) if len(x) > 3 else np.zeros((3, 3))
+        cov = cov + np.diag(floor)
+        return _Gaussian(mean, np.linalg.inv(cov))
+
+    g = fit(samples)
+    keep = g.d2(samples) <= pp.colour_threshold_sq
+    if keep.sum() >= max(4, len(samples) // 2):
+        g = fit(samples[keep])
+    return g
+
+
+class ColourModelSegmenter(Segmenter):
+    """Prompt-initialised Lab colour model with temporal ROI tracking (the default ``S(I)``)."""
+
+    name = "colour"
+
+    def __init__(self, params: Params | PerceptionParams | None = None) -> None:
+        self.pp = perception_params(params)
+        if self.pp.colour_bins < 4 or self.pp.colour_bins > 256:
+            raise InputError(f"perception.colour_bins must be in [4, 256], got {self.pp.colour_bins}")
+        self._pos: list[np.ndarray] = []
+        self._neg: list[np.ndarray] = []
+        self._hist: np.ndarray | None = None  # (b, b, b) float32 lookup, 255 = rope
+        self._previous: np.ndarray | None = None  # (H, W) uint8 previous mask
+
+    # ----------------------------------------------------------------- construction
+    @classmethod
+    def from_rgb(
+        cls,
+        rgb: np.ndarray,
+        points_xy: np.ndarray,
+        labels: np.ndarray | None = None,
+        params: Params | PerceptionParams | None = None,
+    ) -> ColourModelSegmenter:
+        """A segmenter prompted with ``points_xy`` (P, 2) on the reference image ``rgb``."""
+        seg = cls(params)
+        seg.prompt(rgb, points_xy, labels)
+        return seg
+
+    @classmethod
+    def from_prompt_file(
+        cls, path: str | Path, params: Params | PerceptionParams | None = None
+    ) -> ColourModelSegmenter:
+        """Build from ``{"points": [[u, v], ...], "labels": [1, ...], "image": "ref.png"}``.
+
+        ``image`` is relative to the JSON file; ``labels`` is optional. A list of
+        such objects (several reference images) is accepted too.
+        """
+        path = Path(path)
+        try:
+            doc = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as err:
+            raise InputError(f"prompt file {path}: cannot read JSON ({err})") from err
+        entries = doc if isinstance(doc, list) else [doc]
+        seg = cls(params)
+        for i, entry in enumerate(entries):
+            if not isinstance(entry, dict) or "points" not in entry or "image" not in entry:
+                raise InputError(
+                    f"prompt file {path}: entry {i} must be an object with 'points' and 'image', "
+                    f"got {entry!r:.80}"
+                )
+            image_path = (path.parent / str(entry["image"])).resolve()
+            bgr = cv2.imread(str(image_path), cv2.IMREAD_COLOR)
+            if bgr is None:
+                raise InputError(f"prompt file {path}: image {image_path} cannot be read")
+            rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+            seg.prompt(rgb, np.asarray(entry["points"], dtype=np.float64), entry.get("labels"))
+        return seg
+
+    # ----------------------------------------------------------------- interface
+    @property
+    def is_prompted(self) -> bool:
+        """True once at least one positive prompt was given."""
+        return self._hist is not None
+
+    def prompt(self, rgb: np.ndarray, points_xy: np.ndarray, labels: np.ndarray | None = None) -> None:
+        """Add the pixels within ``prompt_radius_px`` of each prompt to the rope/background model.
+
+        Calls accumulate: several reference images make one model.
+        """
+        rgb = check_rgb(rgb)
+        pts = _check_points(points_xy, rgb)
+        if labels is None:
+            lab_flags = np.ones(len(pts), dtype=bool)
+        else:
+            lab_arr = np.asarray(labels)
+            if lab_arr.shape != (len(pts),) or not np.all(np.isin(lab_arr, (0, 1))):
+                raise InputError(
+                    f"labels must be {len(pts)} values of 0 or 1, got {np.asarray(labels).tolist()}"
+                )
+            lab_flags = lab_arr.astype(bool)
+        lab = cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB)
+        r = int(self.pp.prompt_radius_px)
+        dy, dx = np.mgrid[-r : r + 1, -r : r + 1]
+        disk = dx**2 + dy**2 <= r * r
+        dx, dy = dx[disk], dy[disk]
+        h, w = rgb.shape[:2]
+        for (u, v), positive in zip(pts, lab_flags, strict=True):
+            uu = np.clip(np.rint(u).astype(int) + dx, 0, w - 1)
+            vv = np.clip(np.rint(v).astype(int) + dy, 0, h - 1)
+            samples = lab[vv, uu].astype(np.float64)  # (n, 3)
+            (self._pos if positive else self._neg).append(samples)
+        if not self._pos:
+            raise InputError("prompt needs at least one positive point (label 1), got none")
+        self._build()
+        self._previous = None
+
+    def _build(self) -> None:
+        pos = _fit_gaussian(np.concatenate(self._pos), self.pp)
+        neg = _fit_gaussian(np.concatenate(self._neg), self.pp) if self._neg else None
+        b = int(self.pp.colour_bins)
+        centres = (np.arange(b) + 0.5) * (256.0 / b)
+        grid = np.stack(np.meshgrid(centres, centres, centres, indexing="ij"), axis=-1).reshape(-1, 3)
+        d_pos = pos.d2(grid)
+        rope = d_pos <= self.pp.colour_threshold_sq
+        if neg is not None:
+            rope &= d_pos < neg.d2(grid)
+        self._hist = (rope.reshape(b, b, b) * 255.0).astype(np.float32)
+
+    def reset(self) -> None:
+        self._previous = None
+
+    def _classify(self, lab: np.ndarray) -> np.ndarray:
+        back = cv2.calcBackProject([lab], [0, 1, 2], self._hist, [0, 256, 0, 256, 0, 256], 1)
+        return back  # (H, W) uint8, 255 = rope colour
+
+    def segment(self, rgb: np.ndarray) -> np.ndarray:
+        rgb = check_rgb(rgb)
+        if self._hist is None:
+            return np.ones(rgb.shape[:2], dtype=bool)
+        lab = cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB)
+        raw = self._classify(lab)
+        out = raw
+        prev = self._previous
+        if prev is not None and prev.shape == raw.shape:
+            k = 2 * int(self.pp.tracking_dilate_px) + 1
+            roi = cv2.dilate(prev, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)))
+            tracked = cv2.bitwise_and(raw, roi)
+            if cv2.countNonZero(tracked) >= self.pp.min_component_px:
+                out = tracked
+        self._previous = out
+        return out > 0
+
+
+# --------------------------------------------------------------------------- registry
+@dataclass(frozen=True)
+class _Entry:
+    factory: Callable[..., Segmenter]
+    requires: str | None
+    hint: str
+
+
+_REGISTRY: dict[str, _Entry] = {}
+
+
+def register_segmenter(
+    name: str, factory: Callable[..., Segmenter], requires: str | None = None, hint: str = ""
+) -> None:
+    """Register ``factory(**kw) -> Segmenter`` under ``name``.
+
+    ``requires`` is an importable module the backend needs; ``hint`` says how to install it.
+    """
+    if not name or not callable(factory):
+        raise InputError(f"register_segmenter needs a name and a callable factory, got {name!r}")
+    _REGISTRY[name] = _Entry(factory, requires, hint or f"pip install {requires}")
+
+
+def registered_segmenters() -> list[str]:
+    """Every registered backend name, usable or not."""
+    return sorted(_REGISTRY)
+
+
+def _importable(module: str | None) -> bool:
+    if module is None:
+        return True
+    try:
+        return importlib.util.find_spec(module) is not None
+    except (ImportError, ValueError):
+        return False
+
+
+def available_segmenters() -> list[str]:
+    """Registered backends whose required package is importable (``"colour"`` always)."""
+    return [n for n in registered_segmenters() if _importable(_REGISTRY[n].requires)]
+
+
+def make_segmenter(name: str, **kw: object) -> Segmenter:
+    """Instantiate the segmenter ``name`` with keyword arguments ``kw``.
+
+    Raises
+    ------
+    InputError
+        ``name`` is not registered (the message lists the registered names).
+    BackendUnavailable
+        The backend's package is not installed (the message says how to install it).
+    """
+    entry = _REGISTRY.get(name)
+    if entry is None:
+        raise InputError(
+            f"segmenter {name!r} is not registered; choose {format_choices(registered_segmenters())}"
+        )
+    if not _importable(entry.requires):
+        raise BackendUnavailable(
+            f"segmenter {name!r} needs the Python package {entry.requires!r}, which is not "
+            f"installed: {entry.hint}"
+        )
+    return entry.factory(**kw)
+
+
+def _make_sam2(**kw: object) -> Segmenter:
+    from assistdlo.perception.sam2_backend import Sam2Segmenter
+
+    return Sam2Segmenter(**kw)  # type: ignore[arg-type]
+
+
+register_segmenter("colour", ColourModelSegmenter)
+register_segmenter(
+    "sam2",
+    _make_sam2,
+    requires="sam2",
+    hint=(
+        "pip install 'git+https://github.com/facebookresearch/sam2.git' and download a "
+        "checkpoint (e.g. sam2.1_hiera_tiny.pt), then make_segmenter('sam2', checkpoint=PATH)"
+    ),
+)

@@ -1,0 +1,355 @@
+"""Voronoi trace extraction: rope mask ``M`` -> ordered 2D trace nodes.
+
+Steps (paper, "DLO Trace Extraction"):
+
+1. Sparse contour samples ``C``: every ``contour_step_px``-th point of every
+   contour of ``M`` (outer boundaries and the boundaries of holes, i.e. loops),
+   from ``cv2.findContours``.
+2. ``scipy.spatial.Voronoi(C)``. A vertex is kept when it lies inside ``M``;
+   an edge when both endpoints and its interior samples lie inside ``M``.
+   Interior samples: at least ``edge_samples`` per edge and at least one per
+   pixel of edge length, so a long edge cannot jump a gap between two strands.
+   All the inside tests are one vectorised lookup.
+3. Graph ``G`` (``scipy.sparse`` CSR, Euclidean edge lengths). For each
+   connected component, the endpoints are the pair of (approximately) maximum
+   geodesic distance: a double Dijkstra sweep (``scipy.sparse.csgraph``), exact
+   on trees, plus one more sweep that can only lengthen the pair on graphs
+   with loops.
+4. Terminal nodes other than the endpoints are pruned iteratively (only
+   degree-1 nodes are ever removed, so loops at crossings survive). With
+   ``min_branch_px > 0`` a terminal branch at least that long is kept.
+5. Edges longer than ``node_spacing_px`` are resampled, so consecutive nodes
+   along the trace are at most that far apart.
+
+Multiple components (a rope cut by an occluder or leaving and re-entering the
+image) are all traced when their geodesic length is at least
+``min_trace_px``; ``Trace.paths`` holds one ordered path per component,
+longest first, ``Trace.path`` the longest.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from scipy.sparse import coo_matrix, csr_matrix
+from scipy.sparse.csgraph import connected_components, dijkstra
+from scipy.spatial import QhullError, Voronoi
+
+from assistdlo.params import Params, PerceptionParams
+from assistdlo.perception.mask import check_mask
+from assistdlo.perception.segment import perception_params
+
+__all__ = ["Trace", "contour_samples", "extract_trace", "prune_graph", "voronoi_graph"]
+
+
+def _empty_int(shape: tuple[int, ...]) -> np.ndarray:
+    return np.zeros(shape, dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class Trace:
+    """The rope trace of one mask.
+
+    Attributes
+    ----------
+    nodes_px : ndarray, shape (K, 2), float64
+        Node pixel coordinates ``(u, v)``. The nodes of ``paths`` come first,
+        in path order; nodes only on loops follow.
+    edges : ndarray, shape (E, 2), int
+        Node index pairs of the pruned graph (path edges and loop edges).
+    path : ndarray, shape (P,), int
+        Node indices of the longest component's path, endpoint to endpoint.
+    paths : tuple of ndarray
+        One ordered path per traced component, longest first.
+    contour_px : ndarray, shape (C, 2), float64
+        The sparse contour samples fed to Voronoi (for overlays).
+    """
+
+    nodes_px: np.ndarray
+    edges: np.ndarray
+    path: np.ndarray
+    paths: tuple[np.ndarray, ...] = ()
+    contour_px: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+
+    @classmethod
+    def empty(cls, contour_px: np.ndarray | None = None) -> Trace:
+        c = np.zeros((0, 2)) if contour_px is None else contour_px
+        return cls(np.zeros((0, 2)), _empty_int((0, 2)), _empty_int((0,)), (), c)
+
+    @property
+    def is_empty(self) -> bool:
+        return len(self.nodes_px) == 0
+
+    @property
+    def endpoints(self) -> np.ndarray:
+        """Pixel coordinates of the main path's two ends, shape (2, 2) (empty: (0, 2))."""
+        if len(self.path) == 0:
+            return np.zeros((0, 2))
+        return self.nodes_px[[self.path[0], self.path[-1]]]
+
+    def path_length_px(self, path: np.ndarray | None = None) -> float:
+        """Polyline length of ``path`` (default the main path), pixels."""
+        p = self.path if path is None else path
+        if len(p) < 2:
+            return 0.0
+        return float(np.linalg.norm(np.diff(self.nodes_px[p], axis=0), axis=1).sum())
+
+
+def contour_samples(mask: np.ndarray, step_px: int) -> np.ndarray:
+    """Every ``step_px``-th boundary pixel of every contour (outer and hole), shape (C, 2) (u, v)."""
+    m = check_mask(mask).astype(np.uint8)
+    contours, _ = cv2.findContours(m, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+    step = max(1, int(step_px))
+    parts = [c[::step, 0, :] for c in contours if len(c) >= 3]
+    if not parts:
+        return np.zeros((0, 2))
+    return np.concatenate(parts).astype(np.float64)
+
+
+def _inside(mask: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Whether points (N, 2) (u, v) round to a pixel of ``mask``; False outside the image."""
+    h, w = mask.shape
+    u = np.rint(pts[:, 0]).astype(np.int64)
+    v = np.rint(pts[:, 1]).astype(np.int64)
+    ok = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    out = np.zeros(len(pts), dtype=bool)
+    out[ok] = mask[v[ok], u[ok]]
+    return out
+
+
+def voronoi_graph(
+    mask: np.ndarray, contour_px: np.ndarray, edge_samples: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Voronoi vertices and edges of ``contour_px`` that lie inside ``mask``.
+
+    Returns
+    -------
+    nodes_px : (V, 2) float64
+    edges : (E, 2) int, indices into ``nodes_px``
+    lengths : (E,) float64, pixels
+    """
+    empty = (np.zeros((0, 2)), _empty_int((0, 2)), np.zeros(0))
+    if len(contour_px) < 4:
+        return empty
+    try:
+        vor = Voronoi(contour_px)
+    except (QhullError, ValueError):
+        return empty  # degenerate (collinear) samples: a one-pixel line has no medial axis
+    verts = vor.vertices  # (V, 2)
+    ridges = np.asarray(vor.ridge_vertices, dtype=np.int64).reshape(-1, 2)
+    vin = _inside(mask, verts)
+    ok = (ridges >= 0).all(axis=1)
+    ridges = ridges[ok]
+    ridges = ridges[vin[ridges[:, 0]] & vin[ridges[:, 1]]]
+    if len(ridges) == 0:
+        return empty
+    a, b = verts[ridges[:, 0]], verts[ridges[:, 1]]
+    length = np.linalg.norm(b - a, axis=1)
+    n = np.maximum(int(edge_samples), np.ceil(length).astype(np.int64))  # samples per edge
+    edge_of = np.repeat(np.arange(len(ridges)), n)
+    start = np.cumsum(n) - n
+    k = np.arange(n.sum()) - np.repeat(start, n)  # 0..n-1 within each edge
+    t = (k + 1.0) / (np.repeat(n, n) + 1.0)
+    pts = a[edge_of] + t[:, None] * (b - a)[edge_of]
+    bad = np.zeros(len(ridges), dtype=bool)
+    bad[edge_of[~_inside(mask, pts)]] = True
+    ridges, length = ridges[~bad], length[~bad]
+    used, inverse = np.unique(ridges, return_inverse=True)
+    return verts[used], inverse.reshape(-1, 2), length
+
+
+def _farthest(G: csr_matrix, source: int) -> tuple[int, float, np.ndarray, np.ndarray]:
+    dist, pred = dijkstra(G, directed=False, indices=source, return_predecessors=True)
+    d = np.where(np.isfinite(dist), dist, -1.0)
+    far = int(np.argmax(d))
+    return far, float(d[far]), dist, pred
+
+
+def _walk(pred: np.ndarray, source: int, target: int) -> list[int]:
+    path = [target]
+    while path[-1] != source:
+        path.append(int(pred[path[-1]]))
+    return path[::-1]
+
+
+def prune_graph(
+    n_nodes: int, edges: np.ndarray, protected: set[int], lengths: np.ndarray, min_branch: float
+) -> np.ndarray:
+    """Iteratively remove terminal branches whose leaf is not ``protected``.
+
+    With ``min_branch == 0`` every unprotected degree-1 node is removed until
+    none is left (what remains: paths between protected nodes and cycles).
+    With ``min_branch > 0`` a terminal branch (leaf up to the next junction)
+    is removed only while it is shorter than ``min_branch`` pixels.
+
+    Returns
+    -------
+    ndarray, shape (n_nodes,), bool
+        Surviving nodes.
+    """
+    e0, e1 = edges[:, 0], edges[:, 1]
+    alive = np.zeros(n_nodes, dtype=bool)
+    alive[e0] = True
+    alive[e1] = True
+    prot = np.zeros(n_nodes, dtype=bool)
+    prot[list(protected)] = True
+    if min_branch <= 0:
+        # peel every unprotected leaf layer by layer (vectorised; a layer per node of the longest spur)
+        while True:
+            ea = alive[e0] & alive[e1]
+            degree = np.bincount(e0[ea], minlength=n_nodes) + np.bincount(e1[ea], minlength=n_nodes)
+            leaves = alive & (degree <= 1) & ~prot
+            if not leaves.any():
+                return alive
+            alive &= ~leaves
+    adj: list[list[tuple[int, float]]] = [[] for _ in range(n_nodes)]
+    for (i, j), w in zip(edges.tolist(), lengths.tolist(), strict=True):
+        adj[i].append((j, w))
+        adj[j].append((i, w))
+    degree = np.array([len(a) for a in adj], dtype=np.int64)
+    changed = True
+    while changed:
+        changed = False
+        leaves = [i for i in range(n_nodes) if alive[i] and degree[i] == 1 and i not in protected]
+        for leaf in leaves:
+            if not alive[leaf] or degree[leaf] != 1:
+                continue
+            branch, length, prev, cur = [leaf], 0.0, -1, leaf
+            while True:
+                nxt = [(j, w) for j, w in adj[cur] if alive[j] and j != prev]
+                if len(nxt) != 1:
+                    break
+                j, w = nxt[0]
+                length += w
+                prev, cur = cur, j
+                if degree[cur] != 2 or cur in protected:
+                    break
+                branch.append(cur)
+            if length < min_branch and degree[cur] >= 3:
+                for i in branch:
+                    alive[i] = False
+                degree[cur] -= 1
+                changed = True
+    return alive
+
+
+def extract_trace(mask: np.ndarray, params: Params | PerceptionParams | None = None) -> Trace:
+    """Trace the rope in ``mask`` (H, W) bool.
+
+    Returns an empty :class:`Trace` for an empty or all-background mask.
+    """
+    pp = perception_params(params)
+    m = check_mask(mask)
+    if pp.mask_erode_px > 0:
+        k = 2 * int(pp.mask_erode_px) + 1
+        m = cv2.erode(m.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+    contour = contour_samples(m, pp.contour_step_px)
+    nodes, edges, lengths = voronoi_graph(m, contour, pp.edge_samples)
+    if len(edges) == 0:
+        return Trace.empty(contour)
+    n = len(nodes)
+    w = np.maximum(lengths, 1e-9)  # coincident Voronoi vertices must stay connected
+    i2 = np.concatenate([edges[:, 0], edges[:, 1]])
+    j2 = np.concatenate([edges[:, 1], edges[:, 0]])
+    G = coo_matrix((np.concatenate([w, w]), (i2, j2)), shape=(n, n)).tocsr()
+    n_comp, comp = connected_components(G, directed=False)
+    comp_nodes = np.bincount(comp, minlength=n_comp)
+    comp_edges = np.bincount(comp[edges[:, 0]], minlength=n_comp)
+    comp_len = np.bincount(comp[edges[:, 0]], weights=lengths, minlength=n_comp)
+    first = np.full(n_comp, -1, dtype=np.int64)
+    first[comp[::-1]] = np.arange(n)[::-1]  # lowest node index of each component
+    comps: list[tuple[float, list[int]]] = []
+    for c in np.flatnonzero((comp_nodes >= 2) & (comp_len >= pp.min_trace_px)):
+        a, _, _, _ = _farthest(G, int(first[c]))
+        b, d_ab, _, pred_a = _farthest(G, a)
+        path = _walk(pred_a, a, b)
+        if comp_edges[c] >= comp_nodes[c]:  # the component has a cycle: one more sweep
+            c2, d_bc, _, pred_b = _farthest(G, b)
+            if d_bc > d_ab + 1e-9:
+                path, d_ab = _walk(pred_b, b, c2), d_bc
+        if d_ab >= pp.min_trace_px:
+            comps.append((d_ab, path))
+    if not comps:
+        return Trace.empty(contour)
+    comps.sort(key=lambda x: (-x[0], x[1][0]))
+    protected = {p[0] for _, p in comps} | {p[-1] for _, p in comps}
+    alive = prune_graph(n, edges, protected, lengths, pp.min_branch_px)
+    traced = np.zeros(n, dtype=bool)
+    for _, p in comps:
+        traced[comp[p[0]] == comp] = True
+    alive &= traced
+    # order: path nodes first (in order), then the remaining survivors (loops)
+    order: list[int] = [i for _, p in comps for i in p]
+    on_path = np.zeros(n, dtype=bool)
+    on_path[order] = True
+    order += np.flatnonzero(alive & ~on_path).tolist()
+    new_id = np.full(n, -1, dtype=np.int64)
+    new_id[order] = np.arange(len(order))
+    keep_e = alive[edges[:, 0]] & alive[edges[:, 1]]
+    e = new_id[edges[keep_e]]
+    paths = [new_id[np.asarray(p)] for _, p in comps]
+    return _resample(nodes[order], e, paths, pp.node_spacing_px, contour)
+
+
+def _resample(
+    nodes: np.ndarray, edges: np.ndarray, paths: list[np.ndarray], spacing: float, contour: np.ndarray
+) -> Trace:
+    """Insert nodes on edges longer than ``spacing`` and splice them into the paths (vectorised)."""
+    if spacing <= 0 or len(edges) == 0:
+        return Trace(nodes, edges, paths[0], tuple(paths), contour)
+    n = len(nodes)
+    ei, ej = edges[:, 0], edges[:, 1]
+    a, b = nodes[ei], nodes[ej]
+    length = np.linalg.norm(b - a, axis=1)
+    extra = np.maximum(np.ceil(length / spacing - 1e-9).astype(np.int64) - 1, 0)  # new nodes per edge
+    if extra.sum() == 0:
+        return Trace(nodes, edges, paths[0], tuple(paths), contour)
+    start = np.cumsum(extra) - extra
+    base = n + start  # id of the first inserted node of each edge
+    edge_of = np.repeat(np.arange(len(edges)), extra)
+    k = np.arange(extra.sum()) - start[edge_of]
+    t = (k + 1.0) / (extra[edge_of] + 1.0)
+    all_nodes = np.concatenate([nodes, a[edge_of] + t[:, None] * (b - a)[edge_of]])
+
+    def chain(e: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """Node at position q (0 = edge start, extra+1 = edge end) of the chain of edge e."""
+        return np.where(q == 0, ei[e], np.where(q == extra[e] + 1, ej[e], base[e] + q - 1))
+
+    cnt = extra + 1
+    eo = np.repeat(np.arange(len(edges)), cnt)
+    q = np.arange(cnt.sum()) - (np.cumsum(cnt) - cnt)[eo]
+    all_edges = np.column_stack([chain(eo, q), chain(eo, q + 1)])
+    key = ei * n + ej
+    sort = np.argsort(key)
+    new_paths = []
+    for p in paths:
+        if len(p) < 2:
+            new_paths.append(p)
+            continue
+        u, v = p[:-1], p[1:]
+        fwd_key, rev_key = u * n + v, v * n + u
+        pos = np.clip(np.searchsorted(key[sort], fwd_key), 0, len(key) - 1)
+        fwd = key[sort][pos] == fwd_key
+        pos_r = np.clip(np.searchsorted(key[sort], rev_key), 0, len(key) - 1)
+        e = np.where(fwd, sort[pos], sort[pos_r])
+        m = extra[e] + 1  # nodes emitted per step: the step's start node and the inserted ones
+        step = np.repeat(np.arange(len(e)), m)
+        r = np.arange(m.sum()) - (np.cumsum(m) - m)[step]  # 0..extra within each step
+        es = e[step]
+        qq = np.where(fwd[step], r, extra[es] + 1 - r)
+        new_paths.append(np.concatenate([chain(es, qq), p[-1:]]))
+    order = np.concatenate(new_paths)
+    seen = np.zeros(len(all_nodes), dtype=bool)
+    seen[order] = True
+    order = np.concatenate([order, np.flatnonzero(~seen)])
+    remap = np.empty(len(all_nodes), dtype=np.int64)
+    remap[order] = np.arange(len(order))
+    return Trace(
+        all_nodes[order],
+        remap[all_edges],
+        remap[new_paths[0]],
+        tuple(remap[p] for p in new_paths),
+        contour,
+    )

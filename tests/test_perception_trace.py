@@ -1,0 +1,212 @@
+"""Voronoi trace extraction on masks drawn with known centrelines (cv2.polylines)."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial import cKDTree
+
+from assistdlo.errors import InputError
+from assistdlo.params import PerceptionParams, load_params
+from assistdlo.perception.trace import Trace, contour_samples, extract_trace, prune_graph
+
+H, W = 360, 640
+PP = load_params().perception
+
+
+def draw(centreline: np.ndarray, width: int = 10, closed: bool = False, shape=(H, W)) -> np.ndarray:
+    """Rasterise a thick polyline (sub-pixel vertices, shift=4) -> bool mask."""
+    m = np.zeros(shape, np.uint8)
+    pts = np.rint(centreline * 16).astype(np.int32)
+    cv2.polylines(m, [pts], closed, 1, thickness=width, lineType=cv2.LINE_8, shift=4)
+    return m > 0
+
+
+def s_curve(n: int = 2000) -> np.ndarray:
+    t = np.linspace(0.0, 1.0, n)
+    return np.column_stack([40 + 560 * t, 180 + 100 * np.sin(3 * np.pi * t)])
+
+
+def figure_eight(n: int = 3000) -> np.ndarray:
+    s = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    return np.column_stack([320 + 200 * np.sin(s), 180 + 100 * np.sin(2 * s)])
+
+
+def precision_recall(nodes: np.ndarray, centreline: np.ndarray, tol: float = 3.0) -> tuple[float, float]:
+    d_nodes, _ = cKDTree(centreline).query(nodes)
+    d_line, _ = cKDTree(nodes).query(centreline)
+    return float(np.mean(d_nodes <= tol)), float(np.mean(d_line <= tol))
+
+
+@pytest.mark.parametrize("width", [6, 10, 16])
+def test_s_curve_trace_matches_centreline(width: int) -> None:
+    cl = s_curve()
+    tr = extract_trace(draw(cl, width), PP)
+    prec, rec = precision_recall(tr.nodes_px, cl)
+    assert prec >= 0.99 and rec >= 0.99, (prec, rec)
+    assert len(tr.paths) == 1
+    # every node is on the main path: a single open curve keeps no side branch
+    assert len(tr.path) == len(tr.nodes_px)
+    # consecutive path nodes no farther apart than node_spacing_px
+    steps = np.linalg.norm(np.diff(tr.nodes_px[tr.path], axis=0), axis=1)
+    assert steps.max() <= PP.node_spacing_px + 1e-9
+    # endpoints near the curve's ends (within the half-width plus the end-cap corner)
+    ends = tr.endpoints
+    d0 = min(np.linalg.norm(ends - cl[0], axis=1))
+    d1 = min(np.linalg.norm(ends - cl[-1], axis=1))
+    assert d0 <= width and d1 <= width, (d0, d1)
+    # the path length is the curve length up to the end caps and the pixel-level zig-zag
+    # of Voronoi vertices (a few per cent)
+    true_len = np.linalg.norm(np.diff(cl, axis=0), axis=1).sum()
+    assert abs(tr.path_length_px() - true_len) <= 0.05 * true_len + width
+
+
+def test_path_is_ordered_along_the_curve() -> None:
+    cl = s_curve()
+    tr = extract_trace(draw(cl), PP)
+    _, idx = cKDTree(cl).query(tr.nodes_px[tr.path])
+    steps = np.diff(idx)
+    # monotone parameter along the curve, in one direction or the other
+    assert np.mean(steps >= 0) > 0.97 or np.mean(steps <= 0) > 0.97
+
+
+def test_figure_eight_loop_survives_pruning() -> None:
+    cl = figure_eight()
+    tr = extract_trace(draw(cl, 10, closed=True), PP)
+    prec, rec = precision_recall(tr.nodes_px, cl)
+    assert prec >= 0.99 and rec >= 0.99, (prec, rec)
+    # a closed curve crossing itself: the pruned graph keeps its cycles (E >= V)
+    assert len(tr.edges) >= len(tr.nodes_px)
+    # both lobes are covered: nodes on the left and on the right of the crossing
+    assert (tr.nodes_px[:, 0] < 200).any() and (tr.nodes_px[:, 0] > 440).any()
+
+
+def test_open_loop_with_crossing_keeps_the_loop() -> None:
+    """A rope that crosses itself once (a trochoid loop) and has two free ends."""
+    th = np.linspace(-np.pi, np.pi, 3000)
+    cl = np.column_stack([320 + 80 * th - 130 * np.sin(th), 190 - 120 * np.cos(th)])
+    tr = extract_trace(draw(cl, 10), PP)
+    prec, rec = precision_recall(tr.nodes_px, cl)
+    assert prec >= 0.98 and rec >= 0.98, (prec, rec)
+    assert len(tr.edges) >= len(tr.nodes_px)  # a tree has V - 1 edges: at least one cycle
+    ends = tr.endpoints
+    assert min(ends[:, 0]) < 80 and max(ends[:, 0]) > 560
+
+
+def test_spurs_are_pruned() -> None:
+    """A short bump on a straight rope is not traced; the main path stays straight."""
+    cl = np.column_stack([np.linspace(50, 590, 600), np.full(600, 180.0)])
+    m = draw(cl, 10)
+    cv2.rectangle(m.view(np.uint8), (300, 170), (306, 160), 1, -1)  # bump above the rope
+    tr = extract_trace(m, PP)
+    assert np.all(np.abs(tr.nodes_px[:, 1] - 180) <= 3.0), tr.nodes_px[:, 1].min()
+    assert len(tr.path) == len(tr.nodes_px)
+
+
+def test_min_branch_keeps_long_branches() -> None:
+    """A T junction: with min_branch_px = 0 the short stem is pruned, with 20 px it is kept."""
+    bar = np.column_stack([np.linspace(50, 590, 600), np.full(600, 180.0)])
+    stem = np.column_stack([np.full(200, 320.0), np.linspace(180, 140, 200)])
+    m = draw(bar, 10) | draw(stem, 10)
+    off = extract_trace(m, PP)
+    assert off.nodes_px[:, 1].min() >= 175
+    on = extract_trace(m, PP.__class__(**{**PP.__dict__, "min_branch_px": 20.0}))
+    assert on.nodes_px[:, 1].min() <= 150
+
+
+def test_multiple_components_are_all_traced_longest_first() -> None:
+    a = np.column_stack([np.linspace(40, 400, 400), np.full(400, 100.0)])
+    b = np.column_stack([np.linspace(100, 300, 300), np.full(300, 260.0)])
+    tr = extract_trace(draw(a) | draw(b), PP)
+    assert len(tr.paths) == 2
+    assert np.all(np.abs(tr.nodes_px[tr.paths[0], 1] - 100) <= 2)
+    assert np.all(np.abs(tr.nodes_px[tr.paths[1], 1] - 260) <= 2)
+    assert tr.path_length_px(tr.paths[0]) > tr.path_length_px(tr.paths[1])
+
+
+def test_component_shorter_than_min_trace_is_ignored() -> None:
+    a = np.column_stack([np.linspace(40, 400, 400), np.full(400, 100.0)])
+    speck = np.array([[500.0, 300.0], [505.0, 300.0]])  # ~5 px long: below min_trace_px
+    tr = extract_trace(draw(a) | draw(speck), PP)
+    assert len(tr.paths) == 1
+    assert tr.nodes_px[:, 0].max() < 420
+
+
+def test_empty_and_degenerate_masks_give_empty_traces() -> None:
+    for m in (np.zeros((H, W), bool), np.ones((4, 4), bool), np.eye(50, dtype=bool)):
+        tr = extract_trace(m, PP)
+        assert isinstance(tr, Trace) and tr.is_empty
+        assert tr.nodes_px.shape == (0, 2) and tr.edges.shape == (0, 2) and tr.path.shape == (0,)
+        assert tr.endpoints.shape == (0, 2)
+
+
+def test_all_foreground_mask_is_not_a_rope_error() -> None:
+    tr = extract_trace(np.ones((H, W), bool), PP)
+    assert isinstance(tr, Trace)  # a full rectangle has a medial axis; no exception
+
+
+def test_uint8_mask_equals_bool_mask() -> None:
+    m = draw(s_curve())
+    a, b = extract_trace(m, PP), extract_trace(m.astype(np.uint8) * 255, PP)
+    np.testing.assert_array_equal(a.nodes_px, b.nodes_px)
+    np.testing.assert_array_equal(a.edges, b.edges)
+
+
+def test_trace_is_deterministic() -> None:
+    m = draw(figure_eight(), closed=True)
+    a, b = extract_trace(m, PP), extract_trace(m.copy(), PP)
+    assert a.nodes_px.tobytes() == b.nodes_px.tobytes()
+    assert a.edges.tobytes() == b.edges.tobytes()
+
+
+@pytest.mark.parametrize(
+    ("mask", "match"),
+    [
+        (np.zeros((10, 10), np.float32), "dtype bool or uint8"),
+        (np.zeros((10, 10, 3), bool), "2-D"),
+        ([[True, False]], "numpy array"),
+    ],
+)
+def test_bad_masks_raise_input_error(mask, match: str) -> None:
+    with pytest.raises(InputError, match=match):
+        extract_trace(mask, PP)
+
+
+def test_contour_samples_spacing() -> None:
+    cl = np.column_stack([np.linspace(50, 590, 600), np.full(600, 180.0)])
+    c = contour_samples(draw(cl, 10), 3)
+    # perimeter ~ 2 * 540 + 2 * 10 px, one sample per 3 px
+    assert 330 <= len(c) <= 400, len(c)
+
+
+def test_prune_graph_keeps_cycles_and_protected_paths() -> None:
+    # a triangle 0-1-2 with a tail 2-3-4 and a spur 1-5; protect 4
+    edges = np.array([[0, 1], [1, 2], [2, 0], [2, 3], [3, 4], [1, 5]])
+    alive = prune_graph(6, edges, {4}, np.ones(6), 0.0)
+    assert alive.tolist() == [True, True, True, True, True, False]
+    alive = prune_graph(6, edges, set(), np.ones(6), 0.0)
+    assert alive.tolist() == [True, True, True, False, False, False]
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    x0=st.floats(20, 200), y0=st.floats(20, 340), x1=st.floats(420, 620), y1=st.floats(20, 340),
+    width=st.integers(5, 14),
+)
+def test_nodes_lie_inside_the_mask_and_near_the_segment(x0, y0, x1, y1, width) -> None:
+    cl = np.column_stack([np.linspace(x0, x1, 500), np.linspace(y0, y1, 500)])
+    m = draw(cl, width)
+    tr = extract_trace(m, PP)
+    u, v = np.rint(tr.nodes_px).astype(int).T
+    assert m[v, u].all()
+    prec, rec = precision_recall(tr.nodes_px, cl)
+    assert prec >= 0.97 and rec >= 0.97, (prec, rec)
+
+
+def test_params_object_types() -> None:
+    assert isinstance(PP, PerceptionParams)
+    tr = extract_trace(draw(s_curve()))  # default params
+    assert not tr.is_empty
