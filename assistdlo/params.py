@@ -435,6 +435,27 @@ class ReplayParams:
         0.5, "s", "ours", "TF samples further apart than this are not interpolated across"
     )
     workers: int = P(1, "-", "ours", "default number of worker processes for batch replay")
+    scene_rate_hz: float = P(
+        10.0, "Hz", "ours",
+        "rate of ghost-target SceneUpdates in the output MCAP: the perception rate, enough "
+        "for viewing without one update per 90 Hz input",
+    )
+    barrier_mesh_rate_hz: float = P(
+        2.0, "Hz", "ours",
+        "the barrier surface mesh (~1.5k vertices) is refreshed at most this often: it "
+        "changes little between rope updates and dominates the output size",
+    )
+    barrier_mesh_step_m: float = P(
+        0.01, "m", "ours", "grid spacing of the barrier mesh: half the funnel width sigma"
+    )
+    barrier_mesh_margin_m: float = P(
+        0.06, "m", "ours", "the mesh covers the rope's xy bounding box plus this (3 sigma)"
+    )
+    engaged_gap_max_s: float = P(
+        0.1, "s", "ours",
+        "an input interval counts towards time engaged for at most this long "
+        "(the human-input timeout), so a logging gap adds nothing",
+    )
 
 
 # --------------------------------------------------------------------------- online runner
