@@ -470,6 +470,11 @@ class OnlineParams:
         "frame rate of each simulated camera: perception's rate (10 Hz), so no frame is rendered "
         "only to be dropped",
     )
+    gil_switch_interval_s: float = P(
+        0.0005, "s", "ours",
+        "Python thread switch interval while the real-time loop runs: a control tick waits at most "
+        "this long for perception threads to yield the GIL (default 5 ms)",
+    )
     sim_perception_latency_s: float = P(
         0.05, "s", "ours",
         "simulated-time mode: a frame's perception result is applied this long after its stamp "

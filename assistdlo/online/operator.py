@@ -1,0 +1,184 @@
+"""A scripted VR operator: 90 Hz human input for a grasp-and-pull sequence.
+
+Each arm's operator picks a grasp point on the rope (ground truth seen through
+the operator's eyes), then plays the phases
+
+1. ``wait``: hold the start pose briefly;
+2. ``approach``: move to ``operator_hover_m`` above the grasp point;
+3. ``hesitate``: pause (naive operators only);
+4. ``descend``: go down to the grasp height plus the profile's depth
+   misestimate (a naive operator judging depth from the 2D feed aims into
+   the table);
+5. ``settle``: wait until the robot's TCP is near the rope (as a person watches
+   the gripper arrive) or a timeout passes, plus a hesitation for the naive;
+6. ``close``: press the gripper button;
+7. ``pull``: lift ``operator_lift_m`` and pull outwards, keep the button pressed.
+
+Motions between waypoints follow a minimum-jerk profile at
+``operator_speed_m_per_s``; hand tremor is a seeded Ornstein-Uhlenbeck process
+of the profile's standard deviation added to the position. Samples are stamped
+at exactly ``k / vr_rate_hz`` (rounded to the nanosecond).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from assistdlo.errors import InputError, format_choices
+from assistdlo.params import Params
+from assistdlo.types import Pose
+
+__all__ = ["PROFILES", "HumanSample", "OperatorProfile", "ScriptedOperator", "profile"]
+
+PROFILES = ("expert", "naive")
+
+
+@dataclass(frozen=True)
+class OperatorProfile:
+    """How a scripted operator behaves."""
+
+    name: str
+    noise_m: float          # tremor std, metres
+    hesitation_s: float     # pause before descending and before closing, seconds
+    depth_error_m: float    # added to the aimed grasp height, metres (negative: too deep)
+
+
+def profile(name: str, params: Params) -> OperatorProfile:
+    """The ``expert`` or ``naive`` profile from ``params.online``."""
+    on = params.online
+    if name == "expert":
+        return OperatorProfile("expert", on.operator_expert_noise_m, 0.0, 0.0)
+    if name == "naive":
+        return OperatorProfile("naive", on.operator_naive_noise_m, on.operator_naive_hesitation_s,
+                               on.operator_naive_depth_error_m)
+    raise InputError(f"operator profile must be {format_choices(PROFILES)}, got {name!r}")
+
+
+@dataclass(frozen=True)
+class HumanSample:
+    """One VR controller sample: pose and gripper button at ``stamp`` (seconds)."""
+
+    stamp: float
+    pose: Pose
+    gripper: bool
+    phase: str
+
+
+def _min_jerk(s: float) -> float:
+    s = min(max(s, 0.0), 1.0)
+    return s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+
+
+class ScriptedOperator:
+    """One arm's scripted operator.
+
+    Parameters
+    ----------
+    arm : str
+    start : ndarray, shape (3,)
+        Start hand position (the robot's initial TCP).
+    grasp_point : ndarray, shape (3,)
+        Rope point to grasp (world metres, on the rope's centreline).
+    rope_tangent : ndarray, shape (3,)
+        Rope direction at the grasp point; the fingers open across it.
+    pull_dir : ndarray, shape (3,)
+        Horizontal direction of the pull after lifting.
+    params : Params
+    prof : OperatorProfile
+    seed : int
+    """
+
+    def __init__(self, arm: str, start: np.ndarray, grasp_point: np.ndarray, rope_tangent: np.ndarray,
+                 pull_dir: np.ndarray, params: Params, prof: OperatorProfile, seed: int = 0) -> None:
+        self.arm = arm
+        self.params = params
+        self.profile = prof
+        on = params.online
+        self.rate_hz = params.control.vr_rate_hz
+        self._rng = np.random.default_rng(seed)
+        self._noise = np.zeros(3)
+        self._k = 0
+        t = np.asarray(rope_tangent, dtype=float)
+        # fingers open along the gripper x axis: point it across the rope (yaw)
+        yaw = float(np.arctan2(t[1], t[0])) + 0.5 * np.pi
+        yaw = (yaw + 0.5 * np.pi) % np.pi - 0.5 * np.pi
+        self.quaternion = Rotation.from_euler("z", yaw).as_quat()
+        g = np.asarray(grasp_point, dtype=float)
+        hover = g + np.array([0.0, 0.0, on.operator_hover_m])
+        low = g + np.array([0.0, 0.0, prof.depth_error_m])
+        pull = np.asarray(pull_dir, dtype=float)
+        pull = pull / max(np.linalg.norm(pull), 1e-12)
+        lifted = g + np.array([0.0, 0.0, on.operator_lift_m]) + 0.5 * on.operator_lift_m * pull
+        self.grasp_point = g
+        self._speed = on.operator_speed_m_per_s
+        # (phase, start, end, duration) legs; settle is resolved online
+        self._legs: list[tuple[str, np.ndarray, np.ndarray, float]] = []
+        self._append("wait", start, start, 0.3)
+        self._append("approach", start, hover)
+        if prof.hesitation_s > 0:
+            self._append("hesitate", hover, hover, prof.hesitation_s * self._jitter())
+        self._append("descend", hover, low)
+        self._pre_settle_end = sum(leg[3] for leg in self._legs)
+        self._low = low
+        self._lifted = lifted
+        self._settle_until: float | None = None
+        self._settle_timeout = on.operator_settle_timeout_s
+        self._close_hold = 0.3
+
+    def _jitter(self) -> float:
+        return float(self._rng.uniform(0.5, 1.5))
+
+    def _append(self, phase: str, a: np.ndarray, b: np.ndarray, duration: float | None = None) -> None:
+        a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        if duration is None:
+            duration = max(float(np.linalg.norm(b - a)) / self._speed, 0.2)
+        self._legs.append((phase, a, b, float(duration)))
+
+    def _tremor(self) -> np.ndarray:
+        # OU process sampled at the VR rate: tau = 0.2 s, stationary std = noise_m
+        dt = 1.0 / self.rate_hz
+        tau = 0.2
+        a = np.exp(-dt / tau)
+        self._noise = a * self._noise + self.profile.noise_m * np.sqrt(1 - a * a) * self._rng.standard_normal(3)
+        return self._noise
+
+    def _nominal(self, t: float, robot: Pose | None) -> tuple[np.ndarray, bool, str]:
+        t0 = 0.0
+        for phase, a, b, dur in self._legs:
+            if t < t0 + dur:
+                return a + (b - a) * _min_jerk((t - t0) / dur), False, phase
+            t0 += dur
+        # settle: wait for the robot to reach the rope (or time out), then hesitate
+        if self._settle_until is None:
+            near = robot is not None and (
+                np.linalg.norm(robot.position - self._low) < self.params.online.operator_reach_tol_m
+                or np.linalg.norm(robot.position - self.grasp_point)
+                < self.params.online.operator_reach_tol_m)
+            if near or t >= t0 + self._settle_timeout:
+                self._settle_until = t + self.profile.hesitation_s * (self._jitter() if
+                                                                     self.profile.hesitation_s else 0)
+            return self._low, False, "settle"
+        if t < self._settle_until:
+            return self._low, False, "settle"
+        t1 = self._settle_until
+        if t < t1 + self._close_hold:
+            return self._low, True, "close"
+        t1 += self._close_hold
+        dur = max(float(np.linalg.norm(self._lifted - self._low)) / self._speed, 0.2)
+        s = _min_jerk((t - t1) / dur)
+        return self._low + (self._lifted - self._low) * s, True, "pull" if s < 1.0 else "hold"
+
+    def next_stamp(self) -> float:
+        """Stamp of the next sample, seconds."""
+        return round(self._k * 1e9 / self.rate_hz) / 1e9
+
+    def sample(self, robot: Pose | None = None) -> HumanSample:
+        """The next 90 Hz sample; ``robot`` is the TCP pose the operator sees now."""
+        t = self.next_stamp()
+        self._k += 1
+        pos, grip, phase = self._nominal(t, robot)
+        pos = pos + self._tremor()
+        return HumanSample(t, Pose(pos, self.quaternion), grip, phase)

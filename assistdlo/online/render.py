@@ -1,0 +1,210 @@
+"""Offscreen RGB-D rendering of the MuJoCo scene into :class:`CameraFrame`.
+
+MuJoCo cameras look along their local -z with y up; our optical frames (REP 103
+``_optical``) have x right, y down, z forward, so
+``R_world_optical = R_world_mjcam @ diag(1, -1, -1)``. MuJoCo maps the vertical
+field of view ``fovy`` onto the image height with square pixels, so
+``fy = fx = (H / 2) / tan(fovy / 2)`` and the principal point is the image centre,
+``cx = (W - 1) / 2``, ``cy = (H - 1) / 2`` in the convention where pixel ``u`` has
+its centre at ``u`` (OpenCV's). The depth buffer is linearised to metres along
+the optical axis (as ``mujoco.Renderer`` does) and quantised to
+``params.sim.depth_scale_m`` (a 16UC1 depth camera); the background (no surface
+nearer than the far plane) is NaN.
+
+Rendering uses OpenGL; on a headless machine set ``MUJOCO_GL=osmesa``
+(Debian ``libosmesa6``). One renderer is bound to the thread that created it.
+Rendering holds the GIL for tens of milliseconds, so the real-time simulator
+renders in a child process (:class:`RenderProcess`), like a camera driver.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+from typing import Any
+
+import numpy as np
+
+from assistdlo.errors import BackendUnavailable
+from assistdlo.types import CameraFrame
+
+__all__ = ["CameraRenderer", "RenderProcess", "camera_intrinsics", "optical_pose"]
+
+_MJ_TO_OPTICAL = np.diag([1.0, -1.0, -1.0])
+
+
+def _mujoco():
+    os.environ.setdefault("MUJOCO_GL", "osmesa")
+    os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+    try:
+        import mujoco
+    except ImportError as err:  # pragma: no cover - mujoco is a dependency
+        raise BackendUnavailable("the simulator needs MuJoCo: pip install mujoco") from err
+    return mujoco
+
+
+def camera_intrinsics(fovy_deg: float, width: int, height: int) -> np.ndarray:
+    """Pinhole K (3, 3) of a MuJoCo camera with vertical field of view ``fovy_deg``."""
+    f = 0.5 * height / np.tan(0.5 * np.deg2rad(fovy_deg))
+    return np.array([[f, 0.0, 0.5 * (width - 1)], [0.0, f, 0.5 * (height - 1)], [0.0, 0.0, 1.0]])
+
+
+def optical_pose(cam_xpos: np.ndarray, cam_xmat: np.ndarray) -> np.ndarray:
+    """T_world_camera (4, 4) of the optical frame from MuJoCo's camera pose."""
+    T = np.eye(4)
+    T[:3, :3] = np.asarray(cam_xmat, dtype=np.float64).reshape(3, 3) @ _MJ_TO_OPTICAL
+    T[:3, 3] = cam_xpos
+    return T
+
+
+class CameraRenderer:
+    """Render named cameras of a model into :class:`CameraFrame` objects.
+
+    Parameters
+    ----------
+    model : mujoco.MjModel
+    width, height : int
+        Image size in pixels.
+    depth_scale_m : float
+        Depth quantisation step (metres); 0 disables it.
+    camera_names : dict[str, str]
+        Our camera name ('left', 'right', 'main') -> MuJoCo camera name.
+    """
+
+    def __init__(self, model: Any, width: int, height: int, depth_scale_m: float,
+                 camera_names: dict[str, str]) -> None:
+        mujoco = _mujoco()
+        self._mj = mujoco
+        self.model = model
+        self.width, self.height = int(width), int(height)
+        self.depth_scale_m = float(depth_scale_m)
+        self.camera_names = dict(camera_names)
+        self._cam_id = {
+            ours: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, theirs)
+            for ours, theirs in self.camera_names.items()
+        }
+        self._K = {
+            ours: camera_intrinsics(float(model.cam_fovy[cid]), self.width, self.height)
+            for ours, cid in self._cam_id.items()
+        }
+        try:
+            self._renderer = mujoco.Renderer(model, self.height, self.width)
+        except Exception as err:  # noqa: BLE001 - GL back-ends raise many kinds
+            raise BackendUnavailable(
+                f"MuJoCo offscreen rendering failed with MUJOCO_GL={os.environ.get('MUJOCO_GL')!r}: "
+                f"{err}. On a headless Debian machine: apt-get install libosmesa6 and set "
+                "MUJOCO_GL=osmesa"
+            ) from err
+        extent = float(model.stat.extent)
+        self._near = float(model.vis.map.znear) * extent
+        self._far = float(model.vis.map.zfar) * extent
+        self._rgb = np.empty((self.height, self.width, 3), dtype=np.uint8)
+        self._depth = np.empty((self.height, self.width), dtype=np.float32)
+
+    def K(self, camera: str) -> np.ndarray:
+        """Intrinsics (3, 3) of ``camera``."""
+        return self._K[camera].copy()
+
+    def render(self, data: Any, camera: str, stamp: float) -> CameraFrame:
+        """Render ``camera`` for the kinematic state in ``data`` (mj_kinematics/mj_forward done)."""
+        mujoco = self._mj
+        r = self._renderer
+        cid = self._cam_id[camera]
+        r.update_scene(data, camera=cid)
+        mujoco.mjr_render(r._rect, r._scene, r._mjr_context)  # one pass for colour and depth
+        mujoco.mjr_readPixels(self._rgb, self._depth, r._rect, r._mjr_context)
+        rgb = np.flipud(self._rgb).copy()
+        zbuf = np.flipud(self._depth).astype(np.float64)
+        # MuJoCo renders with reversed Z: undo its projection as mujoco.Renderer does.
+        zfar, znear = np.float32(self._far), np.float32(self._near)
+        c_coef = np.float32(-0.5) * (-(zfar + znear) / (zfar - znear)) - np.float32(0.5)
+        d_coef = np.float32(-0.5) * (-(np.float32(2) * zfar * znear) / (zfar - znear))
+        with np.errstate(divide="ignore"):
+            depth = d_coef / (zbuf + c_coef)
+        depth[~(depth < 0.999 * self._far)] = np.nan  # background
+        if self.depth_scale_m > 0:
+            depth = np.round(depth / self.depth_scale_m) * self.depth_scale_m
+        T = optical_pose(data.cam_xpos[cid], data.cam_xmat[cid])
+        return CameraFrame(stamp, camera, rgb, depth.astype(np.float32), self._K[camera].copy(), T)
+
+    def close(self) -> None:
+        """Free the GL context (call it: MuJoCo's finaliser can fail at interpreter exit)."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __enter__(self) -> CameraRenderer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _render_main(xml: str, width: int, height: int, depth_scale_m: float,
+                 camera_names: dict[str, str], conn: Any) -> None:  # pragma: no cover - child
+    mujoco = _mujoco()
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    renderer = CameraRenderer(model, width, height, depth_scale_m, camera_names)
+    try:
+        while True:
+            msg = conn.recv()
+            if msg is None:
+                break
+            camera, stamp, qpos, mocap_pos, mocap_quat = msg
+            data.qpos[:] = qpos
+            data.mocap_pos[:] = mocap_pos
+            data.mocap_quat[:] = mocap_quat
+            mujoco.mj_kinematics(model, data)
+            mujoco.mj_camlight(model, data)
+            f = renderer.render(data, camera, stamp)
+            conn.send((f.stamp, f.camera, f.rgb, f.depth_m, f.K, f.T_world_camera))
+    except (EOFError, KeyboardInterrupt):
+        pass
+    finally:
+        renderer.close()
+
+
+class RenderProcess:
+    """A child process that renders frames of the scene ``xml`` (a simulated camera driver).
+
+    :meth:`request` sends a kinematic snapshot and returns at once; :meth:`poll`
+    returns the frames finished so far. One request is in flight at a time per
+    process: a request while busy is queued by the pipe.
+    """
+
+    def __init__(self, xml: str, width: int, height: int, depth_scale_m: float,
+                 camera_names: dict[str, str]) -> None:
+        ctx = mp.get_context("spawn")
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(
+            target=_render_main, args=(xml, width, height, depth_scale_m, camera_names, child),
+            daemon=True, name="assistdlo-render",
+        )
+        self._proc.start()
+        child.close()
+        self.pending = 0
+
+    def request(self, camera: str, stamp: float, data: Any) -> None:
+        self._conn.send((camera, stamp, data.qpos.copy(), data.mocap_pos.copy(), data.mocap_quat.copy()))
+        self.pending += 1
+
+    def poll(self) -> list[CameraFrame]:
+        out = []
+        while self.pending and self._conn.poll():
+            stamp, camera, rgb, depth, K, T = self._conn.recv()
+            self.pending -= 1
+            out.append(CameraFrame(stamp, camera, rgb, depth, K, T))
+        return out
+
+    def close(self) -> None:
+        if self._proc.is_alive():
+            try:
+                self._conn.send(None)
+            except (BrokenPipeError, OSError):
+                pass
+            self._proc.join(timeout=5.0)
+            if self._proc.is_alive():
+                self._proc.terminate()
+                self._proc.join(timeout=2.0)
+        self._conn.close()

@@ -1,0 +1,314 @@
+"""The online runner: one control loop for every robot backend.
+
+Each control tick at ``t = k / control_rate_hz`` (simulated or wall time):
+
+1. ``robot.advance(t)``; apply a requested mode switch (recorded on ``/assistdlo/mode``);
+2. drain the operator's samples and the camera frames; hand each wrist frame
+   to its camera's perception worker if that worker is idle (else drop it,
+   counted); record the accepted frames;
+3. apply every perception result that finished, at ``t`` (recorded on
+   ``/assistdlo/perception_done`` at log time ``t`` so replay applies it at the
+   same instant);
+4. read the robot state; build each arm's :class:`ArmInput` stamped with the
+   human sample's own stamp (the modes hold the last safe pose when it is older
+   than ``control.human_input_timeout_s``);
+5. run the assistance for both arms (:class:`~assistdlo.assist.loop.AssistLoop`),
+   clamp every command into the workspace above the table (a second, idempotent
+   safety layer), flag ``rope_stale`` when the rope state is older than
+   ``control.rope_timeout_s`` (the modes then pass the human command through);
+6. send the commands, record them and stream them to the live view.
+
+Real time: ticks are scheduled on absolute deadlines of ``time.perf_counter``
+(no drift); perception runs in worker threads; SIGINT/SIGTERM end the loop after
+the current tick and the recording is closed (flushed, renamed into place).
+Simulated time: ticks follow each other without sleeping and perception results
+arrive after a fixed simulated latency, so a session is deterministic.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from assistdlo.assist.modes import MODES
+from assistdlo.assist.safety import WorkspaceBox
+from assistdlo.errors import InputError, format_choices
+from assistdlo.online.interface import HumanInput, RobotInterface
+from assistdlo.online.perception import SimulatedPerception, ThreadedPerception
+from assistdlo.params import Params
+from assistdlo.types import ARMS, ArmCommand, ArmInput, Pose
+
+__all__ = ["RunStats", "Runner", "make_core"]
+
+
+def make_core(params: Params, mode: str, segmenters: dict | None = None,
+              cameras: tuple[str, ...] = ("left", "right")) -> Any:
+    """The deterministic assistance core: an AssistLoop over a RopeEstimator."""
+    from assistdlo.assist.loop import AssistLoop
+    from assistdlo.perception.pipeline import RopeEstimator
+
+    estimator = RopeEstimator(params, cameras=cameras, segmenters=segmenters)
+    return AssistLoop(params, mode=mode, estimator=estimator)
+
+
+@dataclass
+class RunStats:
+    """What a session did (for reports, tests and the benchmark)."""
+
+    ticks: int = 0
+    tick_times: list[float] = field(default_factory=list)       # control time of each tick, s
+    wall_starts: list[float] = field(default_factory=list)      # perf_counter at each tick start
+    frames: dict[str, int] = field(default_factory=dict)        # frames received per camera
+    perceived: dict[str, int] = field(default_factory=dict)     # results applied per camera
+    perception_done: list[tuple[str, float, float]] = field(default_factory=list)  # (cam, stamp, t)
+    dropped: dict[str, int] = field(default_factory=dict)
+    min_h: dict[str, float] = field(default_factory=dict)       # smallest barrier value seen (SA-CBF)
+    flags: dict[str, int] = field(default_factory=dict)
+    errors: list[str] = field(default_factory=list)
+    stopped_by: str = ""
+
+
+class Runner:
+    """Drive ``robot`` with the assistance loop.
+
+    Parameters
+    ----------
+    robot : RobotInterface
+    params : Params
+    mode : str
+        Initial mode, one of ``MODES``; :meth:`set_mode` switches at run time.
+    core : AssistLoop, optional
+        The assistance core (default :func:`make_core`).
+    pipelines : dict[str, CameraPipeline], optional
+        Perception per camera for the workers (default: the core estimator's
+        pipeline objects' configuration, built fresh so workers own them).
+    recorder : SessionRecorder, optional
+    live : LiveServer, optional
+    on_tick : callable, optional
+        ``on_tick(runner, t, commands)`` after each tick (tests, scripted mode switches).
+    """
+
+    def __init__(self, robot: RobotInterface, params: Params, mode: str = "sa-cbf", *,
+                 core: Any = None, pipelines: dict | None = None, recorder: Any = None,
+                 live: Any = None, on_tick: Any = None) -> None:
+        self._check_mode(mode)
+        self.robot = robot
+        self.params = params
+        self.mode = mode
+        self.core = core if core is not None else make_core(params, mode)
+        if pipelines is None:
+            pipelines = getattr(getattr(self.core, "estimator", None), "pipelines", None)
+        if not pipelines:
+            raise InputError("Runner needs perception pipelines (pass pipelines= or a core with an estimator)")
+        self.pipelines = pipelines
+        self.recorder = recorder
+        self.live = live
+        self.on_tick = on_tick
+        self.box = WorkspaceBox(params)
+        self.dt = 1.0 / params.control.control_rate_hz
+        self._dt_ns = round(1e9 / params.control.control_rate_hz)
+        self._pending_mode: str | None = None
+        self._stop = threading.Event()
+        self._human: dict[str, HumanInput] = {}
+        self._last_cmd: dict[str, ArmCommand] = {}
+        self.stats = RunStats()
+        self.last_commands: dict[str, ArmCommand] = {}
+        if robot.realtime:
+            self.perception: Any = ThreadedPerception(pipelines, robot.now)
+        else:
+            self.perception = SimulatedPerception(pipelines, params.online.sim_perception_latency_s)
+
+    @staticmethod
+    def _check_mode(mode: str) -> None:
+        if mode not in MODES:
+            raise InputError(f"mode must be {format_choices(MODES)}, got {mode!r}")
+
+    # ------------------------------------------------------------------ control
+    def set_mode(self, mode: str) -> None:
+        """Switch the assistance mode at the next tick (thread-safe)."""
+        self._check_mode(mode)
+        self._pending_mode = mode
+
+    def stop(self, reason: str = "stop()") -> None:
+        """End the loop after the current tick (thread- and signal-safe)."""
+        self.stats.stopped_by = self.stats.stopped_by or reason
+        self._stop.set()
+
+    # ------------------------------------------------------------------ one tick
+    def tick(self, t: float) -> dict[str, ArmCommand]:
+        """Run one control step at control time ``t`` (seconds)."""
+        robot, rec, st = self.robot, self.recorder, self.stats
+        robot.advance(t)
+        if self._pending_mode is not None and self._pending_mode != self.mode:
+            self.mode = self._pending_mode
+            self.core.set_mode(self.mode)
+            if rec is not None:
+                rec.mode(t, self.mode)
+        self._pending_mode = None
+        for h in robot.poll_inputs():
+            self._human[h.arm] = h
+            if rec is not None:
+                rec.human(h)
+        for f in robot.poll_frames():
+            st.frames[f.camera] = st.frames.get(f.camera, 0) + 1
+            if f.camera in self.pipelines:
+                if not self.perception.submit(f, t):
+                    st.dropped[f.camera] = st.dropped.get(f.camera, 0) + 1
+                    continue
+            if rec is not None:
+                rec.frame(f)
+            if self.live is not None and f.camera == "main":
+                self.live.image(f)
+        for obs, _t_ready in self.perception.finished(t):
+            self.core.on_observation(obs)
+            st.perceived[obs.camera] = st.perceived.get(obs.camera, 0) + 1
+            st.perception_done.append((obs.camera, obs.stamp, t))
+            if rec is not None:
+                rec.perception_done(t, obs.camera, obs.stamp)
+        inputs: dict[str, ArmInput] = {}
+        states = {}
+        for arm in ARMS:
+            s = robot.robot_state(arm)
+            states[arm] = s
+            if s is not None and rec is not None:
+                rec.robot(t, s)
+            h = self._human.get(arm)
+            if h is not None and s is not None:
+                inputs[arm] = ArmInput(h.stamp, arm, h.pose, s.pose, h.gripper)
+        rope = self.core.rope_state(t)
+        rope_stale = rope is None or rope.is_empty or rope.is_stale(t, self.params.control.rope_timeout_s)
+        commands = self.core.step(inputs, t) if inputs else {}
+        out: dict[str, ArmCommand] = {}
+        for arm in ARMS:
+            cmd = commands.get(arm)
+            if cmd is None:
+                cmd = self._hold(arm, t, states[arm])
+                if cmd is None:
+                    continue
+            cmd = self._safe(cmd, rope_stale)
+            out[arm] = cmd
+            for fl in cmd.flags:
+                st.flags[fl] = st.flags.get(fl, 0) + 1
+            h_val = cmd.diagnostics.get("h") if cmd.diagnostics else None
+            if h_val is not None and np.isfinite(h_val):
+                st.min_h[arm] = min(st.min_h.get(arm, np.inf), float(h_val))
+        robot.send(out)
+        self._last_cmd.update(out)
+        self.last_commands = out
+        if rec is not None:
+            for cmd in out.values():
+                rec.command(t, cmd)
+        if self.live is not None:
+            self.live.update(t, rope, out, {a: h.pose for a, h in self._human.items()}, self.mode,
+                             rope_stale)
+        st.ticks += 1
+        st.tick_times.append(t)
+        if self.on_tick is not None:
+            self.on_tick(self, t, out)
+        return out
+
+    def _hold(self, arm: str, t: float, state: Any) -> ArmCommand | None:
+        """No human input yet: hold the last command (or the measured pose)."""
+        last = self._last_cmd.get(arm)
+        if last is not None:
+            return ArmCommand(t, arm, last.pose, last.gripper_closed, flags=frozenset({"input_stale"}))
+        if state is not None:
+            return ArmCommand(t, arm, state.pose, state.gripper_closed, flags=frozenset({"input_stale"}))
+        return None
+
+    def _safe(self, cmd: ArmCommand, rope_stale: bool) -> ArmCommand:
+        x, changed = self.box.clamp(np.asarray(cmd.pose.position))
+        flags = set(cmd.flags)
+        if changed:
+            flags.add("clamped")
+        if rope_stale:
+            flags.add("rope_stale")
+        if not changed and flags == set(cmd.flags):
+            return cmd
+        pose = cmd.pose if not changed else Pose(x, cmd.pose.quaternion)
+        return ArmCommand(cmd.stamp, cmd.arm, pose, cmd.gripper_closed, cmd.target, cmd.engaged,
+                          frozenset(flags), cmd.diagnostics)
+
+    # ------------------------------------------------------------------ the loop
+    def run(self, duration_s: float, *, handle_signals: bool = True) -> RunStats:
+        """Run ticks for ``duration_s`` seconds (or until :meth:`stop` / a signal)."""
+        if not duration_s > 0:
+            raise InputError(f"duration_s must be > 0, got {duration_s!r}")
+        n_ticks = int(round(duration_s * 1e9 / self._dt_ns))
+        previous = {}
+        if handle_signals and threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                previous[sig] = signal.signal(sig, lambda s, _f: self.stop(signal.Signals(s).name))
+        old_switch = sys.getswitchinterval()
+        try:
+            self.robot.start()
+            if self.recorder is not None:
+                self.recorder.mode(0.0, self.mode)
+                self.recorder.event(0.0, "start")
+            if self.robot.realtime:
+                sys.setswitchinterval(self.params.online.gil_switch_interval_s)
+                self._run_realtime(n_ticks)
+            else:
+                for k in range(n_ticks):
+                    if self._stop.is_set():
+                        break
+                    self.stats.wall_starts.append(time.perf_counter())
+                    self.tick(k * self._dt_ns / 1e9)
+        finally:
+            sys.setswitchinterval(old_switch)
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+            self.close()
+        return self.stats
+
+    def _run_realtime(self, n_ticks: int) -> None:
+        t0_wall = time.perf_counter()
+        t0_robot = self.robot.now()
+        for k in range(n_ticks):
+            if self._stop.is_set():
+                break
+            deadline = t0_wall + k * self._dt_ns / 1e9
+            while True:
+                remaining = deadline - time.perf_counter()
+                if remaining <= 0:
+                    break
+                # sleep most of the way, spin the last half millisecond
+                time.sleep(remaining - 5e-4 if remaining > 1e-3 else 0)
+            self.stats.wall_starts.append(time.perf_counter())
+            t = t0_robot + k * self._dt_ns / 1e9
+            try:
+                self.tick(t)
+            except Exception as err:  # a failing tick stops the session cleanly, recording kept
+                self.stats.errors.append(f"tick {k} at {t:.3f}s: {err!r}")
+                self.stop("error")
+                raise
+
+    def close(self) -> None:
+        """Stop perception workers, the robot, the live view; flush the recording."""
+        errors = []
+        for part in (self.perception, self.robot, self.live, self.recorder):
+            if part is None:
+                continue
+            try:
+                part.close()
+            except Exception as err:  # noqa: BLE001 - close everything, report after
+                errors.append(f"{type(part).__name__}.close(): {err}")
+        self.stats.dropped = dict(getattr(self.perception, "dropped", {}))
+        self.stats.errors.extend(getattr(self.perception, "errors", []))
+        self.stats.errors.extend(errors)
+        self.perception = _Closed()
+        self.robot_closed = True
+
+
+class _Closed:
+    dropped: dict = {}
+    errors: list = []
+
+    def close(self) -> None:
+        pass

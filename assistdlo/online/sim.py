@@ -1,0 +1,225 @@
+"""MuJoCo simulation of the bimanual rope scene: physics, grippers, grasps and cameras.
+
+The robot is modelled at the level the assistance sees it: each end effector is
+a mocap body that follows the commanded pose (an ideal IK tracker at the control
+rate), so the measured EE pose is the last commanded pose. The rope is a capsule
+chain (:mod:`assistdlo.online.mjcf`).
+
+Grasps: when a gripper's command switches from open to closed and the centre of
+a rope segment lies within ``online.sim_grasp_radius_m`` of its TCP, the weld
+equality ``<arm>_grasp_<i>`` between the gripper and that segment is activated
+with the current relative pose (the rope is held where it was touched, as
+friction between closed fingers does). Opening the gripper deactivates it. The
+fingers close on the rope's radius (or fully when nothing was caught).
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "osmesa")
+os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+
+import numpy as np  # noqa: E402
+from scipy.spatial.transform import Rotation  # noqa: E402
+
+from assistdlo.errors import BackendUnavailable, InputError, format_choices  # noqa: E402
+from assistdlo.online.mjcf import SceneSpec, build_mjcf  # noqa: E402
+from assistdlo.online.render import CameraRenderer  # noqa: E402
+from assistdlo.params import Params  # noqa: E402
+from assistdlo.types import ARMS, CameraFrame, Pose  # noqa: E402
+
+try:  # noqa: E402
+    import mujoco
+except ImportError as _err:  # pragma: no cover - mujoco is a dependency
+    mujoco = None
+    _IMPORT_ERROR = _err
+
+__all__ = ["CAMERA_NAMES", "SHAPES", "MujocoSim"]
+
+#: our camera name -> MuJoCo camera name
+CAMERA_NAMES = {"left": "left_wrist", "right": "right_wrist", "main": "main"}
+#: initial rope shapes on the table
+SHAPES = ("straight", "s_curve")
+
+
+class MujocoSim:
+    """The simulated workcell.
+
+    Parameters
+    ----------
+    params : Params
+    rope : str
+        Rope name in ``data/ropes.toml``.
+    shape : {'straight', 's_curve'}
+        Rest shape of the rope on the table (an S-curve is a rope with a set curl).
+    render : bool
+        Create an in-process renderer (simulated-time mode). The real-time
+        backend renders in a child process instead.
+    """
+
+    def __init__(self, params: Params, rope: str = "Blue", shape: str = "s_curve",
+                 render: bool = True) -> None:
+        if mujoco is None:  # pragma: no cover
+            raise BackendUnavailable("the simulator needs MuJoCo: pip install mujoco") from _IMPORT_ERROR
+        if shape not in SHAPES:
+            raise InputError(f"shape must be {format_choices(SHAPES)}, got {shape!r}")
+        self.params = params
+        self.xml, self.spec = build_mjcf(params, rope)
+        spec: SceneSpec = self.spec
+        self.model = mujoco.MjModel.from_xml_string(self.xml)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self._body = {i: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"rope_{i}")
+                      for i in range(spec.n_segments)}
+        self._site = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"rope_s{i}")
+                               for i in range(spec.n_segments)])
+        self._mocap = {arm: int(m.body_mocapid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY,
+                                                                   f"{arm}_gripper")])
+                       for arm in ARMS}
+        self._gripper_body = {arm: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{arm}_gripper")
+                              for arm in ARMS}
+        self._weld = {(arm, i): mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, f"{arm}_grasp_{i}")
+                      for arm in ARMS for i in range(spec.n_segments)}
+        self._act = {(arm, s): mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{arm}_{s}")
+                     for arm in ARMS for s in ("a", "b")}
+        self._closed = dict.fromkeys(ARMS, False)
+        self._grasped: dict[str, int | None] = dict.fromkeys(ARMS, None)
+        if shape == "s_curve":
+            self._curl()
+        mujoco.mj_forward(m, self.data)
+        self._n_steps = 0
+        self.renderer: CameraRenderer | None = None
+        if render:
+            self.renderer = CameraRenderer(
+                m, params.online.sim_width_px, params.online.sim_height_px,
+                params.sim.depth_scale_m, CAMERA_NAMES,
+            )
+        self.settle(params.online.sim_settle_s)
+
+    # ------------------------------------------------------------------ setup
+    def _curl(self) -> None:
+        """Give the rope a set S-shaped curl: rest and initial joint angles about z."""
+        spec = self.spec
+        n = spec.n_segments
+        # turning angle per joint: one full sine period of curvature along the rope
+        total = np.deg2rad(self.params.online.sim_curl_deg)
+        for i in range(1, n):
+            jid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, f"rope_j{i}")
+            adr = self.model.jnt_qposadr[jid]
+            angle = total * np.sin(2.0 * np.pi * i / n) * (2.0 * np.pi / n)
+            q = Rotation.from_rotvec([0.0, 0.0, angle]).as_quat()  # x y z w
+            wxyz = np.array([q[3], q[0], q[1], q[2]])
+            self.data.qpos[adr:adr + 4] = wxyz
+            self.model.qpos_spring[adr:adr + 4] = wxyz
+        # re-centre: shift the free root so the chain's mean lies at the scene centre
+        mujoco.mj_kinematics(self.model, self.data)
+        centre = self.data.site_xpos[self._site].mean(axis=0)
+        want = spec.rope_start + 0.5 * spec.length_m * spec.rope_dir
+        self.data.qpos[0:2] += want[:2] - centre[:2]
+
+    def settle(self, seconds: float) -> None:
+        """Step physics with the grippers idle so the rope comes to rest on the table."""
+        for _ in range(int(round(seconds / self.model.opt.timestep))):
+            mujoco.mj_step(self.model, self.data)
+        self.data.time = 0.0
+        self.data.qvel[:] = 0.0
+
+    # ------------------------------------------------------------------ time
+    @property
+    def time(self) -> float:
+        """Simulated time, seconds since the start of the session."""
+        return self._n_steps * float(self.model.opt.timestep)
+
+    def step_to(self, t: float) -> None:
+        """Integrate physics up to simulated time ``t`` (seconds)."""
+        dt = float(self.model.opt.timestep)
+        target = int(np.floor(t / dt + 1e-9))
+        while self._n_steps < target:
+            mujoco.mj_step(self.model, self.data)
+            self._n_steps += 1
+
+    # ------------------------------------------------------------------ robot
+    def set_command(self, arm: str, pose: Pose, gripper_closed: bool) -> None:
+        """Move ``arm``'s gripper to ``pose`` and open/close it (grasping on closing)."""
+        k = self._mocap[arm]
+        self.data.mocap_pos[k] = pose.position
+        q = pose.quaternion
+        self.data.mocap_quat[k] = (q[3], q[0], q[1], q[2])
+        if gripper_closed and not self._closed[arm]:
+            self._close(arm)
+        elif not gripper_closed and self._closed[arm]:
+            self._open(arm)
+
+    def _close(self, arm: str) -> None:
+        mujoco.mj_kinematics(self.model, self.data)
+        tcp = self.data.mocap_pos[self._mocap[arm]]
+        centres = self.data.site_xpos[self._site]  # (n, 3)
+        dist = np.linalg.norm(centres - tcp, axis=1)
+        i = int(np.argmin(dist))
+        half = 0.5 * self.params.online.sim_gripper_open_m
+        travel = half - 0.5 * self.params.online.sim_finger_gap_m
+        if dist[i] <= self.params.online.sim_grasp_radius_m:
+            eq = self._weld[(arm, i)]
+            gb, rb = self._gripper_body[arm], self._body[i]
+            R_g = self.data.xmat[gb].reshape(3, 3)
+            rel_pos = R_g.T @ (self.data.xpos[rb] - self.data.xpos[gb])
+            q_g = Rotation.from_matrix(R_g)
+            q_r = Rotation.from_matrix(self.data.xmat[rb].reshape(3, 3))
+            q_rel = (q_g.inv() * q_r).as_quat()
+            self.model.eq_data[eq, 0:3] = 0.0
+            self.model.eq_data[eq, 3:6] = rel_pos
+            self.model.eq_data[eq, 6:10] = (q_rel[3], q_rel[0], q_rel[1], q_rel[2])
+            self.model.eq_data[eq, 10] = 1.0
+            self.data.eq_active[eq] = 1
+            self._grasped[arm] = i
+            travel = half - self.spec.rope.radius_m
+        for s in ("a", "b"):
+            self.data.ctrl[self._act[(arm, s)]] = max(travel, 0.0)
+        self._closed[arm] = True
+
+    def _open(self, arm: str) -> None:
+        i = self._grasped[arm]
+        if i is not None:
+            self.data.eq_active[self._weld[(arm, i)]] = 0
+        self._grasped[arm] = None
+        for s in ("a", "b"):
+            self.data.ctrl[self._act[(arm, s)]] = 0.0
+        self._closed[arm] = False
+
+    def ee_pose(self, arm: str) -> Pose:
+        """Measured end-effector (TCP) pose of ``arm``."""
+        k = self._mocap[arm]
+        w, x, y, z = self.data.mocap_quat[k]
+        return Pose(self.data.mocap_pos[k].copy(), np.array([x, y, z, w]))
+
+    def gripper_closed(self, arm: str) -> bool:
+        return self._closed[arm]
+
+    def grasped_segment(self, arm: str) -> int | None:
+        """Index of the rope segment welded to ``arm``'s gripper, or None."""
+        return self._grasped[arm]
+
+    def rope_centres(self) -> np.ndarray:
+        """Ground-truth rope segment centres (n_segments, 3), world metres."""
+        return self.data.site_xpos[self._site].copy()
+
+    def rope_radius_m(self) -> float:
+        return self.spec.rope.radius_m
+
+    # ------------------------------------------------------------------ cameras
+    def render(self, camera: str, stamp: float) -> CameraFrame:
+        """Render ``camera`` ('left', 'right', 'main') now, stamped ``stamp``."""
+        if self.renderer is None:
+            raise InputError("this MujocoSim was created with render=False")
+        if camera not in CAMERA_NAMES:
+            raise InputError(f"camera must be {format_choices(CAMERA_NAMES)}, got {camera!r}")
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_camlight(self.model, self.data)
+        return self.renderer.render(self.data, camera, stamp)
+
+    def close(self) -> None:
+        """Release the renderer's GL context."""
+        if self.renderer is not None:
+            self.renderer.close()
+            self.renderer = None

@@ -1,0 +1,208 @@
+"""The simulator backend: MuJoCo workcell + scripted operator behind :class:`RobotInterface`.
+
+Two clocks:
+
+* simulated time (``realtime=False``, tests, ``--sim`` default for recording
+  demos): the runner's tick time is the simulation time; frames are rendered
+  in-process at their due time; a session is deterministic for a seed;
+* real time (``realtime=True``): the clock is ``time.perf_counter`` since
+  :meth:`SimRobot.start`; physics catches up to each tick; frames are
+  rendered by a child process (:class:`~assistdlo.online.render.RenderProcess`)
+  so rendering never holds the control thread's GIL.
+
+Cameras are staggered within one period (left at 0, right at a third, main at
+two thirds) so their rendering and perception load spreads out.
+Depth leaves the simulated camera as a 16UC1 sensor delivers it (whole
+millimetres, decoded as :func:`assistdlo.io.decode.decode_depth` does), so the
+recorded session replays bit-identically.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from assistdlo.online.interface import HumanInput, RobotInterface, RobotState
+from assistdlo.online.operator import ScriptedOperator, profile
+from assistdlo.online.render import RenderProcess
+from assistdlo.online.sim import CAMERA_NAMES, MujocoSim
+from assistdlo.params import Params
+from assistdlo.types import ARMS, ArmCommand, CameraFrame, Pose
+
+__all__ = ["SimRobot", "quantise_frame"]
+
+
+def quantise_frame(frame: CameraFrame, depth_scale_m: float) -> CameraFrame:
+    """The frame as a 16UC1 camera + ROS transport delivers it.
+
+    Depth is rounded to whole ``depth_scale_m`` units and decoded like
+    ``decode_depth`` (uint16 * float32 scale, 0 = NaN); the pose goes through a
+    translation + quaternion as on ``/tf``.
+    """
+    d = frame.depth_m
+    units = np.zeros(d.shape, dtype=np.uint16)
+    ok = np.isfinite(d)
+    units[ok] = np.clip(np.rint(d[ok] / depth_scale_m), 0, 65535).astype(np.uint16)
+    depth = units.astype(np.float32) * np.float32(depth_scale_m)
+    depth[units == 0] = np.nan
+    T = Pose.from_matrix(frame.T_world_camera).as_matrix()
+    return CameraFrame(frame.stamp, frame.camera, frame.rgb, depth, frame.K, T)
+
+
+class SimRobot(RobotInterface):
+    """Simulated bimanual robot with a scripted VR operator.
+
+    Parameters
+    ----------
+    params : Params
+    rope : str
+    operator : {'expert', 'naive'}
+    seed : int
+        Seeds the operators' tremor and hesitation.
+    realtime : bool
+    shape : {'straight', 's_curve'}
+    cameras : tuple[str, ...]
+        Cameras to render ('left', 'right', 'main').
+    """
+
+    name = "sim"
+
+    def __init__(self, params: Params, rope: str = "Blue", operator: str = "expert", seed: int = 0,
+                 realtime: bool = False, shape: str = "s_curve",
+                 cameras: tuple[str, ...] = ("left", "right", "main")) -> None:
+        self.params = params
+        self.realtime = bool(realtime)
+        self.sim = MujocoSim(params, rope, shape, render=not self.realtime)
+        self.cameras = tuple(cameras)
+        self._render_proc: RenderProcess | None = None
+        if self.realtime:
+            self._render_proc = RenderProcess(
+                self.sim.xml, params.online.sim_width_px, params.online.sim_height_px,
+                params.sim.depth_scale_m, CAMERA_NAMES)
+        prof = profile(operator, params)
+        centres = self.sim.rope_centres()
+        self.operators: dict[str, ScriptedOperator] = {}
+        rng = np.random.default_rng(seed)
+        for arm in ARMS:
+            start = self.sim.ee_pose(arm).position
+            i = int(np.argmin(np.linalg.norm(centres[:, :2] - start[:2], axis=1)))
+            i = min(max(i, 1), len(centres) - 2)
+            tangent = centres[i + 1] - centres[i - 1]
+            pull = np.array([-1.0, 0.0, 0.0])  # both hands lift and pull towards the operator
+            self.operators[arm] = ScriptedOperator(
+                arm, start, centres[i], tangent, pull, params, prof,
+                seed=int(rng.integers(2**31)))
+        self.grasp_segment = {
+            arm: int(np.argmin(np.linalg.norm(centres - op.grasp_point, axis=1)))
+            for arm, op in self.operators.items()
+        }
+        self._period_ns = round(1e9 / params.online.camera_rate_hz)
+        n = len(self.cameras)
+        self._next_ns = {cam: (k * self._period_ns) // n for k, cam in enumerate(self.cameras)}
+        self._inputs: list[HumanInput] = []
+        self._frames: list[CameraFrame] = []
+        self._t = 0.0
+        self._t0_wall: float | None = None
+        self._closed = False
+
+    # ------------------------------------------------------------------ clock
+    def start(self) -> None:
+        self._t0_wall = time.perf_counter()
+
+    def now(self) -> float:
+        if self.realtime:
+            if self._t0_wall is None:
+                return 0.0
+            return time.perf_counter() - self._t0_wall
+        return self._t
+
+    # ------------------------------------------------------------------ simulation
+    def advance(self, t: float) -> None:
+        self._t = t
+        self.sim.step_to(t)
+        t_ns = round(t * 1e9)
+        for arm, op in self.operators.items():
+            while round(op.next_stamp() * 1e9) <= t_ns:
+                s = op.sample(self.sim.ee_pose(arm))
+                self._inputs.append(HumanInput(s.stamp, arm, s.pose, s.gripper))
+        for cam in self.cameras:
+            if self._next_ns[cam] <= t_ns:
+                while self._next_ns[cam] <= t_ns:
+                    self._next_ns[cam] += self._period_ns
+                self._capture(cam, t)
+        if self._render_proc is not None:
+            scale = self.params.sim.depth_scale_m
+            self._frames.extend(quantise_frame(f, scale) for f in self._render_proc.poll())
+
+    def _capture(self, cam: str, t: float) -> None:
+        if self._render_proc is not None:
+            if self._render_proc.pending < len(self.cameras):  # a busy driver drops frames
+                self._render_proc.request(cam, t, self.sim.data)
+            return
+        self._frames.append(quantise_frame(self.sim.render(cam, t), self.params.sim.depth_scale_m))
+
+    def reference_prompts(self, cameras: tuple[str, ...] = ("left", "right")) -> dict[str, tuple]:
+        """Per camera a reference image and positive point prompts on the rope.
+
+        Like the study's hand-labelled reference images: the rope's true centres
+        are projected into a frame rendered before the session and kept where
+        the rendered depth shows the rope surface there (visible, in the image).
+
+        Returns
+        -------
+        dict[str, (rgb (H, W, 3) uint8, points_xy (P, 2) float)]
+        """
+        out = {}
+        renderer_owner = self.sim if self.sim.renderer is not None else MujocoSim(
+            self.params, render=True)
+        try:
+            for cam in cameras:
+                f = renderer_owner.render(cam, 0.0) if renderer_owner is self.sim else None
+                if f is None:  # real-time: render the current state in a private sim
+                    renderer_owner.data.qpos[:] = self.sim.data.qpos
+                    renderer_owner.data.mocap_pos[:] = self.sim.data.mocap_pos
+                    renderer_owner.data.mocap_quat[:] = self.sim.data.mocap_quat
+                    f = renderer_owner.render(cam, 0.0)
+                pts = self.sim.rope_centres()  # (n, 3)
+                T_cw = np.linalg.inv(f.T_world_camera)
+                pc = pts @ T_cw[:3, :3].T + T_cw[:3, 3]  # (n, 3) camera frame
+                z = pc[:, 2]
+                uv = (pc @ f.K.T)[:, :2] / np.maximum(z, 1e-9)[:, None]
+                h, w = f.depth_m.shape
+                ui, vi = np.rint(uv[:, 0]).astype(int), np.rint(uv[:, 1]).astype(int)
+                inside = ((z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] <= w - 1) & (uv[:, 1] >= 0)
+                          & (uv[:, 1] <= h - 1))
+                keep = np.zeros(len(pts), dtype=bool)
+                surface = np.full(len(pts), np.nan)
+                surface[inside] = f.depth_m[vi[inside], ui[inside]]
+                keep[inside] = np.abs(surface[inside] - z[inside]) < 2.0 * self.sim.rope_radius_m()
+                out[cam] = (f.rgb, uv[keep])
+        finally:
+            if renderer_owner is not self.sim:
+                renderer_owner.close()
+        return out
+
+    # ------------------------------------------------------------------ interface
+    def poll_inputs(self) -> list[HumanInput]:
+        out, self._inputs = self._inputs, []
+        return out
+
+    def poll_frames(self) -> list[CameraFrame]:
+        out, self._frames = self._frames, []
+        return out
+
+    def robot_state(self, arm: str) -> RobotState:
+        return RobotState(self._t, arm, self.sim.ee_pose(arm), self.sim.gripper_closed(arm))
+
+    def send(self, commands: dict[str, ArmCommand]) -> None:
+        for arm, cmd in commands.items():
+            self.sim.set_command(arm, cmd.pose, cmd.gripper_closed)
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        if self._render_proc is not None:
+            self._render_proc.close()
+        self.sim.close()
