@@ -357,10 +357,10 @@ class SimParams:
     hand_eye_z_m: float = P(
         -0.06, "m", "ours", "wrist camera offset along EE z (approach axis); negative = behind the fingertips"
     )
-    ee_view_offset_frac: float = P(
-        0.3, "-", "ours",
-        "default wrist views centred at +-this fraction of the rope extent from its middle, so "
-        "each camera sees only part of the rope",
+    ee_view_overlap_m: float = P(
+        0.06, "m", "ours",
+        "default wrist views: each camera's short image side reaches this far past the rope's "
+        "middle, so each sees only its half of the rope (plus this overlap)",
     )
     main_camera_back_m: float = P(
         0.6, "m", "ours", "fixed main camera this far beyond the rope centre along +x, facing the robots"
