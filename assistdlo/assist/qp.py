@@ -358,7 +358,7 @@ class OSQPSolver(QPSolver):
             self._setup(qp)
         else:
             self._model.update(q=np.asarray(qp.q, dtype=np.float64), l=self._l(qp), u=self._u(qp), Ax=self._ax(a))
-        res = self._model.solve()
+        res = self._model.solve(raise_error=False)
         dt = time.perf_counter() - t0
         v_max = float(qp.ub[0])
         status = str(res.info.status)

@@ -1,0 +1,173 @@
+"""The SA-CBF QP: its assembly, the closed-form solver, OSQP and the registry."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+
+import numpy as np
+import pytest
+
+from assistdlo.assist import qp as qpmod
+from assistdlo.assist.qp import (
+    available_solvers,
+    build_cbf_qp,
+    make_solver,
+    solve_exact,
+    solve_exact_batch,
+)
+from assistdlo.errors import BackendUnavailable, InputError
+from assistdlo.params import load_params
+
+V_MAX = 0.2
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """OSQP's C code prints 'Polishing not needed' even with verbose=False."""
+    sys.stdout.flush()
+    fd = os.dup(1)
+    with open(os.devnull, "w") as null:
+        os.dup2(null.fileno(), 1)
+        try:
+            yield
+        finally:
+            os.dup2(fd, 1)
+            os.close(fd)
+
+
+def _instances(n: int, seed: int):
+    """Random SA-CBF instances: gradients like the height field's (a_z = 1), h around 0."""
+    rng = np.random.default_rng(seed)
+    a = np.column_stack([rng.uniform(-0.7, 0.7, (n, 2)), np.ones(n)])
+    a[: n // 10, :2] = 0.0  # over a rope point the horizontal gradient vanishes
+    h = rng.normal(0.0, 0.002, n)
+    v_des = rng.normal(0.0, 0.5, (n, 3)) * rng.choice([0.1, 1.0, 10.0], (n, 1))
+    return a, h, v_des
+
+
+def test_build_cbf_qp_is_the_paper_problem():
+    grad = np.array([0.1, -0.2, 1.0])
+    qp = build_cbf_qp(grad, 0.01, np.array([0.3, 0.0, -0.1]), gamma=100.0, beta=20.0, v_max=V_MAX)
+    np.testing.assert_array_equal(qp.P, np.eye(3))
+    np.testing.assert_array_equal(qp.q, [-0.3, 0.0, 0.1])
+    np.testing.assert_array_equal(qp.G, -grad[None])
+    # kappa(h) = gamma h + beta h^3 = 100 * 0.01 + 20 * 1e-6 = 1.00002
+    assert qp.h.shape == (1,)
+    assert qp.h[0] == pytest.approx(1.00002, abs=1e-15)
+    np.testing.assert_array_equal(qp.lb, [-V_MAX] * 3)
+    np.testing.assert_array_equal(qp.ub, [V_MAX] * 3)
+
+
+def test_exact_hand_computed_projection():
+    # a = (0, 0, 1), need v_z >= 0.05 while v_des = (0.1, 0, -0.3): v* = (0.1, 0, 0.05), mu = 0.35
+    v, mu, clamped = solve_exact(np.array([0.0, 0.0, 1.0]), 0.05, np.array([0.1, 0.0, -0.3]), V_MAX)
+    np.testing.assert_allclose(v, [0.1, 0.0, 0.05], atol=1e-15)
+    assert mu == pytest.approx(0.35, abs=1e-15)
+    assert not clamped
+    # a saturating component: a = (1, 0, 1), b = 0.35, v_des = 0: v(mu) = (mu, 0, mu) until
+    # mu = 0.2 gives 0.4 >= 0.35, so mu = 0.175 and v = (0.175, 0, 0.175)
+    v, mu, _ = solve_exact(np.array([1.0, 0.0, 1.0]), 0.35, np.zeros(3), V_MAX)
+    np.testing.assert_allclose(v, [0.175, 0.0, 0.175], atol=1e-15)
+    # past a breakpoint: a = (1, 0, 2), b = 0.5, v_des = (0.15, 0, 0): x saturates at mu = 0.05
+    # (g = 0.2 + 0.2 = 0.4), then g = 0.2 + 4 mu -> mu = 0.075, v = (0.2, 0, 0.15)
+    v, mu, _ = solve_exact(np.array([1.0, 0.0, 2.0]), 0.5, np.array([0.15, 0.0, 0.0]), V_MAX)
+    np.testing.assert_allclose(v, [0.2, 0.0, 0.15], atol=1e-15)
+    assert mu == pytest.approx(0.075, abs=1e-15)
+
+
+def test_infeasible_returns_max_safe_correction_and_never_raises():
+    # h = -0.1 m: kappa = -10 - 0.02, so a.v >= 10.02 m/s cannot be met with |v| <= 0.2
+    qp = build_cbf_qp(np.array([0.3, -0.5, 1.0]), -0.1, np.array([0.0, 0.0, -1.0]), gamma=100, beta=20, v_max=V_MAX)
+    for name in ("exact", "osqp"):
+        with _quiet_stdout():
+            sol = make_solver(name, load_params()).solve(qp)
+        assert sol.clamped and not sol.found
+        np.testing.assert_allclose(sol.v, [V_MAX, -V_MAX, V_MAX])  # argmax of a.v over the box
+        assert np.all(np.isfinite(sol.v))
+
+
+def test_exact_and_osqp_agree_on_10000_instances():
+    params = load_params()
+    eps = params.sa_cbf.osqp_eps
+    n = 10_000
+    a, h, v_des = _instances(n, seed=1)
+    b = -(100.0 * h + 20.0 * h**3)
+    # the exact solver, batched (test_batch_matches_scalar_exact ties it to the scalar one)
+    v_exact, _, clamped = solve_exact_batch(a, b, v_des, V_MAX)
+    osqp_solver = make_solver("osqp", params)
+    v_osqp = np.empty((n, 3))
+    osqp_clamped = np.empty(n, dtype=bool)
+    with _quiet_stdout():
+        for i in range(n):
+            so = osqp_solver.solve(build_cbf_qp(a[i], h[i], v_des[i], gamma=100.0, beta=20.0, v_max=V_MAX))
+            v_osqp[i] = so.v
+            osqp_clamped[i] = so.clamped
+    ok = ~clamped
+    assert ok.sum() > 9_000
+    np.testing.assert_array_equal(osqp_clamped, clamped)
+    assert np.max(np.abs(v_exact[ok] - v_osqp[ok])) < 1e-6
+    slack_exact = np.einsum("ij,ij->i", a, v_exact) - b
+    slack_osqp = np.einsum("ij,ij->i", a, v_osqp) - b
+    assert np.all(slack_exact[ok] >= -1e-9)  # exact never violates by more than 1e-9
+    # OSQP's primal tolerance: eps_abs + eps_rel * max(|a.v|, |b|)
+    allowed = eps + eps * np.maximum(np.abs(slack_osqp + b), np.abs(b))
+    assert np.all(slack_osqp[ok] >= -allowed[ok])
+    assert np.all(np.abs(v_osqp) <= V_MAX) and np.all(np.abs(v_exact) <= V_MAX)
+
+
+def test_exact_solver_kkt_residuals():
+    a, h, v_des = _instances(2_000, seed=4)
+    exact = make_solver("exact")
+    worst = 0.0
+    for i in range(len(a)):
+        qp = build_cbf_qp(a[i], h[i], v_des[i], gamma=100.0, beta=20.0, v_max=V_MAX)
+        sol = exact.solve(qp)
+        r = sol.residuals(qp)
+        assert r["box"] == 0.0
+        if not sol.clamped:
+            assert sol.found and sol.multiplier >= 0.0
+            worst = max(worst, r["constraint"], r["stationarity"], r["complementarity"])
+            assert ("cbf" in sol.active) == (sol.multiplier > 0.0)
+    assert worst < 1e-9
+
+
+def test_batch_matches_scalar_exact():
+    a, h, v_des = _instances(10_000, seed=2)
+    b = -(100.0 * h + 20.0 * h**3)
+    v, mu, clamped = solve_exact_batch(a, b, v_des, V_MAX)
+    for i in range(0, 10_000, 7):
+        vi, mui, ci = solve_exact(a[i], b[i], v_des[i], V_MAX)
+        np.testing.assert_allclose(v[i], vi, atol=1e-12)
+        assert ci == clamped[i]
+        if not ci:
+            assert mu[i] == pytest.approx(mui, abs=1e-9)
+    ok = ~clamped
+    assert np.all(np.einsum("ij,ij->i", a[ok], v[ok]) - b[ok] >= -1e-9)
+    assert np.all(np.abs(v) <= V_MAX)
+
+
+def test_registry_lists_and_errors():
+    assert {"exact", "osqp"} <= set(available_solvers())
+    with pytest.raises(InputError, match=r"QP solver must be 'exact' or 'osqp', got 'cvx'"):
+        make_solver("cvx")
+    qpmod.register_solver("ghost", lambda p: None, requires="assistdlo_no_such_module", install="pip install ghost")
+    try:
+        assert "ghost" not in available_solvers()
+        with pytest.raises(BackendUnavailable, match="pip install ghost"):
+            make_solver("ghost")
+    finally:
+        qpmod._REGISTRY.pop("ghost")
+
+
+def test_osqp_warm_start_reuses_one_setup():
+    s = make_solver("osqp", load_params())
+    a, h, v_des = _instances(50, seed=3)
+    with _quiet_stdout():
+        for i in range(50):
+            s.solve(build_cbf_qp(a[i], h[i], v_des[i], gamma=100, beta=20, v_max=V_MAX))
+    model = s._model
+    with _quiet_stdout():
+        s.solve(build_cbf_qp(a[0], h[0], v_des[0], gamma=100, beta=20, v_max=V_MAX))
+    assert s._model is model  # updated, not rebuilt
