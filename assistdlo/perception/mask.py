@@ -14,20 +14,26 @@ also accepts saturated distractors; the segmenter ``S`` removes them, and
 :func:`clean_mask` removes components smaller than ``min_component_px``,
 blob-shaped components (area / max-inscribed-radius^2 < ``min_elongation``:
 boxes, cups) and fills holes smaller than ``min_hole_px`` (the inside of a
-real loop is larger and stays a hole, so the loop survives tracing).
+real loop is larger and stays a hole, so the loop survives tracing). Holes
+are background components not touching the image border (8-connected: a
+hole that leaks diagonally is left open, which never harms a loop).
 """
 
 from __future__ import annotations
 
 import cv2
 import numpy as np
-from scipy import ndimage
 
 from assistdlo.errors import InputError
 from assistdlo.params import Params, PerceptionParams
 from assistdlo.perception.segment import check_rgb, perception_params
 
 __all__ = ["check_mask", "clean_mask", "hsv_otsu_mask", "refine_mask"]
+
+
+def _components(m: np.ndarray) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+    """8-connected components with stats (Grana's BBDT: ~10x faster than the default here)."""
+    return cv2.connectedComponentsWithStatsWithAlgorithm(m, 8, cv2.CV_32S, cv2.CCL_GRANA)
 
 
 def check_mask(mask: object, name: str = "mask") -> np.ndarray:
@@ -91,7 +97,7 @@ def clean_mask(mask: np.ndarray, params: Params | PerceptionParams | None = None
     m = check_mask(mask).astype(np.uint8)
     if pp.min_hole_px > 0:
         inv = (1 - m).astype(np.uint8)
-        n, lab, stats, _ = cv2.connectedComponentsWithStats(inv, connectivity=4)
+        n, lab, stats, _ = _components(inv)
         h, w = m.shape
         x0, y0 = stats[:, cv2.CC_STAT_LEFT], stats[:, cv2.CC_STAT_TOP]
         x1 = x0 + stats[:, cv2.CC_STAT_WIDTH]
@@ -100,7 +106,7 @@ def clean_mask(mask: np.ndarray, params: Params | PerceptionParams | None = None
         small = inner & (stats[:, cv2.CC_STAT_AREA] < pp.min_hole_px)
         if small.any():
             m[small[lab]] = 1
-    n, lab, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+    n, lab, stats, _ = _components(m)
     if n <= 1:
         return m.astype(bool)
     area = stats[:, cv2.CC_STAT_AREA].astype(np.float64)
@@ -109,8 +115,10 @@ def clean_mask(mask: np.ndarray, params: Params | PerceptionParams | None = None
     if pp.min_elongation > 0 and np.any(keep):
         dist = cv2.distanceTransform(m, cv2.DIST_L2, 3)
         r_max = np.zeros(n)
-        idx = np.flatnonzero(keep)
-        r_max[idx] = ndimage.maximum(dist, labels=lab, index=idx)
+        for i in np.flatnonzero(keep):  # max inscribed radius, within each component's box
+            x0, y0, w, h = stats[i, :4]
+            box = lab[y0 : y0 + h, x0 : x0 + w] == i
+            r_max[i] = dist[y0 : y0 + h, x0 : x0 + w][box].max()
         keep &= area >= pp.min_elongation * np.maximum(r_max, 0.5) ** 2
     if keep.all():
         return m.astype(bool)

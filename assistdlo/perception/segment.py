@@ -4,11 +4,15 @@ The paper initialises SAM 2 from labelled positive point prompts on reference
 images and then tracks. Here the same interface carries two backends:
 
 ``"colour"`` (default)
-    :class:`ColourModelSegmenter`: a Gaussian in CIE Lab fitted to the pixels
-    around the positive prompts (negative prompts, if any, give a background
-    Gaussian and a pixel must be closer to the rope model). The model is
-    rendered into a ``colour_bins``^3 lookup histogram once and applied with
-    ``cv2.calcBackProject`` (about 1 ms per 640x360 frame). Temporal tracking:
+    :class:`ColourModelSegmenter`: a robust Gaussian in CIE Lab fitted to the
+    pixels around the positive prompts (negative prompts, if any, give a
+    background Gaussian and a pixel must be closer to the rope model). The
+    model is evaluated once at the Lab colour of each of ``colour_bins``^3 RGB
+    bins; a frame is then classified by one lookup of each pixel's RGB bin
+    (about 2 ms per 640x360 frame, no per-frame colour conversion;
+    ``cv2.calcBackProject`` would be the OpenCV way, but OpenCV 5's Python
+    binding reads a 3-D histogram as a 2-D multi-channel array and returns
+    zeros). Temporal tracking:
     the previous mask, dilated by ``tracking_dilate_px``, is the region of
     interest of the next frame; when nothing is found inside it the whole
     frame is searched again (re-detection). An unprompted colour segmenter
@@ -125,18 +129,25 @@ class _Gaussian:
 
 
 def _fit_gaussian(samples: np.ndarray, pp: PerceptionParams) -> _Gaussian:
-    """Gaussian of Lab samples (N, 3) with std floors; one trimming pass (robust to stray pixels)."""
-    floor = np.array([pp.colour_min_std_L, pp.colour_min_std_ab, pp.colour_min_std_ab]) ** 2
+    """Robust Gaussian of Lab samples (N, 3) with std floors.
+
+    Concentration steps as in the minimum-covariance-determinant estimator:
+    refit on the 60% of samples closest to the current fit, three times, so
+    table pixels caught by a prompt disc on the rope's edge do not widen the
+    model; then keep every sample within the acceptance threshold and refit.
+    """
+    floor = np.diag(np.array([pp.colour_min_std_L, pp.colour_min_std_ab, pp.colour_min_std_ab]) ** 2)
 
     def fit(x: np.ndarray) -> _Gaussian:
-        mean = x.mean(axis=0)
         cov = np.cov(x, rowvar=False) if len(x) > 3 else np.zeros((3, 3))
-        cov = cov + np.diag(floor)
-        return _Gaussian(mean, np.linalg.inv(cov))
+        return _Gaussian(x.mean(axis=0), np.linalg.inv(cov + floor))
 
-    g = fit(samples)
+    g = _Gaussian(np.median(samples, axis=0), np.linalg.inv(floor))
+    h = max(4, int(0.6 * len(samples)))
+    for _ in range(3):
+        g = fit(samples[np.argsort(g.d2(samples), kind="stable")[:h]])
     keep = g.d2(samples) <= pp.colour_threshold_sq
-    if keep.sum() >= max(4, len(samples) // 2):
+    if keep.sum() >= 4:
         g = fit(samples[keep])
     return g
 
@@ -148,11 +159,12 @@ class ColourModelSegmenter(Segmenter):
 
     def __init__(self, params: Params | PerceptionParams | None = None) -> None:
         self.pp = perception_params(params)
-        if self.pp.colour_bins < 4 or self.pp.colour_bins > 256:
-            raise InputError(f"perception.colour_bins must be in [4, 256], got {self.pp.colour_bins}")
+        if self.pp.colour_bins not in (4, 8, 16, 32):
+            raise InputError(f"perception.colour_bins must be 4, 8, 16 or 32, got {self.pp.colour_bins}")
+        self._bits = int(self.pp.colour_bins).bit_length() - 1
         self._pos: list[np.ndarray] = []
         self._neg: list[np.ndarray] = []
-        self._hist: np.ndarray | None = None  # (b, b, b) float32 lookup, 255 = rope
+        self._lut: np.ndarray | None = None  # (b^3,) uint8 lookup over RGB bins, 255 = rope
         self._previous: np.ndarray | None = None  # (H, W) uint8 previous mask
 
     # ----------------------------------------------------------------- construction
@@ -203,7 +215,7 @@ class ColourModelSegmenter(Segmenter):
     @property
     def is_prompted(self) -> bool:
         """True once at least one positive prompt was given."""
-        return self._hist is not None
+        return self._lut is not None
 
     def prompt(self, rgb: np.ndarray, points_xy: np.ndarray, labels: np.ndarray | None = None) -> None:
         """Add the pixels within ``prompt_radius_px`` of each prompt to the rope/background model.
@@ -241,27 +253,31 @@ class ColourModelSegmenter(Segmenter):
         pos = _fit_gaussian(np.concatenate(self._pos), self.pp)
         neg = _fit_gaussian(np.concatenate(self._neg), self.pp) if self._neg else None
         b = int(self.pp.colour_bins)
-        centres = (np.arange(b) + 0.5) * (256.0 / b)
-        grid = np.stack(np.meshgrid(centres, centres, centres, indexing="ij"), axis=-1).reshape(-1, 3)
+        centres = np.rint((np.arange(b) + 0.5) * (256.0 / b)).astype(np.uint8)
+        grid_rgb = np.stack(np.meshgrid(centres, centres, centres, indexing="ij"), axis=-1)
+        grid = cv2.cvtColor(grid_rgb.reshape(-1, 1, 3), cv2.COLOR_RGB2LAB).reshape(-1, 3)
+        grid = grid.astype(np.float64)  # (b^3, 3) Lab of each RGB bin centre
         d_pos = pos.d2(grid)
         rope = d_pos <= self.pp.colour_threshold_sq
         if neg is not None:
             rope &= d_pos < neg.d2(grid)
-        self._hist = (rope.reshape(b, b, b) * 255.0).astype(np.float32)
+        self._lut = rope.astype(np.uint8) * np.uint8(255)  # (b^3,) flat lookup over RGB bins
 
     def reset(self) -> None:
         self._previous = None
 
-    def _classify(self, lab: np.ndarray) -> np.ndarray:
-        back = cv2.calcBackProject([lab], [0, 1, 2], self._hist, [0, 256, 0, 256, 0, 256], 1)
-        return back  # (H, W) uint8, 255 = rope colour
+    def _classify(self, rgb: np.ndarray) -> np.ndarray:
+        """Look each pixel's RGB bin up in the model, (H, W, 3) uint8 -> (H, W) uint8 (255 = rope)."""
+        bits = self._bits
+        q = rgb >> np.uint8(8 - bits)  # (H, W, 3) bin index per channel
+        idx = (q[..., 0].astype(np.uint16) << (2 * bits)) | (q[..., 1].astype(np.uint16) << bits)
+        return np.take(self._lut, idx | q[..., 2])
 
     def segment(self, rgb: np.ndarray) -> np.ndarray:
         rgb = check_rgb(rgb)
-        if self._hist is None:
+        if self._lut is None:
             return np.ones(rgb.shape[:2], dtype=bool)
-        lab = cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB)
-        raw = self._classify(lab)
+        raw = self._classify(rgb)
         out = raw
         prev = self._previous
         if prev is not None and prev.shape == raw.shape:

@@ -1,0 +1,201 @@
+"""B(I) (HSV + Otsu), M = S AND B, mask clean-up and the segmenter registry."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from assistdlo.errors import BackendUnavailable, InputError
+from assistdlo.params import load_params
+from assistdlo.perception.mask import clean_mask, hsv_otsu_mask, refine_mask
+from assistdlo.perception.segment import (
+    ColourModelSegmenter,
+    Segmenter,
+    available_segmenters,
+    make_segmenter,
+    register_segmenter,
+    registered_segmenters,
+)
+from assistdlo.ropes import load_ropes
+
+PP = load_params().perception
+H, W = 240, 320
+ROPES = load_ropes()
+
+
+def scene_image(rope_rgb, seed: int = 0, distractor_rgb=(60, 170, 200), shift: int = 0):
+    """A beige, noisy low-saturation table with a shaded rope and a saturated box.
+
+    Returns (rgb, rope_mask, box_mask).
+    """
+    rng = np.random.default_rng(seed)
+    table = np.array([176.0, 164.0, 148.0]) * (0.9 + 0.1 * rng.random((H, W, 1)))
+    img = table + rng.normal(0, 3, (H, W, 3))
+    rope = np.zeros((H, W), np.uint8)
+    t = np.linspace(0, 1, 400)
+    pts = np.column_stack([20 + 280 * t + shift, 120 + 60 * np.sin(2 * np.pi * t)])
+    cv2.polylines(rope, [np.rint(pts).astype(np.int32)], False, 1, thickness=9)
+    # Lambertian-like shading across the rope: darker flanks
+    dist = cv2.distanceTransform(rope, cv2.DIST_L2, 3)
+    shade = 0.55 + 0.45 * np.clip(dist / 4.5, 0, 1)
+    img[rope > 0] = np.asarray(rope_rgb, float) * shade[rope > 0, None]
+    box = np.zeros((H, W), np.uint8)
+    cv2.rectangle(box, (250, 170), (300, 210), 1, -1)
+    img[box > 0] = distractor_rgb
+    return np.clip(img, 0, 255).astype(np.uint8), rope > 0, box > 0
+
+
+@pytest.mark.parametrize("name", ["Blue", "Green", "Red", "Orange"])
+def test_hsv_otsu_separates_each_rope_colour_from_the_table(name: str) -> None:
+    rgb, rope, box = scene_image(ROPES[name].colour_rgb)
+    B = hsv_otsu_mask(rgb, PP)
+    table = ~rope & ~box
+    assert B[rope].mean() >= 0.95
+    assert B[table].mean() <= 0.01
+    assert B[box].mean() >= 0.9  # a saturated distractor is in B: S must remove it
+
+
+def test_hsv_otsu_on_a_plain_table_finds_nothing() -> None:
+    rng = np.random.default_rng(1)
+    img = (np.array([170.0, 160.0, 150.0]) + rng.normal(0, 4, (H, W, 3))).clip(0, 255).astype(np.uint8)
+    # Otsu alone would split the noise; the saturation floor keeps B empty
+    assert hsv_otsu_mask(img, PP).sum() == 0
+
+
+def test_refine_mask_is_logical_and() -> None:
+    a = np.array([[True, False], [True, True]])
+    b = np.array([[True, True], [False, True]])
+    np.testing.assert_array_equal(refine_mask(a, b), np.array([[True, False], [False, True]]))
+    np.testing.assert_array_equal(refine_mask(a.astype(np.uint8), b), a & b)
+    with pytest.raises(InputError, match="same shape"):
+        refine_mask(a, np.ones((3, 3), bool))
+    with pytest.raises(InputError, match="dtype"):
+        refine_mask(a.astype(float), b)
+
+
+def test_clean_mask_removes_specks_and_blobs_keeps_rope_and_loops() -> None:
+    _, rope, box = scene_image(ROPES["Blue"].colour_rgb)
+    m = rope | box
+    m[200, 10] = True  # a speck
+    ring = np.zeros((H, W), np.uint8)
+    cv2.circle(ring, (60, 200), 25, 1, thickness=8)  # a closed loop: its hole must stay
+    m |= ring > 0
+    m[rope.nonzero()[0][100], rope.nonzero()[1][100]] = False  # a 1-px hole in the rope
+    out = clean_mask(m, PP)
+    assert not out[box].any()  # area / r_max^2 ~ 4-5: a blob
+    assert not out[200, 10]
+    assert out[rope].all()  # the pinhole is filled
+    assert out[ring > 0].all() and not out[200, 60]  # loop kept, its hole too
+
+
+@pytest.mark.parametrize("name", ["Blue", "Green", "Red", "Orange"])
+def test_colour_segmenter_from_prompts_rejects_distractor(name: str) -> None:
+    rgb, rope, _ = scene_image(ROPES[name].colour_rgb, seed=2)
+    ys, xs = np.nonzero(cv2.erode(rope.astype(np.uint8), np.ones((7, 7), np.uint8)))
+    pick = np.linspace(0, len(xs) - 1, 5).astype(int)
+    seg = ColourModelSegmenter.from_rgb(rgb, np.column_stack([xs[pick], ys[pick]]), params=PP)
+    # apply to a different image of the same rope (new noise, shifted)
+    rgb2, rope2, box2 = scene_image(ROPES[name].colour_rgb, seed=3, shift=4)
+    S = seg.segment(rgb2)
+    M = clean_mask(refine_mask(S, hsv_otsu_mask(rgb2, PP)), PP)
+    assert M[rope2].mean() >= 0.95
+    assert M[~rope2].mean() <= 0.002
+    assert not M[box2].any()
+
+
+def test_colour_segmenter_tracking_roi_ignores_far_same_colour_objects() -> None:
+    colour = ROPES["Red"].colour_rgb
+    rgb, rope, _ = scene_image(colour)
+    ys, xs = np.nonzero(rope)
+    seg = ColourModelSegmenter.from_rgb(rgb, np.column_stack([xs[::200], ys[::200]]), params=PP)
+    first = seg.segment(rgb)
+    assert first[rope].mean() > 0.9
+    # next frame: a same-coloured object appears far from the rope
+    rgb2 = rgb.copy()
+    rgb2[5:35, 5:35] = colour
+    tracked = seg.segment(rgb2)
+    assert not tracked[5:35, 5:35].any()
+    seg.reset()  # without the tracking prior, the whole frame is searched
+    assert seg.segment(rgb2)[5:35, 5:35].all()
+
+
+def test_colour_segmenter_negative_prompts_and_validation() -> None:
+    rgb, rope, box = scene_image(ROPES["Blue"].colour_rgb, distractor_rgb=(40, 90, 150))
+    ys, xs = np.nonzero(cv2.erode(rope.astype(np.uint8), np.ones((7, 7), np.uint8)))
+    pos = np.column_stack([xs[::300], ys[::300]])
+    neg = np.array([[265, 40]])
+    seg = ColourModelSegmenter(PP)
+    seg.prompt(rgb, np.concatenate([pos, neg]), np.r_[np.ones(len(pos), int), 0])
+    S = seg.segment(rgb)
+    assert S[rope].mean() > 0.9 and S[box].mean() < 0.1
+    with pytest.raises(InputError, match="labels"):
+        seg.prompt(rgb, pos, np.full(len(pos), 2))
+    with pytest.raises(InputError, match="inside the 320x240 image"):
+        seg.prompt(rgb, np.array([[400.0, 10.0]]))
+    with pytest.raises(InputError, match="at least one positive"):
+        ColourModelSegmenter(PP).prompt(rgb, neg, np.array([0]))
+    with pytest.raises(InputError, match=r"\(H, W, 3\) uint8"):
+        seg.segment(rgb.astype(np.float32))
+
+
+def test_unprompted_colour_segmenter_passes_everything() -> None:
+    seg = make_segmenter("colour", params=PP)
+    assert isinstance(seg, ColourModelSegmenter) and not seg.is_prompted
+    assert seg.segment(np.zeros((5, 6, 3), np.uint8)).all()
+
+
+def test_from_prompt_file(tmp_path) -> None:
+    rgb, rope, _ = scene_image(ROPES["Green"].colour_rgb)
+    cv2.imwrite(str(tmp_path / "ref.png"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    ys, xs = np.nonzero(rope)
+    pts = np.column_stack([xs[::250], ys[::250]]).tolist()
+    (tmp_path / "prompts.json").write_text(json.dumps({"points": pts, "image": "ref.png"}))
+    a = ColourModelSegmenter.from_prompt_file(tmp_path / "prompts.json", PP)
+    b = ColourModelSegmenter.from_rgb(rgb, np.array(pts, float), params=PP)
+    np.testing.assert_array_equal(a.segment(rgb), b.segment(rgb))
+    (tmp_path / "bad.json").write_text(json.dumps({"points": pts}))
+    with pytest.raises(InputError, match="'points' and 'image'"):
+        ColourModelSegmenter.from_prompt_file(tmp_path / "bad.json")
+    (tmp_path / "missing.json").write_text(json.dumps({"points": pts, "image": "nope.png"}))
+    with pytest.raises(InputError, match="cannot be read"):
+        ColourModelSegmenter.from_prompt_file(tmp_path / "missing.json")
+
+
+def test_registry() -> None:
+    assert "colour" in available_segmenters()
+    assert {"colour", "sam2"} <= set(registered_segmenters())
+    with pytest.raises(InputError, match="'nope' is not registered; choose 'colour'"):
+        make_segmenter("nope")
+
+
+def test_sam2_raises_backend_unavailable_with_install_hint() -> None:
+    if "sam2" in available_segmenters():
+        with pytest.raises(BackendUnavailable, match="checkpoint"):
+            make_segmenter("sam2")
+    else:
+        with pytest.raises(BackendUnavailable, match="pip install"):
+            make_segmenter("sam2")
+
+
+def test_register_custom_segmenter_plugs_in() -> None:
+    class Everything(Segmenter):
+        name = "everything"
+
+        def prompt(self, rgb, points_xy, labels=None) -> None:
+            pass
+
+        def segment(self, rgb):
+            return np.ones(rgb.shape[:2], bool)
+
+        def reset(self) -> None:
+            pass
+
+    register_segmenter("everything_test", Everything)
+    assert isinstance(make_segmenter("everything_test"), Everything)
+    register_segmenter("needs_missing_pkg_test", Everything, requires="no_such_module_xyz")
+    assert "needs_missing_pkg_test" not in available_segmenters()
+    with pytest.raises(BackendUnavailable, match="no_such_module_xyz"):
+        make_segmenter("needs_missing_pkg_test")
