@@ -141,7 +141,9 @@ class PerceptionParams:
         "(a rope of length L and width w gives 4 L / w; a square box gives 4)",
     )
     colour_bins: int = P(
-        64, "-", "ours", "bins per Lab axis of the colour model's lookup histogram (4 units each)"
+        32, "-", "ours",
+        "bins per RGB axis of the colour model's lookup table (8 levels each; a power of two "
+        "<= 32 so a pixel's bin index fits 16 bits); each bin is classified by its Lab centre",
     )
     colour_threshold_sq: float = P(
         16.27, "-", "ours",
