@@ -119,7 +119,10 @@ def ratio_from_k(
     if not exact:
         if not table.K[0] <= K <= table.K[-1]:
             raise InputError(f"K = {K!r} is outside the table's range [{table.K[0]:g}, {table.K[-1]:g}]")
-        return float(1.0 - np.exp(table.log_q_of_log_k(np.log(K))))
+        log_k = np.log(K)
+        if np.exp(table.log_b_of_log_k(log_k)) < 0.5:
+            return float(np.exp(table.log_b_of_log_k(log_k)))
+        return float(-np.expm1(table.log_q_of_log_k(log_k)))
     return table.solve(K, params).b_over_L
 
 

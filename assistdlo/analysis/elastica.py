@@ -51,6 +51,7 @@ __all__ = [
     "ElasticaTable",
     "build_table",
     "cache_dir",
+    "clear_memory_cache",
     "elastica_table",
     "k_grid",
     "shoot_elastica",
@@ -58,8 +59,9 @@ __all__ = [
 ]
 
 #: Bump when the table's content or layout changes (part of the disk-cache key).
-TABLE_VERSION = 1
-_N_STATE = 4  # u = theta / c, u', q / c^2, drop / c
+TABLE_VERSION = 2
+_N_STATE = 4  # u = theta / c, u', q / (c^2 Q), drop / (c D)
+_Q, _D = 1.0 / 112.0, 1.0 / 8.0  # small-K limits of q / K^2 and drop / K: O(1) scaled state
 
 
 def _scale(K: float) -> float:
@@ -68,10 +70,12 @@ def _scale(K: float) -> float:
 
 
 def _rhs(s: np.ndarray, y: np.ndarray, K: float, c: float) -> np.ndarray:
-    """Scaled ODE right-hand side; ``y`` is (4, n) = (u, u', q/c^2, drop/c)."""
+    """Scaled ODE right-hand side; ``y`` is (4, n) = (u, u', q / (c^2 Q), drop / (c D))."""
     th = c * y[0]
     half = np.sin(0.5 * th) / c
-    return np.vstack([y[1], -(K / c) * (1.0 - s) * np.cos(th), 2.0 * half * half, np.sin(th) / c])
+    return np.vstack(
+        [y[1], -(K / c) * (1.0 - s) * np.cos(th), 2.0 * half * half / _Q, np.sin(th) / (c * _D)]
+    )
 
 
 def _jac(s: np.ndarray, y: np.ndarray, K: float, c: float) -> np.ndarray:
@@ -80,8 +84,8 @@ def _jac(s: np.ndarray, y: np.ndarray, K: float, c: float) -> np.ndarray:
     J = np.zeros((_N_STATE, _N_STATE, np.size(s)))
     J[0, 1] = 1.0
     J[1, 0] = K * (1.0 - s) * np.sin(th)
-    J[2, 0] = np.sin(th) / c
-    J[3, 0] = np.cos(th)
+    J[2, 0] = np.sin(th) / (c * _Q)
+    J[3, 0] = np.cos(th) / _D
     return J
 
 
@@ -100,7 +104,8 @@ def _linear_guess(K: float, s: np.ndarray) -> np.ndarray:
     th = K * (1.0 - (1.0 - s) ** 3) / 6.0
     dth = K * (1.0 - s) ** 2 / 2.0
     drop = K / 6.0 * (s + ((1.0 - s) ** 4 - 1.0) / 4.0)
-    return np.vstack([th / c, dth / c, 0.5 * np.cumsum(np.r_[0, np.diff(s)] * th**2) / c**2, drop / c])
+    q = 0.5 * np.cumsum(np.r_[0, np.diff(s)] * th**2)
+    return np.vstack([th / c, dth / c, q / (c * c * _Q), drop / (c * _D)])
 
 
 @dataclass(frozen=True)
@@ -140,6 +145,17 @@ class ElasticaSolution:
         c = _scale(self.K)
         return c * y[0], c * y[1]
 
+    def theta_second(self, s: np.ndarray) -> np.ndarray:
+        """theta''(s) of the BVP's collocation polynomial (for residual checks), (n,).
+
+        For a shooting solution this is the ODE right-hand side itself.
+        """
+        s = np.asarray(s, dtype=float)
+        c = _scale(self.K)
+        if hasattr(self._state, "derivative"):
+            return c * np.asarray(self._state(s, 1))[1]
+        return c * _rhs(s, np.asarray(self._state(s)), self.K, c)[1]
+
     def shape(self, n: int = 101) -> tuple[np.ndarray, np.ndarray]:
         """Centreline ``x(s), y(s)`` / L_free on n equally spaced s, each (n,).
 
@@ -148,7 +164,7 @@ class ElasticaSolution:
         s = np.linspace(0.0, 1.0, n)
         y = np.asarray(self._state(s))
         c = _scale(self.K)
-        return s - c * c * y[2], -c * y[3]
+        return s - c * c * _Q * y[2], -c * _D * y[3]
 
 
 def _from_bvp(K: float, res) -> ElasticaSolution:
@@ -156,8 +172,8 @@ def _from_bvp(K: float, res) -> ElasticaSolution:
     yb = res.sol(1.0)
     return ElasticaSolution(
         K=float(K),
-        one_minus_b=float(c * c * yb[2]),
-        drop=float(c * yb[3]),
+        one_minus_b=float(c * c * _Q * yb[2]),
+        drop=float(c * _D * yb[3]),
         tip_angle_rad=float(c * yb[0]),
         clamp_curvature=float(c * res.sol(0.0)[1]),
         method="bvp",
@@ -289,8 +305,8 @@ def shoot_elastica(K: float, params: ElasticaParams | None = None) -> ElasticaSo
     y1 = res.y[:, -1]
     return ElasticaSolution(
         K=K,
-        one_minus_b=float(c * c * y1[2]),
-        drop=float(c * y1[3]),
+        one_minus_b=float(c * c * _Q * y1[2]),
+        drop=float(c * _D * y1[3]),
         tip_angle_rad=float(c * y1[0]),
         clamp_curvature=float(c * p),
         method="shooting",
@@ -340,6 +356,11 @@ class ElasticaTable:
     def log_q_of_log_k(self) -> PchipInterpolator:
         """log(1 - b/L) as a monotone function of log K."""
         return PchipInterpolator(np.log(self.K), np.log(self.one_minus_b))
+
+    @cached_property
+    def log_b_of_log_k(self) -> PchipInterpolator:
+        """log(b/L) as a monotone function of log K (better conditioned for b/L < 1/2)."""
+        return PchipInterpolator(np.log(self.K), np.log(self.b_over_L))
 
     @cached_property
     def log_k_of_log_q(self) -> PchipInterpolator:
@@ -439,6 +460,11 @@ def _load_or_build(params: ElasticaParams, folder: Path | None) -> ElasticaTable
 @functools.lru_cache(maxsize=8)
 def _cached(params: ElasticaParams, folder: Path | None) -> ElasticaTable:
     return _load_or_build(params, folder)
+
+
+def clear_memory_cache() -> None:
+    """Forget the tables cached in memory (the disk cache is kept)."""
+    _cached.cache_clear()
 
 
 def elastica_table(params: ElasticaParams | None = None, *, disk: bool = True) -> ElasticaTable:
