@@ -105,7 +105,7 @@ class ThreadedPerception:
             try:
                 obs = self.pipelines[cam].process(frame)
                 self._results.put((obs, self.clock()))
-            except Exception as err:  # noqa: BLE001 - a bad frame must not kill the worker
+            except Exception as err:
                 self.errors.append(f"{cam} frame at {frame.stamp:.3f}s: {err}")
             finally:
                 self._idle[cam].set()

@@ -89,7 +89,7 @@ class CameraRenderer:
         }
         try:
             self._renderer = mujoco.Renderer(model, self.height, self.width)
-        except Exception as err:  # noqa: BLE001 - GL back-ends raise many kinds
+        except Exception as err:
             raise BackendUnavailable(
                 f"MuJoCo offscreen rendering failed with MUJOCO_GL={os.environ.get('MUJOCO_GL')!r}: "
                 f"{err}. On a headless Debian machine: apt-get install libosmesa6 and set "

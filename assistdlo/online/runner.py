@@ -9,9 +9,10 @@ Each control tick at ``t = k / control_rate_hz`` (simulated or wall time):
 3. apply every perception result that finished, at ``t`` (recorded on
    ``/assistdlo/perception_done`` at log time ``t`` so replay applies it at the
    same instant);
-4. read the robot state; build each arm's :class:`ArmInput` stamped with the
-   human sample's own stamp (the modes hold the last safe pose when it is older
-   than ``control.human_input_timeout_s``);
+4. read the robot state; build each arm's :class:`ArmInput` from the latest
+   human sample (a zero-order hold of the 90 Hz VR stream, stamped ``t``); a
+   sample older than ``control.human_input_timeout_s`` (watchdog) makes the arm
+   hold its last safe pose (flag ``input_stale``);
 5. run the assistance for both arms (:class:`~assistdlo.assist.loop.AssistLoop`),
    clamp every command into the workspace above the table (a second, idempotent
    safety layer), flag ``rope_stale`` when the rope state is older than
@@ -153,8 +154,6 @@ class Runner:
         self._pending_mode = None
         for h in robot.poll_inputs():
             self._human[h.arm] = h
-            if rec is not None:
-                rec.human(h)
         for f in robot.poll_frames():
             st.frames[f.camera] = st.frames.get(f.camera, 0) + 1
             if f.camera in self.pipelines:
@@ -179,8 +178,12 @@ class Runner:
             if s is not None and rec is not None:
                 rec.robot(t, s)
             h = self._human.get(arm)
-            if h is not None and s is not None:
-                inputs[arm] = ArmInput(h.stamp, arm, h.pose, s.pose, h.gripper)
+            if h is None or s is None or t - h.stamp > self.params.control.human_input_timeout_s:
+                continue  # watchdog: no fresh human input -> hold the last safe pose below
+            # the controller samples the VR stream: the input of this tick is stamped t
+            inputs[arm] = ArmInput(t, arm, h.pose, s.pose, h.gripper)
+            if rec is not None:
+                rec.human(t, h)
         rope = self.core.rope_state(t)
         rope_stale = rope is None or rope.is_empty or rope.is_stale(t, self.params.control.rope_timeout_s)
         commands = self.core.step(inputs, t) if inputs else {}
@@ -214,7 +217,7 @@ class Runner:
         return out
 
     def _hold(self, arm: str, t: float, state: Any) -> ArmCommand | None:
-        """No human input yet: hold the last command (or the measured pose)."""
+        """No fresh human input: hold the last command (or the measured pose)."""
         last = self._last_cmd.get(arm)
         if last is not None:
             return ArmCommand(t, arm, last.pose, last.gripper_closed, flags=frozenset({"input_stale"}))
@@ -240,7 +243,7 @@ class Runner:
         """Run ticks for ``duration_s`` seconds (or until :meth:`stop` / a signal)."""
         if not duration_s > 0:
             raise InputError(f"duration_s must be > 0, got {duration_s!r}")
-        n_ticks = int(round(duration_s * 1e9 / self._dt_ns))
+        n_ticks = round(duration_s * 1e9 / self._dt_ns)
         previous = {}
         if handle_signals and threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
@@ -297,7 +300,7 @@ class Runner:
                 continue
             try:
                 part.close()
-            except Exception as err:  # noqa: BLE001 - close everything, report after
+            except Exception as err:
                 errors.append(f"{type(part).__name__}.close(): {err}")
         self.stats.dropped = dict(getattr(self.perception, "dropped", {}))
         self.stats.errors.extend(getattr(self.perception, "errors", []))
@@ -307,8 +310,11 @@ class Runner:
 
 
 class _Closed:
-    dropped: dict = {}
-    errors: list = []
+    """Stands in for the perception scheduler after :meth:`Runner.close`."""
+
+    def __init__(self) -> None:
+        self.dropped: dict[str, int] = {}
+        self.errors: list[str] = []
 
     def close(self) -> None:
         pass

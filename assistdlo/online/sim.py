@@ -20,16 +20,16 @@ import os
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
 
-import numpy as np  # noqa: E402
-from scipy.spatial.transform import Rotation  # noqa: E402
+import numpy as np
+from scipy.spatial.transform import Rotation
 
-from assistdlo.errors import BackendUnavailable, InputError, format_choices  # noqa: E402
-from assistdlo.online.mjcf import SceneSpec, build_mjcf  # noqa: E402
-from assistdlo.online.render import CameraRenderer  # noqa: E402
-from assistdlo.params import Params  # noqa: E402
-from assistdlo.types import ARMS, CameraFrame, Pose  # noqa: E402
+from assistdlo.errors import BackendUnavailable, InputError, format_choices
+from assistdlo.online.mjcf import SceneSpec, build_mjcf
+from assistdlo.online.render import CameraRenderer
+from assistdlo.params import Params
+from assistdlo.types import ARMS, CameraFrame, Pose
 
-try:  # noqa: E402
+try:
     import mujoco
 except ImportError as _err:  # pragma: no cover - mujoco is a dependency
     mujoco = None
@@ -120,7 +120,7 @@ class MujocoSim:
 
     def settle(self, seconds: float) -> None:
         """Step physics with the grippers idle so the rope comes to rest on the table."""
-        for _ in range(int(round(seconds / self.model.opt.timestep))):
+        for _ in range(round(seconds / self.model.opt.timestep)):
             mujoco.mj_step(self.model, self.data)
         self.data.time = 0.0
         self.data.qvel[:] = 0.0

@@ -1,0 +1,200 @@
+"""Session recording: every online session as a ROS 1 bag or MCAP with the replay topic map.
+
+What is written (topics from :class:`~assistdlo.io.topics.TopicMap`; log time
+in brackets):
+
+* accepted wrist frames and main-camera frames: colour ``rgb8``, depth
+  ``16UC1`` millimetres, ``camera_info`` and the optical frame's pose on
+  ``/tf`` [frame stamp];
+* per control tick ``t`` and arm: robot EE pose and gripper state [t - 1 ns],
+  the gripper button [t - 1 ns] and the human pose the tick used, stamped
+  ``t`` [t], then the command on ``/assistdlo/<arm>/command`` [t];
+* ``/assistdlo/perception_done`` (``frame_id`` = camera, ``stamp`` = frame stamp)
+  [t - 1 ns, where ``t`` is the tick at which control first used the result];
+* ``/assistdlo/mode`` at the start and at every switch [t - 1 ns], ``/trial/events``.
+
+Everything a tick reads is logged one nanosecond before the tick, so any
+reader that orders by log time (whatever it does with ties) replays the
+tick's inputs before its human sample, which is what triggers replay's step.
+
+``assistdlo replay SESSION --mode recorded`` therefore steps the assistance at
+the runner's ticks with the same inputs, rope observations and modes: its
+commands equal the runner's (the parity test). The colour segmenters' prompts
+are saved beside the log as ``<stem>.prompts.json`` (+ reference PNGs), which
+replay picks up by default.
+
+Messages are serialised on a background thread; :meth:`close` drains the
+queue and renames the finished file into place (atomic: an interrupted
+session never leaves a half-written log under the final name).
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import threading
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from assistdlo.errors import InputError
+from assistdlo.files import atomic_write_bytes, atomic_write_text
+from assistdlo.io.messages import MessageFactory, to_ns
+from assistdlo.io.topics import TopicMap, default_topic_map
+from assistdlo.io.writers import open_writer, ros_version_of
+from assistdlo.online.interface import HumanInput, RobotState
+from assistdlo.types import ArmCommand, CameraFrame
+
+__all__ = ["SessionRecorder", "format_of", "write_prompts"]
+
+_FORMATS = {".bag": "bag", ".mcap": "mcap"}
+
+
+def format_of(path: str | Path) -> str:
+    """Writer format from the extension: ``.bag`` (ROS 1 bag) or ``.mcap`` (MCAP, ros1 profile)."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in _FORMATS:
+        raise InputError(f"recording path {str(path)!r} must end in '.bag' or '.mcap', got {suffix!r}")
+    return _FORMATS[suffix]
+
+
+def write_prompts(log_path: str | Path, prompts: dict[str, tuple[np.ndarray, np.ndarray]]) -> Path:
+    """Save reference images and point prompts as ``<stem>.prompts.json`` beside the log.
+
+    Parameters
+    ----------
+    prompts : dict[str, (rgb (H, W, 3) uint8, points_xy (P, 2))]
+        Per camera; all entries form one colour model (the file is a list).
+    """
+    log_path = Path(log_path)
+    entries = []
+    for cam in sorted(prompts):
+        rgb, pts = prompts[cam]
+        name = f"{log_path.stem}.prompt_{cam}.png"
+        ok, buf = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+        if not ok:  # pragma: no cover
+            raise InputError(f"cannot encode the {cam} reference image as PNG")
+        atomic_write_bytes(log_path.parent / name, buf.tobytes())
+        entries.append({"camera": cam, "image": name,
+                        "points": [[float(u), float(v)] for u, v in np.asarray(pts)]})
+    out = log_path.parent / f"{log_path.stem}.prompts.json"
+    atomic_write_text(out, json.dumps(entries, indent=1) + "\n")
+    return out
+
+
+class SessionRecorder:
+    """Record one session to ``path`` (``.bag`` or ``.mcap``).
+
+    Parameters
+    ----------
+    path : str or Path
+    topic_map : TopicMap, optional
+    depth_scale_m : float
+        16UC1 unit (metres per count).
+    """
+
+    def __init__(self, path: str | Path, topic_map: TopicMap | None = None,
+                 depth_scale_m: float = 0.001) -> None:
+        self.path = Path(path)
+        self.fmt = format_of(self.path)
+        self.tm = topic_map or default_topic_map()
+        self.depth_scale_m = float(depth_scale_m)
+        self.f = MessageFactory(ros_version_of(self.fmt))
+        self._writer = open_writer(self.path, self.fmt)
+        self._writer.__enter__()
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._error: BaseException | None = None
+        self._closed = False
+        self.messages = 0
+        self._thread = threading.Thread(target=self._drain, name="recorder", daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------------ plumbing
+    def _drain(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            if self._error is not None:
+                continue
+            try:
+                self._writer.write(*item)
+            except BaseException as err:
+                self._error = err
+
+    def _put(self, topic: str, msgtype: str, t: float, msg: Any, before: bool = False) -> None:
+        if self._closed:
+            raise InputError(f"recorder {self.path} is closed")
+        self._queue.put((topic, msgtype, max(to_ns(t) - (1 if before else 0), 0), msg))
+        self.messages += 1
+
+    # ------------------------------------------------------------------ content
+    def frame(self, frame: CameraFrame) -> None:
+        """A camera frame: colour, depth (16UC1), camera_info, camera pose on /tf."""
+        ct = self.tm.cameras[frame.camera]
+        t, f = frame.stamp, self.f
+        h, w = frame.rgb.shape[:2]
+        tf = f.tf_message([f.transform_stamped(t, self.tm.world_frame, ct.frame, frame.T_world_camera)])
+        self._put(self.tm.tf, "tf2_msgs/msg/TFMessage", t, tf)
+        self._put(ct.info, "sensor_msgs/msg/CameraInfo", t, f.camera_info(t, ct.frame, frame.K, w, h))
+        self._put(ct.color, "sensor_msgs/msg/Image", t, f.image(t, ct.frame, frame.rgb, "rgb8"))
+        if frame.depth_m is not None:
+            d = frame.depth_m
+            units = np.zeros(d.shape, dtype=np.uint16)
+            ok = np.isfinite(d)
+            units[ok] = np.clip(np.rint(d[ok] / self.depth_scale_m), 0, 65535).astype(np.uint16)
+            self._put(ct.depth, "sensor_msgs/msg/Image", t, f.image(t, ct.frame, units, "16UC1"))
+
+    def robot(self, t: float, state: RobotState) -> None:
+        """Measured EE pose and gripper state of one arm at tick ``t``."""
+        at = self.tm.arms[state.arm]
+        self._put(at.robot_pose, "geometry_msgs/msg/PoseStamped", t,
+                  self.f.pose_stamped(t, self.tm.world_frame, state.pose), before=True)
+        self._put(at.gripper_state, "std_msgs/msg/Bool", t, self.f.bool(state.gripper_closed),
+                  before=True)
+
+    def human(self, t: float, inp: HumanInput) -> None:
+        """The human input a tick used (gripper first, so replay pairs them), stamped ``t``."""
+        at = self.tm.arms[inp.arm]
+        self._put(at.gripper_cmd, "std_msgs/msg/Bool", t, self.f.bool(inp.gripper), before=True)
+        self._put(at.human_pose, "geometry_msgs/msg/PoseStamped", t,
+                  self.f.pose_stamped(t, self.tm.world_frame, inp.pose))
+
+    def command(self, t: float, cmd: ArmCommand) -> None:
+        at = self.tm.arms[cmd.arm]
+        self._put(at.command, "geometry_msgs/msg/PoseStamped", t,
+                  self.f.pose_stamped(t, self.tm.world_frame, cmd.pose))
+
+    def perception_done(self, t: float, camera: str, frame_stamp: float) -> None:
+        self._put(self.tm.perception_done, "std_msgs/msg/Header", t,
+                  self.f.header_msg(frame_stamp, camera), before=True)
+
+    def mode(self, t: float, mode: str) -> None:
+        self._put(self.tm.mode, "std_msgs/msg/String", t, self.f.string(mode), before=True)
+
+    def event(self, t: float, name: str) -> None:
+        self._put(self.tm.events, "std_msgs/msg/String", t, self.f.string(name))
+
+    # ------------------------------------------------------------------ end
+    def close(self) -> None:
+        """Write everything queued, close the log and rename it into place."""
+        if self._closed:
+            return
+        self._closed = True
+        self._queue.put(None)
+        self._thread.join()
+        if self._error is not None:
+            self._writer.__exit__(type(self._error), self._error, None)
+            raise InputError(f"recording {self.path} failed: {self._error}") from self._error
+        self._writer.__exit__(None, None, None)
+
+    def abort(self, err: BaseException) -> None:
+        """Drop the recording (the final path is left untouched)."""
+        if self._closed:
+            return
+        self._closed = True
+        self._queue.put(None)
+        self._thread.join()
+        self._writer.__exit__(type(err), err, None)

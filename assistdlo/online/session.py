@@ -1,0 +1,120 @@
+"""One simulated online session, assembled: simulator, operator, perception, assistance, recording.
+
+>>> from assistdlo.params import load_params
+>>> p = load_params(overrides={"online": {"sim_width_px": 160, "sim_height_px": 90}})
+>>> result = run_sim_session(p, mode="pt", duration_s=0.2, cameras=("left", "right"))
+>>> result.stats.ticks
+20
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from assistdlo.online.record import SessionRecorder, write_prompts
+from assistdlo.online.runner import Runner, RunStats
+from assistdlo.online.simrobot import SimRobot
+from assistdlo.params import Params
+from assistdlo.types import ArmCommand
+
+__all__ = ["SessionResult", "prompted_segmenters", "run_sim_session"]
+
+
+def prompted_segmenters(prompts: dict[str, tuple], params: Params,
+                        cameras: tuple[str, ...] = ("left", "right")) -> dict[str, Any]:
+    """One colour segmenter per camera, all prompted with every reference image (sorted by camera).
+
+    The same model ``ColourModelSegmenter.from_prompt_file`` builds from the
+    file :func:`~assistdlo.online.record.write_prompts` writes, so replay
+    segments exactly like the session did.
+    """
+    from assistdlo.perception.segment import ColourModelSegmenter
+
+    out = {}
+    for cam in cameras:
+        seg = ColourModelSegmenter(params)
+        for ref in sorted(prompts):
+            rgb, pts = prompts[ref]
+            seg.prompt(rgb, pts)
+        out[cam] = seg
+    return out
+
+
+@dataclass
+class SessionResult:
+    """Outputs of :func:`run_sim_session`."""
+
+    stats: RunStats
+    commands: list[ArmCommand] = field(default_factory=list)   # every command sent, in order
+    record: Path | None = None
+    prompts: Path | None = None
+    grasped: dict[str, int | None] = field(default_factory=dict)  # segment welded at the end
+    rope_lift_m: dict[str, float] = field(default_factory=dict)   # grasped segment's rise
+    runner: Any = None
+
+
+def run_sim_session(params: Params, *, mode: str = "sa-cbf", duration_s: float = 5.0,
+                    record: str | Path | None = None, rope: str = "Blue", operator: str = "expert",
+                    seed: int = 0, realtime: bool = False, live: Any = None,
+                    cameras: tuple[str, ...] = ("left", "right", "main"),
+                    on_tick: Callable | None = None, handle_signals: bool = True) -> SessionResult:
+    """Run the closed loop against the MuJoCo simulator.
+
+    Parameters
+    ----------
+    params : Params
+    mode : str
+        Initial assistance mode (``pt``, ``va``, ``sa-lb``, ``sa-cbf``).
+    duration_s : float
+        Session length (simulated or wall seconds).
+    record : path, optional
+        ``.bag`` or ``.mcap`` to record into (plus ``<stem>.prompts.json``).
+    rope, operator, seed
+        Scene rope, scripted operator profile (``expert``/``naive``) and seed.
+    realtime : bool
+        Wall-clock pacing with threaded perception (else deterministic simulated time).
+    live : LiveServer, optional
+        Foxglove live view.
+    on_tick : callable, optional
+        ``on_tick(runner, t, commands)`` after every tick.
+    """
+    robot = SimRobot(params, rope=rope, operator=operator, seed=seed, realtime=realtime,
+                     cameras=cameras)
+    recorder = None
+    result = SessionResult(RunStats())
+    try:
+        prompts = robot.reference_prompts(("left", "right"))
+        segmenters = prompted_segmenters(prompts, params)
+        from assistdlo.online.runner import make_core
+
+        core = make_core(params, mode, segmenters=segmenters)
+        if record is not None:
+            result.prompts = write_prompts(record, prompts)
+            recorder = SessionRecorder(record, depth_scale_m=params.sim.depth_scale_m)
+            result.record = Path(record)
+        rest_z = robot.sim.rope_centres()[:, 2].copy()  # (n,) rope at rest
+
+        def tick_hook(runner: Runner, t: float, out: dict) -> None:
+            result.commands.extend(out[a] for a in sorted(out))
+            for arm in out:
+                seg = robot.sim.grasped_segment(arm)
+                if seg is not None:
+                    result.grasped[arm] = seg
+                    lift = float(robot.sim.rope_centres()[seg, 2] - rest_z[seg])
+                    result.rope_lift_m[arm] = max(result.rope_lift_m.get(arm, 0.0), lift)
+            if on_tick is not None:
+                on_tick(runner, t, out)
+
+        runner = Runner(robot, params, mode, core=core, recorder=recorder, live=live,
+                        on_tick=tick_hook)
+    except BaseException:
+        robot.close()
+        if recorder is not None:
+            recorder.close()
+        raise
+    result.runner = runner
+    result.stats = runner.run(duration_s, handle_signals=handle_signals)  # closes robot + recorder
+    return result
