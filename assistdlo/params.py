@@ -582,9 +582,17 @@ class AnalysisParams:
         choices=("bias_reduced", "robust"),
     )
     lmm_optimizers: tuple[str, ...] = P(
-        ("lbfgs", "bfgs", "powell"), "-", "ours",
-        "MixedLM is fitted with each optimizer and the highest REML llf kept: the "
-        "default optimizer can stop short without failing (NOTES.md)",
+        ("bfgs", "cg"), "-", "ours",
+        "MixedLM is fitted with each optimizer and the highest REML llf kept: one "
+        "optimizer can stop short without failing (NOTES.md); lbfgs often hits a "
+        "singular matrix here, bfgs and cg are the fastest that reach the optimum",
+    )
+    lmm_fallback_optimizers: tuple[str, ...] = P(
+        ("powell", "nm"), "-", "ours",
+        "also tried when no optimizer above converged or their REML llfs disagree",
+    )
+    lmm_llf_tol: float = P(
+        1e-4, "-", "ours", "REML llfs closer than this count as the same optimum"
     )
     firth_max_iter: int = P(100, "-", "ours", "Newton iterations of the Firth logistic fit")
     firth_tol: float = P(1e-10, "-", "ours", "Firth fit stops when the max |step| is below this")
