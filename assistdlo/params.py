@@ -458,6 +458,24 @@ class ReplayParams:
         "an input interval counts towards time engaged for at most this long "
         "(the human-input timeout), so a logging gap adds nothing",
     )
+    record_width_px: int = P(
+        320, "px", "ours",
+        "image width of `sim record` trials: a quarter of the pixels of 640x360 keeps the "
+        "bundled sample under 5 MB and replay fast",
+    )
+    record_height_px: int = P(180, "px", "ours", "image height of `sim record` trials (16:9)")
+    record_jpeg_quality: int = P(
+        90, "-", "ours",
+        "JPEG quality of recorded colour (CompressedImage): ~10 kB per 320x180 frame; "
+        "PNG of the textured table is 10x larger",
+    )
+    record_duration_s: float = P(
+        4.0, "s", "ours", "default length of a `sim record` trial: approach, grasp and lift"
+    )
+    record_hand_noise_m: float = P(
+        0.0005, "m", "ours",
+        "std of the scripted operator's hand tremor added to each VR sample (seeded)",
+    )
 
 
 # --------------------------------------------------------------------------- online runner

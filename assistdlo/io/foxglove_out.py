@@ -114,7 +114,7 @@ class ReplayMcapWriter:
             self._log(f"/assist/{cmd.arm}/{name}", "PoseInFrame", msg, t_ns)
 
     def scene(self, t_ns: int, targets: dict[str, Pose | None],
-              mesh: tuple[np.ndarray, np.ndarray] | None) -> None:
+              mesh: tuple[np.ndarray, np.ndarray] | None = None, clear_mesh: bool = False) -> None:
         """Ghost target per arm (a translucent box) and the barrier surface mesh.
 
         Parameters
@@ -122,7 +122,9 @@ class ReplayMcapWriter:
         targets : dict
             Arm -> target pose, or None to remove that arm's ghost.
         mesh : (vertices (V, 3), triangles (F, 3) int) or None
-            The SA-CBF barrier surface ``h = 0``; None removes it.
+            The SA-CBF barrier surface ``h = 0``; None leaves the last one shown.
+        clear_mesh : bool
+            Remove the barrier surface.
         """
         from foxglove.messages import (
             Color,
@@ -149,10 +151,10 @@ class ReplayMcapWriter:
                                  color=Color(r=r, g=g, b=b, a=a))
             entities.append(SceneEntity(timestamp=_ts(t_ns), frame_id=self.world_frame,
                                         id=f"ghost_{arm}", cubes=[cube]))
-        if mesh is None:
+        if clear_mesh:
             deletions.append(SceneEntityDeletion(timestamp=_ts(t_ns), id="barrier",
                                                  type=SceneEntityDeletionType.MatchingId))
-        else:
+        elif mesh is not None:
             vertices, triangles = mesh
             r, g, b, a = _BARRIER_RGBA
             tri = TriangleListPrimitive(

@@ -84,13 +84,28 @@ class MessageFactory:
         if fmt not in ("png", "jpeg"):
             raise InputError(f"fmt must be 'png' or 'jpeg', got {fmt!r}")
         bgr = cv2.cvtColor(np.ascontiguousarray(rgb, dtype=np.uint8), cv2.COLOR_RGB2BGR)
-        ext, opts = (".png", [cv2.IMWRITE_PNG_COMPRESSION, 9]) if fmt == "png" else (
+        ext, opts = (".png", [cv2.IMWRITE_PNG_COMPRESSION, 3]) if fmt == "png" else (
             ".jpg", [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
         ok, buf = cv2.imencode(ext, bgr, opts)
         if not ok:  # pragma: no cover - OpenCV failure
             raise InputError(f"cv2.imencode failed for format {fmt!r}")
         return self.T["sensor_msgs/msg/CompressedImage"](
             header=self.header(t_s, frame_id), format=f"rgb8; {fmt} compressed bgr8",
+            data=np.asarray(buf, dtype=np.uint8).ravel(),
+        )
+
+    def compressed_depth(self, t_s: float, frame_id: str, depth_mm: np.ndarray) -> Any:
+        """``sensor_msgs/CompressedImage`` of 16UC1 millimetre depth as a 16-bit PNG.
+
+        This is what ``compressed_image_transport`` publishes for 16-bit images
+        (format ``"16UC1; png compressed"``) on ``<topic>/compressed``.
+        """
+        ok, buf = cv2.imencode(".png", np.ascontiguousarray(depth_mm, dtype=np.uint16),
+                               [cv2.IMWRITE_PNG_COMPRESSION, 3])
+        if not ok:  # pragma: no cover - OpenCV failure
+            raise InputError("cv2.imencode failed for 16-bit PNG depth")
+        return self.T["sensor_msgs/msg/CompressedImage"](
+            header=self.header(t_s, frame_id), format="16UC1; png compressed",
             data=np.asarray(buf, dtype=np.uint8).ravel(),
         )
 

@@ -19,6 +19,9 @@ kind                   source        value
 ``perception_done``    camera        float, the stamp of the frame whose result became available
 =====================  ============  ==============================================
 
+Colour and depth topics may be image_transport's ``<topic>/compressed``
+(``sensor_msgs/CompressedImage``: JPEG/PNG colour, 16-bit PNG depth in mm, as
+``compressed_image_transport`` writes them) when ``<topic>`` itself is absent.
 Header stamps on image and pose topics must not decrease: a log whose stamps
 run backwards raises :class:`~assistdlo.errors.BagFormatError`.
 """
@@ -102,7 +105,14 @@ class TrialLog:
             raise BagFormatError(f"{self.name}: log contains no messages")
         have = self.topics
         listing = format_choices(sorted(have)) if have else "(no topics)"
-        self.cameras = [c for c, ct in self.tm.cameras.items() if ct.color in have]
+        # image_transport's compressed plugin republishes <base> on <base>/compressed
+        self.image_topics: dict[str, tuple[str, str]] = {}
+        for c, ct in self.tm.cameras.items():
+            color, depth = (t if t in have or f"{t}/compressed" not in have else f"{t}/compressed"
+                            for t in (ct.color, ct.depth))
+            if color in have:
+                self.image_topics[c] = (color, depth)
+        self.cameras = list(self.image_topics)
         if not self.cameras:
             wanted = [ct.color for ct in self.tm.cameras.values()]
             raise MissingTopicError(f"{self.name}: no camera colour topic ({format_choices(wanted)}); "
@@ -121,10 +131,10 @@ class TrialLog:
                                     f"the file has {listing}")
         self._roles: dict[str, tuple[str, str, str]] = {}  # topic -> (kind, source, role)
         for c in self.cameras:
-            ct = self.tm.cameras[c]
-            self._roles[ct.color] = ("color", c, "image")
-            self._roles[ct.depth] = ("depth", c, "image")
-            self._roles[ct.info] = ("info", c, "camera_info")
+            color, depth = self.image_topics[c]
+            self._roles[color] = ("color", c, "image")
+            self._roles[depth] = ("depth", c, "image")
+            self._roles[self.tm.cameras[c].info] = ("info", c, "camera_info")
         for a in self.arms:
             at = self.tm.arms[a]
             self._roles[at.human_pose] = ("human", a, "pose")
@@ -140,7 +150,7 @@ class TrialLog:
         for topic, (_, _, role) in self._roles.items():
             D.check_type(self.name, topic, have[topic], role)
         self.has_perception_done = self.tm.perception_done in have
-        self.has_depth = {c: self.tm.cameras[c].depth in have for c in self.cameras}
+        self.has_depth = {c: self.image_topics[c][1] in have for c in self.cameras}
 
     def _prepass(self) -> None:
         """Load TF, camera info and mode changes (needed before their log time)."""
@@ -149,6 +159,7 @@ class TrialLog:
         self.modes: list[tuple[float, str]] = []
         pre = [t for t, (k, _, _) in self._roles.items() if k in ("tf", "tf_static", "info", "mode")]
         for m in merge_messages(self.readers, pre):
+            self.messages_read += 1
             kind, source, _ = self._roles[m.topic]
             if kind in ("tf", "tf_static"):
                 for s in D.decode_tf(m.msg, m.msgtype):
@@ -202,7 +213,9 @@ class TrialLog:
         last_stamp: dict[str, float] = {}
         depth_scale = self.params.sim.depth_scale_m
         self._t_first = self._t_last = None
+        n_main = 0
         for m in merge_messages(self.readers, main):
+            n_main += 1
             self.messages_read += 1
             t = m.log_time
             self._t_first = t if self._t_first is None else self._t_first
@@ -237,6 +250,6 @@ class TrialLog:
             elif kind == "perception_done":
                 stamp, camera = D.decode_header(m.msg)
                 yield Event(t, kind, camera, stamp, stamp)
-        if self.messages_read == 0:
+        if n_main == 0:
             raise BagFormatError(f"{self.name}: no messages on the topics replay reads "
                                  f"({format_choices(sorted(main))})")

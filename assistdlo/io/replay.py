@@ -1,0 +1,269 @@
+"""Replay one logged trial through perception and assistance, deterministically.
+
+Messages are fed in log-time order (:class:`~assistdlo.io.trial.TrialLog`):
+
+* each wrist-camera frame goes through perception. If the log has
+  ``/assistdlo/perception_done`` (recorded online), the result is applied at
+  the log time of that message, as it was live; otherwise at once;
+* each human input sample (``/vr/<arm>/pose``) makes one assistance step at its
+  header stamp, with the arm's gripper command;
+* ``--mode recorded`` follows ``/assistdlo/mode`` and takes the robot pose from
+  ``/franka_<arm>/ee_pose``; a counterfactual mode (``pt``, ``va``, ``sa-lb``,
+  ``sa-cbf``) assumes ideal tracking: the robot is where it was last commanded
+  (the recorded pose until the first command).
+
+Outputs in ``out_dir`` (each written atomically, the summary last):
+
+* ``<trial>.mcap``: Foxglove MCAP (:mod:`assistdlo.io.foxglove_out`), byte-identical;
+* ``<trial>.summary.json``: counts, engagement, barrier, QP, grasps, outcome; byte-identical;
+* ``<trial>.timing.json``: wall-clock latencies per stage; differs run to run.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from assistdlo.assist.loop import AssistLoop
+from assistdlo.assist.modes import MODES
+from assistdlo.errors import InputError, MissingTopicError, format_choices
+from assistdlo.files import atomic_write_text
+from assistdlo.io.foxglove_out import ReplayMcapWriter
+from assistdlo.io.summary import ReplayStats
+from assistdlo.io.topics import TopicMap
+from assistdlo.io.trial import TrialLog
+from assistdlo.params import Params, load_params
+from assistdlo.types import ArmInput, Pose
+
+__all__ = ["REPLAY_MODES", "TrialOutputs", "barrier_mesh", "load_segmenters", "output_paths",
+           "replay_trial", "trial_name"]
+
+REPLAY_MODES = (*MODES, "recorded")
+_WRIST = ("left", "right")
+
+
+@dataclass(frozen=True)
+class TrialOutputs:
+    """The output files of one replayed trial."""
+
+    mcap: Path
+    summary: Path
+    timing: Path
+
+    def all(self) -> tuple[Path, Path, Path]:
+        return (self.mcap, self.summary, self.timing)
+
+
+def trial_name(path: str | Path) -> str:
+    """Name of a trial from its (first) log: the file stem or bag folder name."""
+    p = Path(path)
+    return p.name if p.is_dir() else p.stem
+
+
+def output_paths(out_dir: str | Path, name: str) -> TrialOutputs:
+    out = Path(out_dir)
+    return TrialOutputs(out / f"{name}.mcap", out / f"{name}.summary.json", out / f"{name}.timing.json")
+
+
+def load_segmenters(prompts: str | Path | None, cameras: Sequence[str], params: Params) -> dict | None:
+    """One colour segmenter per camera from a prompts JSON file (None: unprompted)."""
+    if prompts is None:
+        return None
+    from assistdlo.perception.segment import ColourModelSegmenter
+
+    return {c: ColourModelSegmenter.from_prompt_file(prompts, params) for c in cameras}
+
+
+def default_prompts(path: str | Path) -> Path | None:
+    """``<stem>.prompts.json`` next to a log, if it exists."""
+    p = Path(path)
+    cand = p.parent / f"{trial_name(p)}.prompts.json"
+    return cand if cand.exists() else None
+
+
+def barrier_mesh(barrier: Any, points: np.ndarray, params: Params) -> tuple[np.ndarray, np.ndarray]:
+    """Triangle mesh of the barrier surface ``h = 0``, i.e. ``z = z_b(x, y) + eps``.
+
+    Parameters
+    ----------
+    barrier : HeightFieldBarrier
+    points : ndarray, shape (N, 3)
+        Rope points; the grid covers their xy box plus ``replay.barrier_mesh_margin_m``.
+
+    Returns
+    -------
+    vertices : ndarray, shape (V, 3)
+    triangles : ndarray, shape (F, 3) int
+    """
+    rp = params.replay
+    lo = points[:, :2].min(axis=0) - rp.barrier_mesh_margin_m
+    hi = points[:, :2].max(axis=0) + rp.barrier_mesh_margin_m
+    nx, ny = (np.ceil((hi - lo) / rp.barrier_mesh_step_m).astype(int) + 1).tolist()
+    gx, gy = np.meshgrid(np.linspace(lo[0], hi[0], nx), np.linspace(lo[1], hi[1], ny))  # (ny, nx)
+    xy = np.column_stack([gx.ravel(), gy.ravel()])
+    z = barrier.surface(xy) + barrier.eps
+    vertices = np.column_stack([xy, z])
+    idx = np.arange(nx * ny).reshape(ny, nx)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
+    triangles = np.concatenate([np.column_stack([a, b, d]), np.column_stack([a, d, c])])
+    return vertices, triangles
+
+
+def _ns(t: float) -> int:
+    return round(t * 1e9)
+
+
+def _params_digest(params: Params) -> str:
+    return hashlib.sha256(json.dumps(params.to_dict(), sort_keys=True).encode()).hexdigest()
+
+
+def replay_trial(paths: str | Path | Sequence[str | Path], out_dir: str | Path, *,
+                 mode: str = "sa-cbf", params: Params | None = None,
+                 topic_map: TopicMap | None = None, prompts: str | Path | None = None,
+                 name: str | None = None) -> dict[str, Any]:
+    """Replay one trial and write its outputs; returns the summary dict.
+
+    Parameters
+    ----------
+    paths : path or sequence of paths
+        The trial's log(s): ROS 1 bag, ROS 2 bag folder or MCAP.
+    out_dir : path
+        Output folder (created).
+    mode : {'pt', 'va', 'sa-lb', 'sa-cbf', 'recorded'}
+    prompts : path, optional
+        Colour-segmenter prompts JSON; defaults to ``<stem>.prompts.json`` beside the log.
+    name : str, optional
+        Trial name for the output files (default: the first log's stem).
+
+    Raises
+    ------
+    InputError
+        Bad mode; :class:`~assistdlo.errors.BagFormatError` and subclasses for bad logs.
+    """
+    params = params or load_params()
+    if isinstance(paths, (str, Path)):
+        paths = [paths]
+    paths = [Path(p) for p in paths]
+    if mode not in REPLAY_MODES:
+        raise InputError(f"mode must be {format_choices(REPLAY_MODES)}, got {mode!r}")
+    name = name or trial_name(paths[0])
+    outs = output_paths(out_dir, name)
+    prompts = prompts if prompts is not None else default_prompts(paths[0])
+    wall0 = time.perf_counter()
+    stats = ReplayStats(params)
+    with TrialLog(paths, params, topic_map) as log:
+        tm = log.tm
+        if mode == "recorded":
+            if not log.modes:
+                raise MissingTopicError(f"{log.name}: --mode recorded needs the mode topic "
+                                        f"{tm.mode!r}, which has no messages")
+            bad = sorted({m for _, m in log.modes} - set(MODES))
+            if bad:
+                raise InputError(f"{log.name}: topic {tm.mode!r} has mode(s) {bad}; valid modes "
+                                 f"are {format_choices(MODES)}")
+        cameras = [c for c in log.cameras if c in _WRIST] or list(log.cameras)
+        loop = AssistLoop(params, log.modes[0][1] if mode == "recorded" else mode, cameras=cameras,
+                          segmenters=load_segmenters(prompts, cameras, params))
+        stats.modes = list(log.modes)
+        _run(log, loop, outs, stats, params, mode == "recorded")
+        t_first, t_last = log.time_range
+        messages_read = log.messages_read
+    duration = float(t_last - t_first)
+    summary = stats.summary(
+        name=name, inputs=[p.name for p in paths], mode=mode, duration_s=duration,
+        messages_read=messages_read, params_sha256=_params_digest(params),
+        outputs={"mcap": outs.mcap.name, "timing": outs.timing.name})
+    timing = stats.timing(time.perf_counter() - wall0, duration)
+    atomic_write_text(outs.timing, json.dumps(timing, indent=2, sort_keys=True) + "\n")
+    atomic_write_text(outs.summary, json.dumps(summary, indent=2, sort_keys=True) + "\n")
+    return summary
+
+
+def _run(log: TrialLog, loop: AssistLoop, outs: TrialOutputs, stats: ReplayStats,
+         params: Params, recorded: bool) -> None:
+    """The event loop of :func:`replay_trial` (writes the MCAP)."""
+    tm = log.tm
+    deferred = log.has_perception_done
+    pending: dict[tuple[str, float], Any] = {}
+    robot_rec: dict[str, Pose] = {}
+    commanded: dict[str, Pose] = {}
+    grip_cmd: dict[str, bool] = {}
+    grip_state: dict[str, bool] = {}
+    has_cmd = {a: tm.arms[a].gripper_cmd in log.topics for a in log.arms}
+    targets: dict[str, Pose | None] = {}
+    scene_dt = 1.0 / params.replay.scene_rate_hz
+    mesh_dt = 1.0 / params.replay.barrier_mesh_rate_hz
+    last_scene = last_mesh = -np.inf
+    mesh_version = 0
+
+    with ReplayMcapWriter(outs.mcap, tm.world_frame) as out:
+
+        def rope_changed(t: float) -> None:
+            out.rope(_ns(t), loop.rope_state(t))
+
+        for ev in log.events():
+            kind, src = ev.kind, ev.source
+            if kind == "frame":
+                frame = ev.value
+                if src not in loop.cameras:
+                    stats.frame(src, processed=False)
+                    continue
+                stats.frame(src, processed=True)
+                out.transforms(_ns(ev.stamp), [(tm.world_frame, tm.cameras[src].frame,
+                                                frame.T_world_camera)])
+                if deferred:
+                    pending[(src, round(ev.stamp, 6))] = loop.perceive(frame)
+                else:
+                    obs = loop.on_camera_frame(frame)
+                    stats.observation(len(obs.points_world), obs.timings_s)
+                    rope_changed(ev.stamp)
+            elif kind == "perception_done":
+                obs = pending.pop((src, round(ev.stamp, 6)), None)
+                if obs is not None:
+                    loop.on_observation(obs)
+                    stats.observation(len(obs.points_world), obs.timings_s)
+                    rope_changed(ev.t)
+            elif kind == "human":
+                arm = src
+                robot = robot_rec.get(arm) if recorded else commanded.get(arm, robot_rec.get(arm))
+                closed = grip_cmd.get(arm, False) if has_cmd[arm] else grip_state.get(arm, False)
+                inp = ArmInput(ev.stamp, arm, ev.value, robot if robot is not None else ev.value, closed)
+                t0 = time.perf_counter()
+                cmd = loop.on_arm_input(inp)
+                stats.timings["assist.step"].append(time.perf_counter() - t0)
+                commanded[arm] = cmd.pose
+                stats.command(cmd)
+                out.command(_ns(ev.stamp), cmd, ev.value)
+                targets[arm] = cmd.target
+                if ev.stamp - last_scene >= scene_dt:
+                    last_scene = ev.stamp
+                    mesh = None
+                    barrier = next((b for a in sorted(loop.assist.arms)
+                                    if (b := getattr(loop.assist.arms[a], "last_barrier", None))
+                                    is not None), None)
+                    rope = loop.rope_state(ev.stamp)
+                    if (barrier is not None and loop.observations != mesh_version
+                            and len(rope.coarse) and ev.stamp - last_mesh >= mesh_dt):
+                        mesh = barrier_mesh(barrier, rope.coarse, params)
+                        mesh_version, last_mesh = loop.observations, ev.stamp
+                    out.scene(_ns(ev.stamp), dict(targets), mesh)
+            elif kind == "robot":
+                robot_rec[src] = ev.value
+            elif kind == "gripper_cmd":
+                grip_cmd[src] = ev.value
+                stats.gripper(src, "command", ev.t, ev.value)
+            elif kind == "gripper_state":
+                grip_state[src] = ev.value
+                stats.gripper(src, "state", ev.t, ev.value)
+            elif kind == "mode":
+                if recorded:
+                    loop.set_mode(ev.value)
+            elif kind == "trial":
+                stats.events.append((ev.t, ev.value))
