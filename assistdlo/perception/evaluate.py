@@ -18,7 +18,7 @@ sample spacing (< 0.1 px, < 0.1 mm here).
 The scenes come from :mod:`assistdlo.sim.scene` (imported lazily: the
 pipeline itself never needs the simulator). The colour segmenter is prompted
 like the paper's labelled reference images: on a *different* seeded scene of
-the same rope (seed + 1000), at ``n_prompts`` points evenly spaced along its
+the same rope (seed 1000), at ``n_prompts`` points evenly spaced along its
 visible centreline.
 """
 
@@ -94,15 +94,21 @@ def prompt_points(centreline_px: np.ndarray, visible: np.ndarray, n: int = 6) ->
     return centreline_px[pick]
 
 
-def reference_segmenter(rope: str, seed: int, params: Params, n_prompts: int = 6) -> ColourModelSegmenter:
-    """A colour segmenter prompted on a reference scene of ``rope`` (seed + 1000), left wrist view."""
+def reference_segmenter(
+    rope: str, params: Params, seed: int = 1000, n_prompts: int = 6
+) -> ColourModelSegmenter:
+    """A colour segmenter prompted on a reference scene of ``rope`` (an s-curve, ``seed``), left view.
+
+    The reference seed differs from the evaluated scenes' seeds, as the paper's
+    labelled reference images differ from the trial frames.
+    """
     from assistdlo.sim import scene as sim
 
-    ref = sim.make_scene(rope, "s_curve", seed=seed + 1000, params=params.sim)
+    ref = sim.make_scene(rope, "s_curve", seed=seed, params=params.sim)
     K = sim.intrinsics(params.sim.width_px, params.sim.height_px, params.sim.hfov_deg)
     T = sim.wrist_camera_pose(sim.default_ee_poses(ref, params.sim)["left"], params.sim)
     view = sim.render(ref, T, K, width=params.sim.width_px, height=params.sim.height_px,
-                      camera="left", seed=seed + 1000, params=params.sim)
+                      camera="left", seed=seed, params=params.sim)
     pts = prompt_points(view.centreline_px, view.centreline_visible, n_prompts)
     return ColourModelSegmenter.from_rgb(view.frame.rgb, pts, params=params.perception)
 
@@ -147,7 +153,7 @@ def evaluate_scene(
     sc = sim.make_scene(rope, shape, seed=seed, params=sp)
     K = sim.intrinsics(sp.width_px, sp.height_px, sp.hfov_deg)
     ee = sim.default_ee_poses(sc, sp)
-    seg = reference_segmenter(rope, seed, params) if segmenter is None else segmenter
+    seg = reference_segmenter(rope, params) if segmenter is None else segmenter
     est = RopeEstimator(params, ("left", "right"), {c: copy.deepcopy(seg) for c in ("left", "right")})
     res = SceneResult(rope, shape, seed, centreline=sc.centreline)
     for i, cam in enumerate(("left", "right")):
