@@ -58,7 +58,7 @@ def test_barrier_is_continuous_but_not_differentiable_on_a_voronoi_boundary():
     pts = np.array([[0.50, 0.0, 0.006], [0.53, 0.0, 0.006]])
     b = HeightFieldBarrier(pts, params)
     mid = np.array([0.515, 0.005, 0.02])  # equidistant from both points in xy
-    left, right = mid - [1e-9, 0, 0], mid + [1e-9, 0, 0]
+    left, right = mid - np.array([1e-9, 0, 0]), mid + np.array([1e-9, 0, 0])
     assert abs(b.compute_barrier(left) - b.compute_barrier(right)) < 1e-9
     gl, gr = b.compute_jacobian(left), b.compute_jacobian(right)
     # dh/dx = -zeta E (x - p_x) / sigma^2 flips sign across the boundary

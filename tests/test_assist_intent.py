@@ -35,20 +35,19 @@ def test_global_selection_is_l1_nearest_not_l2():
 
 def test_hysteresis_locks_while_robot_or_human_is_near_and_releases_when_both_left():
     params = load_params()
-    strand_a = _line([0.4, -0.15, 0.006], [0, 1, 0])  # x = 0.40
-    strand_b = _line([0.44, -0.15, 0.006], [0, 1, 0])  # x = 0.44, 4 cm away (< r_step? no: 0.04 < 0.05)
-    strand_b[:, 0] = 0.47  # 7 cm away, beyond r_step = 5 cm
+    strand_a = _line([0.40, -0.15, 0.006], [0, 1, 0])  # x = 0.40
+    strand_b = _line([0.47, -0.15, 0.006], [0, 1, 0])  # 7 cm away, beyond r_step = 5 cm
     pts = np.vstack([strand_a, strand_b])
     est = IntentEstimator(params)
     first = est.select(pts, np.array([0.40, 0.0, 0.05]), np.array([0.40, 0.0, 0.3]))
     assert first.position[0] == pytest.approx(0.40) and not first.locked
     # the human jumps to over strand b; the robot is still at the old target -> locked to strand a
     x_h = np.array([0.47, 0.0, 0.02])
-    t = est.select(pts, x_h, first.position + [0.0, 0.0, 0.01])
+    t = est.select(pts, x_h, first.position + np.array([0.0, 0.0, 0.01]))
     assert t.locked and t.position[0] == pytest.approx(0.40)
     assert np.linalg.norm(t.position - first.position) <= params.intent.r_step_m
     # robot far, human still within eps_human of the previous target -> still locked
-    t = est.select(pts, t.position + [0.0, 0.0, 0.04], np.array([0.0, 0.5, 0.5]))
+    t = est.select(pts, t.position + np.array([0.0, 0.0, 0.04]), np.array([0.0, 0.5, 0.5]))
     assert t.locked and t.position[0] == pytest.approx(0.40)
     # both have left -> global reselection onto strand b
     t = est.select(pts, x_h, np.array([0.0, 0.5, 0.5]))

@@ -1,0 +1,234 @@
+"""Control modes PT, VA, SA-LB, SA-CBF: formulas, safety rules, transitions, handover."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from assistdlo.assist.intent import FixedTarget
+from assistdlo.assist.modes import MODES, BimanualAssist, make_mode
+from assistdlo.assist.qp import solve_exact
+from assistdlo.assist.rotations import quat_slerp, yaw_quaternion
+from assistdlo.errors import InputError
+from assistdlo.params import load_params
+from assistdlo.types import ArmInput, Pose, RopeState
+
+PARAMS = load_params()
+DT = 1.0 / PARAMS.control.control_rate_hz
+V_MAX = PARAMS.sa_cbf.v_max_m_per_s
+
+
+def _rope(t: float = 0.0) -> RopeState:
+    y = np.arange(-0.15, 0.151, 0.01)
+    pts = np.column_stack([np.full_like(y, 0.5), y, np.full_like(y, 0.006)])
+    return RopeState(t, pts, pts)
+
+
+def _inp(t, x_h, x_r=None, closed=False, q=(0, 0, 0, 1)):
+    x_r = x_h if x_r is None else x_r
+    return ArmInput(t, "left", Pose(np.asarray(x_h, float), np.asarray(q, float)), Pose(np.asarray(x_r, float)), closed)
+
+
+def test_make_mode_names_and_errors():
+    assert MODES == ("pt", "va", "sa-lb", "sa-cbf")
+    for name in MODES:
+        assert make_mode(name, "left", PARAMS).name == name
+    with pytest.raises(InputError, match=r"mode must be 'pt', 'va', 'sa-lb' or 'sa-cbf', got 'magic'"):
+        make_mode("magic", "left", PARAMS)
+    with pytest.raises(InputError, match=r"arm must be 'left' or 'right', got 'middle'"):
+        make_mode("pt", "middle", PARAMS)
+
+
+def test_pt_and_va_pass_the_human_through():
+    x_h = [0.3, 0.1, 0.2]
+    q = yaw_quaternion(0.4)
+    for name in ("pt", "va"):
+        cmd = make_mode(name, "left", PARAMS).step(_rope(), _inp(0.0, x_h, q=q), 0.0)
+        np.testing.assert_array_equal(cmd.pose.position, x_h)
+        np.testing.assert_allclose(cmd.pose.quaternion, q)
+        assert not cmd.engaged and cmd.target is None
+        assert ("display_fine_cloud" in cmd.flags) == (name == "va")
+
+
+def test_sa_lb_blend_matches_the_sigmoid():
+    mode = make_mode("sa-lb", "left", PARAMS)
+    # human 0.24 m above the rope point (0.5, 0, 0.006): d / h = 0.4 = r, so alpha = 1/2
+    x_h = np.array([0.5, 0.0, 0.246])
+    q_h = yaw_quaternion(1.0)
+    cmd = mode.step(_rope(), _inp(0.0, x_h, q=q_h), 0.0)
+    x_a = np.array([0.5, 0.0, 0.006])
+    assert cmd.diagnostics["alpha"] == pytest.approx(0.5, abs=1e-12)
+    np.testing.assert_allclose(cmd.pose.position, 0.5 * x_h + 0.5 * x_a, atol=1e-12)
+    # the strand runs along y: q_a = Euler(0, 0, +-pi/2); SLERP(q_a, q_h; 1/2)
+    np.testing.assert_allclose(cmd.target.position, x_a, atol=1e-15)
+    expected = quat_slerp(cmd.target.quaternion, q_h, 0.5)
+    assert abs(abs(cmd.pose.quaternion @ expected) - 1.0) < 1e-12
+    assert cmd.engaged and "display_fine_cloud" in cmd.flags
+    # d = 0.06 m: alpha = 1 / (1 + exp(-10 (0.1 - 0.4))) = 1 / (1 + e^3)
+    cmd = make_mode("sa-lb", "left", PARAMS).step(_rope(), _inp(0.0, [0.5, 0.0, 0.066]), 0.0)
+    assert cmd.diagnostics["alpha"] == pytest.approx(1.0 / (1.0 + math.exp(3.0)), rel=1e-12)
+
+
+def test_sa_cbf_hand_computed_step_with_breakaway():
+    params = load_params(overrides={"sa_cbf": {"attraction_dt_s": 1.0}})
+    mode = make_mode("sa-cbf", "left", params)
+    rope = _rope()
+    x0 = np.array([0.5, 0.0, 0.05])  # straight above the rope point (0.5, 0, 0.006)
+    c0 = mode.step(rope, _inp(0.0, x0), 0.0)
+    x_r = c0.pose.position
+    # human moves up (away from the target) at 0.05 m/s: breakaway
+    x1 = x0 + np.array([0.0, 0.0, 0.0005])
+    c1 = mode.step(rope, _inp(DT, x1), DT)
+    v_h = np.array([0.0, 0.0, 0.05])
+    v_target = (np.array([0.5, 0.0, 0.006]) - x_r) / 1.0
+    assert v_h @ v_target < 0
+    v_des = 2.0 * v_h + v_target
+    barrier = mode.last_barrier
+    h, grad = barrier.evaluate(x_r)
+    kappa = 100.0 * h + 20.0 * h**3
+    v, _, _ = solve_exact(grad, -kappa, v_des, V_MAX)
+    np.testing.assert_allclose(c1.pose.position, x_r + v * DT, atol=1e-15)
+    assert c1.diagnostics["breakaway"] == 1.0
+    # moving towards the target: no breakaway, v_des = v_h + v_target
+    c2 = mode.step(rope, _inp(2 * DT, x1 - np.array([0.0, 0.0, 0.001])), 2 * DT)
+    assert c2.diagnostics["breakaway"] == 0.0
+
+
+def test_sa_cbf_orientation_slerps_from_the_previous_command():
+    mode = make_mode("sa-cbf", "left", PARAMS)
+    rope = _rope()
+    x_h = np.array([0.5, 0.0, 0.106])  # d = 0.1 m: alpha = (1 - 0.1 / 0.3) * 0.1 = 1/15
+    q_h = yaw_quaternion(0.0)
+    c0 = mode.step(rope, _inp(0.0, x_h, q=q_h), 0.0)
+    assert c0.diagnostics["alpha"] == pytest.approx((1.0 - 0.1 / 0.3) * 0.1)
+    expected = quat_slerp(q_h, c0.target.quaternion, c0.diagnostics["alpha"])
+    assert abs(abs(c0.pose.quaternion @ expected) - 1.0) < 1e-12
+    c1 = mode.step(rope, _inp(DT, x_h, q=q_h), DT)
+    expected = quat_slerp(c0.pose.quaternion, c1.target.quaternion, c1.diagnostics["alpha"])
+    assert abs(abs(c1.pose.quaternion @ expected) - 1.0) < 1e-12
+
+
+def test_sa_cbf_outside_the_engagement_zone_passes_through():
+    cmd = make_mode("sa-cbf", "left", PARAMS).step(_rope(), _inp(0.0, [0.1, 0.0, 0.3]), 0.0)
+    np.testing.assert_array_equal(cmd.pose.position, [0.1, 0.0, 0.3])
+    assert not cmd.engaged and cmd.target is not None and cmd.diagnostics["d"] >= 0.3
+
+
+@pytest.mark.parametrize("name", ["sa-lb", "sa-cbf"])
+@pytest.mark.parametrize("rope", [None, RopeState.empty(0.0), _rope(-5.0)], ids=["none", "empty", "stale"])
+def test_no_rope_falls_back_to_pt_with_a_flag(name, rope):
+    x_h = [0.48, 0.0, 0.05]
+    cmd = make_mode(name, "left", PARAMS).step(rope, _inp(0.0, x_h), 0.0)
+    np.testing.assert_array_equal(cmd.pose.position, x_h)
+    assert "assist_unavailable" in cmd.flags and not cmd.engaged
+
+
+@pytest.mark.parametrize("name", ["sa-lb", "sa-cbf"])
+def test_losing_and_regaining_the_rope_never_jumps(name):
+    mode = make_mode(name, "left", PARAMS)
+    x = np.array([0.40, 0.0, 0.05])
+    last = None
+    jumps = {}
+    for k in range(300):
+        t = k * DT
+        x_h = x + np.array([0.0003 * k, 0.0002 * k, 0.0])
+        rope = None if 100 <= k < 160 else _rope(t)  # 0.6 s without perception
+        cmd = mode.step(rope, _inp(t, x_h, x_r=last if last is not None else x_h), t)
+        if last is not None:
+            jumps[k] = float(np.max(np.abs(cmd.pose.position - last)))
+        last = cmd.pose.position
+        if k == 130:
+            assert "assist_unavailable" in cmd.flags
+        if k == 100 or (k == 160 and name == "sa-lb"):
+            assert "handover" in cmd.flags  # catching up with the new command
+        # SA-CBF regains through x_r + v* dt, rate limited by the QP box itself
+    # at the switches (lost at k = 100, regained at k = 160) the command moves by at most
+    # v_max dt per axis; away from them SA-LB may move faster (it follows target switches)
+    assert max(jumps[k] for k in (100, 101, 160, 161)) <= V_MAX * DT + 1e-12
+
+
+def test_commands_are_clamped_to_the_workspace():
+    w = PARAMS.workspace
+    for name in MODES:
+        cmd = make_mode(name, "left", PARAMS).step(_rope(), _inp(0.0, [5.0, -3.0, -0.2]), 0.0)
+        p = cmd.pose.position
+        assert w.x_min_m <= p[0] <= w.x_max_m and w.y_min_m <= p[1] <= w.y_max_m
+        assert p[2] >= w.table_height_m + w.min_height_above_table_m
+        assert "clamped" in cmd.flags
+
+
+def test_post_grasp_handover_ramps_back_to_the_human():
+    mode = make_mode("sa-cbf", "left", PARAMS, intent=FixedTarget(PARAMS, [0.5, 0.0, 0.006]))
+    rope = _rope()
+    x_h = np.array([0.5, 0.0, 0.08])
+    t = 0.0
+    for k in range(100):  # approach: the robot slides down the funnel while the human floats
+        t = k * DT
+        cmd = mode.step(rope, _inp(t, x_h), t)
+    x_grasp = cmd.pose.position.copy()
+    assert x_grasp[2] < 0.01
+    T = PARAMS.sa_cbf.handover_s
+    t0 = t + DT
+    c = mode.step(rope, _inp(t0, x_h, closed=True), t0)
+    np.testing.assert_allclose(c.pose.position, x_grasp, atol=1e-15)  # eta = 0
+    assert "handover" in c.flags and c.gripper_closed
+    c = mode.step(rope, _inp(t0 + T / 2, x_h, closed=True), t0 + T / 2)
+    np.testing.assert_allclose(c.pose.position, 0.5 * x_grasp + 0.5 * x_h, atol=1e-12)
+    c = mode.step(rope, _inp(t0 + T + DT, x_h + np.array([0.05, 0, 0]), closed=True), t0 + T + DT)
+    np.testing.assert_allclose(c.pose.position, x_h + np.array([0.05, 0, 0]))  # free tracking
+    assert "handover" not in c.flags and not c.engaged
+
+
+def test_stale_human_input_holds_the_last_command():
+    mode = make_mode("pt", "left", PARAMS)
+    c0 = mode.step(None, _inp(0.0, [0.3, 0.0, 0.2]), 0.0)
+    c1 = mode.step(None, _inp(0.0, [0.6, 0.0, 0.2]), 0.5)  # input 0.5 s old > 0.1 s timeout
+    np.testing.assert_array_equal(c1.pose.position, c0.pose.position)
+    assert "input_stale" in c1.flags
+
+
+def test_bimanual_runs_both_arms_and_resets_on_mode_switch():
+    b = BimanualAssist("sa-cbf", PARAMS)
+    rope = _rope()
+    inputs = {
+        "left": ArmInput(0.0, "left", Pose([0.5, -0.1, 0.05]), Pose([0.5, -0.1, 0.05])),
+        "right": ArmInput(0.0, "right", Pose([0.5, 0.1, 0.05]), Pose([0.5, 0.1, 0.05])),
+    }
+    out = b.step(rope, inputs, 0.0)
+    assert set(out) == {"left", "right"} and out["left"].arm == "left"
+    assert out["left"].target.position[1] == pytest.approx(-0.1)
+    assert out["right"].target.position[1] == pytest.approx(0.1)
+    assert b.arms["left"].cache is b.arms["right"].cache
+    b.set_mode("pt")
+    assert b.mode == "pt" and b.arms["left"].name == "pt"
+    out = b.step(rope, inputs, 0.01)
+    np.testing.assert_array_equal(out["right"].pose.position, [0.5, 0.1, 0.05])
+    with pytest.raises(InputError, match="inputs keys must be"):
+        b.step(rope, {"middle": inputs["left"]}, 0.0)
+
+
+finite = st.floats(-3.0, 3.0, allow_nan=False, allow_infinity=False)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    name=st.sampled_from(MODES),
+    path=st.lists(st.tuples(finite, finite, finite), min_size=2, max_size=12),
+    rope_pts=st.lists(st.tuples(st.floats(0.2, 0.8), st.floats(-0.4, 0.4), st.floats(0.0, 0.05)), min_size=1, max_size=20),
+    closed=st.lists(st.booleans(), min_size=12, max_size=12),
+)
+def test_commands_are_always_finite_and_inside_the_box(name, path, rope_pts, closed):
+    mode = make_mode(name, "left", PARAMS)
+    rope = RopeState(0.0, np.array(rope_pts), np.array(rope_pts))
+    w = PARAMS.workspace
+    for k, x in enumerate(path):
+        t = k * DT
+        cmd = mode.step(rope, _inp(t, x, closed=closed[k]), t)
+        p = cmd.pose.position
+        assert np.all(np.isfinite(p)) and np.all(np.isfinite(cmd.pose.quaternion))
+        assert w.x_min_m <= p[0] <= w.x_max_m and w.y_min_m <= p[1] <= w.y_max_m
+        assert w.table_height_m <= p[2] <= w.table_height_m + w.z_max_m
