@@ -19,7 +19,8 @@ import numpy as np
 from scipy.optimize import brentq
 
 from assistdlo.analysis.calibration import k_from_ratio
-from assistdlo.analysis.elastica import build_table, solve_elastica
+from assistdlo.analysis.elastica import solve_elastica
+from assistdlo.analysis.elastica_table import build_table
 from assistdlo.params import ElasticaParams
 
 

@@ -1,4 +1,4 @@
-"""Heavy elastica solver and lookup table (assistdlo.analysis.elastica)."""
+"""Heavy elastica solvers and lookup table (assistdlo.analysis.elastica, elastica_table)."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ import pytest
 from scipy.integrate import simpson
 
 from assistdlo.analysis import elastica as E
+from assistdlo.analysis import elastica_table as T
 from assistdlo.errors import InputError
 from assistdlo.params import ElasticaParams
 
@@ -23,8 +24,8 @@ def _private_cache(tmp_path_factory, monkeypatch):
 
 
 @pytest.fixture(scope="module")
-def table() -> E.ElasticaTable:
-    return E.elastica_table(P, disk=False)
+def table() -> T.ElasticaTable:
+    return T.elastica_table(P, disk=False)
 
 
 # Linear cantilever theory under a uniform load (cos theta ~ 1):
@@ -130,25 +131,25 @@ def test_bad_k_and_grid():
     with pytest.raises(InputError, match="K must be a positive"):
         E.shoot_elastica(-1.0)
     with pytest.raises(InputError, match="k_min < k_max"):
-        E.k_grid(dataclasses.replace(P, k_min=10.0, k_max=1.0))
+        T.k_grid(dataclasses.replace(P, k_min=10.0, k_max=1.0))
 
 
 def test_disk_cache_roundtrip_and_stale_files(tmp_path, monkeypatch):
     small = dataclasses.replace(P, k_min=0.01, k_max=100.0, k_count=25)
     monkeypatch.setenv("ASSISTDLO_CACHE", str(tmp_path))
-    E.clear_memory_cache()
-    t1 = E.elastica_table(small)
+    T.clear_memory_cache()
+    t1 = T.elastica_table(small)
     files = list(tmp_path.glob("elastica_table_*.npz"))
     assert len(files) == 1
-    assert E.elastica_table(small) is t1  # memory cache
-    E.clear_memory_cache()
-    t2 = E.elastica_table(small)  # from disk
+    assert T.elastica_table(small) is t1  # memory cache
+    T.clear_memory_cache()
+    t2 = T.elastica_table(small)  # from disk
     assert t2 is not t1
     np.testing.assert_array_equal(t2.one_minus_b, t1.one_minus_b)
     # A corrupt file is rebuilt and overwritten, not trusted.
     files[0].write_bytes(b"not an npz")
-    E.clear_memory_cache()
-    t3 = E.elastica_table(small)
+    T.clear_memory_cache()
+    t3 = T.elastica_table(small)
     np.testing.assert_allclose(t3.one_minus_b, t1.one_minus_b, rtol=1e-12)
     assert files[0].read_bytes()[:2] == b"PK"
     # A file whose content does not match its grid (stale) is rebuilt too.
@@ -156,18 +157,18 @@ def test_disk_cache_roundtrip_and_stale_files(tmp_path, monkeypatch):
     bad["one_minus_b"] = bad["one_minus_b"][::-1].copy()
     with open(files[0], "wb") as fh:
         np.savez(fh, **bad)
-    E.clear_memory_cache()
-    t4 = E.elastica_table(small)
+    T.clear_memory_cache()
+    t4 = T.elastica_table(small)
     assert np.all(np.diff(t4.one_minus_b) > 0)
     # Another grid gets another file; no temporary files are left behind.
-    E.elastica_table(dataclasses.replace(small, k_count=26))
+    T.elastica_table(dataclasses.replace(small, k_count=26))
     assert len(list(tmp_path.glob("elastica_table_*.npz"))) == 2
     assert not list(tmp_path.glob(".*tmp*"))
-    E.clear_memory_cache()
+    T.clear_memory_cache()
 
 
 def test_disk_cache_off(tmp_path, monkeypatch):
     monkeypatch.setenv("ASSISTDLO_CACHE", "off")
-    assert E.cache_dir() is None
+    assert T.cache_dir() is None
     monkeypatch.delenv("ASSISTDLO_CACHE")
-    assert E.cache_dir().name == "assistdlo"
+    assert T.cache_dir().name == "assistdlo"

@@ -21,7 +21,7 @@ from assistdlo.analysis.calibration import (
     ratio_from_k,
 )
 from assistdlo.analysis.calibration_report import format_worked_example, worked_example
-from assistdlo.analysis.elastica import elastica_table
+from assistdlo.analysis.elastica_table import elastica_table
 from assistdlo.cli import main
 from assistdlo.errors import InputError
 from assistdlo.params import ElasticaParams

@@ -24,7 +24,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from assistdlo.analysis.elastica import ElasticaTable, elastica_table
+from assistdlo.analysis.elastica_table import ElasticaTable, elastica_table
 from assistdlo.errors import InputError, SolverError
 from assistdlo.params import ElasticaParams
 

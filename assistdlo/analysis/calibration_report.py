@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from assistdlo.analysis.calibration import free_length_for_ratio, k_from_ratio, predict
-from assistdlo.analysis.elastica import ElasticaTable, elastica_table
+from assistdlo.analysis.elastica_table import ElasticaTable, elastica_table
 from assistdlo.files import atomic_path
 from assistdlo.params import ElasticaParams
 from assistdlo.ropes import Rope, load_ropes

@@ -73,7 +73,7 @@ def _colour(text: str) -> tuple[int, int, int]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from assistdlo.analysis.elastica import elastica_table
+    from assistdlo.analysis.elastica_table import elastica_table
 
     params = load_params(args.params)
     table = elastica_table(params.elastica)
@@ -201,7 +201,7 @@ def demo(out: Path, params: Params) -> list[str]:
         plot_calibration,
         worked_example,
     )
-    from assistdlo.analysis.elastica import elastica_table
+    from assistdlo.analysis.elastica_table import elastica_table
     from assistdlo.files import atomic_write_text
     from assistdlo.ropes import load_ropes
 
