@@ -1,11 +1,81 @@
-"""``assistdlo-stats``: trial logs -> GEE / mixed models -> report (issue: study analysis)."""
+"""``assistdlo-stats``: trial logs -> GEE / mixed models -> report.
+
+Usage::
+
+    assistdlo-stats                                   # bundled reconstruction -> reports/
+    assistdlo-stats --trials T.csv --survey S.csv --out reports/
+    assistdlo-stats --summaries runs/*/summary.json   # trial table from replay summaries
+
+Exit status 0 on success, 2 on bad input (one line on stderr naming the file,
+row and column).
+"""
 
 from __future__ import annotations
 
+import argparse
 import sys
 from collections.abc import Sequence
+from pathlib import Path
+
+from assistdlo.errors import AssistDLOError
+from assistdlo.params import Params, load_params
+
+__all__ = ["build_parser", "demo", "main"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="assistdlo-stats",
+        description="Study analysis: GEE for success, mixed models for times and questionnaires, "
+                    "Holm-corrected contrasts, tables, figures and a report.")
+    p.add_argument("--trials", metavar="FILE", help="trial table (.csv/.parquet); default: bundled data")
+    p.add_argument("--survey", metavar="FILE", help="questionnaire table (.csv/.parquet); default: "
+                   "bundled data when --trials is not given, else none")
+    p.add_argument("--summaries", metavar="JSON", nargs="+",
+                   help="build the trial table from replay summary.json files instead of --trials")
+    p.add_argument("--out", default="reports", help="output folder (default: reports)")
+    p.add_argument("--params", metavar="FILE", help="TOML file of parameter overrides")
+    return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    print("assistdlo-stats: not yet implemented (study-analysis issue)", file=sys.stderr)
-    return 2
+    """Entry point of ``assistdlo-stats``; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    try:
+        from assistdlo.analysis.pipeline import run_report
+        from assistdlo.analysis.schema import trials_from_summaries
+
+        params = load_params(args.params)
+        if args.summaries and args.trials:
+            print("assistdlo-stats: error: give --trials or --summaries, not both", file=sys.stderr)
+            return 2
+        trials = trials_from_summaries(args.summaries, params) if args.summaries else args.trials
+        res = run_report(args.out, trials=trials, survey=args.survey, params=params)
+    except AssistDLOError as err:
+        print(f"assistdlo-stats: error: {' / '.join(str(err).splitlines())}", file=sys.stderr)
+        return 2
+    for line in _summary_lines(res, Path(args.out)):
+        print(line)
+    return 0
+
+
+def _summary_lines(res, out: Path) -> list[str]:
+    m = res.analysis.tables["models"]
+    flagged = int(((m["notes"] != "") | (m["warnings"] != "")).sum())
+    return [f"report -> {out / 'report.md'} and {out / 'report.html'} ({len(res.paths)} files, "
+            f"{res.seconds:.1f} s)",
+            f"{len(m)} models ({flagged} with notes or warnings), "
+            f"{len(res.analysis.tables['contrasts'])} contrasts, {len(res.discrepancies)} "
+            "discrepancies with the paper listed in the report"]
+
+
+def demo(out: Path, params: Params) -> list[str]:
+    """``assistdlo demo`` step: the full default report on the bundled data into ``out/stats``."""
+    from assistdlo.analysis.pipeline import run_report
+
+    res = run_report(out / "stats", params=params)
+    return _summary_lines(res, out / "stats")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -75,7 +75,7 @@ class Target:
     def agrees(self, reproduced: float) -> bool:
         """Within half a unit of the last printed digit (counts: exactly equal)."""
         if self.stat == "count":
-            return int(round(reproduced)) == int(self.value) and abs(reproduced - self.value) < 1e-9
+            return round(reproduced) == int(self.value) and abs(reproduced - self.value) < 1e-9
         return abs(reproduced - self.value) <= self.half_unit + 1e-9
 
 

@@ -304,7 +304,7 @@ def _solve_answers(trials: pd.DataFrame, params: Params, lm: LatentModel, rng: n
         for j, level in enumerate(levels):
             cell = (trials[key] == level).to_numpy()
             k = int(cell.sum())
-            total = int(round(means[j] * k))
+            total = round(means[j] * k)
             mean_e = means[j] + shift[j]
             if item == "UND" and key == "mode":
                 mean_e = und_expert[level]
