@@ -108,8 +108,15 @@ class PerceptionParams:
     )
     min_branch_px: float = P(
         0.0, "px", "ours",
-        "terminal branches off the longest geodesic path are pruned when shorter than this; "
-        "longer ones are kept as rope (0 = prune every terminal branch: main path and loops only)",
+        "terminal branches off the longest geodesic path shorter than max(this, "
+        "min_branch_widths x rope width) are pruned, longer ones are kept as rope; both 0 = "
+        "prune every terminal branch (the paper's single trace: main path and loops only)",
+    )
+    min_branch_widths: float = P(
+        3.0, "-", "ours",
+        "a terminal branch at least this many rope widths long (width = twice the median "
+        "inscribed radius along the path) is a strand leaving the image or emerging from under "
+        "a crossing, not a Voronoi spur (spurs are under one width)",
     )
     min_trace_px: float = P(
         15.0, "px", "ours",

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import pytest
@@ -106,15 +108,21 @@ def test_spurs_are_pruned() -> None:
     assert len(tr.path) == len(tr.nodes_px)
 
 
-def test_min_branch_keeps_long_branches() -> None:
-    """A T junction: with min_branch_px = 0 the short stem is pruned, with 20 px it is kept."""
+def test_long_terminal_branches_are_kept_short_ones_pruned() -> None:
+    """A T junction, stem 40 px = 4 rope widths: kept by default (3 widths), pruned otherwise."""
     bar = np.column_stack([np.linspace(50, 590, 600), np.full(600, 180.0)])
     stem = np.column_stack([np.full(200, 320.0), np.linspace(180, 140, 200)])
     m = draw(bar, 10) | draw(stem, 10)
-    off = extract_trace(m, PP)
-    assert off.nodes_px[:, 1].min() >= 175
-    on = extract_trace(m, PP.__class__(**{**PP.__dict__, "min_branch_px": 20.0}))
-    assert on.nodes_px[:, 1].min() <= 150
+    default = extract_trace(m, PP)
+    assert default.nodes_px[:, 1].min() <= 150  # the stem is rope (e.g. a strand leaving the image)
+    stem_nodes = default.nodes_px[default.nodes_px[:, 1] < 170]
+    assert np.all(np.abs(stem_nodes[:, 0] - 320) <= 3)
+    paper = replace(PP, min_branch_widths=0.0, min_branch_px=0.0)
+    assert extract_trace(m, paper).nodes_px[:, 1].min() >= 175  # the paper's single trace
+    longer = replace(PP, min_branch_widths=0.0, min_branch_px=60.0)
+    assert extract_trace(m, longer).nodes_px[:, 1].min() >= 175
+    shorter = replace(PP, min_branch_widths=0.0, min_branch_px=20.0)
+    assert extract_trace(m, shorter).nodes_px[:, 1].min() <= 150
 
 
 def test_multiple_components_are_all_traced_longest_first() -> None:

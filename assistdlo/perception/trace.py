@@ -15,9 +15,12 @@ Steps (paper, "DLO Trace Extraction"):
    geodesic distance: a double Dijkstra sweep (``scipy.sparse.csgraph``), exact
    on trees, plus one more sweep that can only lengthen the pair on graphs
    with loops.
-4. Terminal nodes other than the endpoints are pruned iteratively (only
-   degree-1 nodes are ever removed, so loops at crossings survive). With
-   ``min_branch_px > 0`` a terminal branch at least that long is kept.
+4. Terminal branches other than the endpoints' are pruned iteratively (only
+   degree-1 nodes are ever removed, so loops at crossings survive). A
+   terminal branch at least ``max(min_branch_px, min_branch_widths x rope
+   width)`` long is kept: it is a strand that leaves the image or emerges from
+   under a crossing, which the paper's single trace would drop (Voronoi spurs
+   are shorter than one rope width). Both 0 gives the paper's single trace.
 5. Edges longer than ``node_spacing_px`` are resampled, so consecutive nodes
    along the trace are at most that far apart.
 
@@ -35,7 +38,7 @@ import cv2
 import numpy as np
 from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
-from scipy.spatial import QhullError, Voronoi
+from scipy.spatial import QhullError, Voronoi, cKDTree
 
 from assistdlo.params import Params, PerceptionParams
 from assistdlo.perception.mask import check_mask
@@ -275,7 +278,12 @@ def extract_trace(mask: np.ndarray, params: Params | PerceptionParams | None = N
         return Trace.empty(contour)
     comps.sort(key=lambda x: (-x[0], x[1][0]))
     protected = {p[0] for _, p in comps} | {p[-1] for _, p in comps}
-    alive = prune_graph(n, edges, protected, lengths, pp.min_branch_px)
+    min_branch = float(pp.min_branch_px)
+    if pp.min_branch_widths > 0:
+        main = np.asarray(comps[0][1])
+        radius, _ = cKDTree(contour).query(nodes[main])  # inscribed radius along the main path
+        min_branch = max(min_branch, pp.min_branch_widths * 2.0 * float(np.median(radius)))
+    alive = prune_graph(n, edges, protected, lengths, min_branch)
     traced = np.zeros(n, dtype=bool)
     for _, p in comps:
         traced[comp[p[0]] == comp] = True
