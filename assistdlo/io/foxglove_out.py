@@ -58,10 +58,14 @@ class ReplayMcapWriter:
         Final ``.mcap`` path.
     world_frame : str
         Frame id of every message (the task frame).
+    atomic : bool
+        Write to a temporary sibling and rename on success (default). False
+        writes ``path`` directly, for callers that manage a temporary path.
     """
 
-    def __init__(self, path: str | Path, world_frame: str = "world") -> None:
+    def __init__(self, path: str | Path, world_frame: str = "world", atomic: bool = True) -> None:
         self.path = Path(path)
+        self.atomic = atomic
         self.world_frame = world_frame
         self._stack = contextlib.ExitStack()
         self._channels: dict[str, object] = {}
@@ -70,7 +74,7 @@ class ReplayMcapWriter:
     def __enter__(self) -> ReplayMcapWriter:
         import foxglove
 
-        tmp = self._stack.enter_context(atomic_path(self.path))
+        tmp = self._stack.enter_context(atomic_path(self.path)) if self.atomic else self.path
         self._ctx = foxglove.Context()
         self._writer = foxglove.open_mcap(tmp, context=self._ctx)
         return self

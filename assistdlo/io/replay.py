@@ -21,8 +21,10 @@ Outputs in ``out_dir`` (each written atomically, the summary last):
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
+import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -34,7 +36,7 @@ import numpy as np
 from assistdlo.assist.loop import AssistLoop
 from assistdlo.assist.modes import MODES
 from assistdlo.errors import InputError, MissingTopicError, format_choices
-from assistdlo.files import atomic_write_text
+from assistdlo.files import atomic_path
 from assistdlo.io.foxglove_out import ReplayMcapWriter
 from assistdlo.io.summary import ReplayStats
 from assistdlo.io.topics import TopicMap
@@ -158,6 +160,32 @@ def replay_trial(paths: str | Path | Sequence[str | Path], out_dir: str | Path, 
     prompts = prompts if prompts is not None else default_prompts(paths[0])
     wall0 = time.perf_counter()
     stats = ReplayStats(params)
+    # all three outputs go to temporary files first; on success they are renamed
+    # mcap, timing, then summary (the summary marks a complete set); on any error
+    # or interrupt every temporary file is removed
+    with contextlib.ExitStack() as stack:
+        tmp_summary = stack.enter_context(atomic_path(outs.summary))
+        tmp_timing = stack.enter_context(atomic_path(outs.timing))
+        tmp_mcap = stack.enter_context(atomic_path(outs.mcap))
+        summary, timing = _replay(paths, tmp_mcap, outs, name, mode, params, topic_map, prompts,
+                                  stats)
+        timing["wall_s"] = time.perf_counter() - wall0
+        timing["realtime_factor"] = summary["duration_s"] / timing["wall_s"]
+        _write(tmp_timing, json.dumps(timing, indent=2, sort_keys=True) + "\n")
+        _write(tmp_summary, json.dumps(summary, indent=2, sort_keys=True) + "\n")
+    return summary
+
+
+def _write(path: Path, text: str) -> None:
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write(text)
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
+def _replay(paths: list[Path], tmp_mcap: Path, outs: TrialOutputs, name: str, mode: str,
+            params: Params, topic_map: TopicMap | None, prompts: str | Path | None,
+            stats: ReplayStats) -> tuple[dict[str, Any], dict[str, Any]]:
     with TrialLog(paths, params, topic_map) as log:
         tm = log.tm
         if mode == "recorded":
@@ -172,7 +200,7 @@ def replay_trial(paths: str | Path | Sequence[str | Path], out_dir: str | Path, 
         loop = AssistLoop(params, log.modes[0][1] if mode == "recorded" else mode, cameras=cameras,
                           segmenters=load_segmenters(prompts, cameras, params))
         stats.modes = list(log.modes)
-        _run(log, loop, outs, stats, params, mode == "recorded")
+        _run(log, loop, tmp_mcap, stats, params, mode == "recorded")
         t_first, t_last = log.time_range
         messages_read = log.messages_read
     duration = float(t_last - t_first)
@@ -180,13 +208,10 @@ def replay_trial(paths: str | Path | Sequence[str | Path], out_dir: str | Path, 
         name=name, inputs=[p.name for p in paths], mode=mode, duration_s=duration,
         messages_read=messages_read, params_sha256=_params_digest(params),
         outputs={"mcap": outs.mcap.name, "timing": outs.timing.name})
-    timing = stats.timing(time.perf_counter() - wall0, duration)
-    atomic_write_text(outs.timing, json.dumps(timing, indent=2, sort_keys=True) + "\n")
-    atomic_write_text(outs.summary, json.dumps(summary, indent=2, sort_keys=True) + "\n")
-    return summary
+    return summary, stats.timing(0.0, duration)
 
 
-def _run(log: TrialLog, loop: AssistLoop, outs: TrialOutputs, stats: ReplayStats,
+def _run(log: TrialLog, loop: AssistLoop, mcap_path: Path, stats: ReplayStats,
          params: Params, recorded: bool) -> None:
     """The event loop of :func:`replay_trial` (writes the MCAP)."""
     tm = log.tm
@@ -203,7 +228,7 @@ def _run(log: TrialLog, loop: AssistLoop, outs: TrialOutputs, stats: ReplayStats
     last_scene = last_mesh = -np.inf
     mesh_version = 0
 
-    with ReplayMcapWriter(outs.mcap, tm.world_frame) as out:
+    with ReplayMcapWriter(mcap_path, tm.world_frame, atomic=False) as out:
 
         def rope_changed(t: float) -> None:
             out.rope(_ns(t), loop.rope_state(t))

@@ -1,0 +1,44 @@
+"""``assistdlo sim``: synthetic trials. ``sim record`` writes a scripted trial as a real ROS log."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from assistdlo.io.writers import WRITER_FORMATS
+
+    p = sub.add_parser("sim", help="synthetic scenes and trials")
+    sp = p.add_subparsers(dest="sim_command", metavar="SUBCOMMAND")
+    r = sp.add_parser("record", help="render a scripted approach-and-grasp trial into a "
+                      "ROS 1 bag, MCAP or ROS 2 bag (+ colour-segmenter prompts)")
+    r.add_argument("--out", required=True, metavar="FILE", help="log to write (.bag, .mcap, folder)")
+    r.add_argument("--format", default=None, choices=sorted(WRITER_FORMATS),
+                   help="log format (default: from the extension; bag for .bag, mcap for .mcap)")
+    r.add_argument("--seed", type=int, default=0, help="scene, noise and operator seed (default 0)")
+    r.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="trial length in seconds (default: params replay.record_duration_s)")
+    r.add_argument("--rope", default="Blue", help="rope of data/ropes.toml (default Blue)")
+    r.add_argument("--shape", default="s_curve", help="straight, s_curve or knot (default s_curve)")
+    r.add_argument("--params", metavar="FILE", help="TOML file of parameter overrides")
+    r.set_defaults(func=run_record)
+    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
+
+
+def run_record(args: argparse.Namespace) -> int:
+    from assistdlo.errors import InputError
+    from assistdlo.params import load_params
+    from assistdlo.sim.recorder import record_trial
+
+    out = Path(args.out)
+    fmt = args.format or {".bag": "bag", ".mcap": "mcap"}.get(out.suffix)
+    if fmt is None:
+        raise InputError(f"--out {str(out)!r}: cannot tell the format from the extension; "
+                         f"give --format (bag, mcap, ros2, ...)")
+    rec = record_trial(out, fmt, seed=args.seed, duration_s=args.duration,
+                       params=load_params(args.params), rope=args.rope, shape=args.shape)
+    size = sum(p.stat().st_size for p in ([out] if out.is_file() else out.rglob("*")) if p.is_file())
+    print(f"{out} ({fmt}): {rec.n_messages} messages, {rec.n_frames} camera frames, "
+          f"{rec.duration_s:.2f} s, {size / 1e6:.2f} MB; prompts {rec.prompts}")
+    return 0
