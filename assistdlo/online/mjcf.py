@@ -13,7 +13,8 @@ Contents
   frame is the tool centre point (TCP, between the fingertips); the identity
   orientation is the paper's top-down grasp (approach axis along world -z,
   fingers opening along the body x axis). Each carries two visual fingers on
-  slide joints and a wrist camera ``<arm>_wrist`` looking down the approach axis;
+  slide joints and a wrist camera ``<arm>_wrist`` beside the approach axis, tilted
+  to look down at the TCP;
 * a fixed main camera ``main`` looking at the workspace from the operator's side.
 
 Gripper geoms do not collide: a grasp is a weld equality ``<arm>_grasp_<i>`` that
@@ -140,7 +141,7 @@ def _rope_xml(spec: SceneSpec, params: Params) -> str:
             f'size="{r.radius_m:.9g}" mass="{seg_mass:.9g}" rgba="{rgba}" '
             f'friction="{on.sim_rope_friction:.9g} 0.005 0.0001" condim="3"/>'
         )
-        lines.append(f'{pad}<site name="rope_s{i}" pos="0 {0.5 * seg:.9g} 0" size="0.001"/>')
+        lines.append(f'{pad}<site name="rope_s{i}" pos="0 {0.5 * seg:.9g} 0" size="0.001" group="4"/>')
     for i in reversed(range(spec.n_segments)):
         lines.append(f'{indent}{"  " * i}</body>')
     return "\n".join(lines)
@@ -151,13 +152,17 @@ def _gripper_xml(arm: str, spec: SceneSpec, params: Params) -> str:
     pos = spec.gripper_start[arm]
     half_open = 0.5 * on.sim_gripper_open_m
     cam_z = on.sim_wrist_camera_height_m
+    cam_y = on.sim_wrist_camera_offset_m
+    # tilted to look at the TCP between the fingertips (MuJoCo cameras look along -z, y up)
+    fwd = np.array([0.0, -cam_y, -cam_z]) / np.hypot(cam_y, cam_z)
+    cam_axes = _f(np.concatenate([[1.0, 0.0, 0.0], np.cross(-fwd, [1.0, 0.0, 0.0])]))
     finger = 'type="box" size="0.006 0.01 0.03" pos="0 0 0.03" rgba="0.35 0.35 0.38 1" contype="0" conaffinity="0"'
     return f"""
     <body name="{arm}_gripper" mocap="true" pos="{_f(pos)}">
       <geom name="{arm}_palm" type="box" size="0.045 0.015 0.012" pos="0 0 0.072"
             rgba="0.2 0.2 0.22 1" contype="0" conaffinity="0"/>
-      <site name="{arm}_tcp" pos="0 0 0" size="0.003"/>
-      <camera name="{arm}_wrist" pos="0 {on.sim_wrist_camera_offset_m:.9g} {cam_z:.9g}" xyaxes="1 0 0 0 1 0" fovy="{on.sim_fovy_deg:.9g}"/>
+      <site name="{arm}_tcp" pos="0 0 0" size="0.003" group="4"/>
+      <camera name="{arm}_wrist" pos="0 {cam_y:.9g} {cam_z:.9g}" xyaxes="{cam_axes}" fovy="{on.sim_fovy_deg:.9g}"/>
       <body name="{arm}_finger_a" pos="{-half_open:.9g} 0 0">
         <joint name="{arm}_slide_a" type="slide" axis="1 0 0" range="0 {half_open:.9g}"/>
         <geom name="{arm}_finger_a" {finger} mass="0.02"/>
