@@ -394,6 +394,11 @@ class SimParams:
         0.06, "-", "ours", "relative brightness modulation of the rope's helical braid pattern"
     )
     braid_pitch_diameters: float = P(3.0, "-", "ours", "braid lay length in rope diameters")
+    rope_sphere_spacing_radii: float = P(
+        0.5, "-", "ours",
+        "rendered tube = spheres every <= this many radii along the centreline (surface ripple "
+        "r - sqrt(r^2 - (0.25 r)^2) = 0.03 r, below the depth noise)",
+    )
 
 
 # --------------------------------------------------------------------------- elastica

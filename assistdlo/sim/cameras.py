@@ -52,13 +52,14 @@ def intrinsics(width: int = 640, height: int = 360, hfov_deg: float = 87.0) -> n
 
 
 def check_intrinsics(K: object, name: str = "K") -> np.ndarray:
-    """Validate pinhole intrinsics: a finite (3, 3) matrix with positive focal lengths."""
+    """Validate pinhole intrinsics: finite ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]``, fx, fy > 0."""
     arr = np.asarray(K, dtype=np.float64)
     if arr.shape != (3, 3):
         raise InputError(f"{name} must have shape (3, 3), got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise InputError(f"{name} must be finite, got {arr.tolist()}")
-    if not (arr[0, 0] > 0 and arr[1, 1] > 0) or not np.allclose(arr[2], [0.0, 0.0, 1.0]):
+    if (not (arr[0, 0] > 0 and arr[1, 1] > 0) or arr[0, 1] != 0 or arr[1, 0] != 0
+            or not np.allclose(arr[2], [0.0, 0.0, 1.0])):
         raise InputError(
             f"{name} must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0, got {arr.tolist()}"
         )

@@ -32,14 +32,12 @@ class Buffers:
 
     Attributes
     ----------
-    depth : (P,) float64
+    depth : (P,) float32
         Depth along the optical axis (m), inf where nothing was hit.
     owner : (P,) int16
         BACKGROUND, TABLE, FLOOR, ROPE or DISTRACTOR0 + k.
-    normal_world : (3, P) float64
+    normal_world : (3, P) float32
         Unit surface normals (world frame).
-    hit_xy : (2, P) float64
-        World xy of the hit point (used for the table texture).
     rope_sample : (P,) int64
         Centreline sample whose sphere is the nearest rope hit, -1 elsewhere.
     """
@@ -47,7 +45,6 @@ class Buffers:
     depth: np.ndarray
     owner: np.ndarray
     normal_world: np.ndarray
-    hit_xy: np.ndarray
     rope_sample: np.ndarray
 
 
@@ -59,6 +56,14 @@ def _ray_grid(K_bytes: bytes, width: int, height: int) -> np.ndarray:
     pix = np.stack([uu.ravel(), vv.ravel(), np.ones(uu.size)], axis=0)  # (3, P)
     d = np.linalg.inv(K) @ pix
     d = np.ascontiguousarray(d / d[2:3])
+    d.setflags(write=False)
+    return d
+
+
+@lru_cache(maxsize=8)
+def _ray_grid32(K_bytes: bytes, width: int, height: int) -> np.ndarray:
+    """:func:`_ray_grid` as float32 (for the full-frame plane pass); read-only."""
+    d = _ray_grid(K_bytes, width, height).astype(np.float32)
     d.setflags(write=False)
     return d
 
@@ -84,22 +89,22 @@ def _bbox_pixels(corners_cam: np.ndarray, K: np.ndarray, width: int, height: int
 
 def _cast_planes(buf: Buffers, C: np.ndarray, D: np.ndarray, scene) -> None:
     """Table square and the floor below it (world z = const planes)."""
-    Dz = D[2]
-    h = scene.table_height_m
+    f32 = np.float32
     with np.errstate(divide="ignore", invalid="ignore"):
-        t_tab = (h - C[2]) / Dz
-        t_floor = (h - scene.floor_drop_m - C[2]) / Dz
-    x = C[0] + t_tab * D[0]
-    y = C[1] + t_tab * D[1]
+        inv_dz = f32(1.0) / D[2]
+    h = scene.table_height_m
+    t_tab = f32(h - C[2]) * inv_dz
     half = 0.5 * scene.table_size_m
     tx, ty = scene.table_centre_xy
-    on_table = (t_tab > 0) & (np.abs(x - tx) <= half) & (np.abs(y - ty) <= half)
+    x = f32(C[0]) + t_tab * D[0]
+    y = f32(C[1]) + t_tab * D[1]
+    on_table = (t_tab > 0) & (np.abs(x - f32(tx)) <= f32(half)) & (np.abs(y - f32(ty)) <= f32(half))
+    t_floor = f32(h - scene.floor_drop_m - C[2]) * inv_dz
     on_floor = ~on_table & (t_floor > 0)
-    buf.depth[:] = np.where(on_table, t_tab, np.where(on_floor, t_floor, np.inf))
-    buf.owner[:] = np.where(on_table, TABLE, np.where(on_floor, FLOOR, BACKGROUND))
-    buf.hit_xy[0] = x
-    buf.hit_xy[1] = y
-    buf.normal_world[2] = (on_table | on_floor).astype(np.float64)
+    np.copyto(buf.depth, np.where(on_table, t_tab, np.where(on_floor, t_floor, f32(np.inf))))
+    np.copyto(buf.owner, np.where(on_table, TABLE, np.where(on_floor, FLOOR, BACKGROUND)),
+              casting="unsafe")
+    buf.normal_world[2] = on_table | on_floor
 
 
 def _cast_distractor(buf, k, obj, C, D, T_cam_world, K, width, height, table_h) -> None:
@@ -158,79 +163,106 @@ def _cast_distractor(buf, k, obj, C, D, T_cam_world, K, width, height, table_h) 
     buf.normal_world[:, sel] = Rz_inv.T @ n_loc[:, closer]  # local -> world
 
 
-def _cast_rope(buf, scene, T_cam_world, K, d_cam, width, height) -> None:
-    """Union of spheres along the centreline; tube normals (tangent part removed)."""
+def _sphere_indices(n: int, spacing_m: float, radius_m: float, spacing_radii: float) -> np.ndarray:
+    """Centreline samples that carry a sphere: every k-th, k * spacing <= spacing_radii * r,
+    and always the last one (the end cap)."""
+    k = max(1, int(spacing_radii * radius_m / max(spacing_m, 1e-12)))
+    idx = np.arange(0, n, k)
+    return idx if idx[-1] == n - 1 else np.append(idx, n - 1)
+
+
+def _cast_rope(buf, scene, T_cam_world, K, width, height, spacing_radii) -> None:
+    """Union of spheres along the centreline; tube normals (tangent part removed).
+
+    Rays are separable for a zero-skew K: ``dx`` depends on the column only and ``dy`` on
+    the row only, so each sphere's bounding box is cast as an outer product. Spheres are
+    grouped by bounding-box size (powers of two) to keep the boxes tight.
+    """
     r = scene.radius_m
     R_cw, t_cw = T_cam_world[:3, :3], T_cam_world[:3, 3]
-    centres = scene.centreline @ R_cw.T + t_cw  # (N, 3) camera frame
-    keep = np.flatnonzero(centres[:, 2] > r + 1e-4)
-    if len(keep) == 0:
+    cl = scene.centreline
+    spacing = float(np.linalg.norm(cl[1] - cl[0])) if len(cl) > 1 else r
+    sph = _sphere_indices(len(cl), spacing, r, spacing_radii)
+    centres = cl[sph] @ R_cw.T + t_cw  # (n, 3) camera frame
+    front = centres[:, 2] > r + 1e-4
+    sph, c = sph[front], centres[front]
+    if len(sph) == 0:
         return
-    c = centres[keep]  # (n, 3)
+    fx, fy, cx0, cy0 = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
     # projected bbox of each sphere's axis-aligned cube (conservative)
     offs = np.array([[a, b, e] for a in (-r, r) for b in (-r, r) for e in (-r, r)])  # (8, 3)
-    uvw = (c[:, None, :] + offs[None]) @ K.T  # (n, 8, 3)
-    u = uvw[..., 0] / uvw[..., 2]
-    v = uvw[..., 1] / uvw[..., 2]
+    q = c[:, None, :] + offs[None]  # (n, 8, 3)
+    u = fx * q[..., 0] / q[..., 2] + cx0
+    v = fy * q[..., 1] / q[..., 2] + cy0
     u_lo, u_hi, v_lo, v_hi = u.min(axis=1), u.max(axis=1), v.min(axis=1), v.max(axis=1)
     onimg = (u_hi >= 0) & (u_lo <= width - 1) & (v_hi >= 0) & (v_lo <= height - 1)
     u0 = np.clip(np.floor(u_lo), 0, width - 1).astype(np.int64)
     u1 = np.clip(np.ceil(u_hi), 0, width - 1).astype(np.int64)
     v0 = np.clip(np.floor(v_lo), 0, height - 1).astype(np.int64)
     v1 = np.clip(np.ceil(v_hi), 0, height - 1).astype(np.int64)
-    w = np.where(onimg, u1 - u0 + 1, 0)
-    counts = w * np.where(onimg, v1 - v0 + 1, 0)
-    total = int(counts.sum())
-    if total == 0:
+    bw, bh = u1 - u0 + 1, v1 - v0 + 1
+    bucket = np.ceil(np.log2(np.maximum(np.maximum(bw, bh), 1))).astype(int)
+    pix_all, sid_all, t_all = [], [], []
+    for b in np.unique(bucket[onimg]):
+        g = np.flatnonzero(onimg & (bucket == b))
+        gw, gh = int(bw[g].max()), int(bh[g].max())
+        cols = u0[g, None] + np.arange(gw)  # (m, gw)
+        rows = v0[g, None] + np.arange(gh)  # (m, gh)
+        dx = ((cols - cx0) / fx)[:, None, :]  # (m, 1, gw)
+        dy = ((rows - cy0) / fy)[:, :, None]  # (m, gh, 1)
+        gx, gy, gz = (c[g, k][:, None, None] for k in range(3))
+        dc = dx * gx + dy * gy + gz  # (m, gh, gw)
+        dd = dx * dx + dy * dy + 1.0
+        cc = (gx * gx + gy * gy + gz * gz) - r * r
+        disc = dc * dc - dd * cc
+        ok = (disc >= 0) & (cols <= u1[g, None])[:, None, :] & (rows <= v1[g, None])[:, :, None]
+        hit = np.flatnonzero(ok)
+        dcf, ddf, discf = dc.ravel()[hit], dd.ravel()[hit], disc.ravel()[hit]
+        t_all.append((dcf - np.sqrt(discf)) / ddf)
+        m_i, rem = np.divmod(hit, gh * gw)
+        r_i, c_i = np.divmod(rem, gw)
+        pix_all.append(rows[m_i, r_i] * width + cols[m_i, c_i])
+        sid_all.append(g[m_i])
+    if not t_all:
         return
-    sid = np.repeat(np.arange(len(keep)), counts)  # (M,) local sphere index
-    local = np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
-    ws = w[sid]
-    pix = (v0[sid] + local // ws) * width + u0[sid] + local % ws
-    dx, dy = d_cam[0, pix], d_cam[1, pix]  # ray (dx, dy, 1)
-    cx, cy, cz = c[sid, 0], c[sid, 1], c[sid, 2]
-    dc = dx * cx + dy * cy + cz
-    dd = dx * dx + dy * dy + 1.0
-    disc = dc * dc - dd * (cx * cx + cy * cy + cz * cz - r * r)
-    hit = np.flatnonzero(disc >= 0)
-    t = (dc[hit] - np.sqrt(disc[hit])) / dd[hit]
-    pix, sid = pix[hit], sid[hit]
+    t, pix, sid = np.concatenate(t_all), np.concatenate(pix_all), np.concatenate(sid_all)
     zr = np.full(width * height, np.inf)
     np.minimum.at(zr, pix, t)
     win = np.flatnonzero((t == zr[pix]) & (t < buf.depth[pix]))
     wpix, wsid, wt = pix[win], sid[win], t[win]
     buf.depth[wpix] = wt
     buf.owner[wpix] = ROPE
-    buf.rope_sample[wpix] = keep[wsid]
+    buf.rope_sample[wpix] = sph[wsid]
     # tube normal: hit point minus sphere centre, without its tangent component
-    tang = np.gradient(scene.centreline, axis=0)[keep[wsid]] @ R_cw.T  # (W, 3) camera
+    tang = np.gradient(cl, axis=0)[sph[wsid]] @ R_cw.T  # (W, 3) camera
     tang /= np.linalg.norm(tang, axis=1, keepdims=True)
-    n = np.stack([wt * dx[hit][win], wt * dy[hit][win], wt], axis=1) - c[wsid]
+    ray = np.stack([(wpix % width - cx0) / fx, (wpix // width - cy0) / fy, np.ones(len(wpix))], axis=1)
+    n = wt[:, None] * ray - c[wsid]
     n -= np.einsum("ij,ij->i", n, tang)[:, None] * tang
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
     buf.normal_world[:, wpix] = R_cw.T @ n.T  # camera -> world
 
 
-def cast(scene, T_world_camera: np.ndarray, K: np.ndarray, width: int, height: int) -> Buffers:
+def cast(scene, T_world_camera: np.ndarray, K: np.ndarray, width: int, height: int,
+         sphere_spacing_radii: float = 0.5) -> Buffers:
     """Cast every pixel's ray into ``scene``; nearest hit per pixel (see :class:`Buffers`)."""
-    d_cam = _ray_grid(np.ascontiguousarray(K, dtype=np.float64).tobytes(), width, height)
+    key = np.ascontiguousarray(K, dtype=np.float64).tobytes()
     R_wc, C = T_world_camera[:3, :3], T_world_camera[:3, 3]
     T_cam_world = np.eye(4)
     T_cam_world[:3, :3] = R_wc.T
     T_cam_world[:3, 3] = -R_wc.T @ C
-    D = R_wc @ d_cam  # (3, P) world directions, camera-z component 1
+    D = R_wc.astype(np.float32) @ _ray_grid32(key, width, height)  # (3, P) world, cam-z = 1
     n_pix = width * height
     buf = Buffers(
-        depth=np.empty(n_pix),
+        depth=np.empty(n_pix, dtype=np.float32),
         owner=np.empty(n_pix, dtype=np.int16),
-        normal_world=np.zeros((3, n_pix)),
-        hit_xy=np.empty((2, n_pix)),
+        normal_world=np.zeros((3, n_pix), dtype=np.float32),
         rope_sample=np.full(n_pix, -1, dtype=np.int64),
     )
     _cast_planes(buf, C, D, scene)
     for k, obj in enumerate(scene.distractors):
         _cast_distractor(buf, k, obj, C, D, T_cam_world, K, width, height, scene.table_height_m)
-    _cast_rope(buf, scene, T_cam_world, K, d_cam, width, height)
+    _cast_rope(buf, scene, T_cam_world, K, width, height, sphere_spacing_radii)
     return buf
 
 

@@ -20,13 +20,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from assistdlo.errors import InputError, format_choices
 from assistdlo.params import SimParams, Workspace
 from assistdlo.ropes import Rope, get_rope
-from assistdlo.sim import raster
+from assistdlo.sim import raster, sensor
 from assistdlo.sim.cameras import (
     T_ee_camera,
     check_intrinsics,
@@ -208,53 +207,6 @@ def make_scene(
     )
 
 
-_FLOOR_RGB = np.array([72.0, 72.0, 76.0])
-_BACKGROUND_RGB = np.array([96.0, 98.0, 104.0])
-
-
-def _light_dir(p: SimParams) -> np.ndarray:
-    az, el = np.deg2rad(p.light_azimuth_deg), np.deg2rad(p.light_elevation_deg)
-    return np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-
-
-def _albedo(scene: Scene, buf: raster.Buffers, p: SimParams, shape: tuple[int, int]) -> np.ndarray:
-    """Unshaded colour (3, P) float32 of every pixel (planar RGB)."""
-    owner = buf.owner
-    x0 = scene.table_centre_xy[0] - 0.5 * scene.table_size_m
-    y0 = scene.table_centre_xy[1] - 0.5 * scene.table_size_m
-    texel = scene.table_size_m / scene.table_texture.shape[0]
-    mx = ((buf.hit_xy[0] - x0) / texel - 0.5).astype(np.float32).reshape(shape)
-    my = ((buf.hit_xy[1] - y0) / texel - 0.5).astype(np.float32).reshape(shape)
-    sampled = cv2.remap(scene.table_texture, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
-    tex = [ch.ravel() for ch in cv2.split(sampled)]
-    rope = np.flatnonzero(owner == raster.ROPE)
-    braid = None
-    if len(rope):
-        # faint helical braid: phase from the arc length and the angle around the tube
-        cl = scene.centreline
-        i = buf.rope_sample[rope]
-        tang = np.gradient(cl, axis=0)[i]
-        tang /= np.linalg.norm(tang, axis=1, keepdims=True)
-        side = np.cross(tang, [0.0, 0.0, 1.0])
-        side /= np.maximum(np.linalg.norm(side, axis=1, keepdims=True), 1e-12)
-        up = np.cross(side, tang)
-        n = buf.normal_world[:, rope].T
-        phi = np.arctan2(np.einsum("ij,ij->i", n, up), np.einsum("ij,ij->i", n, side))
-        s_m = i * (scene.length_m / max(len(cl) - 1, 1))
-        pitch = p.braid_pitch_diameters * 2.0 * scene.radius_m
-        braid = 1.0 + p.braid_amplitude * np.cos(2 * np.pi * s_m / pitch + 3.0 * phi)
-    out = np.empty((3, len(owner)), dtype=np.float32)
-    for ch in range(3):
-        col = np.where(owner == raster.TABLE, tex[ch], np.float32(_BACKGROUND_RGB[ch]))
-        col = np.where(owner == raster.FLOOR, np.float32(_FLOOR_RGB[ch]), col)
-        for k, obj in enumerate(scene.distractors):
-            col = np.where(owner == raster.DISTRACTOR0 + k, np.float32(obj.colour_rgb[ch]), col)
-        if braid is not None:
-            col[rope] = scene.rope.colour_rgb[ch] * braid
-        out[ch] = col
-    return out
-
-
 def render(
     scene: Scene,
     T_world_camera: np.ndarray,
@@ -290,10 +242,9 @@ def render(
 
     Notes
     -----
-    Depth noise: ``N(0, (depth_noise_m * z^2)^2)`` with z in metres (so 0.16 mm std at
-    0.4 m), then rounded to ``depth_scale_m``; on depth edges (3x3 depth range above
-    ``depth_edge_jump_m``) a pixel drops out (0) with probability ``depth_dropout_edge``;
-    depths outside ``[depth_min_m, depth_max_m]`` are invalid.
+    Shading and sensor noise: see :mod:`assistdlo.sim.sensor`. Depth noise is
+    ``N(0, (depth_noise_m * z^2)^2)`` with z in metres (0.16 mm std at 0.4 m), then
+    rounded to ``depth_scale_m``, with dropouts on depth edges.
     """
     p = params or SimParams()
     if not isinstance(scene, Scene):
@@ -305,31 +256,14 @@ def render(
     seed = _int_arg("seed", seed, 0)
     if not np.isfinite(stamp):
         raise InputError(f"stamp must be finite, got {stamp!r}")
-    buf = raster.cast(scene, T, K, width, height)
+    buf = raster.cast(scene, T, K, width, height, p.rope_sphere_spacing_radii)
     rng = np.random.default_rng(seed)
 
-    # --- colour: albedo x Lambertian shading, optics blur, sensor noise
-    light = _light_dir(p)
-    lambert = np.clip(light @ buf.normal_world, 0.0, 1.0)  # (P,)
-    shade = np.where(buf.owner == raster.BACKGROUND, 1.0, p.ambient + (1.0 - p.ambient) * lambert)
-    albedo = _albedo(scene, buf, p, (height, width)) * shade.astype(np.float32)  # (3, P)
-    rgb = cv2.merge([ch.reshape(height, width) for ch in albedo])
-    if p.rgb_blur_sigma_px > 0:
-        rgb = cv2.GaussianBlur(rgb, (0, 0), p.rgb_blur_sigma_px)
-    rgb += rng.standard_normal(rgb.shape, dtype=np.float32) * np.float32(p.colour_noise_std)
-    rgb_u8 = np.clip(np.rint(rgb), 0, 255).astype(np.uint8)
-
-    # --- depth: z^2 noise, quantisation, edge dropouts, range limits
+    rgb_u8 = sensor.shade_rgb(scene, buf, p, T, K, height, width, rng)
     z = buf.depth.reshape(height, width)
-    noise = rng.standard_normal((height, width))
-    dropout = rng.random((height, width)) < p.depth_dropout_edge
+    depth_mm = sensor.depth_sensor(z, p, rng)
+    depth_m = np.where(depth_mm > 0, depth_mm * np.float32(p.depth_scale_m), np.float32(np.nan))
     finite = np.isfinite(z)
-    z_noisy = np.where(finite, z + noise * p.depth_noise_m * np.where(finite, z, 0.0) ** 2, 0.0)
-    valid = finite & (z >= p.depth_min_m) & (z <= p.depth_max_m)
-    valid &= ~(dropout & raster.edge_map(z, p.depth_edge_jump_m))
-    units = np.rint(z_noisy / p.depth_scale_m)
-    depth_mm = np.where(valid, np.clip(units, 1, 65535), 0).astype(np.uint16)
-    depth_m = np.where(depth_mm > 0, depth_mm * p.depth_scale_m, np.nan).astype(np.float32)
 
     # --- ground truth
     owner = buf.owner.reshape(height, width)
