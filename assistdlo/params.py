@@ -602,6 +602,12 @@ class AnalysisParams:
     separation_abs_coef: float = P(
         10.0, "-", "ours", "a GEE logit coefficient beyond this flags (quasi-)separation"
     )
+    gee_ddof_scale: int = P(
+        0, "-", "ours",
+        "degrees of freedom removed when GEE estimates the scale and the exchangeable "
+        "correlation; 0 is geepack's moment estimator (statsmodels' default is the "
+        "number of coefficients), so our GEE matches the R reference",
+    )
     star_1: float = P(0.05, "-", "paper", "p below this earns one star (*)")
     star_2: float = P(0.01, "-", "paper", "p below this earns two stars (**)")
     star_3: float = P(0.001, "-", "paper", "p below this earns three stars (***)")

@@ -173,7 +173,7 @@ def fit_success(df: pd.DataFrame, params: Params, factors: tuple[str, ...] = ("m
             warnings.simplefilter("always")
             model = sm.GEE(y, X.to_numpy(), groups=groups, family=sm.families.Binomial(),
                            cov_struct=sm.cov_struct.Exchangeable())
-            res = model.fit(cov_type="bias_reduced")
+            res = model.fit(cov_type="bias_reduced", ddof_scale=a.gee_ddof_scale)
         recorded = _record(ws)
         if res is None:
             reasons.append("GEE did not converge")
@@ -244,7 +244,9 @@ def fit_lmm(df: pd.DataFrame, ycol: str, params: Params, factors: tuple[str, ...
     k = X.shape[1]
     fit = ModelFit(metric=metric or ycol, subgroup=subgroup, cell=cell, kind="LMM",
                    names=list(X.columns), beta=np.asarray(res.fe_params, dtype=float),
-                   covs={"model": np.asarray(res.cov_params())[:k, :k]}, stars_cov="model",
+                   covs={"model": _gls_cov(X.to_numpy(), groups, float(res.scale),
+                                           float(np.asarray(res.cov_re)[0, 0]))},
+                   stars_cov="model",
                    n_obs=len(d), n_groups=len(set(groups)), levels=levels, warnings=recorded)
     var_re = float(np.asarray(res.cov_re)[0, 0])
     fit.extra.update(optimizer=method, reml_llf=float(res.llf), participant_sd=float(np.sqrt(max(var_re, 0))),
@@ -262,6 +264,24 @@ def fit_lmm(df: pd.DataFrame, ycol: str, params: Params, factors: tuple[str, ...
             [f"{m} REML llf {r.llf:.4f}{'' if r.converged else ' (not converged)'}"
              for m, r, _, _ in ok] + [f"{f} (failed)" for f in failed]) + f"; kept {method}")
     return fit
+
+
+def _gls_cov(X: np.ndarray, groups: np.ndarray, sigma2: float, tau2: float) -> np.ndarray:
+    """Fixed-effect covariance ``(X' V^-1 X)^-1`` at the REML variance estimates (lme4's ``vcov``).
+
+    ``V_i = sigma2 I + tau2 J`` per participant (random intercept), so
+    ``X_i' V_i^-1 X_i = (X_i'X_i - tau2 / (sigma2 + n_i tau2) s_i s_i') / sigma2``
+    with ``s_i = X_i' 1``. statsmodels' ``cov_params()`` instead inverts the joint
+    Hessian over fixed effects and variance parameters, which differs slightly in
+    unbalanced data; we align with lme4, the reference implementation.
+    """
+    info = np.zeros((X.shape[1], X.shape[1]))
+    tau2 = max(tau2, 0.0)
+    for g in np.unique(groups):
+        Xi = X[groups == g]
+        si = Xi.sum(axis=0)
+        info += (Xi.T @ Xi - tau2 / (sigma2 + len(Xi) * tau2) * np.outer(si, si)) / sigma2
+    return np.linalg.inv(info)
 
 
 def _null_map(names: list[str], a: str | None, b: str | None) -> np.ndarray:
