@@ -95,7 +95,7 @@ def _distance_to_polyline(points: np.ndarray, vertices: np.ndarray) -> np.ndarra
 
 @pytest.mark.slow
 def test_sa_cbf_never_commands_through_the_barrier(sessions, params):
-    res, log = sessions["sa-cbf"]
+    _res, log = sessions["sa-cbf"]
     checked = 0
     for entry in log:
         rope = entry["rope"]
@@ -122,7 +122,7 @@ def test_sa_cbf_never_commands_through_the_barrier(sessions, params):
 @pytest.mark.slow
 @pytest.mark.parametrize("mode", MODES)
 def test_grasp_closes_on_the_rope_and_lifts_it(sessions, mode):
-    res, log = sessions[mode]
+    res, _log = sessions[mode]
     for arm in ("left", "right"):
         assert res.grasped.get(arm) is not None, f"{mode}: {arm} gripper never caught the rope"
         # the welded segment rose with the gripper (lift is 15 cm at full extent)
@@ -143,16 +143,31 @@ def test_camera_intrinsics_match_rendered_projection(params):
         ray = tcp - f.T_world_camera[:3, 3]
         np.testing.assert_allclose(f.T_world_camera[:3, 2], ray / np.linalg.norm(ray), atol=1e-9)
         assert f.T_world_camera[2, 2] < -0.8
+        f = sim.render("main", 0.0)  # nothing occludes the rope from the main camera
         pts = sim.rope_centres()
         T_cw = np.linalg.inv(f.T_world_camera)
         pc = pts @ T_cw[:3, :3].T + T_cw[:3, 3]
         uv = (pc @ K.T)[:, :2] / pc[:, 2:]
         ok = (uv[:, 0] > 2) & (uv[:, 0] < 317) & (uv[:, 1] > 2) & (uv[:, 1] < 177)
-        assert ok.sum() >= 3
-        u, v = np.rint(uv[ok]).astype(int).T
-        gap = pc[ok, 2] - f.depth_m[v, u]
-        # radius 6.35 mm; +-0.5 mm depth quantisation, +-1 px rounding on a curved surface
-        np.testing.assert_allclose(gap, sim.rope_radius_m(), atol=1.5e-3)
+        assert ok.sum() >= 20
+        ok[[0, -1]] = False  # need both neighbours for the tangent
+        idx = np.flatnonzero(ok)
+        u, v = np.rint(uv[idx]).astype(int).T
+        # along the viewing ray through the axis point, the visible surface is
+        # r / sin(theta) nearer (theta: angle between ray and rope axis)
+        ray = pc[idx] / np.linalg.norm(pc[idx], axis=1, keepdims=True)
+        tangent = pc[idx + 1] - pc[idx - 1]
+        tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
+        sin_theta = np.linalg.norm(np.cross(ray, tangent), axis=1)
+        pix = np.column_stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones(len(u))])
+        surface_range = f.depth_m[v, u] * np.linalg.norm(pix, axis=1)
+        gap = np.linalg.norm(pc[idx], axis=1) - surface_range
+        # +-0.5 mm depth quantisation; rounding to the pixel moves the ray up to half a
+        # pixel (~2.4 mm at 0.8 m, a third of the rope's 2.7 px width) off the axis,
+        # where the surface is nearer the axis depth: check the median tightly
+        expected = sim.rope_radius_m() / sin_theta
+        assert abs(np.median(gap - expected)) < 1e-3
+        assert np.all(np.abs(gap - expected) < 3e-3)
         # the rope colour of ropes.toml is what the camera sees there (lit, so brighter/darker)
         rgb = f.rgb[v, u].astype(float)
         assert np.all(rgb[:, 2] > rgb[:, 0] + 60)  # Blue rope: blue dominates red

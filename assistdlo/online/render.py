@@ -142,6 +142,9 @@ class CameraRenderer:
 
 def _render_main(xml: str, width: int, height: int, depth_scale_m: float,
                  camera_names: dict[str, str], conn: Any) -> None:  # pragma: no cover - child
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent shuts the driver down
     mujoco = _mujoco()
     model = mujoco.MjModel.from_xml_string(xml)
     data = mujoco.MjData(model)
