@@ -114,6 +114,7 @@ class ElasticaSolution:
     clamp_curvature: float
     method: str
     _state: object = field(repr=False, compare=False)  # callable s -> scaled state (4, n)
+    _rms: object = field(default=None, repr=False, compare=False)  # solve_bvp residuals (n - 1,)
 
     @property
     def b_over_L(self) -> float:
@@ -159,6 +160,7 @@ def _from_bvp(K: float, res) -> ElasticaSolution:
         clamp_curvature=float(c * res.sol(0.0)[1]),
         method="bvp",
         _state=res.sol,
+        _rms=res.rms_residuals,
     )
 
 
@@ -210,8 +212,8 @@ def solve_elastica(
             sol = _continue(k, sol, params)
         return sol
     res = _bvp(K, guess[0], guess[1], params)
-    if res.status != 0:
-        return _continue(K, None, params)
+    if res.status != 0:  # a poor guess: fall back to continuation from small K
+        return solve_elastica(K, params)
     return _from_bvp(K, res)
 
 
@@ -222,6 +224,11 @@ def _continue(K: float, prev: ElasticaSolution | None, params: ElasticaParams) -
         res = _bvp(K, s, _linear_guess(K, s), params)
     else:
         s = prev._state.x
+        if prev._rms is not None:
+            # Split ahead of time the intervals that were close to the tolerance:
+            # the next K would refine them anyway, at the cost of a second Newton solve.
+            hot = np.flatnonzero(prev._rms > params.bvp_presplit * params.bvp_tol)
+            s = np.sort(np.r_[s, 0.5 * (s[hot] + s[hot + 1])])
         res = _bvp(K, s, prev._state(s), params)
     if res.status != 0 and prev is not None:
         # Halve the continuation step in log K until it converges.

@@ -153,7 +153,7 @@ def _grid_key(params: ElasticaParams) -> str:
         "version": TABLE_VERSION,
         "scipy": scipy.__version__,
         "k": [params.k_min, params.k_max, params.k_count],
-        "tol": params.bvp_tol,
+        "tol": [params.bvp_tol, params.bvp_presplit],
         "nodes": [params.bvp_max_nodes, params.guess_nodes],
     }
     return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
