@@ -416,6 +416,11 @@ class ElasticaParams:
         "b/L to ~1e-7 relative vs shooting and a 200-K table in ~1.3 s; 1e-9 gives 1e-11 at 10x the cost",
     )
     bvp_max_nodes: int = P(20000, "-", "ours", "solve_bvp mesh limit (the K=1e4 clamp layer needs a few hundred)")
+    bvp_presplit: float = P(
+        0.7, "-", "ours",
+        "continuation splits intervals whose rms residual exceeded this fraction of bvp_tol "
+        "before the next K: one Newton solve per K instead of two at large K (~25% faster build)",
+    )
     guess_nodes: int = P(
         161, "-", "ours", "s mesh (clustered at the clamp, s = t^2) of the stored initial guesses"
     )
