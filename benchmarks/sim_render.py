@@ -11,12 +11,19 @@ Run: ``.venv/bin/python benchmarks/sim_render.py [--runs N]``
 
 from __future__ import annotations
 
-import argparse
-import time
+import os
 
-import numpy as np
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")  # one core, as the issue asks
 
-from assistdlo.sim.scene import (
+import argparse  # noqa: E402
+import functools  # noqa: E402
+import time  # noqa: E402
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+from assistdlo.sim.scene import (  # noqa: E402
     SHAPES,
     default_ee_poses,
     intrinsics,
@@ -27,14 +34,16 @@ from assistdlo.sim.scene import (
 )
 
 
-def _times(fn, runs: int) -> np.ndarray:
+def _times(fn, runs: int) -> tuple[np.ndarray, np.ndarray]:
+    """Wall and CPU (process) times in ms of ``runs`` calls after one warm-up call."""
     fn()  # warm-up (ray-grid cache, imports)
-    out = []
+    wall, cpu = [], []
     for _ in range(runs):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        out.append(time.perf_counter() - t0)
-    return np.asarray(out) * 1e3
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return np.asarray(wall) * 1e3, np.asarray(cpu) * 1e3
 
 
 def _baseline(K: np.ndarray, width: int, height: int, T: np.ndarray) -> None:
@@ -50,11 +59,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=15)
     args = ap.parse_args()
-    gen = _times(lambda: make_scene("Blue", "knot", seed=0), max(3, args.runs // 3))
-    print(f"make_scene (knot): median {np.median(gen):.1f} ms")
+    cv2.setNumThreads(1)
+    print(f"sim_render: {args.runs} runs per cell, one thread, wall-clock ms "
+          f"(CPU ms in brackets: less disturbed by other load on the machine)")
+    wall, cpu = _times(functools.partial(make_scene, "Blue", "knot", seed=0), max(3, args.runs // 3))
+    print(f"make_scene(knot): median {np.median(wall):.1f} ms [{np.median(cpu):.1f}]")
     for width, height in ((640, 360), (1280, 720)):
         K = intrinsics(width, height)
-        print(f"\n{width}x{height}  (ms per frame: median / p99)")
+        print(f"\n{width}x{height}: median / p99 per frame")
         for shape in SHAPES:
             sc = make_scene("Blue", shape, seed=0)
             ee = default_ee_poses(sc)
@@ -62,14 +74,17 @@ def main() -> None:
                     "main": main_camera_pose(sc)}
             cells = []
             for name, T in cams.items():
-                t = _times(lambda T=T: render(sc, T, K, width=width, height=height), args.runs)
-                cells.append(f"{name} {np.median(t):6.1f} / {np.percentile(t, 99):6.1f}")
+                job = functools.partial(render, sc, T, K, width=width, height=height)
+                wall, cpu = _times(job, args.runs)
+                cells.append(f"{name} {np.median(wall):6.1f} / {np.percentile(wall, 99):6.1f}"
+                             f" [{np.median(cpu):5.1f}]")
             print(f"  {shape:9s} " + "   ".join(cells))
         T = cams["left"]
-        base = _times(lambda T=T: _baseline(K, width, height, T), args.runs)
-        full = _times(lambda T=T: render(sc, T, K, width=width, height=height), args.runs)
-        print(f"  baseline (bare per-pixel plane pass) median {np.median(base):.1f} ms; "
-              f"render/baseline = {np.median(full) / np.median(base):.1f}x")
+        bw, bc = _times(functools.partial(_baseline, K, width, height, T), args.runs)
+        fw, fc = _times(functools.partial(render, sc, T, K, width=width, height=height), args.runs)
+        print(f"  baseline (bare per-pixel plane pass): median {np.median(bw):.1f} ms "
+              f"[{np.median(bc):.1f}]; render / baseline = {np.median(fw) / np.median(bw):.1f}x "
+              f"[{np.median(fc) / np.median(bc):.1f}x]")
 
 
 if __name__ == "__main__":

@@ -8,6 +8,8 @@ import itertools
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from assistdlo.errors import InputError
@@ -115,6 +117,21 @@ def test_knot_crossings_lifted_and_tube_never_self_intersects(seed):
     assert _tube_clearance(pts, exclude_arc=2 * d) >= d * (1 - 1e-3)
 
 
+@settings(max_examples=12, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), shape=st.sampled_from(SHAPES),
+       rope=st.sampled_from(["Blue", "Green", "Red", "Orange"]),
+       length=st.floats(0.5, 1.0))
+def test_any_seed_gives_a_valid_rope(seed, shape, rope, length):
+    sc = make_scene(rope, shape, seed=seed, length_m=length)
+    seg = np.linalg.norm(np.diff(sc.centreline, axis=0), axis=1)
+    assert abs(seg.sum() - length) <= 0.01 * length and seg.max() <= 0.002
+    d = 2 * sc.radius_m
+    assert _tube_clearance(sc.centreline, 2 * d) >= d * (1 - 1e-3)
+    n_cross = len(_segment_crossings(sc.centreline[:, :2], exclude=10)[0])
+    assert n_cross == (3 if shape == "knot" else 0)
+    assert sc.centreline[:, 2].min() - sc.table_height_m == pytest.approx(sc.radius_m, abs=1e-9)
+
+
 @pytest.mark.parametrize("shape", ["straight", "s_curve"])
 def test_unknotted_shapes_do_not_cross(shape):
     for seed in range(3):
@@ -168,6 +185,14 @@ def test_look_at_optical_frame():
     np.testing.assert_allclose(R[:, 2], [-1, 0, 0], atol=1e-12)  # z forward
     np.testing.assert_allclose(R[:, 1], [0, 0, -1], atol=1e-12)  # y down
     np.testing.assert_allclose(R[:, 0], [0, 1, 0], atol=1e-12)  # x right (looking along -x)
+    assert np.linalg.det(R) == pytest.approx(1.0)
+
+
+def test_look_at_straight_down_uses_world_y_as_up():
+    T = look_at([0.4, 0.1, 0.5], [0.4, 0.1, 0.0])
+    R = T[:3, :3]
+    np.testing.assert_allclose(R[:, 2], [0, 0, -1], atol=1e-12)
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
     assert np.linalg.det(R) == pytest.approx(1.0)
 
 
@@ -363,6 +388,10 @@ def test_errors_name_the_argument():
     T = _top_down(sc)
     with pytest.raises(InputError, match=r"K must have shape \(3, 3\)"):
         render(sc, T, np.eye(4))
+    skew = K640.copy()
+    skew[0, 1] = 0.5
+    with pytest.raises(InputError, match=r"K must be \[\[fx, 0, cx\]"):
+        render(sc, T, skew)
     with pytest.raises(InputError, match="K must be finite"):
         render(sc, T, np.full((3, 3), np.nan))
     bad = T.copy()

@@ -54,13 +54,14 @@ def make_table_texture(rng: np.random.Generator, params: SimParams) -> np.ndarra
                       interpolation=cv2.INTER_CUBIC)
     blotch = cv2.resize(rng.standard_normal((5, 5)).astype(np.float32), (n, n),
                         interpolation=cv2.INTER_CUBIC)
-    yy = np.arange(n, dtype=np.float32)[:, None] * params.table_texel_m  # (n, 1) m
-    period_m = rng.uniform(0.012, 0.02)
-    grain = 0.5 + 0.5 * np.sin(2 * np.pi * (yy / period_m + 0.8 * warp))  # (n, n)
-    fine = cv2.GaussianBlur(rng.standard_normal((n, n)).astype(np.float32), (0, 0), 1.0)
-    base = np.array([176.0, 164.0, 148.0]) * rng.uniform(0.9, 1.05)
-    shade = 0.88 + 0.08 * grain + 0.03 * blotch + 0.02 * fine  # (n, n)
-    tex = base[None, None, :] * shade[:, :, None]
+    yy = np.arange(n, dtype=np.float32)[:, None] * np.float32(params.table_texel_m)  # (n, 1) m
+    period_m = np.float32(rng.uniform(0.012, 0.02))
+    grain = np.sin(np.float32(2 * np.pi) * (yy / period_m + np.float32(0.8) * warp))  # (n, n)
+    fine = cv2.GaussianBlur(rng.standard_normal((n, n), dtype=np.float32), (0, 0), 1.0)
+    base = np.array([176.0, 164.0, 148.0], dtype=np.float32) * np.float32(rng.uniform(0.9, 1.05))
+    shade = np.float32(0.92) + np.float32(0.04) * grain + np.float32(0.03) * blotch \
+        + np.float32(0.02) * fine  # (n, n), 0.88-0.96 grain
+    tex = cv2.merge([shade * b for b in base])
     return np.clip(tex, 0, 255).astype(np.uint8)
 
 
