@@ -99,6 +99,40 @@ def test_uncertainty_interval(table):
     assert cm.EI_interval_Nm2 == pytest.approx((c.EI_Nm2 * 0.99, c.EI_Nm2 * 1.01), rel=1e-9)
 
 
+@pytest.mark.parametrize(("lf", "b"), [(0.5, 0.49), (0.9, 0.5), (2.0, 0.3)])
+def test_linear_propagation_matches_finite_differences(table, lf, b):
+    # EI_linear is EI (1 +- sum |d ln EI / d ln x_i| dx_i / x_i) with analytic
+    # partials (d ln EI / d ln b = -eta from the table's slope). Check each
+    # partial against a central difference of independent calibrations.
+    kw = dict(params=P, table=table)
+    base = calibrate(3.0, 0.1, lf, b, **kw)
+    h = 1e-4  # relative step
+    for name, tol_kw in (("projection", "tol_projection_m"), ("free", "tol_free_length_m")):
+        x = b if name == "projection" else lf
+        args = (lf, b * (1 + h)) if name == "projection" else (lf * (1 + h), b)
+        args_m = (lf, b * (1 - h)) if name == "projection" else (lf * (1 - h), b)
+        fd = (math.log(calibrate(3.0, 0.1, *args, **kw).EI_Nm2)
+              - math.log(calibrate(3.0, 0.1, *args_m, **kw).EI_Nm2)) / (2 * h)
+        tol = 1e-4 * x
+        lin = calibrate(3.0, 0.1, lf, b, **{tol_kw: tol}, **kw).EI_linear_Nm2  # other tolerances 0
+        analytic = (lin[1] / base.EI_Nm2 - 1) / 1e-4  # = |d ln EI / d ln x|
+        assert analytic == pytest.approx(abs(fd), rel=1e-3), name
+
+
+@settings(max_examples=10, deadline=None)
+@given(
+    ei=st.floats(0.005, 0.1),
+    lam=st.floats(0.01, 0.1),
+    lf=st.floats(0.3, 2.0),
+)
+def test_calibrate_inverts_predict(table, ei, lam, lf):
+    p = predict(ei, lam, lf, params=P, table=table)
+    if not P.warn_k_small < p.K < P.warn_k_large:
+        return  # the asymptotic ends are covered by the warning tests
+    c = calibrate(lf / 0.9, lam * lf / 0.9, lf, p.projection_m, params=P, table=table)
+    assert c.EI_Nm2 == pytest.approx(ei, rel=1e-6)
+
+
 def test_interval_open_when_a_corner_is_straight(table):
     # b + db reaches L_free - dL: the upper bound is unbounded.
     with pytest.warns(ElasticaRangeWarning, match="small-deflection"):
