@@ -1,0 +1,166 @@
+"""Models: Holm, stars, Firth (against independent computations), separation, MixedLM diagnostics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+import statsmodels.api as sm
+import statsmodels.formula.api as smf
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.optimize import minimize
+from scipy.stats import chi2
+
+from assistdlo.analysis.firth import firth_logit, firth_lrt, penalised_loglik
+from assistdlo.analysis.models import (
+    fit_lmm,
+    fit_success,
+    holm,
+    pairwise,
+    separation_reasons,
+    stars,
+)
+from assistdlo.analysis.pipeline import load_study
+from assistdlo.errors import InputError
+from assistdlo.params import Params
+
+P = Params()
+
+
+@pytest.fixture(scope="module")
+def trials() -> pd.DataFrame:
+    return load_study()[0]
+
+
+def test_holm_by_hand():
+    # p = (0.01, 0.04, 0.03, 0.005). Sorted: 0.005, 0.01, 0.03, 0.04; multiply by m - i + 1
+    # = 4, 3, 2, 1: 0.02, 0.03, 0.06, 0.04; running max: 0.02, 0.03, 0.06, 0.06.
+    # Back in the original order: 0.01 -> 0.03, 0.04 -> 0.06, 0.03 -> 0.06, 0.005 -> 0.02.
+    np.testing.assert_allclose(holm([0.01, 0.04, 0.03, 0.005]), [0.03, 0.06, 0.06, 0.02])
+    # NaN stays NaN and is not counted, so m = 3: sorted 0.2, 0.6, 0.7 times 3, 2, 1 = 0.6, 1.2,
+    # 0.7; capped at 1 and running max: 0.6, 1, 1. Original order: 0.6 -> 1, 0.2 -> 0.6, 0.7 -> 1.
+    np.testing.assert_allclose(holm([0.6, np.nan, 0.2, 0.7]), [1.0, np.nan, 0.6, 1.0])
+
+
+def test_stars_thresholds():
+    assert [stars(p) for p in (0.2, 0.05, 0.049, 0.01, 0.0099, 0.001, 0.0009, np.nan)] == \
+        ["", "", "*", "*", "**", "**", "***", ""]
+
+
+def test_firth_2x2_closed_form():
+    """For one binary covariate the Firth fit is the logistic fit of the table with 1/2 added to
+    each cell (Firth 1993): slope = log((a+.5)(d+.5) / ((b+.5)(c+.5))), even with a zero cell."""
+    a, b, c, d = 12, 0, 8, 4      # x=1: 12 successes, 0 failures; x=0: 8 successes, 4 failures
+    x = np.r_[np.ones(a + b), np.zeros(c + d)]
+    y = np.r_[np.ones(a), np.zeros(b), np.ones(c), np.zeros(d)]
+    X = np.column_stack([np.ones_like(x), x])
+    fit = firth_logit(X, y)
+    assert fit.converged
+    assert fit.beta[0] == pytest.approx(np.log((c + 0.5) / (d + 0.5)), abs=1e-9)
+    assert fit.beta[1] == pytest.approx(np.log((a + 0.5) * (d + 0.5) / ((b + 0.5) * (c + 0.5))), abs=1e-9)
+
+
+def test_firth_matches_direct_maximisation_and_lrt():
+    rng = np.random.default_rng(3)
+    n = 40
+    X = np.column_stack([np.ones(n), rng.normal(size=n), (np.arange(n) % 3 == 0).astype(float)])
+    y = (X[:, 1] + rng.normal(size=n) > 0).astype(float)
+    y[X[:, 2] == 1] = 1.0                               # quasi-separation in the third column
+    fit = firth_logit(X, y)
+    direct = minimize(lambda b: -penalised_loglik(b, X, y), np.zeros(3), method="Nelder-Mead",
+                      options={"xatol": 1e-10, "fatol": 1e-12, "maxiter": 20000})
+    np.testing.assert_allclose(fit.beta, direct.x, atol=1e-5)
+    assert np.all(np.abs(fit.beta) < 10)
+    # LRT of beta_2 = 0: the restricted maximum of the same l* (penalty of the full design).
+    T = np.eye(3)[:, :2]
+    restricted = minimize(lambda g: -penalised_loglik(T @ g, X, y), np.zeros(2), method="Nelder-Mead",
+                          options={"xatol": 1e-10, "fatol": 1e-12, "maxiter": 20000})
+    stat, p = firth_lrt(X, y, T)
+    assert stat == pytest.approx(2 * (fit.loglik + restricted.fun), abs=1e-6)
+    assert p == pytest.approx(chi2.sf(stat, 1))
+
+
+def test_firth_rejects_bad_input():
+    with pytest.raises(InputError, match="only 0 and 1"):
+        firth_logit(np.ones((3, 1)), np.array([0, 1, 2]))
+    with pytest.raises(InputError, match="rank deficient"):
+        firth_logit(np.ones((4, 2)), np.array([0, 1, 0, 1]))
+
+
+def test_separated_cell_uses_firth(trials):
+    """Naive users on Orange with SA-CBF are 12/12: a mode-only GEE would separate."""
+    cell = trials[(trials["rope"] == "Orange") & (trials["expertise"] == "naive")]
+    assert separation_reasons(cell, ("mode",)) == ["mode 'SA-CBF': 12/12 successes"]
+    fit = fit_success(cell, P, factors=("mode",), subgroup="naive", cell="Orange")
+    assert fit.kind == "Firth" and "separation" in fit.notes[0]
+    assert np.all(np.isfinite(fit.beta)) and np.max(np.abs(fit.beta)) < P.analysis.separation_abs_coef
+    c = pairwise(fit, "mode", P)
+    assert len(c) == 6 and set(c["method"]) == {"Firth penalised LRT"}
+    assert c["p_unc"].between(0, 1).all()
+
+
+def test_whole_mode_at_100_percent_detected(trials):
+    d = trials.copy()
+    d.loc[d["mode"] == "SA-CBF", "success"] = True
+    fit = fit_success(d, P)
+    assert fit.kind == "Firth" and "mode 'SA-CBF': 88/88 successes" in fit.notes[0]
+
+
+def test_huge_coefficient_triggers_firth(trials):
+    """No 0/100 % margin, but a coefficient beyond the threshold still counts as separation."""
+    fit = fit_success(trials, P.replace(analysis={"separation_abs_coef": 0.5}))
+    assert fit.kind == "Firth" and "beyond +/-0.5" in fit.notes[0]
+
+
+def test_gee_design_matches_formula_api(trials):
+    ours = fit_success(trials, P)
+    assert ours.kind == "GEE"
+    d = trials.assign(y=trials["success"].astype(float))
+    ref = smf.gee("y ~ C(mode, Treatment('PT')) + C(rope, Treatment('Green'))", groups="participant",
+                  data=d, family=sm.families.Binomial(), cov_struct=sm.cov_struct.Exchangeable()
+                  ).fit(ddof_scale=0)
+    names = {"C(mode, Treatment('PT'))[T.VA]": "mode[VA]", "C(rope, Treatment('Green'))[T.Orange]": "rope[Orange]"}
+    for ref_name, our_name in names.items():
+        assert ours.beta[ours.names.index(our_name)] == pytest.approx(ref.params[ref_name], rel=1e-8)
+    # bias-reduced SEs are larger than robust ones with 22 clusters (NOTES: 5-10 %)
+    se_r = np.sqrt(np.diag(ours.covs["robust"]))
+    se_b = np.sqrt(np.diag(ours.covs["bias_reduced"]))
+    assert np.all(se_b > se_r)
+
+
+def test_pairwise_contrast_by_hand(trials):
+    fit = fit_lmm(trials[trials["success"]], "completion_time_s", P, metric="tct")
+    c = pairwise(fit, "mode", P).set_index(["A", "B"])
+    i, j = fit.names.index("mode[SA-CBF]"), fit.names.index("mode[VA]")
+    V = fit.covs["model"]
+    est = fit.beta[i] - fit.beta[j]
+    se = np.sqrt(V[i, i] + V[j, j] - 2 * V[i, j])
+    assert c.loc[("SA-CBF", "VA"), "estimate"] == pytest.approx(est)
+    assert c.loc[("SA-CBF", "VA"), "se"] == pytest.approx(se)
+    assert c.loc[("VA", "PT"), "estimate"] == pytest.approx(fit.beta[j])
+    assert (c["p_holm"] >= c["p_unc"]).all()
+
+
+def test_lmm_keeps_best_optimum_and_reports_boundary():
+    """No participant effect at all: the variance sits on the boundary, which must be reported."""
+    rng = np.random.default_rng(0)
+    rows = [{"participant": f"P{p}", "mode": m, "rope": r, "y": float(rng.normal())}
+            for p in range(8) for m in P.study.modes for r in P.study.ropes]
+    d = pd.DataFrame(rows)
+    d["y"] -= d.groupby("participant")["y"].transform("mean")   # exactly zero between-participant spread
+    fit = fit_lmm(d, "y", P, metric="y")
+    assert any("boundary" in n for n in fit.notes)
+    ols = sm.OLS(d["y"].to_numpy(), np.column_stack([np.ones(len(d))] + [
+        (d["mode"] == m).to_numpy(float) for m in P.study.modes[1:]] + [
+        (d["rope"] == r).to_numpy(float) for r in P.study.ropes[1:]])).fit()
+    np.testing.assert_allclose(fit.beta, ols.params, atol=1e-6)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.floats(0, 1, allow_nan=False), min_size=1, max_size=12))
+def test_holm_invariants(p):
+    adj = holm(p)
+    assert np.all(adj >= np.asarray(p) - 1e-15) and np.all(adj <= 1.0)
+    order = np.argsort(p, kind="stable")
+    assert np.all(np.diff(adj[order]) >= -1e-15)      # monotone in the raw p
