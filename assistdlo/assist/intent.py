@@ -77,11 +77,14 @@ class IntentEstimator:
         self._prev_position: np.ndarray | None = None
         self._prev_yaw: float | None = None
         self._quat_memo: tuple[float, np.ndarray] | None = None
+        self._ball: tuple[RopeIndex, int, np.ndarray] | None = None  # (index, row, members)
+        self._prev_row: tuple[RopeIndex, int] | None = None  # where the previous target came from
 
     def reset(self) -> None:
         """Forget the previous target (next selection is global)."""
         self._prev_position = None
         self._prev_yaw = None
+        self._prev_row = None
 
     @property
     def previous_position(self) -> np.ndarray | None:
@@ -96,6 +99,18 @@ class IntentEstimator:
         q.setflags(write=False)
         self._quat_memo = (yaw, q)
         return q
+
+    def _neighbourhood(self, index: RopeIndex, centre: np.ndarray) -> np.ndarray:
+        """Rows of the points within r_step of ``centre`` (cached while both are unchanged)."""
+        ball = self._ball
+        row = self._prev_row
+        same = row is not None and row[0] is index
+        if same and ball is not None and ball[0] is index and ball[1] == row[1]:
+            return ball[2]
+        members = np.asarray(index.tree.query_ball_point(centre, self.params.r_step_m), dtype=np.intp)
+        if same:
+            self._ball = (index, row[1], members)
+        return members
 
     def select(
         self,
@@ -139,8 +154,8 @@ class IntentEstimator:
             robot_near = math.dist(x_robot, prev) < p.eps_robot_m
             human_near = math.dist(x_human, prev) < p.eps_human_m
             if robot_near or human_near:
-                nb = index.tree.query_ball_point(prev, p.r_step_m)
-                if nb:
+                nb = self._neighbourhood(index, prev)
+                if len(nb):
                     l1 = np.abs(pts[nb] - x_human).sum(axis=1)
                     i = int(nb[int(np.argmin(l1))])
                     locked = True
@@ -156,6 +171,7 @@ class IntentEstimator:
             yaw = nearest_equivalent_yaw(raw, raw if reference is None else reference)
         position = pts[i]
         self._prev_position = position
+        self._prev_row = (index, i)
         self._prev_yaw = yaw
         return Target(i, position, tangent, yaw, self._quaternion(yaw), locked)
 

@@ -136,7 +136,9 @@ class Mode(ABC):
         x = np.asarray(out.position, dtype=np.float64)
         q = np.asarray(out.quaternion, dtype=np.float64)
         flags = out.flags
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(q)) and float(q @ q) > 1e-12):
+        qq = float(q @ q)
+        # a sum is finite only if every term is (and it overflows to inf for absurd values)
+        if not (math.isfinite(float(x[0] + x[1] + x[2]) + qq) and qq > 1e-12):
             # defensive: never emit NaN; fall back to the human command
             x, q = inp.human.position, inp.human.quaternion
             flags.add("assist_unavailable")

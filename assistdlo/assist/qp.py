@@ -63,6 +63,18 @@ class QP(NamedTuple):
 
 _EYE3 = np.eye(3)
 _EYE3.setflags(write=False)
+_BOXES: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _box(v_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """Read-only (lb, ub) arrays for a speed cap, shared between steps."""
+    box = _BOXES.get(v_max)
+    if box is None:
+        lb, ub = np.full(3, -v_max), np.full(3, v_max)
+        lb.setflags(write=False)
+        ub.setflags(write=False)
+        box = _BOXES[v_max] = (lb, ub)
+    return box
 
 
 def build_cbf_qp(
@@ -85,13 +97,14 @@ def build_cbf_qp(
     """
     kappa = gamma * h_value + beta * h_value**3
     grad_h = np.asarray(grad_h, dtype=np.float64)
+    lb, ub = _box(float(v_max))
     return QP(
         P=_EYE3,
         q=-np.asarray(v_des, dtype=np.float64),
         G=-grad_h.reshape(1, 3),
         h=np.array([kappa]),
-        lb=np.full(3, -v_max),
-        ub=np.full(3, v_max),
+        lb=lb,
+        ub=ub,
     )
 
 
