@@ -13,7 +13,13 @@ from scipy.spatial import cKDTree
 
 from assistdlo.errors import InputError
 from assistdlo.params import PerceptionParams, load_params
-from assistdlo.perception.trace import Trace, contour_samples, extract_trace, prune_graph
+from assistdlo.perception.trace import (
+    Trace,
+    contour_samples,
+    extract_trace,
+    prune_graph,
+    skeleton_trace,
+)
 
 H, W = 360, 640
 PP = load_params().perception
@@ -218,3 +224,16 @@ def test_params_object_types() -> None:
     assert isinstance(PP, PerceptionParams)
     tr = extract_trace(draw(s_curve()))  # default params
     assert not tr.is_empty
+
+
+def test_skeletonize_baseline_agrees_with_voronoi() -> None:
+    """The benchmark's baseline (skimage skeleton + the same pruning) traces the same curves."""
+    for cl, closed in ((s_curve(), False), (figure_eight(), True)):
+        m = draw(cl, 10, closed=closed)
+        sk = skeleton_trace(m, PP)
+        prec, rec = precision_recall(sk.nodes_px, cl)
+        assert prec >= 0.97 and rec >= 0.97, (prec, rec)
+        vo = extract_trace(m, PP)
+        d, _ = cKDTree(sk.nodes_px).query(vo.nodes_px)
+        assert np.mean(d <= 2.0) >= 0.97
+    assert len(sk.edges) >= len(sk.nodes_px)  # the figure-eight's cycles survive there too

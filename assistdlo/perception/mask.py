@@ -96,30 +96,32 @@ def clean_mask(mask: np.ndarray, params: Params | PerceptionParams | None = None
     pp = perception_params(params)
     m = check_mask(mask).astype(np.uint8)
     if pp.min_hole_px > 0:
-        inv = (1 - m).astype(np.uint8)
-        n, lab, stats, _ = _components(inv)
+        n, lab, stats, _ = _components(1 - m)
         h, w = m.shape
-        x0, y0 = stats[:, cv2.CC_STAT_LEFT], stats[:, cv2.CC_STAT_TOP]
-        x1 = x0 + stats[:, cv2.CC_STAT_WIDTH]
-        y1 = y0 + stats[:, cv2.CC_STAT_HEIGHT]
-        inner = (x0 > 0) & (y0 > 0) & (x1 < w) & (y1 < h)  # touching the border: not a hole
-        small = inner & (stats[:, cv2.CC_STAT_AREA] < pp.min_hole_px)
-        if small.any():
-            m[small[lab]] = 1
+        x0, y0, bw, bh, area = stats.T
+        inner = (x0 > 0) & (y0 > 0) & (x0 + bw < w) & (y0 + bh < h)  # touching the border: not a hole
+        for i in np.flatnonzero(inner & (area < pp.min_hole_px)).tolist():
+            _set_component(m, lab, stats[i], i, 1)
     n, lab, stats, _ = _components(m)
     if n <= 1:
         return m.astype(bool)
     area = stats[:, cv2.CC_STAT_AREA].astype(np.float64)
     keep = area >= pp.min_component_px
-    keep[0] = False
-    if pp.min_elongation > 0 and np.any(keep):
+    keep[0] = True  # background: never "removed"
+    if pp.min_elongation > 0:
         dist = cv2.distanceTransform(m, cv2.DIST_L2, 3)
-        r_max = np.zeros(n)
-        for i in np.flatnonzero(keep):  # max inscribed radius, within each component's box
-            x0, y0, w, h = stats[i, :4]
-            box = lab[y0 : y0 + h, x0 : x0 + w] == i
-            r_max[i] = dist[y0 : y0 + h, x0 : x0 + w][box].max()
-        keep &= area >= pp.min_elongation * np.maximum(r_max, 0.5) ** 2
-    if keep.all():
-        return m.astype(bool)
-    return keep[lab]
+        for i in np.flatnonzero(keep[1:]) + 1:  # max inscribed radius, within each component's box
+            x0, y0, bw, bh = stats[i, :4]
+            box = lab[y0 : y0 + bh, x0 : x0 + bw] == i
+            r_max = float(dist[y0 : y0 + bh, x0 : x0 + bw][box].max())
+            keep[i] = area[i] >= pp.min_elongation * max(r_max, 0.5) ** 2
+    for i in np.flatnonzero(~keep).tolist():
+        _set_component(m, lab, stats[i], i, 0)
+    return m.astype(bool)
+
+
+def _set_component(m: np.ndarray, lab: np.ndarray, stat: np.ndarray, i: int, value: int) -> None:
+    """Set the pixels of component ``i`` (label image ``lab``, stats row ``stat``) to ``value``."""
+    x0, y0, bw, bh = (int(v) for v in stat[:4])
+    sub = m[y0 : y0 + bh, x0 : x0 + bw]
+    sub[lab[y0 : y0 + bh, x0 : x0 + bw] == i] = value

@@ -44,7 +44,16 @@ from assistdlo.params import Params, PerceptionParams
 from assistdlo.perception.mask import check_mask
 from assistdlo.perception.segment import perception_params
 
-__all__ = ["Trace", "contour_samples", "extract_trace", "prune_graph", "voronoi_graph"]
+__all__ = [
+    "Trace",
+    "contour_samples",
+    "extract_trace",
+    "prune_graph",
+    "skeleton_graph",
+    "skeleton_trace",
+    "trace_graph",
+    "voronoi_graph",
+]
 
 
 def _empty_int(shape: tuple[int, ...]) -> np.ndarray:
@@ -163,11 +172,9 @@ def voronoi_graph(
     return verts[used], inverse.reshape(-1, 2), length
 
 
-def _farthest(G: csr_matrix, source: int) -> tuple[int, float, np.ndarray, np.ndarray]:
-    dist, pred = dijkstra(G, directed=False, indices=source, return_predecessors=True)
-    d = np.where(np.isfinite(dist), dist, -1.0)
-    far = int(np.argmax(d))
-    return far, float(d[far]), dist, pred
+def _argmax_finite(dist: np.ndarray) -> np.ndarray:
+    """Per row of ``dist`` (k, n), the index of the farthest reachable node."""
+    return np.argmax(np.where(np.isfinite(dist), dist, -1.0), axis=1)
 
 
 def _walk(pred: np.ndarray, source: int, target: int) -> list[int]:
@@ -177,15 +184,40 @@ def _walk(pred: np.ndarray, source: int, target: int) -> list[int]:
     return path[::-1]
 
 
+def _peel(alive: np.ndarray, e0: np.ndarray, e1: np.ndarray, prot: np.ndarray) -> np.ndarray:
+    """Remove unprotected leaves layer by layer (vectorised) until none is left."""
+    n = len(alive)
+    while True:
+        ea = alive[e0] & alive[e1]
+        degree = np.bincount(e0[ea], minlength=n) + np.bincount(e1[ea], minlength=n)
+        leaves = alive & (degree <= 1) & ~prot
+        if not leaves.any():
+            return alive
+        alive = alive & ~leaves
+
+
 def prune_graph(
-    n_nodes: int, edges: np.ndarray, protected: set[int], lengths: np.ndarray, min_branch: float
+    n_nodes: int,
+    edges: np.ndarray,
+    protected: set[int],
+    lengths: np.ndarray,
+    min_branch: float,
+    G: csr_matrix | None = None,
 ) -> np.ndarray:
     """Iteratively remove terminal branches whose leaf is not ``protected``.
 
-    With ``min_branch == 0`` every unprotected degree-1 node is removed until
-    none is left (what remains: paths between protected nodes and cycles).
-    With ``min_branch > 0`` a terminal branch (leaf up to the next junction)
-    is removed only while it is shorter than ``min_branch`` pixels.
+    Every unprotected degree-1 node is removed until none is left; what remains
+    (the *core*) is the paths between protected nodes and every cycle. With
+    ``min_branch > 0`` terminal branches are then given back, longest first,
+    when they are at least ``min_branch`` pixels long: a branch runs from its
+    leaf along the shortest path towards the core until it meets a node already
+    kept (the core or a longer branch), so short spurs on a kept branch stay
+    pruned.
+
+    Parameters
+    ----------
+    G : csr_matrix, optional
+        The symmetric weighted graph of ``edges`` (built here when omitted).
 
     Returns
     -------
@@ -198,44 +230,35 @@ def prune_graph(
     alive[e1] = True
     prot = np.zeros(n_nodes, dtype=bool)
     prot[list(protected)] = True
-    if min_branch <= 0:
-        # peel every unprotected leaf layer by layer (vectorised; a layer per node of the longest spur)
-        while True:
-            ea = alive[e0] & alive[e1]
-            degree = np.bincount(e0[ea], minlength=n_nodes) + np.bincount(e1[ea], minlength=n_nodes)
-            leaves = alive & (degree <= 1) & ~prot
-            if not leaves.any():
-                return alive
-            alive &= ~leaves
-    adj: list[list[tuple[int, float]]] = [[] for _ in range(n_nodes)]
-    for (i, j), w in zip(edges.tolist(), lengths.tolist(), strict=True):
-        adj[i].append((j, w))
-        adj[j].append((i, w))
-    degree = np.array([len(a) for a in adj], dtype=np.int64)
-    changed = True
-    while changed:
-        changed = False
-        leaves = [i for i in range(n_nodes) if alive[i] and degree[i] == 1 and i not in protected]
-        for leaf in leaves:
-            if not alive[leaf] or degree[leaf] != 1:
-                continue
-            branch, length, prev, cur = [leaf], 0.0, -1, leaf
-            while True:
-                nxt = [(j, w) for j, w in adj[cur] if alive[j] and j != prev]
-                if len(nxt) != 1:
-                    break
-                j, w = nxt[0]
-                length += w
-                prev, cur = cur, j
-                if degree[cur] != 2 or cur in protected:
-                    break
-                branch.append(cur)
-            if length < min_branch and degree[cur] >= 3:
-                for i in branch:
-                    alive[i] = False
-                degree[cur] -= 1
-                changed = True
-    return alive
+    core = _peel(alive, e0, e1, prot)
+    if min_branch <= 0 or not core.any() or np.array_equal(core, alive):
+        return core
+    if G is None:
+        G = _symmetric(n_nodes, edges, lengths)
+    dist, pred, _ = dijkstra(
+        G, directed=False, indices=np.flatnonzero(core), min_only=True, return_predecessors=True
+    )
+    degree = np.bincount(e0, minlength=n_nodes) + np.bincount(e1, minlength=n_nodes)
+    leaves = np.flatnonzero(alive & ~core & (degree == 1) & np.isfinite(dist))
+    keep = core.copy()
+    for leaf in leaves[np.argsort(-dist[leaves], kind="stable")].tolist():
+        if dist[leaf] < min_branch:
+            break  # sorted: no later leaf is far enough from the core either
+        chain, cur = [], leaf
+        while not keep[cur]:
+            chain.append(cur)
+            cur = int(pred[cur])
+        if dist[leaf] - dist[cur] >= min_branch:
+            keep[chain] = True
+    return keep
+
+
+def _symmetric(n: int, edges: np.ndarray, lengths: np.ndarray) -> csr_matrix:
+    """Symmetric CSR adjacency with edge lengths (coincident vertices stay connected)."""
+    w = np.maximum(lengths, 1e-9)
+    i2 = np.concatenate([edges[:, 0], edges[:, 1]])
+    j2 = np.concatenate([edges[:, 1], edges[:, 0]])
+    return coo_matrix((np.concatenate([w, w]), (i2, j2)), shape=(n, n)).tocsr()
 
 
 def extract_trace(mask: np.ndarray, params: Params | PerceptionParams | None = None) -> Trace:
@@ -250,13 +273,25 @@ def extract_trace(mask: np.ndarray, params: Params | PerceptionParams | None = N
         m = cv2.erode(m.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
     contour = contour_samples(m, pp.contour_step_px)
     nodes, edges, lengths = voronoi_graph(m, contour, pp.edge_samples)
+    return trace_graph(nodes, edges, lengths, contour, pp)
+
+
+def trace_graph(
+    nodes: np.ndarray, edges: np.ndarray, lengths: np.ndarray, contour: np.ndarray, pp: PerceptionParams
+) -> Trace:
+    """Endpoints, pruning, ordering and resampling of a medial-axis graph (steps 3-5).
+
+    Parameters
+    ----------
+    nodes : (V, 2) float, pixel (u, v)
+    edges : (E, 2) int
+    lengths : (E,) float, pixels
+    contour : (C, 2) float, the mask's contour samples (for the rope width)
+    """
     if len(edges) == 0:
         return Trace.empty(contour)
     n = len(nodes)
-    w = np.maximum(lengths, 1e-9)  # coincident Voronoi vertices must stay connected
-    i2 = np.concatenate([edges[:, 0], edges[:, 1]])
-    j2 = np.concatenate([edges[:, 1], edges[:, 0]])
-    G = coo_matrix((np.concatenate([w, w]), (i2, j2)), shape=(n, n)).tocsr()
+    G = _symmetric(n, edges, lengths)
     n_comp, comp = connected_components(G, directed=False)
     comp_nodes = np.bincount(comp, minlength=n_comp)
     comp_edges = np.bincount(comp[edges[:, 0]], minlength=n_comp)
@@ -264,16 +299,29 @@ def extract_trace(mask: np.ndarray, params: Params | PerceptionParams | None = N
     first = np.full(n_comp, -1, dtype=np.int64)
     first[comp[::-1]] = np.arange(n)[::-1]  # lowest node index of each component
     comps: list[tuple[float, list[int]]] = []
-    for c in np.flatnonzero((comp_nodes >= 2) & (comp_len >= pp.min_trace_px)):
-        a, _, _, _ = _farthest(G, int(first[c]))
-        b, d_ab, _, pred_a = _farthest(G, a)
-        path = _walk(pred_a, a, b)
-        if comp_edges[c] >= comp_nodes[c]:  # the component has a cycle: one more sweep
-            c2, d_bc, _, pred_b = _farthest(G, b)
-            if d_bc > d_ab + 1e-9:
-                path, d_ab = _walk(pred_b, b, c2), d_bc
-        if d_ab >= pp.min_trace_px:
-            comps.append((d_ab, path))
+    cand = np.flatnonzero((comp_nodes >= 2) & (comp_len >= pp.min_trace_px))
+    if len(cand):
+        # double sweep, all components at once (one Dijkstra call per sweep)
+        d0 = dijkstra(G, directed=False, indices=first[cand])
+        a = _argmax_finite(d0)
+        d1, p1 = dijkstra(G, directed=False, indices=a, return_predecessors=True)
+        b = _argmax_finite(d1)
+        d_ab = d1[np.arange(len(cand)), b]
+        cyc = comp_edges[cand] >= comp_nodes[cand]  # components with a cycle: one more sweep
+        d2 = p2 = None
+        if cyc.any():
+            d2, p2 = dijkstra(G, directed=False, indices=b[cyc], return_predecessors=True)
+            c2 = _argmax_finite(d2)
+        k_cyc = 0
+        for k in range(len(cand)):
+            path, length = None, float(d_ab[k])
+            if cyc[k]:
+                d_bc = float(d2[k_cyc, c2[k_cyc]])
+                if d_bc > length + 1e-9:
+                    path, length = _walk(p2[k_cyc], int(b[k]), int(c2[k_cyc])), d_bc
+                k_cyc += 1
+            if length >= pp.min_trace_px:
+                comps.append((length, path or _walk(p1[k], int(a[k]), int(b[k]))))
     if not comps:
         return Trace.empty(contour)
     comps.sort(key=lambda x: (-x[0], x[1][0]))
@@ -283,7 +331,7 @@ def extract_trace(mask: np.ndarray, params: Params | PerceptionParams | None = N
         main = np.asarray(comps[0][1])
         radius, _ = cKDTree(contour).query(nodes[main])  # inscribed radius along the main path
         min_branch = max(min_branch, pp.min_branch_widths * 2.0 * float(np.median(radius)))
-    alive = prune_graph(n, edges, protected, lengths, min_branch)
+    alive = prune_graph(n, edges, protected, lengths, min_branch, G)
     traced = np.zeros(n, dtype=bool)
     for _, p in comps:
         traced[comp[p[0]] == comp] = True
@@ -361,3 +409,40 @@ def _resample(
         tuple(remap[p] for p in new_paths),
         contour,
     )
+
+
+# --------------------------------------------------------------------------- baseline
+def skeleton_graph(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pixel graph of ``skimage.morphology.skeletonize(mask)``: the trackers' usual skeleton step.
+
+    Nodes are skeleton pixels; edges join 8-neighbours, except a diagonal whose
+    two pixels already meet through a 4-neighbour (no 3-cycles at corners).
+    Returns ``(nodes (V, 2) (u, v), edges (E, 2), lengths (E,))``.
+    """
+    from skimage.morphology import skeletonize
+
+    sk = skeletonize(check_mask(mask))
+    h, w = sk.shape
+    idx = np.full((h + 2, w + 2), -1, dtype=np.int64)  # padded index image
+    vv, uu = np.nonzero(sk)
+    idx[vv + 1, uu + 1] = np.arange(len(vv))
+    c = idx[1:-1, 1:-1]
+    pairs, lens = [], []
+    for dv, du, diag in ((0, 1, False), (1, 0, False), (1, 1, True), (1, -1, True)):
+        nb = idx[1 + dv : h + 1 + dv, 1 + du : w + 1 + du]
+        ok = (c >= 0) & (nb >= 0)
+        if diag:  # skip when the two pixels are joined through a shared 4-neighbour
+            ok &= (idx[1 : h + 1, 1 + du : w + 1 + du] < 0) & (idx[1 + dv : h + 1 + dv, 1 : w + 1] < 0)
+        pairs.append(np.column_stack([c[ok], nb[ok]]))
+        lens.append(np.full(int(ok.sum()), np.sqrt(2.0) if diag else 1.0))
+    nodes = np.column_stack([uu, vv]).astype(np.float64)
+    return nodes, np.concatenate(pairs).astype(np.int64), np.concatenate(lens)
+
+
+def skeleton_trace(mask: np.ndarray, params: Params | PerceptionParams | None = None) -> Trace:
+    """The same trace with ``skeletonize`` in place of Voronoi (benchmark baseline)."""
+    pp = perception_params(params)
+    m = check_mask(mask)
+    nodes, edges, lengths = skeleton_graph(m)
+    contour = contour_samples(m, pp.contour_step_px) if pp.min_branch_widths > 0 else np.zeros((0, 2))
+    return trace_graph(nodes, edges, lengths, contour, pp)
