@@ -31,15 +31,22 @@ P = ElasticaParams()
 G = P.g_m_per_s2
 
 
+def _cache_folder(tmp_path_factory) -> str:
+    return str(tmp_path_factory.getbasetemp() / "elastica_cache")
+
+
 @pytest.fixture(autouse=True)
 def _private_cache(tmp_path_factory, monkeypatch):
     """Never read or write the user's cache: tests see only their own (fresh) folder."""
-    monkeypatch.setenv("ASSISTDLO_CACHE", str(tmp_path_factory.getbasetemp() / "elastica_cache"))
+    monkeypatch.setenv("ASSISTDLO_CACHE", _cache_folder(tmp_path_factory))
 
 
 @pytest.fixture(scope="module")
-def table():
-    return elastica_table(P, disk=False)
+def table(tmp_path_factory):
+    # The same (fresh, private) cache folder as the CLI tests, so the table is built once.
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("ASSISTDLO_CACHE", _cache_folder(tmp_path_factory))
+        return elastica_table(P)
 
 
 @pytest.mark.parametrize("K", [1.2e-3, 0.02, 0.5, 3.0, 16.0, 90.0, 700.0, 9e3])
