@@ -132,6 +132,6 @@ def test_perception_demo_writes_figures(tmp_path) -> None:
     from assistdlo.commands.perceive import demo
 
     lines = demo(tmp_path, load_params())
-    assert (tmp_path / "figures" / "perception_overlay.png").stat().st_size > 10_000
-    assert (tmp_path / "figures" / "perception_top_view.png").stat().st_size > 10_000
+    for name in ("overlay_s_curve", "overlay_knot", "top_view_s_curve", "top_view_knot", "trace_stages"):
+        assert (tmp_path / "figures" / f"perception_{name}.png").stat().st_size > 10_000
     assert any("fused" in line and "mm" in line for line in lines)

@@ -92,17 +92,31 @@ def run(args: argparse.Namespace) -> int:
 
 
 def demo(out: Path, params: Params) -> list[str]:
-    """Perceive a synthetic two-camera scene; write an overlay and a top view vs ground truth."""
-    from assistdlo.perception.evaluate import evaluate_scene, plot_top_view
+    """Perceive synthetic two-camera scenes; write overlays, a top view vs ground truth and the
+    trace stages of a knotted scene under ``out/figures``; return accuracy lines."""
+    from assistdlo.perception.evaluate import (
+        evaluate_scene,
+        plot_top_view,
+        plot_trace_stages,
+        reference_segmenter,
+    )
 
     out = Path(out)
     fig_dir = out / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
-    res = evaluate_scene("Blue", "s_curve", seed=0, params=params)
-    overlay = fig_dir / "perception_overlay.png"
-    with atomic_path(overlay, suffix=".png") as tmp:
-        cv2.imwrite(str(tmp), cv2.cvtColor(res.overlay_rgb, cv2.COLOR_RGB2BGR))
-    top = fig_dir / "perception_top_view.png"
-    plot_top_view(res, top)
-    lines = [f"scene Blue/s_curve seed 0: {res.summary()}", f"overlay -> {overlay}", f"top view -> {top}"]
+    seg = reference_segmenter("Blue", params)
+    lines = []
+    for shape in ("s_curve", "knot"):
+        res = evaluate_scene("Blue", shape, seed=0, params=params, segmenter=seg)
+        overlay = fig_dir / f"perception_overlay_{shape}.png"
+        with atomic_path(overlay, suffix=".png") as tmp:
+            cv2.imwrite(str(tmp), cv2.cvtColor(res.overlay_rgb, cv2.COLOR_RGB2BGR))
+        top = fig_dir / f"perception_top_view_{shape}.png"
+        plot_top_view(res, top)
+        lines += [f"Blue {shape} seed 0: {res.summary()}", f"  -> {overlay}, {top}"]
+        if shape == "knot":
+            stages = fig_dir / "perception_trace_stages.png"
+            left = res.observations["left"]
+            plot_trace_stages(res.left_rgb, left.mask, params, stages)
+            lines.append(f"  trace stages -> {stages}")
     return lines

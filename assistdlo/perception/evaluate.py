@@ -43,6 +43,7 @@ __all__ = [
     "densify",
     "evaluate_scene",
     "plot_top_view",
+    "plot_trace_stages",
     "prompt_points",
     "reference_segmenter",
     "trace_metrics",
@@ -131,6 +132,7 @@ class SceneResult:
     state: RopeState | None = None
     centreline: np.ndarray | None = None
     overlay_rgb: np.ndarray | None = None
+    left_rgb: np.ndarray | None = None
 
     def summary(self) -> str:
         cams = " ".join(
@@ -169,6 +171,7 @@ def evaluate_scene(
         res.visible_share[cam] = float(np.mean(view.centreline_visible))
         if cam == "left" and obs.trace is not None:
             res.overlay_rgb = draw_overlay(view.frame.rgb, obs.mask, obs.trace)
+            res.left_rgb = view.frame.rgb
     res.state = est.state(0.0)
     res.fused_error_m, res.fused_coverage = cloud_metrics(res.state.fine, sc.centreline, tol_m)
     return res
@@ -199,6 +202,58 @@ def plot_top_view(res: SceneResult, path: str | Path) -> None:
     ax.set_title(f"{res.rope} {res.shape} seed {res.seed}: fused error "
                  f"{1e3 * res.fused_error_m:.1f} mm, coverage {res.fused_coverage:.2f}")
     ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp)
+    plt.close(fig)
+
+
+def plot_trace_stages(rgb: np.ndarray, mask: np.ndarray, params: Params, path: str | Path) -> None:
+    """The trace extraction in four panels, as the paper's pipeline figure.
+
+    (a) image, (b) mask M with the sparse contour samples, (c) the Voronoi
+    diagram of the samples, (d) the pruned graph's trace nodes.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import LineCollection
+    from scipy.spatial import Voronoi
+
+    from assistdlo.files import atomic_path
+    from assistdlo.perception.trace import extract_trace
+
+    tr = extract_trace(mask, params.perception)
+    c = tr.contour_px
+    fig, axes = plt.subplots(2, 2, figsize=(10, 6.2), dpi=110)
+    titles = ("(a) image", "(b) mask M and contour samples", "(c) Voronoi diagram of the samples",
+              "(d) pruned graph: trace nodes")
+    tint = rgb.copy()
+    tint[mask] = (0.5 * tint[mask] + 0.5 * np.array([0, 200, 0])).astype(np.uint8)
+    for ax, title in zip(axes.ravel(), titles, strict=True):
+        ax.set_title(title, fontsize=9)
+        ax.set_axis_off()
+    axes[0, 0].imshow(rgb)
+    axes[0, 1].imshow(tint)
+    axes[0, 1].plot(c[:, 0], c[:, 1], ".", ms=3, color="tab:blue")
+    axes[1, 0].imshow(tint)
+    if len(c) >= 4:
+        vor = Voronoi(c)
+        rv = np.asarray(vor.ridge_vertices)
+        rv = rv[(rv >= 0).all(axis=1)]
+        segs = vor.vertices[rv]
+        axes[1, 0].add_collection(LineCollection(segs, colors="magenta", linewidths=0.5))
+        axes[1, 0].set_xlim(0, rgb.shape[1])
+        axes[1, 0].set_ylim(rgb.shape[0], 0)
+    axes[1, 1].imshow(tint)
+    axes[1, 1].plot(tr.nodes_px[:, 0], tr.nodes_px[:, 1], ".", ms=1.5, color="yellow")
+    if mask.any():  # zoom every panel on the rope
+        vv, uu = np.nonzero(mask)
+        pad = 20
+        for ax in axes.ravel():
+            ax.set_xlim(max(uu.min() - pad, 0), min(uu.max() + pad, rgb.shape[1]))
+            ax.set_ylim(min(vv.max() + pad, rgb.shape[0]), max(vv.min() - pad, 0))
     fig.tight_layout()
     with atomic_path(path, suffix=".png") as tmp:
         fig.savefig(tmp)
