@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import statistics
 import time
 
@@ -43,11 +44,13 @@ def main() -> int:
         table = build_table(params)  # no memory or disk cache
         builds.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
-    build_med = statistics.median(builds)
+    build_med, cpu_med = statistics.median(builds), statistics.median(cpu)
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
     print(f"table build ({params.k_count} K in [{params.k_min:g}, {params.k_max:g}], cold, no cache): "
-          f"median {build_med:.3f} s wall, {statistics.median(cpu):.3f} s CPU over {args.builds} "
-          f"(wall min {min(builds):.3f}, max {max(builds):.3f}); "
-          f"target < 2 s: {'PASS' if build_med < 2 else 'FAIL'}")
+          f"median {build_med:.3f} s wall, {cpu_med:.3f} s CPU over {args.builds} "
+          f"(wall min {min(builds):.3f}, max {max(builds):.3f}; 1-min load average {load:.1f} "
+          f"on {os.cpu_count()} CPUs); target < 2 s: wall {'PASS' if build_med < 2 else 'FAIL'}, "
+          f"CPU {'PASS' if cpu_med < 2 else 'FAIL'}")
 
     rng = np.random.default_rng(0)
     ratios = rng.uniform(0.05, 0.999, args.lookups)
