@@ -232,3 +232,21 @@ def test_commands_are_always_finite_and_inside_the_box(name, path, rope_pts, clo
         assert np.all(np.isfinite(p)) and np.all(np.isfinite(cmd.pose.quaternion))
         assert w.x_min_m <= p[0] <= w.x_max_m and w.y_min_m <= p[1] <= w.y_max_m
         assert w.table_height_m <= p[2] <= w.table_height_m + w.z_max_m
+
+
+def test_trees_are_built_once_per_rope_state_and_target_funnels_follow_the_rope():
+    b = BimanualAssist("sa-cbf", load_params(overrides={"sa_cbf": {"funnels": "target"}}))
+    rope = _rope()
+    inp = ArmInput(0.0, "left", Pose([0.5, 0.0, 0.05]), Pose([0.5, 0.0, 0.05]))
+    b.step_arm(rope, inp, 0.0)
+    index = b.cache.get(rope)
+    b.step_arm(rope, ArmInput(0.01, "right", Pose([0.5, 0.1, 0.05]), Pose([0.5, 0.1, 0.05])), 0.01)
+    assert b.cache.get(rope) is index  # shared by both arms and steps
+    left = b.arms["left"]
+    xy0 = left.last_barrier.funnel_points_xy.copy()
+    assert np.all(np.linalg.norm(xy0 - [0.5, 0.0], axis=1) <= PARAMS.intent.r_step_m + 1e-12)
+    moved = RopeState(0.02, rope.coarse + np.array([0.01, 0.0, 0.0]), rope.fine)
+    b.step_arm(moved, ArmInput(0.02, "left", Pose([0.5, 0.0, 0.05]), Pose([0.5, 0.0, 0.05])), 0.02)
+    np.testing.assert_allclose(left.last_barrier.funnel_points_xy[:, 0], xy0[:, 0] + 0.01)
+    with pytest.raises(InputError, match=r"ArmInput\.arm must be"):
+        b.step_arm(rope, ArmInput(0.0, "middle", Pose([0.5, 0.0, 0.05]), Pose([0.5, 0.0, 0.05])), 0.0)

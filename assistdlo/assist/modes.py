@@ -284,3 +284,9 @@ class BimanualAssist:
                 raise InputError(f"inputs keys must be {format_choices(ARMS)}, got {arm!r}")
             out[arm] = self.arms[arm].step(rope, inp, t)
         return out
+
+    def step_arm(self, rope: RopeState | None, inp: ArmInput, t: float) -> ArmCommand:
+        """Command for the one arm named by ``inp.arm`` (an event-driven loop's entry point)."""
+        if inp.arm not in self.arms:
+            raise InputError(f"ArmInput.arm must be {format_choices(ARMS)}, got {inp.arm!r}")
+        return self.arms[inp.arm].step(rope, inp, t)

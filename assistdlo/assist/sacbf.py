@@ -100,12 +100,14 @@ class ControlBarrierAssist(Mode):
 
     def _barrier_for(self, rope, target) -> HeightFieldBarrier:
         index = self.cache.get(rope)
-        key = (id(index), -1 if self.funnels == "all" else target.index)
-        if key != self._barrier_key or self._barrier is None:
+        row = -1 if self.funnels == "all" else target.index
+        key = self._barrier_key
+        # compare the index by identity (an id() could be reused after garbage collection)
+        if key is None or key[0] is not index or key[1] != row or self._barrier is None:
             self._barrier = HeightFieldBarrier(
                 None, self.params, funnels=self.funnels, target=target.position, index=index,
             )
-            self._barrier_key = key
+            self._barrier_key = (index, row)
         return self._barrier
 
     def _compute(self, rope, inp, t):
