@@ -208,8 +208,11 @@ class Runner:
             for cmd in out.values():
                 rec.command(t, cmd)
         if self.live is not None:
+            arms = getattr(getattr(self.core, "assist", None), "arms", {})
+            barrier = next((b for a in sorted(arms)
+                            if (b := getattr(arms[a], "last_barrier", None)) is not None), None)
             self.live.update(t, rope, out, {a: h.pose for a, h in self._human.items()}, self.mode,
-                             rope_stale)
+                             rope_stale, barrier=barrier)
         st.ticks += 1
         st.tick_times.append(t)
         if self.on_tick is not None:
