@@ -511,6 +511,9 @@ class OnlineParams:
         0.0005, "s", "ours",
         "Python thread switch interval while the real-time loop runs: a control tick waits at most "
         "this long for perception threads to yield the GIL (default 5 ms)",
+    live_pose_rate_hz: float = P(
+        30.0, "Hz", "ours", "live Foxglove view: commanded/human poses and status per second"
+    )
     )
     sim_perception_latency_s: float = P(
         0.05, "s", "ours",
@@ -561,11 +564,12 @@ class OnlineParams:
         0.5, "s", "ours", "physics run before the session starts so the rope rests on the table"
     )
     sim_wrist_camera_height_m: float = P(
-        0.12, "m", "ours", "wrist camera above the TCP along the approach axis (hand-eye offset)"
+        0.16, "m", "ours", "wrist camera above the TCP along the approach axis (hand-eye offset)"
     )
     sim_wrist_camera_offset_m: float = P(
-        0.07, "m", "ours",
-        "wrist camera offset from the approach axis along the gripper's y axis, clear of the palm",
+        0.08, "m", "ours",
+        "wrist camera offset from the approach axis along the gripper's y axis; it is tilted "
+        "to look at the TCP over the palm",
     )
     sim_grasp_radius_m: float = P(
         0.025, "m", "ours",

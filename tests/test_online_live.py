@@ -73,7 +73,7 @@ def test_client_receives_the_fine_rope_cloud_of_a_sim_session():
     def client():
         try:
             got["result"] = asyncio.run(_receive_one(server.url, "/rope/fine", 60.0))
-        except Exception as err:  # noqa: BLE001 - reported below
+        except Exception as err:
             got["error"] = err
 
     th = threading.Thread(target=client)
@@ -101,7 +101,7 @@ def test_client_receives_the_fine_rope_cloud_of_a_sim_session():
 
 def test_server_binds_loopback_by_default_and_rejects_bad_ports():
     params = load_params()
-    with pytest.raises(InputError, match="port must be in 0..65535"):
+    with pytest.raises(InputError, match=r"port must be in 0\.\.65535"):
         LiveServer(params, port=70000)
     server = LiveServer(params, port=0)
     try:

@@ -67,7 +67,7 @@ class LiveServer(ReplayMcapWriter):
         try:
             self._server = foxglove.start_server(name="assistdlo", host=host, port=port,
                                                  context=self._ctx)
-        except Exception as err:  # noqa: BLE001 - bind errors come as RuntimeError
+        except Exception as err:
             raise InputError(f"cannot start the Foxglove server on {host}:{port}: {err}") from err
         self.host = host
         self.port = int(self._server.port)
