@@ -239,11 +239,16 @@ def test_cli_predict_rope_and_text(capsys):
     assert main(["calibrate", "--predict", "--rope", "Green", "--free-length", "0.5", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["rope"] == "Green"
-    assert out["K"] == pytest.approx(0.085 / 2.21 * G * 0.125 / 0.017, rel=1e-12)
+    assert out["K"] == pytest.approx(0.0385 * G * 0.125 / 0.017, rel=1e-12)  # the file's lambda
     assert main(["calibrate", "--predict", "--ei", "0.017", "--length", "2.21", "--mass", "0.085",
                  "--free-length", "0.5"]) == 0
     text = capsys.readouterr().out
-    assert f"{out['projection_m']:.6g} m" in text
+    lam = 0.085 / 2.21  # from --length and --mass
+    p = predict(0.017, lam, 0.5, params=P)
+    assert f"{p.projection_m:.6g} m" in text and f"{lam:.6g} kg/m" in text
+    assert main(["calibrate", "--predict", "--ei", "0.017", "--length", "0", "--mass", "0.085",
+                 "--free-length", "0.5"]) == 2
+    assert "--length must be positive" in capsys.readouterr().err
 
 
 def test_cli_table_csv(capsys):

@@ -59,7 +59,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _need(args: argparse.Namespace, *names: str) -> None:
     missing = [f"--{n.replace('_', '-')}" for n in names if getattr(args, n) is None]
     if missing:
-        raise InputError(f"calibrate: missing {', '.join(missing)}")
+        raise InputError(f"missing {', '.join(missing)}")
 
 
 def _colour(text: str) -> tuple[int, int, int]:
@@ -94,18 +94,25 @@ def _print_table(table) -> int:
 def _predict(args: argparse.Namespace, params: Params, table) -> int:
     from assistdlo.analysis.calibration import predict
 
-    length, mass, ei, name = args.length, args.mass, args.ei, None
+    length, mass, ei, name, lam = args.length, args.mass, args.ei, None, None
     if args.rope:
         from assistdlo.ropes import get_rope
 
         rope = get_rope(args.rope, args.ropes_file)
         name = rope.name
+        if length is None and mass is None:
+            lam = rope.lambda_kg_per_m  # the rope file's (published) lambda
         length = rope.length_m if length is None else length
         mass = rope.mass_kg if mass is None else mass
         ei = rope.EI_Nm2 if ei is None else ei
     args.length, args.mass, args.ei = length, mass, ei
     _need(args, "ei", "length", "mass", "free_length")
-    p = predict(ei, mass / length, args.free_length, params=params.elastica, table=table)
+    if lam is None:
+        for flag, v in (("--length", length), ("--mass", mass)):
+            if not v > 0:
+                raise InputError(f"{flag} must be positive, got {v!r}")
+        lam = mass / length
+    p = predict(ei, lam, args.free_length, params=params.elastica, table=table)
     if args.plot:
         _plot(args.plot, name or "rope", p.x_m, p.y_m, p.K, p.ratio, p.projection_m, table)
     if args.json:
