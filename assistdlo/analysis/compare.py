@@ -108,17 +108,21 @@ def compare_tests(contrasts: pd.DataFrame, params: Params, pub: dict | None = No
         if len(hit):
             r = hit.iloc[0]
             ours = bool(r["p_holm"] < alpha)
+            note = ""
+            if r["method"].startswith("Firth"):
+                note = ("the data separate (a 0 % or 100 % level); a GEE there returns a huge "
+                        "coefficient with a tiny SE and a bogus small p, so we test with Firth")
             rows.append({"quantity": q, "metric": metric, "subgroup": sg, "cell": cell,
                          "factor": factor, "A": r["A"], "B": r["B"], "published_p": str(p_pub),
                          "published_significant": sig, "estimate": r["estimate"],
                          "p_unc": r["p_unc"], "p_holm": r["p_holm"], "stars": r["stars"],
-                         "method": r["method"], "same_conclusion": ours == sig})
+                         "method": r["method"], "same_conclusion": ours == sig, "note": note})
         else:
             rows.append({"quantity": q, "metric": metric, "subgroup": sg, "cell": cell,
                          "factor": factor, "A": l1, "B": l2, "published_p": str(p_pub),
                          "published_significant": sig, "estimate": np.nan, "p_unc": np.nan,
                          "p_holm": np.nan, "stars": "", "method": "model not fitted",
-                         "same_conclusion": False})
+                         "same_conclusion": False, "note": "no model for this family"})
     return pd.DataFrame(rows)
 
 

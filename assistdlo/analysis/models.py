@@ -159,8 +159,9 @@ def _record(ws: list[warnings.WarningMessage]) -> list[str]:
 def fit_success(df: pd.DataFrame, params: Params, factors: tuple[str, ...] = ("mode", "rope"),
                 subgroup: str = "all", cell: str = "") -> ModelFit:
     """Fit success ~ factors by GEE, or by Firth logistic regression when the data separate."""
-    if len(df) == 0:
-        raise InputError(f"fit_success: no trials for subgroup {subgroup!r} {cell}")
+    if df["participant"].nunique() < 2:
+        raise InputError(f"fit_success: {df['participant'].nunique()} participant(s) for subgroup "
+                         f"{subgroup!r} {cell}: need at least 2 clusters")
     X, levels = design(df, factors, params)
     y = df["success"].to_numpy(dtype=float)
     groups = df["participant"].to_numpy()
@@ -180,7 +181,7 @@ def fit_success(df: pd.DataFrame, params: Params, factors: tuple[str, ...] = ("m
         else:
             beta = np.asarray(res.params, dtype=float)
             covs = {"robust": np.asarray(res.cov_robust), "bias_reduced": np.asarray(res.cov_robust_bc)}
-            se = np.sqrt(np.diag(covs["robust"]))
+            se = _sqrt(np.diag(covs["robust"]))
             if not (np.all(np.isfinite(beta)) and np.all(np.isfinite(se))):
                 reasons.append("GEE returned NaN coefficients or standard errors")
             elif np.max(np.abs(beta[1:])) > a.separation_abs_coef:
@@ -214,6 +215,10 @@ def fit_lmm(df: pd.DataFrame, ycol: str, params: Params, factors: tuple[str, ...
     X, levels = design(d, factors, params)
     y = d[ycol].to_numpy(dtype=float)
     groups = d["participant"].to_numpy()
+    if len(d) <= X.shape[1] + 1 or len(set(groups)) < 2:
+        raise InputError(f"fit_lmm: {len(d)} values of {ycol!r} from {len(set(groups))} participant(s) "
+                         f"for subgroup {subgroup!r} {cell}: too few for {X.shape[1]} fixed effects "
+                         "and a random intercept")
     a = params.analysis
     tries: list[tuple[str, object, str, list[str]]] = []
 
@@ -241,7 +246,6 @@ def fit_lmm(df: pd.DataFrame, ycol: str, params: Params, factors: tuple[str, ...
                          + "; ".join(f"{m}: {e}" for m, _, e, _ in tries))
     conv = [t for t in ok if t[1].converged]
     method, res, _, recorded = max(conv or ok, key=lambda t: t[1].llf)
-    k = X.shape[1]
     fit = ModelFit(metric=metric or ycol, subgroup=subgroup, cell=cell, kind="LMM",
                    names=list(X.columns), beta=np.asarray(res.fe_params, dtype=float),
                    covs={"model": _gls_cov(X.to_numpy(), groups, float(res.scale),

@@ -208,7 +208,8 @@ def _discrepancies(desc: pd.DataFrame, tests: pd.DataFrame) -> pd.DataFrame:
     rows += [{"kind": "test", "quantity": r.quantity,
               "text": f"{r.quantity}: published p {r.published_p}, ours Holm p {fmt_p(r.p_holm)} "
                       f"({'significant' if r.published_significant else 'not significant'} in the paper, "
-                      f"{'not ' if r.published_significant else ''}significant here)"}
+                      f"{'not ' if r.published_significant else ''}significant here)"
+                      + (f"; {r.note}" if r.note else "")}
              for r in tests[~tests["same_conclusion"]].itertuples(index=False)]
     return pd.DataFrame(rows, columns=["kind", "quantity", "text"])
 

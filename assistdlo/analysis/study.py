@@ -16,6 +16,7 @@ DataFrames with fixed column names (one row per observation of a statistic):
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -163,15 +164,23 @@ def analyse(trials: pd.DataFrame, survey: pd.DataFrame | None = None,
     contrasts: list[pd.DataFrame] = []
     failures: list[str] = []
     for label, thunk, factors in _families(trials, merged, params):
-        try:
-            fit = thunk()
-        except (AssistDLOError, np.linalg.LinAlgError, ValueError) as err:
-            failures.append(f"{label}: {type(err).__name__}: {err}")
-            continue
+        # Warnings raised outside the fitters' own records (numpy on degenerate cells, ...)
+        # are attached to the fit too: surfaced in the report, never swallowed.
+        with warnings.catch_warnings(record=True) as ws:
+            warnings.simplefilter("always")
+            try:
+                fit = thunk()
+            except (AssistDLOError, np.linalg.LinAlgError, ValueError) as err:
+                failures.append(f"{label}: {type(err).__name__}: {err}")
+                continue
+            for factor in factors:
+                if len(fit.levels.get(factor, [])) > 1:
+                    contrasts.append(pairwise(fit, factor, params))
         fits.append(fit)
-        for factor in factors:
-            if len(fit.levels.get(factor, [])) > 1:
-                contrasts.append(pairwise(fit, factor, params))
+        for w in ws:
+            msg = f"{w.category.__name__}: {str(w.message).strip().splitlines()[0]}"
+            if msg not in fit.warnings:
+                fit.warnings.append(msg)
     tables["contrasts"] = (pd.concat(contrasts, ignore_index=True) if contrasts
                            else pd.DataFrame(columns=CONTRAST_COLUMNS))
     tables["models"] = pd.DataFrame([_model_row(f) for f in fits])
