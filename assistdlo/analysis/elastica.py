@@ -10,7 +10,8 @@ Moment balance about a section gives the boundary value problem (Bickley 1934)::
 We integrate alongside it ``q(s) = int_0^s (1 - cos theta)`` (so that the
 normalised horizontal projection ``b/L = 1 - q(1)`` keeps full relative
 precision when the rope is nearly straight) and the drop ``int_0^s sin theta``.
-All state is scaled by ``c = K / (1 + K)`` (``theta = c u``), which keeps every
+The state is scaled with ``c = K / (1 + K)`` (theta / c, theta' / c,
+q / (c^2 / 112), drop / (c / 8), the small-K limits), which keeps every
 component of order one from K = 1e-3 (theta ~ K / 6) to K = 1e4 (theta ~ pi/2),
 so the solver's mixed tolerance means relative accuracy at both ends.
 
