@@ -199,3 +199,25 @@ def test_register_custom_segmenter_plugs_in() -> None:
     assert "needs_missing_pkg_test" not in available_segmenters()
     with pytest.raises(BackendUnavailable, match="no_such_module_xyz"):
         make_segmenter("needs_missing_pkg_test")
+
+
+def test_unsaturated_cable_uses_the_value_channel_when_prompted() -> None:
+    """A white cable on a dark grey desk: saturation cannot see it, the prompted value channel can."""
+    rng = np.random.default_rng(4)
+    img = np.array([72.0, 70.0, 68.0]) + rng.normal(0, 2, (H, W, 3))
+    cable = np.zeros((H, W), np.uint8)
+    t = np.linspace(0, 1, 300)
+    pts = np.column_stack([20 + 280 * t, 120 + 50 * np.sin(2 * np.pi * t)])
+    cv2.polylines(cable, [np.rint(pts).astype(np.int32)], False, 1, thickness=9)
+    img[cable > 0] = 225
+    rgb = np.clip(img, 0, 255).astype(np.uint8)
+    assert hsv_otsu_mask(rgb, PP).sum() == 0  # the saturation rule sees nothing
+    seg = ColourModelSegmenter.from_rgb(rgb, pts[::60], params=PP)
+    assert seg.rope_hsv is not None and seg.rope_hsv[1] < PP.otsu_min_saturation
+    B = hsv_otsu_mask(rgb, PP, seg.rope_hsv)
+    M = clean_mask(refine_mask(seg.segment(rgb), B), PP)
+    assert M[cable > 0].mean() >= 0.95 and M[cable == 0].mean() <= 0.002
+    # a dark cable on a light desk: the dark side of the threshold
+    dark = np.repeat(np.where(cable[:, :, None] > 0, 25, 200), 3, axis=2).astype(np.uint8)
+    seg_d = ColourModelSegmenter.from_rgb(dark, pts[::60], params=PP)
+    assert (hsv_otsu_mask(dark, PP, seg_d.rope_hsv) == (cable > 0)).mean() >= 0.99

@@ -10,6 +10,9 @@ otherwise split table noise) and pixels darker than ``otsu_min_value`` are
 background (hue and saturation of near-black pixels are noise). ``B`` alone
 also accepts saturated distractors; the segmenter ``S`` removes them, and
 ``B`` in turn removes background that ``S`` over-segments inside tight loops.
+When the prompted rope itself is unsaturated (a white, grey or black cable in
+a real photo; ``rope_hsv`` from the colour segmenter), Otsu splits the value
+channel instead and keeps the rope's side.
 
 :func:`clean_mask` removes components smaller than ``min_component_px``,
 blob-shaped components (area / max-inscribed-radius^2 < ``min_elongation``:
@@ -49,13 +52,22 @@ def check_mask(mask: object, name: str = "mask") -> np.ndarray:
     raise InputError(f"{name} must have dtype bool or uint8, got {mask.dtype}")
 
 
-def hsv_otsu_mask(rgb: np.ndarray, params: Params | PerceptionParams | None = None) -> np.ndarray:
+def hsv_otsu_mask(
+    rgb: np.ndarray,
+    params: Params | PerceptionParams | None = None,
+    rope_hsv: np.ndarray | None = None,
+) -> np.ndarray:
     """``B(I)``: Otsu threshold of the HSV saturation channel.
 
     Parameters
     ----------
     rgb : ndarray, shape (H, W, 3), uint8
     params : Params or PerceptionParams, optional
+    rope_hsv : array_like, shape (3,), optional
+        The prompted rope's OpenCV HSV (``ColourModelSegmenter.rope_hsv``). An
+        unsaturated rope (S <= ``otsu_min_saturation``: a white, grey or black
+        cable) is split on the value channel instead, on the rope's side of
+        Otsu's threshold.
 
     Returns
     -------
@@ -64,8 +76,12 @@ def hsv_otsu_mask(rgb: np.ndarray, params: Params | PerceptionParams | None = No
     pp = perception_params(params)
     rgb = check_rgb(rgb)
     hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
-    sat = hsv[:, :, 1]
     k = int(pp.hsv_blur_px)
+    if rope_hsv is not None and float(np.asarray(rope_hsv)[1]) <= pp.otsu_min_saturation:
+        val = cv2.medianBlur(hsv[:, :, 2], k | 1) if k > 1 else hsv[:, :, 2]
+        thr, _ = cv2.threshold(val, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+        return val > thr if float(np.asarray(rope_hsv)[2]) > thr else val <= thr
+    sat = hsv[:, :, 1]
     if k > 1:
         sat = cv2.medianBlur(sat, k | 1)
     thr, _ = cv2.threshold(sat, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)

@@ -84,7 +84,7 @@ class CameraPipeline:
     def mask(self, rgb: np.ndarray) -> np.ndarray:
         """The refined, cleaned rope mask ``M`` (H, W) bool of one image."""
         pp = self.params.perception
-        B = hsv_otsu_mask(rgb, pp)
+        B = hsv_otsu_mask(rgb, pp, getattr(self.segmenter, "rope_hsv", None))
         S = self.segmenter.segment(rgb)
         return clean_mask(refine_mask(S, B), pp)
 

@@ -163,6 +163,7 @@ class ColourModelSegmenter(Segmenter):
             raise InputError(f"perception.colour_bins must be 4, 8, 16 or 32, got {self.pp.colour_bins}")
         self._bits = int(self.pp.colour_bins).bit_length() - 1
         self._pos: list[np.ndarray] = []
+        self._pos_hsv: list[np.ndarray] = []
         self._neg: list[np.ndarray] = []
         self._lut: np.ndarray | None = None  # (b^3,) uint8 lookup over RGB bins, 255 = rope
         self._previous: np.ndarray | None = None  # (H, W) uint8 previous mask
@@ -217,6 +218,16 @@ class ColourModelSegmenter(Segmenter):
         """True once at least one positive prompt was given."""
         return self._lut is not None
 
+    @property
+    def rope_hsv(self) -> np.ndarray | None:
+        """Median OpenCV HSV (3,) of the positive prompt pixels (None before prompting).
+
+        :func:`~assistdlo.perception.mask.hsv_otsu_mask` uses it to pick its channel.
+        """
+        if not self._pos_hsv:
+            return None
+        return np.median(np.concatenate(self._pos_hsv), axis=0)
+
     def prompt(self, rgb: np.ndarray, points_xy: np.ndarray, labels: np.ndarray | None = None) -> None:
         """Add the pixels within ``prompt_radius_px`` of each prompt to the rope/background model.
 
@@ -234,6 +245,7 @@ class ColourModelSegmenter(Segmenter):
                 )
             lab_flags = lab_arr.astype(bool)
         lab = cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB)
+        hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
         r = int(self.pp.prompt_radius_px)
         dy, dx = np.mgrid[-r : r + 1, -r : r + 1]
         disk = dx**2 + dy**2 <= r * r
@@ -244,6 +256,8 @@ class ColourModelSegmenter(Segmenter):
             vv = np.clip(np.rint(v).astype(int) + dy, 0, h - 1)
             samples = lab[vv, uu].astype(np.float64)  # (n, 3)
             (self._pos if positive else self._neg).append(samples)
+            if positive:
+                self._pos_hsv.append(hsv[vv, uu])
         if not self._pos:
             raise InputError("prompt needs at least one positive point (label 1), got none")
         self._build()

@@ -85,7 +85,7 @@ def perceive_image(
         source = "given"
     elif prompts_xy is not None and len(prompts_xy):
         seg = ColourModelSegmenter.from_rgb(rgb, np.asarray(prompts_xy, dtype=np.float64), params=pp)
-        m = clean_mask(refine_mask(seg.segment(rgb), hsv_otsu_mask(rgb, pp)), pp)
+        m = clean_mask(refine_mask(seg.segment(rgb), hsv_otsu_mask(rgb, pp, seg.rope_hsv)), pp)
         source = "colour+hsv_otsu"
     else:
         m = clean_mask(hsv_otsu_mask(rgb, pp), pp)
