@@ -251,6 +251,13 @@ class SACBFParams:
         "post-grasp ramp of eta from 0 to 1: half a second removes the snap-back "
         "without making the operator wait",
     )
+    x_r_source: str = P(
+        "command", "-", "ours",
+        "x_r in x_cbf = x_r + v* dt: 'command' integrates from the previous command "
+        "(rate limited by the QP box, invariance holds on the commands, no jumps on "
+        "re-engagement); 'robot' uses the measured end effector as in the paper's text",
+        choices=("command", "robot"),
+    )
     funnels: str = P(
         "all", "-", "ours",
         "'all' puts a funnel under every rope point (the paper); 'target' keeps "
@@ -344,6 +351,11 @@ class SimParams:
     knot_lift_diameters: float = P(
         1.1, "-", "ours", "upper strand at a knot crossing raised by this many diameters (tubes clear)"
     )
+    knot_min_length_diameters: float = P(
+        60.0, "-", "ours",
+        "shortest knotted piece, in rope diameters: a tighter trefoil makes the lift bumps of "
+        "neighbouring crossings merge (fails from ~51 d in a seed sweep; 0.8 m is 63-70 d)",
+    )
     knot_bump_sigma_diameters: float = P(
         2.0, "-", "ours", "std of the Gaussian lift bump along the upper strand, in diameters"
     )
@@ -394,6 +406,10 @@ class SimParams:
         0.06, "-", "ours", "relative brightness modulation of the rope's helical braid pattern"
     )
     braid_pitch_diameters: float = P(3.0, "-", "ours", "braid lay length in rope diameters")
+    shadow_strength: float = P(
+        0.35, "-", "ours", "darkening of the table right under the rope and distractors (contact shadow)"
+    )
+    shadow_blur_m: float = P(0.004, "m", "ours", "softness (Gaussian std) of the contact shadows")
     rope_sphere_spacing_radii: float = P(
         0.5, "-", "ours",
         "rendered tube = spheres every <= this many radii along the centreline (surface ripple "
@@ -507,13 +523,13 @@ class OnlineParams:
         "frame rate of each simulated camera: perception's rate (10 Hz), so no frame is rendered "
         "only to be dropped",
     )
+    live_pose_rate_hz: float = P(
+        30.0, "Hz", "ours", "live Foxglove view: commanded/human poses and status per second"
+    )
     gil_switch_interval_s: float = P(
         0.0005, "s", "ours",
         "Python thread switch interval while the real-time loop runs: a control tick waits at most "
         "this long for perception threads to yield the GIL (default 5 ms)",
-    live_pose_rate_hz: float = P(
-        30.0, "Hz", "ours", "live Foxglove view: commanded/human poses and status per second"
-    )
     )
     sim_perception_latency_s: float = P(
         0.05, "s", "ours",

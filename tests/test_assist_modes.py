@@ -250,3 +250,17 @@ def test_trees_are_built_once_per_rope_state_and_target_funnels_follow_the_rope(
     np.testing.assert_allclose(left.last_barrier.funnel_points_xy[:, 0], xy0[:, 0] + 0.01)
     with pytest.raises(InputError, match=r"ArmInput\.arm must be"):
         b.step_arm(rope, ArmInput(0.0, "middle", Pose([0.5, 0.0, 0.05]), Pose([0.5, 0.0, 0.05])), 0.0)
+
+
+def test_x_r_source_robot_integrates_from_the_measured_pose():
+    params = load_params(overrides={"sa_cbf": {"x_r_source": "robot"}})
+    mode = make_mode("sa-cbf", "left", params)
+    rope = _rope()
+    mode.step(rope, _inp(0.0, [0.5, 0.0, 0.1]), 0.0)
+    robot = np.array([0.49, 0.01, 0.07])  # the arm lags somewhere else
+    cmd = mode.step(rope, _inp(DT, [0.5, 0.0, 0.1], x_r=robot), DT)
+    assert float(np.max(np.abs(cmd.pose.position - robot))) <= V_MAX * DT + 1e-15
+    h, grad = mode.last_barrier.evaluate(robot)
+    v_des = (np.array([0.5, 0.0, 0.006]) - robot) / DT  # the human is still: v_h = 0
+    v, _, _ = solve_exact(grad, -(100.0 * h + 20.0 * h**3), v_des, V_MAX)
+    np.testing.assert_allclose(cmd.pose.position, robot + v * DT, atol=1e-15)

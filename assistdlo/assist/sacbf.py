@@ -1,7 +1,7 @@
 """SA-CBF: shared autonomy with a height-field control barrier function (the paper's method).
 
 Per step and arm, with x_r the previous commanded position (the robot's
-measured position on the first step):
+measured position on the first step, or always with ``sa_cbf.x_r_source = 'robot'``):
 
 1. target u_a = (x_a, q_a) from intent; ``d = |x_h - x_a|``;
 2. outside the engagement zone (``d >= eps_e``) the human pose passes through;
@@ -115,7 +115,10 @@ class ControlBarrierAssist(Mode):
         q_h = inp.human.quaternion
         v_h = self._human_velocity(inp.stamp, x_h)
         last = self._last
-        x_r = last[0] if last is not None else inp.robot.position
+        if last is not None and self.c.x_r_source == "command":
+            x_r = last[0]
+        else:
+            x_r = inp.robot.position
         q_prev = last[1] if last is not None else q_h
 
         if inp.gripper_closed:  # post-grasp handover, then free tracking
