@@ -1,1 +1,42 @@
-"""Logged trials: ROS 1 / ROS 2 bag and MCAP readers, topic map, Foxglove MCAP writer."""
+"""Logged trials: ROS 1 / ROS 2 bag and MCAP readers, topic map, Foxglove MCAP writer.
+
+Modules
+-------
+readers
+    :func:`~assistdlo.io.readers.open_log` picks a reader by the file's magic
+    bytes: ROS 1 ``.bag`` and ROS 2 bag folders (sqlite3 or mcap storage) via
+    ``rosbags``' AnyReader, plain ``.mcap`` (ros1, ros2 or protobuf profile)
+    via ``mcap`` and its decoders; :func:`~assistdlo.io.readers.merge_messages`
+    merges logs on ``(log time, bag index, sequence)``.
+writers
+    ROS 1 bag (uncompressed, readable by Debian's ``rosbag``), ROS 2 bag
+    folders and MCAP with the ROS profiles, all written atomically.
+topics
+    :class:`~assistdlo.io.topics.TopicMap`, defaults = ``data/topics.toml``.
+decode, tf, trial
+    Messages -> AssistDLO types (REP 118 image encodings, CameraInfo ``K``/``k``),
+    the TF buffer (Slerp + lerp, chains, :class:`~assistdlo.errors.MissingTransformError`),
+    and :class:`~assistdlo.io.trial.TrialLog`, a trial as typed events in log order.
+replay, summary, foxglove_out
+    :func:`~assistdlo.io.replay.replay_trial`: one trial through
+    :class:`~assistdlo.assist.loop.AssistLoop`, to a Foxglove MCAP, a JSON
+    summary and a timing JSON.
+batch
+    :func:`~assistdlo.io.batch.replay_batch`: many trials on a process pool or
+    a Dask cluster, resumable, with ``index.csv``.
+synthetic
+    A tiny seeded log with every message kind, for tests.
+
+Determinism
+-----------
+For the same logs and parameters, ``<trial>.mcap``, ``<trial>.summary.json``
+and the batch ``index.csv`` are byte-identical whatever ``--workers`` or
+executor; ``<trial>.timing.json`` (wall-clock latencies per stage, real-time
+factor) is the only output that changes between runs.
+
+Replay of the bundled sample, then open the result in Foxglove (File > Open
+local file, or ``foxglove-studio reports/replay/sample_trial.mcap``)::
+
+    assistdlo replay data/samples/sample_trial.bag --mode sa-cbf --out reports/replay
+    assistdlo replay 'logs/*.bag' --workers 2 --out reports/replay   # batch + index.csv
+"""

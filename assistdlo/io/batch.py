@@ -162,7 +162,11 @@ def _write_index(path: Path, rows: list[dict[str, Any]]) -> None:
 def _submit_pool(workers: int) -> tuple[Callable[..., Future], Callable[[], None]]:
     import multiprocessing as mp
 
-    ex = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("forkserver"))
+    # forkserver: workers fork from a clean server process (no threads of ours, e.g. the
+    # progress bar); preloading the replay stack there makes each worker start in ms
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(["assistdlo.io.replay"])
+    ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
     return ex.submit, lambda: ex.shutdown(wait=True, cancel_futures=True)
 
 
