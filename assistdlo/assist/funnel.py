@@ -13,7 +13,16 @@ Measured along each commanded path: the minimum clearance (centre distance
 minus rope radius; negative = the gripper point is inside the rope) to every
 rope point outside the target's ``r_step`` neighbourhood and to the
 intervening strand, the lowest height above z0 where no funnel is within
-``funnel_free_sigmas`` sigma, and the final distance to the target.
+``FUNNEL_FREE_SIGMAS`` sigma, and the final distance to the target.
+
+What it shows with the paper's parameters: both SA-CBF variants hold the
+gripper eps above z0 away from the rope and end at the target, while SA-LB cuts
+straight through the near strand. With funnels under every rope point
+('all'), however, the near strand's own funnel lets SA-CBF slide down to the
+table beside it (its bottom is z0 - zeta + eps), so here it crosses that strand
+even lower than SA-LB; only 'target' funnels keep it clear
+(tests/test_assist_funnel.py asserts both, and marks the paper's claim for
+'all' as an expected failure).
 """
 
 from __future__ import annotations
