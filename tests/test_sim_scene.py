@@ -117,11 +117,16 @@ def test_knot_crossings_lifted_and_tube_never_self_intersects(seed):
     assert _tube_clearance(pts, exclude_arc=2 * d) >= d * (1 - 1e-3)
 
 
-@settings(max_examples=12, deadline=None)
+@settings(max_examples=15, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1), shape=st.sampled_from(SHAPES),
        rope=st.sampled_from(["Blue", "Green", "Red", "Orange"]),
        length=st.floats(0.5, 1.0))
 def test_any_seed_gives_a_valid_rope(seed, shape, rope, length):
+    min_knot = SimParams().knot_min_length_diameters * load_ropes()[rope].diameter_m
+    if shape == "knot" and length < min_knot:
+        with pytest.raises(InputError, match="too short for a loose knot"):
+            make_scene(rope, shape, seed=seed, length_m=length)
+        length = min_knot
     sc = make_scene(rope, shape, seed=seed, length_m=length)
     seg = np.linalg.norm(np.diff(sc.centreline, axis=0), axis=1)
     assert abs(seg.sum() - length) <= 0.01 * length and seg.max() <= 0.002

@@ -10,7 +10,13 @@ import numpy as np
 
 from assistdlo.params import SimParams
 
-__all__ = ["DISTRACTOR_KINDS", "Distractor", "make_distractors", "make_table_texture"]
+__all__ = [
+    "DISTRACTOR_KINDS",
+    "Distractor",
+    "bake_contact_shadows",
+    "make_distractors",
+    "make_table_texture",
+]
 
 DISTRACTOR_KINDS = ("box", "cylinder")
 
@@ -118,3 +124,52 @@ def make_distractors(
             continue
         out.append(cand)
     return tuple(out)
+
+
+def bake_contact_shadows(
+    texture: np.ndarray,
+    table_centre_xy: tuple[float, float],
+    table_size_m: float,
+    centreline: np.ndarray,
+    radius_m: float,
+    distractors: tuple[Distractor, ...],
+    params: SimParams,
+) -> np.ndarray:
+    """The table texture darkened by soft contact shadows under the rope and the distractors.
+
+    Footprints (the rope's strip of width 2r where it rests on the table, each distractor's
+    base) are drawn in texel space, blurred by ``shadow_blur_m`` and darken the texture by up
+    to ``shadow_strength`` (ambient occlusion: no cast direction). Lifted strands at knot
+    crossings (more than r above their resting height) cast none.
+    """
+    n = texture.shape[0]
+    texel = table_size_m / n
+    origin = np.asarray(table_centre_xy, dtype=np.float64) - 0.5 * table_size_m
+    shift = 4  # cv2 sub-pixel bits
+    scale = (1 << shift) / texel
+
+    def to_px(xy: np.ndarray) -> np.ndarray:
+        return np.rint((xy - origin) * scale - 0.5 * (1 << shift)).astype(np.int32)
+
+    occ = np.zeros((n, n), dtype=np.float32)
+    low = centreline[:, 2] - centreline[:, 2].min() <= radius_m  # strands resting on the table
+    runs = np.split(np.arange(len(centreline)), np.flatnonzero(np.diff(low.astype(int))) + 1)
+    thick = max(1, round(2 * radius_m / texel))
+    for run in runs:
+        if low[run[0]] and len(run) > 1:
+            cv2.polylines(occ, [to_px(centreline[run, :2])], False, 1.0, thick, cv2.LINE_AA, shift)
+    for obj in distractors:
+        c, s_ = np.cos(obj.yaw_rad), np.sin(obj.yaw_rad)
+        if obj.kind == "box":
+            hx, hy = 0.5 * obj.size_m[0], 0.5 * obj.size_m[1]
+            loc = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
+            corners = loc @ np.array([[c, s_], [-s_, c]]) + np.asarray(obj.centre_xy)
+            cv2.fillPoly(occ, [to_px(corners)], 1.0, cv2.LINE_AA, shift)
+        else:
+            centre = to_px(np.asarray(obj.centre_xy))
+            cv2.circle(occ, (int(centre[0]), int(centre[1])),
+                       round(0.5 * obj.size_m[0] * scale), 1.0, -1, cv2.LINE_AA, shift)
+    occ = cv2.GaussianBlur(occ, (0, 0), params.shadow_blur_m / texel)
+    dark = 1.0 - params.shadow_strength * np.clip(occ, 0.0, 1.0)
+    out = texture.astype(np.float32) * dark[:, :, None]
+    return np.clip(out + 0.5, 0, 255).astype(np.uint8)

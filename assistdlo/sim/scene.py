@@ -38,7 +38,12 @@ from assistdlo.sim.cameras import (
     wrist_camera_pose,
 )
 from assistdlo.sim.centreline import SHAPES, make_centreline
-from assistdlo.sim.props import Distractor, make_distractors, make_table_texture
+from assistdlo.sim.props import (
+    Distractor,
+    bake_contact_shadows,
+    make_distractors,
+    make_table_texture,
+)
 from assistdlo.types import CameraFrame
 
 __all__ = [
@@ -60,7 +65,7 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Scene:
     """A rope resting on a table, with distractors; everything in the world frame (m).
 
@@ -102,7 +107,7 @@ class Scene:
         return float(np.linalg.norm(np.diff(self.centreline, axis=0), axis=1).sum())
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class View:
     """One rendered camera view with its ground truth.
 
@@ -184,6 +189,12 @@ def make_scene(
     length = p.visible_length_m if length_m is None else length_m
     if not (isinstance(length, (int, float)) and np.isfinite(length) and length > 0):
         raise InputError(f"length_m must be a positive finite length (m), got {length_m!r}")
+    if shape == "knot" and length < p.knot_min_length_diameters * rope_obj.diameter_m:
+        raise InputError(
+            f"length_m={length!r} is too short for a loose knot of rope {rope!r}: the knot needs "
+            f">= {p.knot_min_length_diameters * rope_obj.diameter_m:.3f} m "
+            f"({p.knot_min_length_diameters:g} diameters)"
+        )
     h = Workspace().table_height_m if table_height_m is None else table_height_m
     if not np.isfinite(h):
         raise InputError(f"table_height_m must be finite, got {table_height_m!r}")
@@ -197,7 +208,8 @@ def make_scene(
         table_height_m=float(h), centre_xy=(float(cxy[0]), float(cxy[1])), yaw_rad=float(yaw),
     )
     distractors = make_distractors(rng, centreline, rope_obj.colour_rgb, n_distractors, p)
-    texture = make_table_texture(rng, p)
+    texture = bake_contact_shadows(make_table_texture(rng, p), (float(cxy[0]), float(cxy[1])),
+                                   p.table_size_m, centreline, rope_obj.radius_m, distractors, p)
     return Scene(
         rope=rope_obj, shape=shape, centreline=_readonly(centreline), radius_m=rope_obj.radius_m,
         table_height_m=float(h), distractors=distractors, seed=seed,
