@@ -23,8 +23,8 @@ import pytest
 
 pytest.importorskip("assistdlo.sim.scene")
 
-from assistdlo.params import load_params  # noqa: E402
-from assistdlo.perception.evaluate import SceneResult, evaluate_scene, reference_segmenter  # noqa: E402
+from assistdlo.params import load_params
+from assistdlo.perception.evaluate import SceneResult, evaluate_scene, reference_segmenter
 
 ROPES = ("Blue", "Green", "Red", "Orange")
 SHAPES = ("straight", "s_curve", "knot")
@@ -101,3 +101,24 @@ def test_perception_is_deterministic() -> None:
     for cam in ("left", "right"):
         assert a.observations[cam].nodes_px.tobytes() == b.observations[cam].nodes_px.tobytes()
         assert a.observations[cam].mask.tobytes() == b.observations[cam].mask.tobytes()
+
+
+def test_metrics_hand_computed() -> None:
+    from assistdlo.perception.evaluate import cloud_metrics, trace_metrics
+
+    x = np.arange(100.0)
+    cl = np.column_stack([x, np.zeros(100)])
+    visible = x < 50
+    nodes = np.array([[10.0, 1.0], [20.0, 5.0], [60.0, 0.0]])
+    prec, rec = trace_metrics(nodes, cl, visible, 3.0)
+    # (10, 1) is 1 px off; (20, 5) 5 px; (60, 0) is 11 px from the visible part (ends at x = 49)
+    assert prec == pytest.approx(1 / 3)
+    # visible samples within 3 px of (10, 1): |x - 10| <= sqrt(8) -> x = 8..12, 5 of 50
+    assert rec == pytest.approx(5 / 50)
+    cl3 = np.column_stack([x * 0.001, np.zeros(100), np.zeros(100)])  # 99 mm along x
+    pts = np.array([[0.0105, 0.002, 0.0], [0.05, 0.0, 0.004]])
+    err, cov = cloud_metrics(pts, cl3, tol_m=0.01)
+    assert err == pytest.approx(0.003)  # mean of 2 mm and 4 mm
+    # samples within 10 mm: |x - 10.5| <= sqrt(100 - 4) = 9.80 -> x = 1..20 mm (20 samples),
+    # |x - 50| <= sqrt(100 - 16) = 9.17 -> x = 41..59 mm (19 samples)
+    assert cov == pytest.approx(39 / 100)

@@ -258,3 +258,20 @@ def test_pipeline_camera_mismatch_and_unknown_camera() -> None:
         RopeEstimator(PARAMS).process(main)
     with pytest.raises(InputError, match="segmenters names camera"):
         RopeEstimator(PARAMS, segmenters={"top": ColourModelSegmenter(PP)})
+
+
+@settings(max_examples=20, deadline=None)
+@given(
+    seed=st.integers(0, 10_000), n=st.integers(1, 300), voxel=st.floats(0.002, 0.05),
+)
+def test_voxel_downsample_invariants(seed, n, voxel) -> None:
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(-0.2, 0.2, (n, 3))
+    out = voxel_downsample(pts, voxel)
+    assert 1 <= len(out) <= n
+    # one centroid per occupied voxel: each lies within a voxel diagonal of an input point
+    d = np.min(np.linalg.norm(out[:, None] - pts[None], axis=2), axis=1)
+    assert np.all(d <= np.sqrt(3) * voxel + 1e-12)
+    # and every input point is within a voxel diagonal of some output
+    d_in = np.min(np.linalg.norm(pts[:, None] - out[None], axis=2), axis=1)
+    assert np.all(d_in <= np.sqrt(3) * voxel + 1e-12)
