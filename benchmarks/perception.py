@@ -10,7 +10,8 @@ Prints, at 640x360 and 1280x720, the median and p99 ms per frame of
 * ``mask``: B(I) + S(I) (prompted colour model) + AND + clean-up,
 * ``trace (voronoi)``: :func:`extract_trace` on the refined masks,
 * ``trace (skeletonize)``: the baseline, scikit-image ``skeletonize`` + the
-  identical graph pruning (:func:`skeleton_trace`) on the same masks,
+  identical graph pruning (:func:`skeleton_trace`) on the same masks (and,
+  for reference, the ``skeletonize`` call alone),
 * ``per-camera full``: :meth:`CameraPipeline.process` (mask + trace + 3D),
 
 and the baseline/Voronoi ratio from the same run. Frames: both wrist views of
@@ -34,6 +35,8 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 cv2.setNumThreads(1)
+
+from skimage.morphology import skeletonize  # noqa: E402
 
 from assistdlo.params import load_params  # noqa: E402
 from assistdlo.perception.evaluate import evaluate_scene, reference_segmenter  # noqa: E402
@@ -78,8 +81,10 @@ def timed(fn, repeats: int) -> list[tuple[float, float]]:
 
 def bench_resolution(width: int, height: int, params, segs, n_scenes: int, repeats: int) -> dict:
     fr = frames(width, height, params, n_scenes)
-    res: dict[str, list[tuple[float, float]]] = {"mask": [], "trace (voronoi)": [], "trace (skeletonize)": [],
-                                   "per-camera full": []}
+    res: dict[str, list[tuple[float, float]]] = {
+        "mask": [], "trace (voronoi)": [], "trace (skeletonize)": [], "  skeletonize call only": [],
+        "per-camera full": [],
+    }
     nodes_v = nodes_s = 0
     for rope, frame in fr:
         pipe = CameraPipeline(frame.camera, params, copy.deepcopy(segs[rope]))
@@ -96,6 +101,7 @@ def bench_resolution(width: int, height: int, params, segs, n_scenes: int, repea
         res["mask"] += timed(mask, repeats)
         res["trace (voronoi)"] += timed(lambda M=M: extract_trace(M, params.perception), repeats)
         res["trace (skeletonize)"] += timed(lambda M=M: skeleton_trace(M, params.perception), repeats)
+        res["  skeletonize call only"] += timed(lambda M=M: skeletonize(M), repeats)
         res["per-camera full"] += timed(full, repeats)
         nodes_v += len(extract_trace(M, params.perception).nodes_px)
         nodes_s += len(skeleton_trace(M, params.perception).nodes_px)
