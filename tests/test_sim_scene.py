@@ -421,3 +421,16 @@ def test_errors_name_the_argument():
         render("scene", T, K640)
     with pytest.raises(InputError, match="unknown shape"):
         make_centreline("loop", 1.0, 0.005, np.random.default_rng(0))
+
+
+def test_demo_writes_contact_sheets(tmp_path):
+    from assistdlo.params import load_params
+    from assistdlo.sim.preview import demo
+
+    p = load_params()
+    lines = demo(tmp_path, p)
+    assert len(lines) == len(SHAPES)
+    for shape in SHAPES:
+        img = cv2.imread(str(tmp_path / "figures" / f"sim_{shape}.png"))
+        assert img.shape == (3 * p.sim.height_px, 3 * p.sim.width_px, 3)
+    assert "3 crossings" in lines[SHAPES.index("knot")]
