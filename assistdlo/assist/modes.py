@@ -106,10 +106,10 @@ class Mode(ABC):
         if target is None:
             return None
         memo = self._target_pose
-        if memo is not None and memo[0] == target.index and memo[1] == target.yaw and (
-            np.array_equal(memo[2].position, target.position)
-        ):
-            return memo[2]
+        if memo is not None and memo[0] == target.index and memo[1] == target.yaw:
+            p, c = memo[2].position, target.position
+            if p[0] == c[0] and p[1] == c[1] and p[2] == c[2]:
+                return memo[2]
         pose = Pose(target.position, target.quaternion)
         self._target_pose = (target.index, target.yaw, pose)
         return pose

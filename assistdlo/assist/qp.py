@@ -303,7 +303,7 @@ class ExactSolver(QPSolver):
         v_max = float(qp.ub[0])
         v, mu, clamped = solve_exact(a, b, v_des, v_max)
         dt = time.perf_counter() - t0
-        duals = v - v_des - mu * a
+        duals = v - v_des - mu * a  # (3,) = nu_lb - nu_ub
         return Solution(
             found=not clamped, v=v, multiplier=mu, duals=duals,
             active=_active(v, -v_max, v_max, mu > 0.0), solve_time_s=dt, clamped=clamped,

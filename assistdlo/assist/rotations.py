@@ -33,22 +33,26 @@ def quat_slerp(q0: np.ndarray, q1: np.ndarray, t: float) -> np.ndarray:
     Returns
     -------
     ndarray, shape (4,)
-        Unit quaternion with non-negative ``w`` .
+        Unit quaternion with non-negative ``w``.
     """
-    q0 = np.asarray(q0, dtype=np.float64)
-    q1 = np.asarray(q1, dtype=np.float64)
-    dot = float(q0 @ q1)
+    # scalar arithmetic: four components are cheaper in floats than in numpy calls
+    a = [float(v) for v in q0]
+    b = [float(v) for v in q1]
+    dot = a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]
     if dot < 0.0:  # q and -q are the same rotation: take the short way round
-        q1 = -q1
+        b = [-v for v in b]
         dot = -dot
     if dot > _DOT_LINEAR:
-        q = q0 + t * (q1 - q0)
+        wa, wb = 1.0 - t, t
     else:
         theta = math.acos(min(dot, 1.0))
         s = math.sin(theta)
-        q = (math.sin((1.0 - t) * theta) / s) * q0 + (math.sin(t * theta) / s) * q1
-    q = q / math.sqrt(float(q @ q))
-    return -q if q[3] < 0.0 else q
+        wa, wb = math.sin((1.0 - t) * theta) / s, math.sin(t * theta) / s
+    q = [wa * x + wb * y for x, y in zip(a, b, strict=True)]
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    if q[3] < 0.0:
+        n = -n
+    return np.array([q[0] / n, q[1] / n, q[2] / n, q[3] / n])
 
 
 def wrap_angle(a: float) -> float:
