@@ -140,3 +140,12 @@ def test_byte_identical_outputs_from_bag_and_mcap(cbf, tmp_path):
     timing = json.loads((tmp_path / "sample_trial.timing.json").read_text())
     assert timing["wall_s"] > 0 and "perception.total" in timing["stages"]
     assert "wall_s" not in (out / "sample_trial.summary.json").read_text()
+
+
+def test_demo_step_writes_the_cbf_replay(cbf, tmp_path):
+    from assistdlo.commands.replay import demo
+
+    out, _ = cbf
+    lines = demo(tmp_path, load_params())
+    assert len(lines) == 3 and "SA-CBF" in lines[0] and "outcome success" in lines[1]
+    assert sha(tmp_path / "replay" / "sample_trial.mcap") == sha(out / "sample_trial.mcap")
