@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import sys
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from assistdlo.assist import qp as qpmod
 from assistdlo.assist.qp import (
@@ -171,3 +174,27 @@ def test_osqp_warm_start_reuses_one_setup():
     with _quiet_stdout():
         s.solve(build_cbf_qp(a[0], h[0], v_des[0], gamma=100, beta=20, v_max=V_MAX))
     assert s._model is model  # updated, not rebuilt
+
+_f = st.floats(-5.0, 5.0, allow_nan=False, allow_infinity=False)
+
+
+@settings(max_examples=300, deadline=None)
+@given(a=st.tuples(_f, _f, _f), b=st.floats(-2.0, 2.0), v_des=st.tuples(_f, _f, _f), v_max=st.floats(0.01, 1.0))
+def test_exact_solution_is_in_the_box_and_feasible_or_flagged(a, b, v_des, v_max):
+    a = np.array(a)
+    v, mu, clamped = solve_exact(a, b, np.array(v_des), v_max)
+    assert np.all(np.isfinite(v)) and np.all(np.abs(v) <= v_max)  # |v*|_inf <= v_max always
+    assert mu >= 0.0 and math.isfinite(mu)
+    sup = v_max * float(np.abs(a).sum())
+    if clamped:
+        assert sup < b  # only when even the best box corner cannot satisfy the constraint
+        assert float(a @ v) == pytest.approx(sup, rel=1e-12, abs=1e-15)
+    else:
+        assert float(a @ v) >= b - 1e-9
+        # optimality against a brute-force check: no box point on a fine grid along the
+        # feasible segment v + s (clip(v_des) - v) is closer to v_des while still feasible
+        w = np.clip(np.array(v_des), -v_max, v_max)
+        for s in np.linspace(0.0, 1.0, 11)[1:]:
+            cand = v + s * (w - v)
+            if float(a @ cand) >= b:
+                assert np.linalg.norm(cand - v_des) >= np.linalg.norm(v - v_des) - 1e-9
