@@ -147,11 +147,13 @@ def test_unknotted_shapes_do_not_cross(shape):
 
 
 def test_make_centreline_direct():
-    pts, cr = make_centreline("s_curve", 0.6, 0.005, np.random.default_rng(0), spacing_m=0.001)
+    pts = make_centreline("s_curve", 0.6, 0.005, np.random.default_rng(0), spacing_m=0.001)
+    assert pts.ndim == 2 and pts.shape[1] == 3
     seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
     assert seg.sum() == pytest.approx(0.6, rel=1e-3)
     assert seg.max() <= 0.001 + 1e-12
-    assert cr.shape == (0, 2)
+    knot = make_centreline("knot", 0.9, 0.006, np.random.default_rng(1), table_height_m=0.1)
+    assert knot[:, 2].min() == pytest.approx(0.106, abs=1e-9)
 
 
 def test_distractors_keep_clear_of_the_rope(s_curve):

@@ -22,6 +22,7 @@ from assistdlo.errors import InputError, format_choices
 __all__ = [
     "SHAPES",
     "arc_length",
+    "crossings_over_under",
     "find_crossings_2d",
     "make_centreline",
     "min_tube_clearance",
@@ -201,7 +202,7 @@ def make_centreline(
     table_height_m: float = 0.0,
     centre_xy: tuple[float, float] = (0.0, 0.0),
     yaw_rad: float = 0.0,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> np.ndarray:
     """A rope centreline resting on the table, uniformly sampled.
 
     Parameters
@@ -226,11 +227,9 @@ def make_centreline(
 
     Returns
     -------
-    centreline : ndarray, shape (N, 3)
-        World metres, consecutive samples exactly ``length_m / (N - 1) <= spacing_m`` apart
-        (up to float rounding).
-    crossings : ndarray, shape (C, 2), int
-        ``(over, under)`` sample indices at each self-crossing (empty unless knotted).
+    ndarray, shape (N, 3)
+        World metres, consecutive samples ``length_m / (N - 1) <= spacing_m`` apart (up to
+        float rounding). :func:`crossings_over_under` lists its self-crossings.
     """
     if shape not in SHAPES:
         raise InputError(f"unknown shape {shape!r}; valid shapes are {format_choices(SHAPES)}")
@@ -250,7 +249,6 @@ def make_centreline(
     xy = xy @ rot.T
     xy = resample_polyline(xy, arc_length(xy)[-1] / 4000.0)
     z = np.zeros(len(xy))
-    crossings = np.zeros((0, 2), dtype=int)
     for _ in range(4):  # scale xy so the 3D length (with the bumps) is length_m
         xy_len = arc_length(np.column_stack([xy, z]))[-1]
         xy = xy * (length_m / xy_len)
@@ -260,11 +258,18 @@ def make_centreline(
     pts = np.column_stack([xy, z + radius_m + table_height_m])
     lo, hi = pts[:, :2].min(axis=0), pts[:, :2].max(axis=0)
     pts[:, :2] += np.asarray(centre_xy, dtype=np.float64) - 0.5 * (lo + hi)
-    pts = resample_polyline(pts, spacing_m)
-    out = np.zeros((0, 2), dtype=int)
-    if shape == "knot":
-        cr = find_crossings_2d(pts, min_separation=4.0 * diameter)
-        zz = pts[:, 2]
-        over_first = zz[cr[:, 0]] >= zz[cr[:, 1]]
-        out = np.where(over_first[:, None], cr, cr[:, ::-1]).astype(int)
-    return pts, out
+    return resample_polyline(pts, spacing_m)
+
+
+def crossings_over_under(centreline: np.ndarray, radius_m: float) -> np.ndarray:
+    """Self-crossings of a centreline's xy projection as ``(over, under)`` index pairs (C, 2).
+
+    ``over`` is the higher of the two crossing samples; segments closer than four
+    diameters along the rope are neighbours, not crossings.
+    """
+    pts = np.asarray(centreline, dtype=np.float64)
+    cr = find_crossings_2d(pts, min_separation=8.0 * radius_m)
+    if len(cr) == 0:
+        return np.zeros((0, 2), dtype=int)
+    over_first = pts[cr[:, 0], 2] >= pts[cr[:, 1], 2]
+    return np.where(over_first[:, None], cr, cr[:, ::-1]).astype(int)

@@ -37,7 +37,7 @@ from assistdlo.sim.cameras import (
     main_camera_pose,
     wrist_camera_pose,
 )
-from assistdlo.sim.centreline import SHAPES, make_centreline
+from assistdlo.sim.centreline import SHAPES, crossings_over_under, make_centreline
 from assistdlo.sim.props import (
     Distractor,
     bake_contact_shadows,
@@ -52,6 +52,7 @@ __all__ = [
     "Scene",
     "T_ee_camera",
     "View",
+    "crossings_over_under",
     "default_ee_poses",
     "ee_pose_above",
     "intrinsics",
@@ -200,13 +201,14 @@ def make_scene(
         raise InputError(f"table_height_m must be finite, got {table_height_m!r}")
     rng = np.random.default_rng([seed, SHAPES.index(shape)])
     yaw = np.deg2rad(rng.uniform(-p.max_yaw_deg, p.max_yaw_deg))
-    centreline, crossings = make_centreline(
+    centreline = make_centreline(
         shape, float(length), rope_obj.radius_m, rng,
         spacing_m=p.centreline_spacing_m,
         lift_diameters=p.knot_lift_diameters,
         bump_sigma_diameters=p.knot_bump_sigma_diameters,
         table_height_m=float(h), centre_xy=(float(cxy[0]), float(cxy[1])), yaw_rad=float(yaw),
     )
+    crossings = crossings_over_under(centreline, rope_obj.radius_m)
     distractors = make_distractors(rng, centreline, rope_obj.colour_rgb, n_distractors, p)
     texture = bake_contact_shadows(make_table_texture(rng, p), (float(cxy[0]), float(cxy[1])),
                                    p.table_size_m, centreline, rope_obj.radius_m, distractors, p)
