@@ -68,7 +68,8 @@ class Trace:
     ----------
     nodes_px : ndarray, shape (K, 2), float64
         Node pixel coordinates ``(u, v)``. The nodes of ``paths`` come first,
-        in path order; nodes only on loops follow.
+        in path order; nodes only on loops or on kept terminal branches
+        (strands leaving the image) follow, connected through ``edges``.
     edges : ndarray, shape (E, 2), int
         Node index pairs of the pruned graph (path edges and loop edges).
     path : ndarray, shape (P,), int
