@@ -18,6 +18,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from assistdlo.errors import InputError, format_choices
+from assistdlo.params import SimParams
 
 __all__ = [
     "SHAPES",
@@ -196,9 +197,9 @@ def make_centreline(
     radius_m: float,
     rng: np.random.Generator,
     *,
-    spacing_m: float = 0.0015,
-    lift_diameters: float = 1.1,
-    bump_sigma_diameters: float = 2.0,
+    spacing_m: float | None = None,
+    lift_diameters: float | None = None,
+    bump_sigma_diameters: float | None = None,
     table_height_m: float = 0.0,
     centre_xy: tuple[float, float] = (0.0, 0.0),
     yaw_rad: float = 0.0,
@@ -214,11 +215,13 @@ def make_centreline(
         Tube radius (m); the tube rests on the table at ``z = table_height_m + radius_m``.
     rng : numpy.random.Generator
         Source of the shape's random variation.
-    spacing_m : float
-        Largest spacing between consecutive samples (m).
-    lift_diameters, bump_sigma_diameters : float
+    spacing_m : float, optional
+        Largest spacing between consecutive samples (m); default
+        ``SimParams.centreline_spacing_m``.
+    lift_diameters, bump_sigma_diameters : float, optional
         Knot only: the upper strand at a crossing is raised by ``lift_diameters * 2r``
-        with a Gaussian bump of standard deviation ``bump_sigma_diameters * 2r`` (arc length).
+        with a Gaussian bump of standard deviation ``bump_sigma_diameters * 2r`` (arc length);
+        defaults ``SimParams.knot_lift_diameters`` and ``knot_bump_sigma_diameters``.
     table_height_m : float
     centre_xy : (float, float)
         Where the centre of the curve's xy bounding box lands (m).
@@ -233,6 +236,11 @@ def make_centreline(
     """
     if shape not in SHAPES:
         raise InputError(f"unknown shape {shape!r}; valid shapes are {format_choices(SHAPES)}")
+    defaults = SimParams()
+    spacing_m = defaults.centreline_spacing_m if spacing_m is None else spacing_m
+    lift_diameters = defaults.knot_lift_diameters if lift_diameters is None else lift_diameters
+    if bump_sigma_diameters is None:
+        bump_sigma_diameters = defaults.knot_bump_sigma_diameters
     for name, v in (("length_m", length_m), ("radius_m", radius_m), ("spacing_m", spacing_m)):
         if not (np.isfinite(v) and v > 0):
             raise InputError(f"{name} must be a positive finite number, got {v!r}")
