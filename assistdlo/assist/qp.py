@@ -24,6 +24,7 @@ v_max) the problem is infeasible; the solvers then return the maximiser of
 
 from __future__ import annotations
 
+import math
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
@@ -209,7 +210,7 @@ def solve_exact(a: np.ndarray, b: float, v_des: np.ndarray, v_max: float) -> tup
         if ai != 0.0:
             for bound in (lo, hi):
                 m = (bound - di) / ai
-                if m > 0.0:
+                if 0.0 < m < math.inf:  # a denormal a_i gives m = inf
                     bps.append(m)
     bps.sort()
     if sup < b or not bps:
