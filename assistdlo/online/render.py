@@ -149,6 +149,7 @@ def _render_main(xml: str, width: int, height: int, depth_scale_m: float,
     model = mujoco.MjModel.from_xml_string(xml)
     data = mujoco.MjData(model)
     renderer = CameraRenderer(model, width, height, depth_scale_m, camera_names)
+    conn.send("ready")
     try:
         while True:
             msg = conn.recv()
@@ -187,6 +188,18 @@ class RenderProcess:
         self._proc.start()
         child.close()
         self.pending = 0
+        self._ready = False
+
+    def wait_ready(self, timeout_s: float = 60.0) -> None:
+        """Block until the child has built its renderer (call before the clock starts)."""
+        if self._ready:
+            return
+        if not self._conn.poll(timeout_s):
+            raise BackendUnavailable(f"the render process did not start within {timeout_s:.0f} s")
+        msg = self._conn.recv()
+        if msg != "ready":  # pragma: no cover - protocol error
+            raise BackendUnavailable(f"render process sent {msg!r} instead of 'ready'")
+        self._ready = True
 
     def request(self, camera: str, stamp: float, data: Any) -> None:
         self._conn.send((camera, stamp, data.qpos.copy(), data.mocap_pos.copy(), data.mocap_quat.copy()))

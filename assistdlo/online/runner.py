@@ -65,6 +65,7 @@ class RunStats:
     ticks: int = 0
     tick_times: list[float] = field(default_factory=list)       # control time of each tick, s
     wall_starts: list[float] = field(default_factory=list)      # perf_counter at each tick start
+    tick_durations: list[float] = field(default_factory=list)   # wall seconds spent in each tick
     frames: dict[str, int] = field(default_factory=dict)        # frames received per camera
     perceived: dict[str, int] = field(default_factory=dict)     # results applied per camera
     perception_done: list[tuple[str, float, float]] = field(default_factory=list)  # (cam, stamp, t)
@@ -215,6 +216,8 @@ class Runner:
                              rope_stale, barrier=barrier)
         st.ticks += 1
         st.tick_times.append(t)
+        if st.wall_starts:
+            st.tick_durations.append(time.perf_counter() - st.wall_starts[-1])
         if self.on_tick is not None:
             self.on_tick(self, t, out)
         return out
@@ -240,6 +243,21 @@ class Runner:
         pose = cmd.pose if not changed else Pose(x, cmd.pose.quaternion)
         return ArmCommand(cmd.stamp, cmd.arm, pose, cmd.gripper_closed, cmd.target, cmd.engaged,
                           frozenset(flags), cmd.diagnostics)
+
+    def warm_up(self, frames: list | None = None) -> None:
+        """Pay one-off costs before the clock starts (imports, first open3d and OpenCV calls).
+
+        Each frame of ``frames`` is perceived once by its camera's pipeline, which
+        is then reset, so the session's results are unchanged.
+        """
+        from assistdlo.perception.fusion import voxel_downsample
+
+        voxel_downsample(np.zeros((2, 3)), self.params.perception.voxel_coarse_m)
+        for f in frames or []:
+            pipe = self.pipelines.get(f.camera)
+            if pipe is not None:
+                pipe.process(f)
+                pipe.reset()
 
     # ------------------------------------------------------------------ the loop
     def run(self, duration_s: float, *, handle_signals: bool = True) -> RunStats:

@@ -105,9 +105,12 @@ class SimRobot(RobotInterface):
         self._t = 0.0
         self._t0_wall: float | None = None
         self._closed = False
+        self.reference_frames: dict[str, CameraFrame] = {}
 
     # ------------------------------------------------------------------ clock
     def start(self) -> None:
+        if self._render_proc is not None:
+            self._render_proc.wait_ready()
         self._t0_wall = time.perf_counter()
 
     def now(self) -> float:
@@ -178,6 +181,7 @@ class SimRobot(RobotInterface):
                 surface[inside] = f.depth_m[vi[inside], ui[inside]]
                 keep[inside] = np.abs(surface[inside] - z[inside]) < 2.0 * self.sim.rope_radius_m()
                 out[cam] = (f.rgb, uv[keep])
+                self.reference_frames[cam] = f
         finally:
             if renderer_owner is not self.sim:
                 renderer_owner.close()

@@ -1,0 +1,131 @@
+"""``assistdlo online``: run perception and assistance live, in the simulator or on a ROS 1 robot.
+
+Examples::
+
+    assistdlo online --sim                               # MuJoCo, real time, SA-CBF, 30 s
+    assistdlo online --sim --foxglove                    # ... and watch ws://127.0.0.1:8765
+    assistdlo online --sim --mode va --record s.mcap --clock sim --duration 10
+    assistdlo online --sim --switch 5:pt --switch 10:sa-lb
+    assistdlo online --ros --mode sa-cbf --record trial.bag   # inside a ROS 1 environment
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from assistdlo.assist.modes import MODES
+from assistdlo.errors import InputError, format_choices
+from assistdlo.params import Params, load_params
+
+
+def _switch(text: str) -> tuple[float, str]:
+    t, sep, mode = text.partition(":")
+    try:
+        when = float(t)
+    except ValueError:
+        when = float("nan")
+    if not sep or mode not in MODES or not when >= 0:
+        raise argparse.ArgumentTypeError(
+            f"--switch must be SECONDS:MODE with MODE {format_choices(MODES)}, got {text!r}")
+    return when, mode
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("online", help="run the closed loop live (MuJoCo simulator or ROS 1 robot)",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument("--sim", action="store_true", help="the embedded MuJoCo simulator")
+    where.add_argument("--ros", action="store_true", help="a ROS 1 robot (rospy node)")
+    p.add_argument("--mode", default="sa-cbf", choices=MODES, help="initial assistance mode")
+    p.add_argument("--switch", type=_switch, action="append", default=[], metavar="T:MODE",
+                   help="switch mode at T seconds (repeatable)")
+    p.add_argument("--duration", type=float, default=30.0, metavar="S", help="session length (s)")
+    p.add_argument("--record", metavar="FILE", help="record the session (.bag or .mcap)")
+    p.add_argument("--foxglove", action="store_true", help="serve the live view over WebSocket")
+    p.add_argument("--host", default=None, help="Foxglove bind address (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=None, help="Foxglove port (default 8765; 0 = any)")
+    p.add_argument("--params", metavar="FILE", help="TOML file of parameter overrides")
+    g = p.add_argument_group("simulator")
+    g.add_argument("--clock", choices=("real", "sim"), default="real",
+                   help="real: wall-clock pacing, threaded perception; sim: deterministic simulated time")
+    g.add_argument("--rope", default="Blue", help="rope of data/ropes.toml")
+    g.add_argument("--operator", choices=("expert", "naive"), default="expert",
+                   help="scripted operator profile")
+    g.add_argument("--seed", type=int, default=0)
+    r = p.add_argument_group("ROS 1")
+    r.add_argument("--topics", metavar="FILE", help="topic map TOML (default data/topics.toml)")
+    r.add_argument("--prompts", metavar="FILE", help="colour-segmenter prompts JSON")
+    p.set_defaults(func=run)
+
+
+def _on_tick(switches: list[tuple[float, str]]):
+    pending = sorted(switches)
+
+    def hook(runner, t, _cmds) -> None:
+        while pending and t >= pending[0][0] - 1e-9:
+            runner.set_mode(pending.pop(0)[1])
+
+    return hook
+
+
+def _print_stats(stats, extra: list[str]) -> None:
+    for line in summary_lines(stats) + extra:
+        print(line)
+
+
+def summary_lines(stats) -> list[str]:
+    """Human-readable lines of a :class:`~assistdlo.online.runner.RunStats`."""
+    lines = [f"ticks: {stats.ticks} ({stats.stopped_by or 'duration reached'})",
+             f"frames: {dict(sorted(stats.frames.items()))}; perceived: "
+             f"{dict(sorted(stats.perceived.items()))}; dropped: {dict(sorted(stats.dropped.items()))}"]
+    if stats.flags:
+        lines.append(f"command flags: {dict(sorted(stats.flags.items()))}")
+    lines.extend(f"error: {e}" for e in stats.errors)
+    return lines
+
+
+def run(args: argparse.Namespace) -> int:
+    params = load_params(args.params)
+    if not args.duration > 0:
+        raise InputError(f"--duration must be > 0, got {args.duration}")
+    live = None
+    if args.foxglove:
+        from assistdlo.online.live import LiveServer
+
+        live = LiveServer(params, host=args.host, port=args.port)
+        print(f"Foxglove live view: open {live.url} in Foxglove (Open connection)", flush=True)
+    if args.ros:
+        from assistdlo.online.ros1 import run_ros_node
+
+        stats = run_ros_node(params, mode=args.mode, duration_s=args.duration, record=args.record,
+                             live=live, topics=args.topics, prompts=args.prompts,
+                             on_tick=_on_tick(args.switch))
+        _print_stats(stats, [f"recorded: {args.record}"] if args.record else [])
+        return 0
+    from assistdlo.online.session import run_sim_session
+
+    res = run_sim_session(params, mode=args.mode, duration_s=args.duration, record=args.record,
+                          rope=args.rope, operator=args.operator, seed=args.seed,
+                          realtime=args.clock == "real", live=live, on_tick=_on_tick(args.switch))
+    extra = [f"grasped rope segment per arm: {res.grasped or 'none'}"]
+    if res.record is not None:
+        extra.append(f"recorded: {res.record} (+ {res.prompts.name}); replay it with "
+                     f"`assistdlo replay {res.record} --mode recorded`")
+    _print_stats(res.stats, extra)
+    return 0
+
+
+def demo(out: Path, params: Params) -> list[str]:
+    """A short headless simulated session (simulated time) recorded into ``out/online/``."""
+    from assistdlo.online.session import run_sim_session
+
+    small = params.replace(online={"sim_width_px": 320, "sim_height_px": 180})
+    path = Path(out) / "online" / "sim_session.mcap"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    res = run_sim_session(small, mode="sa-cbf", duration_s=3.0, record=path, handle_signals=False,
+                          cameras=("left", "right", "main"))
+    lift = {a: round(v * 100, 1) for a, v in res.rope_lift_m.items()}
+    return [f"sim session (SA-CBF, 3 s simulated) -> {path}",
+            *summary_lines(res.stats),
+            f"grasped segments {res.grasped or 'none'}, rope lifted (cm) {lift or 'none'}"]
