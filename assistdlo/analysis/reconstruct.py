@@ -387,8 +387,10 @@ def check_targets(trials: pd.DataFrame, survey: pd.DataFrame | None = None,
         rows.append((t.name, t.stat, t.value, v, t.decimals, t.agrees(v)))
     for t in tct_targets(pub):
         x = succ.loc[_select(succ, t.where), "completion_time_s"].to_numpy(float)
-        v = {"count": len(x), "mean": x.mean(), "sd": x.std(ddof=1),
-             "median": float(np.median(x))}[t.stat]
+        need = {"count": 0, "mean": 1, "sd": 2, "median": 1}[t.stat]
+        v = np.nan if len(x) < need else {
+            "count": lambda: len(x), "mean": x.mean, "sd": lambda: x.std(ddof=1),
+            "median": lambda: float(np.median(x))}[t.stat]()
         rows.append((t.name, t.stat, t.value, float(v), t.decimals, t.agrees(float(v))))
     if survey is not None:
         sub = pub["subjective_means_all"]
