@@ -53,6 +53,8 @@ def save_funnel_figures(
             rows = np.flatnonzero(band)
         ax.plot_wireframe(gx[rows], gy[rows], gz[rows], rstride=1 if view == "front" else 2, cstride=1,
                           color="0.65", linewidth=0.3, label="barrier z_b + eps (h = 0)")
+        if view == "top":  # seen from above the wireframe is a flat grid: add its contours
+            ax.contour(gx, gy, gz, levels=8, zdir="z", offset=float(gz.max()), cmap="Greys", linewidths=0.6)
         c = scene.centreline
         ax.scatter(scene.coarse[:, 0], scene.coarse[:, 1], scene.coarse[:, 2], s=6, color="limegreen", label="rope points")
         ax.plot(c[scene.strand, 0], c[scene.strand, 1], c[scene.strand, 2], color="darkgreen", linewidth=2.0, label="intervening strand")
