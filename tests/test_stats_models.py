@@ -22,6 +22,8 @@ from assistdlo.analysis.models import (
     stars,
 )
 from assistdlo.analysis.pipeline import load_study
+from assistdlo.analysis.report import to_booktabs
+from assistdlo.analysis.study import merge_survey
 from assistdlo.errors import InputError
 from assistdlo.params import Params
 
@@ -164,3 +166,20 @@ def test_holm_invariants(p):
     assert np.all(adj >= np.asarray(p) - 1e-15) and np.all(adj <= 1.0)
     order = np.argsort(p, kind="stable")
     assert np.all(np.diff(adj[order]) >= -1e-15)      # monotone in the raw p
+
+
+def test_failed_optimizer_is_reported_and_fallback_used():
+    """lbfgs hits a singular matrix on this item; the fallback optimizers take over, visibly."""
+    merged = merge_survey(*load_study())
+    p = P.replace(analysis={"lmm_optimizers": ["lbfgs"]})
+    fit = fit_lmm(merged, "CTRL", p)
+    ref = fit_lmm(merged, "CTRL", P)
+    assert any("lbfgs" in n and "(failed)" in n for n in fit.notes)
+    assert fit.extra["optimizer"] in P.analysis.lmm_fallback_optimizers
+    assert fit.extra["reml_llf"] == pytest.approx(ref.extra["reml_llf"], abs=1e-4)
+
+
+def test_booktabs_escapes():
+    tex = to_booktabs(pd.DataFrame({"rate %": ["5_1"], "p": [0.0001]}), "A & B", "tab:x")
+    assert r"\textbf{rate \%}" in tex and r"5\_1" in tex and r"\caption{A \& B}" in tex
+    assert tex.index(r"\toprule") < tex.index(r"\midrule") < tex.index(r"\bottomrule")
