@@ -221,3 +221,13 @@ def test_unsaturated_cable_uses_the_value_channel_when_prompted() -> None:
     dark = np.repeat(np.where(cable[:, :, None] > 0, 25, 200), 3, axis=2).astype(np.uint8)
     seg_d = ColourModelSegmenter.from_rgb(dark, pts[::60], params=PP)
     assert (hsv_otsu_mask(dark, PP, seg_d.rope_hsv) == (cable > 0)).mean() >= 0.99
+
+
+@pytest.mark.parametrize("name", ["Blue", "Green", "Red", "Orange"])
+def test_colour_segmenter_from_known_rope_colour(name: str) -> None:
+    rgb, rope, box = scene_image(ROPES[name].colour_rgb, seed=6)
+    seg = ColourModelSegmenter.from_colour(ROPES[name].colour_rgb, PP)
+    M = clean_mask(refine_mask(seg.segment(rgb), hsv_otsu_mask(rgb, PP, seg.rope_hsv)), PP)
+    assert M[rope].mean() >= 0.95 and M[~rope].mean() <= 0.002 and not M[box].any()
+    with pytest.raises(InputError, match="colour_rgb must be 3 values"):
+        ColourModelSegmenter.from_colour((300, 0, 0))

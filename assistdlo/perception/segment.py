@@ -183,6 +183,33 @@ class ColourModelSegmenter(Segmenter):
         return seg
 
     @classmethod
+    def from_colour(
+        cls,
+        colour_rgb: tuple[int, int, int],
+        params: Params | PerceptionParams | None = None,
+        shading: tuple[float, float] = (0.4, 1.0),
+    ) -> ColourModelSegmenter:
+        """A segmenter for a rope of known dominant colour (e.g. ``Rope.colour_rgb``), no image.
+
+        The model is fitted to the colour under Lambertian shading factors in
+        ``shading`` (dark flank to lit top), as prompts on a real rope would
+        sample it. For simulation and quick starts; prompts on a reference
+        image are the paper's initialisation.
+        """
+        rgb = np.asarray(colour_rgb, dtype=np.float64)
+        if rgb.shape != (3,) or not np.all((rgb >= 0) & (rgb <= 255)):
+            raise InputError(f"colour_rgb must be 3 values in 0-255, got {colour_rgb!r}")
+        lo, hi = shading
+        if not 0.0 < lo <= hi <= 1.5:
+            raise InputError(f"shading must satisfy 0 < low <= high <= 1.5, got {shading!r}")
+        ramp = np.linspace(lo, hi, 32)[:, None] * rgb[None, :]  # (32, 3)
+        seg = cls(params)
+        rows = 2 * int(seg.pp.prompt_radius_px) + 2
+        img = np.repeat(np.clip(np.rint(ramp), 0, 255).astype(np.uint8)[None], rows, axis=0)
+        seg.prompt(img, np.column_stack([np.arange(32.0), np.full(32, rows // 2)]))
+        return seg
+
+    @classmethod
     def from_prompt_file(
         cls, path: str | Path, params: Params | PerceptionParams | None = None
     ) -> ColourModelSegmenter:
