@@ -61,20 +61,24 @@ def main() -> None:
         base = statistics.median(io_only(params) for _ in range(args.reps))
         print(f"sample: {SAMPLE.name}, {duration:.2f} s recorded, 1 core, {args.reps} reps (medians)")
         print(f"baseline I/O only (read + decode + TF): {base:.3f} s wall, {duration / base:.1f}x real time")
-        print(f"{'mode':<9} {'wall_s':>7} {'x_realtime':>10} {'vs_io':>6}   stage medians / p99 (ms)")
+        print(f"{'mode':<9} {'wall_s':>7} {'cpu_s':>6} {'x_realtime':>10} {'x_rt_cpu':>8} {'vs_io':>6}"
+              "   stage medians / p99 (ms)")
         for mode in REPLAY_MODES:
-            walls, stages = [], None
+            walls, cpus, stages = [], [], None
             for r in range(args.reps):
                 out = tmp / f"{mode}{r}"
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 replay_trial(SAMPLE, out, mode=mode, params=params)
                 walls.append(time.perf_counter() - t0)
+                cpus.append(time.process_time() - c0)
                 stages = json.loads((out / "sample_trial.timing.json").read_text())["stages"]
-            w = statistics.median(walls)
+            w, c = statistics.median(walls), statistics.median(cpus)
             st = "  ".join(f"{k.split('.')[-1]} {v['median_ms']:.2f}/{v['p99_ms']:.2f}"
                            for k, v in stages.items() if k in ("perception.total", "perception.mask",
                                                                "perception.trace", "assist.step"))
-            print(f"{mode:<9} {w:7.3f} {duration / w:10.2f} {w / base:6.2f}   {st}")
+            print(f"{mode:<9} {w:7.3f} {c:6.3f} {duration / w:10.2f} {duration / c:8.2f} {w / base:6.2f}   {st}")
+        print("(x_rt_cpu = duration / CPU time of this process: what a quiet core would give; "
+              f"load average now {os.getloadavg()[0]:.1f})")
         # batch scaling
         src = tmp / "batch_in"
         src.mkdir()
