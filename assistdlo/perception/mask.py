@@ -18,8 +18,9 @@ channel instead and keeps the rope's side.
 blob-shaped components (area / max-inscribed-radius^2 < ``min_elongation``:
 boxes, cups) and fills holes smaller than ``min_hole_px`` (the inside of a
 real loop is larger and stays a hole, so the loop survives tracing). Holes
-are background components not touching the image border (8-connected: a
-hole that leaks diagonally is left open, which never harms a loop).
+are the inner contours of ``cv2.findContours(RETR_CCOMP)``; a hole's size is
+its contour polygon's area, which runs through the surrounding rope pixels'
+centres, so it is the hole's pixel count plus about half its perimeter.
 """
 
 from __future__ import annotations
@@ -86,7 +87,9 @@ def hsv_otsu_mask(
         sat = cv2.medianBlur(sat, k | 1)
     thr, _ = cv2.threshold(sat, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
     thr = max(float(thr), float(pp.otsu_min_saturation))
-    return (sat > thr) & (hsv[:, :, 2] >= pp.otsu_min_value)
+    _, b_sat = cv2.threshold(sat, thr, 1, cv2.THRESH_BINARY)  # 0/1 uint8
+    _, b_val = cv2.threshold(hsv[:, :, 2], float(pp.otsu_min_value) - 0.5, 1, cv2.THRESH_BINARY)
+    return cv2.bitwise_and(b_sat, b_val).view(np.bool_)  # 0/1 bytes: a valid bool view
 
 
 def refine_mask(S: np.ndarray, B: np.ndarray) -> np.ndarray:
@@ -112,12 +115,15 @@ def clean_mask(mask: np.ndarray, params: Params | PerceptionParams | None = None
     pp = perception_params(params)
     m = check_mask(mask).astype(np.uint8)
     if pp.min_hole_px > 0:
-        n, lab, stats, _ = _components(1 - m)
-        h, w = m.shape
-        x0, y0, bw, bh, area = stats.T
-        inner = (x0 > 0) & (y0 > 0) & (x0 + bw < w) & (y0 + bh < h)  # touching the border: not a hole
-        for i in np.flatnonzero(inner & (area < pp.min_hole_px)).tolist():
-            _set_component(m, lab, stats[i], i, 1)
+        # holes are the child contours of a two-level hierarchy; fill the small ones
+        contours, hier = cv2.findContours(m, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+        if hier is not None:
+            small = [
+                c for c, hr in zip(contours, hier[0], strict=True)
+                if hr[3] >= 0 and cv2.contourArea(c) < pp.min_hole_px
+            ]
+            if small:
+                cv2.drawContours(m, small, -1, 1, thickness=-1)
     n, lab, stats, _ = _components(m)
     if n <= 1:
         return m.astype(bool)
