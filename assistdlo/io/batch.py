@@ -159,13 +159,19 @@ def _write_index(path: Path, rows: list[dict[str, Any]]) -> None:
     atomic_write_text(path, buf.getvalue())
 
 
+#: modules the replay imports lazily (open3d alone takes seconds): imported once in the
+#: fork server instead of once per worker
+_PRELOAD = ("assistdlo.io.replay", "assistdlo.io.readers", "open3d", "foxglove", "rosbags.highlevel",
+            "mcap.reader", "mcap_ros1.decoder", "mcap_ros2.decoder", "mcap_protobuf.decoder")
+
+
 def _submit_pool(workers: int) -> tuple[Callable[..., Future], Callable[[], None]]:
     import multiprocessing as mp
 
     # forkserver: workers fork from a clean server process (no threads of ours, e.g. the
     # progress bar); preloading the replay stack there makes each worker start in ms
     ctx = mp.get_context("forkserver")
-    ctx.set_forkserver_preload(["assistdlo.io.replay"])
+    ctx.set_forkserver_preload(list(_PRELOAD))
     ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
     return ex.submit, lambda: ex.shutdown(wait=True, cancel_futures=True)
 
