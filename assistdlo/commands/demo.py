@@ -16,6 +16,7 @@ from assistdlo.params import load_params
 #: (label, "module:function") in the order the pipeline runs.
 DEMO_STEPS: tuple[tuple[str, str], ...] = (
     ("parameters", "assistdlo.commands.demo:demo_params"),
+    ("synthetic scenes", "assistdlo.sim.preview:demo"),
     ("assist funnel", "assistdlo.commands.assist:demo"),
     ("calibration", "assistdlo.commands.calibrate:demo"),
 )
