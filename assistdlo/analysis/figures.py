@@ -28,14 +28,14 @@ __all__ = ["write_figures"]
 _MODE_COLOURS = ("#7f7f7f", "#1f77b4", "#ff7f0e", "#2ca02c")
 _ROPE_COLOURS = {"Green": "#2ca02c", "Blue": "#1f77b4", "Red": "#d62728", "Orange": "#ff7f0e"}
 _GROUPS = ("naive", "expert")
-_DPI = 120
+_DPI = 100
 # Paper figure order of the 2 x 6 subjective grid.
 _GRID = ("MD", "PD", "TD", "PS", "EF", "CTRL", "HELP", "UND", "INT", "WANT", "FGHT", "SAVE")
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=_DPI, bbox_inches="tight")
+        fig.savefig(tmp, format="png", dpi=_DPI)
     plt.close(fig)
     return path
 
@@ -53,7 +53,7 @@ def _bars(ax: plt.Axes, labels: list[str], mean: np.ndarray, lo: np.ndarray, hi:
 
 def _success(tables: dict[str, pd.DataFrame], params: Params, out: Path) -> Path:
     t = tables["success_by_mode"]
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), sharey=True)
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), sharey=True, layout="constrained")
     for ax, g in zip(axes, _GROUPS, strict=True):
         d = t[t["subgroup"] == g].set_index("mode").reindex(params.study.modes)
         _bars(ax, list(d.index), d["rate_pct"].to_numpy(), d["ci_low_pct"].to_numpy(),
@@ -67,7 +67,7 @@ def _success(tables: dict[str, pd.DataFrame], params: Params, out: Path) -> Path
 def _tct(tables: dict[str, pd.DataFrame], key: str, levels: tuple[str, ...], colours: list[str],
          title: str, path: Path) -> Path:
     t = tables[f"tct_by_{key}"]
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), sharey=True)
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), sharey=True, layout="constrained")
     for ax, g in zip(axes, _GROUPS, strict=True):
         d = t[t["subgroup"] == g].set_index(key).reindex(levels)
         m, s = d["mean"].to_numpy(float), np.nan_to_num(d["sd"].to_numpy(float))
@@ -98,6 +98,7 @@ def _subjective(merged: pd.DataFrame, group: str, params: Params, out: Path) -> 
     modes = list(params.study.modes)
     d = merged[merged["expertise"] == group]
     fig, axes = plt.subplots(2, 6, figsize=(16, 5.6))
+    fig.subplots_adjust(left=0.03, right=0.99, top=0.88, bottom=0.12, wspace=0.3, hspace=0.55)
     for ax, item in zip(axes.ravel(), _GRID, strict=True):
         data = [d.loc[d["mode"] == m, item].dropna().to_numpy(float) for m in modes]
         _violins(ax, data, np.arange(len(modes), dtype=float), list(_MODE_COLOURS))
@@ -108,13 +109,12 @@ def _subjective(merged: pd.DataFrame, group: str, params: Params, out: Path) -> 
         ax.grid(axis="y", alpha=0.3)
     n = d["participant"].nunique()
     fig.suptitle(f"Subjective metrics, {group} users (N={n}): violins, mean (diamond), median (bar)")
-    fig.tight_layout()
     return _save(fig, out / f"subjective_{group}.png")
 
 
 def _rope_likert(merged: pd.DataFrame, params: Params, out: Path) -> Path:
     ropes = list(params.study.ropes)
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), layout="constrained")
     for ax, item in zip(axes, ("R-EXP", "R-PROP"), strict=True):
         for k, g in enumerate(_GROUPS):
             d = merged[merged["expertise"] == g]
