@@ -12,6 +12,7 @@ Conventions
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -38,13 +39,20 @@ ARMS: tuple[Arm, Arm] = ("left", "right")
 CAMERAS: tuple[CameraName, CameraName, CameraName] = ("left", "right", "main")
 
 
-def _finite_vector(name: str, value: object, size: int) -> np.ndarray:
-    arr = np.asarray(value, dtype=np.float64)
+def _finite_vector(name: str, value: object, size: int) -> tuple[np.ndarray, list[float]]:
+    """A fresh float64 copy of ``value`` with shape ``(size,)`` and its values as floats.
+
+    Pose construction is on the control hot path (several per arm and step):
+    checks run on a Python list, which is several times faster than numpy
+    reductions on 3-4 elements.
+    """
+    arr = np.array(value, dtype=np.float64)
     if arr.shape != (size,):
         raise InputError(f"{name} must have shape ({size},), got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise InputError(f"{name} must be finite, got {arr.tolist()}")
-    return arr
+    vals = arr.tolist()
+    if not all(map(math.isfinite, vals)):
+        raise InputError(f"{name} must be finite, got {vals}")
+    return arr, vals
 
 
 def as_points(name: str, value: object) -> np.ndarray:
@@ -84,13 +92,14 @@ class Pose:
     quaternion: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 0.0, 1.0]))
 
     def __post_init__(self) -> None:
-        p = _finite_vector("Pose.position", self.position, 3)
-        q = _finite_vector("Pose.quaternion", self.quaternion, 4)
-        n = float(np.linalg.norm(q))
+        p, _ = _finite_vector("Pose.position", self.position, 3)
+        q, qv = _finite_vector("Pose.quaternion", self.quaternion, 4)
+        n = math.sqrt(qv[0] * qv[0] + qv[1] * qv[1] + qv[2] * qv[2] + qv[3] * qv[3])
         if n < 1e-9:
-            raise InputError(f"Pose.quaternion must be non-zero, got {q.tolist()}")
+            raise InputError(f"Pose.quaternion must be non-zero, got {qv}")
+        if n != 1.0:
+            q /= n
         p.setflags(write=False)
-        q = q / n
         q.setflags(write=False)
         object.__setattr__(self, "position", p)
         object.__setattr__(self, "quaternion", q)
