@@ -156,6 +156,10 @@ def _blocks(a: StudyAnalysis, desc: pd.DataFrame, tests: pd.DataFrame, disc: pd.
         f"fitted with the optimizers {', '.join(an.lmm_optimizers)} (and "
         f"{', '.join(an.lmm_fallback_optimizers)} when those disagree or fail to converge); the "
         "highest REML log-likelihood is kept.",
+        "LMM fixed-effect standard errors are lme4's (X' V^-1 X)^-1 at the REML variance estimates; "
+        "tests are Wald z with a normal reference (no Satterthwaite degrees of freedom), as in "
+        "statsmodels. GEE and LMM coefficients and SEs agree with geepack and lme4 to 1e-4 "
+        "(tests/test_stats_r.py).",
         "Post-hoc: all pairwise contrasts of the fitted coefficients (Wald z; Firth: penalised LRT), "
         "Holm-corrected within each family (metric x subgroup x cell x factor). Stars on the Holm "
         f"p: * < {an.star_1:g}, ** < {an.star_2:g}, *** < {an.star_3:g}. Rope contrasts for "
