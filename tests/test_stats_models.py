@@ -183,3 +183,13 @@ def test_booktabs_escapes():
     tex = to_booktabs(pd.DataFrame({"rate %": ["5_1"], "p": [0.0001]}), "A & B", "tab:x")
     assert r"\textbf{rate \%}" in tex and r"5\_1" in tex and r"\caption{A \& B}" in tex
     assert tex.index(r"\toprule") < tex.index(r"\midrule") < tex.index(r"\bottomrule")
+
+
+def test_firth_contrasts_carry_fisher_exact(trials):
+    # Orange, naive: SA-CBF 12/12 vs PT 8/12. Fisher two-sided by hand: with margins 20 successes,
+    # 4 failures, 12 per row, P(X = k successes in row SA-CBF) = C(12,k) C(12,20-k) / C(24,20);
+    # tables at least as extreme as k=12 are k=12 and k=8: 2 * 495/10626 = 0.0931659...
+    cell = trials[(trials["rope"] == "Orange") & (trials["expertise"] == "naive")]
+    c = pairwise(fit_success(cell, P, factors=("mode",)), "mode", P).set_index(["A", "B"])
+    assert c.loc[("SA-CBF", "PT"), "p_exact"] == pytest.approx(2 * 495 / 10626, rel=1e-9)
+    assert c.loc[("VA", "PT"), "p_exact"] == pytest.approx(1.0)

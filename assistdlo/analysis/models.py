@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 import statsmodels.api as sm
-from scipy.stats import norm
+from scipy.stats import fisher_exact, norm
 from statsmodels.stats.multitest import multipletests
 
 from assistdlo.analysis.firth import firth_logit, firth_lrt
@@ -49,7 +49,7 @@ __all__ = [
 ]
 
 CONTRAST_COLUMNS = ["metric", "subgroup", "cell", "factor", "A", "B", "estimate", "se", "z",
-                    "p_unc", "p_holm", "stars", "se_robust", "p_robust", "method", "n_obs"]
+                    "p_unc", "p_holm", "stars", "se_robust", "p_robust", "p_exact", "method", "n_obs"]
 
 
 @dataclass
@@ -298,6 +298,23 @@ def _null_map(names: list[str], a: str | None, b: str | None) -> np.ndarray:
     return np.delete(T, idx[b], axis=1)
 
 
+def _fisher(fit: ModelFit, factor: str, a: str | None, b: str | None) -> float:
+    """Fisher's exact test (two-sided) of success between levels a and b (None = reference),
+    pooled over the other factors: a sensitivity check next to the Firth test."""
+    idx = {n: i for i, n in enumerate(fit.names)}
+    cols = [i for n, i in idx.items() if n.startswith(f"{factor}[")]
+
+    def member(col: str | None) -> np.ndarray:
+        if col is None:
+            return ~np.any(fit.X[:, cols] == 1.0, axis=1)
+        return fit.X[:, idx[col]] == 1.0
+
+    ma, mb = member(a), member(b)
+    table = [[int(fit.y[ma].sum()), int((1 - fit.y[ma]).sum())],
+             [int(fit.y[mb].sum()), int((1 - fit.y[mb]).sum())]]
+    return float(fisher_exact(table)[1])
+
+
 def pairwise(fit: ModelFit, factor: str, params: Params) -> pd.DataFrame:
     """All pairwise level contrasts of ``factor`` (A minus B, A the later level), Holm within them."""
     levels = fit.levels.get(factor, [])
@@ -323,16 +340,19 @@ def pairwise(fit: ModelFit, factor: str, params: Params) -> pd.DataFrame:
             _, p = firth_lrt(fit.X, fit.y, T, max_iter=params.analysis.firth_max_iter,
                              tol=params.analysis.firth_tol)
             method = "Firth penalised LRT"
+            p_exact = _fisher(fit, factor, ca if ca in idx else None, cb if cb in idx else None)
         else:
             p = float(2.0 * norm.sf(abs(z)))
             method = (f"GEE Wald z ({fit.stars_cov} cov)" if fit.kind == "GEE"
                       else "LMM Wald z (REML)")
+        if fit.kind != "Firth":
+            p_exact = np.nan
         se_r = p_r = np.nan
         if "robust" in fit.covs:
             se_r = float(_sqrt(c @ fit.covs["robust"] @ c))
             p_r = float(2.0 * norm.sf(abs(est / se_r)))
         rows.append([fit.metric, fit.subgroup, fit.cell, factor, a_lev, b_lev, est, se, z, p,
-                     np.nan, "", se_r, p_r, method, fit.n_obs])
+                     np.nan, "", se_r, p_r, p_exact, method, fit.n_obs])
     out = pd.DataFrame(rows, columns=CONTRAST_COLUMNS)
     if len(out):
         out["p_holm"] = holm(out["p_unc"].to_numpy())

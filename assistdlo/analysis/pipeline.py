@@ -128,6 +128,7 @@ def _contrast_view(c: pd.DataFrame) -> pd.DataFrame:
         "SE": c["se"].map(lambda v: f"{v:.3f}"), "p": c["p_unc"].map(fmt_p),
         "p Holm": c["p_holm"].map(fmt_p), "": c["stars"],
         "p robust (GEE)": c["p_robust"].map(lambda v: fmt_p(v) if np.isfinite(v) else ""),
+        "p Fisher exact": c["p_exact"].map(lambda v: fmt_p(v) if np.isfinite(v) else ""),
         "method": c["method"]})
 
 
@@ -150,7 +151,8 @@ def _blocks(a: StudyAnalysis, desc: pd.DataFrame, tests: pd.DataFrame, disc: pd.
         f"{an.gee_stars_cov.replace('_', '-')} covariance.",
         "Separation (a mode or rope level at 0 % or 100 % success, a NaN coefficient, or |coef| > "
         f"{an.separation_abs_coef:g}): the GEE is replaced by Firth's penalised logistic regression "
-        "with penalised likelihood-ratio tests (observations treated as independent).",
+        "with penalised likelihood-ratio tests (observations treated as independent); the stars use "
+        "Firth. Fisher's exact test on the pooled 2 x 2 table is shown next to it as a check.",
         "Completion time (successful trials only) and each questionnaire item: linear mixed model, "
         "random intercept per participant, fixed effects mode + rope, REML (statsmodels MixedLM), "
         f"fitted with the optimizers {', '.join(an.lmm_optimizers)} (and "
