@@ -373,6 +373,15 @@ def build_study(params: Params | None = None, seed: int | None = None,
     return df, survey
 
 
+def _stat(x: np.ndarray, stat: str) -> float:
+    """count / mean / sd / median of ``x`` (NaN when too few values)."""
+    if stat == "count":
+        return float(len(x))
+    if len(x) < (2 if stat == "sd" else 1):
+        return float("nan")
+    return float({"mean": np.mean, "sd": lambda a: np.std(a, ddof=1), "median": np.median}[stat](x))
+
+
 def check_targets(trials: pd.DataFrame, survey: pd.DataFrame | None = None,
                   pub: dict | None = None) -> pd.DataFrame:
     """Compare a trial (and survey) table with every exact published target.
@@ -387,10 +396,7 @@ def check_targets(trials: pd.DataFrame, survey: pd.DataFrame | None = None,
         rows.append((t.name, t.stat, t.value, v, t.decimals, t.agrees(v)))
     for t in tct_targets(pub):
         x = succ.loc[_select(succ, t.where), "completion_time_s"].to_numpy(float)
-        need = {"count": 0, "mean": 1, "sd": 2, "median": 1}[t.stat]
-        v = np.nan if len(x) < need else {
-            "count": lambda: len(x), "mean": x.mean, "sd": lambda: x.std(ddof=1),
-            "median": lambda: float(np.median(x))}[t.stat]()
+        v = _stat(x, t.stat)
         rows.append((t.name, t.stat, t.value, float(v), t.decimals, t.agrees(float(v))))
     if survey is not None:
         sub = pub["subjective_means_all"]
