@@ -14,7 +14,10 @@ Prints, at 640x360 and 1280x720, the median and p99 ms per frame of
   for reference, the ``skeletonize`` call alone),
 * ``per-camera full``: :meth:`CameraPipeline.process` (mask + trace + 3D),
 
-and the baseline/Voronoi ratio from the same run. Frames: both wrist views of
+and the baseline/Voronoi ratio from the same run. CPU time (``thread_time``)
+is reported next to wall time because a shared machine inflates wall time;
+on a loaded machine CPU time is inflated too (cache and core sharing), so the
+minimum is printed as well. Frames: both wrist views of
 every rope colour x shape (seed 0). Targets (issue 2): trace <= 10 ms and
 per-camera <= 33 ms at 640x360. Threads are pinned to one (OpenMP, BLAS, OpenCV).
 """
@@ -119,7 +122,7 @@ def main() -> int:
     segs = {r: reference_segmenter(r, params) for r in ROPES}
     print(f"perception benchmark: 1 thread, {n_scenes} scenes x 2 cameras, {repeats} repeats per frame, "
           f"load average {os.getloadavg()[0]:.2f}")
-    print(f"{'resolution':<11} {'step':<22} {'CPU median ms':>14} {'CPU p99 ms':>11} "
+    print(f"{'resolution':<11} {'step':<22} {'CPU median ms':>14} {'CPU p99 ms':>11} {'CPU min ms':>11} "
           f"{'wall median ms':>15} {'wall p99 ms':>12}")
     for width, height in ((640, 360), (1280, 720)):
         r = bench_resolution(width, height, params, segs, n_scenes, repeats)
@@ -128,7 +131,7 @@ def main() -> int:
             wall, cpu = np.array(ts).T
             med[step] = float(np.median(cpu))
             print(f"{width}x{height:<7} {step:<22} {med[step]:>14.2f} {np.percentile(cpu, 99):>11.2f} "
-                  f"{np.median(wall):>15.2f} {np.percentile(wall, 99):>12.2f}")
+                  f"{cpu.min():>11.2f} {np.median(wall):>15.2f} {np.percentile(wall, 99):>12.2f}")
         ratio = med["trace (skeletonize)"] / med["trace (voronoi)"]
         print(f"{width}x{height:<7} ratio skeletonize / voronoi trace (CPU medians): {ratio:.2f}x "
               f"(mean nodes per frame: voronoi {r['nodes'][0]:.0f}, skeleton {r['nodes'][1]:.0f})")
