@@ -165,7 +165,12 @@ class RosbagsReader(LogReader):
         if not conns:
             return
         for conn, t_ns, raw in self._reader.messages(connections=conns):
-            yield conn.topic, t_ns, conn.msgtype, self._reader.deserialize(raw, conn.msgtype)
+            try:
+                msg = self._reader.deserialize(raw, conn.msgtype)
+            except Exception as err:
+                raise _fail(self.path, f"cannot decode {conn.msgtype} on topic {conn.topic!r} at "
+                            f"log time {t_ns * 1e-9:.6f} s", err) from err
+            yield conn.topic, t_ns, conn.msgtype, msg
 
 
 class McapReader(LogReader):
