@@ -185,16 +185,28 @@ def _walk(pred: np.ndarray, source: int, target: int) -> list[int]:
     return path[::-1]
 
 
-def _peel(alive: np.ndarray, e0: np.ndarray, e1: np.ndarray, prot: np.ndarray) -> np.ndarray:
-    """Remove unprotected leaves layer by layer (vectorised) until none is left."""
-    n = len(alive)
-    while True:
-        ea = alive[e0] & alive[e1]
-        degree = np.bincount(e0[ea], minlength=n) + np.bincount(e1[ea], minlength=n)
-        leaves = alive & (degree <= 1) & ~prot
-        if not leaves.any():
-            return alive
-        alive = alive & ~leaves
+def _peel(alive: np.ndarray, G: csr_matrix, prot: np.ndarray) -> np.ndarray:
+    """Remove unprotected nodes of degree <= 1 until none is left (a queue over the CSR graph).
+
+    The surviving set does not depend on the removal order, so this equals
+    peeling leaf layers one by one; it costs one step per removed node.
+    """
+    indptr, indices = G.indptr.tolist(), G.indices.tolist()
+    keep = alive.tolist()
+    prot_l = prot.tolist()
+    deg = np.diff(G.indptr).tolist()
+    stack = np.flatnonzero(alive & (np.diff(G.indptr) <= 1) & ~prot).tolist()
+    while stack:
+        i = stack.pop()
+        if not keep[i]:
+            continue
+        keep[i] = False
+        for j in indices[indptr[i] : indptr[i + 1]]:
+            if keep[j]:
+                deg[j] -= 1
+                if deg[j] <= 1 and not prot_l[j]:
+                    stack.append(j)
+    return np.array(keep, dtype=bool)
 
 
 def prune_graph(
@@ -231,13 +243,13 @@ def prune_graph(
     alive[e1] = True
     prot = np.zeros(n_nodes, dtype=bool)
     prot[list(protected)] = True
-    core = _peel(alive, e0, e1, prot)
-    if min_branch <= 0 or not core.any() or np.array_equal(core, alive):
-        return core
     if G is None:
         G = _symmetric(n_nodes, edges, lengths)
-    dist, pred, _ = dijkstra(
-        G, directed=False, indices=np.flatnonzero(core), min_only=True, return_predecessors=True
+    core = _peel(alive, G, prot)
+    if min_branch <= 0 or not core.any() or np.array_equal(core, alive):
+        return core
+    dist, pred, _ = dijkstra(  # G holds both directions: directed=True skips a transpose
+        G, directed=True, indices=np.flatnonzero(core), min_only=True, return_predecessors=True
     )
     degree = np.bincount(e0, minlength=n_nodes) + np.bincount(e1, minlength=n_nodes)
     leaves = np.flatnonzero(alive & ~core & (degree == 1) & np.isfinite(dist))
@@ -302,16 +314,17 @@ def trace_graph(
     comps: list[tuple[float, list[int]]] = []
     cand = np.flatnonzero((comp_nodes >= 2) & (comp_len >= pp.min_trace_px))
     if len(cand):
-        # double sweep, all components at once (one Dijkstra call per sweep)
-        d0 = dijkstra(G, directed=False, indices=first[cand])
+        # double sweep, all components at once (one Dijkstra call per sweep); G is symmetric,
+        # so directed=True gives the undirected distances without scipy's extra transpose
+        d0 = dijkstra(G, directed=True, indices=first[cand])
         a = _argmax_finite(d0)
-        d1, p1 = dijkstra(G, directed=False, indices=a, return_predecessors=True)
+        d1, p1 = dijkstra(G, directed=True, indices=a, return_predecessors=True)
         b = _argmax_finite(d1)
         d_ab = d1[np.arange(len(cand)), b]
         cyc = comp_edges[cand] >= comp_nodes[cand]  # components with a cycle: one more sweep
         d2 = p2 = None
         if cyc.any():
-            d2, p2 = dijkstra(G, directed=False, indices=b[cyc], return_predecessors=True)
+            d2, p2 = dijkstra(G, directed=True, indices=b[cyc], return_predecessors=True)
             c2 = _argmax_finite(d2)
         k_cyc = 0
         for k in range(len(cand)):
