@@ -10,7 +10,7 @@ Prints, at 640x360 and 1280x720, the median and p99 ms per frame of
 * ``mask``: B(I) + S(I) (prompted colour model) + AND + clean-up,
 * ``trace (voronoi)``: :func:`extract_trace` on the refined masks,
 * ``trace (skeletonize)``: the baseline, scikit-image ``skeletonize`` + the
-  identical graph pruning (:func:`skeleton_trace`) on the same masks (and,
+  identical graph pruning (:func:`~assistdlo.perception.skeleton.skeleton_trace`) on the same masks (and,
   for reference, the ``skeletonize`` call alone),
 * ``per-camera full``: :meth:`CameraPipeline.process` (mask + trace + 3D),
 
@@ -44,7 +44,8 @@ from skimage.morphology import skeletonize  # noqa: E402
 from assistdlo.params import load_params  # noqa: E402
 from assistdlo.perception.evaluate import evaluate_scene, reference_segmenter  # noqa: E402
 from assistdlo.perception.pipeline import CameraPipeline  # noqa: E402
-from assistdlo.perception.trace import extract_trace, skeleton_trace  # noqa: E402
+from assistdlo.perception.skeleton import skeleton_trace  # noqa: E402
+from assistdlo.perception.trace import extract_trace  # noqa: E402
 from assistdlo.sim import scene as sim  # noqa: E402
 
 ROPES = ("Blue", "Green", "Red", "Orange")

@@ -13,13 +13,8 @@ from scipy.spatial import cKDTree
 
 from assistdlo.errors import InputError
 from assistdlo.params import PerceptionParams, load_params
-from assistdlo.perception.trace import (
-    Trace,
-    contour_samples,
-    extract_trace,
-    prune_graph,
-    skeleton_trace,
-)
+from assistdlo.perception.skeleton import skeleton_trace
+from assistdlo.perception.trace import Trace, contour_samples, extract_trace, prune_graph
 
 H, W = 360, 640
 PP = load_params().perception

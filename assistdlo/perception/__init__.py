@@ -15,7 +15,7 @@ Both cameras (:class:`~assistdlo.perception.pipeline.RopeEstimator`)::
       ── open3d voxel grid: coarse (control) and fine (display) ── RopeState   (fusion)
 
 Modules: ``segment`` (Segmenter registry, colour model), ``sam2_backend``
-(optional), ``mask``, ``trace`` (and the scikit-image skeleton baseline),
+(optional), ``mask``, ``trace``, ``skeleton`` (the scikit-image baseline),
 ``project``, ``fusion``, ``pipeline``, ``single`` (one image, used by
 ``assistdlo perceive``) and ``evaluate`` (accuracy against synthetic ground
 truth; imports :mod:`assistdlo.sim` lazily).
