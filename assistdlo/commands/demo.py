@@ -19,6 +19,7 @@ DEMO_STEPS: tuple[tuple[str, str], ...] = (
     ("synthetic scenes", "assistdlo.sim.preview:demo"),
     ("assist funnel", "assistdlo.commands.assist:demo"),
     ("calibration", "assistdlo.commands.calibrate:demo"),
+    ("study statistics", "assistdlo.analysis.cli:demo"),
 )
 
 
