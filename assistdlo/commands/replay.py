@@ -69,7 +69,8 @@ def run(args: argparse.Namespace) -> int:
     trials = find_trials(args.inputs, exclude=out)
     workers = params.replay.workers if args.workers is None else args.workers
     res = replay_batch(trials, out, mode=args.mode, params=params, workers=workers,
-                       dask=args.dask, resume=not args.force, progress=True, topic_map=tm)
+                       dask=args.dask, resume=not args.force, progress=True, topic_map=tm,
+                       prompts=args.prompts)
     print(f"{len(trials)} trials: {len(res.replayed)} replayed, {len(res.skipped)} up to date, "
           f"{len(res.failed)} failed -> {res.index}")
     for name, err in res.failed:

@@ -104,12 +104,13 @@ def _mtime(p: Path) -> float:
     return p.stat().st_mtime
 
 
-def is_complete(log: Path, out_dir: str | Path) -> bool:
+def is_complete(log: Path, out_dir: str | Path, prompts: str | Path | None = None) -> bool:
     """True when the trial's outputs all exist and are newer than its inputs."""
     outs = output_paths(out_dir, trial_name(log))
     if not all(p.exists() for p in outs.all()):
         return False
-    inputs = [log] + [p for p in [default_prompts(log)] if p is not None]
+    prompt = Path(prompts) if prompts is not None else default_prompts(log)
+    inputs = [log] + [p for p in [prompt] if p is not None]
     return min(p.stat().st_mtime for p in outs.all()) >= max(_mtime(p) for p in inputs)
 
 
@@ -121,11 +122,12 @@ def _one_line(err: BaseException, log: Path) -> str:
 
 
 def replay_job(log: str | Path, out_dir: str | Path, mode: str, params: Params,
-               topic_map: TopicMap | None = None) -> dict[str, Any]:
+               topic_map: TopicMap | None = None, prompts: str | Path | None = None) -> dict[str, Any]:
     """Replay one trial; never raises for a bad trial (status 'failed' + one-line error)."""
     log = Path(log)
     try:
-        summary = replay_trial(log, out_dir, mode=mode, params=params, topic_map=topic_map)
+        summary = replay_trial(log, out_dir, mode=mode, params=params, topic_map=topic_map,
+                               prompts=prompts)
     except Exception as err:  # the batch boundary: one bad trial must not stop the others
         return {"trial": trial_name(log), "status": "failed", "error": _one_line(err, log)}
     return {"trial": trial_name(log), "status": "ok", "error": "", "summary": summary}
@@ -179,7 +181,7 @@ def _submit_pool(workers: int) -> tuple[Callable[..., Future], Callable[[], None
 def replay_batch(trials: Iterable[str | Path], out_dir: str | Path, *, mode: str = "sa-cbf",
                  params: Params, workers: int = 1, dask: str | None = None,
                  resume: bool = True, progress: bool = False,
-                 topic_map: TopicMap | None = None) -> BatchResult:
+                 topic_map: TopicMap | None = None, prompts: str | Path | None = None) -> BatchResult:
     """Replay ``trials`` into ``out_dir`` and write ``out_dir/index.csv``.
 
     Parameters
@@ -192,6 +194,8 @@ def replay_batch(trials: Iterable[str | Path], out_dir: str | Path, *, mode: str
         Skip trials whose outputs are complete and newer than their inputs.
     progress : bool
         Show a ``rich`` progress bar.
+    prompts : path, optional
+        One prompts file for every trial (default: each log's ``<stem>.prompts.json``).
     """
     logs = [Path(t) for t in trials]
     names = [trial_name(p) for p in logs]
@@ -206,7 +210,7 @@ def replay_batch(trials: Iterable[str | Path], out_dir: str | Path, *, mode: str
     res = BatchResult()
     todo = []
     for log in logs:
-        if resume and is_complete(log, out_dir):
+        if resume and is_complete(log, out_dir, prompts):
             summary = json.loads(output_paths(out_dir, trial_name(log)).summary.read_text())
             res.rows.append(_row({"trial": trial_name(log), "status": "ok", "summary": summary}))
             res.skipped.append(trial_name(log))
@@ -225,16 +229,17 @@ def replay_batch(trials: Iterable[str | Path], out_dir: str | Path, *, mode: str
     with Progress(disable=not progress, transient=False) as bar:
         task = bar.add_task(f"replay ({mode})", total=len(todo))
         if dask:
-            _run_dask(dask, todo, out_dir, mode, params, topic_map, collect,
+            _run_dask(dask, todo, out_dir, mode, params, topic_map, prompts, collect,
                       lambda: bar.advance(task))
         elif workers == 1 or len(todo) <= 1:
             for log in todo:
-                collect(replay_job(log, out_dir, mode, params, topic_map))
+                collect(replay_job(log, out_dir, mode, params, topic_map, prompts))
                 bar.advance(task)
         else:
             submit, shutdown = _submit_pool(min(workers, len(todo)))
             try:
-                futs = [submit(replay_job, log, out_dir, mode, params, topic_map) for log in todo]
+                futs = [submit(replay_job, log, out_dir, mode, params, topic_map, prompts)
+                        for log in todo]
                 for f in as_completed(futs):
                     collect(f.result())
                     bar.advance(task)
@@ -247,7 +252,8 @@ def replay_batch(trials: Iterable[str | Path], out_dir: str | Path, *, mode: str
 
 
 def _run_dask(address: str, todo: list[Path], out_dir: Path, mode: str, params: Params,
-              topic_map: TopicMap | None, collect: Callable[[dict], None],
+              topic_map: TopicMap | None, prompts: str | Path | None,
+              collect: Callable[[dict], None],
               advance: Callable[[], None]) -> None:
     try:
         from distributed import Client
@@ -262,7 +268,7 @@ def _run_dask(address: str, todo: list[Path], out_dir: Path, mode: str, params: 
         raise InputError(f"cannot connect to the Dask scheduler at {address!r}: {err}") from err
     try:
         futs = [client.submit(replay_job, str(log), str(out_dir), mode, params, topic_map,
-                              pure=False, key=f"replay-{trial_name(log)}-{i}")
+                              None if prompts is None else str(prompts), pure=False, key=f"replay-{trial_name(log)}-{i}")
                 for i, log in enumerate(todo)]
         for f in dask_completed(futs):
             collect(f.result())
