@@ -94,3 +94,13 @@ def test_merge_is_deterministic_on_ties(log, tmp_path):
     first_t = merged[0][0]
     tie = [b for t, b, _ in merged if t == first_t]
     assert len(tie) >= 4 and tie == sorted(tie) and tie.count(0) == tie.count(1)
+
+
+def test_human_pose_in_another_frame_is_transformed_to_world(tmp_path):
+    ref = write_synthetic_log(tmp_path / "w.bag", "bag", seconds=0.3)
+    log = write_synthetic_log(tmp_path / "b.bag", "bag", seconds=0.3, human_frame="base")
+    with TrialLog(ref.path, load_params()) as a, TrialLog(log.path, load_params()) as b:
+        pa = [e.value.position for e in a.events() if e.kind == "human"]
+        pb = [e.value.position for e in b.events() if e.kind == "human"]
+    # world -> base is a static lift of 0.5 m
+    np.testing.assert_allclose(np.array(pb) - np.array(pa), [[0.0, 0.0, 0.5]] * len(pa), atol=1e-12)

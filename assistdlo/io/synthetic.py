@@ -40,7 +40,8 @@ class SyntheticLog:
 def write_synthetic_log(path: str | Path, fmt: str = "bag", *, seconds: float = 1.0,
                         seed: int = 0, color_encoding: str = "rgb8", depth_encoding: str = "16UC1",
                         width: int = 32, height: int = 24, topic_map: TopicMap | None = None,
-                        reverse_pose_stamps: bool = False, smooth: bool = False) -> SyntheticLog:
+                        reverse_pose_stamps: bool = False, smooth: bool = False,
+                        human_frame: str | None = None) -> SyntheticLog:
     """Write a seeded synthetic log to ``path`` in ``fmt`` (see ``WRITER_FORMATS``).
 
     Parameters
@@ -53,6 +54,8 @@ def write_synthetic_log(path: str | Path, fmt: str = "bag", *, seconds: float = 
         Make the human pose header stamps run backwards (bad-input tests).
     smooth : bool
         Colour images are smooth ramps (for lossy JPEG) instead of noise.
+    human_frame : str, optional
+        Frame of the human poses (default the world frame; ``"base"`` sits 0.5 m above it).
     """
     rng = np.random.default_rng(seed)
     tm = topic_map or default_topic_map()
@@ -116,7 +119,8 @@ def write_synthetic_log(path: str | Path, fmt: str = "bag", *, seconds: float = 
         t = t0 + i / 90
         stamp = t0 + (n_pose - i) / 90 if reverse_pose_stamps else t
         p = Pose(np.array([0.4 + 0.05 * (t - t0), 0.1, 0.3]))
-        add(t, arm.human_pose, "geometry_msgs/msg/PoseStamped", mf.pose_stamped(stamp, tm.world_frame, p))
+        add(t, arm.human_pose, "geometry_msgs/msg/PoseStamped",
+            mf.pose_stamped(stamp, human_frame or tm.world_frame, p))
         add(t, arm.robot_pose, "geometry_msgs/msg/PoseStamped", mf.pose_stamped(t, tm.world_frame, p))
     add(t0 + seconds / 2, arm.gripper_cmd, "std_msgs/msg/Bool", mf.bool(True))
     add(t0 + seconds / 2 + 0.1, arm.gripper_state, "std_msgs/msg/Bool", mf.bool(True))
