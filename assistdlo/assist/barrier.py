@@ -96,11 +96,11 @@ class HeightFieldBarrier(Barrier):
             )
         if index is None and points is not None and len(points) > 0:
             index = RopeIndex(points)
-        self._tree = None
+        self._index: RopeIndex | None = None  # all funnels: nearest point by the index
         self._xy = np.zeros((0, 2))
         if index is not None:
             if self.funnels == "all":
-                self._tree = index.tree_xy
+                self._index = index
                 self._xy = index.xy
             else:
                 if target is None:
@@ -108,24 +108,29 @@ class HeightFieldBarrier(Barrier):
                 keep = index.tree.query_ball_point(np.asarray(target, dtype=np.float64), params.intent.r_step_m)
                 # a handful of points: brute force beats building a tree each step
                 self._xy = index.xy[np.sort(np.asarray(keep, dtype=np.intp))]
+        self._fx = np.ascontiguousarray(self._xy[:, 0])  # (M,) funnel x, for the brute force
+        self._fy = np.ascontiguousarray(self._xy[:, 1])  # (M,)
 
     @property
     def funnel_points_xy(self) -> np.ndarray:
         """The (M, 2) table-plane points that carry a funnel."""
         return self._xy
 
-    def _nearest(self, x: np.ndarray) -> tuple[float, float, float]:
-        """(dx, dy, d^2) from the nearest funnel point to ``x`` in the table plane."""
-        if self._tree is not None:
-            _, i = self._tree.query(x[:2])
-            p = self._xy[i]
-        elif len(self._xy):
-            diff = self._xy - x[:2]
-            p = self._xy[int(np.argmin(np.einsum("ij,ij->i", diff, diff)))]
+    def _nearest(self, x: float, y: float) -> tuple[float, float, float]:
+        """(dx, dy, d^2) from the nearest funnel point to ``(x, y)`` in the table plane."""
+        if self._index is not None:
+            i = self._index.nearest_xy(x, y)
+        elif len(self._fx):
+            ddx = self._fx - x
+            ddy = self._fy - y
+            ddx *= ddx
+            ddy *= ddy
+            ddx += ddy
+            i = int(ddx.argmin())
         else:
             return 0.0, 0.0, math.inf
-        dx = float(x[0] - p[0])
-        dy = float(x[1] - p[1])
+        dx = x - float(self._fx[i])
+        dy = y - float(self._fy[i])
         return dx, dy, dx * dx + dy * dy
 
     def surface(self, xy: np.ndarray) -> np.ndarray:
@@ -141,8 +146,8 @@ class HeightFieldBarrier(Barrier):
             Metres.
         """
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        if self._tree is not None:
-            d, _ = self._tree.query(xy)
+        if self._index is not None:
+            d, _ = self._index.tree_xy.query(xy)
         elif len(self._xy):
             d = np.sqrt(((xy[:, None, :] - self._xy[None]) ** 2).sum(axis=2).min(axis=1))
         else:
@@ -150,13 +155,21 @@ class HeightFieldBarrier(Barrier):
         return self.z0 - self.zeta * np.exp(-(d**2) * self._inv_2s2)
 
     def evaluate(self, x: np.ndarray) -> tuple[float, np.ndarray]:
-        dx, dy, d2 = self._nearest(x)
-        if math.isinf(d2):
-            return float(x[2] - self.z0 - self.eps), np.array([0.0, 0.0, 1.0])
+        h, gx, gy = self.evaluate_xyz(float(x[0]), float(x[1]), float(x[2]))
+        return h, np.array([gx, gy, 1.0])
+
+    def evaluate_xyz(self, x: float, y: float, z: float) -> tuple[float, float, float]:
+        """``(h, dh/dx, dh/dy)`` at the point ``(x, y, z)`` in metres; ``dh/dz`` is always 1.
+
+        The scalar form of :meth:`evaluate` for the control hot path (no arrays).
+        """
+        dx, dy, d2 = self._nearest(x, y)
+        if d2 == math.inf:
+            return z - self.z0 - self.eps, 0.0, 0.0
         e = self.zeta * math.exp(-d2 * self._inv_2s2)
-        h = float(x[2]) - (self.z0 - e) - self.eps
+        h = z - (self.z0 - e) - self.eps
         g = -e * self._inv_s2
-        return h, np.array([g * dx, g * dy, 1.0])
+        return h, g * dx, g * dy
 
     def compute_barrier(self, x: np.ndarray) -> float:
         return self.evaluate(np.asarray(x, dtype=np.float64))[0]

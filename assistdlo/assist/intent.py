@@ -77,8 +77,10 @@ class IntentEstimator:
         self._prev_position: np.ndarray | None = None
         self._prev_yaw: float | None = None
         self._quat_memo: tuple[float, np.ndarray] | None = None
-        self._ball: tuple[RopeIndex, int, np.ndarray] | None = None  # (index, row, members)
+        # (index, row, members (M,), member coordinate columns (3, M))
+        self._ball: tuple[RopeIndex, int, np.ndarray, np.ndarray] | None = None
         self._prev_row: tuple[RopeIndex, int] | None = None  # where the previous target came from
+        self._target_memo: tuple[RopeIndex, Target] | None = None  # reused while unchanged
 
     def reset(self) -> None:
         """Forget the previous target (next selection is global)."""
@@ -100,17 +102,22 @@ class IntentEstimator:
         self._quat_memo = (yaw, q)
         return q
 
-    def _neighbourhood(self, index: RopeIndex, centre: np.ndarray) -> np.ndarray:
-        """Rows of the points within r_step of ``centre`` (cached while both are unchanged)."""
+    def _neighbourhood(self, index: RopeIndex, centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rows of the points within r_step of ``centre`` and their coordinate columns.
+
+        Returns ``(members (M,), columns (3, M))``, cached while the index and
+        the previous target's row are unchanged.
+        """
         ball = self._ball
         row = self._prev_row
         same = row is not None and row[0] is index
         if same and ball is not None and ball[0] is index and ball[1] == row[1]:
-            return ball[2]
+            return ball[2], ball[3]
         members = np.asarray(index.tree.query_ball_point(centre, self.params.r_step_m), dtype=np.intp)
+        cols = np.ascontiguousarray(index.points[members].T)  # (3, M)
         if same:
-            self._ball = (index, row[1], members)
-        return members
+            self._ball = (index, row[1], members, cols)
+        return members, cols
 
     def select(
         self,
@@ -148,32 +155,42 @@ class IntentEstimator:
         pts = index.points
         p = self.params
         prev = self._prev_position
+        hx, hy, hz = (float(v) for v in x_human)
         locked = False
         i = -1
         if prev is not None:
             robot_near = math.dist(x_robot, prev) < p.eps_robot_m
             human_near = math.dist(x_human, prev) < p.eps_human_m
             if robot_near or human_near:
-                nb = self._neighbourhood(index, prev)
+                nb, cols = self._neighbourhood(index, prev)
                 if len(nb):
-                    l1 = np.abs(pts[nb] - x_human).sum(axis=1)
-                    i = int(nb[int(np.argmin(l1))])
+                    l1 = np.abs(cols[0] - hx)
+                    l1 += np.abs(cols[1] - hy)
+                    l1 += np.abs(cols[2] - hz)
+                    i = int(nb[int(l1.argmin())])
                     locked = True
         if i < 0:
-            _, i = index.tree.query(x_human, p=1)
-            i = int(i)
+            i = index.nearest_l1(hx, hy, hz)
         tangent = index.tangent(i, p.pca_k)
         reference = self._prev_yaw if self._prev_yaw is not None else yaw_reference
-        if math.hypot(tangent[0], tangent[1]) < _MIN_HORIZONTAL:
+        tx, ty = float(tangent[0]), float(tangent[1])
+        if math.hypot(tx, ty) < _MIN_HORIZONTAL:
             yaw = reference if reference is not None else 0.0
         else:
-            raw = math.atan2(tangent[1], tangent[0])
+            raw = math.atan2(ty, tx)
             yaw = nearest_equivalent_yaw(raw, raw if reference is None else reference)
-        position = pts[i]
-        self._prev_position = position
         self._prev_row = (index, i)
         self._prev_yaw = yaw
-        return Target(i, position, tangent, yaw, self._quaternion(yaw), locked)
+        memo = self._target_memo
+        if (memo is not None and memo[0] is index and memo[1].index == i and memo[1].yaw == yaw
+                and memo[1].locked == locked):
+            self._prev_position = memo[1].position
+            return memo[1]  # Target is immutable: the same selection returns the same object
+        position = pts[i]
+        self._prev_position = position
+        target = Target(i, position, tangent, yaw, self._quaternion(yaw), locked)
+        self._target_memo = (index, target)
+        return target
 
 
 class FixedTarget(IntentEstimator):

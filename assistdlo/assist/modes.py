@@ -23,14 +23,13 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from assistdlo.assist.intent import IntentEstimator, Target
 from assistdlo.assist.ropeindex import IndexCache
-from assistdlo.assist.rotations import quat_slerp, yaw_of
-from assistdlo.assist.safety import WorkspaceBox, rope_usable
+from assistdlo.assist.rotations import slerp_floats, yaw_of
+from assistdlo.assist.safety import WorkspaceBox, checked_pose, rope_usable
 from assistdlo.errors import InputError, format_choices
 from assistdlo.params import Params
 from assistdlo.types import ARMS, ArmCommand, ArmInput, Pose, RopeState
@@ -40,17 +39,32 @@ __all__ = ["MODES", "BimanualAssist", "Mode", "make_mode"]
 MODES = ("pt", "va", "sa-lb", "sa-cbf")
 
 
-@dataclass
 class _Out:
-    """What a mode computes before the shared safety rules are applied."""
+    """What a mode computes before the shared safety rules are applied.
 
-    position: np.ndarray  # (3,)
-    quaternion: np.ndarray  # (4,)
-    kind: str  # "pass" | "assist" | "cbf" | "grasp"
-    target: Target | None = None
-    engaged: bool = False
-    flags: set[str] = field(default_factory=set)
-    diagnostics: dict[str, float] = field(default_factory=dict)
+    ``position`` (3,) and ``quaternion`` (4,) are arrays or lists of floats;
+    ``kind`` is ``"pass" | "assist" | "cbf" | "grasp"``. A plain slotted class:
+    one is built per arm and step.
+    """
+
+    __slots__ = ("diagnostics", "engaged", "flags", "kind", "position", "quaternion", "target")
+
+    def __init__(
+        self, position, quaternion, kind: str, target: Target | None = None, engaged: bool = False,
+        flags: set[str] | None = None, diagnostics: dict[str, float] | None = None,
+    ) -> None:
+        self.position = position
+        self.quaternion = quaternion
+        self.kind = kind
+        self.target = target
+        self.engaged = engaged
+        self.flags = set() if flags is None else flags
+        self.diagnostics = {} if diagnostics is None else diagnostics
+
+
+def _floats(v) -> list[float]:
+    """A list of Python floats from an array or a sequence."""
+    return v.tolist() if isinstance(v, np.ndarray) else [float(c) for c in v]
 
 
 class Mode(ABC):
@@ -83,6 +97,8 @@ class Mode(ABC):
         self.dt = 1.0 / params.control.control_rate_hz
         self.step_max = params.sa_cbf.v_max_m_per_s * self.dt  # per-axis catch-up step, m
         self._last: tuple[np.ndarray, np.ndarray] | None = None
+        self._last_f: tuple[list[float], list[float]] | None = None  # the same as floats
+        self._last_pose: Pose | None = None
         self._last_kind: str | None = None
         self._catching_up = False
         self._target_pose: tuple[int, float, Pose] | None = None
@@ -90,6 +106,8 @@ class Mode(ABC):
     def reset(self) -> None:
         """Forget all per-arm state (previous command, target, velocities)."""
         self._last = None
+        self._last_f = None
+        self._last_pose = None
         self._last_kind = None
         self._catching_up = False
         self._target_pose = None
@@ -127,40 +145,44 @@ class Mode(ABC):
             Control time, seconds (same clock as the stamps).
         """
         if self._last is not None and t - inp.stamp > self.params.control.human_input_timeout_s:
-            x, q = self._last
             return ArmCommand(
-                stamp=t, arm=self.arm, pose=Pose(x, q), gripper_closed=inp.gripper_closed,
+                stamp=t, arm=self.arm, pose=self._last_pose, gripper_closed=inp.gripper_closed,
                 flags=frozenset({"input_stale"}),
             )
         out = self._compute(rope, inp, t)
-        x = np.asarray(out.position, dtype=np.float64)
-        q = np.asarray(out.quaternion, dtype=np.float64)
+        # scalar arithmetic from here on: Python floats beat numpy calls on 3-4 elements
+        x = _floats(out.position)
+        q = _floats(out.quaternion)
         flags = out.flags
-        qq = float(q @ q)
+        qq = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]
         # a sum is finite only if every term is (and it overflows to inf for absurd values)
-        if not (math.isfinite(float(x[0] + x[1] + x[2]) + qq) and qq > 1e-12):
+        if not (math.isfinite(x[0] + x[1] + x[2] + qq) and qq > 1e-12):
             # defensive: never emit NaN; fall back to the human command
-            x, q = inp.human.position, inp.human.quaternion
+            x, q = inp.human.position.tolist(), inp.human.quaternion.tolist()
             flags.add("assist_unavailable")
             out.kind = "pass"
-        last = self._last
+        last = self._last_f
         if last is not None and self.uses_rope:
             if out.kind != self._last_kind and out.kind in ("pass", "assist"):
                 self._catching_up = True
             elif out.kind in ("cbf", "grasp"):
                 self._catching_up = False
             if self._catching_up:
-                gap = x - last[0]
-                if float(np.max(np.abs(gap))) > self.step_max:
-                    x = last[0] + np.clip(gap, -self.step_max, self.step_max)
+                lx = last[0]
+                s = self.step_max
+                gap = [x[0] - lx[0], x[1] - lx[1], x[2] - lx[2]]
+                if max(abs(gap[0]), abs(gap[1]), abs(gap[2])) > s:
+                    x = [lx[k] + min(max(gap[k], -s), s) for k in range(3)]
                     flags.add("handover")
                 else:
                     self._catching_up = False
-        x, changed = self.box.clamp(x)
+        x, changed = self.box.clamp_floats(x)
         if changed:
             flags.add("clamped")
-        pose = Pose(x, q)
+        pose = checked_pose(x, q)
         self._last = (pose.position, pose.quaternion)
+        self._last_f = (x, pose.quaternion.tolist())
+        self._last_pose = pose
         self._last_kind = out.kind
         return ArmCommand(
             stamp=t, arm=self.arm, pose=pose, gripper_closed=inp.gripper_closed,
@@ -212,11 +234,13 @@ class LinearBlend(Mode):
         if target is None:
             return self._pass(inp, {"assist_unavailable", "display_fine_cloud"})
         p = self.params.sa_lb
-        x_h = inp.human.position
-        d = math.dist(x_h, target.position)
+        x_h = inp.human.position.tolist()
+        x_a = target.position.tolist()
+        d = math.dist(x_h, x_a)
         alpha = 1.0 / (1.0 + math.exp(-p.c * (d / p.h - p.r)))
-        x = alpha * x_h + (1.0 - alpha) * target.position
-        q = quat_slerp(target.quaternion, inp.human.quaternion, alpha)
+        beta = 1.0 - alpha
+        x = [alpha * x_h[0] + beta * x_a[0], alpha * x_h[1] + beta * x_a[1], alpha * x_h[2] + beta * x_a[2]]
+        q = slerp_floats(target.quaternion.tolist(), inp.human.quaternion.tolist(), alpha)
         return _Out(
             x, q, "assist", target=target, engaged=True, flags={"display_fine_cloud"},
             diagnostics={"alpha": alpha, "d": d},

@@ -48,6 +48,7 @@ __all__ = [
     "register_solver",
     "solve_exact",
     "solve_exact_batch",
+    "solve_exact_floats",
 ]
 
 
@@ -189,42 +190,75 @@ def solve_exact(a: np.ndarray, b: float, v_des: np.ndarray, v_max: float) -> tup
     clamped : bool
         True when infeasible; then ``v`` maximises ``a.v`` over the box.
     """
-    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
-    d0, d1, d2 = float(v_des[0]), float(v_des[1]), float(v_des[2])
-    av = (a0, a1, a2)
-    dv = (d0, d1, d2)
+    v0, v1, v2, mu, clamped = solve_exact_floats(
+        float(a[0]), float(a[1]), float(a[2]), float(b), float(v_des[0]), float(v_des[1]), float(v_des[2]),
+        float(v_max),
+    )
+    return np.array([v0, v1, v2]), mu, clamped
+
+
+def solve_exact_floats(
+    a0: float, a1: float, a2: float, b: float, d0: float, d1: float, d2: float, v_max: float
+) -> tuple[float, float, float, float, bool]:
+    """:func:`solve_exact` on Python floats (the control hot path: no arrays).
+
+    Returns
+    -------
+    v0, v1, v2, mu, clamped
+    """
     lo, hi = -v_max, v_max
-
-    def clip(x: float) -> float:
-        return lo if x < lo else hi if x > hi else x
-
-    def g(mu: float) -> float:
-        return a0 * clip(d0 + mu * a0) + a1 * clip(d1 + mu * a1) + a2 * clip(d2 + mu * a2)
-
-    g0 = g(0.0)
+    # g(mu) = a . clip(v_des + mu a): inlined below, it is evaluated at most 7 times
+    c0 = lo if d0 < lo else hi if d0 > hi else d0
+    c1 = lo if d1 < lo else hi if d1 > hi else d1
+    c2 = lo if d2 < lo else hi if d2 > hi else d2
+    g0 = a0 * c0 + a1 * c1 + a2 * c2
     if g0 >= b:
-        return np.array([clip(d0), clip(d1), clip(d2)]), 0.0, False
+        return c0, c1, c2, 0.0, False
     sup = v_max * (abs(a0) + abs(a1) + abs(a2))
     bps = []
-    for ai, di in zip(av, dv, strict=True):
-        if ai != 0.0:
-            for bound in (lo, hi):
-                m = (bound - di) / ai
-                if 0.0 < m < math.inf:  # a denormal a_i gives m = inf
-                    bps.append(m)
+    if a0 != 0.0:
+        for bound in (lo, hi):
+            m = (bound - d0) / a0
+            if 0.0 < m < math.inf:  # a denormal a_i gives m = inf
+                bps.append(m)
+    if a1 != 0.0:
+        for bound in (lo, hi):
+            m = (bound - d1) / a1
+            if 0.0 < m < math.inf:
+                bps.append(m)
+    if a2 != 0.0:
+        for bound in (lo, hi):
+            m = (bound - d2) / a2
+            if 0.0 < m < math.inf:
+                bps.append(m)
     bps.sort()
     if sup < b or not bps:
-        v = [hi if ai > 0 else lo if ai < 0 else clip(di) for ai, di in zip(av, dv, strict=True)]
-        return np.array(v), (bps[-1] if bps else 0.0), True
+        return (
+            hi if a0 > 0 else lo if a0 < 0 else c0,
+            hi if a1 > 0 else lo if a1 < 0 else c1,
+            hi if a2 > 0 else lo if a2 < 0 else c2,
+            (bps[-1] if bps else 0.0),
+            True,
+        )
     m_prev, g_prev = 0.0, g0
     mu = bps[-1]
     for m in bps:
-        gm = g(m)
+        x0, x1, x2 = d0 + m * a0, d1 + m * a1, d2 + m * a2
+        gm = (a0 * (lo if x0 < lo else hi if x0 > hi else x0)
+              + a1 * (lo if x1 < lo else hi if x1 > hi else x1)
+              + a2 * (lo if x2 < lo else hi if x2 > hi else x2))
         if gm >= b:
             mu = m_prev + (b - g_prev) * (m - m_prev) / (gm - g_prev)
             break
         m_prev, g_prev = m, gm
-    return np.array([clip(d0 + mu * a0), clip(d1 + mu * a1), clip(d2 + mu * a2)]), mu, False
+    x0, x1, x2 = d0 + mu * a0, d1 + mu * a1, d2 + mu * a2
+    return (
+        lo if x0 < lo else hi if x0 > hi else x0,
+        lo if x1 < lo else hi if x1 > hi else x1,
+        lo if x2 < lo else hi if x2 > hi else x2,
+        mu,
+        False,
+    )
 
 
 def solve_exact_batch(
@@ -287,6 +321,26 @@ class QPSolver(ABC):
     def reset(self) -> None:  # noqa: B027 - optional hook
         """Drop warm-start state."""
 
+    def solve_cbf(
+        self, grad_h: tuple[float, float, float], h_value: float, v_des: tuple[float, float, float], *,
+        gamma: float, beta: float, v_max: float,
+    ) -> tuple[tuple[float, float, float], float, bool]:
+        """Solve the SA-CBF QP given by :func:`build_cbf_qp`'s arguments.
+
+        Returns
+        -------
+        v : tuple of 3 floats
+            m/s.
+        multiplier : float
+        clamped : bool
+            Infeasible: ``v`` is the largest safe correction.
+        """
+        sol = self.solve(build_cbf_qp(
+            np.array(grad_h), h_value, np.array(v_des), gamma=gamma, beta=beta, v_max=v_max,
+        ))
+        v = sol.v.tolist()
+        return (v[0], v[1], v[2]), sol.multiplier, sol.clamped
+
 
 class ExactSolver(QPSolver):
     """The closed-form solver (:func:`solve_exact`)."""
@@ -295,6 +349,14 @@ class ExactSolver(QPSolver):
 
     def __init__(self, params: Params | None = None) -> None:
         pass
+
+    def solve_cbf(self, grad_h, h_value, v_des, *, gamma, beta, v_max):  # type: ignore[override]
+        # the same numbers as solve(build_cbf_qp(...)): a = grad_h, b = -kappa
+        kappa = gamma * h_value + beta * h_value**3
+        v0, v1, v2, mu, clamped = solve_exact_floats(
+            grad_h[0], grad_h[1], grad_h[2], -kappa, v_des[0], v_des[1], v_des[2], float(v_max),
+        )
+        return (v0, v1, v2), mu, clamped
 
     def solve(self, qp: QP) -> Solution:
         t0 = time.perf_counter()

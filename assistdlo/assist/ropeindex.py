@@ -3,12 +3,22 @@
 A :class:`RopeIndex` holds the coarse points of one :class:`~assistdlo.types.RopeState`
 with a 3-D ``cKDTree`` (intent: L1 nearest point, r_step neighbourhood, k
 nearest for the tangent) and a 2-D ``cKDTree`` over the table-plane projection
-(the height-field barrier's nearest funnel). Perception publishes a new state at
-about 10 Hz while control runs at 100 Hz, so :class:`IndexCache` rebuilds the
-trees only when the state object changes.
+(the height-field barrier's nearest funnel, and :meth:`HeightFieldBarrier.surface`
+for many query points). Perception publishes a new state at about 10 Hz while
+control runs at 100 Hz, so :class:`IndexCache` rebuilds the index only when the
+state object changes.
+
+The trees are built lazily, on first use. The control hot path asks for one
+nearest point per arm and step: on a few hundred points a vectorised brute force
+over the coordinate columns (:meth:`RopeIndex.nearest_xy`,
+:meth:`RopeIndex.nearest_l1`) costs a few microseconds, several times less than
+a single ``cKDTree.query`` call (whose per-call overhead dominates at this size).
+Only the PCA tangents and the r_step balls (cached per target) use the trees.
 """
 
 from __future__ import annotations
+
+from functools import cached_property
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -30,12 +40,44 @@ class RopeIndex:
     def __init__(self, points: np.ndarray) -> None:
         self.points = as_points("points", points)  # (N, 3)
         self.xy = np.ascontiguousarray(self.points[:, :2])  # (N, 2)
-        self.tree = cKDTree(self.points)
-        self.tree_xy = cKDTree(self.xy)
+        cols = np.ascontiguousarray(self.points.T)  # (3, N): contiguous coordinate columns
+        self._px, self._py, self._pz = cols[0], cols[1], cols[2]
         self._tangents: dict[tuple[int, int], np.ndarray] = {}
 
     def __len__(self) -> int:
         return len(self.points)
+
+    @cached_property
+    def tree(self) -> cKDTree:
+        """3-D ``cKDTree`` over :attr:`points` (built on first use)."""
+        return cKDTree(self.points)
+
+    @cached_property
+    def tree_xy(self) -> cKDTree:
+        """2-D ``cKDTree`` over :attr:`xy` (built on first use)."""
+        return cKDTree(self.xy)
+
+    def nearest_xy(self, x: float, y: float) -> int:
+        """Row of the point nearest to ``(x, y)`` in the table plane (Euclidean).
+
+        Parameters
+        ----------
+        x, y : float
+            Table-plane coordinates, metres.
+        """
+        dx = self._px - x
+        dy = self._py - y
+        dx *= dx
+        dy *= dy
+        dx += dy
+        return int(dx.argmin())
+
+    def nearest_l1(self, x: float, y: float, z: float) -> int:
+        """Row of the point nearest to ``(x, y, z)`` in the L1 (Manhattan) metric."""
+        d = np.abs(self._px - x)
+        d += np.abs(self._py - y)
+        d += np.abs(self._pz - z)
+        return int(d.argmin())
 
     def tangent(self, index: int, k: int) -> np.ndarray:
         """Unit tangent at point ``index``: the principal axis of its k nearest points.

@@ -1,11 +1,12 @@
 """Small quaternion helpers for the control hot path.
 
 Quaternions are ``(x, y, z, w)`` unit vectors, as in
-:class:`scipy.spatial.transform.Rotation`. The yaw quaternion is built with
-``Rotation.from_euler``; SLERP is the textbook closed form evaluated in numpy,
-because constructing a ``scipy.spatial.transform.Slerp`` object costs about a
-millisecond per call on our machines (100x the whole control budget). The tests
-check :func:`quat_slerp` against ``Slerp`` to 1e-12.
+:class:`scipy.spatial.transform.Rotation`. Both helpers are closed forms in
+Python floats, because scipy's rotation objects cost tens of microseconds to
+build (a ``Slerp`` about a millisecond) and the control step has a budget of
+~150 us for both arms. The yaw quaternion ``(0, 0, sin(yaw/2), cos(yaw/2))`` is
+bit-identical to ``Rotation.from_euler('xyz', (0, 0, yaw)).as_quat()`` for yaw in
+[-pi, pi]; the tests check that, and :func:`quat_slerp` against ``Slerp`` to 1e-12.
 """
 
 from __future__ import annotations
@@ -13,9 +14,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-__all__ = ["nearest_equivalent_yaw", "quat_slerp", "wrap_angle", "yaw_of", "yaw_quaternion"]
+__all__ = [
+    "nearest_equivalent_yaw", "quat_slerp", "slerp_floats", "wrap_angle", "yaw_of", "yaw_quaternion",
+]
 
 _DOT_LINEAR = 0.9995  # cos of ~1.8 deg: below it, sin(theta) is too small for the slerp ratio
 
@@ -35,12 +37,17 @@ def quat_slerp(q0: np.ndarray, q1: np.ndarray, t: float) -> np.ndarray:
     ndarray, shape (4,)
         Unit quaternion with non-negative ``w``.
     """
+    return np.array(slerp_floats([float(v) for v in q0], [float(v) for v in q1], t))
+
+
+def slerp_floats(a: list[float], b: list[float], t: float) -> list[float]:
+    """:func:`quat_slerp` on Python floats: ``a``, ``b`` are ``[x, y, z, w]`` lists (not modified)."""
     # scalar arithmetic: four components are cheaper in floats than in numpy calls
-    a = [float(v) for v in q0]
-    b = [float(v) for v in q1]
-    dot = a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]
+    a0, a1, a2, a3 = a
+    b0, b1, b2, b3 = b
+    dot = a0 * b0 + a1 * b1 + a2 * b2 + a3 * b3
     if dot < 0.0:  # q and -q are the same rotation: take the short way round
-        b = [-v for v in b]
+        b0, b1, b2, b3 = -b0, -b1, -b2, -b3
         dot = -dot
     if dot > _DOT_LINEAR:
         wa, wb = 1.0 - t, t
@@ -48,11 +55,11 @@ def quat_slerp(q0: np.ndarray, q1: np.ndarray, t: float) -> np.ndarray:
         theta = math.acos(min(dot, 1.0))
         s = math.sin(theta)
         wa, wb = math.sin((1.0 - t) * theta) / s, math.sin(t * theta) / s
-    q = [wa * x + wb * y for x, y in zip(a, b, strict=True)]
-    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    if q[3] < 0.0:
+    q0, q1, q2, q3 = wa * a0 + wb * b0, wa * a1 + wb * b1, wa * a2 + wb * b2, wa * a3 + wb * b3
+    n = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+    if q3 < 0.0:
         n = -n
-    return np.array([q[0] / n, q[1] / n, q[2] / n, q[3] / n])
+    return [q0 / n, q1 / n, q2 / n, q3 / n]
 
 
 def wrap_angle(a: float) -> float:
@@ -72,8 +79,12 @@ def nearest_equivalent_yaw(yaw: float, reference: float) -> float:
 
 
 def yaw_quaternion(yaw: float) -> np.ndarray:
-    """Quaternion ``(x, y, z, w)`` of the Euler angles (roll, pitch, yaw) = (0, 0, yaw)."""
-    return Rotation.from_euler("xyz", (0.0, 0.0, yaw)).as_quat()
+    """Quaternion ``(x, y, z, w)`` of the Euler angles (roll, pitch, yaw) = (0, 0, yaw).
+
+    Closed form of ``Rotation.from_euler('xyz', (0, 0, yaw)).as_quat()``, shape (4,).
+    """
+    half = 0.5 * float(yaw)
+    return np.array([0.0, 0.0, math.sin(half), math.cos(half)])
 
 
 def yaw_of(q: np.ndarray) -> float:

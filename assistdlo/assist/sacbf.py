@@ -24,14 +24,12 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from assistdlo.assist.barrier import HeightFieldBarrier
 from assistdlo.assist.intent import IntentEstimator
 from assistdlo.assist.modes import Mode, _Out
-from assistdlo.assist.qp import QPSolver, build_cbf_qp, make_solver
+from assistdlo.assist.qp import QPSolver, make_solver
 from assistdlo.assist.ropeindex import IndexCache
-from assistdlo.assist.rotations import quat_slerp
+from assistdlo.assist.rotations import slerp_floats
 from assistdlo.assist.safety import rope_usable
 from assistdlo.params import Params
 
@@ -71,9 +69,9 @@ class ControlBarrierAssist(Mode):
         self._reset_arm()
 
     def _reset_arm(self) -> None:
-        self._prev_h: tuple[float, np.ndarray] | None = None  # (stamp, position)
-        self._v_h = np.zeros(3)
-        self._grasp: tuple[float, np.ndarray, np.ndarray] | None = None  # (t, x, q)
+        self._prev_h: tuple[float, list[float]] | None = None  # (stamp, position)
+        self._v_h = [0.0, 0.0, 0.0]  # m/s
+        self._grasp: tuple[float, list[float], list[float]] | None = None  # (t, x, q)
 
     def reset(self) -> None:
         super().reset()
@@ -87,14 +85,15 @@ class ControlBarrierAssist(Mode):
         """The barrier used in the last engaged step (for display and tests)."""
         return self._barrier
 
-    def _human_velocity(self, stamp: float, x_h: np.ndarray) -> np.ndarray:
+    def _human_velocity(self, stamp: float, x_h: list[float]) -> list[float]:
         prev = self._prev_h
         if prev is not None:
             gap = stamp - prev[0]
             if gap > self.params.control.human_input_timeout_s or gap < 0.0:
-                self._v_h = np.zeros(3)
+                self._v_h = [0.0, 0.0, 0.0]
             elif gap > 0.0:
-                self._v_h = (x_h - prev[1]) / gap
+                p = prev[1]
+                self._v_h = [(x_h[0] - p[0]) / gap, (x_h[1] - p[1]) / gap, (x_h[2] - p[2]) / gap]
         self._prev_h = (stamp, x_h)
         return self._v_h
 
@@ -111,23 +110,23 @@ class ControlBarrierAssist(Mode):
         return self._barrier
 
     def _compute(self, rope, inp, t):
-        x_h = inp.human.position
-        q_h = inp.human.quaternion
+        # scalar arithmetic on lists of floats: numpy calls on 3-vectors cost more than the maths
+        x_h = inp.human.position.tolist()
         v_h = self._human_velocity(inp.stamp, x_h)
-        last = self._last
+        last = self._last_f
         if last is not None and self.c.x_r_source == "command":
             x_r = last[0]
         else:
-            x_r = inp.robot.position
-        q_prev = last[1] if last is not None else q_h
+            x_r = inp.robot.position.tolist()
+        q_prev = last[1] if last is not None else inp.human.quaternion.tolist()
 
         if inp.gripper_closed:  # post-grasp handover, then free tracking
             if self._grasp is None:
                 self._grasp = (t, x_r, q_prev)
             t0, x_g, q_g = self._grasp
             eta = 1.0 if self.c.handover_s <= 0.0 else min(1.0, max(0.0, (t - t0) / self.c.handover_s))
-            x = (1.0 - eta) * x_g + eta * x_h
-            q = quat_slerp(q_g, q_h, eta)
+            x = [(1.0 - eta) * x_g[k] + eta * x_h[k] for k in range(3)]
+            q = slerp_floats(q_g, inp.human.quaternion.tolist(), eta)
             flags = {"handover"} if eta < 1.0 else set()
             return _Out(x, q, "grasp", engaged=eta < 1.0, flags=flags, diagnostics={"eta": eta})
         self._grasp = None
@@ -138,7 +137,7 @@ class ControlBarrierAssist(Mode):
         target = self._target(rope, inp)
         if target is None:
             return self._pass(inp, {"assist_unavailable", "display_fine_cloud"})
-        x_a = target.position
+        x_a = target.position.tolist()
         d = math.dist(x_h, x_a)
         eps_e = self.c.engagement_radius_m
         if d >= eps_e:
@@ -147,27 +146,37 @@ class ControlBarrierAssist(Mode):
             out.diagnostics = {"d": d}
             return out
 
-        v_target = (x_a - x_r) / self.dt_attract
-        speed_h = math.sqrt(float(v_h @ v_h))
-        breakaway = float(v_h @ v_target) < 0.0 and speed_h > self.c.breakaway_speed_m_per_s
-        v_des = (self.c.breakaway_gain * v_h + v_target) if breakaway else (v_h + v_target)
+        dta = self.dt_attract
+        v_target = [(x_a[0] - x_r[0]) / dta, (x_a[1] - x_r[1]) / dta, (x_a[2] - x_r[2]) / dta]
+        speed_h = math.sqrt(v_h[0] * v_h[0] + v_h[1] * v_h[1] + v_h[2] * v_h[2])
+        breakaway = (
+            v_h[0] * v_target[0] + v_h[1] * v_target[1] + v_h[2] * v_target[2] < 0.0
+            and speed_h > self.c.breakaway_speed_m_per_s
+        )
+        if breakaway:
+            g = self.c.breakaway_gain
+            v_des = (g * v_h[0] + v_target[0], g * v_h[1] + v_target[1], g * v_h[2] + v_target[2])
+        else:
+            v_des = (v_h[0] + v_target[0], v_h[1] + v_target[1], v_h[2] + v_target[2])
 
         barrier = self._barrier_for(rope, target)
-        h, grad = barrier.evaluate(x_r)
-        qp = build_cbf_qp(grad, h, v_des, gamma=self.c.gamma, beta=self.c.beta, v_max=self.c.v_max_m_per_s)
-        sol = self.solver.solve(qp)
-        x = x_r + sol.v * self.dt
+        h, gx, gy = barrier.evaluate_xyz(x_r[0], x_r[1], x_r[2])
+        v, mu, clamped = self.solver.solve_cbf(
+            (gx, gy, 1.0), h, v_des, gamma=self.c.gamma, beta=self.c.beta, v_max=self.c.v_max_m_per_s,
+        )
+        dt = self.dt
+        x = [x_r[0] + v[0] * dt, x_r[1] + v[1] * dt, x_r[2] + v[2] * dt]
 
         alpha = max(0.0, 1.0 - d / eps_e) * self.c.orientation_weight
-        q = quat_slerp(q_prev, target.quaternion, alpha)
+        q = slerp_floats(q_prev, target.quaternion.tolist(), alpha)
         flags = {"display_fine_cloud"}
-        if sol.clamped:
+        if clamped:
             flags.add("qp_clamped")
         return _Out(
             x, q, "cbf", target=target, engaged=True, flags=flags,
             diagnostics={
-                "d": d, "h": h, "alpha": alpha, "mu": sol.multiplier,
-                "qp_active": 1.0 if sol.multiplier > 0.0 else 0.0,
+                "d": d, "h": h, "alpha": alpha, "mu": mu,
+                "qp_active": 1.0 if mu > 0.0 else 0.0,
                 "breakaway": 1.0 if breakaway else 0.0,
             },
         )

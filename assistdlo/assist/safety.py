@@ -1,13 +1,50 @@
-"""Safety rules shared by every mode: workspace clamp and rope availability."""
+"""Safety rules shared by every mode: workspace clamp, rope availability, command poses."""
 
 from __future__ import annotations
+
+import dataclasses
+import math
 
 import numpy as np
 
 from assistdlo.params import Params
-from assistdlo.types import RopeState
+from assistdlo.types import Pose, RopeState
 
-__all__ = ["WorkspaceBox", "rope_usable"]
+__all__ = ["WorkspaceBox", "checked_pose", "rope_usable"]
+
+# checked_pose fills a Pose directly only while Pose has exactly these fields
+_POSE_FIELDS_OK = [f.name for f in dataclasses.fields(Pose)] == ["position", "quaternion"]
+
+
+def checked_pose(x: list[float], q: list[float]) -> Pose:
+    """The :class:`Pose` ``Pose(x, q)`` for values the caller has already checked.
+
+    The control step checks its command once (finite, clamped into the
+    workspace box, quaternion norm well above zero); this builds the same
+    object as the validating constructor (read-only float64 copies, the
+    quaternion divided by its norm unless that is exactly 1) without
+    validating a second time.
+
+    Parameters
+    ----------
+    x : list of 3 floats
+        Finite position, metres.
+    q : list of 4 floats
+        Finite quaternion ``(x, y, z, w)`` with a norm > 1e-9.
+    """
+    if not _POSE_FIELDS_OK:  # Pose changed shape: use its own constructor
+        return Pose(np.array(x), np.array(q))
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    p_arr = np.array(x, dtype=np.float64)
+    q_arr = np.array(q, dtype=np.float64)
+    if n != 1.0:
+        q_arr /= n
+    p_arr.setflags(write=False)
+    q_arr.setflags(write=False)
+    pose = object.__new__(Pose)
+    object.__setattr__(pose, "position", p_arr)
+    object.__setattr__(pose, "quaternion", q_arr)
+    return pose
 
 
 class WorkspaceBox:
@@ -34,12 +71,17 @@ class WorkspaceBox:
             True when any coordinate was moved (or was NaN/inf: then it is set to
             the box centre on that axis).
         """
+        out, changed = self.clamp_floats([float(x[0]), float(x[1]), float(x[2])])
+        return np.array(out), changed
+
+    def clamp_floats(self, x: list[float]) -> tuple[list[float], bool]:
+        """:meth:`clamp` on a list of three Python floats (returns a new list)."""
         out = [0.0, 0.0, 0.0]
         changed = False
         for k in range(3):
-            v = float(x[k])
+            v = x[k]
             lo, hi = self._lo[k], self._hi[k]
-            if not (v == v) or v in (float("inf"), float("-inf")):
+            if not (v == v) or v in (math.inf, -math.inf):
                 v = 0.5 * (lo + hi)
                 changed = True
             elif v < lo:
@@ -47,7 +89,7 @@ class WorkspaceBox:
             elif v > hi:
                 v, changed = hi, True
             out[k] = v
-        return np.array(out), changed
+        return out, changed
 
 
 def rope_usable(rope: RopeState | None, t: float, params: Params) -> bool:
