@@ -5,7 +5,7 @@ in brackets):
 
 * accepted wrist frames and main-camera frames: colour ``rgb8``, depth
   ``16UC1`` millimetres, ``camera_info`` and the optical frame's pose on
-  ``/tf`` [frame stamp];
+  ``/tf``, headers stamped with the frame's stamp [the tick that received it - 2 ns];
 * per control tick ``t`` and arm: robot EE pose and gripper state [t - 1 ns],
   the gripper button [t - 1 ns] and the human pose the tick used, stamped
   ``t`` [t], then the command on ``/assistdlo/<arm>/command`` [t];
@@ -124,41 +124,52 @@ class SessionRecorder:
             except BaseException as err:
                 self._error = err
 
-    def _put(self, topic: str, msgtype: str, t: float, msg: Any, before: bool = False) -> None:
+    def _put(self, topic: str, msgtype: str, t: float, msg: Any, before: int = 0) -> None:
+        """Queue ``msg`` at log time ``t`` minus ``before`` nanoseconds."""
         if self._closed:
             raise InputError(f"recorder {self.path} is closed")
-        self._queue.put((topic, msgtype, max(to_ns(t) - (1 if before else 0), 0), msg))
+        self._queue.put((topic, msgtype, max(to_ns(t) - int(before), 0), msg))
         self.messages += 1
 
     # ------------------------------------------------------------------ content
-    def frame(self, frame: CameraFrame) -> None:
-        """A camera frame: colour, depth (16UC1), camera_info, camera pose on /tf."""
+    def frame(self, frame: CameraFrame, t_received: float | None = None) -> None:
+        """A camera frame: colour, depth (16UC1), camera_info, camera pose on /tf.
+
+        Headers carry the frame's stamp; the log time is when the runner received
+        it (``t_received`` minus 2 ns: before that tick's other inputs), so replay
+        perceives the frames in the order the runner did, and never after the
+        tick that applied their result (a late-running loop can apply a result
+        at a scheduled tick time earlier than the frame's stamp).
+        """
         ct = self.tm.cameras[frame.camera]
         t, f = frame.stamp, self.f
+        t_log, before = (t, 0) if t_received is None else (t_received, 2)
         h, w = frame.rgb.shape[:2]
         tf = f.tf_message([f.transform_stamped(t, self.tm.world_frame, ct.frame, frame.T_world_camera)])
-        self._put(self.tm.tf, "tf2_msgs/msg/TFMessage", t, tf)
-        self._put(ct.info, "sensor_msgs/msg/CameraInfo", t, f.camera_info(t, ct.frame, frame.K, w, h))
-        self._put(ct.color, "sensor_msgs/msg/Image", t, f.image(t, ct.frame, frame.rgb, "rgb8"))
+        self._put(self.tm.tf, "tf2_msgs/msg/TFMessage", t_log, tf, before)
+        self._put(ct.info, "sensor_msgs/msg/CameraInfo", t_log, f.camera_info(t, ct.frame, frame.K, w, h),
+                  before)
+        self._put(ct.color, "sensor_msgs/msg/Image", t_log, f.image(t, ct.frame, frame.rgb, "rgb8"), before)
         if frame.depth_m is not None:
             d = frame.depth_m
             units = np.zeros(d.shape, dtype=np.uint16)
             ok = np.isfinite(d)
             units[ok] = np.clip(np.rint(d[ok] / self.depth_scale_m), 0, 65535).astype(np.uint16)
-            self._put(ct.depth, "sensor_msgs/msg/Image", t, f.image(t, ct.frame, units, "16UC1"))
+            self._put(ct.depth, "sensor_msgs/msg/Image", t_log, f.image(t, ct.frame, units, "16UC1"),
+                      before)
 
     def robot(self, t: float, state: RobotState) -> None:
         """Measured EE pose and gripper state of one arm at tick ``t``."""
         at = self.tm.arms[state.arm]
         self._put(at.robot_pose, "geometry_msgs/msg/PoseStamped", t,
-                  self.f.pose_stamped(t, self.tm.world_frame, state.pose), before=True)
+                  self.f.pose_stamped(t, self.tm.world_frame, state.pose), before=1)
         self._put(at.gripper_state, "std_msgs/msg/Bool", t, self.f.bool(state.gripper_closed),
-                  before=True)
+                  before=1)
 
     def human(self, t: float, inp: HumanInput) -> None:
         """The human input a tick used (gripper first, so replay pairs them), stamped ``t``."""
         at = self.tm.arms[inp.arm]
-        self._put(at.gripper_cmd, "std_msgs/msg/Bool", t, self.f.bool(inp.gripper), before=True)
+        self._put(at.gripper_cmd, "std_msgs/msg/Bool", t, self.f.bool(inp.gripper), before=1)
         self._put(at.human_pose, "geometry_msgs/msg/PoseStamped", t,
                   self.f.pose_stamped(t, self.tm.world_frame, inp.pose))
 
@@ -169,10 +180,10 @@ class SessionRecorder:
 
     def perception_done(self, t: float, camera: str, frame_stamp: float) -> None:
         self._put(self.tm.perception_done, "std_msgs/msg/Header", t,
-                  self.f.header_msg(frame_stamp, camera), before=True)
+                  self.f.header_msg(frame_stamp, camera), before=1)
 
     def mode(self, t: float, mode: str) -> None:
-        self._put(self.tm.mode, "std_msgs/msg/String", t, self.f.string(mode), before=True)
+        self._put(self.tm.mode, "std_msgs/msg/String", t, self.f.string(mode), before=1)
 
     def event(self, t: float, name: str) -> None:
         self._put(self.tm.events, "std_msgs/msg/String", t, self.f.string(name))

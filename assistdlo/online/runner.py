@@ -162,7 +162,7 @@ class Runner:
                     st.dropped[f.camera] = st.dropped.get(f.camera, 0) + 1
                     continue
             if rec is not None:
-                rec.frame(f)
+                rec.frame(f, t)
             if self.live is not None and f.camera == "main":
                 self.live.image(f)
         for obs, _t_ready in self.perception.finished(t):

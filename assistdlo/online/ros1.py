@@ -1,0 +1,359 @@
+"""The ROS 1 backend: a rospy node with the replay topic map.
+
+Subscribes (topic map :class:`~assistdlo.io.topics.TopicMap`, ``data/topics.toml``):
+
+* per wrist camera ``<color>`` and ``<depth>`` as ``sensor_msgs/Image`` (rgb8/bgr8;
+  16UC1 mm or 32FC1 m) or, on ``<topic>/compressed``, ``sensor_msgs/CompressedImage``;
+  ``<info>`` (``sensor_msgs/CameraInfo``); the main camera the same way (live view only);
+* ``/tf`` and ``/tf_static`` (``tf2_msgs/TFMessage``): the optical frames' poses in
+  ``world`` at each image stamp (interpolated like replay does);
+* per arm the VR pose ``/vr/<arm>/pose`` and button ``/vr/<arm>/gripper``, the
+  robot's ``/franka_<arm>/ee_pose`` and ``/franka_<arm>/gripper_closed``.
+
+Publishes ``/assistdlo/<arm>/command`` (``geometry_msgs/PoseStamped`` in ``world``,
+stamped with the control time), ``/assistdlo/<arm>/gripper_command``
+(``std_msgs/Bool``), ``/assistdlo/mode`` (``std_msgs/String``, latched) and
+``/assistdlo/perception_done`` (``std_msgs/Header``).
+
+Running it inside a ROS 1 environment (Noetic, or Debian's ``ros-core`` +
+``python3-rospy`` for ``/usr/bin/python3``): make a virtual environment with
+``/usr/bin/python3 -m venv --system-site-packages .venv``, ``pip install -e .``
+into it, start (or point ``ROS_MASTER_URI`` at) a master, then
+``assistdlo online --ros --mode sa-cbf --record trial.bag``. The node's time is
+ROS time (``rospy.get_time``; simulated time with ``/use_sim_time``) minus a
+whole-second epoch (:attr:`Ros1Robot.epoch_s`, printed at start): the
+recording is in session time, the published stamps are absolute ROS time.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from assistdlo.errors import BackendUnavailable, MissingTransformError
+from assistdlo.io import decode as D
+from assistdlo.io.tf import TFBuffer
+from assistdlo.io.topics import TopicMap, load_topic_map
+from assistdlo.online.interface import HumanInput, RobotInterface, RobotState
+from assistdlo.params import Params
+from assistdlo.types import ARMS, ArmCommand, CameraFrame
+
+__all__ = ["Ros1Robot", "run_ros_node"]
+
+
+def _rospy():
+    try:
+        import rospy
+    except ImportError as err:
+        raise BackendUnavailable(
+            "the ROS 1 backend needs rospy: on Debian apt-get install ros-core python3-rospy "
+            "python3-sensor-msgs python3-geometry-msgs python3-tf2-msgs, and use a venv made with "
+            "'/usr/bin/python3 -m venv --system-site-packages'") from err
+    return rospy
+
+
+class Ros1Robot(RobotInterface):
+    """A robot behind ROS 1 topics.
+
+    Parameters
+    ----------
+    params : Params
+    topic_map : TopicMap, optional
+    node_name : str
+    cameras : tuple[str, ...]
+        Cameras to subscribe (wrist cameras are perceived; ``main`` feeds the live view).
+    """
+
+    name = "ros1"
+    realtime = True
+
+    def __init__(self, params: Params, topic_map: TopicMap | None = None,
+                 node_name: str = "assistdlo_online",
+                 cameras: tuple[str, ...] = ("left", "right", "main")) -> None:
+        rospy = _rospy()
+        from geometry_msgs.msg import PoseStamped
+        from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+        from std_msgs.msg import Bool, Header, String
+        from tf2_msgs.msg import TFMessage
+
+        self.rospy = rospy
+        self.params = params
+        self.tm = topic_map or load_topic_map()
+        rospy.init_node(node_name, anonymous=False, disable_signals=True)
+        # session clock: ROS time minus a whole-second epoch, so stamps stay exact
+        # to the nanosecond in float seconds (epoch-scale floats resolve only ~0.2 us)
+        self.epoch_s = int(rospy.get_time())
+        self._lock = threading.Lock()
+        self._tf = TFBuffer(params.replay.tf_max_gap_s)
+        self._K: dict[str, Any] = {}
+        self._parts: dict[tuple[str, int], dict[str, Any]] = {}
+        self._frames: list[CameraFrame] = []
+        self._inputs: list[HumanInput] = []
+        self._button = dict.fromkeys(ARMS, False)
+        self._robot: dict[str, RobotState] = {}
+        self._gripper = dict.fromkeys(ARMS, False)
+        self.cameras = tuple(cameras)
+        self._subs = []
+        sub = rospy.Subscriber
+        self._subs.append(sub(self.tm.tf, TFMessage, self._on_tf, queue_size=100))
+        self._subs.append(sub(self.tm.tf_static, TFMessage, self._on_tf_static, queue_size=10))
+        for cam in self.cameras:
+            ct = self.tm.cameras[cam]
+            for role, topic in (("rgb", ct.color), ("depth", ct.depth)):
+                self._subs.append(sub(topic, Image, self._on_image, (cam, role, "sensor_msgs/msg/Image"),
+                                      queue_size=2, buff_size=2**24))
+                self._subs.append(sub(topic + "/compressed", CompressedImage, self._on_image,
+                                      (cam, role, "sensor_msgs/msg/CompressedImage"),
+                                      queue_size=2, buff_size=2**24))
+            self._subs.append(sub(ct.info, CameraInfo, self._on_info, cam, queue_size=2))
+        for arm in ARMS:
+            at = self.tm.arms[arm]
+            self._subs.append(sub(at.human_pose, PoseStamped, self._on_human, arm, queue_size=10))
+            self._subs.append(sub(at.gripper_cmd, Bool, self._on_button, arm, queue_size=10))
+            self._subs.append(sub(at.robot_pose, PoseStamped, self._on_robot, arm, queue_size=10))
+            self._subs.append(sub(at.gripper_state, Bool, self._on_gripper, arm, queue_size=10))
+        pub = rospy.Publisher
+        self._pub_cmd = {a: pub(self.tm.arms[a].command, PoseStamped, queue_size=100) for a in ARMS}
+        self._pub_grip = {a: pub(f"/assistdlo/{a}/gripper_command", Bool, queue_size=100) for a in ARMS}
+        self._pub_mode = pub(self.tm.mode, String, queue_size=1, latch=True)
+        self._pub_done = pub(self.tm.perception_done, Header, queue_size=10)
+        self._msgs = {"PoseStamped": PoseStamped, "Bool": Bool, "String": String, "Header": Header}
+        self.perception_cameras = tuple(c for c in ("left", "right") if c in self.cameras)
+
+    # ------------------------------------------------------------------ callbacks (rospy threads)
+    def _rel(self, stamp: Any) -> float:
+        """Session time (s) of a ROS time: (secs - epoch) + nsecs * 1e-9, as replay decodes it."""
+        return (int(stamp.secs) - self.epoch_s) + int(stamp.nsecs) * 1e-9
+
+    def to_ros_time(self, t: float) -> Any:
+        """The ROS time of session time ``t`` (exact to the nanosecond)."""
+        ns = round(t * 1e9)
+        return self.rospy.Time(self.epoch_s + ns // 10**9, ns % 10**9)
+
+    def _on_tf(self, msg: Any, static: bool = False) -> None:
+        samples = [D.TransformSample(self._rel(tr.header.stamp), s.parent, s.child, s.translation,
+                                     s.quaternion)
+                   for tr, s in zip(msg.transforms, D.decode_tf(msg, "tf2_msgs/msg/TFMessage"),
+                                    strict=True)]
+        with self._lock:
+            for s in samples:
+                self._tf.add(s, static=static)
+
+    def _on_tf_static(self, msg: Any) -> None:
+        self._on_tf(msg, static=True)
+
+    def _on_info(self, msg: Any, cam: str) -> None:
+        K, _, _, _ = D.decode_camera_info(msg, "sensor_msgs/msg/CameraInfo")
+        with self._lock:
+            self._K[cam] = K
+
+    def _on_image(self, msg: Any, key: tuple[str, str, str]) -> None:
+        cam, role, msgtype = key
+        _, frame_id = D.decode_header(msg)
+        stamp = self._rel(msg.header.stamp)
+        where = f"ROS topic of camera {cam!r} ({role})"
+        if role == "rgb":
+            value = D.decode_color(msg, msgtype, where)
+        else:
+            value = D.decode_depth(msg, msgtype, where, self.params.sim.depth_scale_m)
+        ns = msg.header.stamp.to_nsec()
+        with self._lock:
+            slot = self._parts.setdefault((cam, ns), {"stamp": stamp, "frame_id": frame_id})
+            slot[role] = value
+
+    def _on_human(self, msg: Any, arm: str) -> None:
+        _, _, pose = D.decode_pose_stamped(msg, "geometry_msgs/msg/PoseStamped")
+        stamp = self._rel(msg.header.stamp)
+        with self._lock:
+            self._inputs.append(HumanInput(stamp, arm, pose, self._button[arm]))
+
+    def _on_button(self, msg: Any, arm: str) -> None:
+        with self._lock:
+            self._button[arm] = bool(msg.data)
+
+    def _on_robot(self, msg: Any, arm: str) -> None:
+        _, _, pose = D.decode_pose_stamped(msg, "geometry_msgs/msg/PoseStamped")
+        stamp = self._rel(msg.header.stamp)
+        with self._lock:
+            self._robot[arm] = RobotState(stamp, arm, pose, self._gripper[arm])
+
+    def _on_gripper(self, msg: Any, arm: str) -> None:
+        with self._lock:
+            self._gripper[arm] = bool(msg.data)
+            s = self._robot.get(arm)
+            if s is not None:
+                self._robot[arm] = RobotState(s.stamp, arm, s.pose, self._gripper[arm])
+
+    # ------------------------------------------------------------------ interface
+    def now(self) -> float:
+        """Session time: ROS time minus :attr:`epoch_s`, seconds."""
+        t = self.rospy.Time.now()
+        return (int(t.secs) - self.epoch_s) + int(t.nsecs) * 1e-9
+
+    def poll_inputs(self) -> list[HumanInput]:
+        with self._lock:
+            out, self._inputs = self._inputs, []
+        return out
+
+    def poll_frames(self) -> list[CameraFrame]:
+        """Colour + depth pairs whose camera info and optical-frame transform are known."""
+        out = []
+        now = self.now()
+        with self._lock:
+            for key in sorted(self._parts, key=lambda k: k[1]):
+                cam, _ = key
+                slot = self._parts[key]
+                if "rgb" not in slot or "depth" not in slot or cam not in self._K:
+                    if now - slot["stamp"] > self.params.online.ros_frame_wait_s:
+                        del self._parts[key]  # its partner never came
+                    continue
+                frame_id = slot["frame_id"] or self.tm.cameras[cam].frame
+                try:
+                    T = self._tf.lookup(self.tm.world_frame, frame_id, slot["stamp"])
+                except MissingTransformError:
+                    if now - slot["stamp"] > self.params.online.ros_frame_wait_s:
+                        del self._parts[key]
+                    continue
+                del self._parts[key]
+                out.append(CameraFrame(slot["stamp"], cam, slot["rgb"], slot["depth"], self._K[cam], T))
+        return out
+
+    def robot_state(self, arm: str) -> RobotState | None:
+        with self._lock:
+            return self._robot.get(arm)
+
+    def send(self, commands: dict[str, ArmCommand]) -> None:
+        PoseStamped, Bool = self._msgs["PoseStamped"], self._msgs["Bool"]
+        for arm, cmd in commands.items():
+            msg = PoseStamped()
+            msg.header.stamp = self.to_ros_time(cmd.stamp)
+            msg.header.frame_id = self.tm.world_frame
+            p, q = cmd.pose.position, cmd.pose.quaternion
+            msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(v) for v in p)
+            (msg.pose.orientation.x, msg.pose.orientation.y, msg.pose.orientation.z,
+             msg.pose.orientation.w) = (float(v) for v in q)
+            self._pub_cmd[arm].publish(msg)
+            self._pub_grip[arm].publish(Bool(data=bool(cmd.gripper_closed)))
+
+    def publish_mode(self, mode: str) -> None:
+        self._pub_mode.publish(self._msgs["String"](data=mode))
+
+    def publish_perception_done(self, camera: str, stamp: float) -> None:
+        h = self._msgs["Header"]()
+        h.stamp = self.to_ros_time(stamp)
+        h.frame_id = camera
+        self._pub_done.publish(h)
+
+    def close(self) -> None:
+        for s in self._subs:
+            s.unregister()
+        self._subs = []
+
+
+class _Announcer:
+    """Recorder facade that also publishes mode and perception_done on ROS."""
+
+    def __init__(self, ros: Ros1Robot, recorder: Any) -> None:
+        self._ros, self.recorder = ros, recorder
+
+    def __getattr__(self, name: str) -> Any:
+        if self.recorder is None:
+            return lambda *a, **k: None
+        return getattr(self.recorder, name)
+
+    def mode(self, t: float, mode: str) -> None:
+        self._ros.publish_mode(mode)
+        if self.recorder is not None:
+            self.recorder.mode(t, mode)
+
+    def perception_done(self, t: float, camera: str, frame_stamp: float) -> None:
+        self._ros.publish_perception_done(camera, frame_stamp)
+        if self.recorder is not None:
+            self.recorder.perception_done(t, camera, frame_stamp)
+
+    def close(self) -> None:
+        if self.recorder is not None:
+            self.recorder.close()
+
+
+def _reference_frames(prompts: str | Path | None, params: Params) -> list[CameraFrame]:
+    """Frames of the prompts' reference images (flat 0.5 m depth) to warm perception up."""
+    import json
+
+    import cv2
+    import numpy as np
+
+    if prompts is None:
+        return []
+    src = Path(prompts)
+    entries = json.loads(src.read_text())
+    out = []
+    for e in entries if isinstance(entries, list) else [entries]:
+        bgr = cv2.imread(str(src.parent / e["image"]), cv2.IMREAD_COLOR)
+        if bgr is None:
+            continue
+        h, w = bgr.shape[:2]
+        f = 0.5 * w
+        K = np.array([[f, 0.0, 0.5 * (w - 1)], [0.0, f, 0.5 * (h - 1)], [0.0, 0.0, 1.0]])
+        depth = np.full((h, w), 0.5, dtype=np.float32)
+        for cam in ("left", "right"):
+            out.append(CameraFrame(0.0, cam, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), depth, K, np.eye(4)))
+        break
+    return out
+
+
+def run_ros_node(params: Params, *, mode: str = "sa-cbf", duration_s: float = 3600.0,
+                 record: str | Path | None = None, live: Any = None, topics: str | Path | None = None,
+                 prompts: str | Path | None = None, on_tick: Callable | None = None,
+                 wait_for_input_s: float | None = None) -> Any:
+    """Run the assistance node until ``duration_s`` passes or SIGINT/SIGTERM.
+
+    Parameters
+    ----------
+    prompts : path, optional
+        Colour-segmenter prompts JSON (as replay's ``--prompts``); copied beside
+        the recording as ``<stem>.prompts.json`` so replay picks it up.
+    wait_for_input_s : float, optional
+        Wait up to this long for the first human input before the clock starts.
+    """
+    import shutil
+    import time
+
+    from assistdlo.online.record import SessionRecorder
+    from assistdlo.online.runner import Runner, make_core
+
+    tm = load_topic_map(topics)
+    segmenters = None
+    if prompts is not None:
+        from assistdlo.io.replay import load_segmenters
+
+        segmenters = load_segmenters(prompts, ("left", "right"), params)
+    robot = Ros1Robot(params, tm)
+    recorder = None
+    try:
+        core = make_core(params, mode, segmenters=segmenters)
+        if record is not None:
+            recorder = SessionRecorder(record, tm, params.sim.depth_scale_m)
+            if prompts is not None:
+                src = Path(prompts)
+                dst_dir = Path(record).parent
+                entries = __import__("json").loads(src.read_text())
+                for e in entries if isinstance(entries, list) else [entries]:
+                    shutil.copyfile(src.parent / e["image"], dst_dir / e["image"])
+                shutil.copyfile(src, dst_dir / f"{Path(record).stem}.prompts.json")
+        runner = Runner(robot, params, mode, core=core, recorder=_Announcer(robot, recorder),
+                        live=live, on_tick=on_tick)
+        runner.warm_up(_reference_frames(prompts, params))
+        print(f"assistdlo ROS node: epoch {robot.epoch_s} s; waiting for input", flush=True)
+        wait = params.online.ros_wait_for_input_s if wait_for_input_s is None else wait_for_input_s
+        deadline = time.monotonic() + wait
+        while time.monotonic() < deadline and not robot._inputs:
+            time.sleep(0.01)
+    except BaseException:
+        robot.close()
+        if recorder is not None:
+            recorder.close()
+        raise
+    return runner.run(duration_s)

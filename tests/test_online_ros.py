@@ -1,0 +1,176 @@
+"""The ROS 1 node against a real roscore: a player publishes the sample trial, the node commands.
+
+Comparison and its tolerance: over real ROS transport, which rope state a tick
+uses depends on when messages arrive, so the node's commands cannot be
+compared with a replay of the *sample* tick for tick. The node records what it
+consumed (the VR and robot samples each tick used, the frames it perceived and
+when each result was applied, ``/assistdlo/perception_done``). Replaying that
+recording with ``--mode recorded`` must give exactly (1e-9) the commands a
+separate subscriber received from the node: that checks the node's perception,
+assistance and publishing end to end. Commands published while the VR input was
+stale (after the player finished) hold the last pose and are not replayed
+(replay steps on human samples); they must equal the last live command.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.conftest import require_or_skip
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLE = ROOT / "data" / "samples" / "sample_trial.bag"
+
+_PLAYER = r"""
+import sys, time, rospy, rosbag
+rospy.init_node("sample_player", disable_signals=True)
+bag = rosbag.Bag(sys.argv[1])
+skip = ("/assistdlo/", "/trial/")
+msgs = [(t, m, ts) for t, m, ts in bag.read_messages() if not t.startswith(skip)]
+pubs = {}
+for topic, msg, _ in msgs:
+    if topic not in pubs:
+        pubs[topic] = rospy.Publisher(topic, type(msg), queue_size=100, latch=topic == "/tf_static")
+deadline = time.monotonic() + 20
+while time.monotonic() < deadline and pubs["/vr/left/pose"].get_num_connections() == 0:
+    time.sleep(0.05)
+time.sleep(1.0)
+t0_bag = msgs[0][2]
+t0 = rospy.Time.now()
+wall0 = time.monotonic()
+def restamp(h):
+    h.stamp = t0 + (h.stamp - t0_bag)
+for topic, msg, ts in msgs:
+    delay = (ts - t0_bag).to_sec() - (time.monotonic() - wall0)
+    if delay > 0:
+        time.sleep(delay)
+    if hasattr(msg, "header"):
+        restamp(msg.header)
+    for tr in getattr(msg, "transforms", []):
+        restamp(tr.header)
+    pubs[topic].publish(msg)
+time.sleep(0.5)
+print("played", len(msgs), flush=True)
+"""
+
+_LISTENER = r"""
+import json, signal, sys, time, rospy
+from geometry_msgs.msg import PoseStamped
+rospy.init_node("command_listener", disable_signals=True)
+got = []
+def cb(msg, arm):
+    p, q = msg.pose.position, msg.pose.orientation
+    got.append([arm, msg.header.stamp.secs, msg.header.stamp.nsecs, p.x, p.y, p.z, q.x, q.y, q.z, q.w])
+subs = [rospy.Subscriber(f"/assistdlo/{a}/command", PoseStamped, cb, a, queue_size=1000)
+        for a in ("left", "right")]
+stop = []
+signal.signal(signal.SIGINT, lambda *a: stop.append(1))
+print("listening", flush=True)
+while not stop:
+    time.sleep(0.05)
+json.dump(got, open(sys.argv[1], "w"))
+"""
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _stop(proc: subprocess.Popen, timeout: float = 15.0) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+@pytest.mark.slow
+def test_ros_node_commands_match_replay_of_what_it_consumed(tmp_path):
+    require_or_skip("rospy", "ASSISTDLO_REQUIRE_ROS", "the ROS 1 backend needs Debian's python3-rospy")
+    if shutil.which("roscore") is None:
+        if os.environ.get("ASSISTDLO_REQUIRE_ROS"):
+            pytest.fail("roscore is required here (ASSISTDLO_REQUIRE_ROS is set)")
+        pytest.skip("roscore not installed (Debian ros-core)")
+    from assistdlo.io.replay import replay_trial
+    from assistdlo.params import load_params
+    from tests.test_online_record import _replayed_commands
+
+    port = _free_port()
+    env = dict(os.environ, ROS_MASTER_URI=f"http://127.0.0.1:{port}", ROS_IP="127.0.0.1",
+               ROS_HOME=str(tmp_path / ".ros"), ROS_LOG_DIR=str(tmp_path / ".ros" / "log"),
+               PYTHONPATH=str(ROOT))
+    procs: list[subprocess.Popen] = []
+
+    def start(args, **kw):
+        p = subprocess.Popen(args, env=env, cwd=str(tmp_path), stdout=subprocess.PIPE,
+                             stderr=subprocess.STDOUT, text=True, **kw)
+        procs.append(p)
+        return p
+
+    core = start(["roscore", "-p", str(port)])
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            ok = subprocess.run(["rostopic", "list"], env=env, capture_output=True, timeout=10)
+            if ok.returncode == 0:
+                break
+            time.sleep(0.3)
+        else:
+            pytest.fail("roscore did not come up")
+        listener = start([sys.executable, "-c", _LISTENER, str(tmp_path / "received.json")])
+        assert listener.stdout.readline().strip() == "listening"
+        record = tmp_path / "node.bag"
+        node = start([sys.executable, "-m", "assistdlo.cli", "online", "--ros", "--mode", "sa-cbf",
+                      "--duration", "5.5", "--record", str(record),
+                      "--prompts", str(SAMPLE.with_suffix(".prompts.json"))])
+        line = node.stdout.readline()
+        while line and "epoch" not in line:
+            line = node.stdout.readline()
+        epoch = int(line.split("epoch")[1].split()[0])
+        player = start([sys.executable, "-c", _PLAYER, str(SAMPLE)])
+        out, _ = player.communicate(timeout=60)
+        assert player.returncode == 0 and "played" in out, out
+        node_out, _ = node.communicate(timeout=60)
+        assert node.returncode == 0, node_out
+        _stop(listener)
+        received = json.loads((tmp_path / "received.json").read_text())
+    finally:
+        for p in reversed(procs):
+            _stop(p)
+    assert record.exists() and (tmp_path / "node.prompts.json").exists()
+    # what the subscriber got, in session time (ns since the node's epoch)
+    got = {(r[0], (r[1] - epoch) * 10**9 + r[2]): np.array(r[3:]) for r in received}
+    params = load_params()
+    summary = replay_trial(record, tmp_path / "replay", mode="recorded", params=params)
+    replayed = _replayed_commands(tmp_path / "replay" / "node.mcap")
+    # the sample is 4 s at 90 Hz VR; the node ticks at 100 Hz while input is fresh
+    assert len(replayed) > 2 * 300, len(replayed)
+    # the commands published in the last moments before the node exits may not reach
+    # the listener (rospy sends asynchronously); all others must have arrived
+    common = set(replayed) & set(got)
+    assert len(common) >= 0.9 * len(replayed), (len(common), len(replayed))
+    err = max(float(np.max(np.abs(replayed[k] - got[k]))) for k in common)
+    bad = sorted(k for k in common if np.max(np.abs(replayed[k] - got[k])) > 1e-9)
+    assert err <= 1e-9, (err, len(bad), len(common), [(k, replayed[k], got[k]) for k in bad[:3]])
+    assert summary["observations"] > 10, node_out  # the node perceived the sample frames
+    # the remaining commands were holds (stale input): each equals the arm's last live command
+    for arm in ("left", "right"):
+        live = sorted(k for k in replayed if k[0] == arm)
+        holds = sorted(k for k in got if k[0] == arm and k not in replayed and k > live[-1])
+        for k in holds:
+            np.testing.assert_allclose(got[k], replayed[live[-1]], atol=1e-12)
