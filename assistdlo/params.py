@@ -523,6 +523,13 @@ class OnlineParams:
         "frame rate of each simulated camera: perception's rate (10 Hz), so no frame is rendered "
         "only to be dropped",
     )
+    ros_frame_wait_s: float = P(
+        0.5, "s", "ours",
+        "ROS node: a colour image waits this long for its depth partner and camera transform",
+    )
+    ros_wait_for_input_s: float = P(
+        10.0, "s", "ours", "ROS node: wait this long for the first human input before starting"
+    )
     live_pose_rate_hz: float = P(
         30.0, "Hz", "ours", "live Foxglove view: commanded/human poses and status per second"
     )

@@ -122,7 +122,7 @@ def test_ros_node_commands_match_replay_of_what_it_consumed(tmp_path):
         procs.append(p)
         return p
 
-    core = start(["roscore", "-p", str(port)])
+    start(["roscore", "-p", str(port)])  # stopped (SIGINT, wait) in the finally below
     try:
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline:
