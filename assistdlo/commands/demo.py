@@ -17,6 +17,7 @@ from assistdlo.params import load_params
 DEMO_STEPS: tuple[tuple[str, str], ...] = (
     ("parameters", "assistdlo.commands.demo:demo_params"),
     ("synthetic scenes", "assistdlo.sim.preview:demo"),
+    ("perception", "assistdlo.commands.perceive:demo"),
     ("assist funnel", "assistdlo.commands.assist:demo"),
     ("calibration", "assistdlo.commands.calibrate:demo"),
     ("study statistics", "assistdlo.analysis.cli:demo"),
