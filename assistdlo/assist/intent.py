@@ -77,10 +77,11 @@ class IntentEstimator:
         self._prev_position: np.ndarray | None = None
         self._prev_yaw: float | None = None
         self._quat_memo: tuple[float, np.ndarray] | None = None
-        # (index, row, members (M,), member coordinate columns (3, M))
-        self._ball: tuple[RopeIndex, int, np.ndarray, np.ndarray] | None = None
+        # (index, row, [(member row, x, y, z), ...])
+        self._ball: tuple[RopeIndex, int, list[tuple[int, float, float, float]]] | None = None
         self._prev_row: tuple[RopeIndex, int] | None = None  # where the previous target came from
-        self._target_memo: tuple[RopeIndex, Target] | None = None  # reused while unchanged
+        self._target_memo: tuple[RopeIndex, Target, list[float]] | None = None  # reused while unchanged
+        self._prev_floats: list[float] = []  # _prev_position as floats
 
     def reset(self) -> None:
         """Forget the previous target (next selection is global)."""
@@ -102,22 +103,28 @@ class IntentEstimator:
         self._quat_memo = (yaw, q)
         return q
 
-    def _neighbourhood(self, index: RopeIndex, centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Rows of the points within r_step of ``centre`` and their coordinate columns.
+    @property
+    def needs_yaw_reference(self) -> bool:
+        """True when the next :meth:`select` would use its ``yaw_reference`` (no previous yaw)."""
+        return self._prev_yaw is None
 
-        Returns ``(members (M,), columns (3, M))``, cached while the index and
-        the previous target's row are unchanged.
+    def _neighbourhood(self, index: RopeIndex, centre: np.ndarray) -> list[tuple[int, float, float, float]]:
+        """``(row, x, y, z)`` of the points within r_step of ``centre``, in the tree's order.
+
+        Cached while the index and the previous target's row are unchanged; a
+        few dozen rows at most, so the L1 search over them runs in Python floats.
         """
         ball = self._ball
         row = self._prev_row
         same = row is not None and row[0] is index
         if same and ball is not None and ball[0] is index and ball[1] == row[1]:
-            return ball[2], ball[3]
-        members = np.asarray(index.tree.query_ball_point(centre, self.params.r_step_m), dtype=np.intp)
-        cols = np.ascontiguousarray(index.points[members].T)  # (3, M)
+            return ball[2]
+        members = index.tree.query_ball_point(centre, self.params.r_step_m)
+        rows = index.points[np.asarray(members, dtype=np.intp)].tolist() if len(members) else []
+        ball_rows = [(int(m), r[0], r[1], r[2]) for m, r in zip(members, rows, strict=True)]
         if same:
-            self._ball = (index, row[1], members, cols)
-        return members, cols
+            self._ball = (index, row[1], ball_rows)
+        return ball_rows
 
     def select(
         self,
@@ -155,20 +162,23 @@ class IntentEstimator:
         pts = index.points
         p = self.params
         prev = self._prev_position
-        hx, hy, hz = (float(v) for v in x_human)
+        x_h = x_human.tolist() if isinstance(x_human, np.ndarray) else [float(v) for v in x_human]
+        hx, hy, hz = x_h
         locked = False
         i = -1
         if prev is not None:
-            robot_near = math.dist(x_robot, prev) < p.eps_robot_m
-            human_near = math.dist(x_human, prev) < p.eps_human_m
+            prev_f = self._prev_floats
+            robot_near = math.dist(
+                x_robot.tolist() if isinstance(x_robot, np.ndarray) else x_robot, prev_f,
+            ) < p.eps_robot_m
+            human_near = math.dist(x_h, prev_f) < p.eps_human_m
             if robot_near or human_near:
-                nb, cols = self._neighbourhood(index, prev)
-                if len(nb):
-                    l1 = np.abs(cols[0] - hx)
-                    l1 += np.abs(cols[1] - hy)
-                    l1 += np.abs(cols[2] - hz)
-                    i = int(nb[int(l1.argmin())])
-                    locked = True
+                best = math.inf
+                for m, px, py, pz in self._neighbourhood(index, prev):
+                    l1 = abs(px - hx) + abs(py - hy) + abs(pz - hz)
+                    if l1 < best:  # strict: the first minimum wins, as argmin
+                        best, i = l1, m
+                locked = i >= 0
         if i < 0:
             i = index.nearest_l1(hx, hy, hz)
         tangent = index.tangent(i, p.pca_k)
@@ -185,11 +195,13 @@ class IntentEstimator:
         if (memo is not None and memo[0] is index and memo[1].index == i and memo[1].yaw == yaw
                 and memo[1].locked == locked):
             self._prev_position = memo[1].position
+            self._prev_floats = memo[2]
             return memo[1]  # Target is immutable: the same selection returns the same object
         position = pts[i]
         self._prev_position = position
+        self._prev_floats = position.tolist()
         target = Target(i, position, tangent, yaw, self._quaternion(yaw), locked)
-        self._target_memo = (index, target)
+        self._target_memo = (index, target, self._prev_floats)
         return target
 
 

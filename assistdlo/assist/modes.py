@@ -101,7 +101,7 @@ class Mode(ABC):
         self._last_pose: Pose | None = None
         self._last_kind: str | None = None
         self._catching_up = False
-        self._target_pose: tuple[int, float, Pose] | None = None
+        self._target_pose: tuple[int, float, Pose, Target] | None = None  # (index, yaw, ghost, target)
 
     def reset(self) -> None:
         """Forget all per-arm state (previous command, target, velocities)."""
@@ -124,12 +124,16 @@ class Mode(ABC):
         if target is None:
             return None
         memo = self._target_pose
-        if memo is not None and memo[0] == target.index and memo[1] == target.yaw:
-            p, c = memo[2].position, target.position
-            if p[0] == c[0] and p[1] == c[1] and p[2] == c[2]:
+        if memo is not None:
+            if memo[3] is target:  # intent returns the same immutable Target while unchanged
                 return memo[2]
+            if memo[0] == target.index and memo[1] == target.yaw:
+                p, c = memo[2].position, target.position
+                if p[0] == c[0] and p[1] == c[1] and p[2] == c[2]:
+                    self._target_pose = (memo[0], memo[1], memo[2], target)
+                    return memo[2]
         pose = Pose(target.position, target.quaternion)
-        self._target_pose = (target.index, target.yaw, pose)
+        self._target_pose = (target.index, target.yaw, pose, target)
         return pose
 
     def step(self, rope: RopeState | None, inp: ArmInput, t: float) -> ArmCommand:
@@ -192,9 +196,12 @@ class Mode(ABC):
 
     def _target(self, rope: RopeState, inp: ArmInput) -> Target | None:
         index = self.cache.get(rope)
-        return self.intent.select(
+        intent = self.intent
+        # the human's yaw matters only for a first selection: skip the conversion otherwise
+        needs_reference = getattr(intent, "needs_yaw_reference", True)
+        return intent.select(
             index.points, inp.human.position, inp.robot.position, index=index,
-            yaw_reference=yaw_of(inp.human.quaternion),
+            yaw_reference=yaw_of(inp.human.quaternion) if needs_reference else None,
         )
 
 

@@ -38,7 +38,17 @@ class RopeIndex:
     """
 
     def __init__(self, points: np.ndarray) -> None:
-        self.points = as_points("points", points)  # (N, 3)
+        self._setup(as_points("points", points))
+
+    @classmethod
+    def from_state(cls, rope: RopeState) -> RopeIndex:
+        """Index of ``rope.coarse``, which :class:`RopeState` has already validated."""
+        index = cls.__new__(cls)
+        index._setup(rope.coarse)
+        return index
+
+    def _setup(self, points: np.ndarray) -> None:
+        self.points = points  # (N, 3), finite
         self.xy = np.ascontiguousarray(self.points[:, :2])  # (N, 2)
         cols = np.ascontiguousarray(self.points.T)  # (3, N): contiguous coordinate columns
         self._px, self._py, self._pz = cols[0], cols[1], cols[2]
@@ -98,7 +108,7 @@ class RopeIndex:
         else:
             _, nn = self.tree.query(self.points[index], k=k)
             local = self.points[nn]  # (k, 3)
-            centred = local - local.mean(axis=0)
+            centred = local - local.sum(axis=0) / k  # bit-identical to local.mean(axis=0), cheaper
             _, vecs = np.linalg.eigh(centred.T @ centred)  # ascending eigenvalues
             t = vecs[:, -1]
         t.setflags(write=False)
@@ -116,6 +126,6 @@ class IndexCache:
     def get(self, rope: RopeState) -> RopeIndex:
         """Index of ``rope.coarse``; built on the first call for a new state object."""
         if rope is not self._rope or self._index is None:
-            self._index = RopeIndex(rope.coarse)
+            self._index = RopeIndex.from_state(rope)
             self._rope = rope
         return self._index

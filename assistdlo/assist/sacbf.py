@@ -66,6 +66,7 @@ class ControlBarrierAssist(Mode):
         self.dt_attract = c.attraction_dt_s if c.attraction_dt_s > 0.0 else self.dt
         self._barrier_key: tuple | None = None
         self._barrier: HeightFieldBarrier | None = None
+        self._target_floats: tuple | None = None  # (target, position list, quaternion list)
         self._reset_arm()
 
     def _reset_arm(self) -> None:
@@ -137,7 +138,10 @@ class ControlBarrierAssist(Mode):
         target = self._target(rope, inp)
         if target is None:
             return self._pass(inp, {"assist_unavailable", "display_fine_cloud"})
-        x_a = target.position.tolist()
+        memo = self._target_floats
+        if memo is None or memo[0] is not target:
+            memo = self._target_floats = (target, target.position.tolist(), target.quaternion.tolist())
+        x_a = memo[1]
         d = math.dist(x_h, x_a)
         eps_e = self.c.engagement_radius_m
         if d >= eps_e:
@@ -168,7 +172,7 @@ class ControlBarrierAssist(Mode):
         x = [x_r[0] + v[0] * dt, x_r[1] + v[1] * dt, x_r[2] + v[2] * dt]
 
         alpha = max(0.0, 1.0 - d / eps_e) * self.c.orientation_weight
-        q = slerp_floats(q_prev, target.quaternion.tolist(), alpha)
+        q = slerp_floats(q_prev, memo[2], alpha)
         flags = {"display_fine_cloud"}
         if clamped:
             flags.add("qp_clamped")
