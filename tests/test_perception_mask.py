@@ -231,3 +231,16 @@ def test_colour_segmenter_from_known_rope_colour(name: str) -> None:
     assert M[rope].mean() >= 0.95 and M[~rope].mean() <= 0.002 and not M[box].any()
     with pytest.raises(InputError, match="colour_rgb must be 3 values"):
         ColourModelSegmenter.from_colour((300, 0, 0))
+
+
+def test_prompts_on_the_image_border_are_accepted_and_outside_rejected():
+    # Pixel centres are integers: the image spans [-0.5, W - 0.5) x [-0.5, H - 0.5).
+    from assistdlo.errors import InputError
+    from assistdlo.perception.segment import ColourModelSegmenter
+
+    rgb = np.zeros((20, 30, 3), np.uint8)
+    rgb[:, :, 0] = 200
+    seg = ColourModelSegmenter.from_rgb(rgb, np.array([[-0.4, 5.0], [29.4, -0.49]]))
+    assert seg.is_prompted
+    with pytest.raises(InputError, match=r"points_xy must lie inside the 30x20 image.*\[\[29\.5, 3\.0\]\]"):
+        ColourModelSegmenter.from_rgb(rgb, np.array([[29.5, 3.0]]))

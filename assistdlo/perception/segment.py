@@ -81,12 +81,14 @@ def _check_points(points_xy: object, rgb: np.ndarray, name: str = "points_xy") -
     if not np.all(np.isfinite(pts)):
         raise InputError(f"{name} must be finite, got {pts.tolist()}")
     h, w = rgb.shape[:2]
-    out = (pts[:, 0] < 0) | (pts[:, 0] > w - 1) | (pts[:, 1] < 0) | (pts[:, 1] > h - 1)
+    # Pixel centres are integers, so the image covers [-0.5, w - 0.5) x [-0.5, h - 0.5).
+    out = (pts[:, 0] < -0.5) | (pts[:, 0] >= w - 0.5) | (pts[:, 1] < -0.5) | (pts[:, 1] >= h - 0.5)
     if np.any(out):
         raise InputError(
-            f"{name} must lie inside the {w}x{h} image, got {pts[out].tolist()} outside"
+            f"{name} must lie inside the {w}x{h} image (pixel centres 0..{w - 1} x 0..{h - 1}, "
+            f"edges at -0.5), got {pts[out].tolist()} outside"
         )
-    return pts
+    return np.clip(pts, 0.0, [w - 1, h - 1])
 
 
 class Segmenter(ABC):
