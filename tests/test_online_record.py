@@ -116,10 +116,13 @@ def test_signal_stops_a_realtime_session_and_keeps_the_recording(tmp_path, sig):
     try:
         assert proc.stdout.readline().strip() == "ready"
         deadline = time.monotonic() + 60
-        # wait until the loop runs (the temp file of the recording appears)
-        while not list(tmp_path.glob(".rt.mcap.*")) and time.monotonic() < deadline:
+        # wait until the loop runs: the recording's temporary file fills with chunks
+        def written() -> int:
+            return sum(p.stat().st_size for p in tmp_path.glob(".rt.mcap.*"))
+
+        while written() < 200_000 and time.monotonic() < deadline and proc.poll() is None:
             time.sleep(0.1)
-        time.sleep(2.0)
+        time.sleep(1.0)
         proc.send_signal(sig)
         out, err = proc.communicate(timeout=60)
     finally:

@@ -163,7 +163,7 @@ def _render_main(xml: str, width: int, height: int, depth_scale_m: float,
             mujoco.mj_camlight(model, data)
             f = renderer.render(data, camera, stamp)
             conn.send((f.stamp, f.camera, f.rgb, f.depth_m, f.K, f.T_world_camera))
-    except (EOFError, KeyboardInterrupt):
+    except (EOFError, KeyboardInterrupt, OSError):  # the parent went away: stop quietly
         pass
     finally:
         renderer.close()

@@ -345,7 +345,7 @@ def run_ros_node(params: Params, *, mode: str = "sa-cbf", duration_s: float = 36
                 shutil.copyfile(src, dst_dir / f"{Path(record).stem}.prompts.json")
         runner = Runner(robot, params, mode, core=core, recorder=_Announcer(robot, recorder),
                         live=live, on_tick=on_tick)
-        runner.warm_up(_reference_frames(prompts, params))
+        runner.warm_up(_reference_frames(prompts, params))  # before waiting: inputs flow then
         print(f"assistdlo ROS node: epoch {robot.epoch_s} s; waiting for input", flush=True)
         wait = params.online.ros_wait_for_input_s if wait_for_input_s is None else wait_for_input_s
         deadline = time.monotonic() + wait

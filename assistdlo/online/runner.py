@@ -260,8 +260,13 @@ class Runner:
                 pipe.reset()
 
     # ------------------------------------------------------------------ the loop
-    def run(self, duration_s: float, *, handle_signals: bool = True) -> RunStats:
-        """Run ticks for ``duration_s`` seconds (or until :meth:`stop` / a signal)."""
+    def run(self, duration_s: float, *, handle_signals: bool = True,
+            warm_up: list | None = None) -> RunStats:
+        """Run ticks for ``duration_s`` seconds (or until :meth:`stop` / a signal).
+
+        ``warm_up`` frames are perceived once (then forgotten, see :meth:`warm_up`)
+        after the signal handlers are installed and before the clock starts.
+        """
         if not duration_s > 0:
             raise InputError(f"duration_s must be > 0, got {duration_s!r}")
         n_ticks = round(duration_s * 1e9 / self._dt_ns)
@@ -271,6 +276,8 @@ class Runner:
                 previous[sig] = signal.signal(sig, lambda s, _f: self.stop(signal.Signals(s).name))
         old_switch = sys.getswitchinterval()
         try:
+            if warm_up is not None:
+                self.warm_up(warm_up)
             self.robot.start()
             if self.recorder is not None:
                 self.recorder.mode(0.0, self.mode)

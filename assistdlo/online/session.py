@@ -116,7 +116,6 @@ def run_sim_session(params: Params, *, mode: str = "sa-cbf", duration_s: float =
             recorder.close()
         raise
     result.runner = runner
-    if realtime:
-        runner.warm_up([robot.reference_frames[c] for c in sorted(robot.reference_frames)])
-    result.stats = runner.run(duration_s, handle_signals=handle_signals)  # closes robot + recorder
+    warm = [robot.reference_frames[c] for c in sorted(robot.reference_frames)] if realtime else None
+    result.stats = runner.run(duration_s, handle_signals=handle_signals, warm_up=warm)  # closes all
     return result
