@@ -1,0 +1,134 @@
+"""The scalar hot-path helpers agree with the reference implementations they replace.
+
+The control step avoids numpy and scipy objects on 3-4 element vectors; each
+shortcut here is checked against the library call (scipy ``Rotation``,
+``cKDTree``, the validating ``Pose`` constructor, the QP built by
+``build_cbf_qp``) on random inputs, bit for bit where the arithmetic is the same.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+from assistdlo.assist.barrier import HeightFieldBarrier
+from assistdlo.assist.qp import ExactSolver, OSQPSolver, build_cbf_qp, solve_exact
+from assistdlo.assist.ropeindex import IndexCache, RopeIndex
+from assistdlo.assist.rotations import quat_slerp, slerp_floats, yaw_quaternion
+from assistdlo.assist.safety import checked_pose
+from assistdlo.params import load_params
+from assistdlo.types import Pose, RopeState
+
+PARAMS = load_params()
+
+
+def test_closed_form_yaw_quaternion_is_bit_identical_to_scipy():
+    rng = np.random.default_rng(3)
+    yaws = np.concatenate([rng.uniform(-np.pi, np.pi, 2000), [-np.pi, -np.pi / 2, 0.0, np.pi / 2, np.pi]])
+    for yaw in yaws:
+        ref = Rotation.from_euler("xyz", (0.0, 0.0, yaw)).as_quat()
+        np.testing.assert_array_equal(yaw_quaternion(float(yaw)), ref)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.floats(0.0, 1.0))
+def test_slerp_floats_matches_quat_slerp(seed, t):
+    rng = np.random.default_rng(seed)
+    q0, q1 = rng.normal(size=(2, 4))
+    q0 /= np.linalg.norm(q0)
+    q1 /= np.linalg.norm(q1)
+    a, b = q0.tolist(), q1.tolist()
+    out = slerp_floats(a, b, t)
+    assert a == q0.tolist() and b == q1.tolist()  # inputs untouched
+    np.testing.assert_array_equal(np.array(out), quat_slerp(q0, q1, t))
+
+
+def test_brute_force_nearest_matches_the_kd_trees():
+    rng = np.random.default_rng(5)
+    pts = rng.uniform([0.2, -0.4, 0.0], [0.7, 0.4, 0.02], size=(300, 3))
+    index = RopeIndex(pts)
+    tree3, tree2 = cKDTree(pts), cKDTree(pts[:, :2])
+    for q in rng.uniform([0.1, -0.5, -0.05], [0.8, 0.5, 0.3], size=(500, 3)):
+        x, y, z = q.tolist()
+        d2, i2 = tree2.query(q[:2])
+        j = index.nearest_xy(x, y)
+        assert np.hypot(*(pts[j, :2] - q[:2])) == pytest.approx(d2, abs=1e-15)
+        d1, i1 = tree3.query(q, p=1)
+        k = index.nearest_l1(x, y, z)
+        assert np.abs(pts[k] - q).sum() == pytest.approx(d1, abs=1e-15)
+        # random points: no ties, so the rows agree too
+        assert (j, k) == (int(i2), int(i1))
+
+
+def test_index_cache_skips_revalidation_but_keeps_the_points():
+    pts = np.column_stack([np.linspace(0.3, 0.6, 30), np.zeros(30), np.full(30, 0.006)])
+    rope = RopeState(0.0, pts, pts)
+    cache = IndexCache()
+    index = cache.get(rope)
+    assert index.points is rope.coarse and cache.get(rope) is index
+    np.testing.assert_array_equal(index.tree.data, pts)  # lazily built tree over the same points
+    np.testing.assert_allclose(abs(index.tangent(10, 8) @ [1.0, 0.0, 0.0]), 1.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("funnels", ["all", "target"])
+def test_scalar_barrier_matches_the_array_form(funnels):
+    rng = np.random.default_rng(7)
+    s = np.linspace(0.0, 1.0, 80)
+    pts = np.column_stack([0.45 + 0.1 * np.sin(5 * s), -0.4 + 0.8 * s, np.full_like(s, 0.006)])
+    b = HeightFieldBarrier(pts, PARAMS, funnels=funnels, target=pts[40])
+    xy = b.funnel_points_xy
+    for x in rng.uniform([0.3, -0.45, 0.0], [0.6, 0.45, 0.1], size=(300, 3)):
+        h, gx, gy = b.evaluate_xyz(*x.tolist())
+        h_arr, g_arr = b.evaluate(x)
+        assert h == h_arr and [gx, gy, 1.0] == g_arr.tolist()
+        # independent value: z - z_b(x, y) - eps with z_b from the closed form over all funnel points
+        d2 = ((xy - x[:2]) ** 2).sum(axis=1).min()
+        z_b = b.z0 - b.zeta * np.exp(-d2 / (2 * b.sigma**2))
+        assert h == pytest.approx(x[2] - z_b - b.eps, abs=1e-12)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.lists(st.floats(-3.0, 3.0), min_size=3, max_size=3),
+    st.floats(-0.05, 0.1),
+    st.lists(st.floats(-0.5, 0.5), min_size=3, max_size=3),
+)
+def test_solve_cbf_equals_solving_the_built_qp(grad, h, v_des):
+    c = PARAMS.sa_cbf
+    kw = {"gamma": c.gamma, "beta": c.beta, "v_max": c.v_max_m_per_s}
+    v, mu, clamped = ExactSolver().solve_cbf(tuple(grad), h, tuple(v_des), **kw)
+    sol = ExactSolver().solve(build_cbf_qp(np.array(grad), h, np.array(v_des), **kw))
+    assert list(v) == sol.v.tolist() and mu == sol.multiplier and clamped == sol.clamped
+    ref_v, ref_mu, _ = solve_exact(np.array(grad), -(c.gamma * h + c.beta * h**3), np.array(v_des), c.v_max_m_per_s)
+    assert list(v) == ref_v.tolist() and mu == ref_mu
+
+
+def test_osqp_solve_cbf_uses_the_generic_path():
+    c = PARAMS.sa_cbf
+    h = 2e-4  # just inside the safe set; v_des pushes down faster than kappa(h): CBF row active
+    v, mu, clamped = OSQPSolver(PARAMS).solve_cbf(
+        (0.2, -0.1, 1.0), h, (0.0, 0.0, -0.1), gamma=c.gamma, beta=c.beta, v_max=c.v_max_m_per_s,
+    )
+    kappa = c.gamma * h + c.beta * h**3
+    ref, ref_mu, _ = solve_exact(np.array([0.2, -0.1, 1.0]), -kappa, np.array([0.0, 0.0, -0.1]), c.v_max_m_per_s)
+    assert ref_mu > 0.0
+    np.testing.assert_allclose(v, ref, atol=1e-6)
+    assert not clamped and mu == pytest.approx(ref_mu, abs=1e-5)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.floats(-2.0, 2.0), min_size=3, max_size=3),
+    st.lists(st.floats(-1.0, 1.0), min_size=4, max_size=4).filter(lambda q: sum(v * v for v in q) > 1e-6),
+)
+def test_checked_pose_equals_the_validating_constructor(x, q):
+    fast = checked_pose(list(x), list(q))
+    ref = Pose(np.array(x), np.array(q))
+    assert type(fast) is Pose
+    assert fast.position.tolist() == ref.position.tolist()
+    assert fast.quaternion.tolist() == ref.quaternion.tolist()
+    assert not fast.position.flags.writeable and not fast.quaternion.flags.writeable
