@@ -91,15 +91,18 @@ def main() -> None:
         if hasattr(os, "sched_setaffinity"):
             os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))
         walls = {}
-        for workers in (1, 2):
+        for label, workers in (("1", 1), ("2 cold", 2), ("2 warm", 2)):
+            # "cold" includes starting the fork server (it imports open3d & co. once);
+            # "warm" reuses it, as every later pool in a process does
             t0 = time.perf_counter()
-            res = replay_batch(sorted(src.glob("*.bag")), tmp / f"batch{workers}", mode="sa-cbf",
+            res = replay_batch(sorted(src.glob("*.bag")), tmp / f"batch{len(walls)}", mode="sa-cbf",
                                params=params, workers=workers, resume=False)
-            walls[workers] = time.perf_counter() - t0
+            walls[label] = time.perf_counter() - t0
             assert res.ok, res.failed
-        print(f"batch of {args.copies} sample copies (sa-cbf): 1 worker {walls[1]:.2f} s, "
-              f"2 workers {walls[2]:.2f} s, speed-up {walls[1] / walls[2]:.2f}x "
-              f"({os.cpu_count()} CPUs on this machine)")
+        print(f"batch of {args.copies} sample copies (sa-cbf), {os.cpu_count()} CPUs, load "
+              f"{os.getloadavg()[0]:.1f}: 1 worker {walls['1']:.2f} s; 2 workers {walls['2 cold']:.2f} s "
+              f"cold (speed-up {walls['1'] / walls['2 cold']:.2f}x), {walls['2 warm']:.2f} s with the "
+              f"fork server warm (speed-up {walls['1'] / walls['2 warm']:.2f}x)")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
