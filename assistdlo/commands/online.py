@@ -120,12 +120,14 @@ def demo(out: Path, params: Params) -> list[str]:
     """A short headless simulated session (simulated time) recorded into ``out/online/``."""
     from assistdlo.online.session import run_sim_session
 
-    small = params.replace(online={"sim_width_px": 320, "sim_height_px": 180})
+    # small renders and a closer start keep it to a few seconds of CPU, grasp included
+    small = params.replace(online={"sim_width_px": 320, "sim_height_px": 180,
+                                   "sim_gripper_start_height_m": 0.25, "operator_speed_m_per_s": 0.15})
     path = Path(out) / "online" / "sim_session.mcap"
     path.parent.mkdir(parents=True, exist_ok=True)
-    res = run_sim_session(small, mode="sa-cbf", duration_s=3.0, record=path, handle_signals=False,
+    res = run_sim_session(small, mode="sa-cbf", duration_s=4.5, record=path, handle_signals=False,
                           cameras=("left", "right", "main"))
     lift = {a: round(v * 100, 1) for a, v in res.rope_lift_m.items()}
-    return [f"sim session (SA-CBF, 3 s simulated) -> {path}",
+    return [f"sim session (SA-CBF, 4.5 s simulated) -> {path}",
             *summary_lines(res.stats),
             f"grasped segments {res.grasped or 'none'}, rope lifted (cm) {lift or 'none'}"]
