@@ -77,6 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     p99_loop = _report("runner (sim, real time)", starts, dt)
     print(f"p99 period error ratio runner/baseline: {p99_loop / max(p99_base, 1e-9):.1f}x"
           f"   target p99 error < 2 ms: {'met' if p99_loop < 2e-3 else 'NOT met'}")
+    print(f"ticks run {st.ticks}, skipped (more than a period late) {st.skipped_ticks}")
     work = np.array(st.tick_durations)
     print(f"tick work (control thread)   p50 {1e3 * np.median(work):7.3f} ms  p99 "
           f"{1e3 * np.percentile(work, 99):7.3f} ms")

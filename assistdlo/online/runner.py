@@ -20,7 +20,8 @@ Each control tick at ``t = k / control_rate_hz`` (simulated or wall time):
 6. send the commands, record them and stream them to the live view.
 
 Real time: ticks are scheduled on absolute deadlines of ``time.perf_counter``
-(no drift); perception runs in worker threads; SIGINT/SIGTERM end the loop after
+(no drift; a loop more than a period late skips the missed ticks, counted in
+``RunStats.skipped_ticks``, rather than bursting); perception runs in worker threads; SIGINT/SIGTERM end the loop after
 the current tick and the recording is closed (flushed, renamed into place).
 Simulated time: ticks follow each other without sleeping and perception results
 arrive after a fixed simulated latency, so a session is deterministic.
@@ -66,6 +67,7 @@ class RunStats:
     tick_times: list[float] = field(default_factory=list)       # control time of each tick, s
     wall_starts: list[float] = field(default_factory=list)      # perf_counter at each tick start
     tick_durations: list[float] = field(default_factory=list)   # wall seconds spent in each tick
+    skipped_ticks: int = 0  # real time: ticks skipped because the loop fell a period behind
     frames: dict[str, int] = field(default_factory=dict)        # frames received per camera
     perceived: dict[str, int] = field(default_factory=dict)     # results applied per camera
     perception_done: list[tuple[str, float, float]] = field(default_factory=list)  # (cam, stamp, t)
@@ -301,10 +303,19 @@ class Runner:
     def _run_realtime(self, n_ticks: int) -> None:
         t0_wall = time.perf_counter()
         t0_robot = self.robot.now()
-        for k in range(n_ticks):
+        dt = self._dt_ns / 1e9
+        k = -1
+        while k + 1 < n_ticks:
             if self._stop.is_set():
                 break
-            deadline = t0_wall + k * self._dt_ns / 1e9
+            k += 1
+            late = time.perf_counter() - (t0_wall + k * dt)
+            if late > dt:
+                # more than a period behind: skip the missed ticks instead of bursting
+                skip = min(int(late / dt), n_ticks - 1 - k)
+                self.stats.skipped_ticks += skip
+                k += skip
+            deadline = t0_wall + k * dt
             while True:
                 remaining = deadline - time.perf_counter()
                 if remaining <= 0:

@@ -1,0 +1,107 @@
+"""Runner watchdogs: VR dropout -> hold the last safe pose; camera loss -> PT with a flag."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from assistdlo.errors import InputError
+from assistdlo.online.runner import Runner, make_core
+from assistdlo.online.session import prompted_segmenters
+from assistdlo.online.simrobot import SimRobot
+from assistdlo.params import load_params
+
+OVERRIDES = {"online": {"sim_width_px": 320, "sim_height_px": 180}}
+
+
+class DropoutSim(SimRobot):
+    """The simulator with a VR dropout in [1.0, 1.5) s and the cameras lost after 0.6 s."""
+
+    def poll_inputs(self):
+        out = super().poll_inputs()
+        return [h for h in out if not 1.0 <= h.stamp < 1.5]
+
+    def poll_frames(self):
+        out = super().poll_frames()
+        return [f for f in out if f.stamp <= 0.6]
+
+
+@pytest.fixture(scope="module")
+def run():
+    params = load_params(overrides=OVERRIDES)
+    robot = DropoutSim(params, cameras=("left", "right"), seed=2)
+    segs = prompted_segmenters(robot.reference_prompts(), params)
+    log = []
+    runner = Runner(robot, params, "sa-cbf", core=make_core(params, "sa-cbf", segmenters=segs),
+                    on_tick=lambda r, t, cmds: log.append((t, cmds, dict(r._human))))
+    stats = runner.run(2.5, handle_signals=False)
+    return params, stats, log
+
+
+def test_stale_human_input_holds_the_last_safe_pose(run):
+    params, _, log = run
+    timeout = params.control.human_input_timeout_s
+    last_fresh = {}
+    held = 0
+    for t, cmds, human in log:
+        for arm, cmd in cmds.items():
+            age = t - human[arm].stamp
+            if age <= timeout:
+                assert "input_stale" not in cmd.flags
+                last_fresh[arm] = cmd.pose.position
+            else:
+                # the last sample before the dropout is 89/90 s = 0.989 s: stale from
+                # 1.09 s (age > 0.1 s) until the first sample at 1.5 s
+                assert 1.085 < t < 1.505, t
+                assert "input_stale" in cmd.flags
+                np.testing.assert_array_equal(cmd.pose.position, last_fresh[arm])
+                held += 1
+    assert held >= 2 * 35  # ~0.4 s of holds per arm at 100 Hz
+
+
+def test_stale_rope_turns_assistance_off_with_a_visible_flag(run):
+    params, stats, log = run
+    # the last frame is at 0.6 s; its cloud times out 1.0 s later
+    limit = 0.6 + params.control.rope_timeout_s
+    for t, cmds, _ in log:
+        for cmd in cmds.values():
+            if t > limit + 0.011 and "input_stale" not in cmd.flags:
+                assert "rope_stale" in cmd.flags, t
+                assert "assist_unavailable" in cmd.flags and not cmd.engaged
+            elif 0.2 < t < limit - 0.011:
+                assert "rope_stale" not in cmd.flags, t
+    # 10 Hz up to 0.6 s; the right camera is staggered by half a period (0.05, ..., 0.55 s)
+    assert stats.perceived == {"left": 7, "right": 6}
+
+
+def test_every_command_is_finite_and_inside_the_workspace(run):
+    params, _, log = run
+    w = params.workspace
+    for _, cmds, _ in log:
+        for cmd in cmds.values():
+            x = cmd.pose.position
+            assert np.all(np.isfinite(x)) and np.all(np.isfinite(cmd.pose.quaternion))
+            assert w.x_min_m <= x[0] <= w.x_max_m and w.y_min_m <= x[1] <= w.y_max_m
+            assert w.table_height_m + w.min_height_above_table_m <= x[2] <= w.table_height_m + w.z_max_m
+
+
+def test_safety_clamp_moves_commands_into_the_box():
+    params = load_params(overrides=OVERRIDES)
+    robot = SimRobot(params, cameras=())
+    try:
+        from assistdlo.types import ArmCommand, Pose
+
+        runner = Runner(robot, params, "pt", core=make_core(params, "pt"))
+        cmd = ArmCommand(0.0, "left", Pose(np.array([2.0, -1.0, -0.3])))
+        safe = runner._safe(cmd, rope_stale=False)
+        np.testing.assert_allclose(safe.pose.position, [params.workspace.x_max_m,
+                                                        params.workspace.y_min_m,
+                                                        params.workspace.table_height_m])
+        assert "clamped" in safe.flags
+        with pytest.raises(InputError, match="mode must be"):
+            runner.set_mode("autopilot")
+        with pytest.raises(InputError, match="duration_s must be > 0"):
+            runner.run(0.0)
+    finally:
+        robot.close()
+        runner.close()
