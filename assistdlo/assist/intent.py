@@ -3,7 +3,9 @@
 Algorithm 1 of the paper, per arm:
 
 1. the global candidate is the rope point nearest to the human target in the
-   L1 (Manhattan) metric (``cKDTree.query(..., p=1)``);
+   L1 (Manhattan) metric (:meth:`RopeIndex.nearest_l1`, a vectorised brute
+   force that returns what ``cKDTree.query(..., p=1)`` returns, faster for one
+   query on a few hundred points);
 2. hysteresis: while the robot (within ``eps_robot``) or the human input (within
    ``eps_human``) is still near the previous target, the selection is restricted
    to the previous target's ``r_step`` neighbourhood (``cKDTree.query_ball_point``),
@@ -17,6 +19,10 @@ Algorithm 1 of the paper, per arm:
 Because a tangent and its negative are the same strand, yaw is defined modulo
 pi; the representative nearest to the previous yaw (or to the human's yaw on
 the first selection) is taken, so the gripper never flips by 180 degrees.
+
+Hot path: the r_step ball is cached per (rope state, previous row) and searched
+in Python floats, and an unchanged selection returns the same immutable
+:class:`Target` object, so downstream memos can compare by identity.
 """
 
 from __future__ import annotations
