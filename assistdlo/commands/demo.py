@@ -19,6 +19,7 @@ DEMO_STEPS: tuple[tuple[str, str], ...] = (
     ("synthetic scenes", "assistdlo.sim.preview:demo"),
     ("perception", "assistdlo.commands.perceive:demo"),
     ("assist funnel", "assistdlo.commands.assist:demo"),
+    ("replay", "assistdlo.commands.replay:demo"),
     ("calibration", "assistdlo.commands.calibrate:demo"),
     ("study statistics", "assistdlo.analysis.cli:demo"),
 )
