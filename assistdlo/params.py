@@ -530,6 +530,12 @@ class OnlineParams:
     ros_wait_for_input_s: float = P(
         10.0, "s", "ours", "ROS node: wait this long for the first human input before starting"
     )
+    perception_workers: str = P(
+        "thread", "-", "ours",
+        "real-time perception runs in one worker thread per camera ('thread'; measured better "
+        "on 2 cores) or child process ('process': no GIL shared with control, needs spare cores)",
+        choices=("process", "thread"),
+    )
     live_pose_rate_hz: float = P(
         30.0, "Hz", "ours", "live Foxglove view: commanded/human poses and status per second"
     )

@@ -63,11 +63,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=360)
     ap.add_argument("--mode", default="sa-cbf")
+    ap.add_argument("--workers", choices=("thread", "process"), default="thread",
+                    help="perception workers (params online.perception_workers)")
     args = ap.parse_args(argv)
-    params = load_params(overrides={"online": {"sim_width_px": args.width, "sim_height_px": args.height}})
+    params = load_params(overrides={"online": {"sim_width_px": args.width, "sim_height_px": args.height,
+                                               "perception_workers": args.workers}})
     dt = 1.0 / params.control.control_rate_hz
     print(f"online benchmark: {args.seconds:.0f} s real time, {args.width}x{args.height} renders, "
-          f"mode {args.mode}, {os.cpu_count()} CPUs")
+          f"mode {args.mode}, perception in {args.workers}s, {os.cpu_count()} CPUs")
     base = _baseline(min(args.seconds, 10.0), dt)
     res = run_sim_session(params, mode=args.mode, duration_s=args.seconds, realtime=True,
                           handle_signals=True)

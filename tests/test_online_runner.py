@@ -105,3 +105,21 @@ def test_safety_clamp_moves_commands_into_the_box():
     finally:
         robot.close()
         runner.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("workers", ["thread", "process"])
+def test_realtime_session_perceives_off_the_control_thread(workers):
+    from assistdlo.online.session import run_sim_session
+
+    params = load_params(overrides={"online": {"sim_width_px": 160, "sim_height_px": 90,
+                                               "perception_workers": workers}})
+    res = run_sim_session(params, mode="sa-cbf", duration_s=2.0, realtime=True,
+                          handle_signals=False, cameras=("left", "right"))
+    st = res.stats
+    assert st.ticks + st.skipped_ticks == 200 and not st.errors
+    assert sum(st.perceived.values()) >= 2  # results arrived from the workers while control ran
+    # control times are on the 10 ms grid (skipped ticks leave gaps, never off-grid times)
+    steps = np.diff(st.tick_times) / 0.01
+    np.testing.assert_allclose(steps, np.rint(steps), atol=1e-6)
+    assert np.all(steps >= 1 - 1e-9)

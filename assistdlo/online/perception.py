@@ -9,6 +9,9 @@ Two implementations of one interface (``submit(frame) -> bool``,
   and every accepted frame is processed in order (the recorder logs only the
   accepted frames, which is what replay re-processes). ``t_available`` is the
   backend clock when the result was ready.
+* :class:`ProcessPerception` (real time, ``online.perception_workers = "process"``):
+  the same with one child process per camera, so perception never holds the
+  control thread's GIL; it needs spare cores (on 2 busy cores threads did better);
 * :class:`SimulatedPerception` (simulated time, deterministic): the pipeline runs
   at once, and the result becomes available ``latency_s`` after the frame's
   stamp. A camera is busy until then, exactly like the threaded scheduler.
@@ -23,7 +26,7 @@ from typing import Any
 
 from assistdlo.types import CameraFrame
 
-__all__ = ["SimulatedPerception", "ThreadedPerception"]
+__all__ = ["ProcessPerception", "SimulatedPerception", "ThreadedPerception"]
 
 
 class SimulatedPerception:
@@ -136,3 +139,107 @@ class ThreadedPerception:
             self._inbox[cam].put(None)
         for th in self._threads:
             th.join(timeout=5.0)
+
+
+def _worker_main(camera: str, params: Any, segmenter: Any, conn: Any) -> None:  # pragma: no cover
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the workers
+    from assistdlo.perception.pipeline import CameraPipeline
+
+    pipe = CameraPipeline(camera, params, segmenter)
+    conn.send("ready")
+    try:
+        while True:
+            msg = conn.recv()
+            if msg is None:
+                break
+            if msg == "reset":
+                pipe.reset()
+                continue
+            try:
+                conn.send(("ok", pipe.process(msg)))
+            except Exception as err:
+                conn.send(("error", f"{type(err).__name__}: {err}"))
+    except (EOFError, OSError, KeyboardInterrupt):
+        pass
+
+
+class ProcessPerception:
+    """Real-time perception in one child process per camera (no GIL shared with control).
+
+    Each worker owns a :class:`~assistdlo.perception.pipeline.CameraPipeline` built
+    with a copy of that camera's segmenter; frames go over a pipe, observations
+    come back. Same acceptance rule as :class:`ThreadedPerception`.
+    """
+
+    def __init__(self, pipelines: dict[str, Any], clock: Callable[[], float], params: Any,
+                 start_timeout_s: float = 120.0) -> None:
+        import multiprocessing as mp
+
+        ctx = mp.get_context("spawn")
+        self.clock = clock
+        self.pipelines = pipelines
+        self.dropped = dict.fromkeys(pipelines, 0)
+        self.errors: list[str] = []
+        self._conn: dict[str, Any] = {}
+        self._proc: dict[str, Any] = {}
+        self._busy = dict.fromkeys(pipelines, False)
+        for cam, pipe in pipelines.items():
+            parent, child = ctx.Pipe()
+            proc = ctx.Process(target=_worker_main, args=(cam, params, pipe.segmenter, child),
+                               daemon=True, name=f"assistdlo-perception-{cam}")
+            proc.start()
+            child.close()
+            self._conn[cam], self._proc[cam] = parent, proc
+        for cam, conn in self._conn.items():
+            if not conn.poll(start_timeout_s) or conn.recv() != "ready":
+                self.close()
+                raise RuntimeError(f"perception worker for {cam!r} did not start")
+
+    def warm_up(self, frames: list) -> None:
+        """Perceive each frame once in its worker and reset the worker's tracking."""
+        for f in frames:
+            conn = self._conn.get(f.camera)
+            if conn is None:
+                continue
+            conn.send(f)
+            conn.recv()
+            conn.send("reset")
+
+    def busy(self, camera: str, now: float = 0.0) -> bool:
+        return self._busy[camera]
+
+    def submit(self, frame: CameraFrame, now: float = 0.0) -> bool:
+        if self._busy[frame.camera]:
+            self.dropped[frame.camera] += 1
+            return False
+        self._busy[frame.camera] = True
+        self._conn[frame.camera].send(frame)
+        return True
+
+    def finished(self, now: float = 0.0) -> list[tuple[Any, float]]:
+        out = []
+        for cam, conn in self._conn.items():
+            while self._busy[cam] and conn.poll():
+                kind, value = conn.recv()
+                self._busy[cam] = False
+                if kind == "ok":
+                    out.append((value, self.clock()))
+                else:
+                    self.errors.append(f"{cam}: {value}")
+        return out
+
+    def close(self) -> None:
+        for cam, conn in self._conn.items():
+            try:
+                conn.send(None)
+            except (BrokenPipeError, OSError):
+                pass
+            proc = self._proc[cam]
+            proc.join(timeout=5.0)
+            if proc.is_alive():
+                proc.terminate()
+                proc.join(timeout=2.0)
+            conn.close()
+        self._conn = {}

@@ -42,7 +42,7 @@ from assistdlo.assist.modes import MODES
 from assistdlo.assist.safety import WorkspaceBox
 from assistdlo.errors import InputError, format_choices
 from assistdlo.online.interface import HumanInput, RobotInterface
-from assistdlo.online.perception import SimulatedPerception, ThreadedPerception
+from assistdlo.online.perception import ProcessPerception, SimulatedPerception, ThreadedPerception
 from assistdlo.params import Params
 from assistdlo.types import ARMS, ArmCommand, ArmInput, Pose
 
@@ -123,8 +123,10 @@ class Runner:
         self._last_cmd: dict[str, ArmCommand] = {}
         self.stats = RunStats()
         self.last_commands: dict[str, ArmCommand] = {}
-        if robot.realtime:
-            self.perception: Any = ThreadedPerception(pipelines, robot.now)
+        if robot.realtime and params.online.perception_workers == "process":
+            self.perception: Any = ProcessPerception(pipelines, robot.now, params)
+        elif robot.realtime:
+            self.perception = ThreadedPerception(pipelines, robot.now)
         else:
             self.perception = SimulatedPerception(pipelines, params.online.sim_perception_latency_s)
 
@@ -255,6 +257,9 @@ class Runner:
         from assistdlo.perception.fusion import voxel_downsample
 
         voxel_downsample(np.zeros((2, 3)), self.params.perception.voxel_coarse_m)
+        if hasattr(self.perception, "warm_up"):
+            self.perception.warm_up(list(frames or []))
+            return
         for f in frames or []:
             pipe = self.pipelines.get(f.camera)
             if pipe is not None:
