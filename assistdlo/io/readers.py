@@ -136,16 +136,93 @@ class LogReader(ABC):
             seq += 1
 
 
+#: type stores built from the message definitions of the logs opened so far, keyed by
+#: (ROS 2?, default store, every connection's (type, definition format, definition, digest));
+#: parsing the definitions and generating the deserializers costs more than reading the
+#: sample trial, and every log of a study carries the same definitions
+_TYPESTORES: dict[tuple, Any] = {}
+
+
+def _cached_any_reader() -> type:
+    """``rosbags.highlevel.AnyReader`` whose type store is reused across logs with equal types."""
+    from rosbags.highlevel import AnyReader
+
+    global _CachedAnyReader
+    if _CachedAnyReader is not None:
+        return _CachedAnyReader
+
+    class CachedAnyReader(AnyReader):
+        def _open(self) -> None:
+            for reader in self.readers:
+                self.stack.enter_context(reader)
+            connections = [y for x in self.readers for y in x.connections]
+            key = (self.is2, id(self.default_typestore),
+                   tuple((c.msgtype, c.msgdef.format.name, c.msgdef.data, c.digest)
+                         for c in connections))
+            store = _TYPESTORES.get(key)
+            if store is None:
+                # AnyReader._open builds the store and checks the digests; it also enters the
+                # readers, which are open already: let it enter them into a no-op stack
+                stack, self.stack = self.stack, _Entered()
+                try:
+                    super()._open()
+                finally:
+                    self.stack = stack
+                if len(_TYPESTORES) >= _TYPESTORE_CACHE_SIZE:
+                    _TYPESTORES.pop(next(iter(_TYPESTORES)))
+                _TYPESTORES[key] = self.typestore
+            self.connections = connections
+            self.typestore = _TYPESTORES[key]
+
+    _CachedAnyReader = CachedAnyReader
+    return CachedAnyReader
+
+
+_CachedAnyReader: type | None = None
+
+
+class _Entered:
+    """Stand-in exit stack for context managers that are entered already."""
+
+    @staticmethod
+    def enter_context(cm: Any) -> Any:
+        return cm
+_TYPESTORE_CACHE_SIZE = 16
+
+
+def _deserializer(reader: Any, msgtype: str) -> Any:
+    """``raw -> message`` for one connection of an open ``AnyReader``.
+
+    For ROS 1 this calls the type store's generated deserializer directly (what
+    ``Typestore.deserialize_ros1`` does after its per-message lookup); any failure
+    is re-raised by the library's own path, so errors read as before.
+    """
+    if reader.is2:
+        return lambda raw: reader.deserialize(raw, msgtype)
+    store = reader.typestore
+    msgdef = store.get_msgdef(msgtype)
+    func, cls = msgdef.deserialize_ros1, msgdef.cls
+
+    def decode(raw: Any) -> Any:
+        try:
+            message, pos = func(raw, 0, cls, store)
+        except Exception:
+            message, pos = None, -1
+        if pos != len(raw):
+            return reader.deserialize(raw, msgtype)  # raises the library's error
+        return message
+
+    return decode
+
+
 class RosbagsReader(LogReader):
     """ROS 1 bags and ROS 2 bag folders through ``rosbags.highlevel.AnyReader``."""
 
     format_name = "rosbag"
 
     def open(self) -> None:
-        from rosbags.highlevel import AnyReader
-
         ros2 = self.path.is_dir() or self.path.suffix == ".mcap"
-        self._reader = AnyReader([self.path], default_typestore=ros_typestore(2 if ros2 else 1))
+        self._reader = _cached_any_reader()([self.path], default_typestore=ros_typestore(2 if ros2 else 1))
         self._reader.open()
         self._is_open = True
 
@@ -164,9 +241,12 @@ class RosbagsReader(LogReader):
         conns = [c for c in self._reader.connections if topics is None or c.topic in topics]
         if not conns:
             return
-        for conn, t_ns, raw in self._reader.messages(connections=conns):
+        reader = self._reader
+        # one deserializer per connection, looked up once (rosbags' generated code)
+        decoders = {id(c): _deserializer(reader, c.msgtype) for c in conns}
+        for conn, t_ns, raw in reader.messages(connections=conns):
             try:
-                msg = self._reader.deserialize(raw, conn.msgtype)
+                msg = decoders[id(conn)](raw)
             except Exception as err:
                 raise _fail(self.path, f"cannot decode {conn.msgtype} on topic {conn.topic!r} at "
                             f"log time {t_ns * 1e-9:.6f} s", err) from err
