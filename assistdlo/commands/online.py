@@ -76,7 +76,8 @@ def _print_stats(stats, extra: list[str]) -> None:
 
 def summary_lines(stats) -> list[str]:
     """Human-readable lines of a :class:`~assistdlo.online.runner.RunStats`."""
-    lines = [f"ticks: {stats.ticks} ({stats.stopped_by or 'duration reached'})",
+    lines = [f"ticks: {stats.ticks} ({stats.stopped_by or 'duration reached'}; "
+             f"{stats.skipped_ticks} skipped late)",
              f"frames: {dict(sorted(stats.frames.items()))}; perceived: "
              f"{dict(sorted(stats.perceived.items()))}; dropped: {dict(sorted(stats.dropped.items()))}"]
     if stats.flags:
