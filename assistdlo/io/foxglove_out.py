@@ -20,6 +20,7 @@ The file is written to a temporary sibling and renamed on a clean exit.
 from __future__ import annotations
 
 import contextlib
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -34,19 +35,24 @@ _BARRIER_RGBA = (0.6, 0.2, 0.8, 0.35)
 _GHOST_SIZE_M = (0.06, 0.02, 0.02)  # a flat box along the gripper's x axis
 
 
-def _ts(t_ns: int):
-    from foxglove.messages import Timestamp
+@functools.cache
+def _fm():
+    """``foxglove.messages``, imported on first use (once: this runs per logged message)."""
+    import foxglove.messages
 
-    return Timestamp(int(t_ns // 1_000_000_000), int(t_ns % 1_000_000_000))
+    return foxglove.messages
+
+
+def _ts(t_ns: int):
+    return _fm().Timestamp(int(t_ns // 1_000_000_000), int(t_ns % 1_000_000_000))
 
 
 def _pose(p: Pose):
-    from foxglove.messages import Pose as FPose
-    from foxglove.messages import Quaternion, Vector3
-
-    x, y, z = (float(v) for v in p.position)
-    qx, qy, qz, qw = (float(v) for v in p.quaternion)
-    return FPose(position=Vector3(x=x, y=y, z=z), orientation=Quaternion(x=qx, y=qy, z=qz, w=qw))
+    fm = _fm()
+    x, y, z = p.position.tolist()  # Python floats, as float(v) per element
+    qx, qy, qz, qw = p.quaternion.tolist()
+    return fm.Pose(position=fm.Vector3(x=x, y=y, z=z),
+                   orientation=fm.Quaternion(x=qx, y=qy, z=qz, w=qw))
 
 
 class ReplayMcapWriter:
@@ -111,8 +117,7 @@ class ReplayMcapWriter:
 
     def command(self, t_ns: int, cmd: ArmCommand, human: Pose) -> None:
         """Commanded and human poses of one arm as ``foxglove.PoseInFrame``."""
-        from foxglove.messages import PoseInFrame
-
+        PoseInFrame = _fm().PoseInFrame
         for name, pose in (("command", cmd.pose), ("human", human)):
             msg = PoseInFrame(timestamp=_ts(t_ns), frame_id=self.world_frame, pose=_pose(pose))
             self._log(f"/assist/{cmd.arm}/{name}", "PoseInFrame", msg, t_ns)

@@ -22,6 +22,7 @@ Outputs in ``out_dir`` (each written atomically, the summary last):
 from __future__ import annotations
 
 import contextlib
+import copy
 import hashlib
 import json
 import os
@@ -80,7 +81,9 @@ def load_segmenters(prompts: str | Path | None, cameras: Sequence[str], params: 
         return None
     from assistdlo.perception.segment import ColourModelSegmenter
 
-    return {c: ColourModelSegmenter.from_prompt_file(prompts, params) for c in cameras}
+    # one file, one model: build it once, and give each camera its own copy (tracking state)
+    seg = ColourModelSegmenter.from_prompt_file(prompts, params)
+    return {c: copy.deepcopy(seg) for c in cameras}
 
 
 def default_prompts(path: str | Path) -> Path | None:

@@ -169,6 +169,7 @@ class ColourModelSegmenter(Segmenter):
         self._neg: list[np.ndarray] = []
         self._lut: np.ndarray | None = None  # (b^3,) uint8 lookup over RGB bins, 255 = rope
         self._previous: np.ndarray | None = None  # (H, W) uint8 previous mask
+        self._rope_hsv: np.ndarray | None = None  # (3,) cached median of _pos_hsv
 
     # ----------------------------------------------------------------- construction
     @classmethod
@@ -255,7 +256,10 @@ class ColourModelSegmenter(Segmenter):
         """
         if not self._pos_hsv:
             return None
-        return np.median(np.concatenate(self._pos_hsv), axis=0)
+        if self._rope_hsv is None:  # cached: read once per frame by the mask step
+            self._rope_hsv = np.median(np.concatenate(self._pos_hsv), axis=0)
+            self._rope_hsv.setflags(write=False)
+        return self._rope_hsv
 
     def prompt(self, rgb: np.ndarray, points_xy: np.ndarray, labels: np.ndarray | None = None) -> None:
         """Add the pixels within ``prompt_radius_px`` of each prompt to the rope/background model.
@@ -287,6 +291,7 @@ class ColourModelSegmenter(Segmenter):
             (self._pos if positive else self._neg).append(samples)
             if positive:
                 self._pos_hsv.append(hsv[vv, uu])
+                self._rope_hsv = None
         if not self._pos:
             raise InputError("prompt needs at least one positive point (label 1), got none")
         self._build()
