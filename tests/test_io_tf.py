@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
+from scipy.spatial.transform import Rotation, Slerp
 
 from assistdlo.errors import MissingTransformError
 from assistdlo.io.decode import TransformSample
@@ -69,3 +69,20 @@ def test_gap_unknown_frame_and_disconnected():
     buf.add(_s(0.0, "map", "odom", [0, 0, 0]), static=True)
     with pytest.raises(MissingTransformError, match="not connected"):
         buf.lookup("world", "odom", 0.0)
+
+
+def test_lookup_rotation_is_bit_identical_to_scipy_slerp():
+    # the buffer's one-segment slerp must give exactly scipy's Slerp(t).as_matrix(), so
+    # replays keep their bytes; random rotations, random and sample times, both ends included
+    rng = np.random.default_rng(4)
+    stamps = np.unique(rng.uniform(10.0, 14.0, 60))
+    quats = rng.normal(size=(len(stamps), 4))
+    buf = TFBuffer(max_gap_s=5.0)
+    for t, q in zip(stamps, quats, strict=True):
+        buf.add(TransformSample(float(t), "world", "cam", rng.normal(size=3), q))
+    ref = Slerp(stamps, Rotation.from_quat(quats))
+    times = np.concatenate([rng.uniform(stamps[0], stamps[-1], 400), stamps])
+    for t in times.tolist():
+        want = ref(t).as_matrix()
+        got = buf.lookup("world", "cam", t)[:3, :3]
+        assert got.tobytes() == want.tobytes(), t

@@ -53,7 +53,22 @@ class _Edge:
             rots = Rotation.from_quat(np.array([self.samples[t][1] for t in stamps]))
             slerp = Slerp(stamps, rots) if len(stamps) > 1 else None
             self._built = (stamps, trans, slerp, rots)
+            self._last_R = rots[len(stamps) - 1].as_matrix()  # (3, 3) the held rotation
         return self._built
+
+    def rotation_at(self, t: float) -> np.ndarray:
+        """``Slerp(stamps, rots)(t).as_matrix()`` (3, 3) for ``t`` inside the samples.
+
+        The same operations as :meth:`Slerp.__call__` (segment search, ``alpha``,
+        ``R_i * Rotation.from_rotvec(alpha * rotvec_i)``) on the one segment, without
+        its per-call array-API checks: bit-identical and about 3x faster (a test
+        compares the two on random samples).
+        """
+        stamps, _, slerp, _ = self.build()
+        i = 0 if t == stamps[0] else int(np.searchsorted(stamps, t)) - 1
+        alpha = (t - stamps[i]) / slerp.timedelta[i]
+        rot = slerp.rotations[i : i + 1] * Rotation.from_rotvec(slerp.rotvecs[i : i + 1] * alpha)
+        return rot.as_matrix()[0]
 
 
 class TFBuffer:
@@ -97,14 +112,14 @@ class TFBuffer:
 
     def _edge_at(self, parent: str, child: str, t: float, target: str, source: str) -> np.ndarray:
         edge = self._edges[(parent, child)]
-        stamps, trans, slerp, rots = edge.build()
+        stamps, trans, _, _ = edge.build()
         T = np.eye(4)
         if edge.static or len(stamps) == 1:
             if not edge.static and abs(t - stamps[0]) > _EPS_S:
                 raise MissingTransformError(
                     f"no transform from {source!r} to {target!r} at t={t:.6f} s: edge "
                     f"{parent!r} -> {child!r} has one sample at {stamps[0]:.6f} s")
-            T[:3, :3] = rots[len(stamps) - 1].as_matrix()
+            T[:3, :3] = edge._last_R
             T[:3, 3] = trans[-1]
             return T
         if t < stamps[0] - _EPS_S or t > stamps[-1] + _EPS_S:
@@ -118,7 +133,7 @@ class TFBuffer:
                 f"no transform from {source!r} to {target!r} at t={t:.6f} s: edge "
                 f"{parent!r} -> {child!r} has a {stamps[i] - stamps[i - 1]:.3f} s gap "
                 f"({stamps[i - 1]:.6f} to {stamps[i]:.6f} s) longer than max_gap_s={self.max_gap_s}")
-        T[:3, :3] = slerp(tc).as_matrix()
+        T[:3, :3] = edge.rotation_at(tc)
         T[:3, 3] = [np.interp(tc, stamps, trans[:, k]) for k in range(3)]
         return T
 
