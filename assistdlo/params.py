@@ -540,9 +540,10 @@ class OnlineParams:
         30.0, "Hz", "ours", "live Foxglove view: commanded/human poses and status per second"
     )
     gil_switch_interval_s: float = P(
-        0.0005, "s", "ours",
-        "Python thread switch interval while the real-time loop runs: a control tick waits at most "
-        "this long for perception threads to yield the GIL (default 5 ms)",
+        0.0001, "s", "ours",
+        "Python thread switch interval while the real-time loop runs: each time the control thread "
+        "gets the GIL back it waits up to this long for a perception thread (Python's default "
+        "5 ms; 0.1 ms cut the tick-work p99 from 78 to 25 ms here against 0.5 ms)",
     )
     sim_perception_latency_s: float = P(
         0.05, "s", "ours",

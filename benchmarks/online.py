@@ -9,7 +9,8 @@ wrist camera, SA-CBF for both arms) for ``--seconds`` and prints
 * perception results per second per wrist camera (target >= 10 Hz) and the
   frames dropped because a worker was still busy;
 * the same scheduler running an empty tick (baseline) in the same run, and the
-  ratio of the p99 errors.
+  ratio of the p99 errors; and the runner without cameras (physics + assistance
+  only), which separates the control loop's own cost from the render/perception load.
 
 Usage::
 
@@ -72,11 +73,17 @@ def main(argv: list[str] | None = None) -> int:
     print(f"online benchmark: {args.seconds:.0f} s real time, {args.width}x{args.height} renders, "
           f"mode {args.mode}, perception in {args.workers}s, {os.cpu_count()} CPUs")
     base = _baseline(min(args.seconds, 10.0), dt)
+    # the runner with physics and assistance but no cameras: isolates perception/render load
+    bare = run_sim_session(params, mode=args.mode, duration_s=min(args.seconds, 10.0), realtime=True,
+                           handle_signals=True, cameras=()).stats
     res = run_sim_session(params, mode=args.mode, duration_s=args.seconds, realtime=True,
                           handle_signals=True)
     st = res.stats
     starts = np.array(st.wall_starts)
     p99_base = _report("baseline (empty tick)", base, dt)
+    _report("runner, no cameras", np.array(bare.wall_starts), dt)
+    print(f"  (no cameras: tick work p50 {1e3 * np.median(bare.tick_durations):.3f} ms, "
+          f"p99 {1e3 * np.percentile(bare.tick_durations, 99):.3f} ms, {bare.skipped_ticks} skipped)")
     p99_loop = _report("runner (sim, real time)", starts, dt)
     print(f"p99 period error ratio runner/baseline: {p99_loop / max(p99_base, 1e-9):.1f}x"
           f"   target p99 error < 2 ms: {'met' if p99_loop < 2e-3 else 'NOT met'}")

@@ -194,9 +194,15 @@ class RenderProcess:
         """Block until the child has built its renderer (call before the clock starts)."""
         if self._ready:
             return
-        if not self._conn.poll(timeout_s):
-            raise BackendUnavailable(f"the render process did not start within {timeout_s:.0f} s")
-        msg = self._conn.recv()
+        try:
+            if not self._conn.poll(timeout_s):
+                raise BackendUnavailable(f"the render process did not start within {timeout_s:.0f} s")
+            msg = self._conn.recv()
+        except (EOFError, OSError) as err:
+            raise BackendUnavailable(
+                "the render process exited while starting; a script that runs a real-time "
+                "session must guard its entry point with `if __name__ == \"__main__\":` "
+                "(multiprocessing 'spawn' re-imports the main module)") from err
         if msg != "ready":  # pragma: no cover - protocol error
             raise BackendUnavailable(f"render process sent {msg!r} instead of 'ready'")
         self._ready = True
