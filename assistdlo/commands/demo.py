@@ -20,6 +20,7 @@ DEMO_STEPS: tuple[tuple[str, str], ...] = (
     ("perception", "assistdlo.commands.perceive:demo"),
     ("assist funnel", "assistdlo.commands.assist:demo"),
     ("replay", "assistdlo.commands.replay:demo"),
+    ("online (simulator)", "assistdlo.commands.online:demo"),
     ("calibration", "assistdlo.commands.calibrate:demo"),
     ("study statistics", "assistdlo.analysis.cli:demo"),
 )
