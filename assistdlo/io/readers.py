@@ -34,7 +34,7 @@ _ROSBAG1_MAGIC = b"#ROSBAG V2.0\n"
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class LogMessage:
     """One decoded message of a log.
 
@@ -339,4 +339,7 @@ def merge_messages(readers: Iterable[LogReader],
     """Merge open readers on ``(log_time_ns, bag_index, sequence)``."""
     wanted = None if topics is None else set(topics)
     streams = [r.messages(wanted) for r in readers]
+    if len(streams) == 1:  # one log is in order already: no heap, no key per message
+        yield from streams[0]
+        return
     yield from heapq.merge(*streams, key=lambda m: (m.log_time_ns, m.bag_index, m.sequence))
