@@ -104,3 +104,38 @@ def test_human_pose_in_another_frame_is_transformed_to_world(tmp_path):
         pb = [e.value.position for e in b.events() if e.kind == "human"]
     # world -> base is a static lift of 0.5 m
     np.testing.assert_allclose(np.array(pb) - np.array(pa), [[0.0, 0.0, 0.5]] * len(pa), atol=1e-12)
+
+
+def test_rosbags_type_store_is_reused_and_decodes_as_rosbags_does(tmp_path):
+    # the second log with the same message definitions reuses the first one's type store
+    # (no re-parsing, no new deserializers); every message equals what rosbags' own
+    # AnyReader.deserialize gives for the same bytes
+    from rosbags.highlevel import AnyReader
+
+    from assistdlo.io.typestore import ros_typestore
+
+    a = write_synthetic_log(tmp_path / "a.bag", "bag", seconds=0.5, seed=1)
+    b = write_synthetic_log(tmp_path / "b.bag", "bag", seconds=0.5, seed=2)
+    with open_log(a.path) as ra, open_log(b.path) as rb:
+        assert ra._reader.typestore is rb._reader.typestore
+        got = [m.msg for m in rb.messages()]
+    with AnyReader([b.path], default_typestore=ros_typestore(1)) as ref:
+        want = [ref.deserialize(raw, c.msgtype) for c, _, raw in ref.messages()]
+    assert len(got) == len(want) == b.n_messages
+    for g, w in zip(got, want, strict=True):
+        assert _same(g, w)
+
+
+def _same(g, w) -> bool:
+    """Field-by-field equality of two rosbags messages (arrays compared in full)."""
+    import dataclasses
+
+    if type(g).__name__ != type(w).__name__:
+        return False
+    if dataclasses.is_dataclass(g):
+        return all(_same(getattr(g, f.name), getattr(w, f.name)) for f in dataclasses.fields(g))
+    if isinstance(g, np.ndarray):
+        return g.dtype == w.dtype and g.shape == w.shape and g.tobytes() == w.tobytes()
+    if isinstance(g, list | tuple):
+        return len(g) == len(w) and all(_same(x, y) for x, y in zip(g, w, strict=True))
+    return g == w
