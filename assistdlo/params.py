@@ -531,9 +531,10 @@ class OnlineParams:
         10.0, "s", "ours", "ROS node: wait this long for the first human input before starting"
     )
     perception_workers: str = P(
-        "thread", "-", "ours",
-        "real-time perception runs in one worker thread per camera ('thread'; measured better "
-        "on 2 cores) or child process ('process': no GIL shared with control, needs spare cores)",
+        "process", "-", "ours",
+        "real-time perception runs in one child process per camera ('process': no GIL shared with "
+        "control, frames through shared memory; measured here: 962/1000 ticks and p99 period error "
+        "17 ms) or worker thread ('thread': the control thread waits for the GIL, 266/400 ticks)",
         choices=("process", "thread"),
     )
     live_pose_rate_hz: float = P(
@@ -552,6 +553,27 @@ class OnlineParams:
     )
     sim_width_px: int = P(640, "px", "ours", "simulator render width (tests use 320)")
     sim_height_px: int = P(360, "px", "ours", "simulator render height (tests use 180)")
+    main_camera_rate_hz: float = P(
+        2.0, "Hz", "ours",
+        "frame rate of the simulated main camera in real time: it only feeds the live view (not "
+        "perceived), so its renders are kept off the wrist cameras' CPU budget",
+    )
+    sim_render_samples: int = P(
+        0, "-", "ours",
+        "multisample anti-aliasing samples of the offscreen renderer: MuJoCo's default 4 cost "
+        "52 ms of CPU per 640x360 RGB-D frame with osmesa here, 0 costs 20 ms",
+    )
+    spin_s: float = P(
+        0.001, "s", "ours",
+        "real-time loop: sleep until this long before each tick's deadline, then busy-wait on "
+        "perf_counter (an OS sleep wakes up to ~1 ms late on a loaded machine)",
+    )
+    worker_nice: int = P(
+        5, "-", "ours",
+        "niceness added to the real-time camera drivers and perception workers so the control "
+        "loop wins the CPU when both are runnable (starved, its physics catch-up ran 5x slower "
+        "than its CPU time and it never caught up)",
+    )
     sim_fovy_deg: float = P(
         56.0, "deg", "ours", "vertical field of view of the simulated cameras: 87 deg horizontal at 16:9"
     )

@@ -1,8 +1,8 @@
 """Online runner benchmark: control-loop period jitter at 100 Hz and perception rate, in the simulator.
 
 Runs the real-time simulated session (MuJoCo physics on the control thread,
-cameras rendered by a child process, perception in one worker thread per
-wrist camera, SA-CBF for both arms) for ``--seconds`` and prints
+each camera rendered by its own child process, perception in one worker
+thread (or process) per wrist camera, SA-CBF for both arms) for ``--seconds`` and prints
 
 * the control period (p50, p99) and the period error |period - 10 ms| (p50, p99),
   target p99 error < 2 ms;
@@ -14,13 +14,17 @@ wrist camera, SA-CBF for both arms) for ``--seconds`` and prints
 
 Usage::
 
-    .venv/bin/python benchmarks/online.py [--seconds 30] [--width 640 --height 360]
+    .venv/bin/python benchmarks/online.py [--seconds 30] [--width 640 --height 360] [--workers process]
+
+On a shared machine the load average and the CPU time printed with the numbers
+say how much of the machine the session had.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
 import sys
 import time
 from pathlib import Path
@@ -34,19 +38,27 @@ from assistdlo.online.session import run_sim_session
 from assistdlo.params import load_params
 
 
-def _baseline(seconds: float, dt: float) -> np.ndarray:
-    """Wall-clock tick starts of the runner's scheduler with no work per tick."""
+def _baseline(seconds: float, dt: float, spin_s: float) -> np.ndarray:
+    """Wall-clock tick starts of the runner's scheduler (sleep, then spin ``spin_s``) with no work."""
+    clock, sleep = time.perf_counter, time.sleep
     starts = []
-    t0 = time.perf_counter()
+    t0 = clock()
     for k in range(round(seconds / dt)):
         deadline = t0 + k * dt
-        while True:
-            remaining = deadline - time.perf_counter()
-            if remaining <= 0:
-                break
-            time.sleep(remaining - 5e-4 if remaining > 1e-3 else 0)
-        starts.append(time.perf_counter())
+        remaining = deadline - spin_s - clock()
+        if remaining > 0:
+            sleep(remaining)
+        while clock() < deadline:
+            pass
+        starts.append(clock())
     return np.array(starts)
+
+
+def _cpu() -> tuple[float, float]:
+    """(this process's CPU seconds, its finished children's CPU seconds)."""
+    me = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime, kids.ru_utime + kids.ru_stime
 
 
 def _report(name: str, starts: np.ndarray, dt: float) -> float:
@@ -60,7 +72,8 @@ def _report(name: str, starts: np.ndarray, dt: float) -> float:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--seconds", type=float, default=30.0)
+    ap.add_argument("--seconds", "--duration", type=float, default=30.0,
+                    help="length of the full session (the baseline and no-camera runs take min(this, 10 s))")
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=360)
     ap.add_argument("--mode", default="sa-cbf")
@@ -70,14 +83,23 @@ def main(argv: list[str] | None = None) -> int:
     params = load_params(overrides={"online": {"sim_width_px": args.width, "sim_height_px": args.height,
                                                "perception_workers": args.workers}})
     dt = 1.0 / params.control.control_rate_hz
+    on = params.online
     print(f"online benchmark: {args.seconds:.0f} s real time, {args.width}x{args.height} renders, "
-          f"mode {args.mode}, perception in {args.workers}s, {os.cpu_count()} CPUs")
-    base = _baseline(min(args.seconds, 10.0), dt)
+          f"mode {args.mode}, perception in {args.workers}s, {os.cpu_count()} CPUs; wrist cameras "
+          f"{on.camera_rate_hz:g} Hz, main {on.main_camera_rate_hz:g} Hz, one render process per camera, "
+          f"MSAA {on.sim_render_samples}, spin {1e3 * on.spin_s:g} ms")
+    print("period error = |actual tick-to-tick period - 10 ms|; p50/p99 over all ticks of each run")
+    print(f"load average before (1/5/15 min): {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    base = _baseline(min(args.seconds, 10.0), dt, on.spin_s)
     # the runner with physics and assistance but no cameras: isolates perception/render load
     bare = run_sim_session(params, mode=args.mode, duration_s=min(args.seconds, 10.0), realtime=True,
                            handle_signals=True, cameras=()).stats
+    cpu0, kids0 = _cpu()
+    w0 = time.perf_counter()
     res = run_sim_session(params, mode=args.mode, duration_s=args.seconds, realtime=True,
                           handle_signals=True)
+    wall = time.perf_counter() - w0
+    cpu1, kids1 = _cpu()
     st = res.stats
     starts = np.array(st.wall_starts)
     p99_base = _report("baseline (empty tick)", base, dt)
@@ -99,6 +121,10 @@ def main(argv: list[str] | None = None) -> int:
               f"   target >= 10 Hz: {'met' if rate >= 10 else 'NOT met'}")
     print(f"main camera: {st.frames.get('main', 0) / elapsed:5.2f} Hz delivered; "
           f"grasped {res.grasped or 'none'}; errors {st.errors or 'none'}")
+    print(f"full session CPU: main process {cpu1 - cpu0:.1f} s, render/perception children "
+          f"{kids1 - kids0:.1f} s over {wall:.1f} s wall (setup included) = "
+          f"{(cpu1 - cpu0 + kids1 - kids0) / wall:.2f} of {os.cpu_count()} cores")
+    print(f"load average after (1/5/15 min): {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0
 
 

@@ -208,9 +208,9 @@ def build_mjcf(params: Params, rope: str | Rope = "Blue") -> tuple[str, SceneSpe
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{on.sim_timestep_s:.9g}" integrator="implicitfast" gravity="0 0 -9.80665"/>
   <visual>
-    <global offwidth="1280" offheight="720"/>
+    <global offwidth="{on.sim_width_px:d}" offheight="{on.sim_height_px:d}"/>
     <map znear="0.01" zfar="5"/>
-    <quality shadowsize="0"/>
+    <quality shadowsize="0" offsamples="{on.sim_render_samples:d}"/>
   </visual>
   <asset>
     <texture name="wood" type="2d" builtin="checker" rgb1="0.55 0.45 0.33" rgb2="0.5 0.41 0.3"

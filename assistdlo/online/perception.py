@@ -11,7 +11,12 @@ Two implementations of one interface (``submit(frame) -> bool``,
   backend clock when the result was ready.
 * :class:`ProcessPerception` (real time, ``online.perception_workers = "process"``):
   the same with one child process per camera, so perception never holds the
-  control thread's GIL; it needs spare cores (on 2 busy cores threads did better);
+  control thread's GIL; frames travel through shared memory (only metadata
+  goes through the pipe, so handing a frame over never waits for the worker
+  to be scheduled);
+
+Real-time workers run ``online.worker_nice`` steps nicer than the control loop,
+so on a busy machine the loop's thread wins the CPU when both are runnable.
 * :class:`SimulatedPerception` (simulated time, deterministic): the pipeline runs
   at once, and the result becomes available ``latency_s`` after the frame's
   stamp. A camera is busy until then, exactly like the threaded scheduler.
@@ -19,6 +24,7 @@ Two implementations of one interface (``submit(frame) -> bool``,
 
 from __future__ import annotations
 
+import os
 import queue
 import threading
 from collections.abc import Callable
@@ -27,6 +33,16 @@ from typing import Any
 from assistdlo.types import CameraFrame
 
 __all__ = ["ProcessPerception", "SimulatedPerception", "ThreadedPerception"]
+
+
+def _be_nice(increment: int, tid: int = 0) -> None:
+    """Lower the priority of thread ``tid`` (0: the calling process) by ``increment``."""
+    if increment <= 0:
+        return
+    try:
+        os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid) + increment)
+    except OSError:  # pragma: no cover - not permitted: run at the normal priority
+        pass
 
 
 class SimulatedPerception:
@@ -81,11 +97,14 @@ class ThreadedPerception:
     pipelines : dict[str, CameraPipeline]
     clock : callable
         The backend clock (seconds), read when a result is ready.
+    nice : int
+        Niceness added to each worker thread (Linux schedules threads separately).
     """
 
-    def __init__(self, pipelines: dict[str, Any], clock: Callable[[], float]) -> None:
+    def __init__(self, pipelines: dict[str, Any], clock: Callable[[], float], nice: int = 0) -> None:
         self.pipelines = pipelines
         self.clock = clock
+        self.nice = int(nice)
         self._results: queue.SimpleQueue = queue.SimpleQueue()
         self._inbox = {cam: queue.SimpleQueue() for cam in pipelines}
         self._idle = {cam: threading.Event() for cam in pipelines}
@@ -100,6 +119,7 @@ class ThreadedPerception:
             self._threads.append(th)
 
     def _work(self, cam: str) -> None:
+        _be_nice(self.nice, threading.get_native_id())
         inbox = self._inbox[cam]
         while not self._stop.is_set():
             frame = inbox.get()
@@ -143,11 +163,16 @@ class ThreadedPerception:
 
 def _worker_main(camera: str, params: Any, segmenter: Any, conn: Any) -> None:  # pragma: no cover
     import signal
+    from multiprocessing import shared_memory
+
+    import numpy as np
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the workers
+    _be_nice(int(params.online.worker_nice))
     from assistdlo.perception.pipeline import CameraPipeline
 
     pipe = CameraPipeline(camera, params, segmenter)
+    shm: Any = None
     conn.send("ready")
     try:
         while True:
@@ -157,20 +182,37 @@ def _worker_main(camera: str, params: Any, segmenter: Any, conn: Any) -> None:  
             if msg == "reset":
                 pipe.reset()
                 continue
+            name, rgb_shape, depth_shape, stamp, cam, K, T = msg
             try:
-                conn.send(("ok", pipe.process(msg)))
+                if shm is None or shm.name != name:
+                    if shm is not None:
+                        shm.close()
+                    shm = shared_memory.SharedMemory(name=name)
+                rgb = np.ndarray(rgb_shape, dtype=np.uint8, buffer=shm.buf).copy()
+                depth = None
+                if depth_shape is not None:
+                    depth = np.ndarray(depth_shape, dtype=np.float32, buffer=shm.buf,
+                                       offset=rgb.nbytes).copy()
+                conn.send(("ok", pipe.process(CameraFrame(stamp, cam, rgb, depth, K, T))))
             except Exception as err:
                 conn.send(("error", f"{type(err).__name__}: {err}"))
     except (EOFError, OSError, KeyboardInterrupt):
         pass
+    finally:
+        if shm is not None:
+            shm.close()
 
 
 class ProcessPerception:
     """Real-time perception in one child process per camera (no GIL shared with control).
 
     Each worker owns a :class:`~assistdlo.perception.pipeline.CameraPipeline` built
-    with a copy of that camera's segmenter; frames go over a pipe, observations
-    come back. Same acceptance rule as :class:`ThreadedPerception`.
+    with a copy of that camera's segmenter. A frame's pixels are copied into the
+    camera's shared-memory block (one frame in flight per camera, so one block)
+    and only its metadata goes through the pipe: a 1.6 MB pickle through a pipe
+    blocks the sender until the worker has read all but the last 64 kB.
+    Observations (small) come back through the pipe. Same acceptance rule as
+    :class:`ThreadedPerception`.
     """
 
     def __init__(self, pipelines: dict[str, Any], clock: Callable[[], float], params: Any,
@@ -184,6 +226,7 @@ class ProcessPerception:
         self.errors: list[str] = []
         self._conn: dict[str, Any] = {}
         self._proc: dict[str, Any] = {}
+        self._shm: dict[str, Any] = {}
         self._busy = dict.fromkeys(pipelines, False)
         for cam, pipe in pipelines.items():
             parent, child = ctx.Pipe()
@@ -197,13 +240,34 @@ class ProcessPerception:
                 self.close()
                 raise RuntimeError(f"perception worker for {cam!r} did not start")
 
+    def _send(self, frame: CameraFrame) -> None:
+        """Copy ``frame``'s pixels into its camera's shared block and send the metadata."""
+        from multiprocessing import shared_memory
+
+        import numpy as np
+
+        rgb = np.ascontiguousarray(frame.rgb, dtype=np.uint8)
+        depth = None if frame.depth_m is None else np.ascontiguousarray(frame.depth_m, dtype=np.float32)
+        size = rgb.nbytes + (0 if depth is None else depth.nbytes)
+        shm = self._shm.get(frame.camera)
+        if shm is None or shm.size < size:  # first frame, or a larger image: a new block
+            if shm is not None:
+                shm.close()
+                shm.unlink()
+            shm = self._shm[frame.camera] = shared_memory.SharedMemory(create=True, size=size)
+        np.ndarray(rgb.shape, dtype=np.uint8, buffer=shm.buf)[...] = rgb
+        if depth is not None:
+            np.ndarray(depth.shape, dtype=np.float32, buffer=shm.buf, offset=rgb.nbytes)[...] = depth
+        self._conn[frame.camera].send((shm.name, rgb.shape, None if depth is None else depth.shape,
+                                       frame.stamp, frame.camera, frame.K, frame.T_world_camera))
+
     def warm_up(self, frames: list) -> None:
         """Perceive each frame once in its worker and reset the worker's tracking."""
         for f in frames:
             conn = self._conn.get(f.camera)
             if conn is None:
                 continue
-            conn.send(f)
+            self._send(f)
             conn.recv()
             conn.send("reset")
 
@@ -215,7 +279,7 @@ class ProcessPerception:
             self.dropped[frame.camera] += 1
             return False
         self._busy[frame.camera] = True
-        self._conn[frame.camera].send(frame)
+        self._send(frame)
         return True
 
     def finished(self, now: float = 0.0) -> list[tuple[Any, float]]:
@@ -243,3 +307,7 @@ class ProcessPerception:
                 proc.join(timeout=2.0)
             conn.close()
         self._conn = {}
+        for shm in self._shm.values():
+            shm.close()
+            shm.unlink()
+        self._shm = {}

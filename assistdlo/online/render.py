@@ -14,7 +14,9 @@ nearer than the far plane) is NaN.
 Rendering uses OpenGL; on a headless machine set ``MUJOCO_GL=osmesa``
 (Debian ``libosmesa6``). One renderer is bound to the thread that created it.
 Rendering holds the GIL for tens of milliseconds, so the real-time simulator
-renders in a child process (:class:`RenderProcess`), like a camera driver.
+renders each camera in its own child process (:class:`RenderProcess`), like a
+camera driver, which also quantises the frame as the sensor delivers it
+(:func:`quantise_frame`), so the control thread only receives finished frames.
 """
 
 from __future__ import annotations
@@ -26,9 +28,9 @@ from typing import Any
 import numpy as np
 
 from assistdlo.errors import BackendUnavailable
-from assistdlo.types import CameraFrame
+from assistdlo.types import CameraFrame, Pose
 
-__all__ = ["CameraRenderer", "RenderProcess", "camera_intrinsics", "optical_pose"]
+__all__ = ["CameraRenderer", "RenderProcess", "camera_intrinsics", "optical_pose", "quantise_frame"]
 
 _MJ_TO_OPTICAL = np.diag([1.0, -1.0, -1.0])
 
@@ -41,6 +43,23 @@ def _mujoco():
     except ImportError as err:  # pragma: no cover - mujoco is a dependency
         raise BackendUnavailable("the simulator needs MuJoCo: pip install mujoco") from err
     return mujoco
+
+
+def quantise_frame(frame: CameraFrame, depth_scale_m: float) -> CameraFrame:
+    """The frame as a 16UC1 camera + ROS transport delivers it.
+
+    Depth is rounded to whole ``depth_scale_m`` units and decoded like
+    ``decode_depth`` (uint16 * float32 scale, 0 = NaN); the pose goes through a
+    translation + quaternion as on ``/tf``.
+    """
+    d = frame.depth_m
+    units = np.zeros(d.shape, dtype=np.uint16)
+    ok = np.isfinite(d)
+    units[ok] = np.clip(np.rint(d[ok] / depth_scale_m), 0, 65535).astype(np.uint16)
+    depth = units.astype(np.float32) * np.float32(depth_scale_m)
+    depth[units == 0] = np.nan
+    T = Pose.from_matrix(frame.T_world_camera).as_matrix()
+    return CameraFrame(frame.stamp, frame.camera, frame.rgb, depth, frame.K, T)
 
 
 def camera_intrinsics(fovy_deg: float, width: int, height: int) -> np.ndarray:
@@ -140,54 +159,109 @@ class CameraRenderer:
         self.close()
 
 
+def _frame_views(buf: Any, n_slots: int, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """The (n_slots, H, W, 3) uint8 colour and (n_slots, H, W) float32 depth slots in ``buf``."""
+    n_rgb = n_slots * height * width * 3
+    rgb = np.ndarray((n_slots, height, width, 3), dtype=np.uint8, buffer=buf)
+    depth = np.ndarray((n_slots, height, width), dtype=np.float32, buffer=buf, offset=n_rgb)
+    return rgb, depth
+
+
 def _render_main(xml: str, width: int, height: int, depth_scale_m: float,
-                 camera_names: dict[str, str], conn: Any) -> None:  # pragma: no cover - child
+                 camera_names: dict[str, str], conn: Any, shm_name: str,
+                 n_slots: int, nice: int) -> None:  # pragma: no cover - child
     import signal
+    from multiprocessing import shared_memory
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent shuts the driver down
+    if nice > 0:  # a camera driver yields the CPU to the control loop
+        try:
+            os.nice(nice)
+        except OSError:
+            pass
     mujoco = _mujoco()
     model = mujoco.MjModel.from_xml_string(xml)
     data = mujoco.MjData(model)
     renderer = CameraRenderer(model, width, height, depth_scale_m, camera_names)
+    shm = shared_memory.SharedMemory(name=shm_name)
+    rgb_slots, depth_slots = _frame_views(shm.buf, n_slots, width, height)
     conn.send("ready")
     try:
         while True:
             msg = conn.recv()
             if msg is None:
                 break
-            camera, stamp, qpos, mocap_pos, mocap_quat = msg
+            slot, camera, stamp, qpos, mocap_pos, mocap_quat = msg
             data.qpos[:] = qpos
             data.mocap_pos[:] = mocap_pos
             data.mocap_quat[:] = mocap_quat
             mujoco.mj_kinematics(model, data)
             mujoco.mj_camlight(model, data)
-            f = renderer.render(data, camera, stamp)
-            conn.send((f.stamp, f.camera, f.rgb, f.depth_m, f.K, f.T_world_camera))
+            f = quantise_frame(renderer.render(data, camera, stamp), depth_scale_m)
+            rgb_slots[slot] = f.rgb
+            depth_slots[slot] = f.depth_m
+            conn.send((slot, f.stamp, f.camera, f.K, f.T_world_camera))  # a few hundred bytes
     except (EOFError, KeyboardInterrupt, OSError):  # the parent went away: stop quietly
         pass
     finally:
         renderer.close()
+        del rgb_slots, depth_slots
+        shm.close()
 
 
 class RenderProcess:
     """A child process that renders frames of the scene ``xml`` (a simulated camera driver).
 
     :meth:`request` sends a kinematic snapshot and returns at once; :meth:`poll`
-    returns the frames finished so far. One request is in flight at a time per
-    process: a request while busy is queued by the pipe.
+    returns the frames finished so far, already quantised (:func:`quantise_frame`).
+    The child renders one request at a time (a request while busy waits in the
+    pipe) into a slot of a shared-memory ring and sends only the slot number and
+    the frame's metadata: a 640x360 RGB-D frame (1.6 MB) through a pipe needs
+    the child to be scheduled for every 64 kB the parent reads, which on a
+    loaded machine stalled the control thread for ~100 ms per frame. The
+    simulator runs one process per camera so the cameras render in parallel,
+    each at its own rate.
+
+    Parameters
+    ----------
+    xml : str
+        The scene (MJCF).
+    width, height : int
+        Image size in pixels.
+    depth_scale_m : float
+        Depth unit of the simulated 16UC1 sensor.
+    camera_names : dict[str, str]
+        Our camera name -> MuJoCo camera name.
+    max_pending : int
+        Requests in flight at most (:attr:`pending` must stay below it before
+        :meth:`request`); the ring has one slot more, so a slot is rewritten
+        only after :meth:`poll` has copied its frame out.
+    nice : int
+        Niceness the child adds to itself, so the control loop wins the CPU.
     """
 
     def __init__(self, xml: str, width: int, height: int, depth_scale_m: float,
-                 camera_names: dict[str, str]) -> None:
+                 camera_names: dict[str, str], max_pending: int = 2, nice: int = 0) -> None:
+        from multiprocessing import shared_memory
+
         ctx = mp.get_context("spawn")
+        self.width, self.height = int(width), int(height)
+        self.max_pending = int(max_pending)
+        self._n_slots = self.max_pending + 1
+        self._shm = shared_memory.SharedMemory(
+            create=True, size=self._n_slots * self.height * self.width * (3 + 4))
+        self._rgb, self._depth = _frame_views(self._shm.buf, self._n_slots, self.width, self.height)
         self._conn, child = ctx.Pipe()
         self._proc = ctx.Process(
-            target=_render_main, args=(xml, width, height, depth_scale_m, camera_names, child),
-            daemon=True, name="assistdlo-render",
+            target=_render_main,
+            args=(xml, self.width, self.height, depth_scale_m, camera_names, child, self._shm.name,
+                  self._n_slots, int(nice)),
+            daemon=True, name="assistdlo-render-" + "-".join(sorted(camera_names)),
         )
         self._proc.start()
         child.close()
         self.pending = 0
+        self._seq = 0
         self._ready = False
 
     def wait_ready(self, timeout_s: float = 60.0) -> None:
@@ -208,15 +282,23 @@ class RenderProcess:
         self._ready = True
 
     def request(self, camera: str, stamp: float, data: Any) -> None:
-        self._conn.send((camera, stamp, data.qpos.copy(), data.mocap_pos.copy(), data.mocap_quat.copy()))
+        """Ask for a frame of ``camera`` at ``stamp`` for the state in ``data`` (never blocks)."""
+        if self.pending >= self.max_pending:
+            raise BackendUnavailable(
+                f"render process: {self.pending} requests in flight, at most {self.max_pending}")
+        slot = self._seq % self._n_slots
+        self._seq += 1
+        self._conn.send((slot, camera, stamp, data.qpos.copy(), data.mocap_pos.copy(),
+                         data.mocap_quat.copy()))
         self.pending += 1
 
     def poll(self) -> list[CameraFrame]:
+        """The frames finished since the last call (copied out of the ring)."""
         out = []
         while self.pending and self._conn.poll():
-            stamp, camera, rgb, depth, K, T = self._conn.recv()
+            slot, stamp, camera, K, T = self._conn.recv()
             self.pending -= 1
-            out.append(CameraFrame(stamp, camera, rgb, depth, K, T))
+            out.append(CameraFrame(stamp, camera, self._rgb[slot].copy(), self._depth[slot].copy(), K, T))
         return out
 
     def close(self) -> None:
@@ -230,3 +312,8 @@ class RenderProcess:
                 self._proc.terminate()
                 self._proc.join(timeout=2.0)
         self._conn.close()
+        if self._shm is not None:
+            del self._rgb, self._depth
+            self._shm.close()
+            self._shm.unlink()
+            self._shm = None

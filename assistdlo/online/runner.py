@@ -126,7 +126,7 @@ class Runner:
         if robot.realtime and params.online.perception_workers == "process":
             self.perception: Any = ProcessPerception(pipelines, robot.now, params)
         elif robot.realtime:
-            self.perception = ThreadedPerception(pipelines, robot.now)
+            self.perception = ThreadedPerception(pipelines, robot.now, params.online.worker_nice)
         else:
             self.perception = SimulatedPerception(pipelines, params.online.sim_perception_latency_s)
 
@@ -306,7 +306,9 @@ class Runner:
         return self.stats
 
     def _run_realtime(self, n_ticks: int) -> None:
-        t0_wall = time.perf_counter()
+        clock, sleep = time.perf_counter, time.sleep
+        spin_s = self.params.online.spin_s
+        t0_wall = clock()
         t0_robot = self.robot.now()
         dt = self._dt_ns / 1e9
         k = -1
@@ -314,20 +316,20 @@ class Runner:
             if self._stop.is_set():
                 break
             k += 1
-            late = time.perf_counter() - (t0_wall + k * dt)
+            late = clock() - (t0_wall + k * dt)
             if late > dt:
                 # more than a period behind: skip the missed ticks instead of bursting
                 skip = min(int(late / dt), n_ticks - 1 - k)
                 self.stats.skipped_ticks += skip
                 k += skip
             deadline = t0_wall + k * dt
-            while True:
-                remaining = deadline - time.perf_counter()
-                if remaining <= 0:
-                    break
-                # sleep most of the way, spin the last half millisecond
-                time.sleep(remaining - 5e-4 if remaining > 1e-3 else 0)
-            self.stats.wall_starts.append(time.perf_counter())
+            # sleep most of the way (absolute deadline), then spin the last spin_s
+            remaining = deadline - spin_s - clock()
+            if remaining > 0:
+                sleep(remaining)
+            while clock() < deadline:
+                pass
+            self.stats.wall_starts.append(clock())
             t = t0_robot + k * self._dt_ns / 1e9
             try:
                 self.tick(t)

@@ -7,11 +7,17 @@ Two clocks:
   in-process at their due time; a session is deterministic for a seed;
 * real time (``realtime=True``): the clock is ``time.perf_counter`` since
   :meth:`SimRobot.start`; physics catches up to each tick; frames are
-  rendered by a child process (:class:`~assistdlo.online.render.RenderProcess`)
-  so rendering never holds the control thread's GIL.
+  rendered by one child process per camera
+  (:class:`~assistdlo.online.render.RenderProcess`), which also quantises them,
+  so rendering never holds the control thread's GIL and the cameras render in
+  parallel at their own rates.
 
-Cameras are staggered within one period (left at 0, right at a third, main at
-two thirds) so their rendering and perception load spreads out.
+The wrist cameras run at ``online.camera_rate_hz``; in real time the main
+camera (live view only, not perceived) runs at ``online.main_camera_rate_hz``
+to keep its renders off the wrist cameras' CPU budget (in simulated time it
+runs at the wrist cameras' rate: rendering costs no wall time there). Cameras are staggered
+(camera ``k`` of ``n`` starts at ``k / n`` of its period) so their rendering and
+perception load spreads out.
 Depth leaves the simulated camera as a 16UC1 sensor delivers it (whole
 millimetres, decoded as :func:`assistdlo.io.decode.decode_depth` does), so the
 recorded session replays bit-identically.
@@ -25,29 +31,15 @@ import numpy as np
 
 from assistdlo.online.interface import HumanInput, RobotInterface, RobotState
 from assistdlo.online.operator import ScriptedOperator, profile
-from assistdlo.online.render import RenderProcess
+from assistdlo.online.render import RenderProcess, quantise_frame
 from assistdlo.online.sim import CAMERA_NAMES, MujocoSim
 from assistdlo.params import Params
-from assistdlo.types import ARMS, ArmCommand, CameraFrame, Pose
+from assistdlo.types import ARMS, ArmCommand, CameraFrame
 
 __all__ = ["SimRobot", "quantise_frame"]
 
-
-def quantise_frame(frame: CameraFrame, depth_scale_m: float) -> CameraFrame:
-    """The frame as a 16UC1 camera + ROS transport delivers it.
-
-    Depth is rounded to whole ``depth_scale_m`` units and decoded like
-    ``decode_depth`` (uint16 * float32 scale, 0 = NaN); the pose goes through a
-    translation + quaternion as on ``/tf``.
-    """
-    d = frame.depth_m
-    units = np.zeros(d.shape, dtype=np.uint16)
-    ok = np.isfinite(d)
-    units[ok] = np.clip(np.rint(d[ok] / depth_scale_m), 0, 65535).astype(np.uint16)
-    depth = units.astype(np.float32) * np.float32(depth_scale_m)
-    depth[units == 0] = np.nan
-    T = Pose.from_matrix(frame.T_world_camera).as_matrix()
-    return CameraFrame(frame.stamp, frame.camera, frame.rgb, depth, frame.K, T)
+# a camera driver holds at most one frame waiting behind the one it is rendering
+_MAX_PENDING_RENDERS = 2
 
 
 class SimRobot(RobotInterface):
@@ -75,11 +67,14 @@ class SimRobot(RobotInterface):
         self.realtime = bool(realtime)
         self.sim = MujocoSim(params, rope, shape, render=not self.realtime)
         self.cameras = tuple(cameras)
-        self._render_proc: RenderProcess | None = None
+        self._render_procs: dict[str, RenderProcess] = {}
         if self.realtime:
-            self._render_proc = RenderProcess(
-                self.sim.xml, params.online.sim_width_px, params.online.sim_height_px,
-                params.sim.depth_scale_m, CAMERA_NAMES)
+            self._render_procs = {
+                cam: RenderProcess(self.sim.xml, params.online.sim_width_px, params.online.sim_height_px,
+                                   params.sim.depth_scale_m, {cam: CAMERA_NAMES[cam]},
+                                   max_pending=_MAX_PENDING_RENDERS, nice=params.online.worker_nice)
+                for cam in self.cameras
+            }
         prof = profile(operator, params)
         centres = self.sim.rope_centres()
         self.operators: dict[str, ScriptedOperator] = {}
@@ -97,9 +92,13 @@ class SimRobot(RobotInterface):
             arm: int(np.argmin(np.linalg.norm(centres - op.grasp_point, axis=1)))
             for arm, op in self.operators.items()
         }
-        self._period_ns = round(1e9 / params.online.camera_rate_hz)
+        self._period_ns = {
+            cam: round(1e9 / (params.online.main_camera_rate_hz if cam == "main" and self.realtime
+                              else params.online.camera_rate_hz))
+            for cam in self.cameras
+        }
         n = len(self.cameras)
-        self._next_ns = {cam: (k * self._period_ns) // n for k, cam in enumerate(self.cameras)}
+        self._next_ns = {cam: (k * self._period_ns[cam]) // n for k, cam in enumerate(self.cameras)}
         self._inputs: list[HumanInput] = []
         self._frames: list[CameraFrame] = []
         self._t = 0.0
@@ -109,8 +108,8 @@ class SimRobot(RobotInterface):
 
     # ------------------------------------------------------------------ clock
     def start(self) -> None:
-        if self._render_proc is not None:
-            self._render_proc.wait_ready()
+        for proc in self._render_procs.values():
+            proc.wait_ready()
         self._t0_wall = time.perf_counter()
 
     def now(self) -> float:
@@ -132,16 +131,17 @@ class SimRobot(RobotInterface):
         for cam in self.cameras:
             if self._next_ns[cam] <= t_ns:
                 while self._next_ns[cam] <= t_ns:
-                    self._next_ns[cam] += self._period_ns
+                    self._next_ns[cam] += self._period_ns[cam]
                 self._capture(cam, t)
-        if self._render_proc is not None:
-            scale = self.params.sim.depth_scale_m
-            self._frames.extend(quantise_frame(f, scale) for f in self._render_proc.poll())
+        for proc in self._render_procs.values():
+            if proc.pending:
+                self._frames.extend(proc.poll())  # quantised by the driver
 
     def _capture(self, cam: str, t: float) -> None:
-        if self._render_proc is not None:
-            if self._render_proc.pending < len(self.cameras):  # a busy driver drops frames
-                self._render_proc.request(cam, t, self.sim.data)
+        proc = self._render_procs.get(cam)
+        if proc is not None:
+            if proc.pending < _MAX_PENDING_RENDERS:  # a busy driver drops frames
+                proc.request(cam, t, self.sim.data)
             return
         self._frames.append(quantise_frame(self.sim.render(cam, t), self.params.sim.depth_scale_m))
 
@@ -207,6 +207,6 @@ class SimRobot(RobotInterface):
         if self._closed:
             return
         self._closed = True
-        if self._render_proc is not None:
-            self._render_proc.close()
+        for proc in self._render_procs.values():
+            proc.close()
         self.sim.close()
