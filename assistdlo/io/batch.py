@@ -167,6 +167,41 @@ _PRELOAD = ("assistdlo.io.replay", "assistdlo.io.readers", "open3d", "foxglove",
             "mcap.reader", "mcap_ros1.decoder", "mcap_ros2.decoder", "mcap_protobuf.decoder")
 
 
+_WORKER = {"interrupted": False, "in_trial": False}
+
+
+def _worker_sigint(signum: int, frame: Any) -> None:
+    """A pool worker's SIGINT: interrupt the running trial, never the worker itself."""
+    _WORKER["interrupted"] = True
+    if _WORKER["in_trial"]:
+        raise KeyboardInterrupt
+
+
+def _worker_init() -> None:
+    """Pool worker initializer (see :func:`_pool_job`)."""
+    import signal
+
+    signal.signal(signal.SIGINT, _worker_sigint)
+
+
+def _pool_job(*args: Any) -> dict[str, Any]:
+    """:func:`replay_job` in a pool worker, interruptible only inside the trial.
+
+    A terminal's SIGINT reaches the whole process group. A worker that died of it
+    between two trials would mark the pool broken, and the executor would then kill
+    the other workers mid-trial (SIGTERM: no clean-up, temporary files left). So a
+    worker raises KeyboardInterrupt only inside a trial (whose outputs then remove
+    their temporary files) and, once interrupted, starts no further trial.
+    """
+    if _WORKER["interrupted"]:
+        raise KeyboardInterrupt
+    _WORKER["in_trial"] = True
+    try:
+        return replay_job(*args)
+    finally:
+        _WORKER["in_trial"] = False
+
+
 def _submit_pool(workers: int) -> tuple[Callable[..., Future], Callable[[], None]]:
     import multiprocessing as mp
 
@@ -174,7 +209,7 @@ def _submit_pool(workers: int) -> tuple[Callable[..., Future], Callable[[], None
     # progress bar); preloading the replay stack there makes each worker start in ms
     ctx = mp.get_context("forkserver")
     ctx.set_forkserver_preload(list(_PRELOAD))
-    ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init)
     return ex.submit, lambda: ex.shutdown(wait=True, cancel_futures=True)
 
 
@@ -238,7 +273,7 @@ def replay_batch(trials: Iterable[str | Path], out_dir: str | Path, *, mode: str
         else:
             submit, shutdown = _submit_pool(min(workers, len(todo)))
             try:
-                futs = [submit(replay_job, log, out_dir, mode, params, topic_map, prompts)
+                futs = [submit(_pool_job, log, out_dir, mode, params, topic_map, prompts)
                         for log in todo]
                 for f in as_completed(futs):
                     collect(f.result())
