@@ -574,6 +574,11 @@ class OnlineParams:
         "loop wins the CPU when both are runnable (starved, its physics catch-up ran 5x slower "
         "than its CPU time and it never caught up)",
     )
+    control_rt_priority: int = P(
+        0, "-", "ours",
+        "SCHED_FIFO priority (1-99) of the real-time control thread, as robot controllers run; "
+        "0 keeps normal scheduling. Needs CAP_SYS_NICE or `ulimit -r`; refused -> normal",
+    )
     sim_fovy_deg: float = P(
         56.0, "deg", "ours", "vertical field of view of the simulated cameras: 87 deg horizontal at 16:9"
     )

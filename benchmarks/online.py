@@ -34,6 +34,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 
+from assistdlo.online.runner import _fifo_priority
 from assistdlo.online.session import run_sim_session
 from assistdlo.params import load_params
 
@@ -77,20 +78,28 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=360)
     ap.add_argument("--mode", default="sa-cbf")
-    ap.add_argument("--workers", choices=("thread", "process"), default="thread",
+    ap.add_argument("--workers", choices=("thread", "process"), default="process",
                     help="perception workers (params online.perception_workers)")
+    ap.add_argument("--rt-priority", type=int, default=None,
+                    help="SCHED_FIFO priority of the control thread and of the baseline loop "
+                         "(params online.control_rt_priority; 0 = normal scheduling)")
     args = ap.parse_args(argv)
-    params = load_params(overrides={"online": {"sim_width_px": args.width, "sim_height_px": args.height,
-                                               "perception_workers": args.workers}})
+    online = {"sim_width_px": args.width, "sim_height_px": args.height, "perception_workers": args.workers}
+    if args.rt_priority is not None:
+        online["control_rt_priority"] = args.rt_priority
+    params = load_params(overrides={"online": online})
     dt = 1.0 / params.control.control_rate_hz
     on = params.online
     print(f"online benchmark: {args.seconds:.0f} s real time, {args.width}x{args.height} renders, "
-          f"mode {args.mode}, perception in {args.workers}s, {os.cpu_count()} CPUs; wrist cameras "
+          f"mode {args.mode}, perception workers: {args.workers}, {os.cpu_count()} CPUs; wrist cameras "
           f"{on.camera_rate_hz:g} Hz, main {on.main_camera_rate_hz:g} Hz, one render process per camera, "
-          f"MSAA {on.sim_render_samples}, spin {1e3 * on.spin_s:g} ms")
+          f"MSAA {on.sim_render_samples}, spin {1e3 * on.spin_s:g} ms, "
+          f"SCHED_FIFO priority {on.control_rt_priority or 'off'}")
     print("period error = |actual tick-to-tick period - 10 ms|; p50/p99 over all ticks of each run")
     print(f"load average before (1/5/15 min): {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
-    base = _baseline(min(args.seconds, 10.0), dt, on.spin_s)
+    with _fifo_priority(on.control_rt_priority) as prio:
+        base = _baseline(min(args.seconds, 10.0), dt, on.spin_s)
+    print(f"baseline ran at SCHED_FIFO priority {prio or 'off (normal scheduling)'}")
     # the runner with physics and assistance but no cameras: isolates perception/render load
     bare = run_sim_session(params, mode=args.mode, duration_s=min(args.seconds, 10.0), realtime=True,
                            handle_signals=True, cameras=()).stats
@@ -109,7 +118,8 @@ def main(argv: list[str] | None = None) -> int:
     p99_loop = _report("runner (sim, real time)", starts, dt)
     print(f"p99 period error ratio runner/baseline: {p99_loop / max(p99_base, 1e-9):.1f}x"
           f"   target p99 error < 2 ms: {'met' if p99_loop < 2e-3 else 'NOT met'}")
-    print(f"ticks run {st.ticks}, skipped (more than a period late) {st.skipped_ticks}")
+    print(f"ticks run {st.ticks}, skipped (more than a period late) {st.skipped_ticks}; control thread "
+          f"SCHED_FIFO priority {st.rt_priority or 'off'}")
     work = np.array(st.tick_durations)
     print(f"tick work (control thread)   p50 {1e3 * np.median(work):7.3f} ms  p99 "
           f"{1e3 * np.percentile(work, 99):7.3f} ms")

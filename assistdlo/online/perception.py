@@ -161,7 +161,13 @@ class ThreadedPerception:
             th.join(timeout=5.0)
 
 
-def _worker_main(camera: str, params: Any, segmenter: Any, conn: Any) -> None:  # pragma: no cover
+# capacity of a worker's result block; a larger pickled observation goes through the pipe
+_RESULT_BLOCK_BYTES = 16 * 1024 * 1024
+
+
+def _worker_main(camera: str, params: Any, segmenter: Any, conn: Any,
+                 result_name: str) -> None:  # pragma: no cover - child
+    import pickle
     import signal
     from multiprocessing import shared_memory
 
@@ -173,6 +179,7 @@ def _worker_main(camera: str, params: Any, segmenter: Any, conn: Any) -> None:  
 
     pipe = CameraPipeline(camera, params, segmenter)
     shm: Any = None
+    result = shared_memory.SharedMemory(name=result_name)
     conn.send("ready")
     try:
         while True:
@@ -193,7 +200,13 @@ def _worker_main(camera: str, params: Any, segmenter: Any, conn: Any) -> None:  
                 if depth_shape is not None:
                     depth = np.ndarray(depth_shape, dtype=np.float32, buffer=shm.buf,
                                        offset=rgb.nbytes).copy()
-                conn.send(("ok", pipe.process(CameraFrame(stamp, cam, rgb, depth, K, T))))
+                obs = pipe.process(CameraFrame(stamp, cam, rgb, depth, K, T))
+                blob = pickle.dumps(obs, protocol=pickle.HIGHEST_PROTOCOL)
+                if len(blob) <= result.size:  # the parent reads it without waiting for us
+                    result.buf[:len(blob)] = blob
+                    conn.send(("shm", len(blob)))
+                else:
+                    conn.send(("ok", obs))
             except Exception as err:
                 conn.send(("error", f"{type(err).__name__}: {err}"))
     except (EOFError, OSError, KeyboardInterrupt):
@@ -201,6 +214,7 @@ def _worker_main(camera: str, params: Any, segmenter: Any, conn: Any) -> None:  
     finally:
         if shm is not None:
             shm.close()
+        result.close()
 
 
 class ProcessPerception:
@@ -211,13 +225,16 @@ class ProcessPerception:
     camera's shared-memory block (one frame in flight per camera, so one block)
     and only its metadata goes through the pipe: a 1.6 MB pickle through a pipe
     blocks the sender until the worker has read all but the last 64 kB.
-    Observations (small) come back through the pipe. Same acceptance rule as
+    Observations come back pickled in a per-camera result block (the pipe says
+    how many bytes), since reading a large pickle from the pipe waited up to
+    26 ms for the niced worker to be scheduled. Same acceptance rule as
     :class:`ThreadedPerception`.
     """
 
     def __init__(self, pipelines: dict[str, Any], clock: Callable[[], float], params: Any,
                  start_timeout_s: float = 120.0) -> None:
         import multiprocessing as mp
+        from multiprocessing import shared_memory
 
         ctx = mp.get_context("spawn")
         self.clock = clock
@@ -227,10 +244,13 @@ class ProcessPerception:
         self._conn: dict[str, Any] = {}
         self._proc: dict[str, Any] = {}
         self._shm: dict[str, Any] = {}
+        self._result: dict[str, Any] = {}
         self._busy = dict.fromkeys(pipelines, False)
         for cam, pipe in pipelines.items():
             parent, child = ctx.Pipe()
-            proc = ctx.Process(target=_worker_main, args=(cam, params, pipe.segmenter, child),
+            self._result[cam] = shared_memory.SharedMemory(create=True, size=_RESULT_BLOCK_BYTES)
+            proc = ctx.Process(target=_worker_main,
+                               args=(cam, params, pipe.segmenter, child, self._result[cam].name),
                                daemon=True, name=f"assistdlo-perception-{cam}")
             proc.start()
             child.close()
@@ -268,7 +288,7 @@ class ProcessPerception:
             if conn is None:
                 continue
             self._send(f)
-            conn.recv()
+            self._take(f.camera, conn.recv())
             conn.send("reset")
 
     def busy(self, camera: str, now: float = 0.0) -> bool:
@@ -286,13 +306,23 @@ class ProcessPerception:
         out = []
         for cam, conn in self._conn.items():
             while self._busy[cam] and conn.poll():
-                kind, value = conn.recv()
+                obs = self._take(cam, conn.recv())
                 self._busy[cam] = False
-                if kind == "ok":
-                    out.append((value, self.clock()))
-                else:
-                    self.errors.append(f"{cam}: {value}")
+                if obs is not None:
+                    out.append((obs, self.clock()))
         return out
+
+    def _take(self, cam: str, msg: tuple) -> Any:
+        """The observation of a worker's reply (None after an error, which is recorded)."""
+        import pickle
+
+        kind, value = msg
+        if kind == "shm":
+            return pickle.loads(self._result[cam].buf[:value])
+        if kind == "ok":
+            return value
+        self.errors.append(f"{cam}: {value}")
+        return None
 
     def close(self) -> None:
         for cam, conn in self._conn.items():
@@ -307,7 +337,7 @@ class ProcessPerception:
                 proc.join(timeout=2.0)
             conn.close()
         self._conn = {}
-        for shm in self._shm.values():
+        for shm in (*self._shm.values(), *self._result.values()):
             shm.close()
             shm.unlink()
-        self._shm = {}
+        self._shm, self._result = {}, {}

@@ -20,19 +20,26 @@ Each control tick at ``t = k / control_rate_hz`` (simulated or wall time):
 6. send the commands, record them and stream them to the live view.
 
 Real time: ticks are scheduled on absolute deadlines of ``time.perf_counter``
-(no drift; a loop more than a period late skips the missed ticks, counted in
-``RunStats.skipped_ticks``, rather than bursting); perception runs in worker threads; SIGINT/SIGTERM end the loop after
-the current tick and the recording is closed (flushed, renamed into place).
+(sleep until ``online.spin_s`` before the deadline, then busy-wait; no drift; a
+loop more than a period late skips the missed ticks, counted in
+``RunStats.skipped_ticks``, rather than bursting); perception runs in worker
+processes (or threads), niced below the loop; with ``online.control_rt_priority``
+the loop's thread runs under SCHED_FIFO, as robot controllers do;
+SIGINT/SIGTERM end the loop after the current tick and the recording is closed
+(flushed, renamed into place).
 Simulated time: ticks follow each other without sleeping and perception results
 arrive after a fixed simulated latency, so a session is deterministic.
 """
 
 from __future__ import annotations
 
+import contextlib
+import os
 import signal
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -76,6 +83,7 @@ class RunStats:
     flags: dict[str, int] = field(default_factory=dict)
     errors: list[str] = field(default_factory=list)
     stopped_by: str = ""
+    rt_priority: int = 0  # SCHED_FIFO priority the real-time loop ran at (0: normal scheduling)
 
 
 class Runner:
@@ -291,7 +299,9 @@ class Runner:
                 self.recorder.event(0.0, "start")
             if self.robot.realtime:
                 sys.setswitchinterval(self.params.online.gil_switch_interval_s)
-                self._run_realtime(n_ticks)
+                with _fifo_priority(self.params.online.control_rt_priority) as prio:
+                    self.stats.rt_priority = prio
+                    self._run_realtime(n_ticks)
             else:
                 for k in range(n_ticks):
                     if self._stop.is_set():
@@ -353,6 +363,29 @@ class Runner:
         self.stats.errors.extend(errors)
         self.perception = _Closed()
         self.robot_closed = True
+
+
+@contextlib.contextmanager
+def _fifo_priority(priority: int) -> Iterator[int]:
+    """Run the calling thread under SCHED_FIFO ``priority`` (0: leave it); yields what it got.
+
+    Needs CAP_SYS_NICE or an rtprio limit (``ulimit -r``); without them the
+    thread keeps normal scheduling (yields 0). Processes started inside the
+    block would inherit the policy: the runner starts its workers before.
+    """
+    if priority <= 0 or not hasattr(os, "sched_setscheduler"):
+        yield 0
+        return
+    try:
+        old_policy, old_param = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
+    except OSError:
+        yield 0
+        return
+    try:
+        yield int(priority)
+    finally:
+        os.sched_setscheduler(0, old_policy, old_param)
 
 
 class _Closed:
