@@ -224,3 +224,35 @@ def test_bad_arguments_raise_input_errors(params):
         MujocoSim(params, shape="knot", render=False)
     with pytest.raises(InputError, match="mode must be"):
         run_sim_session(params, mode="autopilot", duration_s=0.1)
+
+
+def test_render_process_delivers_the_in_process_quantised_frame(params):
+    """The real-time camera driver (child process, shared-memory ring) returns exactly the
+    frame the in-process renderer + 16UC1 quantisation gives for the same state."""
+    from assistdlo.online.render import RenderProcess, quantise_frame
+    from assistdlo.online.sim import CAMERA_NAMES
+
+    sim = MujocoSim(params, render=True)
+    on = params.online
+    proc = RenderProcess(sim.xml, on.sim_width_px, on.sim_height_px, params.sim.depth_scale_m,
+                         {"left": CAMERA_NAMES["left"]}, max_pending=2)
+    try:
+        proc.wait_ready()
+        frames = []
+        for k in range(4):  # more requests than ring slots (3): slots are reused
+            sim.step_to(0.05 * (k + 1))
+            want = quantise_frame(sim.render("left", 0.05 * k), params.sim.depth_scale_m)
+            proc.request("left", 0.05 * k, sim.data)
+            while len(frames) <= k:
+                frames.extend(proc.poll())
+            got = frames[k]
+            assert got.stamp == want.stamp and got.camera == "left"
+            np.testing.assert_array_equal(got.rgb, want.rgb)
+            np.testing.assert_array_equal(got.depth_m, want.depth_m)  # NaN background equal too
+            np.testing.assert_array_equal(got.T_world_camera, want.T_world_camera)
+            np.testing.assert_array_equal(got.K, want.K)
+            assert np.isfinite(got.depth_m).mean() > 0.5 and got.rgb.std() > 1.0  # a real image
+        assert proc.pending == 0
+    finally:
+        proc.close()
+        sim.close()
