@@ -46,6 +46,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--host", default=None, help="Foxglove bind address (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=None, help="Foxglove port (default 8765; 0 = any)")
     p.add_argument("--params", metavar="FILE", help="TOML file of parameter overrides")
+    p.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                   help="run the control thread under SCHED_FIFO priority N (1-99; needs "
+                        "CAP_SYS_NICE or `ulimit -r`; default online.control_rt_priority, 0 = off)")
     g = p.add_argument_group("simulator")
     g.add_argument("--clock", choices=("real", "sim"), default="real",
                    help="real: wall-clock pacing, threaded perception; sim: deterministic simulated time")
@@ -77,7 +80,7 @@ def _print_stats(stats, extra: list[str]) -> None:
 def summary_lines(stats) -> list[str]:
     """Human-readable lines of a :class:`~assistdlo.online.runner.RunStats`."""
     lines = [f"ticks: {stats.ticks} ({stats.stopped_by or 'duration reached'}; "
-             f"{stats.skipped_ticks} skipped late)",
+             f"{stats.skipped_ticks} skipped late; SCHED_FIFO {stats.rt_priority or 'off'})",
              f"frames: {dict(sorted(stats.frames.items()))}; perceived: "
              f"{dict(sorted(stats.perceived.items()))}; dropped: {dict(sorted(stats.dropped.items()))}"]
     if stats.flags:
@@ -90,6 +93,10 @@ def run(args: argparse.Namespace) -> int:
     params = load_params(args.params)
     if not args.duration > 0:
         raise InputError(f"--duration must be > 0, got {args.duration}")
+    if args.rt_priority is not None:
+        if not 0 <= args.rt_priority <= 99:
+            raise InputError(f"--rt-priority must be 0 (off) to 99, got {args.rt_priority}")
+        params = params.replace(online={"control_rt_priority": args.rt_priority})
     live = None
     if args.foxglove:
         from assistdlo.online.live import LiveServer
