@@ -16,32 +16,19 @@ Run: ``.venv/bin/python benchmarks/assist.py [--steps N]``
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
-import sys
 import time
 
 import numpy as np
 
 from assistdlo.assist.modes import BimanualAssist
+from assistdlo.assist.qp import suppress_native_stdout
 from assistdlo.params import load_params
 from assistdlo.types import ArmInput, Pose, RopeState
 
 N_POINTS = 300
 
 
-@contextlib.contextmanager
-def quiet_stdout():
-    """OSQP's C code prints 'Polishing not needed' even with verbose=False."""
-    sys.stdout.flush()
-    fd = os.dup(1)
-    with open(os.devnull, "w") as null:
-        os.dup2(null.fileno(), 1)
-        try:
-            yield
-        finally:
-            os.dup2(fd, 1)
-            os.close(fd)
 
 
 def rope_points(n: int = N_POINTS) -> np.ndarray:
@@ -98,7 +85,7 @@ def main() -> int:
     res = {}
     load_before = os.getloadavg()
     for label, mode, solver, refresh in configs:
-        with quiet_stdout():
+        with suppress_native_stdout():
             t, c = run(mode, args.steps, solver, refresh)
         res[label] = (float(np.median(t)), float(np.percentile(t, 99)), float(t.min()), float(np.median(c)))
     base = res["PT (baseline)"][0]

@@ -2,10 +2,7 @@
 
 from __future__ import annotations
 
-import contextlib
 import math
-import os
-import sys
 
 import numpy as np
 import pytest
@@ -19,6 +16,7 @@ from assistdlo.assist.qp import (
     make_solver,
     solve_exact,
     solve_exact_batch,
+    suppress_native_stdout,
 )
 from assistdlo.errors import BackendUnavailable, InputError
 from assistdlo.params import load_params
@@ -26,18 +24,6 @@ from assistdlo.params import load_params
 V_MAX = 0.2
 
 
-@contextlib.contextmanager
-def _quiet_stdout():
-    """OSQP's C code prints 'Polishing not needed' even with verbose=False."""
-    sys.stdout.flush()
-    fd = os.dup(1)
-    with open(os.devnull, "w") as null:
-        os.dup2(null.fileno(), 1)
-        try:
-            yield
-        finally:
-            os.dup2(fd, 1)
-            os.close(fd)
 
 
 def _instances(n: int, seed: int):
@@ -84,7 +70,7 @@ def test_infeasible_returns_max_safe_correction_and_never_raises():
     # h = -0.1 m: kappa = -10 - 0.02, so a.v >= 10.02 m/s cannot be met with |v| <= 0.2
     qp = build_cbf_qp(np.array([0.3, -0.5, 1.0]), -0.1, np.array([0.0, 0.0, -1.0]), gamma=100, beta=20, v_max=V_MAX)
     for name in ("exact", "osqp"):
-        with _quiet_stdout():
+        with suppress_native_stdout():
             sol = make_solver(name, load_params()).solve(qp)
         assert sol.clamped and not sol.found
         np.testing.assert_allclose(sol.v, [V_MAX, -V_MAX, V_MAX])  # argmax of a.v over the box
@@ -102,7 +88,7 @@ def test_exact_and_osqp_agree_on_10000_instances():
     osqp_solver = make_solver("osqp", params)
     v_osqp = np.empty((n, 3))
     osqp_clamped = np.empty(n, dtype=bool)
-    with _quiet_stdout():
+    with suppress_native_stdout():
         for i in range(n):
             so = osqp_solver.solve(build_cbf_qp(a[i], h[i], v_des[i], gamma=100.0, beta=20.0, v_max=V_MAX))
             v_osqp[i] = so.v
@@ -167,11 +153,11 @@ def test_registry_lists_and_errors():
 def test_osqp_warm_start_reuses_one_setup():
     s = make_solver("osqp", load_params())
     a, h, v_des = _instances(50, seed=3)
-    with _quiet_stdout():
+    with suppress_native_stdout():
         for i in range(50):
             s.solve(build_cbf_qp(a[i], h[i], v_des[i], gamma=100, beta=20, v_max=V_MAX))
     model = s._model
-    with _quiet_stdout():
+    with suppress_native_stdout():
         s.solve(build_cbf_qp(a[0], h[0], v_des[0], gamma=100, beta=20, v_max=V_MAX))
     assert s._model is model  # updated, not rebuilt
 

@@ -194,6 +194,13 @@ class Mode(ABC):
             diagnostics=out.diagnostics,
         )
 
+    def _assist_target(self, rope: RopeState | None, inp: ArmInput, t: float) -> Target | None:
+        """The intent target, or None when the rope is missing, empty or stale (intent reset)."""
+        if not rope_usable(rope, t, self.params):
+            self.intent.reset()
+            return None
+        return self._target(rope, inp)
+
     def _target(self, rope: RopeState, inp: ArmInput) -> Target | None:
         index = self.cache.get(rope)
         intent = self.intent
@@ -234,10 +241,7 @@ class LinearBlend(Mode):
     uses_rope = True
 
     def _compute(self, rope, inp, t):
-        if not rope_usable(rope, t, self.params):
-            self.intent.reset()
-            return self._pass(inp, {"assist_unavailable", "display_fine_cloud"})
-        target = self._target(rope, inp)
+        target = self._assist_target(rope, inp, t)
         if target is None:
             return self._pass(inp, {"assist_unavailable", "display_fine_cloud"})
         p = self.params.sa_lb

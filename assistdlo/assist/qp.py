@@ -24,10 +24,13 @@ v_max) the problem is infeasible; the solvers then return the maximiser of
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
+import sys
 import time
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -49,6 +52,7 @@ __all__ = [
     "solve_exact",
     "solve_exact_batch",
     "solve_exact_floats",
+    "suppress_native_stdout",
 ]
 
 
@@ -501,3 +505,21 @@ def make_solver(name: str, params: Params | None = None) -> QPSolver:
 register_solver("exact", ExactSolver)
 register_solver("osqp", OSQPSolver, requires="osqp", install="pip install osqp")
 
+
+@contextlib.contextmanager
+def suppress_native_stdout() -> Iterator[None]:
+    """Silence writes to file descriptor 1 from C code inside the block.
+
+    OSQP's C library prints "Polishing not needed" even with ``verbose=False``.
+    Not used on the control path (``dup2`` costs microseconds and is process-wide);
+    for tests and benchmarks that solve many QPs.
+    """
+    sys.stdout.flush()
+    fd = os.dup(1)
+    with open(os.devnull, "w") as null:
+        os.dup2(null.fileno(), 1)
+        try:
+            yield
+        finally:
+            os.dup2(fd, 1)
+            os.close(fd)

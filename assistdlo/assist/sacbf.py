@@ -30,7 +30,6 @@ from assistdlo.assist.modes import Mode, _Out
 from assistdlo.assist.qp import QPSolver, make_solver
 from assistdlo.assist.ropeindex import IndexCache
 from assistdlo.assist.rotations import slerp_floats
-from assistdlo.assist.safety import rope_usable
 from assistdlo.params import Params
 
 __all__ = ["ControlBarrierAssist"]
@@ -132,10 +131,7 @@ class ControlBarrierAssist(Mode):
             return _Out(x, q, "grasp", engaged=eta < 1.0, flags=flags, diagnostics={"eta": eta})
         self._grasp = None
 
-        if not rope_usable(rope, t, self.params):
-            self.intent.reset()
-            return self._pass(inp, {"assist_unavailable", "display_fine_cloud"})
-        target = self._target(rope, inp)
+        target = self._assist_target(rope, inp, t)
         if target is None:
             return self._pass(inp, {"assist_unavailable", "display_fine_cloud"})
         memo = self._target_floats
