@@ -184,3 +184,13 @@ def test_exact_solution_is_in_the_box_and_feasible_or_flagged(a, b, v_des, v_max
             cand = v + s * (w - v)
             if float(a @ cand) >= b:
                 assert np.linalg.norm(cand - v_des) >= np.linalg.norm(v - v_des) - 1e-9
+
+
+def test_absurd_barrier_value_gives_a_command_not_an_overflow():
+    # h**3 overflows a Python float beyond |h| ~ 5e102; kappa must become +-inf instead,
+    # and the exact solver then returns the box-clipped desired velocity (constraint slack).
+    solver = make_solver("exact", load_params())
+    v, _mu, clamped = solver.solve_cbf((0.0, 0.0, 1.0), 1e120, (0.5, -0.1, 0.0),
+                                       gamma=100.0, beta=20.0, v_max=0.2)
+    assert np.all(np.isfinite(v)) and not clamped
+    np.testing.assert_allclose(v, [0.2, -0.1, 0.0], atol=1e-12)

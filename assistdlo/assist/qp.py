@@ -101,7 +101,7 @@ def build_cbf_qp(
     v_max : float
         Per-axis speed cap, m/s.
     """
-    kappa = gamma * h_value + beta * h_value**3
+    kappa = gamma * h_value + beta * _cube(h_value)
     grad_h = np.asarray(grad_h, dtype=np.float64)
     lb, ub = _box(float(v_max))
     return QP(
@@ -356,7 +356,7 @@ class ExactSolver(QPSolver):
 
     def solve_cbf(self, grad_h, h_value, v_des, *, gamma, beta, v_max):  # type: ignore[override]
         # the same numbers as solve(build_cbf_qp(...)): a = grad_h, b = -kappa
-        kappa = gamma * h_value + beta * h_value**3
+        kappa = gamma * h_value + beta * _cube(h_value)
         v0, v1, v2, mu, clamped = solve_exact_floats(
             grad_h[0], grad_h[1], grad_h[2], -kappa, v_des[0], v_des[1], v_des[2], float(v_max),
         )
@@ -504,6 +504,12 @@ def make_solver(name: str, params: Params | None = None) -> QPSolver:
 
 register_solver("exact", ExactSolver)
 register_solver("osqp", OSQPSolver, requires="osqp", install="pip install osqp")
+
+
+def _cube(h: float) -> float:
+    """``h**3``, but +-inf instead of OverflowError for absurd |h| (an absurd robot height)."""
+    h = float(h)
+    return h**3 if abs(h) < 1e100 else math.copysign(math.inf, h)
 
 
 @contextlib.contextmanager
