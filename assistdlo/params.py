@@ -625,8 +625,8 @@ class OnlineParams:
     )
     sim_wrist_camera_offset_m: float = P(
         0.08, "m", "ours",
-        "wrist camera offset from the approach axis along the gripper's y axis; it is tilted "
-        "to look at the TCP over the palm",
+        "wrist camera offset from the approach axis along the gripper's x axis (out of the "
+        "fingers' plane); it is tilted to look at the TCP over the palm",
     )
     sim_grasp_radius_m: float = P(
         0.025, "m", "ours",

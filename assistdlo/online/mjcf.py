@@ -12,9 +12,11 @@ Contents
 * two mocap-driven grippers ``left_gripper`` and ``right_gripper``. Their body
   frame is the tool centre point (TCP, between the fingertips); the identity
   orientation is the paper's top-down grasp (approach axis along world -z,
-  fingers opening along the body x axis). Each carries two visual fingers on
-  slide joints and a wrist camera ``<arm>_wrist`` beside the approach axis, tilted
-  to look down at the TCP;
+  body x along the strand and the fingers opening along body y, as on a Franka
+  hand, so that intent's yaw from the rope tangent closes them across the rope).
+  Each carries two visual fingers on slide joints and a wrist camera
+  ``<arm>_wrist`` beside the approach axis (offset along body x, out of the
+  fingers' plane), tilted to look down at the TCP;
 * a fixed main camera ``main`` looking at the workspace from the operator's side.
 
 Gripper geoms do not collide: a grasp is a weld equality ``<arm>_grasp_<i>`` that
@@ -153,22 +155,23 @@ def _gripper_xml(arm: str, spec: SceneSpec, params: Params) -> str:
     half_open = 0.5 * on.sim_gripper_open_m
     cam_z = on.sim_wrist_camera_height_m
     cam_y = on.sim_wrist_camera_offset_m
-    # tilted to look at the TCP between the fingertips (MuJoCo cameras look along -z, y up)
-    fwd = np.array([0.0, -cam_y, -cam_z]) / np.hypot(cam_y, cam_z)
-    cam_axes = _f(np.concatenate([[1.0, 0.0, 0.0], np.cross(-fwd, [1.0, 0.0, 0.0])]))
-    finger = 'type="box" size="0.006 0.01 0.03" pos="0 0 0.03" rgba="0.35 0.35 0.38 1" contype="0" conaffinity="0"'
+    # offset along body x, tilted to look at the TCP between the fingertips
+    # (MuJoCo cameras look along -z_cam; xyaxes gives x_cam, y_cam and z_cam = x_cam x y_cam)
+    fwd = np.array([-cam_y, 0.0, -cam_z]) / np.hypot(cam_y, cam_z)
+    cam_axes = _f(np.concatenate([[0.0, 1.0, 0.0], np.cross(-fwd, [0.0, 1.0, 0.0])]))
+    finger = 'type="box" size="0.01 0.006 0.03" pos="0 0 0.03" rgba="0.35 0.35 0.38 1" contype="0" conaffinity="0"'
     return f"""
     <body name="{arm}_gripper" mocap="true" pos="{_f(pos)}">
-      <geom name="{arm}_palm" type="box" size="0.045 0.015 0.012" pos="0 0 0.072"
+      <geom name="{arm}_palm" type="box" size="0.015 0.045 0.012" pos="0 0 0.072"
             rgba="0.2 0.2 0.22 1" contype="0" conaffinity="0"/>
       <site name="{arm}_tcp" pos="0 0 0" size="0.003" group="4"/>
-      <camera name="{arm}_wrist" pos="0 {cam_y:.9g} {cam_z:.9g}" xyaxes="{cam_axes}" fovy="{on.sim_fovy_deg:.9g}"/>
-      <body name="{arm}_finger_a" pos="{-half_open:.9g} 0 0">
-        <joint name="{arm}_slide_a" type="slide" axis="1 0 0" range="0 {half_open:.9g}"/>
+      <camera name="{arm}_wrist" pos="{cam_y:.9g} 0 {cam_z:.9g}" xyaxes="{cam_axes}" fovy="{on.sim_fovy_deg:.9g}"/>
+      <body name="{arm}_finger_a" pos="0 {-half_open:.9g} 0">
+        <joint name="{arm}_slide_a" type="slide" axis="0 1 0" range="0 {half_open:.9g}"/>
         <geom name="{arm}_finger_a" {finger} mass="0.02"/>
       </body>
-      <body name="{arm}_finger_b" pos="{half_open:.9g} 0 0">
-        <joint name="{arm}_slide_b" type="slide" axis="-1 0 0" range="0 {half_open:.9g}"/>
+      <body name="{arm}_finger_b" pos="0 {half_open:.9g} 0">
+        <joint name="{arm}_slide_b" type="slide" axis="0 -1 0" range="0 {half_open:.9g}"/>
         <geom name="{arm}_finger_b" {finger} mass="0.02"/>
       </body>
     </body>"""

@@ -102,8 +102,8 @@ class ScriptedOperator:
         self._noise = np.zeros(3)
         self._k = 0
         t = np.asarray(rope_tangent, dtype=float)
-        # fingers open along the gripper x axis: point it across the rope (yaw)
-        yaw = float(np.arctan2(t[1], t[0])) + 0.5 * np.pi
+        # x along the rope, fingers (opening along gripper y) across it, as intent's yaw
+        yaw = float(np.arctan2(t[1], t[0]))
         yaw = (yaw + 0.5 * np.pi) % np.pi - 0.5 * np.pi
         self.quaternion = Rotation.from_euler("z", yaw).as_quat()
         g = np.asarray(grasp_point, dtype=float)
