@@ -20,6 +20,8 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
+from assistdlo.errors import InputError
+
 __all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_text"]
 
 
@@ -43,7 +45,13 @@ def atomic_path(target: str | Path, *, suffix: str | None = None, is_dir: bool =
         The writer creates a directory (e.g. a ROS 2 bag folder).
     """
     target = Path(target)
-    target.parent.mkdir(parents=True, exist_ok=True)
+    _check_target(target, is_dir)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError) as err:
+        raise InputError(
+            f"cannot write {str(target)!r}: a part of its folder {str(target.parent)!r} is a file"
+        ) from err
     suffix = target.suffix if suffix is None else suffix
     fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=f".tmp{suffix}", dir=target.parent)
     os.close(fd)
@@ -60,6 +68,23 @@ def atomic_path(target: str | Path, *, suffix: str | None = None, is_dir: bool =
         elif tmp.exists():
             tmp.unlink()
         raise
+
+
+def _check_target(target: Path, is_dir: bool) -> None:
+    """Refuse targets whose replacement would destroy something that is not ours to replace."""
+    if not target.exists():
+        return
+    if not is_dir and target.is_dir():
+        raise InputError(f"cannot write file {str(target)!r}: it is an existing folder")
+    if is_dir:
+        if not target.is_dir():
+            raise InputError(f"cannot write folder {str(target)!r}: it is an existing file")
+        # Only a previous output of the same kind (a ROS 2 bag folder) is replaced.
+        if any(target.iterdir()) and not (target / "metadata.yaml").exists():
+            raise InputError(
+                f"cannot write {str(target)!r}: it is a non-empty folder that is not a ROS 2 "
+                "bag (no metadata.yaml); remove it or choose another path"
+            )
 
 
 def atomic_write_bytes(target: str | Path, data: bytes) -> None:

@@ -826,6 +826,8 @@ def load_params(
             data = tomllib.loads(p.read_text(encoding="utf-8"))
         except FileNotFoundError as err:
             raise ConfigError(f"parameter file {str(p)!r} does not exist") from err
+        except OSError as err:
+            raise ConfigError(f"parameter file {str(p)!r} cannot be read: {err.strerror or err}") from err
         except tomllib.TOMLDecodeError as err:
             raise ConfigError(f"parameter file {str(p)!r} is not valid TOML: {err}") from err
         params = _apply(params, data, origin=str(p))

@@ -104,6 +104,8 @@ def load_ropes(path: str | Path | None = None) -> dict[str, Rope]:
         data = tomllib.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError as err:
         raise ConfigError(f"rope file {str(p)!r} does not exist") from err
+    except OSError as err:
+        raise ConfigError(f"rope file {str(p)!r} cannot be read: {err.strerror or err}") from err
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"rope file {str(p)!r} is not valid TOML: {err}") from err
     return {name: _parse(name, entry, p) for name, entry in data.items()}
