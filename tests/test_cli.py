@@ -24,3 +24,28 @@ def test_bad_params_file_exits_2(capsys, tmp_path):
     assert main(["params", "--params", str(tmp_path / "missing.toml")]) == 2
     err = capsys.readouterr().err
     assert "missing.toml" in err and err.count("\n") == 1
+
+
+def test_demo_rejects_an_unknown_step(capsys, tmp_path):
+    assert main(["demo", "--out", str(tmp_path / "o"), "--only", "bogus"]) == 2
+    err = capsys.readouterr().err
+    assert "--only 'bogus' is not a demo step; valid steps are 'parameters'" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_demo_parameters_step(tmp_path):
+    assert main(["demo", "--out", str(tmp_path), "--only", "parameters"]) == 0
+    rows = json.loads((tmp_path / "params.json").read_text())
+    assert any(r["name"] == "zeta_m" and r["value"] == 0.02 for r in rows)
+
+
+def test_broken_pipe_is_quiet():
+    import subprocess
+    import sys
+
+    proc = subprocess.run(
+        f"{sys.executable} -m assistdlo.cli params | head -1", shell=True,
+        capture_output=True, text=True, timeout=120,
+    )
+    assert proc.stdout.count("\n") == 1
+    assert "Traceback" not in proc.stderr

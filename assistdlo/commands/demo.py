@@ -11,6 +11,7 @@ import importlib
 import time
 from pathlib import Path
 
+from assistdlo.errors import InputError, format_choices
 from assistdlo.params import load_params
 
 #: (label, "module:function") in the order the pipeline runs.
@@ -30,7 +31,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="run every capability on bundled data, results into reports/")
     p.add_argument("--out", default="reports", help="output folder (default: reports)")
     p.add_argument("--params", metavar="FILE", help="TOML file of parameter overrides")
-    p.add_argument("--only", action="append", metavar="STEP", help="run only these steps")
+    p.add_argument(
+        "--only", action="append", metavar="STEP",
+        help="run only this step (repeatable): " + ", ".join(repr(label) for label, _ in DEMO_STEPS),
+    )
     p.set_defaults(func=run)
 
 
@@ -47,9 +51,13 @@ def demo_params(out: Path, params) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
+    labels = [label for label, _ in DEMO_STEPS]
+    unknown = [name for name in args.only or () if name not in labels]
+    if unknown:
+        raise InputError(f"--only {unknown[0]!r} is not a demo step; valid steps are {format_choices(labels)}")
+    params = load_params(args.params)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    params = load_params(args.params)
     for label, target in DEMO_STEPS:
         if args.only and label not in args.only:
             continue
