@@ -34,23 +34,19 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 
-from assistdlo.online.runner import _fifo_priority
+from assistdlo.online.runner import _fifo_priority, wait_until
 from assistdlo.online.session import run_sim_session
 from assistdlo.params import load_params
 
 
 def _baseline(seconds: float, dt: float, spin_s: float) -> np.ndarray:
     """Wall-clock tick starts of the runner's scheduler (sleep, then spin ``spin_s``) with no work."""
-    clock, sleep = time.perf_counter, time.sleep
+    clock = time.perf_counter
     starts = []
     t0 = clock()
     for k in range(round(seconds / dt)):
         deadline = t0 + k * dt
-        remaining = deadline - spin_s - clock()
-        if remaining > 0:
-            sleep(remaining)
-        while clock() < deadline:
-            pass
+        wait_until(deadline, spin_s)
         starts.append(clock())
     return np.array(starts)
 

@@ -316,7 +316,7 @@ class Runner:
         return self.stats
 
     def _run_realtime(self, n_ticks: int) -> None:
-        clock, sleep = time.perf_counter, time.sleep
+        clock = time.perf_counter
         spin_s = self.params.online.spin_s
         t0_wall = clock()
         t0_robot = self.robot.now()
@@ -333,12 +333,7 @@ class Runner:
                 self.stats.skipped_ticks += skip
                 k += skip
             deadline = t0_wall + k * dt
-            # sleep most of the way (absolute deadline), then spin the last spin_s
-            remaining = deadline - spin_s - clock()
-            if remaining > 0:
-                sleep(remaining)
-            while clock() < deadline:
-                pass
+            wait_until(deadline, spin_s)
             self.stats.wall_starts.append(clock())
             t = t0_robot + k * self._dt_ns / 1e9
             try:
@@ -363,6 +358,18 @@ class Runner:
         self.stats.errors.extend(errors)
         self.perception = _Closed()
         self.robot_closed = True
+
+
+def wait_until(deadline: float, spin_s: float) -> None:
+    """Block until ``time.perf_counter() >= deadline`` (s): sleep most of the way, spin the last ``spin_s``.
+
+    Absolute deadlines do not drift; the spin removes the sleep's wake-up latency.
+    """
+    remaining = deadline - spin_s - time.perf_counter()
+    if remaining > 0:
+        time.sleep(remaining)
+    while time.perf_counter() < deadline:
+        pass
 
 
 @contextlib.contextmanager
