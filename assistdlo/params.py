@@ -574,6 +574,16 @@ class OnlineParams:
         "loop wins the CPU when both are runnable (starved, its physics catch-up ran 5x slower "
         "than its CPU time and it never caught up)",
     )
+    worker_policy: str = P(
+        "idle", "-", "ours",
+        "Linux scheduling policy of the camera drivers and perception workers: 'normal' "
+        "(SCHED_OTHER plus worker_nice), 'batch' (SCHED_BATCH) or 'idle' (SCHED_IDLE: they run only "
+        "on CPU time the control loop leaves, and a waking control thread preempts them at once; "
+        "measured here over 20 s: period error p99 1.0 ms against 7.5 ms with 'normal'). On a "
+        "machine loaded by other jobs, idle workers starve first: perception slows, the rope goes "
+        "stale and the modes fall back to the human's command (flagged), never the control loop",
+        choices=("normal", "batch", "idle"),
+    )
     control_rt_priority: int = P(
         0, "-", "ours",
         "SCHED_FIFO priority (1-99) of the real-time control thread, as robot controllers run; "

@@ -79,8 +79,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rt-priority", type=int, default=None,
                     help="SCHED_FIFO priority of the control thread and of the baseline loop "
                          "(params online.control_rt_priority; 0 = normal scheduling)")
+    ap.add_argument("--worker-policy", choices=("normal", "batch", "idle"), default=None,
+                    help="scheduling policy of the camera drivers and perception workers "
+                         "(params online.worker_policy)")
     args = ap.parse_args(argv)
     online = {"sim_width_px": args.width, "sim_height_px": args.height, "perception_workers": args.workers}
+    if args.worker_policy is not None:
+        online["worker_policy"] = args.worker_policy
     if args.rt_priority is not None:
         online["control_rt_priority"] = args.rt_priority
     params = load_params(overrides={"online": online})
@@ -90,7 +95,8 @@ def main(argv: list[str] | None = None) -> int:
           f"mode {args.mode}, perception workers: {args.workers}, {os.cpu_count()} CPUs; wrist cameras "
           f"{on.camera_rate_hz:g} Hz, main {on.main_camera_rate_hz:g} Hz, one render process per camera, "
           f"MSAA {on.sim_render_samples}, spin {1e3 * on.spin_s:g} ms, "
-          f"SCHED_FIFO priority {on.control_rt_priority or 'off'}")
+          f"SCHED_FIFO priority {on.control_rt_priority or 'off'}, workers' policy {on.worker_policy} "
+          f"(nice +{on.worker_nice})")
     print("period error = |actual tick-to-tick period - 10 ms|; p50/p99 over all ticks of each run")
     print(f"load average before (1/5/15 min): {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     with _fifo_priority(on.control_rt_priority) as prio:

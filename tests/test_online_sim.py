@@ -7,6 +7,8 @@ uses the naive operator, whose depth misestimate aims 1.5 cm below the rope.
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
@@ -235,9 +237,11 @@ def test_render_process_delivers_the_in_process_quantised_frame(params):
     sim = MujocoSim(params, render=True)
     on = params.online
     proc = RenderProcess(sim.xml, on.sim_width_px, on.sim_height_px, params.sim.depth_scale_m,
-                         {"left": CAMERA_NAMES["left"]}, max_pending=2)
+                         {"left": CAMERA_NAMES["left"]}, max_pending=2, policy="idle")
     try:
         proc.wait_ready()
+        # the driver yields the CPU to the control loop: SCHED_IDLE, set by the child itself
+        assert os.sched_getscheduler(proc._proc.pid) == os.SCHED_IDLE
         frames = []
         for k in range(4):  # more requests than ring slots (3): slots are reused
             sim.step_to(0.05 * (k + 1))

@@ -24,25 +24,15 @@ so on a busy machine the loop's thread wins the CPU when both are runnable.
 
 from __future__ import annotations
 
-import os
 import queue
 import threading
 from collections.abc import Callable
 from typing import Any
 
+from assistdlo.online.priority import lower_priority
 from assistdlo.types import CameraFrame
 
 __all__ = ["ProcessPerception", "SimulatedPerception", "ThreadedPerception"]
-
-
-def _be_nice(increment: int, tid: int = 0) -> None:
-    """Lower the priority of thread ``tid`` (0: the calling process) by ``increment``."""
-    if increment <= 0:
-        return
-    try:
-        os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid) + increment)
-    except OSError:  # pragma: no cover - not permitted: run at the normal priority
-        pass
 
 
 class SimulatedPerception:
@@ -101,10 +91,12 @@ class ThreadedPerception:
         Niceness added to each worker thread (Linux schedules threads separately).
     """
 
-    def __init__(self, pipelines: dict[str, Any], clock: Callable[[], float], nice: int = 0) -> None:
+    def __init__(self, pipelines: dict[str, Any], clock: Callable[[], float], nice: int = 0,
+                 policy: str = "normal") -> None:
         self.pipelines = pipelines
         self.clock = clock
         self.nice = int(nice)
+        self.policy = policy
         self._results: queue.SimpleQueue = queue.SimpleQueue()
         self._inbox = {cam: queue.SimpleQueue() for cam in pipelines}
         self._idle = {cam: threading.Event() for cam in pipelines}
@@ -119,7 +111,7 @@ class ThreadedPerception:
             self._threads.append(th)
 
     def _work(self, cam: str) -> None:
-        _be_nice(self.nice, threading.get_native_id())
+        lower_priority(self.nice, self.policy, threading.get_native_id())
         inbox = self._inbox[cam]
         while not self._stop.is_set():
             frame = inbox.get()
@@ -174,7 +166,7 @@ def _worker_main(camera: str, params: Any, segmenter: Any, conn: Any,
     import numpy as np
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the workers
-    _be_nice(int(params.online.worker_nice))
+    lower_priority(int(params.online.worker_nice), params.online.worker_policy)
     from assistdlo.perception.pipeline import CameraPipeline
 
     pipe = CameraPipeline(camera, params, segmenter)

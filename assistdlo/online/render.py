@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from assistdlo.errors import BackendUnavailable
+from assistdlo.online.priority import lower_priority
 from assistdlo.types import CameraFrame, Pose
 
 __all__ = ["CameraRenderer", "RenderProcess", "camera_intrinsics", "optical_pose", "quantise_frame"]
@@ -169,16 +170,12 @@ def _frame_views(buf: Any, n_slots: int, width: int, height: int) -> tuple[np.nd
 
 def _render_main(xml: str, width: int, height: int, depth_scale_m: float,
                  camera_names: dict[str, str], conn: Any, shm_name: str,
-                 n_slots: int, nice: int) -> None:  # pragma: no cover - child
+                 n_slots: int, nice: int, policy: str) -> None:  # pragma: no cover - child
     import signal
     from multiprocessing import shared_memory
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent shuts the driver down
-    if nice > 0:  # a camera driver yields the CPU to the control loop
-        try:
-            os.nice(nice)
-        except OSError:
-            pass
+    lower_priority(nice, policy)  # a camera driver yields the CPU to the control loop
     mujoco = _mujoco()
     model = mujoco.MjModel.from_xml_string(xml)
     data = mujoco.MjData(model)
@@ -238,10 +235,13 @@ class RenderProcess:
         only after :meth:`poll` has copied its frame out.
     nice : int
         Niceness the child adds to itself, so the control loop wins the CPU.
+    policy : {"normal", "batch", "idle"}
+        The child's scheduling policy (see :func:`~assistdlo.online.priority.lower_priority`).
     """
 
     def __init__(self, xml: str, width: int, height: int, depth_scale_m: float,
-                 camera_names: dict[str, str], max_pending: int = 2, nice: int = 0) -> None:
+                 camera_names: dict[str, str], max_pending: int = 2, nice: int = 0,
+                 policy: str = "normal") -> None:
         from multiprocessing import shared_memory
 
         ctx = mp.get_context("spawn")
@@ -255,7 +255,7 @@ class RenderProcess:
         self._proc = ctx.Process(
             target=_render_main,
             args=(xml, self.width, self.height, depth_scale_m, camera_names, child, self._shm.name,
-                  self._n_slots, int(nice)),
+                  self._n_slots, int(nice), policy),
             daemon=True, name="assistdlo-render-" + "-".join(sorted(camera_names)),
         )
         self._proc.start()

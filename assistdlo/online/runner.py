@@ -134,7 +134,8 @@ class Runner:
         if robot.realtime and params.online.perception_workers == "process":
             self.perception: Any = ProcessPerception(pipelines, robot.now, params)
         elif robot.realtime:
-            self.perception = ThreadedPerception(pipelines, robot.now, params.online.worker_nice)
+            self.perception = ThreadedPerception(pipelines, robot.now, params.online.worker_nice,
+                                                 params.online.worker_policy)
         else:
             self.perception = SimulatedPerception(pipelines, params.online.sim_perception_latency_s)
 

@@ -72,7 +72,8 @@ class SimRobot(RobotInterface):
             self._render_procs = {
                 cam: RenderProcess(self.sim.xml, params.online.sim_width_px, params.online.sim_height_px,
                                    params.sim.depth_scale_m, {cam: CAMERA_NAMES[cam]},
-                                   max_pending=_MAX_PENDING_RENDERS, nice=params.online.worker_nice)
+                                   max_pending=_MAX_PENDING_RENDERS, nice=params.online.worker_nice,
+                                   policy=params.online.worker_policy)
                 for cam in self.cameras
             }
         prof = profile(operator, params)
