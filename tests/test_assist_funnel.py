@@ -9,7 +9,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 from assistdlo import cli
-from assistdlo.assist.funnel import FUNNEL_FREE_SIGMAS, run_funnel
+from assistdlo.assist.funnel import FUNNEL_FREE_SIGMAS, run_funnel, sweep_funnel, sweep_summary
 from assistdlo.commands.assist import demo
 from assistdlo.params import load_params
 
@@ -99,6 +99,31 @@ def test_paper_claim_all_funnels_clear_the_strand_better_than_sa_lb(funnel):
     assert res["SA-CBF (all)"].min_clearance_strand > res["SA-LB"].min_clearance_strand
 
 
+def test_sweep_all_funnels_never_beat_sa_lb_where_sa_lb_enters_the_strand():
+    """The comparison over approach geometry and speed (a corner of the CLI's 54-scene grid).
+
+    Why the 'all' barrier cannot win where SA-LB enters the strand: SA-LB's path is the
+    straight human line (both blend terms lie on it), so it enters the strand only for a
+    shallow approach (start height H well below the start distance D). v_target =
+    (x_a - x_r)/dt saturates the box, so SA-CBF moves at v_max on every axis: a 45 degree
+    descent, below that line whenever H < D, until it meets the barrier; and at the strand
+    the barrier's own funnel (slope at most zeta/(sigma sqrt(e)) = 0.61 < 1, followable at
+    v_max) takes it down to z0 - zeta + eps, the grasp height. Only a steep start (H > D)
+    keeps it above, and there SA-LB is far above the strand too.
+    """
+    rows = sweep_funnel(PARAMS, start_heights_m=(0.025, 0.04, 0.15), start_distances_m=(0.1, 0.3),
+                        human_speeds_m_per_s=(0.1,))
+    crossing = [r for r in rows if r.sa_lb_crosses]
+    assert {(r.start_height_m, r.start_distance_m) for r in crossing} == {(0.025, 0.3), (0.04, 0.3)}
+    for r in crossing:
+        assert r.sa_cbf_all < r.sa_lb  # measured: -5.3 / -6.0 mm against -2.9 / -0.2 mm
+        assert r.sa_cbf_target > 0.0  # 'target' funnels pass over it (+6.8 mm: eps above z0 less the diameter)
+    steep = next(r for r in rows if (r.start_height_m, r.start_distance_m) == (0.15, 0.1))
+    assert steep.sa_cbf_all > steep.sa_lb > 0.0  # the steep start: SA-CBF goes over, SA-LB never near
+    text = "\n".join(sweep_summary(rows))
+    assert f"SA-LB enters the strand in 2 of {len(rows)} scenes; in those SA-CBF (all) clears it better in 0" in text
+
+
 def test_demo_writes_figures_atomically_and_reports(tmp_path):
     lines = demo(tmp_path, PARAMS)
     figs = sorted((tmp_path / "figures").iterdir())
@@ -116,3 +141,11 @@ def test_cli_assist_funnel(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "SA-CBF (target)" in out and "mm" in out
     assert (tmp_path / "figures" / "funnel_magnet_top.png").exists()
+
+
+def test_cli_assist_funnel_sweep_writes_the_table(tmp_path, capsys):
+    assert cli.main(["assist", "funnel", "--out", str(tmp_path), "--sweep"]) == 0
+    out = capsys.readouterr().out
+    assert "SA-LB enters the strand in 15 of 54 scenes; in those SA-CBF (all) clears it better in 0" in out
+    lines = (tmp_path / "funnel_sweep.csv").read_text().splitlines()
+    assert lines[0].startswith("start_height_m,") and len(lines) == 1 + 54

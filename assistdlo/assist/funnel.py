@@ -22,12 +22,15 @@ straight through the near strand. With funnels under every rope point
 table beside it (its bottom is z0 - zeta + eps), so here it crosses that strand
 even lower than SA-LB; only 'target' funnels keep it clear
 (tests/test_assist_funnel.py asserts both, and marks the paper's claim for
-'all' as an expected failure).
+'all' as an expected failure). :func:`sweep_funnel` repeats the experiment
+over start heights, start distances and human speeds: wherever SA-LB enters
+the strand, the 'all' barrier crosses it lower still.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import product
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -39,7 +42,8 @@ from assistdlo.params import Params
 from assistdlo.ropes import get_rope
 from assistdlo.types import ArmInput, Pose, RopeState
 
-__all__ = ["FunnelResult", "FunnelScene", "make_funnel_scene", "run_funnel"]
+__all__ = ["FunnelResult", "FunnelScene", "SweepRow", "make_funnel_scene", "run_funnel", "sweep_funnel",
+           "sweep_summary"]
 
 # Scene geometry (metres, task frame). A scripted illustration, not tunables.
 _TARGET_XY = (0.55, 0.0)
@@ -93,16 +97,24 @@ def _polyline(points: list[np.ndarray], step: float) -> np.ndarray:
     return np.stack([np.interp(si, s, pts[:, k]) for k in range(3)], axis=1)
 
 
-def make_funnel_scene(params: Params, rope: str = "Blue") -> FunnelScene:
-    """Build the U-shaped rope, its coarse cloud and the straight human path."""
+def make_funnel_scene(params: Params, rope: str = "Blue", *, start_height_m: float = _START_HEIGHT,
+                      start_distance_m: float | None = None, human_speed_m_per_s: float = _HUMAN_SPEED,
+                      strand_gap_m: float = _STRAND_GAP) -> FunnelScene:
+    """Build the U-shaped rope, its coarse cloud and the straight human path.
+
+    The keywords vary the scripted geometry (for :func:`sweep_funnel`): the
+    start's height above the table and horizontal distance to the target (default
+    0.3 m), the human's speed along the line and the gap between the strands.
+    """
     r = get_rope(rope).radius_m
     z = params.workspace.table_height_m + r
     xt, yt = _TARGET_XY
-    xs = xt - _STRAND_GAP
+    xs = xt - strand_gap_m
     L = _STRAND_HALF_LENGTH
     bend_c = np.array([(xs + xt) / 2.0, yt + L])
     th = np.linspace(np.pi, 0.0, 40)
-    bend = np.stack([bend_c[0] + _STRAND_GAP / 2 * np.cos(th), bend_c[1] + _STRAND_GAP / 2 * np.sin(th), np.full_like(th, z)], 1)
+    bend = np.stack([bend_c[0] + strand_gap_m / 2 * np.cos(th), bend_c[1] + strand_gap_m / 2 * np.sin(th),
+                     np.full_like(th, z)], 1)
     poly = [np.array([[xs, yt - L, z]]), np.array([[xs, yt + L, z]]), bend, np.array([[xt, yt + L, z]]), np.array([[xt, yt - L, z]])]
     centreline = _polyline(poly, _DENSE_STEP)
     coarse = _polyline(poly, params.perception.voxel_coarse_m)
@@ -111,10 +123,11 @@ def make_funnel_scene(params: Params, rope: str = "Blue") -> FunnelScene:
     target = np.array([xt, yt, z])
     # snap the target onto the coarse cloud (the intent selects cloud points)
     target = coarse[int(np.argmin(np.linalg.norm(coarse - target, axis=1)))]
-    start = np.array([_START_XY[0], _START_XY[1], params.workspace.table_height_m + _START_HEIGHT])
+    x0 = _START_XY[0] if start_distance_m is None else target[0] - start_distance_m
+    start = np.array([x0, _START_XY[1], params.workspace.table_height_m + start_height_m])
     dt = 1.0 / params.control.control_rate_hz
     length = float(np.linalg.norm(target - start))
-    n_move = int(np.ceil(length / (_HUMAN_SPEED * dt)))
+    n_move = int(np.ceil(length / (human_speed_m_per_s * dt)))
     s = np.minimum(np.arange(n_move + int(_HOLD_S / dt) + 1) / n_move, 1.0)
     human = start + s[:, None] * (target - start)
     return FunnelScene(centreline, coarse, strand, r, target, start, human, dt)
@@ -193,3 +206,70 @@ def run_funnel(params: Params, rope: str = "Blue") -> tuple[FunnelScene, dict[st
     for label, (mode, funnels) in runs.items():
         results[label] = measure(scene, params, _simulate(scene, params, mode, funnels), label)
     return scene, results
+
+
+# The grid of :func:`sweep_funnel` (metres, m/s): low to steep approaches, near and far starts,
+# slow to fast operators.
+SWEEP_START_HEIGHTS_M = (0.02, 0.025, 0.04, 0.06, 0.10, 0.15)
+SWEEP_START_DISTANCES_M = (0.10, 0.20, 0.30)
+SWEEP_HUMAN_SPEEDS_M_PER_S = (0.05, 0.10, 0.30)
+
+
+@dataclass(frozen=True)
+class SweepRow:
+    """One scene of the sweep: its geometry and each mode's clearance to the intervening strand (m)."""
+
+    start_height_m: float
+    start_distance_m: float
+    human_speed_m_per_s: float
+    sa_lb: float
+    sa_cbf_all: float
+    sa_cbf_target: float
+
+    @property
+    def sa_lb_crosses(self) -> bool:
+        """SA-LB's path enters the intervening strand (negative surface clearance)."""
+        return self.sa_lb < 0.0
+
+    CSV_HEADER = ("start_height_m,start_distance_m,human_speed_m_per_s,"
+                  "clearance_sa_lb_m,clearance_sa_cbf_all_m,clearance_sa_cbf_target_m")
+
+    def csv(self) -> str:
+        return ",".join(f"{v:.6f}" for v in (self.start_height_m, self.start_distance_m, self.human_speed_m_per_s,
+                                             self.sa_lb, self.sa_cbf_all, self.sa_cbf_target))
+
+
+def sweep_funnel(params: Params, rope: str = "Blue", *, start_heights_m=SWEEP_START_HEIGHTS_M,
+                 start_distances_m=SWEEP_START_DISTANCES_M,
+                 human_speeds_m_per_s=SWEEP_HUMAN_SPEEDS_M_PER_S) -> list[SweepRow]:
+    """How the comparison depends on approach geometry and speed: every combination of the grid.
+
+    Each scene is :func:`make_funnel_scene` with that start height above the
+    table, horizontal start distance to the target and human speed; the three
+    modes run on it as in :func:`run_funnel`. Deterministic (no randomness).
+    """
+    rows = []
+    for height, dist, speed in product(start_heights_m, start_distances_m, human_speeds_m_per_s):
+        scene = make_funnel_scene(params, rope, start_height_m=height, start_distance_m=dist,
+                                  human_speed_m_per_s=speed)
+        c = {f: measure(scene, params, _simulate(scene, params, m, f), f).min_clearance_strand
+             for m, f in (("sa-lb", None), ("sa-cbf", "all"), ("sa-cbf", "target"))}
+        rows.append(SweepRow(height, dist, speed, c[None], c["all"], c["target"]))
+    return rows
+
+
+def sweep_summary(rows: list[SweepRow]) -> list[str]:
+    """Printable lines: the table and the counts that answer 'does SA-CBF clear the strand better?'."""
+    lines = ["start height  distance  speed   clearance to the intervening strand (mm)",
+             "    (m)         (m)     (m/s)   SA-LB   SA-CBF all   SA-CBF target"]
+    for r in rows:
+        lines.append(f"   {r.start_height_m:5.3f}      {r.start_distance_m:4.2f}    {r.human_speed_m_per_s:4.2f}  "
+                     f"{r.sa_lb * 1e3:+7.2f}   {r.sa_cbf_all * 1e3:+7.2f}      {r.sa_cbf_target * 1e3:+7.2f}")
+    crossing = [r for r in rows if r.sa_lb_crosses]
+    better = [r for r in rows if r.sa_cbf_all > r.sa_lb]
+    lines.append(f"SA-LB enters the strand in {len(crossing)} of {len(rows)} scenes; in those SA-CBF (all) clears it "
+                 f"better in {sum(r.sa_cbf_all > r.sa_lb for r in crossing)}, SA-CBF (target) in "
+                 f"{sum(r.sa_cbf_target > r.sa_lb for r in crossing)}")
+    lines.append(f"SA-CBF (all) clears better than SA-LB in {len(better)} of {len(rows)} scenes "
+                 f"(start height / distance: {', '.join(f'{r.start_height_m:g}/{r.start_distance_m:g}' for r in better) or '-'})")
+    return lines

@@ -15,6 +15,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--out", default="reports", help="output folder; figures go to OUT/figures (default: reports)")
     f.add_argument("--params", metavar="FILE", help="TOML file of parameter overrides")
     f.add_argument("--rope", default="Blue", help="rope whose radius the scene uses (default: Blue)")
+    f.add_argument("--sweep", action="store_true",
+                   help="also sweep start height, start distance and human speed (54 scenes, ~1 min): "
+                        "table printed and written to OUT/funnel_sweep.csv")
     f.set_defaults(func=run)
 
 
@@ -30,7 +33,22 @@ def demo(out: Path, params: Params, rope: str = "Blue") -> list[str]:
     return lines
 
 
+def sweep(out: Path, params: Params, rope: str = "Blue") -> list[str]:
+    """The geometry/speed sweep of the experiment; CSV into ``out``; return printed lines."""
+    from assistdlo.assist.funnel import SweepRow, sweep_funnel, sweep_summary
+    from assistdlo.files import atomic_write_text
+
+    rows = sweep_funnel(params, rope)
+    path = Path(out) / "funnel_sweep.csv"
+    atomic_write_text(path, "\n".join([SweepRow.CSV_HEADER, *(r.csv() for r in rows)]) + "\n")
+    return [*sweep_summary(rows), f"table -> {path}"]
+
+
 def run(args: argparse.Namespace) -> int:
-    for line in demo(Path(args.out), load_params(args.params), args.rope):
+    params = load_params(args.params)
+    for line in demo(Path(args.out), params, args.rope):
         print(line)
+    if args.sweep:
+        for line in sweep(Path(args.out), params, args.rope):
+            print(line)
     return 0
