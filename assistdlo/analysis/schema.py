@@ -188,6 +188,10 @@ def validate_trials(df: pd.DataFrame, params: Params | None = None,
         raise TrialLogError(source, [(None, c, f"required column missing; the table has "
                                       f"{format_choices(map(str, df.columns))}")
                                      for c in missing_cols])
+    if len(df) == 0:
+        raise TrialLogError(source, [(None, None, "has no trials: the table has its columns but "
+                                      "zero rows; at least one row per participant, mode and rope "
+                                      "is needed")])
     df = df.reset_index(drop=True)
     out = df.copy()
     problems: list[tuple[int | None, str | None, str]] = []

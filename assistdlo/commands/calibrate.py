@@ -21,7 +21,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from assistdlo.errors import InputError
+from assistdlo.errors import InputError, format_choices
 from assistdlo.params import Params, load_params
 
 
@@ -76,6 +76,8 @@ def run(args: argparse.Namespace) -> int:
     from assistdlo.analysis.elastica_table import elastica_table
 
     params = load_params(args.params)
+    if args.plot:
+        _check_plot_format(args.plot)
     table = elastica_table(params.elastica)
     if args.table:
         return _print_table(table)
@@ -112,6 +114,10 @@ def _predict(args: argparse.Namespace, params: Params, table) -> int:
             if not v > 0:
                 raise InputError(f"{flag} must be positive, got {v!r}")
         lam = mass / length
+    if args.free_length > length:
+        raise InputError(f"--free-length {args.free_length!r} m exceeds the rope length {length!r} m"
+                         f"{f' of rope {name!r}' if name else ''}: the clamp cannot free more rope "
+                         "than there is")
     p = predict(ei, lam, args.free_length, params=params.elastica, table=table)
     if args.plot:
         _plot(args.plot, name or "rope", p.x_m, p.y_m, p.K, p.ratio, p.projection_m, table)
@@ -191,6 +197,17 @@ def _save(args: argparse.Namespace, c) -> str:
     from assistdlo.ropes import save_rope
 
     return str(save_rope(rope, path))
+
+
+def _check_plot_format(path: str) -> None:
+    """Refuse a ``--plot`` extension matplotlib cannot write, before any work is done."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    ext = Path(path).suffix.lstrip(".").lower() or "png"  # no extension: PNG (plot_calibration)
+    valid = sorted(FigureCanvasBase.get_supported_filetypes())
+    if ext not in valid:
+        raise InputError(f"--plot {path!r}: matplotlib cannot write {ext!r} files; valid extensions "
+                         f"are {format_choices(valid)}")
 
 
 def _plot(path: str, label: str, x, y, K: float, ratio: float, projection_m: float, table) -> None:

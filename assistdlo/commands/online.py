@@ -90,6 +90,9 @@ def summary_lines(stats) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from assistdlo.commands.common import check_seed
+
+    check_seed(args.seed)
     params = load_params(args.params)
     if not args.duration > 0:
         raise InputError(f"--duration must be > 0, got {args.duration}")

@@ -10,14 +10,16 @@ camera frame.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from assistdlo.commands.common import check_positive
 from assistdlo.errors import InputError
-from assistdlo.files import atomic_path, atomic_write_text
+from assistdlo.files import atomic_path
 from assistdlo.params import Params, load_params
 
 __all__ = ["demo", "register", "run"]
@@ -59,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
     from assistdlo.perception.single import draw_overlay, perceive_image
 
     params = load_params(args.params)
+    check_positive(args.depth_scale, "--depth-scale", "metres per depth unit")
     rgb = cv2.cvtColor(_read(args.image, cv2.IMREAD_COLOR, "image"), cv2.COLOR_BGR2RGB)
     mask = None
     if args.mask:
@@ -77,18 +80,37 @@ def run(args: argparse.Namespace) -> int:
     prompts = np.array([_floats(p, 2, "--prompt") for p in args.prompt]) if args.prompt else None
     res = perceive_image(rgb, params, mask=mask, prompts_xy=prompts, depth_m=depth_m, K=K)
     doc = {"image": str(args.image), **res.to_json()}
-    atomic_write_text(args.json, json.dumps(doc) + "\n")
+    over = None
+    if args.overlay:
+        over = cv2.cvtColor(draw_overlay(rgb, res.mask, res.trace), cv2.COLOR_RGB2BGR)
+    _write_outputs(args.json, json.dumps(doc) + "\n", args.overlay, over)
     print(f"{res.mask_source}: {len(res.trace.nodes_px)} nodes, {len(res.trace.paths)} path(s), "
           f"{res.trace.path_length_px():.0f} px -> {args.json}")
     for note in res.notes:
         print(f"note: {note}")
     if args.overlay:
-        over = cv2.cvtColor(draw_overlay(rgb, res.mask, res.trace), cv2.COLOR_RGB2BGR)
-        with atomic_path(args.overlay, suffix=".png") as tmp:
-            if not cv2.imwrite(str(tmp), over):
-                raise InputError(f"--overlay {args.overlay!r} cannot be written")
         print(f"overlay -> {args.overlay}")
     return 0
+
+
+def _write_outputs(json_path: str, text: str, overlay_path: str | None, overlay_bgr: np.ndarray | None) -> None:
+    """Write the JSON and the overlay all-or-nothing: both to temporary siblings, then both renamed.
+
+    A failure to write either leaves neither (nor their previous versions' replacement).
+    """
+    if overlay_path is not None and Path(overlay_path).resolve() == Path(json_path).resolve():
+        raise InputError(f"--overlay {overlay_path!r} is the same file as --json")
+    with contextlib.ExitStack() as stack:
+        tmp_json = stack.enter_context(atomic_path(json_path))
+        tmp_over = None if overlay_path is None else stack.enter_context(atomic_path(overlay_path, suffix=".png"))
+        tmp_json.write_text(text, encoding="utf-8")
+        if tmp_over is not None:
+            try:
+                ok = cv2.imwrite(str(tmp_over), overlay_bgr)
+            except cv2.error as err:
+                raise InputError(f"--overlay {overlay_path!r} cannot be written: {err}") from err
+            if not ok:
+                raise InputError(f"--overlay {overlay_path!r} cannot be written")
 
 
 def demo(out: Path, params: Params) -> list[str]:

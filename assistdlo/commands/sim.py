@@ -27,18 +27,53 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run_record(args: argparse.Namespace) -> int:
+    from assistdlo.commands.common import check_seed
     from assistdlo.errors import InputError
     from assistdlo.params import load_params
-    from assistdlo.sim.recorder import record_trial
 
     out = Path(args.out)
     fmt = args.format or {".bag": "bag", ".mcap": "mcap"}.get(out.suffix)
     if fmt is None:
         raise InputError(f"--out {str(out)!r}: cannot tell the format from the extension; "
                          f"give --format (bag, mcap, ros2, ...)")
-    rec = record_trial(out, fmt, seed=args.seed, duration_s=args.duration,
-                       params=load_params(args.params), rope=args.rope, shape=args.shape)
+    seed = check_seed(args.seed)
+    params = load_params(args.params)
+    rec = _record_staged(out, fmt, seed=seed, duration_s=args.duration, params=params,
+                         rope=args.rope, shape=args.shape)
     size = sum(p.stat().st_size for p in ([out] if out.is_file() else out.rglob("*")) if p.is_file())
     print(f"{out} ({fmt}): {rec.n_messages} messages, {rec.n_frames} camera frames, "
           f"{rec.duration_s:.2f} s, {size / 1e6:.2f} MB; prompts {rec.prompts}")
     return 0
+
+
+def _record_staged(out: Path, fmt: str, **kwargs):
+    """Record into a hidden staging folder beside ``out``; commit the log, then its prompts.
+
+    :func:`~assistdlo.sim.recorder.record_trial` writes the prompt images while it
+    renders, before the log: staged, a failure anywhere leaves neither behind.
+    """
+    import dataclasses
+    import os
+    import shutil
+    import tempfile
+
+    from assistdlo.errors import InputError
+    from assistdlo.files import atomic_path
+    from assistdlo.sim.recorder import record_trial
+
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".stage", dir=out.parent))
+    except OSError as err:
+        raise InputError(f"--out {str(out)!r}: cannot write in its folder: {err.strerror or err}") from err
+    try:
+        rec = record_trial(stage / out.name, fmt, **kwargs)
+        staged_log = stage / out.name
+        with atomic_path(out, is_dir=staged_log.is_dir()) as tmp:
+            os.replace(staged_log, tmp)
+        prompts = out.parent / rec.prompts.name
+        for f in sorted(stage.iterdir()):  # the prompts JSON and its reference PNGs
+            os.replace(f, out.parent / f.name)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+    return dataclasses.replace(rec, path=out, prompts=prompts)

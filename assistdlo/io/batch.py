@@ -85,6 +85,9 @@ def find_trials(spec: str | Path | Sequence[str | Path], exclude: str | Path | N
             cands = [c for c in p.rglob("*") if _is_log(c)]
         elif p.exists():
             cands = [p]
+        elif not glob.has_magic(str(s)):
+            raise InputError(f"trial path {str(s)!r} does not exist (give a log, a folder of logs "
+                             "or a glob pattern)")
         else:
             cands = [Path(c) for c in glob.glob(str(s), recursive=True) if _is_log(Path(c))]
         found.update(c.resolve() for c in cands)
