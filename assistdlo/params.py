@@ -28,6 +28,7 @@ and what is valid.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import sys
 from dataclasses import dataclass, field, fields
@@ -60,14 +61,73 @@ __all__ = [
 ]
 
 
-def P(default: Any, unit: str, source: str, doc: str, choices: tuple | None = None) -> Any:
-    """Declare a parameter field with its unit, source and a one-line rationale."""
-    meta = {"unit": unit, "source": source, "doc": doc}
+def P(default: Any, unit: str, source: str, doc: str, choices: tuple | None = None, *,
+      gt: float | None = None, ge: float | None = None, lt: float | None = None,
+      le: float | None = None, odd: bool = False) -> Any:
+    """Declare a parameter field with its unit, source and a one-line rationale.
+
+    ``choices`` lists the valid values (any type); ``gt``/``ge`` (strict/inclusive
+    lower bound), ``lt``/``le`` (upper bound) and ``odd`` (an odd integer, e.g. a
+    kernel size) declare the valid range of a number. :func:`load_params` checks
+    the default and every TOML or override value against them.
+    """
+    meta: dict[str, Any] = {"unit": unit, "source": source, "doc": doc}
     if choices is not None:
         meta["choices"] = choices
+    if (gt is not None and ge is not None) or (lt is not None and le is not None):
+        raise TypeError("give at most one lower bound (gt or ge) and one upper bound (lt or le)")
+    bounds = {k: v for k, v in (("gt", gt), ("ge", ge), ("lt", lt), ("le", le)) if v is not None}
+    if bounds:
+        meta["range"] = bounds
+    if odd:
+        meta["odd"] = True
     if isinstance(default, (list, dict)):
         raise TypeError("parameters must be immutable: use a tuple")
     return field(default=default, metadata=meta)
+
+
+_OPS = {"gt": (">", lambda v, b: v > b), "ge": (">=", lambda v, b: v >= b),
+        "lt": ("<", lambda v, b: v < b), "le": ("<=", lambda v, b: v <= b)}
+
+
+def _bounds_text(fld: dataclasses.Field) -> str:
+    """``"> 0"``, ``">= 1"``, ``"in [0, 1]"``, ``"in (0, 1]"`` or ``""``."""
+    bounds = fld.metadata.get("range", {})
+    lo = next(((k, v) for k, v in bounds.items() if k in ("gt", "ge")), None)
+    hi = next(((k, v) for k, v in bounds.items() if k in ("lt", "le")), None)
+    if lo and hi:
+        return f"in {'(' if lo[0] == 'gt' else '['}{lo[1]:g}, {hi[1]:g}{')' if hi[0] == 'lt' else ']'}"
+    return " ".join(f"{_OPS[k][0]} {v:g}" for k, v in bounds.items())
+
+
+def valid_range(fld: dataclasses.Field) -> str:
+    """A parameter's declared valid values in words (``"> 0"``, ``"odd, >= 1"``, ``"'a' or 'b'"``), or ``""``."""
+    parts = []
+    if choices := fld.metadata.get("choices"):
+        parts.append(format_choices(choices))
+    if fld.metadata.get("odd"):
+        parts.append("odd")
+    if bounds := _bounds_text(fld):
+        parts.append(bounds)
+    return ", ".join(parts)
+
+
+def _check_range(where: str, fld: dataclasses.Field, value: Any) -> None:
+    """Raise a ConfigError when ``value`` is not among the field's choices or outside its range."""
+    choices = fld.metadata.get("choices")
+    if choices and value not in choices:
+        raise ConfigError(f"{where} must be {format_choices(choices)}, got {value!r}")
+    bounds = fld.metadata.get("range", {})
+    odd = fld.metadata.get("odd", False)
+    if all(_OPS[k][1](value, b) for k, b in bounds.items()) and (not odd or value % 2 == 1):
+        return
+    text = _bounds_text(fld)
+    if odd:
+        text = f"an odd integer {text}".rstrip()
+    unit = fld.metadata.get("unit", "-")
+    if unit not in ("-", "") and bounds:
+        text += f" {unit}"
+    raise ConfigError(f"{where} must be {text}, got {value!r}")
 
 
 # --------------------------------------------------------------------------- perception
@@ -75,111 +135,134 @@ def P(default: Any, unit: str, source: str, doc: str, choices: tuple | None = No
 class PerceptionParams:
     """DLO state estimation (paper: 'DLO State Estimation')."""
 
-    rate_hz: float = P(10.0, "Hz", "paper", "perception rate per wrist camera")
+    rate_hz: float = P(10.0, "Hz", "paper", "perception rate per wrist camera", gt=0)
     point_cloud_timeout_s: float = P(
-        1.0, "s", "paper", "a camera's cloud older than this is dropped before fusion"
+        1.0, "s", "paper", "a camera's cloud older than this is dropped before fusion",
+        gt=0,
     )
     voxel_coarse_m: float = P(
         0.01, "m", "ours",
         "coarse voxel for control: about one rope diameter (11-13 mm), so the "
         "barrier and intent see one point per centimetre of rope",
+        gt=0,
     )
     voxel_fine_m: float = P(
         0.004, "m", "ours",
         "fine voxel for display: a third of a rope diameter keeps the strand "
         "visually continuous in VR at a few hundred points",
+        gt=0,
     )
     segmenter: str = P(
         "colour", "-", "ours",
         "S(I): the registered Segmenter used with the HSV+Otsu mask B(I)",
     )
-    hsv_blur_px: int = P(5, "px", "ours", "median blur applied to the HSV channels before Otsu (odd)")
+    hsv_blur_px: int = P(5, "px", "ours", "median blur applied to the HSV channels before Otsu (odd)", ge=1, odd=True)
     contour_step_px: int = P(
-        3, "px", "ours", "spacing of the sparse contour samples C_t fed to Voronoi"
+        3, "px", "ours", "spacing of the sparse contour samples C_t fed to Voronoi",
+        ge=1,
     )
     edge_samples: int = P(
-        4, "-", "ours", "interior samples per Voronoi edge that must all lie inside M"
+        4, "-", "ours", "interior samples per Voronoi edge that must all lie inside M",
+        ge=1,
     )
     mask_erode_px: int = P(
-        0, "px", "ours", "erosion of M before tracing (0 = the mask as segmented)"
+        0, "px", "ours", "erosion of M before tracing (0 = the mask as segmented)",
+        ge=0,
     )
     min_component_px: int = P(
-        40, "px", "ours", "connected mask components smaller than this are noise"
+        40, "px", "ours", "connected mask components smaller than this are noise",
+        ge=0,
     )
     min_branch_px: float = P(
         0.0, "px", "ours",
         "terminal branches off the longest geodesic path shorter than max(this, "
         "min_branch_widths x rope width) are pruned, longer ones are kept as rope; both 0 = "
         "prune every terminal branch (the paper's single trace: main path and loops only)",
+        ge=0,
     )
     min_branch_widths: float = P(
         3.0, "-", "ours",
         "a terminal branch at least this many rope widths long (width = twice the median "
         "inscribed radius along the path) is a strand leaving the image or emerging from under "
         "a crossing, not a Voronoi spur (spurs are under one width)",
+        ge=0,
     )
     min_trace_px: float = P(
         15.0, "px", "ours",
         "a mask component whose longest geodesic trace is shorter than this (about 1.5 rope "
         "widths at 0.4 m) is not traced",
+        ge=0,
     )
     node_spacing_px: float = P(
         2.0, "px", "ours",
         "trace edges longer than this are resampled so consecutive nodes are at most this far "
         "apart (keeps 3 px recall on straight runs where Voronoi vertices are sparse)",
+        gt=0,
     )
     otsu_min_saturation: int = P(
         60, "0-255", "ours",
         "floor on the Otsu saturation threshold of B(I): a scene without a saturated rope "
         "must not split table noise (the four ropes have S > 180, a grey table < 40)",
+        ge=0, le=255,
     )
     otsu_min_value: int = P(
         35, "0-255", "ours",
         "pixels darker than this are never rope in B(I): their hue and saturation are noise",
+        ge=0, le=255,
     )
     min_hole_px: int = P(
         12, "px", "ours",
         "holes of M smaller than this are filled (specular or noise gaps); larger holes are "
         "the inside of loops and stay, so loops at crossings survive",
+        ge=0,
     )
     min_elongation: float = P(
         10.0, "-", "ours",
         "components with area / (max inscribed radius)^2 below this are blobs, not rope "
         "(a rope of length L and width w gives 4 L / w; a square box gives 4)",
+        ge=0,
     )
     colour_bins: int = P(
         32, "-", "ours",
         "bins per RGB axis of the colour model's lookup table (8 levels each; a power of two "
         "<= 32 so a pixel's bin index fits 16 bits); each bin is classified by its Lab centre",
+        choices=(4, 8, 16, 32),
     )
     colour_threshold_sq: float = P(
         16.27, "-", "ours",
         "squared Mahalanobis distance accepted by the colour model: chi-square 3 dof at 99.9%",
+        gt=0,
     )
     colour_min_std_L: float = P(
         18.0, "0-255", "ours",
         "floor on the colour model's lightness std: shaded rope flanks are much darker than the "
         "prompted top surface",
+        ge=0,
     )
     colour_min_std_ab: float = P(
-        5.0, "0-255", "ours", "floor on the colour model's a/b (chroma) std: sensor noise and dye variation"
+        5.0, "0-255", "ours", "floor on the colour model's a/b (chroma) std: sensor noise and dye variation",
+        ge=0,
     )
     surface_offset_m: float = P(
         0.006, "m", "ours",
         "a depth camera sees the rope's near surface: each node is moved this far along its "
         "viewing ray to the axis (mean radius of the four ropes, 5.7-6.4 mm; 0 = surface points)",
+        ge=0,
     )
     depth_window_px: int = P(
-        5, "px", "ours", "odd window whose valid-depth median gives a node's depth"
+        5, "px", "ours", "odd window whose valid-depth median gives a node's depth",
+        ge=1, odd=True,
     )
-    depth_min_m: float = P(0.07, "m", "ours", "nearest valid depth (RealSense D405-class minimum)")
-    depth_max_m: float = P(2.0, "m", "ours", "farthest depth trusted on a thin rope")
+    depth_min_m: float = P(0.07, "m", "ours", "nearest valid depth (RealSense D405-class minimum)", gt=0)
+    depth_max_m: float = P(2.0, "m", "ours", "farthest depth trusted on a thin rope", gt=0)
     tracking_dilate_px: int = P(
         25, "px", "ours",
         "temporal tracking ROI: the previous mask dilated by this many pixels",
+        ge=0,
     )
     prompt_radius_px: int = P(
-        4, "px", "ours", "radius around each positive point prompt sampled for the colour model"
+        4, "px", "ours", "radius around each positive point prompt sampled for the colour model",
+        ge=0,
     )
 
 
@@ -192,20 +275,24 @@ class IntentParams:
         0.05, "m", "ours",
         "hysteresis neighbourhood radius: a few centimetres keeps the target on "
         "one strand while allowing it to slide along it between frames",
+        gt=0,
     )
     eps_robot_m: float = P(
         0.03, "m", "ours",
         "robot within this L2 distance of the previous target locks the selection",
+        ge=0,
     )
     eps_human_m: float = P(
         0.05, "m", "ours",
         "human input within this L2 distance of the previous target also locks it: a "
         "global reselection needs both human and robot to have left (paper text); "
         "r_step-sized so the lock holds while the operator hovers over the strand",
+        ge=0,
     )
     pca_k: int = P(
         8, "-", "ours",
         "neighbours for the tangent PCA: 8 coarse points span ~8 cm of rope",
+        ge=2,
     )
 
 
@@ -214,9 +301,9 @@ class IntentParams:
 class SALBParams:
     """Shared autonomy by linear blending, alpha(d) = 1 / (1 + exp(-c (d/h - r)))."""
 
-    h: float = P(0.6, "m", "paper", "distance scale of the sigmoid")
-    c: float = P(10.0, "-", "paper", "steepness of the sigmoid")
-    r: float = P(0.4, "-", "paper", "sigmoid centre as a fraction of h")
+    h: float = P(0.6, "m", "paper", "distance scale of the sigmoid", gt=0)
+    c: float = P(10.0, "-", "paper", "steepness of the sigmoid", gt=0)
+    r: float = P(0.4, "-", "paper", "sigmoid centre as a fraction of h", ge=0)
 
 
 # --------------------------------------------------------------------------- SA-CBF
@@ -224,32 +311,36 @@ class SALBParams:
 class SACBFParams:
     """Control-barrier-function shared autonomy."""
 
-    zeta_m: float = P(0.02, "m", "paper", "maximum funnel depth below z0")
-    sigma_m: float = P(0.02, "m", "paper", "radial width of the funnels")
-    epsilon_m: float = P(0.02, "m", "paper", "safety margin in h = z - z_b - eps")
+    zeta_m: float = P(0.02, "m", "paper", "maximum funnel depth below z0", ge=0)
+    sigma_m: float = P(0.02, "m", "paper", "radial width of the funnels", gt=0)
+    epsilon_m: float = P(0.02, "m", "paper", "safety margin in h = z - z_b - eps", ge=0)
     z0_above_table_m: float = P(
         0.0, "m", "ours",
         "nominal clearance height z0 above the table plane. With zeta = eps the "
         "funnel bottom lets the gripper reach z0 exactly at a rope point",
+        ge=0,
     )
-    engagement_radius_m: float = P(0.3, "m", "paper", "assistance engages for d < eps_e")
+    engagement_radius_m: float = P(0.3, "m", "paper", "assistance engages for d < eps_e", gt=0)
     breakaway_speed_m_per_s: float = P(
-        0.005, "m/s", "paper", "human speed above which pulling away counts as breakaway"
+        0.005, "m/s", "paper", "human speed above which pulling away counts as breakaway",
+        ge=0,
     )
-    breakaway_gain: float = P(2.0, "-", "paper", "v_des = gain * v_h + v_target on breakaway")
-    gamma: float = P(100.0, "1/s", "paper", "linear gain of kappa(h) = gamma h + beta h^3")
-    beta: float = P(20.0, "1/(s m^2)", "paper", "cubic gain of kappa(h)")
-    v_max_m_per_s: float = P(0.2, "m/s", "paper", "per-axis speed cap |v|_inf <= v_max")
-    orientation_weight: float = P(0.1, "-", "paper", "scales alpha(d) in the orientation SLERP")
+    breakaway_gain: float = P(2.0, "-", "paper", "v_des = gain * v_h + v_target on breakaway", ge=0)
+    gamma: float = P(100.0, "1/s", "paper", "linear gain of kappa(h) = gamma h + beta h^3", gt=0)
+    beta: float = P(20.0, "1/(s m^2)", "paper", "cubic gain of kappa(h)", ge=0)
+    v_max_m_per_s: float = P(0.2, "m/s", "paper", "per-axis speed cap |v|_inf <= v_max", gt=0)
+    orientation_weight: float = P(0.1, "-", "paper", "scales alpha(d) in the orientation SLERP", ge=0, le=1)
     attraction_dt_s: float = P(
         0.0, "s", "ours",
         "dt in v_target = (x_a - x_r) / dt; 0 means one control period (the paper's "
         "Delta t), which closes the whole gap in one step and dominates 2 v_h on breakaway",
+        ge=0,
     )
     handover_s: float = P(
         0.5, "s", "ours",
         "post-grasp ramp of eta from 0 to 1: half a second removes the snap-back "
         "without making the operator wait",
+        ge=0,
     )
     x_r_source: str = P(
         "command", "-", "ours",
@@ -270,6 +361,7 @@ class SACBFParams:
     osqp_eps: float = P(
         1e-8, "-", "ours",
         "OSQP eps_abs = eps_rel; its 1e-3 default violates the CBF constraint",
+        gt=0,
     )
 
 
@@ -278,13 +370,15 @@ class SACBFParams:
 class ControlParams:
     """Rates and watchdogs of the control loop."""
 
-    control_rate_hz: float = P(100.0, "Hz", "paper", "assistance step rate per arm")
-    vr_rate_hz: float = P(90.0, "Hz", "paper", "VR controller input rate")
+    control_rate_hz: float = P(100.0, "Hz", "paper", "assistance step rate per arm", gt=0)
+    vr_rate_hz: float = P(90.0, "Hz", "paper", "VR controller input rate", gt=0)
     human_input_timeout_s: float = P(
-        0.1, "s", "ours", "human input older than this: hold the last safe pose"
+        0.1, "s", "ours", "human input older than this: hold the last safe pose",
+        gt=0,
     )
     rope_timeout_s: float = P(
-        1.0, "s", "paper", "rope state older than this: assistance off (PT) with a flag"
+        1.0, "s", "paper", "rope state older than this: assistance off (PT) with a flag",
+        gt=0,
     )
 
 
@@ -298,9 +392,10 @@ class Workspace:
     x_max_m: float = P(1.0, "m", "ours", "workspace box")
     y_min_m: float = P(-0.6, "m", "ours", "workspace box")
     y_max_m: float = P(0.6, "m", "ours", "workspace box")
-    z_max_m: float = P(0.8, "m", "ours", "workspace box top above the table plane")
+    z_max_m: float = P(0.8, "m", "ours", "workspace box top above the table plane", gt=0)
     min_height_above_table_m: float = P(
-        0.0, "m", "ours", "commands never go below table_height + this"
+        0.0, "m", "ours", "commands never go below table_height + this",
+        ge=0,
     )
 
 
@@ -309,15 +404,15 @@ class Workspace:
 class StudyParams:
     """The user-study protocol (paper: 'Task and Procedure')."""
 
-    time_limit_s: float = P(180.0, "s", "paper", "a trial fails past this time")
-    safety_stops_for_failure: int = P(3, "-", "paper", "this many safety stops fail a trial")
+    time_limit_s: float = P(180.0, "s", "paper", "a trial fails past this time", gt=0)
+    safety_stops_for_failure: int = P(3, "-", "paper", "this many safety stops fail a trial", ge=1)
     modes: tuple[str, ...] = P(
         ("PT", "VA", "SA-LB", "SA-CBF"), "-", "paper", "the four control conditions, PT the reference"
     )
     ropes: tuple[str, ...] = P(
         ("Green", "Blue", "Red", "Orange"), "-", "paper", "the ropes of the study, in the paper's order"
     )
-    alpha: float = P(0.05, "-", "paper", "family-wise significance level (Holm)")
+    alpha: float = P(0.05, "-", "paper", "family-wise significance level (Holm)", gt=0, lt=1)
 
 
 # --------------------------------------------------------------------------- synthetic scenes
@@ -325,53 +420,64 @@ class StudyParams:
 class SimParams:
     """Synthetic RGB-D scenes and simulated sensors."""
 
-    width_px: int = P(640, "px", "ours", "rendered image width")
-    height_px: int = P(360, "px", "ours", "rendered image height")
-    hfov_deg: float = P(87.0, "deg", "ours", "horizontal field of view (RealSense D435-class)")
+    width_px: int = P(640, "px", "ours", "rendered image width", ge=1)
+    height_px: int = P(360, "px", "ours", "rendered image height", ge=1)
+    hfov_deg: float = P(87.0, "deg", "ours", "horizontal field of view (RealSense D435-class)", gt=0, lt=180)
     depth_noise_m: float = P(
         0.001, "m", "ours",
         "depth noise std at 1 m, growing with z^2 as for active stereo",
+        ge=0,
     )
     depth_dropout_edge: float = P(
-        0.3, "-", "ours", "probability a depth pixel on an object edge is invalid (0)"
+        0.3, "-", "ours", "probability a depth pixel on an object edge is invalid (0)",
+        ge=0, le=1,
     )
-    depth_scale_m: float = P(0.001, "m", "ours", "uint16 depth unit (16UC1 millimetres)")
-    seed: int = P(0, "-", "ours", "default seed of scene generators")
+    depth_scale_m: float = P(0.001, "m", "ours", "uint16 depth unit (16UC1 millimetres)", gt=0)
+    seed: int = P(0, "-", "ours", "default seed of scene generators", ge=0)
     visible_length_m: float = P(
         0.8, "m", "ours",
         "modelled rope piece lying in the cameras' table area; the rest of the 2-4 m rope is "
         "assumed out of view or coiled away",
+        gt=0,
     )
     centreline_spacing_m: float = P(
-        0.0015, "m", "ours", "largest centreline sample spacing (< r/3, so the swept spheres form a smooth tube)"
+        0.0015, "m", "ours", "largest centreline sample spacing (< r/3, so the swept spheres form a smooth tube)",
+        gt=0,
     )
     max_yaw_deg: float = P(
-        25.0, "deg", "ours", "rope chord yaw drawn uniformly within +-this of the y (left-right) axis"
+        25.0, "deg", "ours", "rope chord yaw drawn uniformly within +-this of the y (left-right) axis",
+        ge=0,
     )
     knot_lift_diameters: float = P(
-        1.1, "-", "ours", "upper strand at a knot crossing raised by this many diameters (tubes clear)"
+        1.1, "-", "ours", "upper strand at a knot crossing raised by this many diameters (tubes clear)",
+        ge=0,
     )
     knot_min_length_diameters: float = P(
         60.0, "-", "ours",
         "shortest knotted piece, in rope diameters: a tighter trefoil makes the lift bumps of "
         "neighbouring crossings merge (fails from ~51 d in a seed sweep; 0.8 m is 63-70 d)",
+        gt=0,
     )
     knot_bump_sigma_diameters: float = P(
-        2.0, "-", "ours", "std of the Gaussian lift bump along the upper strand, in diameters"
+        2.0, "-", "ours", "std of the Gaussian lift bump along the upper strand, in diameters",
+        gt=0,
     )
-    table_size_m: float = P(1.6, "m", "ours", "side of the square textured table around the rope")
-    table_texel_m: float = P(0.003, "m", "ours", "table texture resolution (bilinear sampled)")
-    floor_drop_m: float = P(0.75, "m", "ours", "floor plane this far below the table top")
+    table_size_m: float = P(1.6, "m", "ours", "side of the square textured table around the rope", gt=0)
+    table_texel_m: float = P(0.003, "m", "ours", "table texture resolution (bilinear sampled)", gt=0)
+    floor_drop_m: float = P(0.75, "m", "ours", "floor plane this far below the table top", ge=0)
     distractor_clearance_m: float = P(
         0.06, "m", "ours",
         "distractor footprint keeps this xy distance to the rope centreline (no overlap, and "
         "no occlusion of the rope in the top-down wrist views)",
+        ge=0,
     )
     distractor_region_m: float = P(
-        0.15, "m", "ours", "distractors are placed within the rope's xy bounding box grown by this"
+        0.15, "m", "ours", "distractors are placed within the rope's xy bounding box grown by this",
+        ge=0,
     )
     wrist_camera_height_m: float = P(
-        0.40, "m", "ours", "default wrist-camera optical centre height above the table"
+        0.40, "m", "ours", "default wrist-camera optical centre height above the table",
+        gt=0,
     )
     hand_eye_x_m: float = P(0.05, "m", "ours", "wrist camera offset from the EE (TCP) along EE x")
     hand_eye_y_m: float = P(0.0, "m", "ours", "wrist camera offset from the EE along EE y")
@@ -386,34 +492,39 @@ class SimParams:
     main_camera_back_m: float = P(
         0.6, "m", "ours", "fixed main camera this far beyond the rope centre along +x, facing the robots"
     )
-    main_camera_height_m: float = P(0.75, "m", "ours", "fixed main camera height above the table")
-    ambient: float = P(0.35, "-", "ours", "ambient share of the Lambertian shading (rest is diffuse)")
-    colour_noise_std: float = P(3.0, "DN", "ours", "per-pixel RGB noise std in 0-255 levels")
-    rgb_blur_sigma_px: float = P(0.6, "px", "ours", "Gaussian optical blur of the RGB image (0 = none)")
+    main_camera_height_m: float = P(0.75, "m", "ours", "fixed main camera height above the table", gt=0)
+    ambient: float = P(0.35, "-", "ours", "ambient share of the Lambertian shading (rest is diffuse)", ge=0, le=1)
+    colour_noise_std: float = P(3.0, "DN", "ours", "per-pixel RGB noise std in 0-255 levels", ge=0)
+    rgb_blur_sigma_px: float = P(0.6, "px", "ours", "Gaussian optical blur of the RGB image (0 = none)", ge=0)
     depth_edge_jump_m: float = P(
-        0.004, "m", "ours", "a pixel whose 3x3 depth range exceeds this is a depth edge (dropouts)"
+        0.004, "m", "ours", "a pixel whose 3x3 depth range exceeds this is a depth edge (dropouts)",
+        gt=0,
     )
-    depth_min_m: float = P(0.07, "m", "ours", "closer depth is invalid (D405-class minimum range)")
-    depth_max_m: float = P(3.0, "m", "ours", "farther depth is invalid")
+    depth_min_m: float = P(0.07, "m", "ours", "closer depth is invalid (D405-class minimum range)", gt=0)
+    depth_max_m: float = P(3.0, "m", "ours", "farther depth is invalid", gt=0)
     visibility_tol_radii: float = P(
         1.0, "-", "ours",
         "a centreline sample is visible when the z-buffer at its pixel is no nearer than its tube "
         "surface minus this many radii",
+        ge=0,
     )
     light_azimuth_deg: float = P(150.0, "deg", "ours", "azimuth of the directional light (from +x)")
-    light_elevation_deg: float = P(65.0, "deg", "ours", "elevation of the directional light above the table")
+    light_elevation_deg: float = P(65.0, "deg", "ours", "elevation of the directional light above the table", gt=0, le=90)
     braid_amplitude: float = P(
-        0.06, "-", "ours", "relative brightness modulation of the rope's helical braid pattern"
+        0.06, "-", "ours", "relative brightness modulation of the rope's helical braid pattern",
+        ge=0, le=1,
     )
-    braid_pitch_diameters: float = P(3.0, "-", "ours", "braid lay length in rope diameters")
+    braid_pitch_diameters: float = P(3.0, "-", "ours", "braid lay length in rope diameters", gt=0)
     shadow_strength: float = P(
-        0.35, "-", "ours", "darkening of the table right under the rope and distractors (contact shadow)"
+        0.35, "-", "ours", "darkening of the table right under the rope and distractors (contact shadow)",
+        ge=0, le=1,
     )
-    shadow_blur_m: float = P(0.004, "m", "ours", "softness (Gaussian std) of the contact shadows")
+    shadow_blur_m: float = P(0.004, "m", "ours", "softness (Gaussian std) of the contact shadows", ge=0)
     rope_sphere_spacing_radii: float = P(
         0.5, "-", "ours",
         "rendered tube = spheres every <= this many radii along the centreline (surface ripple "
         "r - sqrt(r^2 - (0.25 r)^2) = 0.03 r, below the depth noise)",
+        gt=0,
     )
 
 
@@ -422,42 +533,50 @@ class SimParams:
 class ElasticaParams:
     """Heavy-elastica cantilever calibration (paper: 'DLO Specifications')."""
 
-    g_m_per_s2: float = P(9.80665, "m/s^2", "ours", "standard gravity")
-    k_min: float = P(1e-3, "-", "ours", "smallest K of the lookup table (nearly straight)")
-    k_max: float = P(1e4, "-", "ours", "largest K of the lookup table (nearly vertical)")
-    k_count: int = P(200, "-", "ours", "log-spaced K samples in the table")
+    g_m_per_s2: float = P(9.80665, "m/s^2", "ours", "standard gravity", gt=0)
+    k_min: float = P(1e-3, "-", "ours", "smallest K of the lookup table (nearly straight)", gt=0)
+    k_max: float = P(1e4, "-", "ours", "largest K of the lookup table (nearly vertical)", gt=0)
+    k_count: int = P(200, "-", "ours", "log-spaced K samples in the table", ge=2)
     bvp_tol: float = P(
         1e-6, "-", "ours",
         "solve_bvp residual tolerance on the scaled state (all components O(1)): "
         "b/L to ~1e-7 relative vs shooting and a 200-K table in ~1.3 s; 1e-9 gives 1e-11 at 10x the cost",
+        gt=0,
     )
-    bvp_max_nodes: int = P(20000, "-", "ours", "solve_bvp mesh limit (the K=1e4 clamp layer needs a few hundred)")
+    bvp_max_nodes: int = P(20000, "-", "ours", "solve_bvp mesh limit (the K=1e4 clamp layer needs a few hundred)", ge=1)
     bvp_presplit: float = P(
         0.7, "-", "ours",
         "continuation splits intervals whose rms residual exceeded this fraction of bvp_tol "
         "before the next K: one Newton solve per K instead of two at large K (~25% faster build)",
+        gt=0, le=1,
     )
     guess_nodes: int = P(
-        161, "-", "ours", "s mesh (clustered at the clamp, s = t^2) of the stored initial guesses"
+        161, "-", "ours", "s mesh (clustered at the clamp, s = t^2) of the stored initial guesses",
+        ge=2,
     )
     continuation_per_decade: int = P(
-        8, "-", "ours", "continuation steps per decade of K when solving one K from scratch"
+        8, "-", "ours", "continuation steps per decade of K when solving one K from scratch",
+        ge=1,
     )
-    shoot_rtol: float = P(1e-12, "-", "ours", "solve_ivp rtol (atol 1e-2 x) of the shooting method")
+    shoot_rtol: float = P(1e-12, "-", "ours", "solve_ivp rtol (atol 1e-2 x) of the shooting method", gt=0)
     inverse_rtol: float = P(
-        1e-10, "-", "ours", "Newton refinement of the inverse stops when the log K step is below this"
+        1e-10, "-", "ours", "Newton refinement of the inverse stops when the log K step is below this",
+        gt=0,
     )
     inverse_max_iter: int = P(
-        8, "-", "ours", "Newton steps of the inverse (each one BVP solve; 2-3 usually suffice)"
+        8, "-", "ours", "Newton steps of the inverse (each one BVP solve; 2-3 usually suffice)",
+        ge=1,
     )
     warn_k_small: float = P(
         0.5, "-", "ours",
         "warn below this K: 1 - b/L < 2.2e-3 (b/L = 1 - K^2/112 to 1%), so a 1 mm error in "
         "b_proj at L_free = 0.5 m moves EI by ~50%",
+        gt=0,
     )
     warn_k_large: float = P(
         1000.0, "-", "ours",
         "warn above this K: b/L < 0.046 (b/L ~ sqrt(2/K) to 3%), the rope hangs nearly vertically",
+        gt=0,
     )
 
 
@@ -467,47 +586,57 @@ class ReplayParams:
     """Replay of logged trials (ROS 1 / ROS 2 bags, MCAP)."""
 
     tf_max_gap_s: float = P(
-        0.5, "s", "ours", "TF samples further apart than this are not interpolated across"
+        0.5, "s", "ours", "TF samples further apart than this are not interpolated across",
+        gt=0,
     )
-    workers: int = P(1, "-", "ours", "default number of worker processes for batch replay")
+    workers: int = P(1, "-", "ours", "default number of worker processes for batch replay", ge=1)
     scene_rate_hz: float = P(
         10.0, "Hz", "ours",
         "rate of ghost-target SceneUpdates in the output MCAP: the perception rate, enough "
         "for viewing without one update per 90 Hz input",
+        gt=0,
     )
     barrier_mesh_rate_hz: float = P(
         2.0, "Hz", "ours",
         "the barrier surface mesh (~1.5k vertices) is refreshed at most this often: it "
         "changes little between rope updates and dominates the output size",
+        gt=0,
     )
     barrier_mesh_step_m: float = P(
-        0.01, "m", "ours", "grid spacing of the barrier mesh: half the funnel width sigma"
+        0.01, "m", "ours", "grid spacing of the barrier mesh: half the funnel width sigma",
+        gt=0,
     )
     barrier_mesh_margin_m: float = P(
-        0.06, "m", "ours", "the mesh covers the rope's xy bounding box plus this (3 sigma)"
+        0.06, "m", "ours", "the mesh covers the rope's xy bounding box plus this (3 sigma)",
+        ge=0,
     )
     engaged_gap_max_s: float = P(
         0.1, "s", "ours",
         "an input interval counts towards time engaged for at most this long "
         "(the human-input timeout), so a logging gap adds nothing",
+        gt=0,
     )
     record_width_px: int = P(
         320, "px", "ours",
         "image width of `sim record` trials: a quarter of the pixels of 640x360 keeps the "
         "bundled sample under 5 MB and replay fast",
+        ge=1,
     )
-    record_height_px: int = P(180, "px", "ours", "image height of `sim record` trials (16:9)")
+    record_height_px: int = P(180, "px", "ours", "image height of `sim record` trials (16:9)", ge=1)
     record_jpeg_quality: int = P(
         90, "-", "ours",
         "JPEG quality of recorded colour (CompressedImage): ~10 kB per 320x180 frame; "
         "PNG of the textured table is 10x larger",
+        ge=0, le=100,
     )
     record_duration_s: float = P(
-        4.0, "s", "ours", "default length of a `sim record` trial: approach, grasp and lift"
+        4.0, "s", "ours", "default length of a `sim record` trial: approach, grasp and lift",
+        gt=0,
     )
     record_hand_noise_m: float = P(
         0.0005, "m", "ours",
         "std of the scripted operator's hand tremor added to each VR sample (seeded)",
+        ge=0,
     )
 
 
@@ -517,18 +646,27 @@ class OnlineParams:
     """The live runner and its Foxglove server."""
 
     foxglove_host: str = P("127.0.0.1", "-", "ours", "bind address of the live Foxglove server")
-    foxglove_port: int = P(8765, "-", "ours", "port of the live Foxglove server (Foxglove's default)")
+    foxglove_port: int = P(8765, "-", "ours", "port of the live Foxglove server (Foxglove's default)", ge=0, le=65535)
     camera_rate_hz: float = P(
         10.0, "Hz", "ours",
         "frame rate of each simulated camera: perception's rate (10 Hz), so no frame is rendered "
         "only to be dropped",
+        gt=0,
     )
     ros_frame_wait_s: float = P(
         0.5, "s", "ours",
         "ROS node: a colour image waits this long for its depth partner and camera transform",
+        ge=0,
     )
     ros_wait_for_input_s: float = P(
-        10.0, "s", "ours", "ROS node: wait this long for the first human input before starting"
+        10.0, "s", "ours", "ROS node: wait this long for the first human input before starting",
+        ge=0,
+    )
+    ros_master_timeout_s: float = P(
+        3.0, "s", "ours",
+        "ROS node: the master at ROS_MASTER_URI must answer within this long, or the node stops "
+        "with an error instead of rospy waiting for it forever (a loopback master answers in ms)",
+        gt=0,
     )
     perception_workers: str = P(
         "process", "-", "ours",
@@ -538,41 +676,48 @@ class OnlineParams:
         choices=("process", "thread"),
     )
     live_pose_rate_hz: float = P(
-        30.0, "Hz", "ours", "live Foxglove view: commanded/human poses and status per second"
+        30.0, "Hz", "ours", "live Foxglove view: commanded/human poses and status per second",
+        gt=0,
     )
     gil_switch_interval_s: float = P(
         0.0001, "s", "ours",
         "Python thread switch interval while the real-time loop runs: each time the control thread "
         "gets the GIL back it waits up to this long for a perception thread (Python's default "
         "5 ms; 0.1 ms cut the tick-work p99 from 78 to 25 ms here against 0.5 ms)",
+        gt=0,
     )
     sim_perception_latency_s: float = P(
         0.05, "s", "ours",
         "simulated-time mode: a frame's perception result is applied this long after its stamp "
         "(about half the measured CPU pipeline time)",
+        ge=0,
     )
-    sim_width_px: int = P(640, "px", "ours", "simulator render width (tests use 320)")
-    sim_height_px: int = P(360, "px", "ours", "simulator render height (tests use 180)")
+    sim_width_px: int = P(640, "px", "ours", "simulator render width (tests use 320)", ge=1)
+    sim_height_px: int = P(360, "px", "ours", "simulator render height (tests use 180)", ge=1)
     main_camera_rate_hz: float = P(
         2.0, "Hz", "ours",
         "frame rate of the simulated main camera in real time: it only feeds the live view (not "
         "perceived), so its renders are kept off the wrist cameras' CPU budget",
+        gt=0,
     )
     sim_render_samples: int = P(
         0, "-", "ours",
         "multisample anti-aliasing samples of the offscreen renderer: MuJoCo's default 4 cost "
         "52 ms of CPU per 640x360 RGB-D frame with osmesa here, 0 costs 20 ms",
+        ge=0,
     )
     spin_s: float = P(
         0.001, "s", "ours",
         "real-time loop: sleep until this long before each tick's deadline, then busy-wait on "
         "perf_counter (an OS sleep wakes up to ~1 ms late on a loaded machine)",
+        ge=0,
     )
     worker_nice: int = P(
         5, "-", "ours",
         "niceness added to the real-time camera drivers and perception workers so the control "
         "loop wins the CPU when both are runnable (starved, its physics catch-up ran 5x slower "
         "than its CPU time and it never caught up)",
+        ge=0, le=19,
     )
     worker_policy: str = P(
         "idle", "-", "ours",
@@ -588,39 +733,48 @@ class OnlineParams:
         0, "-", "ours",
         "SCHED_FIFO priority (1-99) of the real-time control thread, as robot controllers run; "
         "0 keeps normal scheduling. Needs CAP_SYS_NICE or `ulimit -r`; refused -> normal",
+        ge=0, le=99,
     )
     sim_fovy_deg: float = P(
-        56.0, "deg", "ours", "vertical field of view of the simulated cameras: 87 deg horizontal at 16:9"
+        56.0, "deg", "ours", "vertical field of view of the simulated cameras: 87 deg horizontal at 16:9",
+        gt=0, lt=180,
     )
     sim_timestep_s: float = P(
         0.005, "s", "ours",
         "MuJoCo physics step: 2 steps per 100 Hz control period; stable with the armature below "
         "and ~0.1 s of CPU per simulated second",
+        gt=0,
     )
     sim_rope_length_m: float = P(
         0.9, "m", "ours",
         "simulated rope length: a manipulable piece of the 2.2-3.9 m study ropes that fits the "
         "wrist cameras' view",
+        gt=0,
     )
     sim_rope_segments: int = P(
-        24, "-", "ours", "capsules of the simulated rope (3.75 cm each: three rope diameters)"
+        24, "-", "ours", "capsules of the simulated rope (3.75 cm each: three rope diameters)",
+        ge=1,
     )
     sim_rope_centre_x_m: float = P(0.45, "m", "ours", "rope centre on the table, x (the scene centre)")
     sim_rope_centre_y_m: float = P(0.0, "m", "ours", "rope centre on the table, y")
     sim_rope_damping: float = P(
-        0.002, "N m s/rad", "ours", "ball-joint damping: settles bending oscillations in ~0.1 s"
+        0.002, "N m s/rad", "ours", "ball-joint damping: settles bending oscillations in ~0.1 s",
+        ge=0,
     )
     sim_rope_armature: float = P(
         1e-4, "kg m^2", "ours",
         "ball-joint armature: keeps k = EI/l stable at the 2 ms step (tiny capsule inertia otherwise)",
+        ge=0,
     )
-    sim_rope_friction: float = P(0.8, "-", "ours", "sliding friction of rope and table (cotton on wood)")
+    sim_rope_friction: float = P(0.8, "-", "ours", "sliding friction of rope and table (cotton on wood)", ge=0)
     sim_gripper_start_height_m: float = P(
-        0.35, "m", "ours", "initial TCP height above the table: both wrist cameras see the rope"
+        0.35, "m", "ours", "initial TCP height above the table: both wrist cameras see the rope",
+        gt=0,
     )
-    sim_gripper_open_m: float = P(0.08, "m", "ours", "finger opening of the simulated gripper")
+    sim_gripper_open_m: float = P(0.08, "m", "ours", "finger opening of the simulated gripper", gt=0)
     sim_finger_gap_m: float = P(
-        0.004, "m", "ours", "gap left between the simulated fingers when closing on nothing"
+        0.004, "m", "ours", "gap left between the simulated fingers when closing on nothing",
+        ge=0,
     )
     sim_curl_deg: float = P(
         15.0, "deg", "ours",
@@ -628,7 +782,8 @@ class OnlineParams:
         "that was coiled never lies straight",
     )
     sim_settle_s: float = P(
-        0.5, "s", "ours", "physics run before the session starts so the rope rests on the table"
+        0.5, "s", "ours", "physics run before the session starts so the rope rests on the table",
+        ge=0,
     )
     sim_wrist_camera_height_m: float = P(
         0.16, "m", "ours", "wrist camera above the TCP along the approach axis (hand-eye offset)"
@@ -642,26 +797,33 @@ class OnlineParams:
         0.025, "m", "ours",
         "closing the gripper grasps the nearest rope segment when its centre is within this "
         "distance of the TCP (about half the finger opening)",
+        gt=0,
     )
     operator_speed_m_per_s: float = P(
-        0.12, "m/s", "ours", "scripted operator's hand speed between waypoints (calm VR motion)"
+        0.12, "m/s", "ours", "scripted operator's hand speed between waypoints (calm VR motion)",
+        gt=0,
     )
     operator_hover_m: float = P(
-        0.08, "m", "ours", "scripted operator: hover height above the rope before descending"
+        0.08, "m", "ours", "scripted operator: hover height above the rope before descending",
+        ge=0,
     )
-    operator_lift_m: float = P(0.15, "m", "ours", "scripted operator: lift after the grasp")
+    operator_lift_m: float = P(0.15, "m", "ours", "scripted operator: lift after the grasp", ge=0)
     operator_reach_tol_m: float = P(
-        0.012, "m", "ours", "scripted operator closes once the TCP is this close to the rope (1 diameter)"
+        0.012, "m", "ours", "scripted operator closes once the TCP is this close to the rope (1 diameter)",
+        gt=0,
     )
     operator_settle_timeout_s: float = P(
-        1.5, "s", "ours", "scripted operator closes anyway after waiting this long at the bottom"
+        1.5, "s", "ours", "scripted operator closes anyway after waiting this long at the bottom",
+        ge=0,
     )
     operator_expert_noise_m: float = P(
-        0.001, "m", "ours", "expert hand tremor (std of a smoothed random walk)"
+        0.001, "m", "ours", "expert hand tremor (std of a smoothed random walk)",
+        ge=0,
     )
-    operator_naive_noise_m: float = P(0.004, "m", "ours", "naive hand tremor (std)")
+    operator_naive_noise_m: float = P(0.004, "m", "ours", "naive hand tremor (std)", ge=0)
     operator_naive_hesitation_s: float = P(
-        0.6, "s", "ours", "naive operator pauses this long before descending and before closing"
+        0.6, "s", "ours", "naive operator pauses this long before descending and before closing",
+        ge=0,
     )
     operator_naive_depth_error_m: float = P(
         -0.015, "m", "ours",
@@ -674,19 +836,21 @@ class OnlineParams:
 class AnalysisParams:
     """Statistical models of the study analysis."""
 
-    ci_level: float = P(0.95, "-", "ours", "confidence level of plotted intervals")
+    ci_level: float = P(0.95, "-", "ours", "confidence level of plotted intervals", gt=0, lt=1)
     separation_abs_coef: float = P(
-        10.0, "-", "ours", "a GEE logit coefficient beyond this flags (quasi-)separation"
+        10.0, "-", "ours", "a GEE logit coefficient beyond this flags (quasi-)separation",
+        gt=0,
     )
     gee_ddof_scale: int = P(
         0, "-", "ours",
         "degrees of freedom removed when GEE estimates the scale and the exchangeable "
         "correlation; 0 is geepack's moment estimator (statsmodels' default is the "
         "number of coefficients), so our GEE matches the R reference",
+        ge=0,
     )
-    star_1: float = P(0.05, "-", "paper", "p below this earns one star (*)")
-    star_2: float = P(0.01, "-", "paper", "p below this earns two stars (**)")
-    star_3: float = P(0.001, "-", "paper", "p below this earns three stars (***)")
+    star_1: float = P(0.05, "-", "paper", "p below this earns one star (*)", gt=0, lt=1)
+    star_2: float = P(0.01, "-", "paper", "p below this earns two stars (**)", gt=0, lt=1)
+    star_3: float = P(0.001, "-", "paper", "p below this earns three stars (***)", gt=0, lt=1)
     gee_stars_cov: str = P(
         "bias_reduced", "-", "ours",
         "GEE covariance behind the stars: with 22 clusters the robust sandwich is "
@@ -704,12 +868,14 @@ class AnalysisParams:
         "also tried when no optimizer above converged or their REML llfs disagree",
     )
     lmm_llf_tol: float = P(
-        1e-4, "-", "ours", "REML llfs closer than this count as the same optimum"
+        1e-4, "-", "ours", "REML llfs closer than this count as the same optimum",
+        gt=0,
     )
-    firth_max_iter: int = P(100, "-", "ours", "Newton iterations of the Firth logistic fit")
-    firth_tol: float = P(1e-10, "-", "ours", "Firth fit stops when the max |step| is below this")
+    firth_max_iter: int = P(100, "-", "ours", "Newton iterations of the Firth logistic fit", ge=1)
+    firth_tol: float = P(1e-10, "-", "ours", "Firth fit stops when the max |step| is below this", gt=0)
     reconstruction_seed: int = P(
-        20240, "-", "ours", "seed of the latent model behind the bundled study reconstruction"
+        20240, "-", "ours", "seed of the latent model behind the bundled study reconstruction",
+        ge=0,
     )
 
 
@@ -764,21 +930,35 @@ def _coerce(section: str, obj_type: type, fld: dataclasses.Field, value: Any, or
     if hint is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{where} must be an integer, got {value!r}")
+        _check_range(where, fld, value)
         return value
     if hint is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where} must be a number, got {value!r}")
         if not math.isfinite(value):
             raise ConfigError(f"{where} must be finite, got {value!r}")
+        _check_range(where, fld, float(value))
         return float(value)
     if hint is str:
         if not isinstance(value, str):
             raise ConfigError(f"{where} must be a string, got {value!r}")
-        choices = fld.metadata.get("choices")
-        if choices and value not in choices:
-            raise ConfigError(f"{where} must be {format_choices(choices)}, got {value!r}")
+        _check_range(where, fld, value)
         return value
     raise ConfigError(f"{where}: unsupported parameter type {hint!r}")  # pragma: no cover
+
+
+def _check_section(section: str, obj: Any, origin: str) -> None:
+    """Check every field of a section object (type, choices and range) as if it came from ``origin``."""
+    for f in fields(obj):
+        _coerce(section, type(obj), f, getattr(obj, f.name), origin)
+
+
+@functools.lru_cache(maxsize=1)
+def _check_defaults() -> None:
+    """The defaults must satisfy their own declared ranges (a wrong default is our bug)."""
+    defaults = Params()
+    for sec in fields(defaults):
+        _check_section(sec.name, getattr(defaults, sec.name), "defaults (assistdlo/params.py)")
 
 
 def _apply(base: Params, overrides: dict[str, Any], origin: str) -> Params:
@@ -792,6 +972,7 @@ def _apply(base: Params, overrides: dict[str, Any], origin: str) -> Params:
         current = getattr(base, sec_name)
         sec_type = type(current)
         if isinstance(sec_value, sec_type):
+            _check_section(sec_name, sec_value, origin)
             new_sections[sec_name] = sec_value
             continue
         if not isinstance(sec_value, dict):
@@ -827,8 +1008,10 @@ def load_params(
     ------
     ConfigError
         The file is missing or not valid TOML, or names an unknown section or
-        field, or gives a value of the wrong type or outside its choices.
+        field, or gives a value of the wrong type, outside its choices or outside its
+        declared range (``P(..., gt=, ge=, lt=, le=, odd=)``).
     """
+    _check_defaults()
     params = Params()
     if path is not None:
         p = Path(path)
@@ -847,7 +1030,7 @@ def load_params(
 
 
 def describe(params: Params | None = None) -> list[dict[str, Any]]:
-    """One row per parameter: section, name, value, unit, source, doc."""
+    """One row per parameter: section, name, value, unit, source, doc, valid (range or choices)."""
     params = params or Params()
     rows = []
     for sec in fields(params):
@@ -861,6 +1044,7 @@ def describe(params: Params | None = None) -> list[dict[str, Any]]:
                     "unit": f.metadata.get("unit", ""),
                     "source": f.metadata.get("source", ""),
                     "doc": f.metadata.get("doc", ""),
+                    "valid": valid_range(f),
                 }
             )
     return rows

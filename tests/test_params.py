@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -100,3 +101,99 @@ def test_params_are_frozen():
 def test_to_dict_roundtrip():
     p = load_params(overrides={"sa_cbf": {"gamma": 3.0}})
     assert load_params(overrides=p.to_dict()) == p
+
+
+# --------------------------------------------------------------------------- declared ranges
+def _ranged_fields():
+    """(section, field) for every parameter that declares a range, odd or numeric choices."""
+    from dataclasses import fields
+
+    out = []
+    for sec in fields(Params):
+        for f in fields(sec.default_factory):
+            if {"range", "odd"} & set(f.metadata) or (
+                    "choices" in f.metadata and not isinstance(f.default, str)):
+                out.append((sec.name, f))
+    return out
+
+
+def _outside(f):
+    """A value of the field's type just outside its declared range (None when all are valid)."""
+    is_int = isinstance(f.default, int)
+    bounds = f.metadata.get("range", {})
+    step = 1 if is_int else 1e-9 * max(1.0, abs(f.default))
+    if "gt" in bounds:
+        return bounds["gt"] if not is_int else int(bounds["gt"])
+    if "ge" in bounds:
+        return (int(bounds["ge"]) - 1) if is_int else bounds["ge"] - step
+    if "lt" in bounds:
+        return bounds["lt"]
+    if "le" in bounds:
+        return (int(bounds["le"]) + 1) if is_int else bounds["le"] + step
+    if f.metadata.get("odd"):
+        return f.default + 1
+    return max(f.metadata["choices"]) + 1
+
+
+def test_defaults_satisfy_their_ranges():
+    assert len(_ranged_fields()) > 150
+    p = load_params()
+    assert load_params(overrides=p.to_dict()) == p  # every default through the override checks too
+
+
+@pytest.mark.parametrize(("section", "fld"), _ranged_fields(), ids=lambda v: getattr(v, "name", v))
+def test_every_declared_range_is_enforced(section, fld):
+    bad = _outside(fld)
+    with pytest.raises(ConfigError, match=rf"^overrides: \[{section}\] {fld.name} must be .*, got "
+                       rf"{re.escape(repr(float(bad) if isinstance(fld.default, float) else bad))}$"):
+        load_params(overrides={section: {fld.name: bad}})
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("[perception]\nrate_hz = -10\n", r"\[perception\] rate_hz must be > 0 Hz, got -10\.0"),
+        ("[perception]\nhsv_blur_px = 4\n", r"\[perception\] hsv_blur_px must be an odd integer >= 1 px, got 4"),
+        ("[perception]\ncolour_bins = 12\n", r"colour_bins must be 4, 8, 16 or 32, got 12"),
+        ("[sim]\ndepth_dropout_edge = 1.5\n", r"\[sim\] depth_dropout_edge must be in \[0, 1\], got 1\.5"),
+        ("[study]\nalpha = 1\n", r"\[study\] alpha must be in \(0, 1\), got 1\.0"),
+        ("[sa_cbf]\norientation_weight = -0.1\n", r"orientation_weight must be in \[0, 1\], got -0\.1"),
+        ("[replay]\nworkers = 0\n", r"\[replay\] workers must be >= 1, got 0"),
+    ],
+)
+def test_out_of_range_toml_names_file_field_value_and_range(tmp_path, text, match):
+    f = tmp_path / "range.toml"
+    f.write_text(text)
+    with pytest.raises(ConfigError, match=match) as info:
+        load_params(f)
+    assert str(info.value).startswith(f"{f}: ")
+
+
+def test_replace_checks_ranges_too():
+    with pytest.raises(ConfigError, match=r"replace\(\): \[control\] control_rate_hz must be > 0 Hz, got 0\.0"):
+        Params().replace(control={"control_rate_hz": 0.0})
+    from dataclasses import replace
+
+    bad = replace(Params().control, vr_rate_hz=-1.0)  # a whole section object is checked as well
+    with pytest.raises(ConfigError, match=r"\[control\] vr_rate_hz must be > 0 Hz, got -1\.0"):
+        Params().replace(control=bad)
+
+
+def test_bounds_are_declared_consistently():
+    from assistdlo.params import P
+
+    with pytest.raises(TypeError, match="at most one lower bound"):
+        P(1.0, "m", "ours", "a length with two lower bounds", gt=0, ge=0)
+
+
+def test_describe_and_cli_show_the_range(capsys):
+    from assistdlo.cli import main
+
+    rows = {(r["section"], r["name"]): r for r in describe()}
+    assert rows[("perception", "rate_hz")]["valid"] == "> 0"
+    assert rows[("perception", "depth_window_px")]["valid"] == "odd, >= 1"
+    assert rows[("sim", "depth_dropout_edge")]["valid"] == "in [0, 1]"
+    assert rows[("sa_cbf", "funnels")]["valid"] == "'all' or 'target'"
+    assert main(["params"]) == 0
+    line = next(x for x in capsys.readouterr().out.splitlines() if x.startswith("perception.rate_hz "))
+    assert line.split()[1:4] == ["10.0", "Hz", ">"]

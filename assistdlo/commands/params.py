@@ -1,4 +1,4 @@
-"""``assistdlo params``: list every parameter with its default, unit and source."""
+"""``assistdlo params``: list every parameter with its default, unit, valid range and source."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from assistdlo.params import describe, load_params
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("params", help="list every parameter (default, unit, source)")
+    p = sub.add_parser("params", help="list every parameter (default, unit, valid range, source)")
     p.add_argument("--params", metavar="FILE", help="TOML file of overrides to apply first")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=run)
@@ -22,5 +22,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     for r in rows:
         value = r["value"]
-        print(f"{r['section']}.{r['name']:<28} {value!s:<24} {r['unit']:<10} {r['source']:<5} {r['doc']}")
+        valid = r["valid"] or "-"
+        print(f"{r['section']}.{r['name']:<28} {value!s:<24} {r['unit']:<10} {valid:<14} "
+              f"{r['source']:<5} {r['doc']}")
     return 0

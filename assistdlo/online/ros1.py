@@ -28,6 +28,7 @@ recording is in session time, the published stamps are absolute ROS time.
 from __future__ import annotations
 
 import threading
+import xmlrpc.client
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -40,7 +41,7 @@ from assistdlo.online.interface import HumanInput, RobotInterface, RobotState
 from assistdlo.params import Params
 from assistdlo.types import ARMS, ArmCommand, CameraFrame
 
-__all__ = ["Ros1Robot", "run_ros_node"]
+__all__ = ["Ros1Robot", "check_master", "run_ros_node"]
 
 
 def _rospy():
@@ -52,6 +53,53 @@ def _rospy():
             "python3-sensor-msgs python3-geometry-msgs python3-tf2-msgs, and use a venv made with "
             "'/usr/bin/python3 -m venv --system-site-packages'") from err
     return rospy
+
+
+class _TimeoutTransport(xmlrpc.client.Transport):
+    """XML-RPC over HTTP with a socket timeout (the standard transport has none)."""
+
+    def __init__(self, timeout_s: float) -> None:
+        super().__init__()
+        self.timeout_s = timeout_s
+
+    def make_connection(self, host):
+        conn = super().make_connection(host)
+        conn.timeout = self.timeout_s
+        return conn
+
+
+def check_master(timeout_s: float, uri: str | None = None) -> str:
+    """Ask the ROS master for its PID within ``timeout_s``; return its URI.
+
+    ``rospy.init_node`` waits for a missing master forever; this fails fast.
+
+    Parameters
+    ----------
+    timeout_s : float
+        Seconds (``params.online.ros_master_timeout_s``).
+    uri : str, optional
+        Default: ``ROS_MASTER_URI`` as rospy reads it (``__master:=`` argument,
+        environment, then ``http://localhost:11311/``).
+
+    Raises
+    ------
+    BackendUnavailable
+        No master answers at the URI: names it and says to start ``roscore``.
+    """
+    if uri is None:
+        import rosgraph
+
+        uri = rosgraph.get_master_uri()
+    try:
+        code, _, _ = xmlrpc.client.ServerProxy(uri, transport=_TimeoutTransport(timeout_s)).getPid(
+            "/assistdlo_master_check")
+    except (OSError, xmlrpc.client.Error, ValueError) as err:
+        raise BackendUnavailable(
+            f"no ROS master answers at ROS_MASTER_URI={uri} within {timeout_s:g} s ({err}): start "
+            "one with `roscore` (or point ROS_MASTER_URI at a running master)") from err
+    if code != 1:
+        raise BackendUnavailable(f"the ROS master at ROS_MASTER_URI={uri} refused getPid (code {code})")
+    return uri
 
 
 class Ros1Robot(RobotInterface):
@@ -81,6 +129,7 @@ class Ros1Robot(RobotInterface):
         self.rospy = rospy
         self.params = params
         self.tm = topic_map or load_topic_map()
+        check_master(params.online.ros_master_timeout_s)
         rospy.init_node(node_name, anonymous=False, disable_signals=True)
         # session clock: ROS time minus a whole-second epoch, so stamps stay exact
         # to the nanosecond in float seconds (epoch-scale floats resolve only ~0.2 us)
