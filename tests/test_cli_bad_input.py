@@ -206,3 +206,46 @@ def test_online_ros_without_master_exits_with_the_uri():
     assert proc.returncode == 2, (time.monotonic() - t0, proc.stderr)
     assert f"no ROS master answers at ROS_MASTER_URI={uri}" in proc.stderr
     assert "`roscore`" in proc.stderr and proc.stderr.count("\n") == 1
+
+
+# --------------------------------------------------------------------------- session prompts
+def _prompts() -> dict:
+    rgb = np.zeros((24, 32, 3), np.uint8)
+    rgb[10:14] = (30, 80, 200)
+    return {"left": (rgb, np.array([[4.0, 12.0], [20.0, 12.0]])), "right": (rgb, np.array([[8.0, 11.5]]))}
+
+
+def test_session_recorder_writes_prompts_only_after_the_log(tmp_path):
+    from assistdlo.online.record import SessionRecorder
+
+    log = tmp_path / "s.mcap"
+    rec = SessionRecorder(log, prompts=_prompts())
+    rec.event(0.5, "start")
+    assert rec.prompts_path == tmp_path / "s.prompts.json" and not rec.prompts_path.exists()
+    rec.close()
+    assert log.is_file()
+    entries = json.loads(rec.prompts_path.read_text())
+    assert [(e["camera"], e["image"]) for e in entries] == [("left", "s.prompt_left.png"),
+                                                             ("right", "s.prompt_right.png")]
+    assert cv2.imread(str(tmp_path / "s.prompt_left.png")).shape == (24, 32, 3)
+
+
+def test_failed_session_recording_leaves_no_prompts(tmp_path):
+    from assistdlo.online.record import SessionRecorder
+
+    log = tmp_path / "s.mcap"
+    log.mkdir()  # the log cannot be written
+    with pytest.raises(InputError, match=f"cannot write file {str(log)!r}: it is an existing folder"):
+        SessionRecorder(log, prompts=_prompts())
+    rec = SessionRecorder(tmp_path / "t.mcap", prompts=_prompts())
+    rec.abort(RuntimeError("session failed"))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.mcap"]
+
+
+def test_write_prompts_is_all_or_nothing(tmp_path):
+    from assistdlo.online.record import write_prompts
+
+    (tmp_path / "s.prompts.json").mkdir()  # the list of prompts cannot be written
+    with pytest.raises(InputError, match=r"cannot write file '.*s\.prompts\.json': it is an existing folder"):
+        write_prompts(tmp_path / "s.mcap", _prompts())
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.prompts.json"]  # no PNGs left

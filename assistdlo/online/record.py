@@ -47,7 +47,7 @@ from assistdlo.io.writers import open_writer, ros_version_of
 from assistdlo.online.interface import HumanInput, RobotState
 from assistdlo.types import ArmCommand, CameraFrame
 
-__all__ = ["SessionRecorder", "format_of", "write_prompts"]
+__all__ = ["SessionRecorder", "format_of", "prompts_path", "write_prompts"]
 
 _FORMATS = {".bag": "bag", ".mcap": "mcap"}
 
@@ -69,19 +69,34 @@ def write_prompts(log_path: str | Path, prompts: dict[str, tuple[np.ndarray, np.
         Per camera; all entries form one colour model (the file is a list).
     """
     log_path = Path(log_path)
-    entries = []
-    for cam in sorted(prompts):
+    entries, images = [], {}
+    for cam in sorted(prompts):  # encode everything first, then write
         rgb, pts = prompts[cam]
         name = f"{log_path.stem}.prompt_{cam}.png"
         ok, buf = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
         if not ok:  # pragma: no cover
             raise InputError(f"cannot encode the {cam} reference image as PNG")
-        atomic_write_bytes(log_path.parent / name, buf.tobytes())
+        images[log_path.parent / name] = buf.tobytes()
         entries.append({"camera": cam, "image": name,
                         "points": [[float(u), float(v)] for u, v in np.asarray(pts)]})
-    out = log_path.parent / f"{log_path.stem}.prompts.json"
-    atomic_write_text(out, json.dumps(entries, indent=1) + "\n")
+    out = prompts_path(log_path)
+    written: list[Path] = []
+    try:
+        for path, data in images.items():
+            atomic_write_bytes(path, data)
+            written.append(path)
+        atomic_write_text(out, json.dumps(entries, indent=1) + "\n")
+    except BaseException:
+        for path in written:  # no reference images without the file that lists them
+            path.unlink(missing_ok=True)
+        raise
     return out
+
+
+def prompts_path(log_path: str | Path) -> Path:
+    """``<stem>.prompts.json`` beside the log (where replay looks for it)."""
+    log_path = Path(log_path)
+    return log_path.parent / f"{log_path.stem}.prompts.json"
 
 
 class SessionRecorder:
@@ -93,11 +108,19 @@ class SessionRecorder:
     topic_map : TopicMap, optional
     depth_scale_m : float
         16UC1 unit (metres per count).
+    prompts : dict, optional
+        Colour-segmenter prompts (as :func:`write_prompts` takes), written beside
+        the log by :meth:`close` once the log is in place, never by :meth:`abort`
+        or a failed close: a failed recording leaves no prompts behind.
     """
 
     def __init__(self, path: str | Path, topic_map: TopicMap | None = None,
-                 depth_scale_m: float = 0.001) -> None:
+                 depth_scale_m: float = 0.001,
+                 prompts: dict[str, tuple[np.ndarray, np.ndarray]] | None = None) -> None:
         self.path = Path(path)
+        self._prompts = prompts
+        #: where :meth:`close` writes the prompts (None without prompts)
+        self.prompts_path = prompts_path(self.path) if prompts else None
         self.fmt = format_of(self.path)
         self.tm = topic_map or default_topic_map()
         self.depth_scale_m = float(depth_scale_m)
@@ -200,6 +223,8 @@ class SessionRecorder:
             self._writer.__exit__(type(self._error), self._error, None)
             raise InputError(f"recording {self.path} failed: {self._error}") from self._error
         self._writer.__exit__(None, None, None)
+        if self._prompts:
+            write_prompts(self.path, self._prompts)
 
     def abort(self, err: BaseException) -> None:
         """Drop the recording (the final path is left untouched)."""
