@@ -202,7 +202,7 @@ def test_online_ros_without_master_exits_with_the_uri():
     t0 = time.monotonic()
     # without the master check rospy.init_node waits forever: the timeout would fire
     proc = subprocess.run([sys.executable, "-m", "assistdlo.cli", "online", "--ros", "--duration", "1"],
-                          capture_output=True, text=True, timeout=120, env=env, cwd=ROOT)
+                          capture_output=True, text=True, timeout=60, env=env, cwd=ROOT)
     assert proc.returncode == 2, (time.monotonic() - t0, proc.stderr)
     assert f"no ROS master answers at ROS_MASTER_URI={uri}" in proc.stderr
     assert "`roscore`" in proc.stderr and proc.stderr.count("\n") == 1
