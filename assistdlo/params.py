@@ -363,6 +363,15 @@ class SACBFParams:
         "OSQP eps_abs = eps_rel; its 1e-3 default violates the CBF constraint",
         gt=0,
     )
+    infeasible_rel_tol: float = P(
+        1e-6, "-", "ours",
+        "infeasible QP (h < 0, the needed correction exceeds v_max): the fallback is the command "
+        "closest to v_des among those reaching (1 - tol) of the largest correction v_max ||grad h||_1, "
+        "so axes with a negligible gradient follow v_des instead of chattering at +-v_max; 1e-6 "
+        "gives up at most tol v_max ||grad h||_1 dt of h per step (4e-9 m at v_max = 0.2 m/s, "
+        "dt = 10 ms, ||grad h||_1 <= 2.2 for the paper's funnels)",
+        gt=0, lt=1,
+    )
 
 
 # --------------------------------------------------------------------------- control
@@ -378,6 +387,14 @@ class ControlParams:
     )
     rope_timeout_s: float = P(
         1.0, "s", "paper", "rope state older than this: assistance off (PT) with a flag",
+        gt=0,
+    )
+    max_angular_speed_rad_s: float = P(
+        1.0, "rad/s", "ours",
+        "orientation rate limit while a command catches up after a mode or assistance switch "
+        "(like v_max for the position): a 90 deg gap closes in 1.6 s, about the time the "
+        "position needs across the 0.3 m engagement radius at 0.2 m/s, and well under a Franka "
+        "Panda's 2.5 rad/s Cartesian rotation limit",
         gt=0,
     )
 

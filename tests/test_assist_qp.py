@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from assistdlo.assist import qp as qpmod
 from assistdlo.assist.qp import (
+    ExactSolver,
     available_solvers,
     build_cbf_qp,
     make_solver,
@@ -69,12 +70,68 @@ def test_exact_hand_computed_projection():
 def test_infeasible_returns_max_safe_correction_and_never_raises():
     # h = -0.1 m: kappa = -10 - 0.02, so a.v >= 10.02 m/s cannot be met with |v| <= 0.2
     qp = build_cbf_qp(np.array([0.3, -0.5, 1.0]), -0.1, np.array([0.0, 0.0, -1.0]), gamma=100, beta=20, v_max=V_MAX)
+    tol = load_params().sa_cbf.infeasible_rel_tol
+    # fallback: closest to v_des with a.v >= (1 - tol) * V_MAX * ||a||_1 = (1 - tol) * 0.36. Along
+    # v(mu) = clip(v_des + mu a), y saturates at mu = 0.4 and x at mu = 2/3, z last at mu = 1.2:
+    # v = (0.2, -0.2, v_z) with 0.06 + 0.1 + v_z = (1 - tol) 0.36, so v_z = 0.2 - 0.36 tol
+    expected = [V_MAX, -V_MAX, V_MAX - 0.36 * tol]
     for name in ("exact", "osqp"):
         with suppress_native_stdout():
             sol = make_solver(name, load_params()).solve(qp)
         assert sol.clamped and not sol.found
-        np.testing.assert_allclose(sol.v, [V_MAX, -V_MAX, V_MAX])  # argmax of a.v over the box
+        np.testing.assert_allclose(sol.v, expected, rtol=0.0, atol=1e-15)
         assert np.all(np.isfinite(sol.v))
+
+
+def test_infeasible_fallback_lets_negligible_gradient_axes_follow_v_des():
+    # deep under the barrier (h = -0.05 m) right over a rope point: the lateral gradient is
+    # ~1e-9, so the maximum safe correction is v_z = v_max; x and y must follow v_des (here
+    # lateral human motion of +-0.05 m/s), not jump to v_max * sign(1e-9) (the old corner)
+    params = load_params()
+    c = params.sa_cbf
+    grad = (1e-9, -1e-9, 1.0)
+    v_des = (0.05, 0.03, -0.1)
+    for name in ("exact", "osqp"):
+        solver = make_solver(name, params)
+        with suppress_native_stdout():
+            v, _mu, clamped = solver.solve_cbf(grad, -0.05, v_des, gamma=c.gamma, beta=c.beta, v_max=c.v_max_m_per_s)
+        assert clamped
+        # KKT: v_i = v_des_i + mu a_i until z saturates at mu = v_max - v_des_z = 0.3, so the
+        # lateral axes move by mu |a_i| = 3e-10 (the old fallback moved them by 0.15-0.17 m/s)
+        np.testing.assert_allclose(v[:2], v_des[:2], rtol=0.0, atol=0.3 * 1e-9 + 1e-15)
+        # the upward correction is the largest possible up to the relative tolerance
+        sup = c.v_max_m_per_s * (1.0 + 2e-9)  # v_max ||a||_1
+        assert (1.0 - c.infeasible_rel_tol) * sup - 1e-15 <= float(np.dot(grad, v)) <= sup
+        assert v[2] >= c.v_max_m_per_s * (1.0 - 2e-6)
+    # the sign of a 1e-9 gradient flips from step to step: the command does not chatter
+    flipped = ExactSolver(params).solve_cbf((-1e-9, 1e-9, 1.0), -0.05, v_des, gamma=c.gamma, beta=c.beta,
+                                            v_max=c.v_max_m_per_s)[0]
+    np.testing.assert_allclose(flipped, v, rtol=0.0, atol=2 * 0.3 * 1e-9 + 1e-15)
+
+
+def test_infeasible_fallback_is_the_relaxed_qp_and_batch_agrees():
+    # every infeasible instance: the fallback is the exact KKT point of the same QP with
+    # b replaced by (1 - tol) v_max ||a||_1, scalar and batched solvers agree
+    params = load_params()
+    tol = params.sa_cbf.infeasible_rel_tol
+    rng = np.random.default_rng(11)
+    n = 2_000
+    a = np.column_stack([rng.uniform(-0.7, 0.7, (n, 2)) * rng.choice([1e-9, 1e-3, 1.0], (n, 2)), np.ones(n)])
+    h = rng.uniform(-0.2, -0.01, n)  # kappa(h) <= -1 m/s: always infeasible with v_max = 0.2
+    v_des = rng.normal(0.0, 0.3, (n, 3))
+    b = -(100.0 * h + 20.0 * h**3)
+    v_b, _, cl_b = solve_exact_batch(a, b, v_des, V_MAX)
+    assert cl_b.all()
+    exact = ExactSolver(params)
+    for i in range(n):
+        qp = build_cbf_qp(a[i], h[i], v_des[i], gamma=100.0, beta=20.0, v_max=V_MAX)
+        sol = exact.solve(qp)
+        assert sol.clamped
+        relaxed = qp._replace(h=np.array([-(1.0 - tol) * V_MAX * np.abs(a[i]).sum()]))
+        r = sol.residuals(relaxed)
+        assert max(r.values()) < 1e-12, r
+        # 1e-10: a component of 1e-3 turns rounding in mu (~1e2 here) into ~1e-12 of v
+        np.testing.assert_allclose(v_b[i], sol.v, rtol=0.0, atol=1e-10)
 
 
 def test_exact_and_osqp_agree_on_10000_instances():
@@ -94,9 +151,11 @@ def test_exact_and_osqp_agree_on_10000_instances():
             v_osqp[i] = so.v
             osqp_clamped[i] = so.clamped
     ok = ~clamped
-    assert ok.sum() > 9_000
+    assert ok.sum() > 9_000 and clamped.sum() > 50
     np.testing.assert_array_equal(osqp_clamped, clamped)
     assert np.max(np.abs(v_exact[ok] - v_osqp[ok])) < 1e-6
+    # infeasible instances: both solvers return the one fallback (the relaxed problem's answer)
+    assert np.max(np.abs(v_exact[clamped] - v_osqp[clamped])) < 1e-12
     slack_exact = np.einsum("ij,ij->i", a, v_exact) - b
     slack_osqp = np.einsum("ij,ij->i", a, v_osqp) - b
     assert np.all(slack_exact[ok] >= -1e-9)  # exact never violates by more than 1e-9
@@ -174,7 +233,9 @@ def test_exact_solution_is_in_the_box_and_feasible_or_flagged(a, b, v_des, v_max
     sup = v_max * float(np.abs(a).sum())
     if clamped:
         assert sup < b  # only when even the best box corner cannot satisfy the constraint
-        assert float(a @ v) == pytest.approx(sup, rel=1e-12, abs=1e-15)
+        # the largest safe correction up to the relative tolerance (and never more than sup)
+        tol = load_params().sa_cbf.infeasible_rel_tol
+        assert (1.0 - tol) * sup - 1e-12 <= float(a @ v) <= sup + 1e-12
     else:
         assert float(a @ v) >= b - 1e-9
         # optimality against a brute-force check: no box point on a fine grid along the

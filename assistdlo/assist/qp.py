@@ -16,15 +16,26 @@ halfspace ``a.v >= b`` (a = -G, b = -h) is ``v(mu) = clip(v_des + mu a, lb, ub)`
 ``g(mu) = a.v(mu)`` is continuous, non-decreasing and piecewise linear with at
 most 6 breakpoints (where a component reaches a bound). The solution is
 ``mu = 0`` when ``g(0) >= b``, else the smallest mu with ``g(mu) = b``, found by
-sorting the breakpoints and interpolating on the bracketing segment. When even
-``sup g = sum |a_i| v_max < b`` (h < 0 and the required upward speed exceeds
-v_max) the problem is infeasible; the solvers then return the maximiser of
-``a.v`` over the box (the largest safe correction), ``clamped=True``, and never raise.
+sorting the breakpoints and interpolating on the bracketing segment.
+
+Infeasible problems. When even ``sup g = v_max sum |a_i| < b`` (h < 0 and the
+required upward speed exceeds v_max) no command satisfies the constraint. The
+solvers then return, with ``clamped=True`` and never raising, the command
+closest to ``v_des`` among those that reach the largest safe correction up to a
+relative tolerance: the solution of the same box QP with the right-hand side
+``b`` replaced by ``(1 - rel_tol) sup g`` (feasible by construction;
+``rel_tol = params.sa_cbf.infeasible_rel_tol``). Axes whose gradient
+component is negligible then follow ``v_des`` instead of being pushed to
+``+-v_max`` (the corner ``v_max sign(a)`` is the limit ``rel_tol -> 0``, and
+would make a gradient of 1e-9 command full lateral speed). Both solvers use
+this one definition: OSQP, which reports such a problem as primal infeasible,
+returns the closed-form answer of the relaxed problem.
 """
 
 from __future__ import annotations
 
 import contextlib
+import copy
 import math
 import os
 import sys
@@ -37,7 +48,7 @@ from typing import NamedTuple
 import numpy as np
 
 from assistdlo.errors import BackendUnavailable, InputError, format_choices
-from assistdlo.params import Params
+from assistdlo.params import Params, SACBFParams
 
 __all__ = [
     "QP",
@@ -66,6 +77,8 @@ class QP(NamedTuple):
     lb: np.ndarray  # (3,)
     ub: np.ndarray  # (3,)
 
+
+REL_TOL = SACBFParams().infeasible_rel_tol  # the default of the functions' rel_tol argument
 
 _EYE3 = np.eye(3)
 _EYE3.setflags(write=False)
@@ -134,7 +147,8 @@ class Solution:
     solve_time_s : float
         Measured with ``time.perf_counter`` (diagnostic only; never fed back).
     clamped : bool
-        Infeasible problem: ``v`` is the largest safe correction.
+        Infeasible problem: ``v`` is the command closest to ``v_des`` reaching
+        ``(1 - rel_tol)`` of the largest safe correction (module docstring).
     solver : str
     """
 
@@ -183,26 +197,41 @@ def _active(v: np.ndarray, lb: float, ub: float, cbf: bool) -> tuple[str, ...]:
     return tuple(out)
 
 
-def solve_exact(a: np.ndarray, b: float, v_des: np.ndarray, v_max: float) -> tuple[np.ndarray, float, bool]:
+def solve_exact(
+    a: np.ndarray, b: float, v_des: np.ndarray, v_max: float, rel_tol: float = REL_TOL,
+) -> tuple[np.ndarray, float, bool]:
     """Closed-form minimiser of ``||v - v_des||^2`` s.t. ``a.v >= b``, ``|v|_inf <= v_max``.
+
+    Parameters
+    ----------
+    a : ndarray, shape (3,)
+    b : float
+    v_des : ndarray, shape (3,)
+        m/s.
+    v_max : float
+        m/s.
+    rel_tol : float
+        Infeasible problems are solved with ``b = (1 - rel_tol) v_max ||a||_1``.
 
     Returns
     -------
     v : ndarray, shape (3,)
     mu : float
-        Multiplier of the halfspace (the saturation value of mu when infeasible).
+        Multiplier of the halfspace (of the relaxed problem when infeasible).
     clamped : bool
-        True when infeasible; then ``v`` maximises ``a.v`` over the box.
+        True when infeasible; then ``v`` is the point of the box closest to
+        ``v_des`` with ``a.v >= (1 - rel_tol) max_box a.v``.
     """
     v0, v1, v2, mu, clamped = solve_exact_floats(
         float(a[0]), float(a[1]), float(a[2]), float(b), float(v_des[0]), float(v_des[1]), float(v_des[2]),
-        float(v_max),
+        float(v_max), rel_tol,
     )
     return np.array([v0, v1, v2]), mu, clamped
 
 
 def solve_exact_floats(
-    a0: float, a1: float, a2: float, b: float, d0: float, d1: float, d2: float, v_max: float
+    a0: float, a1: float, a2: float, b: float, d0: float, d1: float, d2: float, v_max: float,
+    rel_tol: float = REL_TOL,
 ) -> tuple[float, float, float, float, bool]:
     """:func:`solve_exact` on Python floats (the control hot path: no arrays).
 
@@ -219,6 +248,11 @@ def solve_exact_floats(
     if g0 >= b:
         return c0, c1, c2, 0.0, False
     sup = v_max * (abs(a0) + abs(a1) + abs(a2))
+    clamped = sup < b
+    if clamped:  # infeasible: the same problem with the largest reachable right-hand side
+        b = (1.0 - rel_tol) * sup
+        if g0 >= b:
+            return c0, c1, c2, 0.0, True
     bps = []
     if a0 != 0.0:
         for bound in (lo, hi):
@@ -235,17 +269,14 @@ def solve_exact_floats(
             m = (bound - d2) / a2
             if 0.0 < m < math.inf:
                 bps.append(m)
+    if not bps:
+        # only denormal components of a are left to move (their breakpoints overflow):
+        # nothing reachable improves a.v, so keep the clipped v_des
+        return c0, c1, c2, 0.0, True
     bps.sort()
-    if sup < b or not bps:
-        return (
-            hi if a0 > 0 else lo if a0 < 0 else c0,
-            hi if a1 > 0 else lo if a1 < 0 else c1,
-            hi if a2 > 0 else lo if a2 < 0 else c2,
-            (bps[-1] if bps else 0.0),
-            True,
-        )
     m_prev, g_prev = 0.0, g0
     mu = bps[-1]
+    reached = False
     for m in bps:
         x0, x1, x2 = d0 + m * a0, d1 + m * a1, d2 + m * a2
         gm = (a0 * (lo if x0 < lo else hi if x0 > hi else x0)
@@ -253,6 +284,7 @@ def solve_exact_floats(
               + a2 * (lo if x2 < lo else hi if x2 > hi else x2))
         if gm >= b:
             mu = m_prev + (b - g_prev) * (m - m_prev) / (gm - g_prev)
+            reached = True
             break
         m_prev, g_prev = m, gm
     x0, x1, x2 = d0 + mu * a0, d1 + mu * a1, d2 + mu * a2
@@ -261,12 +293,12 @@ def solve_exact_floats(
         lo if x1 < lo else hi if x1 > hi else x1,
         lo if x2 < lo else hi if x2 > hi else x2,
         mu,
-        False,
+        clamped or not reached,  # not reached: b = sup lost to rounding, all of a saturated
     )
 
 
 def solve_exact_batch(
-    a: np.ndarray, b: np.ndarray, v_des: np.ndarray, v_max: float
+    a: np.ndarray, b: np.ndarray, v_des: np.ndarray, v_max: float, rel_tol: float = REL_TOL,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`solve_exact` for many instances at once (numpy, no Python loop).
 
@@ -276,6 +308,8 @@ def solve_exact_batch(
     b : ndarray, shape (N,)
     v_des : ndarray, shape (N, 3)
     v_max : float
+    rel_tol : float
+        As in :func:`solve_exact`.
 
     Returns
     -------
@@ -287,6 +321,9 @@ def solve_exact_batch(
     b = np.asarray(b, dtype=np.float64)
     d = np.asarray(v_des, dtype=np.float64)
     n = len(a)
+    sup = v_max * np.abs(a).sum(axis=1)  # (N,)
+    infeasible = sup < b
+    b = np.where(infeasible, (1.0 - rel_tol) * sup, b)  # the relaxed problem where infeasible
     with np.errstate(divide="ignore", invalid="ignore"):
         bp = np.concatenate([(-v_max - d) / a, (v_max - d) / a], axis=1)  # (N, 6)
     bp = np.where(np.isfinite(bp) & (bp > 0.0), bp, np.inf)
@@ -305,12 +342,10 @@ def solve_exact_batch(
     m0, g0 = mus_f[rows, km1], gs[rows, km1]
     with np.errstate(divide="ignore", invalid="ignore"):
         mu = np.where(k == 0, 0.0, m0 + (b - g0) * (m1 - m0) / (g1 - g0))
-    v = np.clip(d + mu[:, None] * a, -v_max, v_max)
-    best = np.where(a > 0, v_max, np.where(a < 0, -v_max, np.clip(d, -v_max, v_max)))
     last = np.where(finite, mus_f, 0.0).max(axis=1)
-    v = np.where(feasible[:, None], v, best)
-    mu = np.where(feasible, mu, last)
-    return v, mu, ~feasible
+    mu = np.where(feasible, mu, last)  # not reached (rounding, denormal a_i): all of a saturated
+    v = np.clip(d + mu[:, None] * a, -v_max, v_max)
+    return v, mu, infeasible | ~feasible
 
 
 class QPSolver(ABC):
@@ -324,6 +359,12 @@ class QPSolver(ABC):
 
     def reset(self) -> None:  # noqa: B027 - optional hook
         """Drop warm-start state."""
+
+    def clone(self) -> QPSolver:
+        """A solver with this one's configuration and no warm-start state (one per arm)."""
+        other = copy.copy(self)
+        other.reset()
+        return other
 
     def solve_cbf(
         self, grad_h: tuple[float, float, float], h_value: float, v_des: tuple[float, float, float], *,
@@ -352,13 +393,14 @@ class ExactSolver(QPSolver):
     name = "exact"
 
     def __init__(self, params: Params | None = None) -> None:
-        pass
+        self.rel_tol = params.sa_cbf.infeasible_rel_tol if params is not None else REL_TOL
 
     def solve_cbf(self, grad_h, h_value, v_des, *, gamma, beta, v_max):  # type: ignore[override]
         # the same numbers as solve(build_cbf_qp(...)): a = grad_h, b = -kappa
         kappa = gamma * h_value + beta * _cube(h_value)
         v0, v1, v2, mu, clamped = solve_exact_floats(
             grad_h[0], grad_h[1], grad_h[2], -kappa, v_des[0], v_des[1], v_des[2], float(v_max),
+            self.rel_tol,
         )
         return (v0, v1, v2), mu, clamped
 
@@ -368,7 +410,7 @@ class ExactSolver(QPSolver):
         b = -float(qp.h[0])
         v_des = -qp.q
         v_max = float(qp.ub[0])
-        v, mu, clamped = solve_exact(a, b, v_des, v_max)
+        v, mu, clamped = solve_exact(a, b, v_des, v_max, self.rel_tol)
         dt = time.perf_counter() - t0
         duals = v - v_des - mu * a  # (3,) = nu_lb - nu_ub
         return Solution(
@@ -386,7 +428,8 @@ class OSQPSolver(QPSolver):
     Tolerances ``eps_abs = eps_rel = params.sa_cbf.osqp_eps`` with polishing:
     OSQP's defaults violate the CBF constraint by ~1e-3 (shared/NOTES.md).
     If OSQP does not report "solved" (e.g. primal infeasible), the exact
-    solver's answer is returned instead, flagged in ``info['fallback']``.
+    solver's answer is returned instead (for an infeasible problem, the same
+    relaxed-problem fallback as :class:`ExactSolver`), flagged in ``info['fallback']``.
     """
 
     name = "osqp"
@@ -397,7 +440,8 @@ class OSQPSolver(QPSolver):
 
         self._osqp = osqp
         self._sp = sp
-        self.eps = params.sa_cbf.osqp_eps if params is not None else 1e-8
+        self.eps = params.sa_cbf.osqp_eps if params is not None else SACBFParams().osqp_eps
+        self.rel_tol = params.sa_cbf.infeasible_rel_tol if params is not None else REL_TOL
         self._model = None
         self._shape_v_max: float | None = None
         self._inf = 1e30
@@ -444,7 +488,8 @@ class OSQPSolver(QPSolver):
         status = str(res.info.status)
         x = None if res.x is None else np.asarray(res.x, dtype=np.float64)
         if status != "solved" or x is None or not np.all(np.isfinite(x)):
-            v, mu, clamped = solve_exact(a, -float(qp.h[0]), -qp.q, v_max)
+            # primal infeasible: the relaxed problem's closed-form answer (module docstring)
+            v, mu, clamped = solve_exact(a, -float(qp.h[0]), -qp.q, v_max, self.rel_tol)
             return Solution(
                 found=not clamped, v=v, multiplier=mu, duals=v + qp.q - mu * a,
                 active=_active(v, -v_max, v_max, mu > 0.0), solve_time_s=time.perf_counter() - t0,
