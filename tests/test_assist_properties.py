@@ -23,6 +23,7 @@ import math
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
 
 from assistdlo.assist.barrier import HeightFieldBarrier
 from assistdlo.assist.intent import FixedTarget
@@ -118,20 +119,35 @@ def test_the_human_can_always_leave(seed, height, offset):
     d0 = float(np.linalg.norm(x_h - target0))
     away = (x_h - target0) / d0
     t0 = 50 * DT
-    exit_s = (C.engagement_radius_m - d0) / 0.05
-    # after the exit the command catches up at v_max per axis with a human receding at 5 cm/s
-    catch_up_s = C.engagement_radius_m / (C.v_max_m_per_s - 0.05) + 0.2
-    n = int((exit_s + catch_up_s) / DT) + 1
-    d_after_1s = None
-    for k in range(1, n + 1):
+    # the target may be reselected along the rope as the human recedes, so the exit time is
+    # measured, not predicted; the zone is left well within 3 s of nominal receding time
+    max_exit_steps = int(3.0 * (C.engagement_radius_m - d0) / 0.05 / DT) + 1
+    exit_k = None
+    for k in range(1, max_exit_steps + 1):
         t = t0 + k * DT
         x_hk = x_h + 0.05 * k * DT * away  # moving away at 5 cm/s
         cmd = mode.step(RopeState(t - t % 0.1, pts, pts), _inp(t, x_hk, x_r), t)
         x_r = cmd.pose.position
         if k == round(1.0 / DT):
-            d_after_1s = float(np.linalg.norm(x_hk - cmd.target.position))
             # 1 s later the human is farther from the (possibly re-selected) target
-            assert d_after_1s > d0 + 0.01
-    # once out of the engagement zone the command returns to the human's
-    assert not cmd.engaged
+            assert float(np.linalg.norm(x_hk - cmd.target.position)) > d0 + 0.01
+        if not cmd.engaged:
+            exit_k = k
+            break
+    assert exit_k is not None and exit_k > round(1.0 / DT)  # the human left the zone
+    # out of the zone the command catches up with the receding human at v_max per axis and
+    # max_angular_speed in angle: predict the time from the gaps at the exit, plus 2 steps
+    gap = float(np.max(np.abs(x_hk - x_r)))
+    angle = (Rotation.from_quat(cmd.pose.quaternion).inv() * Rotation.from_quat([0.0, 0.0, 0.0, 1.0])).magnitude()
+    n_catch = int(max(gap / (C.v_max_m_per_s - 0.05), angle / PARAMS.control.max_angular_speed_rad_s) / DT) + 2
+    for k in range(exit_k + 1, exit_k + n_catch + 1):
+        t = t0 + k * DT
+        x_hk = x_h + 0.05 * k * DT * away
+        cmd = mode.step(RopeState(t - t % 0.1, pts, pts), _inp(t, x_hk, x_r), t)
+        x_r = cmd.pose.position
+        if cmd.engaged:  # receding from one strand towards another (a curled random rope)
+            return
+    # once out of the engagement zone the command returns to the human's pose
+    assert "handover" not in cmd.flags
     np.testing.assert_allclose(cmd.pose.position, x_hk, atol=1e-12)
+    np.testing.assert_allclose(abs(cmd.pose.quaternion[3]), 1.0, atol=1e-12)

@@ -70,7 +70,11 @@ class AssistLoop:
         return tuple(self.estimator.cameras)
 
     def set_mode(self, mode: str) -> None:
-        """Switch both arms to ``mode`` (per-arm state restarts); no-op if unchanged."""
+        """Switch both arms to ``mode``, live; no-op if unchanged.
+
+        Each arm's next command catches up from its last one at the usual rate
+        limits (flag ``handover``); targets and velocity estimates restart.
+        """
         if mode.lower() != self.assist.mode:
             self.assist.set_mode(mode)
 

@@ -13,14 +13,23 @@ Safety rules applied by every mode (:class:`Mode.step`):
   ``control.rope_timeout_s``) pass the human pose through (flag
   ``assist_unavailable``);
 * a switch between a pass-through and an assisted command (assistance lost or
-  regained, SA-CBF leaving its engagement zone) never jumps: the position moves
-  towards the new command by at most ``v_max * dt`` per axis per step until it
-  has caught up (flag ``handover``). SA-CBF's own assisted command is
-  ``x_r + v* dt`` from the previous command, so it is rate limited by the QP box.
+  regained, SA-CBF entering or leaving its engagement zone or the post-grasp
+  phase, a live mode switch with :meth:`BimanualAssist.set_mode`) never jumps:
+  the position moves towards the new command by at most ``v_max * dt`` per axis
+  per step and the orientation turns towards it (SLERP) by at most
+  ``control.max_angular_speed_rad_s * dt`` until both have caught up (flag
+  ``handover``). SA-CBF's own assisted command is ``x_r + v* dt`` from the
+  previous command, so its position is rate limited by the QP box; its
+  orientation (a SLERP from the previous command) is capped only during such
+  a catch-up;
+* VA, SA-LB and SA-CBF mark the fine cloud for display (flag
+  ``display_fine_cloud``) on every command, whatever the phase.
 """
 
 from __future__ import annotations
 
+import copy
+import inspect
 import math
 from abc import ABC, abstractmethod
 
@@ -28,7 +37,7 @@ import numpy as np
 
 from assistdlo.assist.intent import IntentEstimator, Target
 from assistdlo.assist.ropeindex import IndexCache
-from assistdlo.assist.rotations import slerp_floats, yaw_of
+from assistdlo.assist.rotations import rotate_towards_floats, slerp_floats, yaw_of
 from assistdlo.assist.safety import WorkspaceBox, checked_pose, rope_usable
 from assistdlo.errors import InputError, format_choices
 from assistdlo.params import Params
@@ -82,6 +91,7 @@ class Mode(ABC):
 
     name: str = ""
     uses_rope: bool = False
+    displays_fine_cloud: bool = False  # every command carries the flag 'display_fine_cloud'
 
     def __init__(
         self, arm: str, params: Params, *, intent: IntentEstimator | None = None,
@@ -96,6 +106,7 @@ class Mode(ABC):
         self.cache = cache if cache is not None else IndexCache()
         self.dt = 1.0 / params.control.control_rate_hz
         self.step_max = params.sa_cbf.v_max_m_per_s * self.dt  # per-axis catch-up step, m
+        self.turn_max = params.control.max_angular_speed_rad_s * self.dt  # catch-up rotation per step, rad
         self._last: tuple[np.ndarray, np.ndarray] | None = None
         self._last_f: tuple[list[float], list[float]] | None = None  # the same as floats
         self._last_pose: Pose | None = None
@@ -112,6 +123,21 @@ class Mode(ABC):
         self._catching_up = False
         self._target_pose = None
         self.intent.reset()
+
+    def continue_from(self, previous: Mode) -> None:
+        """Start where ``previous`` (this arm's mode before a live switch) left off.
+
+        The last command (position and orientation) is carried over and the next
+        command catches up from it, rate limited like any other switch (flag
+        ``handover``); targets, velocities and solver state start afresh.
+        """
+        if previous._last is None:
+            return
+        self._last = previous._last
+        self._last_f = previous._last_f
+        self._last_pose = previous._last_pose
+        self._last_kind = previous._last_kind
+        self._catching_up = True
 
     @abstractmethod
     def _compute(self, rope: RopeState | None, inp: ArmInput, t: float) -> _Out:
@@ -149,9 +175,10 @@ class Mode(ABC):
             Control time, seconds (same clock as the stamps).
         """
         if self._last is not None and t - inp.stamp > self.params.control.human_input_timeout_s:
+            stale = {"input_stale", "display_fine_cloud"} if self.displays_fine_cloud else {"input_stale"}
             return ArmCommand(
                 stamp=t, arm=self.arm, pose=self._last_pose, gripper_closed=inp.gripper_closed,
-                flags=frozenset({"input_stale"}),
+                flags=frozenset(stale),
             )
         out = self._compute(rope, inp, t)
         # scalar arithmetic from here on: Python floats beat numpy calls on 3-4 elements
@@ -165,18 +192,18 @@ class Mode(ABC):
             x, q = inp.human.position.tolist(), inp.human.quaternion.tolist()
             flags.add("assist_unavailable")
             out.kind = "pass"
+        if self.displays_fine_cloud:
+            flags.add("display_fine_cloud")
         last = self._last_f
-        if last is not None and self.uses_rope:
-            if out.kind != self._last_kind and out.kind in ("pass", "assist"):
+        if last is not None:
+            # any change of the command's kind (and a live mode switch) starts a catch-up. It
+            # ends at the first step that needs no limiting: at once for SA-CBF's own commands,
+            # which start from the previous command, unless their SLERP turns too fast
+            if out.kind != self._last_kind:
                 self._catching_up = True
-            elif out.kind in ("cbf", "grasp"):
-                self._catching_up = False
             if self._catching_up:
-                lx = last[0]
-                s = self.step_max
-                gap = [x[0] - lx[0], x[1] - lx[1], x[2] - lx[2]]
-                if max(abs(gap[0]), abs(gap[1]), abs(gap[2])) > s:
-                    x = [lx[k] + min(max(gap[k], -s), s) for k in range(3)]
+                x, q, limited = self._catch_up(last, x, q, qq)
+                if limited:
                     flags.add("handover")
                 else:
                     self._catching_up = False
@@ -193,6 +220,27 @@ class Mode(ABC):
             target=self._ghost(out.target), engaged=out.engaged, flags=frozenset(flags),
             diagnostics=out.diagnostics,
         )
+
+    def _catch_up(
+        self, last: tuple[list[float], list[float]], x: list[float], q: list[float], qq: float,
+    ) -> tuple[list[float], list[float], bool]:
+        """Move from the last command towards ``(x, q)`` by at most one step's rate limits.
+
+        ``qq`` is the squared norm of ``q``. Returns the limited position and
+        quaternion, and whether either was cut short.
+        """
+        lx, lq = last
+        s = self.step_max
+        g0, g1, g2 = x[0] - lx[0], x[1] - lx[1], x[2] - lx[2]
+        limited = False
+        if max(abs(g0), abs(g1), abs(g2)) > s:
+            x = [lx[0] + min(max(g0, -s), s), lx[1] + min(max(g1, -s), s), lx[2] + min(max(g2, -s), s)]
+            limited = True
+        if qq != 1.0:
+            n = math.sqrt(qq)
+            q = [q[0] / n, q[1] / n, q[2] / n, q[3] / n]
+        q, turned = rotate_towards_floats(lq, q, self.turn_max)
+        return x, q, limited or turned
 
     def _assist_target(self, rope: RopeState | None, inp: ArmInput, t: float) -> Target | None:
         """The intent target, or None when the rope is missing, empty or stale (intent reset)."""
@@ -225,9 +273,10 @@ class VisualAssist(Mode):
     """VA: the human pose is the command; the fine cloud is marked for display."""
 
     name = "va"
+    displays_fine_cloud = True
 
     def _compute(self, rope, inp, t):
-        return self._pass(inp, {"display_fine_cloud"})
+        return self._pass(inp)
 
 
 class LinearBlend(Mode):
@@ -239,11 +288,12 @@ class LinearBlend(Mode):
 
     name = "sa-lb"
     uses_rope = True
+    displays_fine_cloud = True
 
     def _compute(self, rope, inp, t):
         target = self._assist_target(rope, inp, t)
         if target is None:
-            return self._pass(inp, {"assist_unavailable", "display_fine_cloud"})
+            return self._pass(inp, {"assist_unavailable"})
         p = self.params.sa_lb
         x_h = inp.human.position.tolist()
         x_a = target.position.tolist()
@@ -253,7 +303,7 @@ class LinearBlend(Mode):
         x = [alpha * x_h[0] + beta * x_a[0], alpha * x_h[1] + beta * x_a[1], alpha * x_h[2] + beta * x_a[2]]
         q = slerp_floats(target.quaternion.tolist(), inp.human.quaternion.tolist(), alpha)
         return _Out(
-            x, q, "assist", target=target, engaged=True, flags={"display_fine_cloud"},
+            x, q, "assist", target=target, engaged=True,
             diagnostics={"alpha": alpha, "d": d},
         )
 
@@ -275,13 +325,42 @@ def make_mode(name: str, arm: str, params: Params, **kwargs) -> Mode:
     InputError
         Unknown mode name (the message lists the valid ones).
     """
+    return _mode_class(name)(arm, params, **kwargs)
+
+
+def _mode_class(name: str) -> type[Mode]:
+    """The class of mode ``name`` (case-insensitive); InputError listing the valid names."""
     from assistdlo.assist.sacbf import ControlBarrierAssist
 
     classes = {"pt": PassThrough, "va": VisualAssist, "sa-lb": LinearBlend, "sa-cbf": ControlBarrierAssist}
     key = name.lower() if isinstance(name, str) else name
     if key not in classes:
         raise InputError(f"mode must be {format_choices(MODES)}, got {name!r}")
-    return classes[key](arm, params, **kwargs)
+    return classes[key]
+
+
+def _keywords(cls: type[Mode]) -> set[str]:
+    """Keyword-only arguments of a mode class's constructor."""
+    return {
+        n for n, p in inspect.signature(cls.__init__).parameters.items() if p.kind is p.KEYWORD_ONLY
+    }
+
+
+_IMMUTABLE = (str, bytes, int, float, bool, type(None))
+
+
+def _own_copy(value, params: Params):
+    """A per-arm copy of a mode keyword argument (immutable values are returned as they are).
+
+    An object with a ``clone()`` method (a :class:`~assistdlo.assist.qp.QPSolver`)
+    is cloned; anything else is deep-copied, sharing only ``params`` (frozen).
+    """
+    if isinstance(value, _IMMUTABLE):
+        return value
+    clone = getattr(value, "clone", None)
+    if callable(clone):
+        return clone()
+    return copy.deepcopy(value, {id(params): params})
 
 
 class BimanualAssist:
@@ -291,19 +370,58 @@ class BimanualAssist:
     ----------
     mode : {'pt', 'va', 'sa-lb', 'sa-cbf'}
     params : Params
+    cache : IndexCache, optional
+        The KD-tree cache both arms share (it holds only data derived from the
+        rope state, keyed by the state object, so sharing it is safe).
+    **kwargs
+        Further mode arguments (``intent=``, and for SA-CBF ``solver=``,
+        ``funnels=``); each mode gets those it accepts, so a live switch to PT
+        ignores ``solver=``. Objects are templates: each arm gets its own copy
+        (``clone()`` where the object has one, e.g. a QP solver, else
+        ``copy.deepcopy``) at every :meth:`set_mode`, so no warm start, target
+        lock or yaw history leaks from one arm into the other.
+
+    Raises
+    ------
+    InputError
+        Unknown mode, or a keyword no mode accepts (the message lists the valid ones).
     """
 
-    def __init__(self, mode: str, params: Params, **kwargs) -> None:
+    def __init__(self, mode: str, params: Params, *, cache: IndexCache | None = None, **kwargs) -> None:
+        valid = set().union(*(_keywords(_mode_class(m)) for m in MODES)) - {"cache"}
+        for key in kwargs:
+            if key not in valid:
+                raise InputError(f"BimanualAssist mode argument must be {format_choices(sorted(valid))}, "
+                                 f"got {key!r}")
         self.params = params
         self._kwargs = kwargs
-        self.cache = IndexCache()
+        self.cache = cache if cache is not None else IndexCache()
         self.mode = ""
         self.arms: dict[str, Mode] = {}
         self.set_mode(mode)
 
     def set_mode(self, mode: str) -> None:
-        """Switch both arms to ``mode``; per-arm state starts afresh."""
-        self.arms = {arm: make_mode(mode, arm, self.params, cache=self.cache, **self._kwargs) for arm in ARMS}
+        """Switch both arms to ``mode``, live.
+
+        Each arm's new mode starts from that arm's last command (position and
+        orientation) and catches up from it at the usual rate limits (flag
+        ``handover``), so a switch never makes the command jump; targets,
+        velocity estimates and solver warm starts start afresh.
+        """
+        cls = _mode_class(mode)
+        accepted = _keywords(cls)
+        arms = {
+            arm: cls(
+                arm, self.params, cache=self.cache,
+                **{k: _own_copy(v, self.params) for k, v in self._kwargs.items() if k in accepted},
+            )
+            for arm in ARMS
+        }
+        for arm, m in arms.items():
+            previous = self.arms.get(arm)
+            if previous is not None:
+                m.continue_from(previous)
+        self.arms = arms
         self.mode = mode.lower()
 
     def reset(self) -> None:

@@ -16,7 +16,8 @@ import math
 import numpy as np
 
 __all__ = [
-    "nearest_equivalent_yaw", "quat_slerp", "slerp_floats", "wrap_angle", "yaw_of", "yaw_quaternion",
+    "nearest_equivalent_yaw", "quat_angle_floats", "quat_slerp", "rotate_towards_floats", "slerp_floats",
+    "wrap_angle", "yaw_of", "yaw_quaternion",
 ]
 
 _DOT_LINEAR = 0.9995  # cos of ~1.8 deg: below it, sin(theta) is too small for the slerp ratio
@@ -60,6 +61,54 @@ def slerp_floats(a: list[float], b: list[float], t: float) -> list[float]:
     if q3 < 0.0:
         n = -n
     return [q0 / n, q1 / n, q2 / n, q3 / n]
+
+
+def quat_angle_floats(a: list[float], b: list[float]) -> float:
+    """Rotation angle (radians, in [0, pi]) between two unit quaternions ``[x, y, z, w]``.
+
+    ``2 * 2 atan2(|a - b|, |a + b|)`` with ``b`` sign-aligned to ``a``: unlike
+    ``2 acos(|a . b|)`` it keeps full precision for small angles. The same value as
+    ``(Rotation.from_quat(a).inv() * Rotation.from_quat(b)).magnitude()``.
+    """
+    a0, a1, a2, a3 = a
+    b0, b1, b2, b3 = b
+    if a0 * b0 + a1 * b1 + a2 * b2 + a3 * b3 < 0.0:
+        b0, b1, b2, b3 = -b0, -b1, -b2, -b3
+    d0, d1, d2, d3 = a0 - b0, a1 - b1, a2 - b2, a3 - b3
+    s0, s1, s2, s3 = a0 + b0, a1 + b1, a2 + b2, a3 + b3
+    return 4.0 * math.atan2(
+        math.sqrt(d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3), math.sqrt(s0 * s0 + s1 * s1 + s2 * s2 + s3 * s3)
+    )
+
+
+def rotate_towards_floats(a: list[float], b: list[float], max_angle: float) -> tuple[list[float], bool]:
+    """Turn from ``a`` towards ``b`` (unit quaternions ``[x, y, z, w]``) by at most ``max_angle`` radians.
+
+    Returns
+    -------
+    q : list of 4 floats
+        ``b`` itself when it is within ``max_angle`` of ``a``; otherwise the exact
+        spherical interpolation ``SLERP(a, b; max_angle / angle(a, b))`` along the
+        shorter arc, which lies exactly ``max_angle`` from ``a``.
+    limited : bool
+        True when the rotation was cut short.
+    """
+    angle = quat_angle_floats(a, b)
+    if angle <= max_angle:
+        return b, False
+    a0, a1, a2, a3 = a
+    b0, b1, b2, b3 = b
+    if a0 * b0 + a1 * b1 + a2 * b2 + a3 * b3 < 0.0:
+        b0, b1, b2, b3 = -b0, -b1, -b2, -b3
+    theta = 0.5 * angle  # the quaternions' half angle; angle > max_angle >= 0, so sin(theta) > 0
+    t = max_angle / angle
+    s = math.sin(theta)
+    wa, wb = math.sin((1.0 - t) * theta) / s, math.sin(t * theta) / s
+    q0, q1, q2, q3 = wa * a0 + wb * b0, wa * a1 + wb * b1, wa * a2 + wb * b2, wa * a3 + wb * b3
+    n = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+    if q3 < 0.0:
+        n = -n
+    return [q0 / n, q1 / n, q2 / n, q3 / n], True
 
 
 def wrap_angle(a: float) -> float:

@@ -51,6 +51,7 @@ class ControlBarrierAssist(Mode):
 
     name = "sa-cbf"
     uses_rope = True
+    displays_fine_cloud = True  # in every phase: approach, engaged, post-grasp handover, tracking
 
     def __init__(
         self, arm: str, params: Params, *, intent: IntentEstimator | None = None,
@@ -133,7 +134,7 @@ class ControlBarrierAssist(Mode):
 
         target = self._assist_target(rope, inp, t)
         if target is None:
-            return self._pass(inp, {"assist_unavailable", "display_fine_cloud"})
+            return self._pass(inp, {"assist_unavailable"})
         memo = self._target_floats
         if memo is None or memo[0] is not target:
             memo = self._target_floats = (target, target.position.tolist(), target.quaternion.tolist())
@@ -141,7 +142,7 @@ class ControlBarrierAssist(Mode):
         d = math.dist(x_h, x_a)
         eps_e = self.c.engagement_radius_m
         if d >= eps_e:
-            out = self._pass(inp, {"display_fine_cloud"})
+            out = self._pass(inp)
             out.target = target
             out.diagnostics = {"d": d}
             return out
@@ -169,9 +170,7 @@ class ControlBarrierAssist(Mode):
 
         alpha = max(0.0, 1.0 - d / eps_e) * self.c.orientation_weight
         q = slerp_floats(q_prev, memo[2], alpha)
-        flags = {"display_fine_cloud"}
-        if clamped:
-            flags.add("qp_clamped")
+        flags = {"qp_clamped"} if clamped else set()
         return _Out(
             x, q, "cbf", target=target, engaged=True, flags=flags,
             diagnostics={
