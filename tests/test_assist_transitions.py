@@ -23,6 +23,7 @@ from assistdlo.assist.modes import MODES, BimanualAssist, make_mode
 from assistdlo.assist.qp import OSQPSolver
 from assistdlo.assist.ropeindex import IndexCache
 from assistdlo.assist.rotations import quat_angle_floats, rotate_towards_floats, yaw_quaternion
+from assistdlo.errors import InputError
 from assistdlo.params import load_params
 from assistdlo.types import ArmInput, Pose, RopeState
 
@@ -322,3 +323,16 @@ def test_switches_never_move_faster_than_the_limits(seed, schedule):
                 assert float(np.max(np.abs(cmd.pose.position - prev.pose.position))) <= STEP + 1e-12
             prev = cmd
             k += 1
+
+
+def test_mode_arguments_go_to_the_modes_that_take_them():
+    b = BimanualAssist("sa-cbf", PARAMS, solver="osqp", funnels="target")
+    assert b.arms["left"].funnels == "target" and b.arms["right"].solver.name == "osqp"
+    b.set_mode("pt")  # PT takes no solver: a live switch must not fail on it
+    assert b.mode == "pt"
+    with pytest.raises(InputError, match=r"mode argument must be 'funnels', 'intent' or 'solver', got 'slover'"):
+        BimanualAssist("sa-cbf", PARAMS, slover="osqp")
+    arms = dict(b.arms)
+    with pytest.raises(InputError, match=r"mode must be 'pt', 'va', 'sa-lb' or 'sa-cbf', got 'autopilot'"):
+        b.set_mode("autopilot")
+    assert b.arms == arms and b.mode == "pt"  # a refused switch changes nothing
