@@ -46,13 +46,17 @@ def test_replay_of_a_recorded_session_reproduces_the_commands(tmp_path, suffix, 
     path = tmp_path / f"session{suffix}"
     t_switch = round(0.6 * duration_s, 2)
 
+    prompts_during = []
+
     def switch(runner, t, cmds):
+        prompts_during.append(any(tmp_path.glob("session.prompt*")))
         if abs(t - t_switch) < 1e-9:
             runner.set_mode("sa-lb")  # a run-time switch, applied at the next tick
 
     res = run_sim_session(params, mode="sa-cbf", duration_s=duration_s, record=path,
                           cameras=("left", "right"), on_tick=switch, handle_signals=False)
     assert path.exists() and res.prompts.exists()
+    assert not any(prompts_during)  # the prompts appear only once the log is in place
     summary = replay_trial(path, tmp_path / "replay", mode="recorded", params=params)
     assert [m["mode"] for m in summary["modes_recorded"]] == ["sa-cbf", "sa-lb"]
     replayed = _replayed_commands(tmp_path / "replay" / "session.mcap")

@@ -47,7 +47,7 @@ from assistdlo.io.writers import open_writer, ros_version_of
 from assistdlo.online.interface import HumanInput, RobotState
 from assistdlo.types import ArmCommand, CameraFrame
 
-__all__ = ["SessionRecorder", "format_of", "prompts_path", "write_prompts"]
+__all__ = ["SessionRecorder", "format_of", "prompts_path", "read_prompts", "write_prompts"]
 
 _FORMATS = {".bag": "bag", ".mcap": "mcap"}
 
@@ -90,6 +90,28 @@ def write_prompts(log_path: str | Path, prompts: dict[str, tuple[np.ndarray, np.
         for path in written:  # no reference images without the file that lists them
             path.unlink(missing_ok=True)
         raise
+    return out
+
+
+def read_prompts(path: str | Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Load a prompts JSON file (as :func:`write_prompts` writes) into ``{camera: (rgb, points_xy)}``.
+
+    Entries without a ``camera`` are keyed ``ref<k>``; image paths are relative to the file.
+    """
+    src = Path(path)
+    try:
+        entries = json.loads(src.read_text())
+    except (OSError, ValueError) as err:
+        raise InputError(f"{src}: cannot read the prompts file: {err}") from err
+    out = {}
+    for k, e in enumerate(entries if isinstance(entries, list) else [entries]):
+        if not isinstance(e, dict) or "image" not in e or "points" not in e:
+            raise InputError(f"{src}: prompt entry {k} needs 'image' and 'points', got {e!r:.80}")
+        bgr = cv2.imread(str(src.parent / e["image"]), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise InputError(f"{src}: prompt entry {k}: cannot read image {src.parent / e['image']}")
+        out[str(e.get("camera", f"ref{k}"))] = (cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB),
+                                               np.asarray(e["points"], dtype=np.float64).reshape(-1, 2))
     return out
 
 

@@ -362,15 +362,15 @@ def run_ros_node(params: Params, *, mode: str = "sa-cbf", duration_s: float = 36
     Parameters
     ----------
     prompts : path, optional
-        Colour-segmenter prompts JSON (as replay's ``--prompts``); copied beside
-        the recording as ``<stem>.prompts.json`` so replay picks it up.
+        Colour-segmenter prompts JSON (as replay's ``--prompts``); saved beside
+        the recording as ``<stem>.prompts.json`` once the log is in place, so
+        replay picks it up.
     wait_for_input_s : float, optional
         Wait up to this long for the first human input before the clock starts.
     """
-    import shutil
     import time
 
-    from assistdlo.online.record import SessionRecorder
+    from assistdlo.online.record import SessionRecorder, read_prompts
     from assistdlo.online.runner import Runner, make_core
 
     tm = load_topic_map(topics)
@@ -384,14 +384,8 @@ def run_ros_node(params: Params, *, mode: str = "sa-cbf", duration_s: float = 36
     try:
         core = make_core(params, mode, segmenters=segmenters)
         if record is not None:
-            recorder = SessionRecorder(record, tm, params.sim.depth_scale_m)
-            if prompts is not None:
-                src = Path(prompts)
-                dst_dir = Path(record).parent
-                entries = __import__("json").loads(src.read_text())
-                for e in entries if isinstance(entries, list) else [entries]:
-                    shutil.copyfile(src.parent / e["image"], dst_dir / e["image"])
-                shutil.copyfile(src, dst_dir / f"{Path(record).stem}.prompts.json")
+            recorder = SessionRecorder(record, tm, params.sim.depth_scale_m,
+                                       prompts=read_prompts(prompts) if prompts is not None else None)
         runner = Runner(robot, params, mode, core=core, recorder=_Announcer(robot, recorder),
                         live=live, on_tick=on_tick)
         runner.warm_up(_reference_frames(prompts, params))  # before waiting: inputs flow then

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from assistdlo.online.record import SessionRecorder, write_prompts
+from assistdlo.online.record import SessionRecorder
 from assistdlo.online.runner import Runner, RunStats
 from assistdlo.online.simrobot import SimRobot
 from assistdlo.params import Params
@@ -92,8 +92,9 @@ def run_sim_session(params: Params, *, mode: str = "sa-cbf", duration_s: float =
 
         core = make_core(params, mode, segmenters=segmenters)
         if record is not None:
-            result.prompts = write_prompts(record, prompts)
-            recorder = SessionRecorder(record, depth_scale_m=params.sim.depth_scale_m)
+            # the prompts are written by close(), after the log is in place
+            recorder = SessionRecorder(record, depth_scale_m=params.sim.depth_scale_m, prompts=prompts)
+            result.prompts = recorder.prompts_path
             result.record = Path(record)
         rest_z = robot.sim.rope_centres()[:, 2].copy()  # (n,) rope at rest
 
