@@ -61,3 +61,11 @@ def test_bad_duration(tmp_path):
     with pytest.raises(ValueError, match=r"duration_s must be a number > 0.5 s, got 0.1"):
         record_trial(tmp_path / "x.bag", duration_s=0.1)
     assert main(["sim", "record", "--out", str(tmp_path / "x.db")]) == 2
+
+
+def test_a_failed_log_leaves_no_prompt_files(tmp_path):
+    # a folder where the bag should go: the writer refuses it after rendering the frames
+    (tmp_path / "trial.bag").mkdir()
+    with pytest.raises(ValueError, match="trial.bag"):
+        record_trial(tmp_path / "trial.bag", "bag", duration_s=0.6)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["trial.bag"]

@@ -152,6 +152,7 @@ def record_trial(out: str | Path, fmt: str = "bag", *, seed: int = 0,
     add(T0_S, tm.mode, S, mf.string("pt"))
     add(T0_S, tm.events, S, mf.string("start"))
     prompts: list[dict] = []
+    prompt_images: dict[Path, bytes] = {}  # written only after the log is in place
     n_frames = 0
     out_dir = out.parent
     for k, t_rel in enumerate(times):
@@ -181,7 +182,7 @@ def record_trial(out: str | Path, fmt: str = "bag", *, seed: int = 0,
                 bgr = cv2.imdecode(np.asarray(cmsg.data, dtype=np.uint8), cv2.IMREAD_COLOR)
                 _, png = cv2.imencode(".png", bgr)
                 image = f"{out.stem}.prompt_{arm}.png"
-                atomic_write_bytes(out_dir / image, png.tobytes())
+                prompt_images[out_dir / image] = png.tobytes()
                 px = np.nan_to_num(view.centreline_px, nan=-1.0)  # (N, 2)
                 inside = (px[:, 0] >= 0) & (px[:, 0] <= W - 1) & (px[:, 1] >= 0) & (px[:, 1] <= H - 1)
                 vis = view.centreline_visible & inside
@@ -201,5 +202,14 @@ def record_trial(out: str | Path, fmt: str = "bag", *, seed: int = 0,
         for t, _, topic, msgtype, msg in rec:
             w.write(topic, msgtype, to_ns(t), msg)
     prompts_path = out_dir / f"{out.stem if not out.is_dir() else out.name}.prompts.json"
-    atomic_write_text(prompts_path, json.dumps(prompts, indent=1) + "\n")
+    written: list[Path] = []
+    try:
+        for path, data in prompt_images.items():
+            atomic_write_bytes(path, data)
+            written.append(path)
+        atomic_write_text(prompts_path, json.dumps(prompts, indent=1) + "\n")
+    except BaseException:
+        for path in written:  # no reference images without the file that lists them
+            path.unlink(missing_ok=True)
+        raise
     return RecordedTrial(out, prompts_path, len(rec), n_frames, float(times[-1]), grasp_points)
