@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from assistdlo.assist.modes import BimanualAssist
+from assistdlo.assist.bimanual import BimanualAssist
 from assistdlo.assist.qp import suppress_native_stdout
 from assistdlo.params import load_params
 from assistdlo.types import ArmInput, Pose, RopeState

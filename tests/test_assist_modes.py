@@ -9,8 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from assistdlo.assist.bimanual import BimanualAssist
 from assistdlo.assist.intent import FixedTarget
-from assistdlo.assist.modes import MODES, BimanualAssist, make_mode
+from assistdlo.assist.modes import MODES, make_mode
 from assistdlo.assist.qp import solve_exact
 from assistdlo.assist.rotations import quat_slerp, yaw_quaternion
 from assistdlo.errors import InputError

@@ -18,8 +18,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
+from assistdlo.assist.bimanual import BimanualAssist
 from assistdlo.assist.intent import FixedTarget, IntentEstimator
-from assistdlo.assist.modes import MODES, BimanualAssist, make_mode
+from assistdlo.assist.modes import MODES, make_mode
 from assistdlo.assist.qp import OSQPSolver
 from assistdlo.assist.ropeindex import IndexCache
 from assistdlo.assist.rotations import quat_angle_floats, rotate_towards_floats, yaw_quaternion

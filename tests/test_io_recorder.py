@@ -66,6 +66,6 @@ def test_bad_duration(tmp_path):
 def test_a_failed_log_leaves_no_prompt_files(tmp_path):
     # a folder where the bag should go: the writer refuses it after rendering the frames
     (tmp_path / "trial.bag").mkdir()
-    with pytest.raises(ValueError, match="trial.bag"):
+    with pytest.raises(ValueError, match=r"trial\.bag"):
         record_trial(tmp_path / "trial.bag", "bag", duration_s=0.6)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["trial.bag"]

@@ -7,6 +7,7 @@ Modules: :mod:`~assistdlo.assist.intent` (Algorithm 1), :mod:`~assistdlo.assist.
 (funnel-versus-magnet experiment).
 """
 
-from assistdlo.assist.modes import MODES, BimanualAssist, Mode, make_mode
+from assistdlo.assist.bimanual import BimanualAssist
+from assistdlo.assist.modes import MODES, Mode, make_mode
 
 __all__ = ["MODES", "BimanualAssist", "Mode", "make_mode"]

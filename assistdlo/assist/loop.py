@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
-from assistdlo.assist.modes import BimanualAssist
+from assistdlo.assist.bimanual import BimanualAssist
 from assistdlo.errors import InputError, format_choices
 from assistdlo.params import Params
 from assistdlo.perception.pipeline import Observation, RopeEstimator
