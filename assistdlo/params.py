@@ -664,6 +664,15 @@ class OnlineParams:
 
     foxglove_host: str = P("127.0.0.1", "-", "ours", "bind address of the live Foxglove server")
     foxglove_port: int = P(8765, "-", "ours", "port of the live Foxglove server (Foxglove's default)", ge=0, le=65535)
+    session_dir: str = P(
+        "sessions", "-", "ours",
+        "`assistdlo online` records every session here (relative to the working directory) "
+        "unless --record names a file or --no-record is given, so no session is lost",
+    )
+    session_format: str = P(
+        "mcap", "-", "ours", "log format of those automatic recordings (the replay topic map)",
+        choices=("mcap", "bag"),
+    )
     camera_rate_hz: float = P(
         10.0, "Hz", "ours",
         "frame rate of each simulated camera: perception's rate (10 Hz), so no frame is rendered "

@@ -49,3 +49,23 @@ def test_broken_pipe_is_quiet():
     )
     assert proc.stdout.count("\n") == 1
     assert "Traceback" not in proc.stderr
+
+
+def test_online_records_every_session_unless_told_not_to(tmp_path, monkeypatch, capsys):
+    """`assistdlo online` without --record still records (nothing is lost), into
+    online.session_dir; --no-record records nothing."""
+    from assistdlo.io.readers import open_log
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "small.toml").write_text("[online]\nsim_width_px = 160\nsim_height_px = 90\n")
+    args = ["online", "--sim", "--clock", "sim", "--duration", "0.5", "--params", "small.toml"]
+    assert main(args) == 0
+    logs = sorted((tmp_path / "sessions").glob("sim-*.mcap"))
+    assert len(logs) == 1 and f"recorded: sessions/{logs[0].name}" in capsys.readouterr().out
+    assert (tmp_path / "sessions" / f"{logs[0].stem}.prompts.json").exists()
+    with open_log(logs[0]) as log:
+        assert "/assistdlo/mode" in log.topics()
+    assert main([*args, "--no-record"]) == 0
+    assert sorted((tmp_path / "sessions").iterdir()) == sorted(
+        [logs[0], tmp_path / "sessions" / f"{logs[0].stem}.prompts.json",
+         *(tmp_path / "sessions").glob(f"{logs[0].stem}.prompt_*.png")])

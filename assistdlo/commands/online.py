@@ -41,7 +41,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--switch", type=_switch, action="append", default=[], metavar="T:MODE",
                    help="switch mode at T seconds (repeatable)")
     p.add_argument("--duration", type=float, default=30.0, metavar="S", help="session length (s)")
-    p.add_argument("--record", metavar="FILE", help="record the session (.bag or .mcap)")
+    rec = p.add_mutually_exclusive_group()
+    rec.add_argument("--record", metavar="FILE",
+                     help="record the session into FILE (.bag or .mcap); default: a new "
+                          "online.session_dir/<backend>-<UTC time>.<online.session_format>")
+    rec.add_argument("--no-record", action="store_true", help="do not record the session")
     p.add_argument("--foxglove", action="store_true", help="serve the live view over WebSocket")
     p.add_argument("--host", default=None, help="Foxglove bind address (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=None, help="Foxglove port (default 8765; 0 = any)")
@@ -89,6 +93,19 @@ def summary_lines(stats) -> list[str]:
     return lines
 
 
+def session_path(params: Params, backend: str) -> Path:
+    """A new recording path ``online.session_dir/<backend>-<UTC time>[-k].<online.session_format>``."""
+    import datetime
+
+    folder = Path(params.online.session_dir)
+    stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    ext = params.online.session_format
+    path, k = folder / f"{backend}-{stamp}.{ext}", 1
+    while path.exists() or (folder / f"{path.stem}.prompts.json").exists():
+        path, k = folder / f"{backend}-{stamp}-{k}.{ext}", k + 1
+    return path  # the recorder creates the folder when the session starts
+
+
 def run(args: argparse.Namespace) -> int:
     from assistdlo.commands.common import check_seed
 
@@ -100,6 +117,7 @@ def run(args: argparse.Namespace) -> int:
         if not 0 <= args.rt_priority <= 99:
             raise InputError(f"--rt-priority must be 0 (off) to 99, got {args.rt_priority}")
         params = params.replace(online={"control_rt_priority": args.rt_priority})
+    record = None if args.no_record else (args.record or session_path(params, "ros" if args.ros else "sim"))
     live = None
     if args.foxglove:
         from assistdlo.online.live import LiveServer
@@ -109,14 +127,14 @@ def run(args: argparse.Namespace) -> int:
     if args.ros:
         from assistdlo.online.ros1 import run_ros_node
 
-        stats = run_ros_node(params, mode=args.mode, duration_s=args.duration, record=args.record,
+        stats = run_ros_node(params, mode=args.mode, duration_s=args.duration, record=record,
                              live=live, topics=args.topics, prompts=args.prompts,
                              on_tick=_on_tick(args.switch))
-        _print_stats(stats, [f"recorded: {args.record}"] if args.record else [])
+        _print_stats(stats, [f"recorded: {record}"] if record else [])
         return 0
     from assistdlo.online.session import run_sim_session
 
-    res = run_sim_session(params, mode=args.mode, duration_s=args.duration, record=args.record,
+    res = run_sim_session(params, mode=args.mode, duration_s=args.duration, record=record,
                           rope=args.rope, operator=args.operator, seed=args.seed,
                           realtime=args.clock == "real", live=live, on_tick=_on_tick(args.switch))
     extra = [f"grasped rope segment per arm: {res.grasped or 'none'}"]
