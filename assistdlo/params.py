@@ -391,8 +391,9 @@ class ControlParams:
     )
     max_angular_speed_rad_s: float = P(
         1.0, "rad/s", "ours",
-        "orientation rate limit while a command catches up after a mode or assistance switch "
-        "(like v_max for the position): a 90 deg gap closes in 1.6 s, about the time the "
+        "orientation rate limit while a command catches up after a mode or assistance switch, "
+        "and on SA-CBF's own orientation SLERP (flag turn_limited; like v_max for the position; "
+        "the paper's 10 % per step of a 90 deg gap would be 16 rad/s): a 90 deg gap closes in 1.6 s, about the time the "
         "position needs across the 0.3 m engagement radius at 0.2 m/s, and well under a Franka "
         "Panda's 2.5 rad/s Cartesian rotation limit",
         gt=0,

@@ -261,7 +261,7 @@ class ArmCommand:
     engaged : bool
         True when assistance modified the human command.
     flags : frozenset[str]
-        Subset of ``{'assist_unavailable', 'qp_clamped', 'handover', 'clamped',
+        Subset of ``{'assist_unavailable', 'qp_clamped', 'handover', 'turn_limited', 'clamped',
         'display_fine_cloud', 'input_stale'}``.
     diagnostics : dict[str, float]
         E.g. barrier value ``h``, ``alpha``, ``qp_active``, ``solve_us``.

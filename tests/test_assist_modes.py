@@ -100,7 +100,9 @@ def test_sa_cbf_hand_computed_step_with_breakaway():
 
 
 def test_sa_cbf_orientation_slerps_from_the_previous_command():
-    mode = make_mode("sa-cbf", "left", PARAMS)
+    # the paper's SLERP exactly, with the angular cap out of the way (100 rad/s)
+    fast = PARAMS.replace(control={"max_angular_speed_rad_s": 100.0})
+    mode = make_mode("sa-cbf", "left", fast)
     rope = _rope()
     x_h = np.array([0.5, 0.0, 0.106])  # d = 0.1 m: alpha = (1 - 0.1 / 0.3) * 0.1 = 1/15
     q_h = yaw_quaternion(0.0)
@@ -111,6 +113,30 @@ def test_sa_cbf_orientation_slerps_from_the_previous_command():
     c1 = mode.step(rope, _inp(DT, x_h, q=q_h), DT)
     expected = quat_slerp(c0.pose.quaternion, c1.target.quaternion, c1.diagnostics["alpha"])
     assert abs(abs(c1.pose.quaternion @ expected) - 1.0) < 1e-12
+    assert "turn_limited" not in c0.flags | c1.flags
+
+
+def test_sa_cbf_orientation_turns_at_most_the_angular_limit():
+    # defaults: 1/15 of the ~90 deg gap (0.105 rad) would be 10.5 rad/s; the command turns
+    # 1 rad/s * 10 ms = 0.01 rad along the same great circle, flagged; a gap whose SLERP step
+    # is under the cap is the paper's SLERP exactly
+    turn = PARAMS.control.max_angular_speed_rad_s * DT
+    mode = make_mode("sa-cbf", "left", PARAMS)
+    x_h = np.array([0.5, 0.0, 0.106])
+    q_h = yaw_quaternion(0.0)
+    c0 = mode.step(_rope(), _inp(0.0, x_h, q=q_h), 0.0)
+    full = quat_slerp(q_h, c0.target.quaternion, c0.diagnostics["alpha"])
+    gap = 2 * np.arccos(min(1.0, abs(full @ q_h)))
+    assert gap > 5 * turn
+    expected = quat_slerp(q_h, full, turn / gap)
+    assert abs(abs(c0.pose.quaternion @ expected) - 1.0) < 1e-12
+    assert "turn_limited" in c0.flags and "handover" not in c0.flags
+    near = make_mode("sa-cbf", "left", PARAMS)
+    q_t = c0.target.quaternion
+    q_close = quat_slerp(q_t, q_h, 0.05)  # 4.5 deg from the grasp yaw: a step of 0.3 deg
+    c = near.step(_rope(), _inp(0.0, x_h, q=q_close), 0.0)
+    expected = quat_slerp(q_close, c.target.quaternion, c.diagnostics["alpha"])
+    assert abs(abs(c.pose.quaternion @ expected) - 1.0) < 1e-12 and "turn_limited" not in c.flags
 
 
 def test_sa_cbf_outside_the_engagement_zone_passes_through():

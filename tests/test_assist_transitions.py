@@ -128,7 +128,9 @@ def test_losing_and_regaining_the_rope_turns_at_the_angular_limit(name):
         dx, da = _steps(cmds[k - 1:k + 200])
         assert np.max(da) <= TURN + 1e-9, (k, np.max(da))
         assert np.max(dx) <= STEP + 1e-12
-        assert "handover" in cmds[k].flags
+        # regained under SA-CBF: its own command (from the previous one) with its turn cap
+        regained_cbf = name == "sa-cbf" and k == 300
+        assert ("turn_limited" if regained_cbf else "handover") in cmds[k].flags
     # caught up with the human after ceil(gap / TURN) steps (the position gap is smaller)
     n_turn = math.ceil(gap / TURN - 1e-9)
     assert "handover" not in cmds[100 + n_turn].flags

@@ -50,16 +50,20 @@ class _Out:
     """What a mode computes before the shared safety rules are applied.
 
     ``position`` (3,) and ``quaternion`` (4,) are arrays or lists of floats;
-    ``kind`` is ``"pass" | "assist" | "cbf" | "grasp"``. A plain slotted class:
-    one is built per arm and step.
+    ``kind`` is ``"pass" | "assist" | "cbf" | "grasp"``. ``from_last`` marks a
+    command computed from the previous command within the rate limits (SA-CBF's
+    ``x_r + v* dt`` with its capped SLERP): it needs no catch-up. A plain slotted
+    class: one is built per arm and step.
     """
 
-    __slots__ = ("diagnostics", "engaged", "flags", "kind", "position", "quaternion", "target")
+    __slots__ = ("diagnostics", "engaged", "flags", "from_last", "kind", "position", "quaternion", "target")
 
     def __init__(
         self, position, quaternion, kind: str, target: Target | None = None, engaged: bool = False,
         flags: set[str] | None = None, diagnostics: dict[str, float] | None = None,
+        from_last: bool = False,
     ) -> None:
+        self.from_last = from_last
         self.position = position
         self.quaternion = quaternion
         self.kind = kind
@@ -195,9 +199,11 @@ class Mode(ABC):
         last = self._last_f
         if last is not None:
             # any change of the command's kind (and a live mode switch) starts a catch-up. It
-            # ends at the first step that needs no limiting: at once for SA-CBF's own commands,
-            # which start from the previous command, unless their SLERP turns too fast
-            if out.kind != self._last_kind:
+            # ends at the first step that needs no limiting, or at a command computed from the
+            # previous one within the limits (SA-CBF's own): nothing is left to catch up then
+            if out.from_last:
+                self._catching_up = False
+            elif out.kind != self._last_kind:
                 self._catching_up = True
             if self._catching_up:
                 x, q, limited = self._catch_up(last, x, q, qq)

@@ -29,7 +29,7 @@ from assistdlo.assist.intent import IntentEstimator
 from assistdlo.assist.modes import Mode, _Out
 from assistdlo.assist.qp import QPSolver, make_solver
 from assistdlo.assist.ropeindex import IndexCache
-from assistdlo.assist.rotations import slerp_floats
+from assistdlo.assist.rotations import rotate_towards_floats, slerp_floats
 from assistdlo.params import Params
 
 __all__ = ["ControlBarrierAssist"]
@@ -64,6 +64,8 @@ class ControlBarrierAssist(Mode):
         self.solver = make_solver(solver or c.solver, params) if not isinstance(solver, QPSolver) else solver
         self.funnels = funnels or c.funnels
         self.dt_attract = c.attraction_dt_s if c.attraction_dt_s > 0.0 else self.dt
+        # x_cbf = x_r + v* dt from the previous command: rate limited by the QP box itself
+        self._from_last = c.x_r_source == "command"
         self._barrier_key: tuple | None = None
         self._barrier: HeightFieldBarrier | None = None
         self._target_floats: tuple | None = None  # (target, position list, quaternion list)
@@ -169,10 +171,14 @@ class ControlBarrierAssist(Mode):
         x = [x_r[0] + v[0] * dt, x_r[1] + v[1] * dt, x_r[2] + v[2] * dt]
 
         alpha = max(0.0, 1.0 - d / eps_e) * self.c.orientation_weight
-        q = slerp_floats(q_prev, memo[2], alpha)
+        # the paper's SLERP towards the grasp orientation, turning at most max_angular_speed * dt
+        # per step (10 % of a 90 degree gap would be 16 rad/s)
+        q, turned = rotate_towards_floats(q_prev, slerp_floats(q_prev, memo[2], alpha), self.turn_max)
         flags = {"qp_clamped"} if clamped else set()
+        if turned:
+            flags.add("turn_limited")
         return _Out(
-            x, q, "cbf", target=target, engaged=True, flags=flags,
+            x, q, "cbf", target=target, engaged=True, flags=flags, from_last=self._from_last,
             diagnostics={
                 "d": d, "h": h, "alpha": alpha, "mu": mu,
                 "qp_active": 1.0 if mu > 0.0 else 0.0,
