@@ -339,3 +339,54 @@ def test_mode_arguments_go_to_the_modes_that_take_them():
     with pytest.raises(InputError, match=r"mode must be 'pt', 'va', 'sa-lb' or 'sa-cbf', got 'autopilot'"):
         b.set_mode("autopilot")
     assert b.arms == arms and b.mode == "pt"  # a refused switch changes nothing
+
+
+# --------------------------------------------------------------------------- review, session 2
+def test_a_non_finite_sa_cbf_command_falls_back_through_the_catch_up(monkeypatch):
+    """The NaN guard hands over to the human's pose at the rate limits (it used to jump
+    10 cm in one step once SA-CBF's commands ended catch-ups), with only its own flag."""
+    from assistdlo.assist.barrier import HeightFieldBarrier
+
+    mode = make_mode("sa-cbf", "left", PARAMS)
+    x0 = np.array([0.5, 0.0, 0.106])
+    cmds = [mode.step(_rope(k * DT), _inp(k * DT, x0), k * DT) for k in range(5)]
+    far = x0 + np.array([0.1, 0.0, 0.0])
+    monkeypatch.setattr(HeightFieldBarrier, "evaluate_xyz", lambda self, *xyz: (math.nan, math.nan, math.nan))
+    cmds += [mode.step(_rope(k * DT), _inp(k * DT, far), k * DT) for k in range(5, 10)]
+    assert cmds[5].flags == {"assist_unavailable", "display_fine_cloud", "handover"}
+    dx, da = _steps(cmds)
+    assert np.max(dx) <= STEP + 1e-12 and np.max(da) <= TURN + 1e-9
+    assert all(np.isfinite(c.pose.quaternion).all() for c in cmds)
+
+
+def test_a_non_finite_quaternion_during_a_catch_up_gives_a_finite_command():
+    from assistdlo.assist.modes import LinearBlend, _Out
+
+    class Broken(LinearBlend):
+        calls = 0
+
+        def _compute(self, rope, inp, t):
+            Broken.calls += 1
+            if Broken.calls == 1:  # an assisted command far from the human: a catch-up follows
+                return _Out([0.6, 0.0, 0.1], [0.0, 0.0, 0.0, 1.0], "assist")
+            return _Out([0.6, 0.0, 0.1], [math.nan] * 4, "assist")
+
+    mode = Broken("left", PARAMS)
+    a = mode.step(None, _inp(0.0, [0.5, 0.0, 0.1]), 0.0)
+    b = mode.step(None, _inp(DT, [0.5, 0.0, 0.1]), DT)
+    assert np.isfinite(b.pose.quaternion).all() and "assist_unavailable" in b.flags
+    assert float(np.max(np.abs(b.pose.position - a.pose.position))) <= STEP + 1e-12
+
+
+def test_sa_cbf_from_the_measured_robot_is_rate_limited_too():
+    robot_params = PARAMS.replace(sa_cbf={"x_r_source": "robot"})
+    mode = make_mode("sa-cbf", "left", robot_params)
+    x_h = np.array([0.5, 0.0, 0.106])
+    cmds = [mode.step(_rope(0.0), _inp(0.0, x_h), 0.0)]
+    # the measured robot lags 5 cm behind the command: x_r + v* dt would jump back by ~5 cm
+    for k in range(1, 20):
+        lag = cmds[-1].pose.position - np.array([0.05, 0.0, 0.0])
+        cmds.append(mode.step(_rope(k * DT), _inp(k * DT, x_h, x_r=lag), k * DT))
+    dx, da = _steps(cmds)
+    assert np.max(dx) <= STEP + 1e-12 and np.max(da) <= TURN + 1e-9
+    assert "handover" in cmds[1].flags
