@@ -376,17 +376,3 @@ def test_a_non_finite_quaternion_during_a_catch_up_gives_a_finite_command():
     b = mode.step(None, _inp(DT, [0.5, 0.0, 0.1]), DT)
     assert np.isfinite(b.pose.quaternion).all() and "assist_unavailable" in b.flags
     assert float(np.max(np.abs(b.pose.position - a.pose.position))) <= STEP + 1e-12
-
-
-def test_sa_cbf_from_the_measured_robot_is_rate_limited_too():
-    robot_params = PARAMS.replace(sa_cbf={"x_r_source": "robot"})
-    mode = make_mode("sa-cbf", "left", robot_params)
-    x_h = np.array([0.5, 0.0, 0.106])
-    cmds = [mode.step(_rope(0.0), _inp(0.0, x_h), 0.0)]
-    # the measured robot lags 5 cm behind the command: x_r + v* dt would jump back by ~5 cm
-    for k in range(1, 20):
-        lag = cmds[-1].pose.position - np.array([0.05, 0.0, 0.0])
-        cmds.append(mode.step(_rope(k * DT), _inp(k * DT, x_h, x_r=lag), k * DT))
-    dx, da = _steps(cmds)
-    assert np.max(dx) <= STEP + 1e-12 and np.max(da) <= TURN + 1e-9
-    assert "handover" in cmds[1].flags

@@ -21,8 +21,9 @@ Safety rules applied by every mode (:class:`Mode.step`):
   ``handover``). SA-CBF's own assisted command is ``x_r + v* dt`` from the
   previous command, so its position is rate limited by the QP box, and its
   orientation SLERP turns at most as fast (flag ``turn_limited``); with
-  ``sa_cbf.x_r_source = "robot"`` (from the measured robot) every engaged
-  step goes through the catch-up limits;
+  ``sa_cbf.x_r_source = "robot"`` it is ``v* dt`` from the measured robot
+  instead (the set-point never runs more than ``v_max * dt`` per axis ahead of
+  the arm, whatever the previous command was);
 * VA, SA-LB and SA-CBF mark the fine cloud for display (flag
   ``display_fine_cloud``) on every command, whatever the phase.
 """
@@ -53,22 +54,18 @@ class _Out:
     ``position`` (3,) and ``quaternion`` (4,) are arrays or lists of floats;
     ``kind`` is ``"pass" | "assist" | "cbf" | "grasp"``. ``from_last`` marks a
     command computed from the previous command within the rate limits (SA-CBF's
-    ``x_r + v* dt`` with its capped SLERP): it needs no catch-up. ``limit`` asks
-    for the rate limits on every step (SA-CBF integrating from the measured
-    robot, which may lag the previous command). A plain slotted class: one is
-    built per arm and step.
+    ``x_r + v* dt`` with its capped SLERP): it needs no catch-up. A plain slotted
+    class: one is built per arm and step.
     """
 
-    __slots__ = ("diagnostics", "engaged", "flags", "from_last", "kind", "limit", "position", "quaternion",
-                 "target")
+    __slots__ = ("diagnostics", "engaged", "flags", "from_last", "kind", "position", "quaternion", "target")
 
     def __init__(
         self, position, quaternion, kind: str, target: Target | None = None, engaged: bool = False,
         flags: set[str] | None = None, diagnostics: dict[str, float] | None = None,
-        from_last: bool = False, limit: bool = False,
+        from_last: bool = False,
     ) -> None:
         self.from_last = from_last
-        self.limit = limit
         self.position = position
         self.quaternion = quaternion
         self.kind = kind
@@ -200,7 +197,7 @@ class Mode(ABC):
             qq = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]  # a validated unit quaternion
             flags = {"assist_unavailable"}
             out.kind = "pass"
-            out.from_last = out.limit = False
+            out.from_last = False
         if self.displays_fine_cloud:
             flags.add("display_fine_cloud")
         last = self._last_f
@@ -210,7 +207,7 @@ class Mode(ABC):
             # previous one within the limits (SA-CBF's own): nothing is left to catch up then
             if out.from_last:
                 self._catching_up = False
-            elif out.limit or out.kind != self._last_kind:
+            elif out.kind != self._last_kind:
                 self._catching_up = True
             if self._catching_up:
                 x, q, limited = self._catch_up(last, x, q, qq)

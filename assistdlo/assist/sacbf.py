@@ -179,7 +179,6 @@ class ControlBarrierAssist(Mode):
             flags.add("turn_limited")
         return _Out(
             x, q, "cbf", target=target, engaged=True, flags=flags, from_last=self._from_last,
-            limit=not self._from_last,
             diagnostics={
                 "d": d, "h": h, "alpha": alpha, "mu": mu,
                 "qp_active": 1.0 if mu > 0.0 else 0.0,
