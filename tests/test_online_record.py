@@ -142,3 +142,17 @@ def test_signal_stops_a_realtime_session_and_keeps_the_recording(tmp_path, sig):
         n_cmd = sum(1 for ev in log.events() if ev.kind == "human")
     assert n_cmd >= ticks  # every tick's inputs are in the file: nothing lost on shutdown
     assert not list(tmp_path.glob(".rt.mcap.*"))  # no temporary left behind
+
+
+def test_a_session_that_fails_to_start_records_nothing(tmp_path, monkeypatch):
+    import assistdlo.online.session as session
+
+    def refuse(*_a, **_k):
+        raise KeyboardInterrupt  # e.g. Ctrl-C while the runner starts
+
+    monkeypatch.setattr(session, "Runner", refuse)
+    params = load_params(overrides=OVERRIDES)
+    with pytest.raises(KeyboardInterrupt):
+        session.run_sim_session(params, duration_s=0.5, record=tmp_path / "s.mcap", cameras=("left", "right"),
+                                handle_signals=False)
+    assert list(tmp_path.iterdir()) == []

@@ -394,9 +394,9 @@ def run_ros_node(params: Params, *, mode: str = "sa-cbf", duration_s: float = 36
         deadline = time.monotonic() + wait
         while time.monotonic() < deadline and not robot._inputs:
             time.sleep(0.01)
-    except BaseException:
+    except BaseException as err:  # a failed start-up records nothing (no empty log, no prompts)
         robot.close()
         if recorder is not None:
-            recorder.close()
+            recorder.abort(err)
         raise
     return runner.run(duration_s)

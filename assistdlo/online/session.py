@@ -111,10 +111,10 @@ def run_sim_session(params: Params, *, mode: str = "sa-cbf", duration_s: float =
 
         runner = Runner(robot, params, mode, core=core, recorder=recorder, live=live,
                         on_tick=tick_hook)
-    except BaseException:
+    except BaseException as err:  # a failed start-up records nothing (no empty log, no prompts)
         robot.close()
         if recorder is not None:
-            recorder.close()
+            recorder.abort(err)
         raise
     result.runner = runner
     warm = [robot.reference_frames[c] for c in sorted(robot.reference_frames)] if realtime else None
