@@ -52,8 +52,15 @@ def atomic_path(target: str | Path, *, suffix: str | None = None, is_dir: bool =
         raise InputError(
             f"cannot write {str(target)!r}: a part of its folder {str(target.parent)!r} is a file"
         ) from err
+    except OSError as err:
+        raise InputError(f"cannot write {str(target)!r}: cannot create its folder "
+                         f"{str(target.parent)!r}: {err.strerror or err}") from err
     suffix = target.suffix if suffix is None else suffix
-    fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=f".tmp{suffix}", dir=target.parent)
+    try:
+        fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=f".tmp{suffix}", dir=target.parent)
+    except OSError as err:
+        raise InputError(f"cannot write {str(target)!r}: cannot create a file in "
+                         f"{str(target.parent)!r}: {err.strerror or err}") from err
     os.close(fd)
     tmp = Path(name)
     tmp.unlink()

@@ -66,6 +66,22 @@ def test_online_negative_seed(capsys):
                    "--seed must be a non-negative integer", "got -3")
 
 
+@pytest.mark.parametrize("duration", ["inf", "nan", "0", "-2"])
+def test_online_duration_must_be_finite_and_positive(capsys, tmp_path, monkeypatch, duration):
+    monkeypatch.chdir(tmp_path)  # nothing may be recorded either
+    one_line_error(capsys, ["online", "--sim", "--clock", "sim", "--duration", duration],
+                   "--duration must be a finite number of seconds > 0", f"got {float(duration)!r}")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_online_unwritable_session_folder_is_one_line(capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "p.toml").write_text('[online]\nsession_dir = "/proc/nope"\nsim_width_px = 160\n'
+                                     "sim_height_px = 90\n")
+    one_line_error(capsys, ["online", "--sim", "--clock", "sim", "--duration", "0.3", "--params", "p.toml"],
+                   "cannot create its folder '/proc/nope'")
+
+
 # --------------------------------------------------------------------------- sim record
 def test_sim_record_failure_leaves_no_prompts(capsys, tmp_path):
     out = tmp_path / "x.bag"

@@ -52,3 +52,9 @@ def test_a_users_folder_is_never_replaced_by_a_bag_folder(tmp_path):
 def test_params_file_that_is_a_folder(tmp_path):
     with pytest.raises(ConfigError, match=r"parameter file .* cannot be read"):
         load_params(tmp_path)
+
+
+def test_a_folder_that_cannot_be_created_is_an_input_error():
+    # /proc accepts no new folders (even for root): the OS error becomes a one-line InputError
+    with pytest.raises(InputError, match=r"cannot write '/proc/nope/x.mcap': cannot create its folder '/proc/nope'"):
+        atomic_write_text("/proc/nope/x.mcap", "x")

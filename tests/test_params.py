@@ -197,3 +197,10 @@ def test_describe_and_cli_show_the_range(capsys):
     assert main(["params"]) == 0
     line = next(x for x in capsys.readouterr().out.splitlines() if x.startswith("perception.rate_hz "))
     assert line.split()[1:4] == ["10.0", "Hz", ">"]
+
+
+def test_an_integer_beyond_the_float_range_is_a_config_error(tmp_path):
+    f = tmp_path / "big.toml"
+    f.write_text("[sa_cbf]\ngamma = 1" + "0" * 400 + "\n")
+    with pytest.raises(ConfigError, match=r"big\.toml.*gamma must be finite"):
+        load_params(f)

@@ -111,8 +111,9 @@ def run(args: argparse.Namespace) -> int:
 
     check_seed(args.seed)
     params = load_params(args.params)
-    if not args.duration > 0:
-        raise InputError(f"--duration must be > 0, got {args.duration}")
+    from assistdlo.online.runner import check_duration
+
+    check_duration(args.duration, "--duration")
     if args.rt_priority is not None:
         if not 0 <= args.rt_priority <= 99:
             raise InputError(f"--rt-priority must be 0 (off) to 99, got {args.rt_priority}")

@@ -371,7 +371,9 @@ def run_ros_node(params: Params, *, mode: str = "sa-cbf", duration_s: float = 36
     import time
 
     from assistdlo.online.record import SessionRecorder, read_prompts
-    from assistdlo.online.runner import Runner, make_core
+    from assistdlo.online.runner import Runner, check_duration, make_core
+
+    check_duration(duration_s)
 
     tm = load_topic_map(topics)
     segmenters = None

@@ -34,6 +34,7 @@ arrive after a fixed simulated latency, so a session is deterministic.
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import signal
 import sys
@@ -53,7 +54,7 @@ from assistdlo.online.perception import ProcessPerception, SimulatedPerception, 
 from assistdlo.params import Params
 from assistdlo.types import ARMS, ArmCommand, ArmInput, Pose
 
-__all__ = ["RunStats", "Runner", "make_core"]
+__all__ = ["RunStats", "Runner", "check_duration", "make_core"]
 
 
 def make_core(params: Params, mode: str, segmenters: dict | None = None,
@@ -283,8 +284,7 @@ class Runner:
         ``warm_up`` frames are perceived once (then forgotten, see :meth:`warm_up`)
         after the signal handlers are installed and before the clock starts.
         """
-        if not duration_s > 0:
-            raise InputError(f"duration_s must be > 0, got {duration_s!r}")
+        check_duration(duration_s)
         n_ticks = round(duration_s * 1e9 / self._dt_ns)
         previous = {}
         if handle_signals and threading.current_thread() is threading.main_thread():
@@ -359,6 +359,15 @@ class Runner:
         self.stats.errors.extend(errors)
         self.perception = _Closed()
         self.robot_closed = True
+
+
+def check_duration(duration_s: float, name: str = "duration_s") -> float:
+    """A session length: a finite number of seconds > 0 (InputError naming ``name`` otherwise)."""
+    ok = isinstance(duration_s, (int, float)) and not isinstance(duration_s, bool)
+    if not (ok and math.isfinite(duration_s) and duration_s > 0):
+        raise InputError(f"{name} must be a finite number of seconds > 0 (SIGINT ends a session early), "
+                         f"got {duration_s!r}")
+    return float(duration_s)
 
 
 def wait_until(deadline: float, spin_s: float) -> None:

@@ -81,6 +81,9 @@ def run_sim_session(params: Params, *, mode: str = "sa-cbf", duration_s: float =
     on_tick : callable, optional
         ``on_tick(runner, t, commands)`` after every tick.
     """
+    from assistdlo.online.runner import check_duration
+
+    check_duration(duration_s)
     robot = SimRobot(params, rope=rope, operator=operator, seed=seed, realtime=realtime,
                      cameras=cameras)
     recorder = None
