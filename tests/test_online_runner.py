@@ -100,7 +100,7 @@ def test_safety_clamp_moves_commands_into_the_box():
         assert "clamped" in safe.flags
         with pytest.raises(InputError, match="mode must be"):
             runner.set_mode("autopilot")
-        with pytest.raises(InputError, match="duration_s must be > 0"):
+        with pytest.raises(InputError, match="duration_s must be a finite number of seconds > 0"):
             runner.run(0.0)
     finally:
         robot.close()
