@@ -990,6 +990,32 @@ def _check_defaults() -> None:
     defaults = Params()
     for sec in fields(defaults):
         _check_section(sec.name, getattr(defaults, sec.name), "defaults (assistdlo/params.py)")
+    _check_order(defaults, {sec.name for sec in fields(defaults)}, "defaults (assistdlo/params.py)")
+
+
+# Pairs of fields of one section whose values must be strictly ordered (lower < upper).
+_ORDERED = (
+    ("perception", "depth_min_m", "depth_max_m"),
+    ("workspace", "x_min_m", "x_max_m"),
+    ("workspace", "y_min_m", "y_max_m"),
+    ("workspace", "min_height_above_table_m", "z_max_m"),
+    ("sim", "depth_min_m", "depth_max_m"),
+    ("elastica", "k_min", "k_max"),
+    ("elastica", "warn_k_small", "warn_k_large"),
+    ("analysis", "star_3", "star_2"),
+    ("analysis", "star_2", "star_1"),
+)
+
+
+def _check_order(params: Params, sections: set[str], origin: str) -> None:
+    """Fields that bound an interval must stay ordered (e.g. the workspace box)."""
+    for sec, lower, upper in _ORDERED:
+        if sec not in sections:
+            continue
+        obj = getattr(params, sec)
+        lo, hi = getattr(obj, lower), getattr(obj, upper)
+        if not lo < hi:
+            raise ConfigError(f"{origin}: [{sec}] {lower} = {lo!r} must be less than {upper} = {hi!r}")
 
 
 def _apply(base: Params, overrides: dict[str, Any], origin: str) -> Params:
@@ -1020,7 +1046,9 @@ def _apply(base: Params, overrides: dict[str, Any], origin: str) -> Params:
                 )
             changes[key] = _coerce(sec_name, sec_type, valid[key], value, origin)
         new_sections[sec_name] = dataclasses.replace(current, **changes)
-    return dataclasses.replace(base, **new_sections)
+    out = dataclasses.replace(base, **new_sections)
+    _check_order(out, set(new_sections), origin)
+    return out
 
 
 def load_params(

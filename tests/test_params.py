@@ -204,3 +204,19 @@ def test_an_integer_beyond_the_float_range_is_a_config_error(tmp_path):
     f.write_text("[sa_cbf]\ngamma = 1" + "0" * 400 + "\n")
     with pytest.raises(ConfigError, match=r"big\.toml.*gamma must be finite"):
         load_params(f)
+
+
+@pytest.mark.parametrize(("section", "values", "match"), [
+    ("workspace", {"x_min_m": 2.0}, r"\[workspace\] x_min_m = 2.0 must be less than x_max_m = 1.0"),
+    ("workspace", {"min_height_above_table_m": 0.9}, r"\[workspace\] min_height_above_table_m = 0.9 must be less than z_max_m = 0.8"),
+    ("perception", {"depth_min_m": 3.0}, r"\[perception\] depth_min_m = 3.0 must be less than depth_max_m"),
+    ("analysis", {"star_3": 0.2}, r"\[analysis\] star_3 = 0.2 must be less than star_2 = 0.01"),
+    ("elastica", {"k_max": 1e-4}, r"\[elastica\] k_min = 0.001 must be less than k_max = 0.0001"),
+])
+def test_interval_bounds_must_stay_ordered(tmp_path, section, values, match):
+    f = tmp_path / "p.toml"
+    f.write_text(f"[{section}]\n" + "".join(f"{k} = {v!r}\n" for k, v in values.items()))
+    with pytest.raises(ConfigError, match=r"p\.toml: " + match):
+        load_params(f)
+    with pytest.raises(ConfigError, match=match):
+        Params().replace(**{section: values})
