@@ -751,7 +751,7 @@ class OnlineParams:
         "Linux scheduling policy of the camera drivers and perception workers: 'normal' "
         "(SCHED_OTHER plus worker_nice), 'batch' (SCHED_BATCH) or 'idle' (SCHED_IDLE: they run only "
         "on CPU time the control loop leaves, and a waking control thread preempts them at once; "
-        "measured here over 20 s: period error p99 1.0 ms against 7.5 ms with 'normal'). On a "
+        "measured here: period error p99 0.7-1.4 ms over 30 s, against 7.5 ms over 20 s with 'normal'). On a "
         "machine loaded by other jobs, idle workers starve first: perception slows, the rope goes "
         "stale and the modes fall back to the human's command (flagged), never the control loop",
         choices=("normal", "batch", "idle"),

@@ -265,3 +265,31 @@ def test_write_prompts_is_all_or_nothing(tmp_path):
     with pytest.raises(InputError, match=r"cannot write file '.*s\.prompts\.json': it is an existing folder"):
         write_prompts(tmp_path / "s.mcap", _prompts())
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.prompts.json"]  # no PNGs left
+
+
+def test_prompt_points_that_are_not_pixels_are_an_input_error(tmp_path):
+    import cv2
+
+    from assistdlo.online.record import read_prompts
+    from assistdlo.perception.segment import ColourModelSegmenter
+
+    cv2.imwrite(str(tmp_path / "ref.png"), np.zeros((8, 8, 3), np.uint8))
+    f = tmp_path / "p.json"
+    f.write_text(json.dumps([{"camera": "left", "image": "ref.png", "points": [["x", 1]]}]))
+    with pytest.raises(InputError, match=r"p\.json: prompt entry 0 'points' must be \[\[u, v\], \.\.\.\]"):
+        read_prompts(f)
+    with pytest.raises(InputError, match=r"p\.json: entry 0 'points' must be \[\[u, v\], \.\.\.\]"):
+        ColourModelSegmenter.from_prompt_file(f)
+
+
+@pytest.mark.parametrize(("argv", "needle"), [
+    (["sim", "record", "--out", "x.bag", "--duration", "-1"], "--duration must be a finite number of seconds > 0"),
+    (["calibrate", "--length", "1", "--mass", "0.1", "--free-length", "-0.5", "--projection", "0.3"],
+     "--free-length must be a finite number > 0 m, got -0.5"),
+    (["calibrate", "--length", "1", "--mass", "0.1", "--free-length", "0.5", "--projection", "0.3",
+      "--tol-mass", "-1"], "--tol-mass must be a finite number >= 0, got -1.0"),
+])
+def test_errors_name_the_command_line_flag(capsys, tmp_path, monkeypatch, argv, needle):
+    monkeypatch.chdir(tmp_path)
+    one_line_error(capsys, argv, needle)
+    assert list(tmp_path.iterdir()) == []

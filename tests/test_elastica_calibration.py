@@ -248,7 +248,7 @@ def test_cli_predict_rope_and_text(capsys):
     assert f"{p.projection_m:.6g} m" in text and f"{lam:.6g} kg/m" in text
     assert main(["calibrate", "--predict", "--ei", "0.017", "--length", "0", "--mass", "0.085",
                  "--free-length", "0.5"]) == 2
-    assert "--length must be positive" in capsys.readouterr().err
+    assert "--length must be a finite number > 0 m, got 0.0" in capsys.readouterr().err
 
 
 def test_cli_table_csv(capsys):

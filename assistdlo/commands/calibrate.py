@@ -62,6 +62,24 @@ def _need(args: argparse.Namespace, *names: str) -> None:
         raise InputError(f"missing {', '.join(missing)}")
 
 
+_POSITIVE = {"length": "m", "mass": "kg", "free_length": "m", "projection": "m", "ei": "N m^2", "diameter": "m"}
+_TOLERANCES = ("tol_length", "tol_free_length", "tol_mass", "tol_projection")
+
+
+def _check_numbers(args: argparse.Namespace) -> None:
+    """Measured quantities are finite and > 0, tolerances finite and >= 0 (errors name the flag)."""
+    import math
+
+    from assistdlo.commands.common import check_positive
+
+    for name, unit in _POSITIVE.items():
+        check_positive(getattr(args, name, None), f"--{name.replace('_', '-')}", unit)
+    for name in _TOLERANCES:
+        value = getattr(args, name, None)
+        if value is not None and not (math.isfinite(value) and value >= 0):
+            raise InputError(f"--{name.replace('_', '-')} must be a finite number >= 0, got {value!r}")
+
+
 def _colour(text: str) -> tuple[int, int, int]:
     try:
         rgb = tuple(int(v) for v in text.split(","))
@@ -75,6 +93,7 @@ def _colour(text: str) -> tuple[int, int, int]:
 def run(args: argparse.Namespace) -> int:
     from assistdlo.analysis.elastica_table import elastica_table
 
+    _check_numbers(args)
     params = load_params(args.params)
     if args.plot:
         _check_plot_format(args.plot)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 
@@ -37,6 +38,8 @@ def run_record(args: argparse.Namespace) -> int:
         raise InputError(f"--out {str(out)!r}: cannot tell the format from the extension; "
                          f"give --format (bag, mcap, ros2, ...)")
     seed = check_seed(args.seed)
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise InputError(f"--duration must be a finite number of seconds > 0, got {args.duration!r}")
     params = load_params(args.params)
     rec = _record_staged(out, fmt, seed=seed, duration_s=args.duration, params=params,
                          rope=args.rope, shape=args.shape)

@@ -110,8 +110,12 @@ def read_prompts(path: str | Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         bgr = cv2.imread(str(src.parent / e["image"]), cv2.IMREAD_COLOR)
         if bgr is None:
             raise InputError(f"{src}: prompt entry {k}: cannot read image {src.parent / e['image']}")
-        out[str(e.get("camera", f"ref{k}"))] = (cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB),
-                                               np.asarray(e["points"], dtype=np.float64).reshape(-1, 2))
+        try:
+            points = np.asarray(e["points"], dtype=np.float64).reshape(-1, 2)
+        except (TypeError, ValueError) as err:
+            raise InputError(f"{src}: prompt entry {k} 'points' must be [[u, v], ...] pixel coordinates, "
+                             f"got {e['points']!r:.80}") from err
+        out[str(e.get("camera", f"ref{k}"))] = (cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), points)
     return out
 
 

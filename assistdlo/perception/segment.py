@@ -239,7 +239,12 @@ class ColourModelSegmenter(Segmenter):
             if bgr is None:
                 raise InputError(f"prompt file {path}: image {image_path} cannot be read")
             rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
-            seg.prompt(rgb, np.asarray(entry["points"], dtype=np.float64), entry.get("labels"))
+            try:
+                points = np.asarray(entry["points"], dtype=np.float64).reshape(-1, 2)
+            except (TypeError, ValueError) as err:
+                raise InputError(f"prompt file {path}: entry {i} 'points' must be [[u, v], ...] pixel "
+                                 f"coordinates, got {entry['points']!r:.80}") from err
+            seg.prompt(rgb, points, entry.get("labels"))
         return seg
 
     # ----------------------------------------------------------------- interface
