@@ -753,7 +753,9 @@ class OnlineParams:
         "on CPU time the control loop leaves, and a waking control thread preempts them at once; "
         "measured here: period error p99 0.7-1.4 ms over 30 s, against 7.5 ms over 20 s with 'normal'). On a "
         "machine loaded by other jobs, idle workers starve first: perception slows, the rope goes "
-        "stale and the modes fall back to the human's command (flagged), never the control loop",
+        "stale and the modes fall back to the human's command (flagged), never the control loop. "
+        "Perception threads (perception_workers = 'thread') use 'batch' instead of 'idle': a "
+        "starved idle thread holding the GIL would stall the loop",
         choices=("normal", "batch", "idle"),
     )
     control_rt_priority: int = P(

@@ -111,7 +111,10 @@ class ThreadedPerception:
             self._threads.append(th)
 
     def _work(self, cam: str) -> None:
-        lower_priority(self.nice, self.policy, threading.get_native_id())
+        # never SCHED_IDLE here: a starved idle thread holding the GIL would stall the control
+        # thread behind it (priority inversion); worker processes share no GIL with the loop
+        policy = "batch" if self.policy == "idle" else self.policy
+        lower_priority(self.nice, policy, threading.get_native_id())
         inbox = self._inbox[cam]
         while not self._stop.is_set():
             frame = inbox.get()
