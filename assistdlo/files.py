@@ -17,12 +17,12 @@ import contextlib
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from assistdlo.errors import InputError
 
-__all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_text"]
+__all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_files", "atomic_write_text"]
 
 
 @contextlib.contextmanager
@@ -101,6 +101,24 @@ def atomic_write_bytes(target: str | Path, data: bytes) -> None:
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
+
+
+def atomic_write_files(files: Sequence[tuple[str | Path, bytes]]) -> None:
+    """Write several files atomically, in order, as a group: all of them or none.
+
+    Each file is written with :func:`atomic_write_bytes`; when one fails, the
+    ones already written are removed. Put the file that lists the others (an
+    index) last, so no index ever names a file that is missing.
+    """
+    written: list[Path] = []
+    try:
+        for target, data in files:
+            atomic_write_bytes(target, data)
+            written.append(Path(target))
+    except BaseException:
+        for path in written:
+            path.unlink(missing_ok=True)
+        raise
 
 
 def atomic_write_text(target: str | Path, text: str, encoding: str = "utf-8") -> None:

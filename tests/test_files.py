@@ -58,3 +58,14 @@ def test_a_folder_that_cannot_be_created_is_an_input_error():
     # /proc accepts no new folders (even for root): the OS error becomes a one-line InputError
     with pytest.raises(InputError, match=r"cannot write '/proc/nope/x.mcap': cannot create its folder '/proc/nope'"):
         atomic_write_text("/proc/nope/x.mcap", "x")
+
+
+def test_a_group_of_files_is_written_whole_or_not_at_all(tmp_path):
+    from assistdlo.files import atomic_write_files
+
+    atomic_write_files([(tmp_path / "a.png", b"a"), (tmp_path / "index.json", b"[]")])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.png", "index.json"]
+    (tmp_path / "blocked").mkdir()  # the index cannot replace a folder: the image goes too
+    with pytest.raises(InputError, match="it is an existing folder"):
+        atomic_write_files([(tmp_path / "b.png", b"b"), (tmp_path / "blocked", b"[]")])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.png", "blocked", "index.json"]

@@ -56,6 +56,12 @@ def slerp_floats(a: list[float], b: list[float], t: float) -> list[float]:
         theta = math.acos(min(dot, 1.0))
         s = math.sin(theta)
         wa, wb = math.sin((1.0 - t) * theta) / s, math.sin(t * theta) / s
+    return _blend(a0, a1, a2, a3, b0, b1, b2, b3, wa, wb)
+
+
+def _blend(a0: float, a1: float, a2: float, a3: float, b0: float, b1: float, b2: float, b3: float,
+           wa: float, wb: float) -> list[float]:
+    """``wa a + wb b`` normalised to a unit quaternion with non-negative ``w``."""
     q0, q1, q2, q3 = wa * a0 + wb * b0, wa * a1 + wb * b1, wa * a2 + wb * b2, wa * a3 + wb * b3
     n = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
     if q3 < 0.0:
@@ -104,11 +110,7 @@ def rotate_towards_floats(a: list[float], b: list[float], max_angle: float) -> t
     t = max_angle / angle
     s = math.sin(theta)
     wa, wb = math.sin((1.0 - t) * theta) / s, math.sin(t * theta) / s
-    q0, q1, q2, q3 = wa * a0 + wb * b0, wa * a1 + wb * b1, wa * a2 + wb * b2, wa * a3 + wb * b3
-    n = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
-    if q3 < 0.0:
-        n = -n
-    return [q0 / n, q1 / n, q2 / n, q3 / n], True
+    return _blend(a0, a1, a2, a3, b0, b1, b2, b3, wa, wb), True
 
 
 def wrap_angle(a: float) -> float:

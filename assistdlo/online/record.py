@@ -40,7 +40,7 @@ import cv2
 import numpy as np
 
 from assistdlo.errors import InputError
-from assistdlo.files import atomic_write_bytes, atomic_write_text
+from assistdlo.files import atomic_write_files
 from assistdlo.io.messages import MessageFactory, to_ns
 from assistdlo.io.topics import TopicMap, default_topic_map
 from assistdlo.io.writers import open_writer, ros_version_of
@@ -80,16 +80,8 @@ def write_prompts(log_path: str | Path, prompts: dict[str, tuple[np.ndarray, np.
         entries.append({"camera": cam, "image": name,
                         "points": [[float(u), float(v)] for u, v in np.asarray(pts)]})
     out = prompts_path(log_path)
-    written: list[Path] = []
-    try:
-        for path, data in images.items():
-            atomic_write_bytes(path, data)
-            written.append(path)
-        atomic_write_text(out, json.dumps(entries, indent=1) + "\n")
-    except BaseException:
-        for path in written:  # no reference images without the file that lists them
-            path.unlink(missing_ok=True)
-        raise
+    # no reference images without the file that lists them
+    atomic_write_files([*images.items(), (out, (json.dumps(entries, indent=1) + "\n").encode())])
     return out
 
 

@@ -34,7 +34,7 @@ import cv2
 import numpy as np
 
 from assistdlo.errors import InputError
-from assistdlo.files import atomic_write_bytes, atomic_write_text
+from assistdlo.files import atomic_write_files
 from assistdlo.io.messages import MessageFactory, to_ns
 from assistdlo.io.topics import TopicMap, default_topic_map
 from assistdlo.io.writers import open_writer, ros_version_of
@@ -202,14 +202,6 @@ def record_trial(out: str | Path, fmt: str = "bag", *, seed: int = 0,
         for t, _, topic, msgtype, msg in rec:
             w.write(topic, msgtype, to_ns(t), msg)
     prompts_path = out_dir / f"{out.stem if not out.is_dir() else out.name}.prompts.json"
-    written: list[Path] = []
-    try:
-        for path, data in prompt_images.items():
-            atomic_write_bytes(path, data)
-            written.append(path)
-        atomic_write_text(prompts_path, json.dumps(prompts, indent=1) + "\n")
-    except BaseException:
-        for path in written:  # no reference images without the file that lists them
-            path.unlink(missing_ok=True)
-        raise
+    # no reference images without the file that lists them
+    atomic_write_files([*prompt_images.items(), (prompts_path, (json.dumps(prompts, indent=1) + "\n").encode())])
     return RecordedTrial(out, prompts_path, len(rec), n_frames, float(times[-1]), grasp_points)
