@@ -17,7 +17,9 @@ Usage::
     .venv/bin/python benchmarks/online.py [--seconds 30] [--width 640 --height 360] [--workers process]
 
 On a shared machine the load average and the CPU time printed with the numbers
-say how much of the machine the session had.
+say how much of the machine the session had; on a virtual machine the
+hypervisor's steal time (from /proc/stat, printed for the baseline and the
+session) says how much of it the host took away.
 """
 
 from __future__ import annotations
@@ -58,6 +60,27 @@ def _cpu() -> tuple[float, float]:
     return me.ru_utime + me.ru_stime, kids.ru_utime + kids.ru_stime
 
 
+def _cpu_ticks() -> tuple[int, int]:
+    """(total, steal) jiffies of all CPUs from /proc/stat ((0, 0) where unavailable).
+
+    Steal is CPU time the hypervisor gave to other guests while this machine's
+    CPUs wanted to run: on a virtual machine it delays the loop however the
+    session itself is scheduled.
+    """
+    try:
+        vals = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    except (OSError, ValueError):
+        return 0, 0
+    return sum(vals[:8]), (vals[7] if len(vals) > 7 else 0)
+
+
+def _steal_line(before: tuple[int, int], after: tuple[int, int]) -> str:
+    total, steal = after[0] - before[0], after[1] - before[1]
+    if total <= 0:
+        return "hypervisor steal: unavailable"
+    return f"hypervisor steal during the session: {100.0 * steal / total:.1f} % of CPU time"
+
+
 def _report(name: str, starts: np.ndarray, dt: float) -> float:
     period = np.diff(starts)
     err = np.abs(period - dt)
@@ -82,8 +105,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--worker-policy", choices=("normal", "batch", "idle"), default=None,
                     help="scheduling policy of the camera drivers and perception workers "
                          "(params online.worker_policy)")
+    ap.add_argument("--spin-s", type=float, default=None,
+                    help="busy-wait this long before each tick (params online.spin_s)")
     args = ap.parse_args(argv)
     online = {"sim_width_px": args.width, "sim_height_px": args.height, "perception_workers": args.workers}
+    if args.spin_s is not None:
+        online["spin_s"] = args.spin_s
     if args.worker_policy is not None:
         online["worker_policy"] = args.worker_policy
     if args.rt_priority is not None:
@@ -99,17 +126,21 @@ def main(argv: list[str] | None = None) -> int:
           f"(nice +{on.worker_nice})")
     print("period error = |actual tick-to-tick period - 10 ms|; p50/p99 over all ticks of each run")
     print(f"load average before (1/5/15 min): {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    ticks_b = _cpu_ticks()
     with _fifo_priority(on.control_rt_priority) as prio:
         base = _baseline(min(args.seconds, 10.0), dt, on.spin_s)
+    steal_base = _steal_line(ticks_b, _cpu_ticks()).replace("the session", "the baseline")
     print(f"baseline ran at SCHED_FIFO priority {prio or 'off (normal scheduling)'}")
     # the runner with physics and assistance but no cameras: isolates perception/render load
     bare = run_sim_session(params, mode=args.mode, duration_s=min(args.seconds, 10.0), realtime=True,
                            handle_signals=True, cameras=()).stats
     cpu0, kids0 = _cpu()
+    ticks0 = _cpu_ticks()
     w0 = time.perf_counter()
     res = run_sim_session(params, mode=args.mode, duration_s=args.seconds, realtime=True,
                           handle_signals=True)
     wall = time.perf_counter() - w0
+    ticks1 = _cpu_ticks()
     cpu1, kids1 = _cpu()
     st = res.stats
     starts = np.array(st.wall_starts)
@@ -136,6 +167,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"full session CPU: main process {cpu1 - cpu0:.1f} s, render/perception children "
           f"{kids1 - kids0:.1f} s over {wall:.1f} s wall (setup included) = "
           f"{(cpu1 - cpu0 + kids1 - kids0) / wall:.2f} of {os.cpu_count()} cores")
+    print(f"{steal_base}; {_steal_line(ticks0, ticks1).split(': ', 1)[0].split(' during')[0]} during the "
+          f"session: {_steal_line(ticks0, ticks1).split(': ', 1)[1]}")
     print(f"load average after (1/5/15 min): {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0
 
