@@ -276,7 +276,7 @@ def test_prompt_points_that_are_not_pixels_are_an_input_error(tmp_path):
     cv2.imwrite(str(tmp_path / "ref.png"), np.zeros((8, 8, 3), np.uint8))
     f = tmp_path / "p.json"
     f.write_text(json.dumps([{"camera": "left", "image": "ref.png", "points": [["x", 1]]}]))
-    with pytest.raises(InputError, match=r"p\.json: prompt entry 0 'points' must be \[\[u, v\], \.\.\.\]"):
+    with pytest.raises(InputError, match=r"p\.json: entry 0 'points' must be \[\[u, v\], \.\.\.\]"):
         read_prompts(f)
     with pytest.raises(InputError, match=r"p\.json: entry 0 'points' must be \[\[u, v\], \.\.\.\]"):
         ColourModelSegmenter.from_prompt_file(f)

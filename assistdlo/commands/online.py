@@ -97,11 +97,13 @@ def session_path(params: Params, backend: str) -> Path:
     """A new recording path ``online.session_dir/<backend>-<UTC time>[-k].<online.session_format>``."""
     import datetime
 
+    from assistdlo.online.record import prompts_path
+
     folder = Path(params.online.session_dir)
     stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
     ext = params.online.session_format
     path, k = folder / f"{backend}-{stamp}.{ext}", 1
-    while path.exists() or (folder / f"{path.stem}.prompts.json").exists():
+    while path.exists() or prompts_path(path).exists():
         path, k = folder / f"{backend}-{stamp}-{k}.{ext}", k + 1
     return path  # the recorder creates the folder when the session starts
 

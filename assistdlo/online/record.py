@@ -88,27 +88,12 @@ def write_prompts(log_path: str | Path, prompts: dict[str, tuple[np.ndarray, np.
 def read_prompts(path: str | Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Load a prompts JSON file (as :func:`write_prompts` writes) into ``{camera: (rgb, points_xy)}``.
 
-    Entries without a ``camera`` are keyed ``ref<k>``; image paths are relative to the file.
+    Parsed by :func:`~assistdlo.perception.segment.read_prompt_file`; entries
+    without a ``camera`` are keyed ``ref<k>``.
     """
-    src = Path(path)
-    try:
-        entries = json.loads(src.read_text())
-    except (OSError, ValueError) as err:
-        raise InputError(f"{src}: cannot read the prompts file: {err}") from err
-    out = {}
-    for k, e in enumerate(entries if isinstance(entries, list) else [entries]):
-        if not isinstance(e, dict) or "image" not in e or "points" not in e:
-            raise InputError(f"{src}: prompt entry {k} needs 'image' and 'points', got {e!r:.80}")
-        bgr = cv2.imread(str(src.parent / e["image"]), cv2.IMREAD_COLOR)
-        if bgr is None:
-            raise InputError(f"{src}: prompt entry {k}: cannot read image {src.parent / e['image']}")
-        try:
-            points = np.asarray(e["points"], dtype=np.float64).reshape(-1, 2)
-        except (TypeError, ValueError) as err:
-            raise InputError(f"{src}: prompt entry {k} 'points' must be [[u, v], ...] pixel coordinates, "
-                             f"got {e['points']!r:.80}") from err
-        out[str(e.get("camera", f"ref{k}"))] = (cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), points)
-    return out
+    from assistdlo.perception.segment import read_prompt_file
+
+    return {e.camera or f"ref{k}": (e.rgb, e.points) for k, e in enumerate(read_prompt_file(path))}
 
 
 def prompts_path(log_path: str | Path) -> Path:

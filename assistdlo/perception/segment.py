@@ -33,6 +33,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -42,11 +43,13 @@ from assistdlo.params import Params, PerceptionParams
 
 __all__ = [
     "ColourModelSegmenter",
+    "PromptEntry",
     "Segmenter",
     "available_segmenters",
     "check_rgb",
     "make_segmenter",
     "perception_params",
+    "read_prompt_file",
     "register_segmenter",
     "registered_segmenters",
 ]
@@ -154,6 +157,54 @@ def _fit_gaussian(samples: np.ndarray, pp: PerceptionParams) -> _Gaussian:
     return g
 
 
+class PromptEntry(NamedTuple):
+    """One reference image of a prompt file and its point prompts."""
+
+    camera: str | None       # the camera it was taken with, when the file says
+    rgb: np.ndarray          # (H, W, 3) uint8
+    points: np.ndarray       # (P, 2) float64 pixel (u, v)
+    labels: list | None      # 1 = rope, 0 = background, per point (None: all rope)
+
+
+def read_prompt_file(path: str | Path) -> list[PromptEntry]:
+    """Read ``{"points": [[u, v], ...], "labels": [1, ...], "image": "ref.png", "camera": ...}``.
+
+    ``image`` is relative to the JSON file; ``labels`` and ``camera`` are
+    optional. A list of such objects (several reference images) is accepted too.
+
+    Raises
+    ------
+    InputError
+        Unreadable JSON or image, a malformed entry or points that are not pixels
+        (the message names the file and the entry).
+    """
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as err:
+        raise InputError(f"prompt file {path}: cannot read JSON ({err})") from err
+    entries = []
+    for i, entry in enumerate(doc if isinstance(doc, list) else [doc]):
+        if not isinstance(entry, dict) or "points" not in entry or "image" not in entry:
+            raise InputError(
+                f"prompt file {path}: entry {i} must be an object with 'points' and 'image', "
+                f"got {entry!r:.80}"
+            )
+        image_path = (path.parent / str(entry["image"])).resolve()
+        bgr = cv2.imread(str(image_path), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise InputError(f"prompt file {path}: image {image_path} cannot be read")
+        try:
+            points = np.asarray(entry["points"], dtype=np.float64).reshape(-1, 2)
+        except (TypeError, ValueError) as err:
+            raise InputError(f"prompt file {path}: entry {i} 'points' must be [[u, v], ...] pixel "
+                             f"coordinates, got {entry['points']!r:.80}") from err
+        camera = entry.get("camera")
+        entries.append(PromptEntry(None if camera is None else str(camera),
+                                   cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), points, entry.get("labels")))
+    return entries
+
+
 class ColourModelSegmenter(Segmenter):
     """Prompt-initialised Lab colour model with temporal ROI tracking (the default ``S(I)``)."""
 
@@ -221,30 +272,9 @@ class ColourModelSegmenter(Segmenter):
         ``image`` is relative to the JSON file; ``labels`` is optional. A list of
         such objects (several reference images) is accepted too.
         """
-        path = Path(path)
-        try:
-            doc = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as err:
-            raise InputError(f"prompt file {path}: cannot read JSON ({err})") from err
-        entries = doc if isinstance(doc, list) else [doc]
         seg = cls(params)
-        for i, entry in enumerate(entries):
-            if not isinstance(entry, dict) or "points" not in entry or "image" not in entry:
-                raise InputError(
-                    f"prompt file {path}: entry {i} must be an object with 'points' and 'image', "
-                    f"got {entry!r:.80}"
-                )
-            image_path = (path.parent / str(entry["image"])).resolve()
-            bgr = cv2.imread(str(image_path), cv2.IMREAD_COLOR)
-            if bgr is None:
-                raise InputError(f"prompt file {path}: image {image_path} cannot be read")
-            rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
-            try:
-                points = np.asarray(entry["points"], dtype=np.float64).reshape(-1, 2)
-            except (TypeError, ValueError) as err:
-                raise InputError(f"prompt file {path}: entry {i} 'points' must be [[u, v], ...] pixel "
-                                 f"coordinates, got {entry['points']!r:.80}") from err
-            seg.prompt(rgb, points, entry.get("labels"))
+        for entry in read_prompt_file(path):
+            seg.prompt(entry.rgb, entry.points, entry.labels)
         return seg
 
     # ----------------------------------------------------------------- interface
