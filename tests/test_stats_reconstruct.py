@@ -98,11 +98,47 @@ def test_design_and_ranges(study, pub):
     assert (expert.drop("SA-LB") > 0.8).all() and expert["SA-LB"] < 0.8
 
 
+LOCK = Path(__file__).resolve().parents[1] / "requirements.lock"
+#: The packages whose numerics decide the reconstruction (milp, SLSQP, the RNG, CSV writing).
+NUMERIC_DEPS = ("numpy", "scipy", "pandas")
+
+
+def _locked_versions() -> dict[str, str]:
+    """Versions that requirements.lock pins for this interpreter (environment markers applied)."""
+    from packaging.markers import Marker
+
+    out: dict[str, str] = {}
+    if not LOCK.is_file():
+        return out
+    for line in LOCK.read_text().splitlines():
+        spec, _, marker = line.partition(";")
+        name, sep, ver = spec.strip().partition("==")
+        if sep and name in NUMERIC_DEPS and (not marker.strip() or
+                                             Marker(marker.strip().rstrip("\\").strip()).evaluate()):
+            out[name] = ver.strip()
+    return out
+
+
 @pytest.mark.slow
 def test_generator_reproduces_the_committed_files():
+    """The same lock regenerates data/study byte for byte (see make_study.py and the KKT polish)."""
+    from importlib.metadata import version
+
     trials, survey = build_study()
-    assert to_csv_text(trials) == (STUDY_DIR / "trials.csv").read_text()
-    assert to_csv_text(survey) == (STUDY_DIR / "survey.csv").read_text()
+    same = (to_csv_text(trials) == (STUDY_DIR / "trials.csv").read_text()
+            and to_csv_text(survey) == (STUDY_DIR / "survey.csv").read_text())
+    if same:
+        return
+    locked = _locked_versions()
+    found = {n: version(n) for n in NUMERIC_DEPS}
+    off = {n: (found[n], locked.get(n, "?")) for n in NUMERIC_DEPS if found[n] != locked.get(n)}
+    if off:
+        pytest.xfail("the committed reconstruction was generated with requirements.lock; this "
+                     "environment differs: " + ", ".join(f"{n} {f} (locked {lk})" for n, (f, lk)
+                                                         in sorted(off.items()))
+                     + "; install from requirements.lock to check byte identity")
+    pytest.fail(f"with the locked versions {found} the generator no longer reproduces "
+                "data/study/*.csv: run data/study/make_study.py and check the published targets")
 
 
 @settings(max_examples=60, deadline=None)

@@ -36,6 +36,9 @@ from assistdlo.errors import SolverError
 from assistdlo.params import Params
 
 _FEAS_TOL = 1e-6  # constraint violation accepted from SLSQP, far below the rounding margins
+_POLISH_ACTIVE_TOL = 1e-5  # a constraint this close to its bound at SLSQP's point is active
+_POLISH_MAX_ITER = 50
+_POLISH_MAX_MOVE_S = 0.01  # the polish refines SLSQP's point; a larger move means a wrong active set
 
 __all__ = ["LatentModel", "build_study", "check_targets", "impose_median", "round_to_sum", "to_csv_text"]
 
@@ -275,7 +278,87 @@ def _solve_times(ok: pd.DataFrame, params: Params, lm: LatentModel, rng: np.rand
     if viol > _FEAS_TOL:
         raise SolverError(f"completion times: SLSQP did not meet the targets ({res.message}, "
                           f"largest violation {viol:.3g})")
+    x = _polish_kkt(x, t0[free], Af, lin.lb, lin.ub, sd_specs,
+                    full, free, lb[free], ub[free])
     return np.round(full(x), 3)
+
+
+def _polish_kkt(x: np.ndarray, target: np.ndarray, A: np.ndarray, a_lo: np.ndarray, a_hi: np.ndarray,
+                sd_specs: list, full, free: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
+    """Newton-KKT polish of SLSQP's point (free times ``x``, shape (m,)) on its active set.
+
+    SLSQP stops about 1e-4 s from the optimum (line-search exit), so the third decimal of
+    the written times would depend on the last bits of its floating-point reductions
+    (CPU, BLAS). The optimum of ``min |x - target|^2`` on the active constraints (mean
+    sums and SDs at their interval ends, times at their bounds) is solved to ~1e-12 s
+    with exact Newton steps on the KKT system; the rounded output is then the same on
+    every machine. Falls back to ``x`` unless the polished point is feasible and near ``x``.
+    """
+    tol = _POLISH_ACTIVE_TOL
+    v = A @ x
+    lin_act = [(i, a_lo[i]) for i in range(len(v)) if v[i] - a_lo[i] < tol] + \
+              [(i, a_hi[i]) for i in range(len(v)) if a_hi[i] - v[i] < tol]
+    sd_act = []
+    for j, (mask, lo, hi) in enumerate(sd_specs):
+        sdv = float(np.std(full(x)[mask], ddof=1))
+        if sdv - lo < tol:
+            sd_act.append((j, lo))
+        elif hi - sdv < tol:
+            sd_act.append((j, hi))
+    move = ~((x - lb < tol) | (ub - x < tol))          # times at a bound stay there
+    y = x.copy()
+    idx_free = np.flatnonzero(free)
+
+    def sd_parts(z: np.ndarray, mask: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        t = full(z)
+        k = int(mask.sum())
+        d = t[mask] - t[mask].mean()
+        s = float(np.sqrt(d @ d / (k - 1)))
+        g_all = d / ((k - 1) * s)
+        H_all = (np.eye(k) - 1.0 / k) / ((k - 1) * s) - np.outer(g_all, g_all) / s
+        pos = np.flatnonzero(mask)
+        sel = np.isin(pos, idx_free)
+        cols = np.searchsorted(idx_free, pos[sel])
+        g = np.zeros(len(z))
+        g[cols] = g_all[sel]
+        H = np.zeros((len(z), len(z)))
+        H[np.ix_(cols, cols)] = H_all[np.ix_(sel, sel)]
+        return s, g, H
+
+    lam = np.zeros(len(lin_act) + len(sd_act))
+    ok = False
+    for _ in range(_POLISH_MAX_ITER):
+        rows, res_c, hess = [], [], 2.0 * np.eye(len(y))
+        for (i, c) in lin_act:
+            rows.append(A[i])
+            res_c.append(A[i] @ y - c)
+        for k, (j, c) in enumerate(sd_act):
+            s, g, H = sd_parts(y, sd_specs[j][0])
+            rows.append(g)
+            res_c.append(s - c)
+            hess += lam[len(lin_act) + k] * H
+        J = np.array(rows).reshape(len(rows), len(y))[:, move]
+        Hm = hess[np.ix_(move, move)]
+        grad = 2.0 * (y - target)[move]
+        K = np.block([[Hm, J.T], [J, np.zeros((len(rows), len(rows)))]])
+        rhs = -np.concatenate([grad + J.T @ lam, np.array(res_c)])
+        try:
+            step = np.linalg.solve(K, rhs)
+        except np.linalg.LinAlgError:
+            break
+        y[move] += step[: int(move.sum())]
+        lam = lam + step[int(move.sum()):]
+        if np.max(np.abs(step[: int(move.sum())])) < 1e-12:
+            ok = True
+            break
+    if not ok or not np.all(np.isfinite(y)):
+        return x
+    v = A @ y
+    sds = np.array([np.std(full(y)[m], ddof=1) for m, _, _ in sd_specs])
+    viol = max(np.max(a_lo - v), np.max(v - a_hi), np.max(np.array([s[1] for s in sd_specs]) - sds),
+               np.max(sds - np.array([s[2] for s in sd_specs])), np.max(lb - y), np.max(y - ub))
+    near = float(np.max(np.abs(y - x))) < _POLISH_MAX_MOVE_S
+    return y if viol <= _FEAS_TOL and near else x
 
 
 # ----------------------------------------------------------------------------- answers
