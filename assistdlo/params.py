@@ -264,6 +264,77 @@ class PerceptionParams:
         4, "px", "ours", "radius around each positive point prompt sampled for the colour model",
         ge=0,
     )
+    crossing_merge_widths: float = P(
+        2.0, "-", "ours",
+        "traversal: Voronoi junctions joined by a segment shorter than this many rope widths are "
+        "one crossing (an X gives two junctions about a width apart; shallow crossings more)",
+        ge=0,
+    )
+    crossing_dir_widths: float = P(
+        2.5, "-", "ours",
+        "traversal: a strand's direction at a crossing is measured from 0.5 to this many rope "
+        "widths along it, past the junction's distortion",
+        gt=0.5,
+    )
+    crossing_max_bend_deg: float = P(
+        75.0, "deg", "ours",
+        "traversal: two strand ends are paired through a crossing only when the path bends by "
+        "less than this (mBEST pairs by minimal bending; a sharper turn is two ends)",
+        gt=0, le=180,
+    )
+    prompt_hit_widths: float = P(
+        1.0, "-", "ours",
+        "instance selection: a prompt selects the strands passing within this many rope widths",
+        gt=0,
+    )
+    instance_colour_min: float = P(
+        0.5, "-", "ours",
+        "instance selection: a prompted strand is kept only when at least this share of its "
+        "nodes lies on the prompted colour model S (a prompt near another cable's crossing)",
+        ge=0, le=1,
+    )
+    implausible_area_frac: float = P(
+        0.2, "-", "issue 15",
+        "a rope mask covering more than this share of the image is implausible (flagged, warned)",
+        gt=0, le=1,
+    )
+    implausible_tube_ratio: float = P(
+        2.5, "-", "ours",
+        "a mask whose area exceeds this many times the tube area (trace length x rope width) is "
+        "not a rope (a blob, background) and is flagged implausible",
+        gt=1,
+    )
+    focal_px_min: float = P(
+        10.0, "px", "ours", "perceive: smallest plausible focal length (fx, fy) in pixels", gt=0,
+    )
+    focal_px_max: float = P(
+        1e5, "px", "ours",
+        "perceive: largest plausible focal length in pixels (a 1 deg field of view on a 1920 px "
+        "sensor is 1.1e5 px)",
+        gt=0,
+    )
+    depth_scale_max_m: float = P(
+        1.0, "m", "ours",
+        "perceive: largest plausible metres per depth unit (uint16 depth: 0.001 is millimetres)",
+        gt=0,
+    )
+    memory_max_age_s: float = P(
+        10.0, "s", "ours",
+        "rope memory: a remembered (out-of-view) rope point is forgotten after this long "
+        "(0 = no memory, the paper's behaviour)",
+        ge=0,
+    )
+    memory_clear_m: float = P(
+        0.02, "m", "ours",
+        "rope memory: a remembered point is forgotten when a camera sees its place empty, i.e. "
+        "it projects inside the image with valid depth beyond it by more than this and no "
+        "rope pixel there",
+        ge=0,
+    )
+    sam2_checkpoint: str = P(
+        "", "-", "ours",
+        "path of a SAM 2 checkpoint (.pt) for segmenter = 'sam2' (empty: none given)",
+    )
 
 
 # --------------------------------------------------------------------------- intent
@@ -656,6 +727,12 @@ class ReplayParams:
         "std of the scripted operator's hand tremor added to each VR sample (seeded)",
         ge=0,
     )
+    images_jpeg_quality: int = P(
+        80, "-", "ours",
+        "JPEG quality of the colour frames `replay --images` adds to the output MCAP (enough to "
+        "judge the segmentation in Foxglove at a fraction of the raw size)",
+        ge=0, le=100,
+    )
 
 
 # --------------------------------------------------------------------------- online runner
@@ -673,6 +750,12 @@ class OnlineParams:
     session_format: str = P(
         "mcap", "-", "ours", "log format of those automatic recordings (the replay topic map)",
         choices=("mcap", "bag"),
+    )
+    record_flush_s: float = P(
+        0.5, "s", "ours",
+        "an MCAP recording ends a chunk and hands it to the OS at least this often, so a killed "
+        "session loses at most this much (plus the queue); 5 Hz of small chunks costs little",
+        gt=0, le=60,
     )
     camera_rate_hz: float = P(
         10.0, "Hz", "ours",
@@ -906,6 +989,22 @@ class AnalysisParams:
         20240, "-", "ours", "seed of the latent model behind the bundled study reconstruction",
         ge=0,
     )
+    small_sample: bool = P(
+        True, "-", "ours",
+        "stars and CIs use t / F reference distributions on (clusters - 1) df with the "
+        "bias-reduced GEE covariance (LMM: REML covariance); the asymptotic z / chi-square "
+        "p-values are reported beside them",
+    )
+    min_clusters_for_stars: int = P(
+        6, "-", "ours",
+        "a contrast family fitted on fewer participants than this gets no stars, only a note",
+        ge=2,
+    )
+    bootstrap_reps: int = P(
+        2000, "-", "ours", "cluster (participant) bootstrap resamples behind the figures' intervals",
+        ge=100,
+    )
+    bootstrap_seed: int = P(0, "-", "ours", "seed of the cluster bootstrap", ge=0)
 
 
 # --------------------------------------------------------------------------- all of it
