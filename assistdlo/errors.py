@@ -23,6 +23,7 @@ __all__ = [
     "MissingTopicError",
     "MissingTransformError",
     "SolverError",
+    "SystemLibraryMissing",
     "format_choices",
 ]
 
@@ -53,6 +54,10 @@ class MissingTransformError(InputError):
 
 class BackendUnavailable(AssistDLOError, ImportError):
     """An optional backend (segmenter, QP solver, log format, robot) is not installed."""
+
+
+class SystemLibraryMissing(BackendUnavailable):
+    """A Python dependency is installed but a system library it loads is not (``make sysdeps``)."""
 
 
 class SolverError(AssistDLOError):

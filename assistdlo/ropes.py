@@ -9,6 +9,7 @@ Read by the synthetic scenes, the simulator and the calibration tool.
 
 from __future__ import annotations
 
+import importlib.resources
 import os
 import re
 import sys
@@ -27,9 +28,22 @@ __all__ = ["DATA_DIR", "ROPES_FILE", "Rope", "data_dir", "get_rope", "load_ropes
 
 
 def data_dir() -> Path:
-    """The project's ``data/`` folder (``$ASSISTDLO_DATA`` overrides)."""
+    """The bundled data folder, the package ``assistdlo.data`` (``$ASSISTDLO_DATA`` overrides).
+
+    In a checkout it is the repository's ``data/`` (found through the editable install); in a
+    wheel it is installed inside the package, so it is found wherever the package is.
+    """
     env = os.environ.get("ASSISTDLO_DATA")
-    return Path(env) if env else Path(__file__).resolve().parents[1] / "data"
+    if env:
+        return Path(env)
+    try:
+        root = importlib.resources.files("assistdlo.data")
+    except ModuleNotFoundError as err:
+        raise ConfigError(
+            "the bundled data (package assistdlo.data) is not installed: install AssistDLO with "
+            "'pip install .' or 'make install', or set ASSISTDLO_DATA to a copy of its data/ "
+            "folder") from err
+    return Path(str(root))
 
 
 DATA_DIR = data_dir()

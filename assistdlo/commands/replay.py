@@ -12,8 +12,9 @@ import argparse
 from pathlib import Path
 
 from assistdlo.params import Params, load_params
+from assistdlo.ropes import data_dir
 
-SAMPLE = Path(__file__).resolve().parents[2] / "data" / "samples" / "sample_trial.bag"
+SAMPLE = data_dir() / "samples" / "sample_trial.bag"
 
 
 def register(sub: argparse._SubParsersAction) -> None:

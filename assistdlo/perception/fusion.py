@@ -19,6 +19,7 @@ import numpy as np
 from assistdlo.errors import InputError
 from assistdlo.params import Params, PerceptionParams
 from assistdlo.perception.segment import perception_params
+from assistdlo.sysdeps import open3d
 from assistdlo.types import RopeState, as_points
 
 __all__ = ["RopeFusion", "voxel_downsample"]
@@ -29,8 +30,7 @@ def voxel_downsample(points: np.ndarray, voxel_m: float) -> np.ndarray:
     pts = as_points("points", points)
     if len(pts) == 0 or voxel_m <= 0:
         return pts.copy()
-    import open3d as o3d
-
+    o3d = open3d()
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
     out = np.asarray(cloud.voxel_down_sample(float(voxel_m)).points, dtype=np.float64)
     order = np.lexsort((out[:, 2], out[:, 1], out[:, 0]))
