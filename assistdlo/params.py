@@ -270,6 +270,19 @@ class PerceptionParams:
         "one crossing (an X gives two junctions about a width apart; shallow crossings more)",
         ge=0,
     )
+    crossing_merge_odd_widths: float = P(
+        5.0, "-", "ours",
+        "traversal: two junction clusters with an odd number of strand ends each, joined by a "
+        "segment shorter than this many widths, are one shallow crossing (an X at 30 deg puts "
+        "its two junctions about 4 widths apart)",
+        ge=0,
+    )
+    crossing_gap_widths: float = P(
+        1.5, "-", "ours",
+        "traversal: a strand end within this many widths of a crossing's junctions joins that "
+        "crossing (a dark seam between the two cords cuts the mask just short of it)",
+        ge=0,
+    )
     crossing_dir_widths: float = P(
         2.5, "-", "ours",
         "traversal: a strand's direction at a crossing is measured from 0.5 to this many rope "

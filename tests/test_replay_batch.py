@@ -53,15 +53,17 @@ def test_find_trials(trials):
 
 def test_failures_are_listed_and_others_complete(serial):
     out, res = serial
-    assert sorted(res.replayed) == ["a", "b", "c_ros2"]
-    assert [n for n, _ in res.failed] == ["d_broken"]
+    assert sorted(res.replayed) == ["a.sa-cbf", "b.sa-cbf", "c_ros2.sa-cbf"]
+    assert [n for n, _ in res.failed] == ["d_broken.sa-cbf"]
     err = res.failed[0][1]
     assert "d_broken.bag" in err and "\n" not in err and err.startswith("BagFormatError")
     rows = list(csv.DictReader(res.index.open()))
     assert [r["trial"] for r in rows] == ["a", "b", "c_ros2", "d_broken"]
+    assert [r["output"] for r in rows] == ["a.sa-cbf", "b.sa-cbf", "c_ros2.sa-cbf", "d_broken.sa-cbf"]
     assert rows[3]["status"] == "failed" and rows[3]["error"] == err
     assert rows[0]["status"] == "ok" and rows[0]["outcome"] == "success" and rows[0]["mode"] == "sa-cbf"
-    assert not (out / "d_broken.mcap").exists()
+    assert not (out / "d_broken.sa-cbf.mcap").exists()
+    assert rows[3]["input_sha256"] and rows[3]["key_sha256"] and rows[3]["mode"] == "sa-cbf"
 
 
 def test_two_workers_give_identical_bytes(trials, serial, tmp_path):
@@ -78,33 +80,53 @@ def test_dask_local_cluster_gives_identical_bytes(trials, serial, tmp_path):
                                   dashboard_address=None) as cluster:
         res = replay_batch(find_trials(trials), tmp_path, mode="sa-cbf", params=load_params(),
                            dask=cluster.scheduler_address)
-    assert sorted(res.replayed) == ["a", "b", "c_ros2"] and len(res.failed) == 1
+    assert sorted(res.replayed) == ["a.sa-cbf", "b.sa-cbf", "c_ros2.sa-cbf"] and len(res.failed) == 1
     assert digests(tmp_path) == digests(out1)
 
 
-def test_resume_skips_complete_trials(trials, tmp_path):
-    logs = [p for p in find_trials(trials) if p.name != "d_broken.bag"]
+def test_resume_skips_only_identical_replays(trials, tmp_path):
+    """The key holds the input's content, mode, params, prompts...: only an identical replay is skipped."""
+    import shutil
+
+    src = tmp_path / "in"
+    src.mkdir()
+    for p in find_trials(trials):
+        if p.name != "d_broken.bag":
+            (shutil.copytree if p.is_dir() else shutil.copy)(p, src / p.name)
+    logs = find_trials(src)
+    out = tmp_path / "out"
     params = load_params()
-    first = replay_batch(logs, tmp_path, params=params, mode="pt")
-    mtimes = {p.name: p.stat().st_mtime_ns for p in tmp_path.iterdir()}
-    again = replay_batch(logs, tmp_path, params=params, mode="pt")
-    assert again.replayed == [] and sorted(again.skipped) == ["a", "b", "c_ros2"]
-    assert {p.name: p.stat().st_mtime_ns for p in tmp_path.iterdir() if p.name != "index.csv"} == \
+    first = replay_batch(logs, out, params=params, mode="pt")
+    mtimes = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
+    again = replay_batch(logs, out, params=params, mode="pt")
+    assert again.replayed == [] and sorted(again.skipped) == ["a.pt", "b.pt", "c_ros2.pt"]
+    assert {p.name: p.stat().st_mtime_ns for p in out.iterdir() if p.name != "index.csv"} == \
         {k: v for k, v in mtimes.items() if k != "index.csv"}
-    assert (tmp_path / "index.csv").read_text() == first.index.read_text()
-    # a newer input is replayed again; a missing output too
+    assert (out / "index.csv").read_text() == first.index.read_text()
+    # a touched but unchanged input stays up to date; changed content, a missing output,
+    # another params value replay again
     future = time.time() + 10
-    os.utime(logs[0], (future, future))
-    (tmp_path / "b.timing.json").unlink()
-    third = replay_batch(logs, tmp_path, params=params, mode="pt")
-    assert sorted(third.replayed) == ["a", "b"] and third.skipped == ["c_ros2"]
-    os.utime(logs[0], None)
+    os.utime(logs[1], (future, future))
+    write_synthetic_log(src / "a.bag", "bag", seconds=0.6, seed=11)
+    (out / "b.pt.timing.json").unlink()
+    third = replay_batch(logs, out, params=params, mode="pt")
+    assert sorted(third.replayed) == ["a.pt", "b.pt"] and third.skipped == ["c_ros2.pt"]
+    other = params.replace(replay={"scene_rate_hz": 5.0})
+    assert sorted(replay_batch(logs, out, params=other, mode="pt").replayed) == ["a.pt", "b.pt",
+                                                                                "c_ros2.pt"]
+    # another mode replays beside the first; the index lists both
+    fourth = replay_batch(logs, out, params=other, mode="va")
+    assert sorted(fourth.replayed) == ["a.va", "b.va", "c_ros2.va"]
+    rows = list(csv.DictReader(fourth.index.open()))
+    assert [(r["trial"], r["mode"]) for r in rows] == [(t, m) for t in ("a", "b", "c_ros2")
+                                                        for m in ("pt", "va")]
+    assert (out / "a.pt.summary.json").exists() and (out / "a.va.summary.json").exists()
 
 
 def test_cli_batch_exit_code(trials, tmp_path, capsys):
     assert main(["replay", str(trials), "--out", str(tmp_path), "--workers", "1", "--mode", "pt"]) == 1
     out = capsys.readouterr().out
-    assert "4 trials: 3 replayed, 0 up to date, 1 failed" in out and "FAILED d_broken" in out
+    assert "4 trials: 3 replayed, 0 up to date, 1 failed" in out and "FAILED d_broken.pt" in out
     ok = [str(trials / "a.bag"), str(trials / "b.mcap")]
     assert main(["replay", *ok, "--out", str(tmp_path), "--mode", "pt"]) == 0
 
@@ -135,5 +157,5 @@ def test_sigint_leaves_no_partial_outputs(tmp_path, workers):
     done = {n.removesuffix(".summary.json") for n in names if n.endswith(".summary.json")}
     assert 1 <= len(done) < 6
     for n in names:  # every output belongs to a complete trial: mcap, timing and summary
-        stem = n.split(".")[0]
+        stem = ".".join(n.split(".")[:2])  # <trial>.<mode>
         assert stem in done, names

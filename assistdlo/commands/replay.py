@@ -1,14 +1,20 @@
 """``assistdlo replay``: re-run logged trials through perception and assistance.
 
 One log (ROS 1 ``.bag``, ROS 2 bag folder or ``.mcap``) is replayed in this
-process; a folder, a glob pattern or several logs run as a resumable batch
-(``--workers N`` processes or ``--dask tcp://HOST:PORT``) that ends with
-``index.csv``. Exit status 1 when any trial of a batch failed.
+process, with a progress bar on a terminal and a warning per missing stream; a
+folder, a glob pattern or several logs run as a resumable batch (``--workers N``
+processes or ``--dask tcp://HOST:PORT``) that ends with ``index.csv``. Outputs
+are ``<trial>.<mode>.mcap/.summary.json/.timing.json``, so several modes share
+one folder. ``--manifest`` gives each log its trial metadata; ``--start/--end/
+--outcome`` give an outcome to logs without ``/trial/events``. Exit status 1
+when any trial of a batch failed.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
+import sys
 from pathlib import Path
 
 from assistdlo.params import Params, load_params
@@ -37,43 +43,95 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="worker processes for a batch (default: params replay.workers)")
     p.add_argument("--dask", metavar="ADDRESS", help="submit the batch to this Dask scheduler")
     p.add_argument("--force", action="store_true", help="replay even trials whose outputs are complete")
+    p.add_argument("--manifest", metavar="CSV",
+                   help="trial metadata, one row per log: log, participant, expertise, rope, mode, "
+                   "trial/order, free extra columns (wins over the logs' /trial/meta)")
+    p.add_argument("--images", action="store_true",
+                   help="add the colour frames (foxglove.CompressedImage, JPEG) to the output MCAP")
+    g = p.add_argument_group("outcome of logs without /trial/events (seconds from the log's start)")
+    g.add_argument("--start", type=float, metavar="S", help="the trial's start")
+    g.add_argument("--end", type=float, metavar="S", help="the trial's end (with --outcome)")
+    g.add_argument("--outcome", choices=("success", "failure"), help="the trial's outcome at --end")
     p.set_defaults(func=run)
 
 
 def _print_summary(s: dict, out: Path) -> None:
     arms = ", ".join(f"{a} {v:.2f} s" for a, v in s["time_engaged_s"].items())
+    cf = " (counterfactual)" if s.get("counterfactual") else ""
     print(f"{s['trial']}: {s['messages_read']} messages, "
-          f"{sum(s['frames_processed'].values())} frames, mode {s['mode']}")
+          f"{sum(s['frames_processed'].values())} frames, mode {s['mode']}{cf}")
     print(f"  engaged: {arms or '-'}; min barrier h: {s['min_barrier_h_m']}; "
           f"QP corrections: {s['qp_corrections']}; outcome: {s['outcome']}"
           + (f" in {s['completion_time_s']:.2f} s" if s["completion_time_s"] is not None else ""))
-    print(f"  -> {out / s['outputs']['mcap']} (open in Foxglove), {out / (s['trial'] + '.summary.json')}")
+    for w in s.get("warnings", []):
+        print(f"  warning: {w}", file=sys.stderr)
+    print(f"  -> {out / s['outputs']['mcap']} (open in Foxglove), {out / (s['name'] + '.summary.json')}")
+
+
+def _outcome(args: argparse.Namespace) -> dict | None:
+    from assistdlo.errors import InputError
+
+    if args.start is None:
+        if args.end is not None or args.outcome is not None:
+            raise InputError("--end and --outcome need --start (seconds from the log's first message)")
+        return None
+    if (args.end is None) != (args.outcome is None):
+        raise InputError("give --end and --outcome together")
+    for flag, v in (("--start", args.start), ("--end", args.end)):
+        if v is not None and not (math.isfinite(v) and v >= 0):
+            raise InputError(f"{flag} must be a finite number of seconds >= 0, got {v!r}")
+    if args.end is not None and args.end < args.start:
+        raise InputError(f"--end {args.end} is before --start {args.start}")
+    return {"start_s": args.start, "end_s": args.end, "outcome": args.outcome, "source": "command line"}
+
+
+def _report_manifest(res) -> None:
+    for log in res.unmatched_logs:
+        print(f"  warning: no manifest row for {log} (metadata from its /trial/meta only)",
+              file=sys.stderr)
+    for row in res.unused_rows:
+        print(f"  warning: manifest row {row.row} names no log given: {row.log!r}", file=sys.stderr)
 
 
 def run(args: argparse.Namespace) -> int:
-    from assistdlo.io.batch import find_trials, replay_batch
+    from assistdlo.io.batch import find_trials, replay_batch, replay_key
     from assistdlo.io.readers import detect_format
-    from assistdlo.io.replay import replay_trial
+    from assistdlo.io.replay import output_name, replay_trial
     from assistdlo.io.topics import load_topic_map
+    from assistdlo.io.trial import Manifest
 
     params = load_params(args.params)
     tm = load_topic_map(args.topics)
     out = Path(args.out)
+    outcome = _outcome(args)
+    manifest = Manifest.read(args.manifest) if args.manifest else None
     single = len(args.inputs) == 1 and not args.dask and args.workers is None and (
         Path(args.inputs[0]).is_file() or (Path(args.inputs[0]) / "metadata.yaml").exists())
     if single:
-        detect_format(args.inputs[0])
-        s = replay_trial(args.inputs[0], out, mode=args.mode, params=params, topic_map=tm,
-                         prompts=args.prompts)
+        log = Path(args.inputs[0])
+        detect_format(log)
+        meta, source = None, "manifest"
+        if manifest is not None:
+            rows, _, _ = manifest.match([log], [log.parent])
+            if log in rows:
+                meta, source = dict(rows[log].values), f"manifest {manifest.path.name} row {rows[log].row}"
+            else:
+                print(f"  warning: no manifest row names {log}", file=sys.stderr)
+        key = replay_key(log, args.mode, params, tm, args.prompts, meta, outcome, args.images)
+        s = replay_trial(log, out, mode=args.mode, params=params, topic_map=tm, prompts=args.prompts,
+                         name=output_name(log, args.mode), meta=meta, meta_source=source,
+                         outcome=outcome, images=args.images, progress=sys.stderr.isatty(), key=key)
         _print_summary(s, out)
         return 0
     trials = find_trials(args.inputs, exclude=out)
     workers = params.replay.workers if args.workers is None else args.workers
     res = replay_batch(trials, out, mode=args.mode, params=params, workers=workers,
                        dask=args.dask, resume=not args.force, progress=True, topic_map=tm,
-                       prompts=args.prompts)
+                       prompts=args.prompts, manifest=manifest, roots=args.inputs,
+                       outcome=outcome, images=args.images)
     print(f"{len(trials)} trials: {len(res.replayed)} replayed, {len(res.skipped)} up to date, "
           f"{len(res.failed)} failed -> {res.index}")
+    _report_manifest(res)
     for name, err in res.failed:
         print(f"  FAILED {name}: {err}")
     return 0 if res.ok else 1

@@ -2,13 +2,21 @@
 
 * :func:`find_trials` expands a folder (every ``.bag``, ``.mcap`` and ROS 2
   bag folder in it, recursively) or a glob pattern.
-* :func:`replay_batch` replays the trials that are not already complete
-  (all three outputs present and newer than the log and its prompts file),
-  with a ``rich`` progress bar, on ``workers`` processes (1: in this process)
+* :func:`replay_batch` replays the trials that are not already complete, with
+  a ``rich`` progress bar, on ``workers`` processes (1: in this process)
   or on an existing ``dask.distributed`` scheduler. One failing trial never
   stops the others: its one-line error goes into ``index.csv``.
-* ``index.csv`` (one row per trial, sorted by name, written atomically) holds
-  the main summary fields of every trial, replayed now or before.
+* Each replay is keyed by everything that changes its outputs
+  (:func:`replay_key`): the log's content hash, the mode, the parameters, the
+  topic map, the prompts (file and images), the trial metadata (manifest row)
+  and outcome given, ``--images`` and the package version. A trial is up to
+  date only when its summary holds the same key; ``resume=False`` always replays.
+* Outputs are named ``<trial>.<mode>.*`` (:func:`~assistdlo.io.replay.output_name`),
+  so replays under several modes live side by side in one folder.
+* ``index.csv`` (one row per output in the folder, sorted, written atomically)
+  holds the main summary fields and the key of every replay there, made now or before.
+* A :class:`~assistdlo.io.trial.Manifest` gives each log its metadata; logs
+  without a row and rows without a log are listed in the result.
 
 Outputs are identical whatever the number of workers or the executor: each
 trial is replayed by the same deterministic :func:`~assistdlo.io.replay.replay_trial`.
@@ -20,6 +28,7 @@ from __future__ import annotations
 
 import csv
 import glob
+import hashlib
 import io
 import json
 from collections.abc import Callable, Iterable, Sequence
@@ -30,8 +39,9 @@ from typing import Any
 
 from assistdlo.errors import InputError
 from assistdlo.files import atomic_write_text
-from assistdlo.io.replay import default_prompts, output_paths, replay_trial, trial_name
-from assistdlo.io.topics import TopicMap
+from assistdlo.io.replay import default_prompts, output_name, output_paths, replay_trial, trial_name
+from assistdlo.io.topics import TopicMap, default_topic_map
+from assistdlo.io.trial import Manifest, ManifestRow
 from assistdlo.params import Params
 
 __all__ = [
@@ -41,13 +51,16 @@ __all__ = [
     "is_complete",
     "replay_batch",
     "replay_job",
+    "replay_key",
 ]
 
 INDEX_COLUMNS = (
-    "trial", "status", "error", "mode", "duration_s", "messages_read", "frames_processed",
+    "output", "trial", "status", "error", "mode", "recorded_mode", "counterfactual", "participant",
+    "rope", "condition", "duration_s", "messages_read", "frames_processed",
     "observations", "empty_observations", "time_engaged_left_s", "time_engaged_right_s",
     "min_barrier_h_m", "qp_corrections", "grasp_events", "outcome", "completion_time_s",
-    "safety_stops", "params_sha256",
+    "safety_stops", "warnings", "input_sha256", "params_sha256", "topics_sha256", "prompts_sha256",
+    "meta_sha256", "images", "version", "key_sha256",
 )
 
 
@@ -60,6 +73,8 @@ class BatchResult:
     skipped: list[str] = field(default_factory=list)
     failed: list[tuple[str, str]] = field(default_factory=list)
     index: Path | None = None
+    unmatched_logs: list[Path] = field(default_factory=list)  # logs the manifest does not name
+    unused_rows: list[ManifestRow] = field(default_factory=list)  # manifest rows naming no log
 
     @property
     def ok(self) -> bool:
@@ -101,20 +116,67 @@ def find_trials(spec: str | Path | Sequence[str | Path], exclude: str | Path | N
     return out
 
 
-def _mtime(p: Path) -> float:
-    if p.is_dir():
-        return max([p.stat().st_mtime, *(c.stat().st_mtime for c in p.rglob("*"))])
-    return p.stat().st_mtime
+def _sha256_of(path: Path) -> str:
+    """Content hash of a file, or of a folder's files (relative names and contents)."""
+    h = hashlib.sha256()
+    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
+    for f in files:
+        h.update(f.relative_to(path).as_posix().encode() if f != path else b"")
+        with open(f, "rb") as fh:
+            for chunk in iter(lambda: fh.read(1 << 20), b""):
+                h.update(chunk)
+    return h.hexdigest()
 
 
-def is_complete(log: Path, out_dir: str | Path, prompts: str | Path | None = None) -> bool:
-    """True when the trial's outputs all exist and are newer than its inputs."""
-    outs = output_paths(out_dir, trial_name(log))
+def _digest(obj: Any) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _prompts_digest(prompts: Path | None) -> str:
+    """Hash of a prompts file and the reference images it names ('' without prompts)."""
+    if prompts is None:
+        return ""
+    h = hashlib.sha256(prompts.read_bytes())
+    try:
+        entries = json.loads(prompts.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        entries = []  # replay reports the bad file itself
+    for e in entries if isinstance(entries, list) else []:
+        img = prompts.parent / str(e.get("image", "")) if isinstance(e, dict) else None
+        if img is not None and img.is_file():
+            h.update(img.read_bytes())
+    return h.hexdigest()
+
+
+def replay_key(log: str | Path, mode: str, params: Params, topic_map: TopicMap | None = None,
+               prompts: str | Path | None = None, meta: dict[str, Any] | None = None,
+               outcome: dict[str, Any] | None = None, images: bool = False) -> dict[str, Any]:
+    """Everything that changes a replay's outputs, hashed (``key_sha256`` over the rest)."""
+    from assistdlo import __version__
+    from assistdlo.io.replay import _params_digest
+
+    log = Path(log)
+    prompt = Path(prompts) if prompts is not None else default_prompts(log)
+    key = {"input_sha256": _sha256_of(log), "mode": mode, "params_sha256": _params_digest(params),
+           "topics_sha256": _digest((topic_map or default_topic_map()).to_dict()),
+           "prompts_sha256": _prompts_digest(prompt),
+           "meta_sha256": _digest({"meta": meta or {}, "outcome": outcome or {}}) if meta or outcome else "",
+           "images": bool(images), "version": __version__}
+    key["key_sha256"] = _digest(key)
+    return key
+
+
+def is_complete(log: Path, out_dir: str | Path, key: dict[str, Any]) -> bool:
+    """True when the replay's outputs all exist and its summary holds the same ``key``."""
+    outs = output_paths(out_dir, output_name(log, key["mode"]))
     if not all(p.exists() for p in outs.all()):
         return False
-    prompt = Path(prompts) if prompts is not None else default_prompts(log)
-    inputs = [log] + [p for p in [prompt] if p is not None]
-    return min(p.stat().st_mtime for p in outs.all()) >= max(_mtime(p) for p in inputs)
+    try:
+        summary = json.loads(outs.summary.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError):
+        return False
+    return isinstance(summary, dict) and (summary.get("replay_key") or {}).get("key_sha256") == \
+        key["key_sha256"]
 
 
 def _one_line(err: BaseException, log: Path) -> str:
@@ -125,25 +187,38 @@ def _one_line(err: BaseException, log: Path) -> str:
 
 
 def replay_job(log: str | Path, out_dir: str | Path, mode: str, params: Params,
-               topic_map: TopicMap | None = None, prompts: str | Path | None = None) -> dict[str, Any]:
+               topic_map: TopicMap | None = None, prompts: str | Path | None = None,
+               meta: dict[str, Any] | None = None, meta_source: str = "manifest",
+               outcome: dict[str, Any] | None = None, images: bool = False,
+               key: dict[str, Any] | None = None) -> dict[str, Any]:
     """Replay one trial; never raises for a bad trial (status 'failed' + one-line error)."""
     log = Path(log)
+    name = output_name(log, mode)
     try:
         summary = replay_trial(log, out_dir, mode=mode, params=params, topic_map=topic_map,
-                               prompts=prompts)
+                               prompts=prompts, name=name, meta=meta, meta_source=meta_source,
+                               outcome=outcome, images=images, key=key)
     except Exception as err:  # the batch boundary: one bad trial must not stop the others
-        return {"trial": trial_name(log), "status": "failed", "error": _one_line(err, log)}
-    return {"trial": trial_name(log), "status": "ok", "error": "", "summary": summary}
+        return {"output": name, "trial": trial_name(log), "status": "failed",
+                "error": _one_line(err, log), "key": key or {}, "mode": mode}
+    return {"output": name, "trial": trial_name(log), "status": "ok", "error": "", "summary": summary}
 
 
 def _row(result: dict[str, Any]) -> dict[str, Any]:
     row = dict.fromkeys(INDEX_COLUMNS, "")
-    row.update(trial=result["trial"], status=result["status"], error=result.get("error", ""))
+    row.update(output=result["output"], trial=result["trial"], status=result["status"],
+               error=result.get("error", ""), mode=result.get("mode", ""))
+    row.update({k: v for k, v in (result.get("key") or {}).items() if k in INDEX_COLUMNS})
     s = result.get("summary")
     if s:
         engaged = s.get("time_engaged_s", {})
+        meta = s.get("meta") or {}
         row.update(
-            mode=s["mode"], duration_s=s["duration_s"], messages_read=s["messages_read"],
+            mode=s["mode"], recorded_mode=s.get("recorded_mode") or "",
+            counterfactual="" if s.get("counterfactual") is None else s["counterfactual"],
+            participant=meta.get("participant", ""), rope=meta.get("rope", ""),
+            condition=meta.get("mode", ""), duration_s=s["duration_s"],
+            messages_read=s["messages_read"],
             frames_processed=sum(s["frames_processed"].values()), observations=s["observations"],
             empty_observations=s["empty_observations"],
             time_engaged_left_s=engaged.get("left", ""), time_engaged_right_s=engaged.get("right", ""),
@@ -151,15 +226,34 @@ def _row(result: dict[str, Any]) -> dict[str, Any]:
             qp_corrections=s["qp_corrections"], grasp_events=len(s["grasp_events"]),
             outcome=s["outcome"],
             completion_time_s="" if s["completion_time_s"] is None else s["completion_time_s"],
-            safety_stops=s["safety_stops"], params_sha256=s["params_sha256"])
+            safety_stops=s["safety_stops"], warnings=len(s.get("warnings", [])),
+            params_sha256=s["params_sha256"])
+        row.update({k: v for k, v in (s.get("replay_key") or {}).items() if k in INDEX_COLUMNS})
     return row
+
+
+def _others(out_dir: Path, done: set[str]) -> list[dict[str, Any]]:
+    """Index rows of the earlier replays in ``out_dir`` that this batch did not touch."""
+    rows = []
+    for p in sorted(out_dir.glob("*.summary.json")):
+        name = p.name.removesuffix(".summary.json")
+        if name in done or not all(q.exists() for q in output_paths(out_dir, name).all()):
+            continue
+        try:
+            s = json.loads(p.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError, UnicodeDecodeError):
+            continue
+        if isinstance(s, dict) and "messages_read" in s:
+            rows.append(_row({"output": name, "trial": s.get("trial", name.split(".")[0]), "status": "ok",
+                              "summary": s}))
+    return rows
 
 
 def _write_index(path: Path, rows: list[dict[str, Any]]) -> None:
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=list(INDEX_COLUMNS), lineterminator="\n")
     w.writeheader()
-    for r in sorted(rows, key=lambda r: r["trial"]):
+    for r in sorted(rows, key=lambda r: r["output"]):
         w.writerow(r)
     atomic_write_text(path, buf.getvalue())
 
@@ -219,7 +313,9 @@ def _submit_pool(workers: int) -> tuple[Callable[..., Future], Callable[[], None
 def replay_batch(trials: Iterable[str | Path], out_dir: str | Path, *, mode: str = "sa-cbf",
                  params: Params, workers: int = 1, dask: str | None = None,
                  resume: bool = True, progress: bool = False,
-                 topic_map: TopicMap | None = None, prompts: str | Path | None = None) -> BatchResult:
+                 topic_map: TopicMap | None = None, prompts: str | Path | None = None,
+                 manifest: Manifest | None = None, roots: Sequence[str | Path] = (),
+                 outcome: dict[str, Any] | None = None, images: bool = False) -> BatchResult:
     """Replay ``trials`` into ``out_dir`` and write ``out_dir/index.csv``.
 
     Parameters
@@ -229,55 +325,72 @@ def replay_batch(trials: Iterable[str | Path], out_dir: str | Path, *, mode: str
     dask : str, optional
         Address of a ``dask.distributed`` scheduler, e.g. ``tcp://host:8786``.
     resume : bool
-        Skip trials whose outputs are complete and newer than their inputs.
+        Skip trials whose outputs are complete and hold the same :func:`replay_key`.
     progress : bool
         Show a ``rich`` progress bar.
     prompts : path, optional
         One prompts file for every trial (default: each log's ``<stem>.prompts.json``).
+    manifest : Manifest, optional
+        Trial metadata per log, matched by :meth:`~assistdlo.io.trial.Manifest.match`
+        against the logs' names and their paths relative to ``roots``.
+    outcome : dict, optional
+        ``start_s``/``end_s``/``outcome`` for every trial (see :func:`~assistdlo.io.replay.replay_trial`).
+    images : bool
+        Colour frames in the output MCAPs.
     """
     logs = [Path(t) for t in trials]
     names = [trial_name(p) for p in logs]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
-        raise InputError(f"trial names must be unique within a batch (outputs are <name>.mcap); "
-                         f"duplicates: {dup}")
+        raise InputError(f"trial names must be unique within a batch (outputs are "
+                         f"<name>.<mode>.mcap); duplicates: {dup}")
     if not isinstance(workers, int) or workers < 1:
         raise InputError(f"workers must be an integer >= 1, got {workers!r}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     res = BatchResult()
+    rows: dict[Path, ManifestRow] = {}
+    source = ""
+    if manifest is not None:
+        rows, res.unmatched_logs, res.unused_rows = manifest.match(logs, roots)
+        source = f"manifest {manifest.path.name}"
     todo = []
     for log in logs:
-        if resume and is_complete(log, out_dir, prompts):
-            summary = json.loads(output_paths(out_dir, trial_name(log)).summary.read_text())
-            res.rows.append(_row({"trial": trial_name(log), "status": "ok", "summary": summary}))
-            res.skipped.append(trial_name(log))
+        row = rows.get(log)
+        meta = dict(row.values) if row is not None else None
+        src = f"{source} row {row.row}" if row is not None else source
+        key = replay_key(log, mode, params, topic_map, prompts, meta, outcome, images)
+        if resume and is_complete(log, out_dir, key):
+            name = output_name(log, mode)
+            summary = json.loads(output_paths(out_dir, name).summary.read_text())
+            res.rows.append(_row({"output": name, "trial": trial_name(log), "status": "ok",
+                                  "summary": summary}))
+            res.skipped.append(name)
         else:
-            todo.append(log)
+            todo.append((log, out_dir, mode, params, topic_map, prompts, meta, src, outcome, images,
+                         key))
 
     def collect(result: dict[str, Any]) -> None:
         res.rows.append(_row(result))
         if result["status"] == "ok":
-            res.replayed.append(result["trial"])
+            res.replayed.append(result["output"])
         else:
-            res.failed.append((result["trial"], result["error"]))
+            res.failed.append((result["output"], result["error"]))
 
     from rich.progress import Progress
 
     with Progress(disable=not progress, transient=False) as bar:
         task = bar.add_task(f"replay ({mode})", total=len(todo))
         if dask:
-            _run_dask(dask, todo, out_dir, mode, params, topic_map, prompts, collect,
-                      lambda: bar.advance(task))
+            _run_dask(dask, todo, collect, lambda: bar.advance(task))
         elif workers == 1 or len(todo) <= 1:
-            for log in todo:
-                collect(replay_job(log, out_dir, mode, params, topic_map, prompts))
+            for job in todo:
+                collect(replay_job(*job))
                 bar.advance(task)
         else:
             submit, shutdown = _submit_pool(min(workers, len(todo)))
             try:
-                futs = [submit(_pool_job, log, out_dir, mode, params, topic_map, prompts)
-                        for log in todo]
+                futs = [submit(_pool_job, *job) for job in todo]
                 for f in as_completed(futs):
                     collect(f.result())
                     bar.advance(task)
@@ -285,13 +398,12 @@ def replay_batch(trials: Iterable[str | Path], out_dir: str | Path, *, mode: str
                 shutdown()
     res.failed.sort()
     res.index = out_dir / "index.csv"
+    res.rows += _others(out_dir, {r["output"] for r in res.rows})
     _write_index(res.index, res.rows)
     return res
 
 
-def _run_dask(address: str, todo: list[Path], out_dir: Path, mode: str, params: Params,
-              topic_map: TopicMap | None, prompts: str | Path | None,
-              collect: Callable[[dict], None],
+def _run_dask(address: str, todo: list[tuple], collect: Callable[[dict], None],
               advance: Callable[[], None]) -> None:
     try:
         from distributed import Client
@@ -305,9 +417,10 @@ def _run_dask(address: str, todo: list[Path], out_dir: Path, mode: str, params: 
     except OSError as err:
         raise InputError(f"cannot connect to the Dask scheduler at {address!r}: {err}") from err
     try:
-        futs = [client.submit(replay_job, str(log), str(out_dir), mode, params, topic_map,
-                              None if prompts is None else str(prompts), pure=False, key=f"replay-{trial_name(log)}-{i}")
-                for i, log in enumerate(todo)]
+        futs = [client.submit(replay_job, str(job[0]), str(job[1]), *job[2:5],
+                              None if job[5] is None else str(job[5]), *job[6:], pure=False,
+                              key=f"replay-{output_name(job[0], job[2])}-{i}")
+                for i, job in enumerate(todo)]
         for f in dask_completed(futs):
             collect(f.result())
             advance()

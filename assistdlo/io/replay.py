@@ -12,11 +12,20 @@ Messages are fed in log-time order (:class:`~assistdlo.io.trial.TrialLog`):
   ``sa-cbf``) assumes ideal tracking: the robot is where it was last commanded
   (the recorded pose until the first command).
 
-Outputs in ``out_dir`` (each written atomically, the summary last):
+Outputs in ``out_dir`` (each written atomically, the summary last), named
+``<name>`` (the log's stem by default; ``assistdlo replay`` uses
+``<trial>.<mode>`` so replays under several modes live side by side):
 
-* ``<trial>.mcap``: Foxglove MCAP (:mod:`assistdlo.io.foxglove_out`), byte-identical;
-* ``<trial>.summary.json``: counts, engagement, barrier, QP, grasps, outcome; byte-identical;
-* ``<trial>.timing.json``: wall-clock latencies per stage; differs run to run.
+* ``<name>.mcap``: Foxglove MCAP (:mod:`assistdlo.io.foxglove_out`), byte-identical;
+  with ``images=True`` also each perceived colour frame (``/camera/<camera>/image``,
+  ``foxglove.CompressedImage``, JPEG);
+* ``<name>.summary.json``: counts, engagement, barrier, QP, grasps, trial
+  events and the trials they hold (:mod:`assistdlo.analysis.trialtable`), trial
+  metadata with each field's source, ``recorded_mode``, ``counterfactual``
+  (``--mode`` other than the recorded mode: the rope never responded to those
+  commands; the outcome is the recorded events'), ``warnings`` (missing streams);
+  byte-identical;
+* ``<name>.timing.json``: wall-clock latencies per stage; differs run to run.
 """
 
 from __future__ import annotations
@@ -41,12 +50,12 @@ from assistdlo.files import atomic_path
 from assistdlo.io.foxglove_out import ReplayMcapWriter
 from assistdlo.io.summary import ReplayStats
 from assistdlo.io.topics import TopicMap
-from assistdlo.io.trial import TrialLog
+from assistdlo.io.trial import OUTCOME_COLUMNS, TrialLog, meta_topic
 from assistdlo.params import Params, load_params
 from assistdlo.types import ArmInput, Pose
 
-__all__ = ["REPLAY_MODES", "TrialOutputs", "barrier_mesh", "load_segmenters", "output_paths",
-           "replay_trial", "trial_name"]
+__all__ = ["REPLAY_MODES", "TrialOutputs", "barrier_mesh", "load_segmenters", "output_name",
+           "output_paths", "replay_trial", "trial_name"]
 
 REPLAY_MODES = (*MODES, "recorded")
 _WRIST = ("left", "right")
@@ -68,6 +77,11 @@ def trial_name(path: str | Path) -> str:
     """Name of a trial from its (first) log: the file stem or bag folder name."""
     p = Path(path)
     return p.name if p.is_dir() else p.stem
+
+
+def output_name(path: str | Path, mode: str) -> str:
+    """Output name of a log replayed under ``mode``: ``<trial>.<mode>`` (modes side by side)."""
+    return f"{trial_name(path)}.{mode}"
 
 
 def output_paths(out_dir: str | Path, name: str) -> TrialOutputs:
@@ -132,7 +146,10 @@ def _params_digest(params: Params) -> str:
 def replay_trial(paths: str | Path | Sequence[str | Path], out_dir: str | Path, *,
                  mode: str = "sa-cbf", params: Params | None = None,
                  topic_map: TopicMap | None = None, prompts: str | Path | None = None,
-                 name: str | None = None) -> dict[str, Any]:
+                 name: str | None = None, meta: dict[str, Any] | None = None,
+                 meta_source: str = "manifest", outcome: dict[str, Any] | None = None,
+                 images: bool = False, progress: bool = False,
+                 key: dict[str, Any] | None = None) -> dict[str, Any]:
     """Replay one trial and write its outputs; returns the summary dict.
 
     Parameters
@@ -142,10 +159,26 @@ def replay_trial(paths: str | Path | Sequence[str | Path], out_dir: str | Path, 
     out_dir : path
         Output folder (created).
     mode : {'pt', 'va', 'sa-lb', 'sa-cbf', 'recorded'}
+        'recorded' follows the mode topic, or the trial's condition (``meta``
+        or ``/trial/meta`` ``mode``) when the log has none.
     prompts : path, optional
         Colour-segmenter prompts JSON; defaults to ``<stem>.prompts.json`` beside the log.
     name : str, optional
         Trial name for the output files (default: the first log's stem).
+    meta : dict, optional
+        Trial metadata (a manifest row); wins over the log's ``/trial/meta``.
+    meta_source : str
+        Where ``meta`` came from (recorded per field in the summary).
+    outcome : dict, optional
+        ``start_s`` and optionally ``end_s`` and ``outcome`` (seconds from the
+        log's first message) for a log without trial events; ``source`` names
+        where they came from. Manifest columns of the same names also count.
+    images : bool
+        Also write each perceived colour frame as ``foxglove.CompressedImage`` (JPEG).
+    progress : bool
+        Show a ``rich`` progress bar (messages read).
+    key : dict, optional
+        The batch key of this replay (stored in the summary; see :mod:`assistdlo.io.batch`).
 
     Raises
     ------
@@ -161,6 +194,8 @@ def replay_trial(paths: str | Path | Sequence[str | Path], out_dir: str | Path, 
     name = name or trial_name(paths[0])
     outs = output_paths(out_dir, name)
     prompts = prompts if prompts is not None else default_prompts(paths[0])
+    opts = _Options(mode, topic_map, prompts, dict(meta or {}), meta_source, outcome, images,
+                    progress, key)
     wall0 = time.perf_counter()
     stats = ReplayStats(params)
     # all three outputs go to temporary files first; on success they are renamed
@@ -170,13 +205,25 @@ def replay_trial(paths: str | Path | Sequence[str | Path], out_dir: str | Path, 
         tmp_summary = stack.enter_context(atomic_path(outs.summary))
         tmp_timing = stack.enter_context(atomic_path(outs.timing))
         tmp_mcap = stack.enter_context(atomic_path(outs.mcap))
-        summary, timing = _replay(paths, tmp_mcap, outs, name, mode, params, topic_map, prompts,
-                                  stats)
+        summary, timing = _replay(paths, tmp_mcap, outs, name, params, opts, stats)
         timing["wall_s"] = time.perf_counter() - wall0
         timing["realtime_factor"] = summary["duration_s"] / timing["wall_s"]
         _write(tmp_timing, json.dumps(timing, indent=2, sort_keys=True) + "\n")
         _write(tmp_summary, json.dumps(summary, indent=2, sort_keys=True) + "\n")
     return summary
+
+
+@dataclass(frozen=True)
+class _Options:
+    mode: str
+    topic_map: TopicMap | None
+    prompts: str | Path | None
+    meta: dict[str, Any]
+    meta_source: str
+    outcome: dict[str, Any] | None
+    images: bool
+    progress: bool
+    key: dict[str, Any] | None
 
 
 def _write(path: Path, text: str) -> None:
@@ -186,36 +233,143 @@ def _write(path: Path, text: str) -> None:
         os.fsync(fh.fileno())
 
 
-def _replay(paths: list[Path], tmp_mcap: Path, outs: TrialOutputs, name: str, mode: str,
-            params: Params, topic_map: TopicMap | None, prompts: str | Path | None,
-            stats: ReplayStats) -> tuple[dict[str, Any], dict[str, Any]]:
-    with TrialLog(paths, params, topic_map) as log:
+def _trial_meta(log: TrialLog, opts: _Options) -> tuple[dict[str, Any], dict[str, str]]:
+    """Metadata of the trial (manifest over /trial/meta) and each field's source."""
+    topic = meta_topic(log.tm)
+    meta = dict(log.meta)
+    sources = dict.fromkeys(meta, f"topic {topic}")
+    for k, v in opts.meta.items():
+        if k in OUTCOME_COLUMNS or k == "log":
+            continue
+        meta[k] = v
+        sources[k] = opts.meta_source
+    return meta, sources
+
+
+def _outcome_override(opts: _Options) -> dict[str, Any] | None:
+    given = opts.outcome or {k: opts.meta[k] for k in OUTCOME_COLUMNS if k in opts.meta} or None
+    if not given:
+        return None
+    src = given.get("source", opts.meta_source if not opts.outcome else "command line")
+    end = given.get("end_s")
+    return {"start_s": float(given["start_s"]), "end_s": None if end is None else float(end),
+            "outcome": None if given.get("outcome") is None else str(given["outcome"]).lower(),
+            "source": src}
+
+
+def _missing_streams(log: TrialLog, mode: str, override: bool) -> list[str]:
+    """One warning per expected stream the log lacks (the result may be incomplete)."""
+    tm, have, out = log.tm, log.topics, []
+    for c in log.cameras:
+        if not log.has_depth[c]:
+            out.append(f"camera {c!r}: no depth topic {log.image_topics[c][1]!r}, so every observation "
+                       "of this camera is empty (no 3-D rope, the modes pass the human through)")
+    for a in log.arms:
+        if mode == "recorded" and tm.arms[a].robot_pose not in have:
+            out.append(f"arm {a!r}: no robot pose topic {tm.arms[a].robot_pose!r}; --mode recorded "
+                       "uses the human input as the robot pose")
+        if tm.arms[a].gripper_cmd not in have and tm.arms[a].gripper_state not in have:
+            out.append(f"arm {a!r}: no gripper topic ({tm.arms[a].gripper_cmd!r} or "
+                       f"{tm.arms[a].gripper_state!r}): the gripper counts as open throughout")
+    if tm.events not in have and not override:
+        out.append(f"no trial events topic {tm.events!r}: the trial has no start or outcome (give "
+                   "--start/--end/--outcome, or manifest columns start_s, end_s, outcome)")
+    return out
+
+
+def _replay(paths: list[Path], tmp_mcap: Path, outs: TrialOutputs, name: str, params: Params,
+            opts: _Options, stats: ReplayStats) -> tuple[dict[str, Any], dict[str, Any]]:
+    mode = opts.mode
+    with TrialLog(paths, params, opts.topic_map) as log:
         tm = log.tm
+        meta, sources = _trial_meta(log, opts)
+        condition = str(meta.get("mode", "")).strip().lower()
+        modes = list(log.modes)
         if mode == "recorded":
-            if not log.modes:
+            if not modes and condition in MODES:
+                modes = [(0.0, condition)]  # the condition the participant had
+            if not modes:
                 raise MissingTopicError(f"{log.name}: --mode recorded needs the mode topic "
-                                        f"{tm.mode!r}, which has no messages")
-            bad = sorted({m for _, m in log.modes} - set(MODES))
+                                        f"{tm.mode!r}, which has no messages, or a known mode "
+                                        f"{format_choices(MODES)} as the trial's 'mode' (manifest "
+                                        f"or {meta_topic(tm)!r}); got {meta.get('mode')!r}")
+            bad = sorted({m for _, m in modes} - set(MODES))
             if bad:
                 raise InputError(f"{log.name}: topic {tm.mode!r} has mode(s) {bad}; valid modes "
                                  f"are {format_choices(MODES)}")
+        recorded = modes[0][1] if modes else (condition if condition in MODES else None)
+        counterfactual = (None if recorded is None else
+                          mode != "recorded" and any(m != mode for m in {recorded, *(m for _, m in modes)}))
+        override = _outcome_override(opts)
+        warnings = _missing_streams(log, mode, override is not None)
+        if recorded is None:
+            warnings.append(f"no mode topic {tm.mode!r} and no known trial 'mode': cannot tell "
+                            "whether this replay is counterfactual")
+        elif counterfactual:
+            warnings.append(f"counterfactual: replayed under {mode}, recorded under {recorded}; the "
+                            "rope never responded to these commands (outcome from the recorded events)")
         cameras = [c for c in log.cameras if c in _WRIST] or list(log.cameras)
-        loop = AssistLoop(params, log.modes[0][1] if mode == "recorded" else mode, cameras=cameras,
-                          segmenters=load_segmenters(prompts, cameras, params))
+        loop = AssistLoop(params, modes[0][1] if mode == "recorded" else mode, cameras=cameras,
+                          segmenters=load_segmenters(opts.prompts, cameras, params))
         stats.modes = list(log.modes)
-        _run(log, loop, tmp_mcap, stats, params, mode == "recorded")
+        with _progress(opts.progress, name, log.counts) as advance:
+            _run(log, loop, tmp_mcap, stats, params, mode == "recorded", opts.images, advance)
         t_first, t_last = log.time_range
         messages_read = log.messages_read
+    if stats.observations and stats.empty_observations == stats.observations:
+        warnings.append(f"all {stats.observations} observations were empty (no rope found): check "
+                        "the depth stream and the prompts")
     duration = float(t_last - t_first)
     summary = stats.summary(
         name=name, inputs=[p.name for p in paths], mode=mode, duration_s=duration,
         messages_read=messages_read, params_sha256=_params_digest(params),
-        outputs={"mcap": outs.mcap.name, "timing": outs.timing.name})
+        outputs={"mcap": outs.mcap.name, "timing": outs.timing.name},
+        log_range_s=(t_first, t_last), override=override)
+    summary.update(
+        trial=trial_name(paths[0]), name=name, meta=meta, meta_sources=sources, recorded_mode=recorded, counterfactual=counterfactual,
+        outcome_source=(override or {}).get("source") or ("recorded events" if stats.events else None),
+        images=bool(opts.images), warnings=warnings, replay_key=opts.key or {})
     return summary, stats.timing(0.0, duration)
 
 
+@contextlib.contextmanager
+def _progress(show: bool, name: str, total: int):
+    """A ``rich`` bar over the messages read (yields ``advance(n_read)``; a no-op when hidden)."""
+    if not show:
+        yield lambda n: None
+        return
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
+    with Progress("{task.description}", BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  transient=True) as bar:
+        task = bar.add_task(f"replay {name}", total=total if total > 0 else None)
+        yield lambda n: bar.update(task, completed=n)
+
+
+def _jpeg(rgb: np.ndarray, quality: int) -> bytes:
+    import cv2
+
+    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR),
+                           [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:  # pragma: no cover - OpenCV encodes any uint8 RGB image
+        raise InputError("cannot encode a colour frame as JPEG")
+    return buf.tobytes()
+
+
+def _image(out: ReplayMcapWriter, camera: str, frame_id: str, stamp: float, rgb: np.ndarray,
+           quality: int) -> None:
+    """A colour frame on ``/camera/<camera>/image`` as ``foxglove.CompressedImage``."""
+    from foxglove.messages import CompressedImage, Timestamp
+
+    t = _ns(stamp)
+    msg = CompressedImage(timestamp=Timestamp(t // 1_000_000_000, t % 1_000_000_000),
+                          frame_id=frame_id, data=_jpeg(rgb, quality), format="jpeg")
+    out._log(f"/camera/{camera}/image", "CompressedImage", msg, t)
+
+
 def _run(log: TrialLog, loop: AssistLoop, mcap_path: Path, stats: ReplayStats,
-         params: Params, recorded: bool) -> None:
+         params: Params, recorded: bool, images: bool = False,
+         advance: Any = lambda n: None) -> None:
     """The event loop of :func:`replay_trial` (writes the MCAP)."""
     tm = log.tm
     deferred = log.has_perception_done
@@ -237,6 +391,7 @@ def _run(log: TrialLog, loop: AssistLoop, mcap_path: Path, stats: ReplayStats,
             out.rope(_ns(t), loop.rope_state(t))
 
         for ev in log.events():
+            advance(log.messages_read)
             kind, src = ev.kind, ev.source
             if kind == "frame":
                 frame = ev.value
@@ -246,6 +401,9 @@ def _run(log: TrialLog, loop: AssistLoop, mcap_path: Path, stats: ReplayStats,
                 stats.frame(src, processed=True)
                 out.transforms(_ns(ev.stamp), [(tm.world_frame, tm.cameras[src].frame,
                                                 frame.T_world_camera)])
+                if images:
+                    _image(out, src, tm.cameras[src].frame, ev.stamp, frame.rgb,
+                           params.replay.images_jpeg_quality)
                 if deferred:
                     pending[(src, round(ev.stamp, 6))] = loop.perceive(frame)
                 else:

@@ -19,52 +19,39 @@ from assistdlo.types import ArmCommand
 
 __all__ = ["ReplayStats", "trial_outcome"]
 
-TERMINAL_EVENTS = ("success", "failure")
 
 
-def trial_outcome(events: list[tuple[float, str]], params: Params) -> dict[str, Any]:
-    """Outcome and completion time from ``/trial/events`` ``(log time s, name)``.
+def trial_outcome(events: list[tuple[float, str]], params: Params,
+                  log_end_s: float | None = None) -> dict[str, Any]:
+    """Outcome of the first trial of ``/trial/events`` ``(log time s, name)``.
 
-    The trial runs from the first ``start`` to the first ``success`` or
-    ``failure`` after it. ``study.safety_stops_for_failure`` safety stops fail
-    it at the last of them; a success after ``study.time_limit_s`` is a
-    failure. Without a terminal event the outcome is ``incomplete``.
-
-    Returns
-    -------
-    dict
-        ``outcome`` ('success', 'failure', 'incomplete' or 'no_start'),
-        ``completion_time_s`` (None unless success), ``start_s``, ``end_s``,
-        ``safety_stops``, ``reason``.
+    The trials are cut by :func:`assistdlo.analysis.trialtable.segment_trials`
+    (the study table's rules). Returns ``outcome`` ('success', 'failure',
+    'incomplete' or 'no_start'), ``completion_time_s`` (s; the time limit for a
+    failure; None otherwise), ``start_s``, ``end_s``, ``safety_stops``,
+    ``reason``, and ``trials`` (every trial of the log).
     """
+    from assistdlo.analysis.trialtable import segment_trials
+
     st = params.study
-    start = next((t for t, e in events if e == "start"), None)
-    out: dict[str, Any] = {"outcome": "no_start", "completion_time_s": None, "start_s": start,
-                           "end_s": None, "safety_stops": 0, "reason": "no 'start' event"}
-    if start is None:
-        return out
-    stops = 0
-    for t, e in events:
-        if t < start:
-            continue
-        if e == "safety_stop":
-            stops += 1
-            if stops >= st.safety_stops_for_failure:
-                out.update(outcome="failure", end_s=t, reason=f"{stops} safety stops")
-                break
-        elif e in TERMINAL_EVENTS:
-            out.update(outcome=e, end_s=t, reason=f"'{e}' event")
-            break
+    trials = segment_trials(events, time_limit_s=st.time_limit_s,
+                            safety_stops_for_failure=st.safety_stops_for_failure, log_end_s=log_end_s)
+    if not trials:
+        return {"outcome": "no_start", "completion_time_s": None, "start_s": None, "end_s": None,
+                "safety_stops": 0, "reason": "no 'start' event", "trials": []}
+    first = trials[0]
+    if first["excluded"]:
+        outcome, reason = "incomplete", first["excluded"]
     else:
-        out.update(outcome="incomplete", reason="no 'success' or 'failure' event")
-    out["safety_stops"] = stops
-    if out["outcome"] == "success":
-        duration = out["end_s"] - start
-        if duration > st.time_limit_s:
-            out.update(outcome="failure", reason=f"time limit {st.time_limit_s} s exceeded")
-        else:
-            out["completion_time_s"] = duration
-    return out
+        outcome = "success" if first["success"] else "failure"
+        reason = {"": "'success' event", "operator": "'failure' event",
+                  "time_limit": f"time limit {st.time_limit_s:g} s reached",
+                  "safety_stops": f"{first['safety_stops']} safety stops"}[first["failure_reason"]]
+    return {"outcome": outcome, "completion_time_s": first["completion_time_s"],
+            "start_s": first["start_s"], "end_s": first["end_s"],
+            "safety_stops": first["safety_stops"], "reason": reason,
+            "trials": [{k: (_round(v) if isinstance(v, float) else v) for k, v in t.items()}
+                       for t in trials]}
 
 
 def _round(x: float | None, nd: int = 9) -> float | None:
@@ -137,8 +124,20 @@ class ReplayStats:
         self._gripper[key] = closed
 
     def summary(self, *, name: str, inputs: list[str], mode: str, duration_s: float,
-                messages_read: int, outputs: dict[str, str], params_sha256: str) -> dict[str, Any]:
-        """The deterministic summary (JSON-ready)."""
+                messages_read: int, outputs: dict[str, str], params_sha256: str,
+                log_range_s: tuple[float, float] | None = None,
+                override: dict[str, Any] | None = None) -> dict[str, Any]:
+        """The deterministic summary (JSON-ready).
+
+        ``override`` (``start_s``/``end_s`` from the log's start, ``outcome``)
+        replaces the recorded trial events for the outcome fields.
+        """
+        t0, t1 = log_range_s or (None, None)
+        events = self.events
+        if override:
+            events = [(t0 + override["start_s"], "start")]
+            if override.get("end_s") is not None:
+                events.append((t0 + override["end_s"], override["outcome"]))
         dur = max(duration_s, 1e-9)
         arms = sorted(set(self.commands) | set(self.engaged_s))
         return {
@@ -163,8 +162,10 @@ class ReplayStats:
             "qp_clamped": int(self.qp_clamped),
             "grasp_events": self.grasps,
             "trial_events": [{"t_s": _round(t), "event": e} for t, e in self.events],
+            "log_start_s": _round(t0), "log_end_s": _round(t1),
+            **({"outcome_override": override} if override else {}),
             **{k: (_round(v) if isinstance(v, float) else v)
-               for k, v in trial_outcome(self.events, self.params).items()},
+               for k, v in trial_outcome(events, self.params, t1).items()},
             "outputs": outputs,
         }
 

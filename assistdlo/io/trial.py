@@ -19,6 +19,11 @@ kind                   source        value
 ``perception_done``    camera        float, the stamp of the frame whose result became available
 =====================  ============  ==============================================
 
+Trial metadata (participant, expertise, rope, mode, trial, order, free extra
+keys) comes from ``/trial/meta`` (``std_msgs/String``, a JSON object; later
+messages update earlier ones), loaded in the first pass as :attr:`TrialLog.meta`,
+and from a manifest CSV (:class:`Manifest`, one row per log), which wins.
+
 Colour and depth topics may be image_transport's ``<topic>/compressed``
 (``sensor_msgs/CompressedImage``: JPEG/PNG colour, 16-bit PNG depth in mm, as
 ``compressed_image_transport`` writes them) when ``<topic>`` itself is absent.
@@ -29,14 +34,16 @@ run backwards raises :class:`~assistdlo.errors.BagFormatError`.
 from __future__ import annotations
 
 import contextlib
+import csv
+import json
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from assistdlo.errors import BagFormatError, MissingTopicError, format_choices
+from assistdlo.errors import BagFormatError, InputError, MissingTopicError, format_choices
 from assistdlo.io import decode as D
 from assistdlo.io.readers import LogMessage, LogReader, merge_messages, open_log
 from assistdlo.io.tf import TFBuffer
@@ -44,7 +51,15 @@ from assistdlo.io.topics import TopicMap, default_topic_map
 from assistdlo.params import Params
 from assistdlo.types import CameraFrame, Pose
 
-__all__ = ["Event", "TrialLog"]
+__all__ = ["META_TOPIC", "Event", "Manifest", "ManifestRow", "TrialLog", "meta_topic"]
+
+#: default topic of the trial metadata (a TopicMap without a ``meta`` entry uses it)
+META_TOPIC = "/trial/meta"
+
+
+def meta_topic(tm: TopicMap) -> str:
+    """The trial-metadata topic of a topic map."""
+    return getattr(tm, "meta", META_TOPIC)
 
 
 @dataclass(frozen=True)
@@ -146,6 +161,7 @@ class TrialLog:
         self._roles[self.tm.mode] = ("mode", "", "string")
         self._roles[self.tm.events] = ("trial", "", "string")
         self._roles[self.tm.perception_done] = ("perception_done", "", "header")
+        self._roles[meta_topic(self.tm)] = ("meta", "", "string")
         self._roles = {t: r for t, r in self._roles.items() if t in have}
         for topic, (_, _, role) in self._roles.items():
             D.check_type(self.name, topic, have[topic], role)
@@ -157,7 +173,10 @@ class TrialLog:
         self.tf = TFBuffer(self.params.replay.tf_max_gap_s)
         self.camera_info: dict[str, list[tuple[float, np.ndarray]]] = {c: [] for c in self.cameras}
         self.modes: list[tuple[float, str]] = []
-        pre = [t for t, (k, _, _) in self._roles.items() if k in ("tf", "tf_static", "info", "mode")]
+        #: the merged /trial/meta objects (str keys)
+        self.meta: dict[str, Any] = {}
+        pre = [t for t, (k, _, _) in self._roles.items()
+               if k in ("tf", "tf_static", "info", "mode", "meta")]
         for m in merge_messages(self.readers, pre):
             self.messages_read += 1
             kind, source, _ = self._roles[m.topic]
@@ -168,6 +187,8 @@ class TrialLog:
                 K, _, _, _ = D.decode_camera_info(m.msg, m.msgtype)
                 stamp, _ = D.decode_header(m.msg)
                 self.camera_info[source].append((stamp, K))
+            elif kind == "meta":
+                self.meta.update(self._meta(m))
             else:
                 self.modes.append((m.log_time, D.decode_string(m.msg).strip().lower()))
         for c, infos in self.camera_info.items():
@@ -175,6 +196,25 @@ class TrialLog:
                 raise MissingTopicError(f"{self.name}: camera info topic "
                                         f"{self.tm.cameras[c].info!r} has no messages")
             infos.sort(key=lambda x: x[0])
+
+    def _meta(self, m: LogMessage) -> dict[str, Any]:
+        text = D.decode_string(m.msg)
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as err:
+            raise BagFormatError(f"{self._where(m)}: trial metadata must be a JSON object "
+                                 f"(e.g. {{\"participant\": \"P01\", \"rope\": \"Blue\"}}), got "
+                                 f"{text[:80]!r}: {err}") from err
+        if not isinstance(data, dict):
+            raise BagFormatError(f"{self._where(m)}: trial metadata must be a JSON object, got "
+                                 f"{type(data).__name__}")
+        return {str(k): v for k, v in data.items()}
+
+    @property
+    def counts(self) -> int:
+        """Messages in the logs (all topics; -1 when a reader cannot tell)."""
+        n = [r.message_count() for r in self.readers]
+        return -1 if any(c < 0 for c in n) else sum(n)
 
     @property
     def time_range(self) -> tuple[float, float]:
@@ -208,7 +248,7 @@ class TrialLog:
 
     def events(self) -> Iterator[Event]:
         """Every event of the trial in log-time order (see the module docstring)."""
-        main = [t for t, (k, _, _) in self._roles.items() if k not in ("tf", "tf_static", "info")]
+        main = [t for t, (k, _, _) in self._roles.items() if k not in ("tf", "tf_static", "info", "meta")]
         pending: dict[tuple[str, float], dict[str, Any]] = {}
         last_stamp: dict[str, float] = {}
         depth_scale = self.params.sim.depth_scale_m
@@ -253,3 +293,136 @@ class TrialLog:
         if n_main == 0:
             raise BagFormatError(f"{self.name}: no messages on the topics replay reads "
                                  f"({format_choices(sorted(main))})")
+
+
+# ---------------------------------------------------------------------- manifest
+@dataclass(frozen=True)
+class ManifestRow:
+    """One manifest row: its 1-based data row number and its non-empty values."""
+
+    row: int
+    values: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def log(self) -> str:
+        return self.values["log"]
+
+
+#: manifest columns giving an outcome for a log without trial events
+OUTCOME_COLUMNS = ("start_s", "end_s", "outcome")
+
+
+class Manifest:
+    """The trial manifest: a CSV with one row per log.
+
+    Columns: ``log`` (required: the log's file name, its stem, or its path
+    relative to a folder given to the command; a ROS 2 bag is its folder),
+    ``participant``, ``expertise``, ``rope``, ``mode``, ``trial``/``order``, any
+    free extra columns, and optionally ``start_s``, ``end_s``, ``outcome``
+    (seconds from the log's first message; ``success``/``failure``) for logs
+    without ``/trial/events``.
+    """
+
+    def __init__(self, path: str | Path, rows: list[ManifestRow]) -> None:
+        self.path = Path(path)
+        self.rows = rows
+
+    @classmethod
+    def read(cls, path: str | Path) -> Manifest:
+        """Parse ``path`` (UTF-8 CSV with a header row).
+
+        Raises
+        ------
+        InputError
+            Missing or unreadable file, no ``log`` column, an empty or repeated ``log``.
+        """
+        p = Path(path)
+        try:
+            with open(p, newline="", encoding="utf-8-sig") as fh:
+                reader = csv.DictReader(fh)
+                header = [h.strip() for h in reader.fieldnames or []]
+                raw = list(reader)
+        except FileNotFoundError as err:
+            raise InputError(f"manifest {str(p)!r} does not exist") from err
+        except (OSError, UnicodeDecodeError, csv.Error) as err:
+            raise InputError(f"manifest {str(p)!r} could not be read as CSV: {err}") from err
+        if "log" not in header:
+            raise InputError(f"manifest {str(p)!r} has no 'log' column (one row per log: log, "
+                             f"participant, expertise, rope, mode, trial, ...); its columns are "
+                             f"{format_choices(header) if header else '(none)'}")
+        rows, seen = [], {}
+        for i, r in enumerate(raw, start=1):
+            vals = {str(k).strip(): str(v).strip() for k, v in r.items()
+                    if k is not None and v is not None and str(v).strip()}
+            if "log" not in vals:
+                raise InputError(f"manifest {str(p)!r} row {i} (line {i + 1}): empty 'log'")
+            if vals["log"] in seen:
+                raise InputError(f"manifest {str(p)!r} row {i} (line {i + 1}): log {vals['log']!r} "
+                                 f"is already in row {seen[vals['log']]}")
+            seen[vals["log"]] = i
+            _check_outcome(p, i, vals)
+            rows.append(ManifestRow(i, vals))
+        return cls(p, rows)
+
+    def match(self, logs: Sequence[Path], roots: Sequence[str | Path] = ()
+              ) -> tuple[dict[Path, ManifestRow], list[Path], list[ManifestRow]]:
+        """Pair logs with rows: ``(row of each matched log, logs without a row, rows without a log)``.
+
+        Raises
+        ------
+        InputError
+            A row that names several logs, or a log named by several rows.
+        """
+        names: dict[str, set[Path]] = {}
+        root_dirs = [Path(r).resolve() for r in roots if Path(r).is_dir()]
+        for log in logs:
+            res = Path(log).resolve()
+            keys = {res.name, res.stem if res.is_file() else res.name}
+            for root in root_dirs:
+                if root in res.parents:
+                    rel = res.relative_to(root)
+                    keys |= {rel.as_posix(), rel.with_suffix("").as_posix() if res.is_file() else ""}
+            for k in keys - {""}:
+                names.setdefault(k, set()).add(Path(log))
+        matched: dict[Path, ManifestRow] = {}
+        unused = []
+        for row in self.rows:
+            hits = names.get(row.log.replace("\\", "/").strip("/"), set())
+            if len(hits) > 1:
+                raise InputError(f"manifest {str(self.path)!r} row {row.row}: log {row.log!r} matches "
+                                 f"{len(hits)} logs ({format_choices(sorted(map(str, hits)))}); give "
+                                 "its path relative to the folder")
+            if not hits:
+                unused.append(row)
+                continue
+            (log,) = hits
+            if log in matched:
+                raise InputError(f"manifest {str(self.path)!r} rows {matched[log].row} and {row.row} "
+                                 f"both name {str(log)!r}")
+            matched[log] = row
+        return matched, [Path(p) for p in logs if Path(p) not in matched], unused
+
+
+def _check_outcome(path: Path, i: int, vals: dict[str, str]) -> None:
+    given = [c for c in OUTCOME_COLUMNS if c in vals]
+    if not given:
+        return
+    where = f"manifest {str(path)!r} row {i} (line {i + 1})"
+    if "start_s" not in vals:
+        raise InputError(f"{where}: {format_choices(given)} given without 'start_s'")
+    if ("end_s" in vals) != ("outcome" in vals):
+        raise InputError(f"{where}: give 'end_s' and 'outcome' together")
+    for c in ("start_s", "end_s"):
+        if c in vals:
+            try:
+                v = float(vals[c])
+            except ValueError:
+                v = float("nan")
+            if not v >= 0:
+                raise InputError(f"{where}, column {c!r}: got {vals[c]!r}; must be seconds >= 0 "
+                                 "from the log's first message")
+    if "outcome" in vals and vals["outcome"].lower() not in ("success", "failure"):
+        raise InputError(f"{where}, column 'outcome': got {vals['outcome']!r}; valid are "
+                         "'success', 'failure'")
+    if "end_s" in vals and float(vals["end_s"]) < float(vals["start_s"]):
+        raise InputError(f"{where}: end_s {vals['end_s']} is before start_s {vals['start_s']}")
