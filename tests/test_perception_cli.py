@@ -44,19 +44,19 @@ def near(nodes: np.ndarray, cl: np.ndarray, tol: float) -> float:
 
 
 @pytest.mark.parametrize(("suffix", "size"), [(".jpg", (1280, 960)), (".png", (500, 333))])
-def test_perceive_photo_without_prompts_uses_hsv_otsu(tmp_path, capsys, suffix, size) -> None:
+def test_perceive_photo_without_prompts_uses_the_foreground(tmp_path, capsys, suffix, size) -> None:
     img = tmp_path / f"rope{suffix}"
     cl = photo(img, size)
     out, over = tmp_path / "out.json", tmp_path / "over.png"
     assert main(["perceive", str(img), "--json", str(out), "--overlay", str(over)]) == 0
     doc = json.loads(out.read_text())
-    assert doc["image_size"] == list(size) and doc["mask_source"] == "hsv_otsu"
+    assert doc["image_size"] == list(size) and doc["mask_source"] == "foreground"
     assert any("no prompts" in n for n in doc["notes"])
     nodes = np.array(doc["nodes_px"])
     assert len(nodes) > 100 and len(doc["path"]) > 100
     assert near(nodes, cl, 3.0) >= 0.95
     assert cv2.imread(str(over)).shape[:2] == (size[1], size[0])
-    assert "hsv_otsu" in capsys.readouterr().out
+    assert "foreground" in capsys.readouterr().out
 
 
 def test_perceive_with_prompts_mask_and_depth(tmp_path) -> None:
@@ -69,7 +69,7 @@ def test_perceive_with_prompts_mask_and_depth(tmp_path) -> None:
         args += ["--prompt", p]
     assert main(args) == 0
     doc = json.loads(out.read_text())
-    assert doc["mask_source"] == "colour+hsv_otsu" and not doc["notes"]
+    assert doc["mask_source"] == "instance" and not doc["notes"] and not doc["implausible"]
     assert near(np.array(doc["nodes_px"]), cl, 3.0) >= 0.95
     # depth: 0.5 m everywhere except a hole; intrinsics fx=fy=500, c=(320, 240)
     depth = np.full((480, 640), 500, np.uint16)

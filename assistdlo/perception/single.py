@@ -1,14 +1,22 @@
-"""Perceive one image (any size, a real photo or a synthetic frame): mask, trace, 3D, overlay.
+"""Perceive one image (any size, a real photo or a synthetic frame): mask, strands, crossings, 3D.
 
 Used by ``assistdlo perceive``. Mask source, in order of preference:
 
 ``"given"``
-    a mask supplied by the caller (nonzero = rope);
-``"colour+hsv_otsu"``
-    prompts given: the prompt-initialised colour segmenter ``S`` AND ``B(I)``;
-``"hsv_otsu"``
-    no prompts: ``B(I)`` alone (saturated distractors are then kept, which the
-    result says in ``notes``).
+    a mask supplied by the caller (nonzero = rope), traced and traversed;
+``"instance"``
+    prompts given: the prompted cable only (:func:`~assistdlo.perception.instance.segment_instance`:
+    the foreground's strands through crossings, chosen by the prompts and confirmed by
+    the prompt-initialised colour model);
+``"foreground"``
+    no prompts: every cable-like pixel (:func:`~assistdlo.perception.instance.foreground_mask`),
+    every strand and every crossing of the scene (saturated or bright non-rope
+    objects are kept, which the result says in ``notes``).
+
+The result carries the ordered strands (``trace.paths``, through crossings),
+the crossing list and a :class:`~assistdlo.perception.instance.Confidence`;
+an implausible mask is said in ``notes`` and flagged, never reported as a
+confident rope.
 """
 
 from __future__ import annotations
@@ -20,10 +28,19 @@ import numpy as np
 
 from assistdlo.errors import InputError
 from assistdlo.params import Params, PerceptionParams
-from assistdlo.perception.mask import check_mask, clean_mask, hsv_otsu_mask, refine_mask
+from assistdlo.perception.instance import (
+    Confidence,
+    foreground_mask,
+    instance_trace,
+    mask_confidence,
+    segment_instance,
+    traversal_trace,
+)
+from assistdlo.perception.mask import check_mask, clean_mask
 from assistdlo.perception.project import backproject, check_intrinsics
-from assistdlo.perception.segment import ColourModelSegmenter, check_rgb, perception_params
+from assistdlo.perception.segment import _check_points, check_rgb, perception_params
 from assistdlo.perception.trace import Trace, extract_trace
+from assistdlo.perception.traverse import Crossing, traverse
 
 __all__ = ["ImageResult", "draw_overlay", "perceive_image"]
 
@@ -33,14 +50,21 @@ class ImageResult:
     """What :func:`perceive_image` found."""
 
     mask: np.ndarray  # (H, W) bool
-    trace: Trace
+    trace: Trace      # ordered strands: trace.paths, trace.path the longest
     mask_source: str
     points_cam: np.ndarray | None = None  # (K, 3) metres, camera optical frame (0 where invalid)
     valid: np.ndarray | None = None  # (K,) bool
     notes: tuple[str, ...] = field(default_factory=tuple)
+    crossings: tuple[Crossing, ...] = ()  # indices refer to trace.paths
+    confidence: Confidence | None = None
+    scene_crossings: int | None = None  # every crossing of the foreground (prompted runs)
+
+    @property
+    def implausible(self) -> bool:
+        return self.confidence is not None and self.confidence.implausible
 
     def to_json(self) -> dict:
-        """JSON-ready summary: nodes in pixels, paths, edges and 3D points when depth was given."""
+        """JSON-ready summary: nodes in pixels, paths, edges, crossings, confidence and 3D points."""
         t = self.trace
         h, w = self.mask.shape
         doc: dict = {
@@ -48,13 +72,19 @@ class ImageResult:
             "mask_source": self.mask_source,
             "mask_pixels": int(self.mask.sum()),
             "notes": list(self.notes),
+            "implausible": self.implausible,
+            "confidence": None if self.confidence is None else self.confidence.to_json(),
             "n_nodes": len(t.nodes_px),
             "nodes_px": np.round(t.nodes_px, 3).tolist(),
             "path": t.path.tolist(),
             "paths": [p.tolist() for p in t.paths],
             "edges": t.edges.tolist(),
             "path_length_px": round(t.path_length_px(), 3),
+            "n_crossings": len(self.crossings),
+            "crossings": [c.to_json() for c in self.crossings],
         }
+        if self.scene_crossings is not None:
+            doc["n_scene_crossings"] = self.scene_crossings
         if self.points_cam is not None and self.valid is not None:
             doc["frame"] = "camera optical frame (x right, y down, z forward), metres"
             doc["points_cam"] = [
@@ -74,38 +104,51 @@ def perceive_image(
     depth_m: np.ndarray | None = None,
     K: np.ndarray | None = None,
 ) -> ImageResult:
-    """Mask (unless ``mask`` is given), trace, and back-project (when ``depth_m`` and ``K`` are)."""
+    """Mask (unless ``mask`` is given), trace through crossings, and back-project (with ``depth_m`` and ``K``)."""
     pp = perception_params(params)
     rgb = check_rgb(rgb)
     notes: list[str] = []
-    if mask is not None:
-        m = check_mask(mask)
-        if m.shape != rgb.shape[:2]:
-            raise InputError(f"mask must have the image's shape {rgb.shape[:2]}, got {m.shape}")
-        source = "given"
-    elif prompts_xy is not None and len(prompts_xy):
-        seg = ColourModelSegmenter.from_rgb(rgb, np.asarray(prompts_xy, dtype=np.float64), params=pp)
-        m = clean_mask(refine_mask(seg.segment(rgb), hsv_otsu_mask(rgb, pp, seg.rope_hsv)), pp)
-        source = "colour+hsv_otsu"
-    else:
-        m = clean_mask(hsv_otsu_mask(rgb, pp), pp)
-        source = "hsv_otsu"
-        notes.append(
-            "no prompts: mask is B(I) (HSV saturation + Otsu) alone; saturated non-rope "
-            "objects are kept. Give --prompt u,v on the rope to use the colour segmenter."
-        )
-    trace = extract_trace(m, pp)
-    if trace.is_empty:
-        notes.append("no rope trace found (empty or all-background mask)")
-    points = valid = None
     if depth_m is not None:
         if K is None:
             raise InputError("depth_m needs intrinsics K (fx, fy, cx, cy)")
         check_intrinsics(K)
         if depth_m.shape != rgb.shape[:2]:
             raise InputError(f"depth must have the image's shape {rgb.shape[:2]}, got {depth_m.shape}")
+    prompts = None
+    scene_crossings = None
+    if mask is not None:
+        m = check_mask(mask)
+        if m.shape != rgb.shape[:2]:
+            raise InputError(f"mask must have the image's shape {rgb.shape[:2]}, got {m.shape}")
+        source = "given"
+    elif prompts_xy is not None and len(prompts_xy):
+        prompts = _check_points(prompts_xy, rgb, "prompts_xy")
+        inst = segment_instance(rgb, prompts, pp, depth_m=depth_m)
+        m, tv = inst.mask, inst.traversal
+        trace = instance_trace(inst, pp)
+        scene_crossings = len(inst.scene.crossings)
+        source = "instance"
+    else:
+        m = clean_mask(foreground_mask(rgb, pp), pp)
+        source = "foreground"
+        notes.append(
+            "no prompts: the mask is every cable-like pixel (Otsu on HSV saturation or value); "
+            "other bright or saturated objects are kept. Give --prompt u,v on the rope to select it."
+        )
+    if source != "instance":
+        full = extract_trace(m, pp)
+        tv = traverse(full, pp, depth_m=depth_m)
+        trace = traversal_trace(tv, full.contour_px) if tv.paths else full
+    conf = mask_confidence(m, sum(tv.length_px(i) for i in range(len(tv.paths))) if tv.paths
+                           else trace.path_length_px(), tv.width_px or 1.0, pp, prompts)
+    if trace.is_empty:
+        notes.append("no rope trace found (empty or all-background mask)")
+    if conf.implausible and not trace.is_empty:
+        notes.append("implausible mask: " + "; ".join(conf.reasons))
+    points = valid = None
+    if depth_m is not None:
         points, valid = backproject(trace.nodes_px, depth_m, K, pp, mask=m)
-    return ImageResult(m, trace, source, points, valid, tuple(notes))
+    return ImageResult(m, trace, source, points, valid, tuple(notes), tv.crossings, conf, scene_crossings)
 
 
 def draw_overlay(rgb: np.ndarray, mask: np.ndarray, trace: Trace) -> np.ndarray:

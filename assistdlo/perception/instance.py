@@ -1,0 +1,255 @@
+"""Prompted instance segmentation: the cable the prompts are on, not every pixel of its colour.
+
+Real photographs break a colour-only mask: prompts choose a colour, so a
+second cable of similar colour, a background blob or (on a dark background)
+most of the image come back as "rope". Here colour only *confirms*; geometry
+decides which pixels belong to the prompted cable::
+
+    F = clean(foreground(I))            every cable-like pixel (one Otsu split, below)
+    trace(F) -> traverse(...)           one ordered strand per cable through each crossing
+    prompts -> nearest strand           (each prompt votes for the strand it lies on)
+    keep voted strands on colour S      (a prompt near another cable's crossing is outvoted)
+    mask = F within half a width of the kept strands
+
+Growing along the traversal's strands follows the tube's direction through
+crossings (minimal bending), so a same-coloured cable that touches or crosses
+the prompted one stays a different strand, and parts of the cable cut off by
+an occluding cable are still reached.
+
+:func:`foreground_mask` is Otsu's split of the HSV channel that separates the
+image best: saturation (on pixels brighter than ``otsu_min_value``) or value,
+chosen by Otsu's separability ``eta = between-class / total variance``. The
+rope side is the prompts' side, or without prompts the minority side (cables
+are thin). On the development photos (coloured cords on a black background)
+value wins in all 60 images (eta 0.95-0.98 against 0.63-0.95).
+
+:func:`mask_confidence` reports the mask area against the tube area of its
+trace and the prompts covered; a mask over ``implausible_area_frac`` of the
+image, far larger than its tube, empty, or missing a prompt is *implausible*.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from scipy.spatial import cKDTree
+
+from assistdlo.params import Params, PerceptionParams
+from assistdlo.perception.mask import check_mask, clean_mask
+from assistdlo.perception.segment import ColourModelSegmenter, check_rgb, perception_params
+from assistdlo.perception.trace import Trace, contour_samples, extract_trace
+from assistdlo.perception.traverse import Traversal, traverse
+
+__all__ = [
+    "Confidence",
+    "InstanceResult",
+    "foreground_mask",
+    "instance_trace",
+    "mask_confidence",
+    "segment_instance",
+    "traversal_trace",
+]
+
+
+def _otsu(values: np.ndarray) -> tuple[float, float]:
+    """Otsu's threshold of uint8 ``values`` (N,) and its separability eta in [0, 1]."""
+    if values.size == 0:
+        return 0.0, 0.0
+    thr, _ = cv2.threshold(values.reshape(-1, 1), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    p = np.bincount(values.ravel(), minlength=256).astype(np.float64)
+    p /= p.sum()
+    x = np.arange(256.0)
+    k = int(thr) + 1
+    w0 = p[:k].sum()
+    if w0 <= 0.0 or w0 >= 1.0:
+        return float(thr), 0.0
+    m0, m1 = (p[:k] @ x[:k]) / w0, (p[k:] @ x[k:]) / (1.0 - w0)
+    var = p @ (x - p @ x) ** 2
+    return float(thr), float(w0 * (1.0 - w0) * (m0 - m1) ** 2 / var) if var > 0 else 0.0
+
+
+def foreground_mask(
+    rgb: np.ndarray, params: Params | PerceptionParams | None = None, prompts_xy: np.ndarray | None = None
+) -> np.ndarray:
+    """Every cable-like pixel: Otsu's best split of HSV saturation or value (see module doc).
+
+    Parameters
+    ----------
+    rgb : ndarray, shape (H, W, 3), uint8
+    prompts_xy : ndarray, shape (P, 2), optional
+        Pixels on the rope: the rope side is the side most prompts fall on.
+
+    Returns
+    -------
+    ndarray, shape (H, W), bool
+    """
+    pp = perception_params(params)
+    rgb = check_rgb(rgb)
+    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
+    k = int(pp.hsv_blur_px) | 1
+    sat, val = (cv2.medianBlur(hsv[:, :, c], k) if k > 1 else hsv[:, :, c] for c in (1, 2))
+    bright = val >= pp.otsu_min_value
+    thr_s, eta_s = _otsu(sat[bright])
+    thr_s = max(thr_s, float(pp.otsu_min_saturation))
+    thr_v, eta_v = _otsu(val)
+    high = (sat > thr_s) & bright if eta_s >= eta_v else val > thr_v
+    if prompts_xy is not None and len(prompts_xy):
+        uv = np.rint(np.asarray(prompts_xy, dtype=np.float64)).astype(int)
+        on = high[np.clip(uv[:, 1], 0, high.shape[0] - 1), np.clip(uv[:, 0], 0, high.shape[1] - 1)]
+        return high if on.mean() >= 0.5 else ~high
+    return high if high.mean() <= 0.5 else ~high
+
+
+@dataclass(frozen=True)
+class Confidence:
+    """How plausible a rope mask is.
+
+    Attributes
+    ----------
+    mask_px : int
+        Mask area, pixels.
+    image_frac : float
+        Mask area / image area.
+    tube_px : float
+        Expected tube area: trace length x rope width, pixels.
+    area_ratio : float
+        ``mask_px / tube_px`` (about 1 for a clean rope; inf without a trace).
+    prompts_covered : float or None
+        Share of the prompts inside the mask (None without prompts).
+    reasons : tuple of str
+        Why the mask is implausible (empty when plausible).
+    """
+
+    mask_px: int
+    image_frac: float
+    tube_px: float
+    area_ratio: float
+    prompts_covered: float | None = None
+    reasons: tuple[str, ...] = field(default_factory=tuple)
+
+    @property
+    def implausible(self) -> bool:
+        return bool(self.reasons)
+
+    def to_json(self) -> dict:
+        return {
+            "mask_px": self.mask_px,
+            "image_frac": round(self.image_frac, 5),
+            "tube_px": round(self.tube_px, 1),
+            "area_ratio": round(self.area_ratio, 3) if np.isfinite(self.area_ratio) else None,
+            "prompts_covered": None if self.prompts_covered is None else round(self.prompts_covered, 3),
+            "implausible": self.implausible,
+            "reasons": list(self.reasons),
+        }
+
+
+def mask_confidence(
+    mask: np.ndarray, length_px: float, width_px: float,
+    params: Params | PerceptionParams | None = None, prompts_xy: np.ndarray | None = None,
+) -> Confidence:
+    """Area against the tube ``length_px x width_px`` and prompts covered (see module doc)."""
+    pp = perception_params(params)
+    m = check_mask(mask)
+    area = int(np.count_nonzero(m))
+    frac = area / float(m.size)
+    tube = float(length_px) * max(float(width_px), 1.0)
+    ratio = area / tube if tube > 0 else float("inf")
+    reasons = []
+    if area == 0:
+        reasons.append("empty mask")
+    if frac > pp.implausible_area_frac:
+        reasons.append(f"mask covers {100 * frac:.0f}% of the image (> {100 * pp.implausible_area_frac:.0f}%)")
+    if area > 0 and ratio > pp.implausible_tube_ratio:
+        reasons.append(f"mask area is {ratio:.1f}x its traced tube (> {pp.implausible_tube_ratio:g}x): "
+                       "not one rope")
+    covered = None
+    if prompts_xy is not None and len(prompts_xy):
+        grown = cv2.dilate(m.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+        uv = np.rint(np.asarray(prompts_xy, dtype=np.float64)).astype(int)
+        uv[:, 0] = np.clip(uv[:, 0], 0, m.shape[1] - 1)
+        uv[:, 1] = np.clip(uv[:, 1], 0, m.shape[0] - 1)
+        covered = float(grown[uv[:, 1], uv[:, 0]].mean())
+        if covered < 1.0:
+            reasons.append(f"{round((1 - covered) * len(uv))} of {len(uv)} prompt(s) outside the mask")
+    return Confidence(area, frac, tube, ratio, covered, tuple(reasons))
+
+
+def traversal_trace(tv: Traversal, contour_px: np.ndarray) -> Trace:
+    """A :class:`Trace` whose paths are the traversal's strands (nodes in path order, chained edges)."""
+    if not tv.paths:
+        return Trace.empty(contour_px)
+    sizes = [len(p) for p in tv.paths]
+    start = np.cumsum(sizes) - sizes
+    paths = tuple(np.arange(s, s + n) for s, n in zip(start.tolist(), sizes, strict=True))
+    edges = np.concatenate([np.column_stack([p[:-1], p[1:]]) for p in paths])
+    return Trace(np.concatenate(tv.paths), edges, paths[0], paths, contour_px)
+
+
+@dataclass(frozen=True)
+class InstanceResult:
+    """The prompted cable: its mask, its strands and the whole scene's traversal."""
+
+    mask: np.ndarray          # (H, W) bool
+    traversal: Traversal      # the selected strands (crossings among them and with themselves)
+    scene: Traversal          # every strand of the foreground, all crossings
+    selected: tuple[int, ...]  # indices of the selected strands in ``scene.paths``
+    foreground: np.ndarray    # (H, W) bool, F
+
+    def crossings_of_selection(self) -> list:
+        """Every scene crossing that a selected strand takes part in."""
+        sel = set(self.selected)
+        return [c for c in self.scene.crossings if c.paths[0] in sel or c.paths[1] in sel]
+
+
+def _strand_mask(shape: tuple[int, int], paths: list[np.ndarray], width: float) -> np.ndarray:
+    out = np.zeros(shape, dtype=np.uint8)
+    thick = max(1, round(width) + 3)
+    for p in paths:
+        cv2.polylines(out, [np.rint(p).astype(np.int32).reshape(-1, 1, 2)], False, 1, thick)
+    return out > 0
+
+
+def segment_instance(
+    rgb: np.ndarray,
+    prompts_xy: np.ndarray,
+    params: Params | PerceptionParams | None = None,
+    segmenter: ColourModelSegmenter | None = None,
+    depth_m: np.ndarray | None = None,
+) -> InstanceResult:
+    """The cable under ``prompts_xy`` (P, 2) in ``rgb`` (see module doc).
+
+    ``segmenter`` is the prompted colour model (built from the prompts on ``rgb`` when omitted).
+    """
+    pp = perception_params(params)
+    rgb = check_rgb(rgb)
+    prompts = np.asarray(prompts_xy, dtype=np.float64).reshape(-1, 2)
+    seg = segmenter if segmenter is not None else ColourModelSegmenter.from_rgb(rgb, prompts, params=pp)
+    F = clean_mask(foreground_mask(rgb, pp, prompts), pp)
+    scene = traverse(extract_trace(F, pp), pp, depth_m=depth_m)
+    if not scene.paths:
+        return InstanceResult(np.zeros_like(F), Traversal.empty(), scene, (), F)
+    S = seg.segment(rgb)
+    trees = [cKDTree(p) for p in scene.paths]
+    d = np.column_stack([t.query(prompts)[0] for t in trees])  # (P, n_paths)
+    votes = np.zeros(len(scene.paths), dtype=np.int64)
+    near = d.min(axis=1) <= pp.prompt_hit_widths * scene.width_px + 2.0
+    np.add.at(votes, np.argmin(d, axis=1)[near], 1)
+    h, w = F.shape
+    colour = np.zeros(len(scene.paths))
+    for i, p in enumerate(scene.paths):
+        uv = np.rint(p).astype(int)
+        colour[i] = S[np.clip(uv[:, 1], 0, h - 1), np.clip(uv[:, 0], 0, w - 1)].mean()
+    keep = [i for i in np.flatnonzero(votes).tolist() if colour[i] >= pp.instance_colour_min]
+    if not keep and votes.any():
+        keep = [int(np.argmax(votes))]
+    keep.sort(key=lambda i: -scene.length_px(i))
+    mask = F & _strand_mask(F.shape, [scene.paths[i] for i in keep], scene.width_px) if keep else np.zeros_like(F)
+    return InstanceResult(mask, scene.select(keep), scene, tuple(keep), F)
+
+
+def instance_trace(res: InstanceResult, params: Params | PerceptionParams | None = None) -> Trace:
+    """The selected strands as a :class:`Trace` (contour samples of the instance mask)."""
+    pp = perception_params(params)
+    return traversal_trace(res.traversal, contour_samples(res.mask, pp.contour_step_px))
