@@ -118,7 +118,10 @@ def test_perceive_bad_arguments_exit_2(tmp_path, capsys, extra, match) -> None:
 
 def test_perceive_unreadable_image_and_blank_image(tmp_path, capsys) -> None:
     assert main(["perceive", str(tmp_path / "none.png"), "--json", str(tmp_path / "o.json")]) == 2
-    assert "cannot be read" in capsys.readouterr().err
+    assert "does not exist" in capsys.readouterr().err
+    (tmp_path / "text.png").write_text("not an image")
+    assert main(["perceive", str(tmp_path / "text.png"), "--json", str(tmp_path / "o.json")]) == 2
+    assert "cannot be read as an image" in capsys.readouterr().err
     blank = tmp_path / "blank.png"
     cv2.imwrite(str(blank), np.full((100, 150, 3), 128, np.uint8))
     assert main(["perceive", str(blank), "--json", str(tmp_path / "o.json")]) == 0

@@ -151,10 +151,15 @@ def perceive_image(
     return ImageResult(m, trace, source, points, valid, tuple(notes), tv.crossings, conf, scene_crossings)
 
 
-def draw_overlay(rgb: np.ndarray, mask: np.ndarray, trace: Trace) -> np.ndarray:
-    """The image with the mask in green, contour samples in blue, trace edges and nodes in yellow.
+def draw_overlay(
+    rgb: np.ndarray, mask: np.ndarray, trace: Trace, crossings: tuple[Crossing, ...] | list = ()
+) -> np.ndarray:
+    """The image with the mask in green, contour samples in blue, the strands and the crossings.
 
-    Returns an RGB uint8 image of the same size; marker sizes scale with the image.
+    The chosen (longest) path is drawn in red with its two ends circled, the
+    other strands in yellow; each crossing is circled in white and numbered
+    (its index in the crossing list). Returns an RGB uint8 image of the same
+    size; marker sizes scale with the image.
     """
     rgb = check_rgb(rgb)
     m = check_mask(mask)
@@ -169,8 +174,14 @@ def draw_overlay(rgb: np.ndarray, mask: np.ndarray, trace: Trace) -> np.ndarray:
         b = np.rint(trace.nodes_px[trace.edges[:, 1]]).astype(np.int32)
         for p, q in zip(a, b, strict=True):
             cv2.line(out, (int(p[0]), int(p[1])), (int(q[0]), int(q[1])), (255, 220, 0), s)
-    for u, v in np.rint(trace.nodes_px).astype(int):
-        cv2.circle(out, (int(u), int(v)), s, (255, 255, 0), -1)
+    if len(trace.path) >= 2:
+        pts = np.rint(trace.nodes_px[trace.path]).astype(np.int32).reshape(-1, 1, 2)
+        cv2.polylines(out, [pts], False, (255, 40, 40), 2 * s)
     for u, v in np.rint(trace.endpoints).astype(int):
         cv2.circle(out, (int(u), int(v)), 4 * s, (255, 0, 0), s)
+    for i, c in enumerate(crossings):
+        u, v = (round(x) for x in c.pixel_uv)
+        cv2.circle(out, (u, v), 6 * s, (255, 255, 255), s)
+        cv2.putText(out, str(i), (u + 7 * s, v - 7 * s), cv2.FONT_HERSHEY_SIMPLEX, 0.5 * s,
+                    (255, 255, 255), s, cv2.LINE_AA)
     return out
