@@ -8,6 +8,7 @@ import pandas as pd
 import pytest
 
 from assistdlo.analysis.cli import demo, main
+from assistdlo.analysis.design import paper_design_path
 from assistdlo.analysis.pipeline import BUNDLED_SURVEY, BUNDLED_TRIALS
 from assistdlo.params import Params
 
@@ -15,8 +16,10 @@ FIGURES = ("success_by_mode", "tct_by_mode", "tct_by_rope", "subjective_naive", 
            "rope_likert")
 TABLES = ("success_by_mode", "success_by_rope", "success_cells", "tct_by_mode", "tct_by_rope",
           "tct_cells", "subjective_by_mode", "rope_items_by_rope", "contrasts", "models",
-          "coefficients", "published_descriptives", "published_tests", "discrepancies")
-LATEX = ("success_rate", "completion_time", "ropes", "contrasts_all_users", "subjective_all_users")
+          "coefficients", "interactions", "time_to_event", "published_descriptives", "published_tests",
+          "discrepancies")
+LATEX = ("success_rate", "completion_time", "contrasts", "interactions", "time_to_event", "questionnaire")
+PAPER_DESIGN = paper_design_path()
 
 
 @pytest.fixture(scope="module")
@@ -80,7 +83,8 @@ def test_cli_bad_input_exits_2_with_row_and_column(tmp_path, capsys):
     df.loc[6, "rope"] = "Purple"
     bad = tmp_path / "bad.csv"
     df.to_csv(bad, index=False)
-    assert main(["--trials", str(bad), "--survey", str(BUNDLED_SURVEY), "--out", str(tmp_path / "r")]) == 2
+    assert main(["--trials", str(bad), "--survey", str(BUNDLED_SURVEY), "--design", str(PAPER_DESIGN),
+                 "--out", str(tmp_path / "r")]) == 2
     err = capsys.readouterr().err
     assert "bad.csv, row 7 (line 8), column 'rope': got 'Purple'" in err and err.count("\n") == 1
     assert not (tmp_path / "r").exists()

@@ -12,12 +12,12 @@ from hypothesis import strategies as st
 from scipy.optimize import minimize
 from scipy.stats import chi2
 
+from assistdlo.analysis.contrasts import pairwise
 from assistdlo.analysis.firth import firth_logit, firth_lrt, penalised_loglik
 from assistdlo.analysis.models import (
     fit_lmm,
     fit_success,
     holm,
-    pairwise,
     separation_reasons,
     stars,
 )

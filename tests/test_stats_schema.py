@@ -7,6 +7,7 @@ import json
 import pandas as pd
 import pytest
 
+from assistdlo.analysis.design import paper_design
 from assistdlo.analysis.pipeline import BUNDLED_SURVEY, BUNDLED_TRIALS
 from assistdlo.analysis.schema import (
     TrialLogError,
@@ -16,6 +17,8 @@ from assistdlo.analysis.schema import (
     validate_trials,
 )
 from assistdlo.errors import InputError
+
+PAPER = paper_design()
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +54,7 @@ def test_bad_values_name_row_and_column(raw_trials, column, value, match):
     df[column] = df[column].astype(object)
     df.at[4, column] = value
     with pytest.raises(TrialLogError, match=match):
-        validate_trials(df, source="trials.csv")
+        validate_trials(df, source="trials.csv", design=PAPER)
 
 
 def test_success_with_three_safety_stops(raw_trials):
@@ -62,16 +65,24 @@ def test_success_with_three_safety_stops(raw_trials):
         validate_trials(df)
 
 
-def test_duplicate_and_missing_trial(raw_trials):
-    df = raw_trials.copy()
-    df.loc[1, ["mode", "rope"]] = df.loc[0, ["mode", "rope"]].to_numpy()
-    with pytest.raises(TrialLogError) as info:
-        validate_trials(df)
-    msg = str(info.value)
-    assert "row 2 (line 3), column 'mode': duplicate trial: participant 'P01'" in msg
-    assert "already in row 1" in msg
-    missing = f"participant 'P01' has no trial for mode {raw_trials.at[1, 'mode']!r}"
-    assert missing in msg
+def test_repeated_trials_and_free_levels_are_accepted(raw_trials):
+    """Repeats per participant x cell are the normal design; without a design file any level
+    names go; extra columns of a trial table (issue 12's `assistdlo trials`) pass through."""
+    df = pd.concat([raw_trials, raw_trials.iloc[:5]], ignore_index=True)
+    df["rope"] = df["rope"].replace({"Green": "hose"})
+    df["log"] = "run.mcap"
+    df["replay_mode"] = "live"
+    t = validate_trials(df)
+    assert len(t) == 357 and "hose" in set(t["rope"]) and (t["log"] == "run.mcap").all()
+    with pytest.raises(TrialLogError, match=r"column 'rope': got 'hose'; valid are 'Green', 'Blue', "
+                       r"'Red' or 'Orange' \(the design file's levels\)"):
+        validate_trials(df, design=PAPER)
+
+
+def test_optional_columns_default(raw_trials):
+    t = validate_trials(raw_trials.drop(columns=["expertise", "order", "safety_stops"]))
+    assert t["expertise"].nunique() == 1 and (t["safety_stops"] == 0).all()
+    assert t.groupby("participant")["order"].apply(lambda o: list(o) == list(range(1, len(o) + 1))).all()
 
 
 def test_inconsistent_expertise(raw_trials):
@@ -82,8 +93,8 @@ def test_inconsistent_expertise(raw_trials):
 
 
 def test_missing_column(raw_trials):
-    with pytest.raises(TrialLogError, match=r"column 'safety_stops': required column missing"):
-        validate_trials(raw_trials.drop(columns="safety_stops"))
+    with pytest.raises(TrialLogError, match=r"column 'completion_time_s': required column missing"):
+        validate_trials(raw_trials.drop(columns="completion_time_s"))
 
 
 def test_survey_out_of_range_and_unknown_trial(raw_trials, raw_survey):
@@ -93,7 +104,7 @@ def test_survey_out_of_range_and_unknown_trial(raw_trials, raw_survey):
     s.at[10, "R-EXP"] = 0                        # Likert is 1..7
     s.at[11, "participant"] = "P99"
     with pytest.raises(TrialLogError) as info:
-        validate_survey(s, t, source="survey.csv")
+        validate_survey(s, t, source="survey.csv", design=PAPER)
     msg = str(info.value)
     assert "survey.csv, row 10 (line 11), column 'MD': got 11; valid are integers 0..10" in msg
     assert "row 11 (line 12), column 'R-EXP': got 0; valid are integers 1..7" in msg

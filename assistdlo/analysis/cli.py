@@ -3,8 +3,11 @@
 Usage::
 
     assistdlo-stats                                   # bundled reconstruction -> reports/
-    assistdlo-stats --trials T.csv --survey S.csv --out reports/
+    assistdlo-stats --trials T.csv --survey S.csv --design design.toml --out reports/
     assistdlo-stats --summaries runs/*/summary.json   # trial table from replay summaries
+
+The paper comparison is on for the bundled reconstruction only; ``--compare-paper``
+turns it on for other data of the paper's design, ``--no-compare-paper`` off.
 
 Exit status 0 on success, 2 on bad input (one line on stderr naming the file,
 row and column).
@@ -33,7 +36,15 @@ def build_parser() -> argparse.ArgumentParser:
                    "bundled data when --trials is not given, else none")
     p.add_argument("--summaries", metavar="JSON", nargs="+",
                    help="build the trial table from replay summary.json files instead of --trials")
-    p.add_argument("--out", default="reports", help="output folder (default: reports)")
+    p.add_argument("--design", metavar="TOML", help="study design file: level order and reference "
+                   "levels, questionnaire items and scales, subgroups, time limit (see "
+                   "data/study/design.toml); default: levels from the data in order of appearance")
+    cmp = p.add_mutually_exclusive_group()
+    cmp.add_argument("--compare-paper", dest="compare_paper", action="store_true", default=None,
+                     help="compare with the AssistDLO paper's published numbers (default: only for "
+                     "the bundled reconstruction)")
+    cmp.add_argument("--no-compare-paper", dest="compare_paper", action="store_false")
+    p.add_argument("--out", default="reports", help="output folder (default: reports); replaced whole")
     p.add_argument("--params", metavar="FILE", help="TOML file of parameter overrides")
     return p
 
@@ -50,7 +61,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             print("assistdlo-stats: error: give --trials or --summaries, not both", file=sys.stderr)
             return 2
         trials = trials_from_summaries(args.summaries, params) if args.summaries else args.trials
-        res = run_report(args.out, trials=trials, survey=args.survey, params=params)
+        if args.survey and trials is None:
+            print("assistdlo-stats: error: --survey needs --trials or --summaries (the bundled "
+                  "data has its own questionnaire table)", file=sys.stderr)
+            return 2
+        res = run_report(args.out, trials=trials, survey=args.survey, params=params,
+                         design=args.design, compare_paper=args.compare_paper)
     except AssistDLOError as err:
         print(f"assistdlo-stats: error: {' / '.join(str(err).splitlines())}", file=sys.stderr)
         return 2
@@ -62,11 +78,14 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _summary_lines(res, out: Path) -> list[str]:
     m = res.analysis.tables["models"]
     flagged = int(((m["notes"] != "") | (m["warnings"] != "")).sum())
-    return [f"report -> {out / 'report.md'} and {out / 'report.html'} ({len(res.paths)} files, "
-            f"{res.seconds:.1f} s)",
-            f"{len(m)} models ({flagged} with notes or warnings), "
-            f"{len(res.analysis.tables['contrasts'])} contrasts, {len(res.discrepancies)} "
-            "discrepancies with the paper listed in the report"]
+    bad = int((m["model"] == "not estimable").sum()) if len(m) else 0
+    lines = [f"report -> {out / 'report.md'} and {out / 'report.html'} ({len(res.paths)} files, "
+             f"{res.seconds:.1f} s)",
+             f"{len(m)} models ({bad} not estimable, {flagged} with notes or warnings), "
+             f"{len(res.analysis.tables['contrasts'])} contrasts"]
+    if res.compared_with_paper and res.discrepancies is not None:
+        lines.append(f"{len(res.discrepancies)} discrepancies with the paper listed in the report")
+    return lines
 
 
 def demo(out: Path, params: Params) -> list[str]:

@@ -1,11 +1,15 @@
-"""The report's matplotlib figures (PNG, written atomically).
+"""The report's matplotlib figures, each as PNG, PDF and SVG (written atomically).
 
-- ``success_by_mode.png``: success rate by mode, naive | expert, Wilson 95 % intervals
-- ``tct_by_mode.png``: completion time of successful trials by mode, mean +/- 1 SD
-- ``tct_by_rope.png``: completion time by rope, naive | expert, mean +/- 1 SD
-- ``subjective_naive.png`` / ``subjective_expert.png``: violins of the 12 subjective
-  metrics by mode (2 x 6 grid), mean (diamond) and median (bar)
-- ``rope_likert.png``: R-EXP and R-PROP by rope, violins, naive and expert side by side
+- ``success_by_mode``: success rate by condition, one panel per group
+- ``tct_by_mode`` / ``tct_by_rope``: completion time of successful trials by condition / object
+- ``subjective_<group>``: violins of every questionnaire item by condition, mean (diamond)
+  and median (bar)
+- ``rope_likert``: the items about the object, by object and group
+
+Bars carry percentile cluster-bootstrap 95 % intervals (participants resampled,
+:mod:`assistdlo.analysis.study`) and their n (trials; participants); every title names
+what the bars and intervals are. ``marker`` (e.g. "reconstructed data") is stamped in
+the corner of every figure.
 """
 
 from __future__ import annotations
@@ -19,64 +23,100 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from assistdlo.analysis.schema import item_scale
+from assistdlo.analysis.design import StudyDesign
 from assistdlo.files import atomic_path
 from assistdlo.params import Params
 
-__all__ = ["write_figures"]
+__all__ = ["FORMATS", "write_figures"]
 
-_MODE_COLOURS = ("#7f7f7f", "#1f77b4", "#ff7f0e", "#2ca02c")
-_ROPE_COLOURS = {"Green": "#2ca02c", "Blue": "#1f77b4", "Red": "#d62728", "Orange": "#ff7f0e"}
-_GROUPS = ("naive", "expert")
+FORMATS = ("png", "pdf", "svg")
+_PALETTE = plt.get_cmap("tab10").colors
+_NAMED = {"Green": "#2ca02c", "Blue": "#1f77b4", "Red": "#d62728", "Orange": "#ff7f0e"}
 _DPI = 100
-# Paper figure order of the 2 x 6 subjective grid.
-_GRID = ("MD", "PD", "TD", "PS", "EF", "CTRL", "HELP", "UND", "INT", "WANT", "FGHT", "SAVE")
+_SVG_HASH = {"svg.hashsalt": "assistdlo", "path.simplify": True}
 
 
-def _save(fig: plt.Figure, path: Path) -> Path:
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=_DPI)
+def _colours(levels: tuple[str, ...] | list[str], named: bool = False) -> list:
+    return [(_NAMED.get(v) if named and v in _NAMED else _PALETTE[i % len(_PALETTE)])
+            for i, v in enumerate(levels)]
+
+
+def _save(fig: plt.Figure, out: Path, stem: str, marker: str) -> list[Path]:
+    if marker:
+        fig.text(0.003, 0.995, marker, ha="left", va="top", fontsize=7, color="#b00000",
+                 style="italic")
+    paths = []
+    with matplotlib.rc_context(_SVG_HASH):
+        for ext in FORMATS:
+            path = out / f"{stem}.{ext}"
+            meta = {"Date": None} if ext in ("svg",) else ({"CreationDate": None} if ext == "pdf" else {})
+            with atomic_path(path) as tmp:
+                fig.savefig(tmp, format=ext, dpi=_DPI, metadata=meta)
+            paths.append(path)
     plt.close(fig)
-    return path
+    return paths
 
 
 def _bars(ax: plt.Axes, labels: list[str], mean: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-          colours: list[str], ylabel: str, title: str) -> None:
+          ns: list[str], colours: list, ylabel: str, title: str) -> None:
     x = np.arange(len(labels))
-    ax.bar(x, mean, color=colours, edgecolor="black", linewidth=0.6)
-    ax.errorbar(x, mean, yerr=[mean - lo, hi - mean], fmt="none", ecolor="black", capsize=4)
-    ax.set_xticks(x, labels)
+    m = np.nan_to_num(mean)
+    ax.bar(x, m, color=colours, edgecolor="black", linewidth=0.6)
+    ok = np.isfinite(mean) & np.isfinite(lo) & np.isfinite(hi)
+    if ok.any():
+        err = np.vstack([np.clip(mean - lo, 0, None), np.clip(hi - mean, 0, None)])
+        ax.errorbar(x[ok], mean[ok], yerr=err[:, ok], fmt="none", ecolor="black", capsize=4)
+    top = np.nanmax(np.r_[hi[np.isfinite(hi)], m, 1.0])
+    for xi, yi, n in zip(x, m, ns, strict=True):
+        ax.text(xi, 0.02 * top, n, ha="center", va="bottom", fontsize=7, color="white",
+                bbox={"boxstyle": "round,pad=0.15", "fc": "black", "alpha": 0.55, "lw": 0})
+        del yi
+    ax.set_xticks(x, labels, rotation=30 if len(labels) > 4 else 0, fontsize=8)
     ax.set_ylabel(ylabel)
-    ax.set_title(title)
+    ax.set_title(title, fontsize=10)
     ax.grid(axis="y", alpha=0.3)
 
 
-def _success(tables: dict[str, pd.DataFrame], params: Params, out: Path) -> Path:
-    t = tables["success_by_mode"]
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), sharey=True, layout="constrained")
-    for ax, g in zip(axes, _GROUPS, strict=True):
-        d = t[t["subgroup"] == g].set_index("mode").reindex(params.study.modes)
-        _bars(ax, list(d.index), d["rate_pct"].to_numpy(), d["ci_low_pct"].to_numpy(),
-              d["ci_high_pct"].to_numpy(), list(_MODE_COLOURS), "success rate (%)",
-              f"{g.capitalize()} users")
+def _panels(design: StudyDesign) -> tuple[str, ...]:
+    sg = design.analysed_subgroups()
+    return sg[1:] if len(sg) > 1 else sg
+
+
+def _success(t: pd.DataFrame, design: StudyDesign, params: Params, out: Path, marker: str) -> list[Path]:
+    panels = _panels(design)
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.5 * len(panels), 3.8), sharey=True,
+                             layout="constrained", squeeze=False)
+    for ax, g in zip(axes[0], panels, strict=True):
+        d = t[t["subgroup"] == g].set_index("mode").reindex(design.conditions)
+        ns = [f"{int(k)}/{int(n)}" if n == n else "0" for k, n in zip(d["successes"], d["trials"], strict=True)]
+        _bars(ax, list(design.conditions), d["rate_pct"].to_numpy(float),
+              d["cluster_ci_low_pct"].to_numpy(float), d["cluster_ci_high_pct"].to_numpy(float), ns,
+              _colours(design.conditions), "success rate (%)",
+              f"{g} ({int(d['n_participants'].max()) if d['n_participants'].notna().any() else 0} participants)")
         ax.set_ylim(0, 105)
-    fig.suptitle(f"Success rate by mode ({params.analysis.ci_level:.0%} Wilson intervals)")
-    return _save(fig, out / "success_by_mode.png")
+    fig.suptitle(f"Success rate by condition: bars = observed rate, {params.analysis.ci_level:.0%} cluster "
+                 "bootstrap intervals; model: GEE (binomial, clusters = participants)", fontsize=9)
+    return _save(fig, out, "success_by_mode", marker)
 
 
-def _tct(tables: dict[str, pd.DataFrame], key: str, levels: tuple[str, ...], colours: list[str],
-         title: str, path: Path) -> Path:
-    t = tables[f"tct_by_{key}"]
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), sharey=True, layout="constrained")
-    for ax, g in zip(axes, _GROUPS, strict=True):
+def _tct(t: pd.DataFrame, key: str, levels: tuple[str, ...], design: StudyDesign, params: Params,
+         out: Path, marker: str) -> list[Path]:
+    panels = _panels(design)
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.5 * len(panels), 3.8), sharey=True,
+                             layout="constrained", squeeze=False)
+    for ax, g in zip(axes[0], panels, strict=True):
         d = t[t["subgroup"] == g].set_index(key).reindex(levels)
-        m, s = d["mean"].to_numpy(float), np.nan_to_num(d["sd"].to_numpy(float))
-        _bars(ax, list(levels), m, m - s, m + s, colours, "completion time (s)", f"{g.capitalize()} users")
-    fig.suptitle(title)
-    return _save(fig, path)
+        ns = [f"n={int(n)}" if n == n else "n=0" for n in d["n"]]
+        _bars(ax, list(levels), d["mean"].to_numpy(float), d["cluster_ci_low"].to_numpy(float),
+              d["cluster_ci_high"].to_numpy(float), ns, _colours(levels, named=key == "rope"),
+              "completion time (s)", g)
+    what = "condition" if key == "mode" else "object"
+    fig.suptitle(f"Completion time of successful trials by {what}: mean, {params.analysis.ci_level:.0%} "
+                 "cluster bootstrap intervals; model: LMM (random intercept per participant)", fontsize=9)
+    return _save(fig, out, f"tct_by_{key}", marker)
 
 
-def _violins(ax: plt.Axes, data: list[np.ndarray], positions: np.ndarray, colours: list[str],
+def _violins(ax: plt.Axes, data: list[np.ndarray], positions: np.ndarray, colours: list,
              width: float = 0.7) -> None:
     keep = [i for i, d in enumerate(data) if len(d) > 1 and np.ptp(d) > 0]
     if keep:
@@ -94,59 +134,64 @@ def _violins(ax: plt.Axes, data: list[np.ndarray], positions: np.ndarray, colour
                       linewidth=2.5, zorder=3)
 
 
-def _subjective(merged: pd.DataFrame, group: str, params: Params, out: Path) -> Path:
-    modes = list(params.study.modes)
-    d = merged[merged["expertise"] == group]
-    fig, axes = plt.subplots(2, 6, figsize=(16, 5.6))
-    fig.subplots_adjust(left=0.03, right=0.99, top=0.88, bottom=0.12, wspace=0.3, hspace=0.55)
-    for ax, item in zip(axes.ravel(), _GRID, strict=True):
-        data = [d.loc[d["mode"] == m, item].dropna().to_numpy(float) for m in modes]
-        _violins(ax, data, np.arange(len(modes), dtype=float), list(_MODE_COLOURS))
-        lo, hi = item_scale(item)
-        ax.set_ylim(lo - 0.5, hi + 0.5)
-        ax.set_xticks(range(len(modes)), modes, rotation=45, fontsize=8)
-        ax.set_title(item)
+def _subjective(merged: pd.DataFrame, group: str, design: StudyDesign, out: Path, marker: str) -> list[Path]:
+    modes = list(design.conditions)
+    items = [i for i in design.items if not i.by_object] or list(design.items)
+    d = merged if group == "all" else merged[merged["expertise"] == group]
+    ncol = min(6, len(items))
+    nrow = int(np.ceil(len(items) / ncol))
+    fig, axes = plt.subplots(nrow, ncol, figsize=(2.7 * ncol, 2.8 * nrow + 0.6), squeeze=False)
+    fig.subplots_adjust(left=0.05, right=0.99, top=0.86 if nrow > 1 else 0.8, bottom=0.15, wspace=0.35,
+                        hspace=0.6)
+    for ax in axes.ravel()[len(items):]:
+        ax.set_visible(False)
+    for ax, item in zip(axes.ravel(), items, strict=False):
+        data = [d.loc[d["mode"] == m, item.name].dropna().to_numpy(float) for m in modes]
+        _violins(ax, data, np.arange(len(modes), dtype=float), _colours(modes))
+        ax.set_ylim(item.lo - 0.5, item.hi + 0.5)
+        ax.set_xticks(range(len(modes)), modes, rotation=45, fontsize=7)
+        ax.set_title(f"{item.name} (n={sum(len(x) for x in data)})", fontsize=9)
         ax.grid(axis="y", alpha=0.3)
     n = d["participant"].nunique()
-    fig.suptitle(f"Subjective metrics, {group} users (N={n}): violins, mean (diamond), median (bar)")
-    return _save(fig, out / f"subjective_{group}.png")
+    fig.suptitle(f"Questionnaire, {group} (N={n} participants): violins, mean (diamond), median (bar); "
+                 "model: LMM per item", fontsize=9)
+    return _save(fig, out, f"subjective_{group.replace(' ', '_')}", marker)
 
 
-def _rope_likert(merged: pd.DataFrame, params: Params, out: Path) -> Path:
-    ropes = list(params.study.ropes)
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), layout="constrained")
-    for ax, item in zip(axes, ("R-EXP", "R-PROP"), strict=True):
-        for k, g in enumerate(_GROUPS):
-            d = merged[merged["expertise"] == g]
-            data = [d.loc[d["rope"] == r, item].dropna().to_numpy(float) for r in ropes]
-            pos = np.arange(len(ropes)) * 2.5 + k * 1.0
-            _violins(ax, data, pos, [_ROPE_COLOURS.get(r, "grey") for r in ropes], width=0.9)
-        ax.set_xticks(np.arange(len(ropes)) * 2.5 + 0.5,
-                      [f"{r}\n(naive | expert)" for r in ropes], fontsize=8)
-        lo, hi = item_scale(item)
-        ax.set_ylim(lo - 0.5, hi + 0.5)
-        better = "higher is better" if item == "R-EXP" else "lower is better"
-        ax.set_title(f"{item} ({better})")
+def _object_items(merged: pd.DataFrame, design: StudyDesign, out: Path, marker: str) -> list[Path]:
+    ropes = list(design.objects)
+    items = [i for i in design.items if i.by_object]
+    groups = _panels(design)
+    fig, axes = plt.subplots(1, len(items), figsize=(5 * len(items), 3.8), layout="constrained",
+                             squeeze=False)
+    step = len(groups) + 0.5
+    for ax, item in zip(axes[0], items, strict=True):
+        for k, g in enumerate(groups):
+            d = merged if g == "all" else merged[merged["expertise"] == g]
+            data = [d.loc[d["rope"] == r, item.name].dropna().to_numpy(float) for r in ropes]
+            _violins(ax, data, np.arange(len(ropes)) * step + k, _colours(ropes, named=True), width=0.9)
+        ax.set_xticks(np.arange(len(ropes)) * step + (len(groups) - 1) / 2,
+                      [f"{r}\n({' | '.join(groups)})" for r in ropes], fontsize=7)
+        ax.set_ylim(item.lo - 0.5, item.hi + 0.5)
+        better = {True: ", lower is better", False: ", higher is better"}.get(item.lower_is_better, "")
+        ax.set_title(f"{item.name}{better}", fontsize=9)
         ax.grid(axis="y", alpha=0.3)
-    fig.suptitle("Rope ratings by rope")
-    return _save(fig, out / "rope_likert.png")
+    fig.suptitle(f"Object ratings by object (N={merged['participant'].nunique()} participants); "
+                 "model: LMM per item", fontsize=9)
+    return _save(fig, out, "rope_likert", marker)
 
 
 def write_figures(tables: dict[str, pd.DataFrame], merged: pd.DataFrame | None, out: Path,
-                  params: Params | None = None) -> list[Path]:
-    """Write every figure of the module doc into ``out``; returns the paths written."""
-    params = params or Params()
+                  params: Params, design: StudyDesign, marker: str = "") -> list[Path]:
+    """Write every figure of the module doc into ``out`` (3 formats each); returns the paths."""
     out.mkdir(parents=True, exist_ok=True)
-    paths = [
-        _success(tables, params, out),
-        _tct(tables, "mode", params.study.modes, list(_MODE_COLOURS),
-             "Completion time of successful trials by mode (mean +/- 1 SD)", out / "tct_by_mode.png"),
-        _tct(tables, "rope", params.study.ropes, [_ROPE_COLOURS.get(r, "grey") for r in params.study.ropes],
-             "Completion time of successful trials by rope (mean +/- 1 SD)", out / "tct_by_rope.png"),
-    ]
-    if merged is not None:
-        paths += [_subjective(merged, g, params, out) for g in _GROUPS]
-        paths.append(_rope_likert(merged, params, out))
+    paths = _success(tables["success_by_mode"], design, params, out, marker)
+    paths += _tct(tables["tct_by_mode"], "mode", design.conditions, design, params, out, marker)
+    if len(design.objects) > 1:
+        paths += _tct(tables["tct_by_rope"], "rope", design.objects, design, params, out, marker)
+    if merged is not None and design.items:
+        for g in _panels(design):
+            paths += _subjective(merged, g, design, out, marker)
+        if any(i.by_object for i in design.items) and len(design.objects) > 1:
+            paths += _object_items(merged, design, out, marker)
     return paths
-
-

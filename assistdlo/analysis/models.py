@@ -14,42 +14,50 @@
   converged fits is kept. Convergence and boundary warnings are recorded on the fit
   (``warnings``, ``notes``) and shown in the report.
 
-Fixed-effect designs use treatment coding with the first level of
-``params.study.modes`` / ``params.study.ropes`` present as reference (PT, Green);
-columns are named ``Intercept``, ``mode[VA]``, ``rope[Blue]``, ...
+Fixed-effect designs use treatment coding with the first level of the study
+design's order present as reference (paper: PT, Green); columns are named
+``Intercept``, ``mode[VA]``, ``rope[Blue]``, ``mode[VA]:expertise[expert]``, ...
+Contrasts and interaction tests are in :mod:`assistdlo.analysis.contrasts`. A model
+that cannot be estimated raises :class:`NotEstimable` with the reason.
 """
 
 from __future__ import annotations
 
 import gc
-import itertools
 import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
 import statsmodels.api as sm
-from scipy.stats import fisher_exact, norm
 from statsmodels.stats.multitest import multipletests
 
-from assistdlo.analysis.firth import firth_logit, firth_lrt
-from assistdlo.errors import InputError
+from assistdlo.analysis.firth import firth_logit
+from assistdlo.errors import InputError, SolverError
 from assistdlo.params import Params
 
 __all__ = [
-    "CONTRAST_COLUMNS",
     "ModelFit",
+    "NotEstimable",
     "design",
     "fit_lmm",
     "fit_success",
     "holm",
-    "pairwise",
     "separation_reasons",
     "stars",
 ]
 
-CONTRAST_COLUMNS = ["metric", "subgroup", "cell", "factor", "A", "B", "estimate", "se", "z",
-                    "p_unc", "p_holm", "stars", "se_robust", "p_robust", "p_exact", "method", "n_obs"]
+
+class NotEstimable(InputError):
+    """A model cannot be estimated from these data; the message says why (shown as 'not estimable (why)')."""
+
+
+def _full_rank(X: pd.DataFrame) -> None:
+    rank = int(np.linalg.matrix_rank(X.to_numpy()))
+    if rank < X.shape[1]:
+        raise NotEstimable(f"the design ({X.shape[0]} rows, {X.shape[1]} columns: "
+                           f"{', '.join(X.columns)}) has rank {rank}: some factor levels are confounded "
+                           "or empty in this subset")
 
 
 @dataclass
@@ -83,8 +91,8 @@ class ModelFit:
         out = pd.DataFrame({"term": self.names, "estimate": self.beta})
         for k, v in self.covs.items():
             out[f"se_{k}"] = _sqrt(np.diag(v))
-        for col, val in (("metric", self.metric), ("subgroup", self.subgroup), ("cell", self.cell),
-                         ("model", self.kind)):
+        for col, val in (("terms", str(self.extra.get("terms", ""))), ("metric", self.metric),
+                         ("subgroup", self.subgroup), ("cell", self.cell), ("model", self.kind)):
             out.insert(0, col, val)
         return out
 
@@ -119,31 +127,51 @@ def holm(p: np.ndarray | list[float]) -> np.ndarray:
     return out
 
 
-def design(df: pd.DataFrame, factors: tuple[str, ...], params: Params) -> tuple[pd.DataFrame, dict]:
-    """Treatment-coded fixed-effect design (n, p) and the levels present per factor."""
-    order = {"mode": params.study.modes, "rope": params.study.ropes}
+def design(df: pd.DataFrame, factors: tuple[str, ...], params: Params,
+           order: dict[str, tuple[str, ...]] | None = None) -> tuple[pd.DataFrame, dict]:
+    """Treatment-coded fixed-effect design (n, p) and the levels present per factor.
+
+    ``factors`` are column names, or ``"a:b"`` for the interaction of two of them
+    (columns ``a[x]:b[y]`` for every non-reference pair). Level order: ``order``
+    (a study design), else ``params.study`` for mode/rope, else order of appearance.
+    """
+    base = {"mode": params.study.modes, "rope": params.study.ropes}
     cols: dict[str, np.ndarray] = {"Intercept": np.ones(len(df))}
     levels: dict[str, list[str]] = {}
+
+    def lv_of(f: str) -> list[str]:
+        if f not in levels:
+            present = list(pd.unique(df[f].dropna()))
+            ref = (order or {}).get(f) or base.get(f) or ()
+            levels[f] = [v for v in ref if v in set(present)] + [v for v in present if v not in set(ref)]
+        return levels[f]
+
     for f in factors:
-        present = set(df[f])
-        lv = [lev for lev in order[f] if lev in present]
-        levels[f] = lv
-        for lev in lv[1:]:
+        if ":" in f:
+            a, b = f.split(":")
+            for la in lv_of(a)[1:]:
+                for lb in lv_of(b)[1:]:
+                    cols[f"{a}[{la}]:{b}[{lb}]"] = ((df[a] == la) & (df[b] == lb)).to_numpy(dtype=float)
+            continue
+        for lev in lv_of(f)[1:]:
             cols[f"{f}[{lev}]"] = (df[f] == lev).to_numpy(dtype=float)
     return pd.DataFrame(cols, index=df.index), levels
 
 
 def separation_reasons(df: pd.DataFrame, factors: tuple[str, ...], outcome: str = "success") -> list[str]:
-    """All-success / all-failure margins of the outcome over each factor level (and overall)."""
+    """All-success / all-failure margins of the outcome over each factor level (and overall);
+    ``"a:b"`` checks every cell of the two factors."""
     y = df[outcome].astype(bool)
     out = []
     if y.all() or (~y).all():
         out.append(f"every trial is a {'success' if y.all() else 'failure'}")
     for f in factors:
-        for lev, g in y.groupby(df[f], sort=False):
+        keys = f.split(":")
+        for lev, g in y.groupby([df[k] for k in keys] if len(keys) > 1 else df[f], sort=False):
             k, n = int(g.sum()), len(g)
             if k in (0, n):
-                out.append(f"{f} {lev!r}: {k}/{n} successes")
+                name = " x ".join(keys)
+                out.append(f"{name} {lev!r}: {k}/{n} successes")
     return out
 
 
@@ -157,12 +185,20 @@ def _record(ws: list[warnings.WarningMessage]) -> list[str]:
 
 
 def fit_success(df: pd.DataFrame, params: Params, factors: tuple[str, ...] = ("mode", "rope"),
-                subgroup: str = "all", cell: str = "") -> ModelFit:
-    """Fit success ~ factors by GEE, or by Firth logistic regression when the data separate."""
+                subgroup: str = "all", cell: str = "",
+                order: dict[str, tuple[str, ...]] | None = None) -> ModelFit:
+    """Fit success ~ factors by GEE, or by Firth logistic regression when the data separate.
+
+    Raises
+    ------
+    NotEstimable
+        Fewer than 2 participants, or a design without full column rank.
+    """
     if df["participant"].nunique() < 2:
-        raise InputError(f"fit_success: {df['participant'].nunique()} participant(s) for subgroup "
-                         f"{subgroup!r} {cell}: need at least 2 clusters")
-    X, levels = design(df, factors, params)
+        raise NotEstimable(f"{df['participant'].nunique()} participant(s): GEE needs at least 2 "
+                           "clusters")
+    X, levels = design(df, factors, params, order)
+    _full_rank(X)
     y = df["success"].to_numpy(dtype=float)
     groups = df["participant"].to_numpy()
     reasons = separation_reasons(df, factors)
@@ -174,10 +210,15 @@ def fit_success(df: pd.DataFrame, params: Params, factors: tuple[str, ...] = ("m
             warnings.simplefilter("always")
             model = sm.GEE(y, X.to_numpy(), groups=groups, family=sm.families.Binomial(),
                            cov_struct=sm.cov_struct.Exchangeable())
-            res = model.fit(cov_type="bias_reduced", ddof_scale=a.gee_ddof_scale)
+            try:
+                res = model.fit(cov_type="bias_reduced", ddof_scale=a.gee_ddof_scale)
+            except (np.linalg.LinAlgError, ValueError, ZeroDivisionError, FloatingPointError) as err:
+                res = None
+                reasons.append(f"GEE failed ({type(err).__name__}: {err})")
         recorded = _record(ws)
         if res is None:
-            reasons.append("GEE did not converge")
+            if not reasons:
+                reasons.append("GEE did not converge")
         else:
             beta = np.asarray(res.params, dtype=float)
             covs = {"robust": np.asarray(res.cov_robust), "bias_reduced": np.asarray(res.cov_robust_bc)}
@@ -194,7 +235,10 @@ def fit_success(df: pd.DataFrame, params: Params, factors: tuple[str, ...] = ("m
                 fit.extra["exchangeable_corr"] = float(np.ravel(model.cov_struct.dep_params)[0])
                 return fit
     Xn = X.to_numpy()
-    fr = firth_logit(Xn, y, max_iter=a.firth_max_iter, tol=a.firth_tol)
+    try:
+        fr = firth_logit(Xn, y, max_iter=a.firth_max_iter, tol=a.firth_tol)
+    except (SolverError, InputError, np.linalg.LinAlgError) as err:
+        raise NotEstimable(f"separation ({'; '.join(reasons)}) and the Firth fit failed: {err}") from err
     fit = ModelFit(kind="Firth", beta=fr.beta, covs={"penalised": fr.cov}, stars_cov="penalised",
                    X=Xn, y=y, **common)
     fit.notes.append("separation (" + "; ".join(reasons) + "): Firth penalised logistic "
@@ -207,18 +251,28 @@ def fit_success(df: pd.DataFrame, params: Params, factors: tuple[str, ...] = ("m
 
 
 def fit_lmm(df: pd.DataFrame, ycol: str, params: Params, factors: tuple[str, ...] = ("mode", "rope"),
-            subgroup: str = "all", cell: str = "", metric: str | None = None) -> ModelFit:
-    """Fit ``ycol ~ factors + (1 | participant)`` by REML with several optimizers, keep the best."""
+            subgroup: str = "all", cell: str = "", metric: str | None = None,
+            order: dict[str, tuple[str, ...]] | None = None) -> ModelFit:
+    """Fit ``ycol ~ factors + (1 | participant)`` by REML with several optimizers, keep the best.
+
+    Raises
+    ------
+    NotEstimable
+        No values, too few for the parameters, one participant, a rank-deficient design
+        or constant values (zero residual variance).
+    """
     d = df[np.isfinite(df[ycol].to_numpy(dtype=float))]
     if len(d) == 0:
-        raise InputError(f"fit_lmm: no values of {ycol!r} for subgroup {subgroup!r} {cell}")
-    X, levels = design(d, factors, params)
+        raise NotEstimable(f"no values of {ycol!r}")
+    X, levels = design(d, factors, params, order)
     y = d[ycol].to_numpy(dtype=float)
     groups = d["participant"].to_numpy()
     if len(d) <= X.shape[1] + 1 or len(set(groups)) < 2:
-        raise InputError(f"fit_lmm: {len(d)} values of {ycol!r} from {len(set(groups))} participant(s) "
-                         f"for subgroup {subgroup!r} {cell}: too few for {X.shape[1]} fixed effects "
-                         "and a random intercept")
+        raise NotEstimable(f"{len(d)} values of {ycol!r} from {len(set(groups))} participant(s): too "
+                           f"few for {X.shape[1]} fixed effects and a random intercept")
+    _full_rank(X)
+    if np.ptp(y) == 0:
+        raise NotEstimable(f"every value of {ycol!r} is {y[0]:g}: no variance to model")
     a = params.analysis
     tries: list[tuple[str, object, str, list[str]]] = []
 
@@ -242,19 +296,22 @@ def fit_lmm(df: pd.DataFrame, ycol: str, params: Params, factors: tuple[str, ...
         attempt(a.lmm_fallback_optimizers)
     ok = [t for t in tries if t[1] is not None and np.isfinite(t[1].llf)]
     if not ok:
-        raise InputError(f"fit_lmm: every optimizer failed for {metric or ycol} ({subgroup} {cell}): "
-                         + "; ".join(f"{m}: {e}" for m, _, e, _ in tries))
+        raise NotEstimable("every optimizer failed: " + "; ".join(f"{m}: {e}" for m, _, e, _ in tries))
     conv = [t for t in ok if t[1].converged]
     method, res, _, recorded = max(conv or ok, key=lambda t: t[1].llf)
+    try:
+        cov = _gls_cov(X.to_numpy(), groups, float(res.scale), float(np.asarray(res.cov_re)[0, 0]))
+    except np.linalg.LinAlgError as err:
+        raise NotEstimable(f"singular fixed-effect information matrix ({err})") from err
     fit = ModelFit(metric=metric or ycol, subgroup=subgroup, cell=cell, kind="LMM",
                    names=list(X.columns), beta=np.asarray(res.fe_params, dtype=float),
-                   covs={"model": _gls_cov(X.to_numpy(), groups, float(res.scale),
-                                           float(np.asarray(res.cov_re)[0, 0]))},
+                   covs={"model": cov},
                    stars_cov="model",
                    n_obs=len(d), n_groups=len(set(groups)), levels=levels, warnings=recorded)
     var_re = float(np.asarray(res.cov_re)[0, 0])
     fit.extra.update(optimizer=method, reml_llf=float(res.llf), participant_sd=float(np.sqrt(max(var_re, 0))),
-                     residual_sd=float(np.sqrt(res.scale)))
+                     residual_sd=float(np.sqrt(res.scale)),
+                     total_sd=float(np.sqrt(max(var_re, 0) + res.scale)))
     if not conv:
         fit.notes.append(f"no optimizer converged ({', '.join(params.analysis.lmm_optimizers)}); "
                          f"kept {method} with the highest REML llf {res.llf:.4f}")
@@ -286,75 +343,3 @@ def _gls_cov(X: np.ndarray, groups: np.ndarray, sigma2: float, tau2: float) -> n
         si = Xi.sum(axis=0)
         info += (Xi.T @ Xi - tau2 / (sigma2 + len(Xi) * tau2) * np.outer(si, si)) / sigma2
     return np.linalg.inv(info)
-
-
-def _null_map(names: list[str], a: str | None, b: str | None) -> np.ndarray:
-    """``T`` (p, p-1) with ``beta = T gamma`` under H0 'level a = level b' (None = reference)."""
-    idx = {n: i for i, n in enumerate(names)}
-    T = np.eye(len(names))
-    if a is None or b is None:
-        return np.delete(T, idx[a or b], axis=1)  # type: ignore[index]
-    T[idx[b], idx[a]] = 1.0            # beta_b follows gamma_a
-    return np.delete(T, idx[b], axis=1)
-
-
-def _fisher(fit: ModelFit, factor: str, a: str | None, b: str | None) -> float:
-    """Fisher's exact test (two-sided) of success between levels a and b (None = reference),
-    pooled over the other factors: a sensitivity check next to the Firth test."""
-    idx = {n: i for i, n in enumerate(fit.names)}
-    cols = [i for n, i in idx.items() if n.startswith(f"{factor}[")]
-
-    def member(col: str | None) -> np.ndarray:
-        if col is None:
-            return ~np.any(fit.X[:, cols] == 1.0, axis=1)
-        return fit.X[:, idx[col]] == 1.0
-
-    ma, mb = member(a), member(b)
-    table = [[int(fit.y[ma].sum()), int((1 - fit.y[ma]).sum())],
-             [int(fit.y[mb].sum()), int((1 - fit.y[mb]).sum())]]
-    return float(fisher_exact(table)[1])
-
-
-def pairwise(fit: ModelFit, factor: str, params: Params) -> pd.DataFrame:
-    """All pairwise level contrasts of ``factor`` (A minus B, A the later level), Holm within them."""
-    levels = fit.levels.get(factor, [])
-    names = fit.names
-    idx = {n: i for i, n in enumerate(names)}
-    rows = []
-    cov = fit.covs[fit.stars_cov]
-    for b_lev, a_lev in itertools.combinations(levels, 2):
-        c = np.zeros(len(names))
-        ca, cb = f"{factor}[{a_lev}]", f"{factor}[{b_lev}]"
-        if ca in idx:
-            c[idx[ca]] += 1.0
-        if cb in idx:
-            c[idx[cb]] -= 1.0
-        est = float(c @ fit.beta)
-        se = float(_sqrt(c @ cov @ c))
-        z = est / se if se > 0 else np.nan
-        if not np.isfinite(se):
-            fit.notes.append(f"{factor} contrast {a_lev} - {b_lev}: covariance not positive "
-                             "definite, no standard error")
-        if fit.kind == "Firth":
-            T = _null_map(names, ca if ca in idx else None, cb if cb in idx else None)
-            _, p = firth_lrt(fit.X, fit.y, T, max_iter=params.analysis.firth_max_iter,
-                             tol=params.analysis.firth_tol)
-            method = "Firth penalised LRT"
-            p_exact = _fisher(fit, factor, ca if ca in idx else None, cb if cb in idx else None)
-        else:
-            p = float(2.0 * norm.sf(abs(z)))
-            method = (f"GEE Wald z ({fit.stars_cov} cov)" if fit.kind == "GEE"
-                      else "LMM Wald z (REML)")
-        if fit.kind != "Firth":
-            p_exact = np.nan
-        se_r = p_r = np.nan
-        if "robust" in fit.covs:
-            se_r = float(_sqrt(c @ fit.covs["robust"] @ c))
-            p_r = float(2.0 * norm.sf(abs(est / se_r)))
-        rows.append([fit.metric, fit.subgroup, fit.cell, factor, a_lev, b_lev, est, se, z, p,
-                     np.nan, "", se_r, p_r, p_exact, method, fit.n_obs])
-    out = pd.DataFrame(rows, columns=CONTRAST_COLUMNS)
-    if len(out):
-        out["p_holm"] = holm(out["p_unc"].to_numpy())
-        out["stars"] = [stars(p, params) for p in out["p_holm"]]
-    return out

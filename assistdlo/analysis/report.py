@@ -5,8 +5,8 @@ Layout under ``out``::
     report.md, report.html        the report (figures embedded by relative path)
     tables.json                   every table: {"meta": {...}, "tables": {name: [row, ...]}}
     tables/<name>.csv             every table as CSV
-    latex/<name>.tex              booktabs tables for a paper
-    figures/*.png                 see :mod:`assistdlo.analysis.figures`
+    latex/<name>.tex              booktabs tables for a paper (:mod:`assistdlo.analysis.latex`)
+    figures/*.png|pdf|svg         see :mod:`assistdlo.analysis.figures`
 
 Every file is written atomically.
 """
@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from assistdlo.analysis.latex import to_booktabs
 from assistdlo.files import atomic_write_text
 
 __all__ = ["Block", "fmt_p", "render_html", "render_markdown", "to_booktabs", "write_tables"]
@@ -108,39 +109,22 @@ def render_html(blocks: list[Block], title: str) -> str:
     return "\n".join(out) + "\n"
 
 
-_LATEX_ESCAPE = {"&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_", "{": r"\{",
-                 "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}",
-                 "\\": r"\textbackslash{}", "<": r"$<$", ">": r"$>$"}
-
-
-def _tex(s: object) -> str:
-    return "".join(_LATEX_ESCAPE.get(ch, ch) for ch in _cell(s))
-
-
-def to_booktabs(df: pd.DataFrame, caption: str, label: str) -> str:
-    """A LaTeX ``table`` with a booktabs ``tabular`` (first column left, others right)."""
-    spec = "l" + "r" * (len(df.columns) - 1)
-    lines = [r"\begin{table}[t]", r"\centering", rf"\caption{{{_tex(caption)}}}",
-             rf"\label{{{label}}}", rf"\begin{{tabular}}{{{spec}}}", r"\toprule",
-             " & ".join(rf"\textbf{{{_tex(c)}}}" for c in df.columns) + r" \\", r"\midrule"]
-    for row in df.itertuples(index=False):
-        lines.append(" & ".join(_tex(v) for v in row) + r" \\")
-    lines += [r"\bottomrule", r"\end{tabular}", r"\end{table}"]
-    return "\n".join(lines) + "\n"
-
-
 def _json_safe(df: pd.DataFrame) -> list[dict]:
     return json.loads(df.to_json(orient="records", double_precision=10))
 
 
-def write_tables(tables: dict[str, pd.DataFrame], out: Path, meta: dict) -> list[Path]:
-    """``tables/<name>.csv`` for every table and one machine-readable ``tables.json``."""
+def write_tables(tables: dict[str, pd.DataFrame], out: Path, meta: dict,
+                 extra: dict | None = None) -> list[Path]:
+    """``tables/<name>.csv`` for every table and one machine-readable ``tables.json``.
+
+    ``extra`` adds top-level JSON entries (e.g. the ``interaction`` objects per metric and model).
+    """
     paths = []
     for name, df in tables.items():
         p = out / "tables" / f"{name}.csv"
         atomic_write_text(p, df.to_csv(index=False, lineterminator="\n"))
         paths.append(p)
-    doc = {"meta": meta, "tables": {name: _json_safe(df) for name, df in tables.items()}}
+    doc = {"meta": meta, **(extra or {}), "tables": {name: _json_safe(df) for name, df in tables.items()}}
     p = out / "tables.json"
     atomic_write_text(p, json.dumps(doc, indent=1, allow_nan=False) + "\n")
     paths.append(p)

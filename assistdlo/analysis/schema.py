@@ -6,9 +6,9 @@ Trial table, one row per trial:
 column                 type     meaning
 =====================  =======  ==========================================================
 participant            str      participant id (numbers are read as text)
-expertise              str      ``naive`` or ``expert``, constant per participant
-mode                   str      ``PT``, ``VA``, ``SA-LB`` or ``SA-CBF`` (``params.study.modes``)
-rope                   str      ``Green``, ``Blue``, ``Red`` or ``Orange`` (``params.study.ropes``)
+expertise              str      group (paper: ``naive``/``expert``), constant per participant
+mode                   str      condition (paper: ``PT``, ``VA``, ``SA-LB``, ``SA-CBF``)
+rope                   str      object handled (paper: ``Green``, ``Blue``, ``Red``, ``Orange``)
 order                  int      presentation order within the participant, 1-based
 success                bool     ``True``/``False`` (also ``1/0``, ``yes/no``, ``success/failure``)
 completion_time_s      float    s, in (0, time limit]; required for successful trials
@@ -16,12 +16,15 @@ safety_stops           int      hardware safety stops in the trial, >= 0
 (optional)             any      e.g. ``failure_reason`` or replay-summary keys, passed through
 =====================  =======  ==========================================================
 
-Questionnaire table, one row per trial: ``participant``, ``mode``, ``rope`` and the
-answers ``MD PD TD PS EF`` (NASA-TLX, integers 0-10) and ``CTRL HELP UND INT WANT
-FGHT SAVE R-EXP R-PROP`` (Likert, integers 1-7). Empty answers are allowed (left
-out of that item's model); every row must match a trial.
+Questionnaire table: ``participant``, ``mode``, ``rope`` and one column per item (the
+paper's: ``MD PD TD PS EF`` NASA-TLX 0-10, ``CTRL HELP UND INT WANT FGHT SAVE R-EXP
+R-PROP`` Likert 1-7; any others with a design file naming their scales). Empty
+answers are allowed (left out of that item's model); every row must match a trial.
 
-Each participant must have exactly one trial per mode x rope. Every problem is
+Levels of ``mode`` (the condition), ``rope`` (the object) and ``expertise`` (the
+group) are the study's own (a design file may fix them, see
+:mod:`assistdlo.analysis.design`); repeated trials per participant and cell are
+allowed; ``expertise``, ``order`` and ``safety_stops`` are optional. Every problem is
 reported as ``<file> row <n> (line <n+1>), column '<col>': ...`` in one
 :class:`TrialLogError` (an :class:`~assistdlo.errors.InputError`).
 
@@ -54,6 +57,8 @@ from assistdlo.params import Params
 __all__ = [
     "EXPERTISE",
     "LIKERT_ITEMS",
+    "ONE_GROUP",
+    "REQUIRED_TRIAL_COLUMNS",
     "SUBJECTIVE_ITEMS",
     "SURVEY_ITEMS",
     "TLX_ITEMS",
@@ -68,6 +73,10 @@ __all__ = [
 
 TRIAL_COLUMNS = ("participant", "expertise", "mode", "rope", "order", "success",
                  "completion_time_s", "safety_stops")
+REQUIRED_TRIAL_COLUMNS = ("participant", "mode", "rope", "success", "completion_time_s")
+#: ``expertise`` of every participant when the table has no such column.
+ONE_GROUP = "all participants"
+SURVEY_KEY_COLUMNS = ("participant", "mode", "rope", "expertise", "order", "trial")
 EXPERTISE = ("naive", "expert")
 TLX_ITEMS = ("MD", "PD", "TD", "PS", "EF")
 LIKERT_ITEMS = ("CTRL", "HELP", "UND", "INT", "WANT", "FGHT", "SAVE", "R-EXP", "R-PROP")
@@ -165,9 +174,23 @@ def _as_int(v: object) -> int | None:
     return int(f) if np.isfinite(f) and f == int(f) else None
 
 
+def _design_levels(design, column: str) -> tuple[str, ...] | None:
+    if design is None or not design.fixed_levels:
+        return None
+    lv = design.levels(column)
+    return lv or None
+
+
 def validate_trials(df: pd.DataFrame, params: Params | None = None,
-                    source: str = "trials") -> pd.DataFrame:
+                    source: str = "trials", design=None) -> pd.DataFrame:
     """Check a trial table against the schema and return a normalised copy.
+
+    Conditions (``mode``), objects (``rope``) and groups (``expertise``) may have any
+    names and any number of levels; a design file (:mod:`assistdlo.analysis.design`)
+    restricts them to its lists. Repeated trials per participant and cell are
+    allowed. ``order`` (default: row order within the participant), ``safety_stops``
+    (default 0) and ``expertise`` (default: one group) are optional; other columns
+    (``trial``, ``log``, ``failure_reason`` ...) are passed through.
 
     Returns
     -------
@@ -181,23 +204,30 @@ def validate_trials(df: pd.DataFrame, params: Params | None = None,
         Naming the row and column of every problem found.
     """
     params = params or Params()
-    modes, ropes = params.study.modes, params.study.ropes
-    limit, k_fail = params.study.time_limit_s, params.study.safety_stops_for_failure
-    missing_cols = [c for c in TRIAL_COLUMNS if c not in df.columns]
+    limit = params.study.time_limit_s
+    if design is not None and design.time_limit_s is not None:
+        limit = design.time_limit_s
+    k_fail = params.study.safety_stops_for_failure
+    missing_cols = [c for c in REQUIRED_TRIAL_COLUMNS if c not in df.columns]
     if missing_cols:
         raise TrialLogError(source, [(None, c, f"required column missing; the table has "
                                       f"{format_choices(map(str, df.columns))}")
                                      for c in missing_cols])
     if len(df) == 0:
         raise TrialLogError(source, [(None, None, "has no trials: the table has its columns but "
-                                      "zero rows; at least one row per participant, mode and rope "
-                                      "is needed")])
-    df = df.reset_index(drop=True)
+                                      "zero rows; at least one trial is needed")])
+    df = df.reset_index(drop=True).copy()
+    if "expertise" not in df.columns:
+        df["expertise"] = ONE_GROUP
+    if "safety_stops" not in df.columns:
+        df["safety_stops"] = 0
     out = df.copy()
     problems: list[tuple[int | None, str | None, str]] = []
     for col in ("participant", "expertise", "mode", "rope"):
         out[col] = _text(df[col])
-    valid = {"expertise": EXPERTISE, "mode": modes, "rope": ropes}
+    if "order" not in df.columns:
+        df["order"] = out.groupby("participant", sort=False, dropna=False).cumcount() + 1
+    valid = {c: _design_levels(design, c) for c in ("expertise", "mode", "rope")}
     success, time_s, stops, order = [], [], [], []
     for i in range(len(df)):
         row = i + 1
@@ -205,8 +235,12 @@ def validate_trials(df: pd.DataFrame, params: Params | None = None,
             problems.append((row, "participant", "empty participant id"))
         for col, choices in valid.items():
             v = out.at[i, col]
-            if _missing(v) or v not in choices:
-                problems.append((row, col, f"got {v!r}; valid are {format_choices(choices)}"))
+            if _missing(v) or v == "":
+                problems.append((row, col, f"empty {col}" + (f"; valid are {format_choices(choices)}"
+                                                             if choices else "")))
+            elif choices is not None and v not in choices:
+                problems.append((row, col, f"got {v!r}; valid are {format_choices(choices)} "
+                                 "(the design file's levels)"))
         o = _as_int(df.at[i, "order"])
         if o is None or o < 1:
             problems.append((row, "order", f"got {df.at[i, 'order']!r}; must be an integer >= 1"))
@@ -238,20 +272,19 @@ def validate_trials(df: pd.DataFrame, params: Params | None = None,
             problems.append((row, "completion_time_s", f"got {t!r} s; valid is (0, {limit:g}] s "
                              "(the trial time limit)"))
         time_s.append(t)
-    out["order"] = order
-    out["success"] = success
+    out["order"] = np.asarray(order, dtype=int)
+    out["success"] = np.asarray(success, dtype=bool)
     out["completion_time_s"] = np.asarray(time_s, dtype=float)
     out["safety_stops"] = np.asarray(stops, dtype=int)
-    problems += _check_design(out, modes, ropes)
+    problems += _check_groups(out)
     if problems:
         raise TrialLogError(source, problems)
     return out
 
 
-def _check_design(df: pd.DataFrame, modes: Iterable[str], ropes: Iterable[str]
-                  ) -> list[tuple[int | None, str | None, str]]:
+def _check_groups(df: pd.DataFrame) -> list[tuple[int | None, str | None, str]]:
+    """Each participant belongs to one group (expertise constant per participant)."""
     problems: list[tuple[int | None, str | None, str]] = []
-    expected = {(m, r) for m in modes for r in ropes}
     for pid, g in df.groupby("participant", sort=True, dropna=True):
         levels = g["expertise"].dropna().unique()
         if len(levels) > 1:
@@ -259,64 +292,79 @@ def _check_design(df: pd.DataFrame, modes: Iterable[str], ropes: Iterable[str]
             for i in g.index[g["expertise"] != first]:
                 problems.append((i + 1, "expertise", f"participant {pid!r} is {first!r} in row "
                                  f"{g.index[0] + 1} but {g.at[i, 'expertise']!r} here"))
-        seen: dict[tuple[str, str], int] = {}
-        for i in g.index:
-            key = (g.at[i, "mode"], g.at[i, "rope"])
-            if key in seen:
-                problems.append((i + 1, "mode", f"duplicate trial: participant {pid!r}, mode "
-                                 f"{key[0]!r}, rope {key[1]!r} already in row {seen[key] + 1}"))
-            else:
-                seen[key] = i
-        for m, r in sorted(expected - set(seen)):
-            problems.append((None, "participant", f"participant {pid!r} has no trial for mode "
-                             f"{m!r} with rope {r!r}"))
     return problems
 
 
-def validate_survey(df: pd.DataFrame, trials: pd.DataFrame | None = None,
-                    source: str = "survey") -> pd.DataFrame:
-    """Check a questionnaire table (integers on each item's scale, one row per known trial).
+def _number(v: object) -> float | None:
+    if isinstance(v, (bool, np.bool_)):
+        return None
+    try:
+        f = float(v)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return None
+    return f if np.isfinite(f) else None
 
-    Returns a normalised copy with float item columns (NaN where unanswered).
+
+def _survey_items(df: pd.DataFrame, design) -> list[tuple[str, float | None, float | None, bool]]:
+    """(item, lo, hi, integer) for each answer column: the design's items, else numeric columns."""
+    if design is not None and design.item_scales_given:
+        return [(i.name, i.lo, i.hi, i.integer) for i in design.items]
+    out = []
+    for c in df.columns:
+        if c in SURVEY_KEY_COLUMNS:
+            continue
+        vals = [v for v in df[c].tolist() if not (_missing(v) or (isinstance(v, str) and v.strip() == ""))]
+        if vals and any(_number(v) is not None for v in vals):
+            out.append((str(c), None, None, False))
+    return out
+
+
+def validate_survey(df: pd.DataFrame, trials: pd.DataFrame | None = None,
+                    source: str = "survey", design=None) -> pd.DataFrame:
+    """Check a questionnaire table and return a normalised copy (float answers, NaN unanswered).
+
+    Rows are keyed by ``participant, mode, rope``; repeated rows per key are allowed
+    (repeated trials). Items are the design file's (integers on their scale), else
+    every column with numbers in it (any value; a non-number there is an error).
 
     Raises
     ------
     TrialLogError
         Naming the row and column of every problem found.
     """
-    need = ("participant", "mode", "rope", *SURVEY_ITEMS)
+    items = _survey_items(df, design)
+    need = ("participant", "mode", "rope", *[i[0] for i in items])
     missing_cols = [c for c in need if c not in df.columns]
     if missing_cols:
         raise TrialLogError(source, [(None, c, "required column missing") for c in missing_cols])
+    if not items:
+        raise TrialLogError(source, [(None, None, "has no answer columns (numbers besides "
+                                      "participant, mode and rope)")])
     df = df.reset_index(drop=True)
     out = df.copy()
     for col in ("participant", "mode", "rope"):
         out[col] = _text(df[col])
     problems: list[tuple[int | None, str | None, str]] = []
-    for item in SURVEY_ITEMS:
-        lo, hi = item_scale(item)
+    for item, lo, hi, integer in items:
         vals = np.full(len(df), np.nan)
         for i, v in enumerate(df[item].tolist()):
             if _missing(v) or (isinstance(v, str) and v.strip() == ""):
                 continue
-            k = _as_int(v)
-            if k is None or not lo <= k <= hi:
-                problems.append((i + 1, item, f"got {v!r}; valid are integers {lo}..{hi}"))
+            f = _number(v)
+            if lo is not None and (f is None or (integer and f != int(f)) or not lo <= f <= hi):
+                problems.append((i + 1, item, f"got {v!r}; valid are {'integers' if integer else 'numbers'} "
+                                 f"{lo:g}..{hi:g}"))
+            elif f is None:
+                problems.append((i + 1, item, f"got {v!r}; must be a number"))
             else:
-                vals[i] = k
+                vals[i] = f
         out[item] = vals
-    known = None
     if trials is not None:
         known = set(zip(trials["participant"], trials["mode"], trials["rope"], strict=True))
-    seen: dict[tuple[str, str, str], int] = {}
-    for i, key in enumerate(zip(out["participant"], out["mode"], out["rope"], strict=True)):
-        if key in seen:
-            problems.append((i + 1, "participant", f"duplicate answers for participant {key[0]!r}, "
-                             f"mode {key[1]!r}, rope {key[2]!r} (also row {seen[key] + 1})"))
-        seen.setdefault(key, i)
-        if known is not None and key not in known:
-            problems.append((i + 1, "participant", f"no trial for participant {key[0]!r}, mode "
-                             f"{key[1]!r}, rope {key[2]!r} in the trial table"))
+        for i, key in enumerate(zip(out["participant"], out["mode"], out["rope"], strict=True)):
+            if key not in known:
+                problems.append((i + 1, "participant", f"no trial for participant {key[0]!r}, mode "
+                                 f"{key[1]!r}, rope {key[2]!r} in the trial table"))
     if problems:
         raise TrialLogError(source, problems)
     return out
@@ -344,6 +392,11 @@ def trials_from_summaries(paths: Iterable[str | Path], params: Params | None = N
             raise InputError(f"replay summary {str(p)!r} does not exist") from err
         except json.JSONDecodeError as err:
             raise InputError(f"replay summary {str(p)!r} is not valid JSON: {err}") from err
+        except UnicodeDecodeError as err:
+            raise InputError(f"replay summary {str(p)!r} is not a JSON text file (binary content, "
+                             f"e.g. a log file; give the summary.json that replay writes)") from err
+        except OSError as err:
+            raise InputError(f"replay summary {str(p)!r} could not be read: {err.strerror or err}") from err
         if not isinstance(data, dict):
             raise InputError(f"replay summary {str(p)!r} must be a JSON object, got {type(data).__name__}")
         flat = {k: v for k, v in data.items() if not isinstance(v, (dict, list))}
