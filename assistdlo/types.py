@@ -188,13 +188,26 @@ class RopeState:
     stamp : float
         Time of the newest camera observation that contributed, seconds.
     coarse : ndarray, shape (N, 3)
-        Voxel-downsampled rope points for control (task frame, metres).
+        Voxel-downsampled rope points *seen* within the timeout, for control
+        (task frame, metres). Intent targets come from these only.
     fine : ndarray, shape (M, 3)
-        Finer rope points for visual assistance (task frame, metres).
+        Finer seen rope points for visual assistance (task frame, metres).
     sources : dict[str, float]
         Camera name -> stamp of the observation that was fused.
     flags : frozenset[str]
-        Subset of ``{'empty', 'stale'}``.
+        Subset of ``{'empty', 'stale', 'implausible', 'remembered'}``: ``empty``
+        without seen points; ``implausible`` when a camera's mask was implausible
+        (its cloud was not fused, see ``implausible_cameras``); ``remembered``
+        when out-of-view points are held in ``remembered``.
+    remembered : ndarray, shape (R, 3)
+        Rope points seen earlier and now out of both cameras' views (rope
+        memory), task frame, metres; coarse resolution. Used by the barrier only.
+    remembered_age_s : ndarray, shape (R,)
+        Seconds since each remembered point was last seen.
+    crossings : dict[str, tuple]
+        Camera -> its :class:`~assistdlo.perception.traverse.Crossing` list (pixels of that camera).
+    implausible_cameras : tuple of str
+        Cameras whose latest mask was implausible (too large, not one tube).
     """
 
     stamp: float
@@ -202,6 +215,10 @@ class RopeState:
     fine: np.ndarray
     sources: dict[str, float] = field(default_factory=dict)
     flags: frozenset[str] = frozenset()
+    remembered: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    remembered_age_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    crossings: dict[str, tuple] = field(default_factory=dict)
+    implausible_cameras: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         coarse = as_points("RopeState.coarse", self.coarse)
@@ -213,6 +230,20 @@ class RopeState:
         flags = frozenset(self.flags)
         if len(coarse) == 0:
             flags = flags | {"empty"}
+        remembered = self.remembered
+        if len(remembered):  # the common case (no memory) skips the checks
+            remembered = as_points("RopeState.remembered", remembered)
+            age = np.asarray(self.remembered_age_s, dtype=np.float64).reshape(-1)
+            if age.shape != (len(remembered),) or not np.all(np.isfinite(age)):
+                raise InputError(f"RopeState.remembered_age_s must be {len(remembered)} finite ages, "
+                                 f"got shape {age.shape}")
+            remembered.setflags(write=False)
+            age.setflags(write=False)
+            object.__setattr__(self, "remembered", remembered)
+            object.__setattr__(self, "remembered_age_s", age)
+            flags = flags | {"remembered"}
+        if self.implausible_cameras:
+            flags = flags | {"implausible"}
         object.__setattr__(self, "flags", flags)
 
     @classmethod
@@ -224,12 +255,17 @@ class RopeState:
     def is_empty(self) -> bool:
         return "empty" in self.flags
 
+    @property
+    def n_crossings(self) -> int | None:
+        """The most crossings any camera sees (None when no camera reported any list)."""
+        return max((len(c) for c in self.crossings.values()), default=None)
+
     def age(self, now: float) -> float:
         """Seconds since ``stamp`` at time ``now``."""
         return float(now - self.stamp)
 
     def is_stale(self, now: float, timeout_s: float) -> bool:
-        """True when flagged stale or older than ``timeout_s`` at ``now``."""
+        """True when flagged stale or older than ``timeout_s`` at ``now`` (seen points only)."""
         return "stale" in self.flags or self.age(now) > timeout_s
 
 

@@ -171,12 +171,18 @@ def test_registry() -> None:
         make_segmenter("nope")
 
 
-def test_sam2_raises_backend_unavailable_with_install_hint() -> None:
-    if "sam2" in available_segmenters():
-        with pytest.raises(BackendUnavailable, match="checkpoint"):
-            make_segmenter("sam2")
-    else:
-        with pytest.raises(BackendUnavailable, match="pip install"):
+def test_sam2_raises_backend_unavailable_with_install_hint(tmp_path) -> None:
+    from assistdlo.params import load_params
+    from assistdlo.perception.pipeline import CameraPipeline
+
+    # the error names the pip extra and the checkpoint parameter, whichever is missing
+    for ckpt in ("", str(tmp_path / "missing.pt")):
+        params = load_params(overrides={"perception": {"segmenter": "sam2", "sam2_checkpoint": ckpt}})
+        with pytest.raises(BackendUnavailable, match=r"assistdlo\[sam2\].*perception\.sam2_checkpoint|"
+                           r"perception\.sam2_checkpoint.*assistdlo\[sam2\]"):
+            CameraPipeline("left", params)
+    if "sam2" not in available_segmenters():
+        with pytest.raises(BackendUnavailable, match="pip install 'assistdlo\\[sam2\\]'"):
             make_segmenter("sam2")
 
 

@@ -208,7 +208,8 @@ def test_camera_pipeline_on_a_synthetic_frame() -> None:
     obs = pipe.process(frame)
     assert isinstance(obs, Observation)
     assert obs.points_world.shape[1] == 3 and len(obs.points_world) == len(obs.nodes_px) > 200
-    assert set(obs.timings_s) == {"mask", "trace", "project"}
+    assert set(obs.timings_s) == {"mask", "trace", "traverse", "project"}
+    assert len(obs.traversal.paths) == 1 and not obs.traversal.crossings and not obs.implausible
     # every point: camera z = 0.4 + offset along the ray; world = camera + (0.1, 0, 1)
     cam = obs.points_world - [0.1, 0.0, 1.0]
     ray = np.column_stack([(obs.nodes_px[:, 0] - 320) / 500, (obs.nodes_px[:, 1] - 180) / 400,

@@ -9,7 +9,9 @@ measured position on the first step, or always with ``sa_cbf.x_r_source = 'robot
    and ``|v_h| > 5 mm/s`` gives ``v_des = 2 v_h + v_target``, else
    ``v_des = v_h + v_target``;
 4. ``v*`` solves the CBF QP (:mod:`assistdlo.assist.qp`) with the height-field
-   barrier (:mod:`assistdlo.assist.barrier`) at x_r; ``x_cbf = x_r + v* dt``;
+   barrier (:mod:`assistdlo.assist.barrier`) at x_r; ``x_cbf = x_r + v* dt``.
+   The barrier has funnels under the seen points and under the rope memory's
+   remembered (out-of-view) points; the target is always a seen point;
 5. ``q_cbf = SLERP(q_prev, q_a; w max(0, 1 - d / eps_e))``;
 6. when the gripper closes, the pose at that moment (x_grasp, q_grasp) is
    blended back to the human pose with eta ramping 0 -> 1 over
@@ -23,6 +25,8 @@ a gap longer than ``control.human_input_timeout_s`` resets it to zero.
 from __future__ import annotations
 
 import math
+
+import numpy as np
 
 from assistdlo.assist.barrier import HeightFieldBarrier
 from assistdlo.assist.intent import IntentEstimator
@@ -106,9 +110,18 @@ class ControlBarrierAssist(Mode):
         key = self._barrier_key
         # compare the index by identity (an id() could be reused after garbage collection)
         if key is None or key[0] is not index or key[1] != row or self._barrier is None:
-            self._barrier = HeightFieldBarrier(
-                None, self.params, funnels=self.funnels, target=target.position, index=index,
-            )
+            remembered = rope.remembered
+            if len(remembered):
+                # rope memory: out-of-view points keep their funnels (barrier only; intent never
+                # targets them, and the seen points' timeout still decides the fallback to PT)
+                self._barrier = HeightFieldBarrier(
+                    np.concatenate([rope.coarse, remembered]), self.params, funnels=self.funnels,
+                    target=target.position,
+                )
+            else:
+                self._barrier = HeightFieldBarrier(
+                    None, self.params, funnels=self.funnels, target=target.position, index=index,
+                )
             self._barrier_key = (index, row)
         return self._barrier
 

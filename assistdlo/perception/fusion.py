@@ -9,7 +9,14 @@ input, whatever open3d's internal hash order.
 
 Flags: ``empty`` when no point survives; ``stale`` when clouds were received
 but every one is older than the timeout (the state then carries the newest
-stamp seen, so consumers can also test its age).
+stamp seen, so consumers can also test its age); ``implausible`` when a
+camera's latest mask was implausible: its cloud is *not* fused (an empty
+contribution), so control never acts on it.
+
+With ``memory_max_age_s > 0`` a :class:`~assistdlo.perception.memory.RopeMemory`
+keeps rope seen earlier and now out of view: the state's ``remembered`` points
+(for the barrier only; the 1 s timeout still applies to the seen points and
+still decides the fallback to PT).
 """
 
 from __future__ import annotations
@@ -18,6 +25,7 @@ import numpy as np
 
 from assistdlo.errors import InputError
 from assistdlo.params import Params, PerceptionParams
+from assistdlo.perception.memory import CameraView, RopeMemory
 from assistdlo.perception.segment import perception_params
 from assistdlo.sysdeps import open3d
 from assistdlo.types import RopeState, as_points
@@ -43,12 +51,21 @@ class RopeFusion:
     def __init__(self, params: Params | PerceptionParams | None = None) -> None:
         self.pp = perception_params(params)
         self._clouds: dict[str, tuple[float, np.ndarray]] = {}
+        self._extra: dict[str, tuple[tuple, bool]] = {}  # camera -> (crossings, implausible)
         self._cache: tuple[tuple, RopeState] | None = None
+        self.memory = RopeMemory(self.pp)
+        self._version = 0
 
-    def add(self, camera: str, stamp: float, points_world: np.ndarray) -> None:
+    def add(
+        self, camera: str, stamp: float, points_world: np.ndarray, view: CameraView | None = None,
+        crossings: tuple = (), implausible: bool = False,
+    ) -> None:
         """Store ``camera``'s cloud (K, 3) in the task frame taken at ``stamp`` (seconds).
 
         A cloud older than the one already held for that camera is ignored.
+        ``view`` (the frame's intrinsics, pose, depth and mask) lets rope memory
+        forget places the camera sees empty; ``crossings`` is the frame's
+        crossing list; an ``implausible`` cloud is replaced by an empty one.
         """
         if not isinstance(camera, str) or not camera:
             raise InputError(f"camera must be a non-empty string, got {camera!r}")
@@ -60,12 +77,21 @@ class RopeFusion:
         held = self._clouds.get(camera)
         if held is not None and held[0] > stamp:
             return
+        if implausible:
+            pts = np.zeros((0, 3))
+            pts.setflags(write=False)
         self._clouds[camera] = (stamp, pts)
+        self._extra[camera] = (tuple(crossings), bool(implausible))
+        if self.memory.enabled:
+            self.memory.update(stamp, pts, None if implausible else view)
+            self._version += 1
 
     def reset(self) -> None:
         """Forget every cloud."""
         self._clouds.clear()
+        self._extra.clear()
         self._cache = None
+        self.memory.reset()
 
     @property
     def cameras(self) -> list[str]:
@@ -83,18 +109,26 @@ class RopeFusion:
             if not self._clouds:
                 return RopeState.empty(now)
             newest = max(s for s, _ in self._clouds.values())
-            return RopeState(newest, np.zeros((0, 3)), np.zeros((0, 3)), {}, frozenset({"stale"}))
-        key = tuple((c, s, id(p)) for c, (s, p) in fresh.items())
+            rem, age = self.memory.remembered(now, np.zeros((0, 3)))
+            return RopeState(newest, np.zeros((0, 3)), np.zeros((0, 3)), {}, frozenset({"stale"}), rem, age)
+        key = (*tuple((c, s, id(p)) for c, (s, p) in fresh.items()), self._version)
         if self._cache is not None and self._cache[0] == key:
             return self._cache[1]
         union = np.concatenate([p for _, p in fresh.values()])
         stamp = max(s for s, _ in fresh.values())
         sources = {c: s for c, (s, _) in fresh.items()}
+        coarse = voxel_downsample(union, self.pp.voxel_coarse_m)
+        rem, age = self.memory.remembered(now, coarse)
+        extra = {c: self._extra.get(c, ((), False)) for c in fresh}
         state = RopeState(
             stamp,
-            voxel_downsample(union, self.pp.voxel_coarse_m),
+            coarse,
             voxel_downsample(union, self.pp.voxel_fine_m),
             sources,
+            remembered=rem,
+            remembered_age_s=age,
+            crossings={c: x[0] for c, x in extra.items() if x[0]},
+            implausible_cameras=tuple(c for c, x in extra.items() if x[1]),
         )
         self._cache = (key, state)
         return state

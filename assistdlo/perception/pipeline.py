@@ -4,6 +4,8 @@
 
     rgb ──> B(I) = HSV+Otsu ─┐
        └──> S(I) segmenter ──┴─> M = clean(S AND B) ─> Voronoi trace ─> nodes_px
+                                        │                   └─> traversal: strands, crossings (+ over/under)
+                                        └─> confidence (area vs tube): implausible masks are flagged
     depth ───────────────────────────────────────────────> back-projection ─> T_world_camera ─> points_world
 
 ``RopeEstimator`` runs one pipeline per camera and unites their latest clouds
@@ -23,10 +25,13 @@ import numpy as np
 from assistdlo.errors import InputError, format_choices
 from assistdlo.params import Params, load_params
 from assistdlo.perception.fusion import RopeFusion
+from assistdlo.perception.instance import Confidence, mask_confidence
 from assistdlo.perception.mask import clean_mask, hsv_otsu_mask, refine_mask
+from assistdlo.perception.memory import CameraView
 from assistdlo.perception.project import backproject, to_world
-from assistdlo.perception.segment import Segmenter, make_segmenter
+from assistdlo.perception.segment import Segmenter, segmenter_from_params
 from assistdlo.perception.trace import Trace, extract_trace
+from assistdlo.perception.traverse import Traversal, traverse
 from assistdlo.types import CameraFrame, RopeState
 
 __all__ = ["CameraPipeline", "Observation", "RopeEstimator"]
@@ -48,9 +53,15 @@ class Observation:
     mask : ndarray, shape (H, W), bool
         The refined mask ``M``.
     timings_s : dict[str, float]
-        ``"mask"``, ``"trace"``, ``"project"`` wall-clock seconds (diagnostic only).
+        ``"mask"``, ``"trace"``, ``"traverse"``, ``"project"`` wall-clock seconds (diagnostic only).
     trace : Trace or None
         The full 2D trace (including nodes without depth).
+    traversal : Traversal or None
+        Ordered strands through crossings and the crossing list (over/under from depth).
+    confidence : Confidence or None
+        Mask area against the traced tube; ``implausible`` masks are not fused.
+    view : CameraView or None
+        Intrinsics, pose, depth and mask of the frame (rope memory clears what it shows empty).
     """
 
     stamp: float
@@ -60,10 +71,17 @@ class Observation:
     mask: np.ndarray
     timings_s: dict[str, float] = field(default_factory=dict)
     trace: Trace | None = None
+    traversal: Traversal | None = None
+    confidence: Confidence | None = None
+    view: CameraView | None = None
 
     @property
     def is_empty(self) -> bool:
         return len(self.points_world) == 0
+
+    @property
+    def implausible(self) -> bool:
+        return self.confidence is not None and self.confidence.implausible
 
 
 class CameraPipeline:
@@ -74,11 +92,7 @@ class CameraPipeline:
         self.params = load_params() if params is None else params
         pp = self.params.perception
         if segmenter is None:
-            segmenter = (
-                make_segmenter(pp.segmenter, params=pp)
-                if pp.segmenter == "colour"
-                else make_segmenter(pp.segmenter)
-            )
+            segmenter = segmenter_from_params(pp)
         self.segmenter = segmenter
 
     def mask(self, rgb: np.ndarray) -> np.ndarray:
@@ -100,21 +114,28 @@ class CameraPipeline:
         t1 = time.perf_counter()
         trace = extract_trace(M, pp)
         t2 = time.perf_counter()
+        tv = traverse(trace, pp, depth_m=frame.depth_m)
+        conf = mask_confidence(M, sum(tv.length_px(i) for i in range(len(tv.paths))), tv.width_px, pp)
+        t3 = time.perf_counter()
         if frame.depth_m is None or trace.is_empty:
             pts_w, nodes = np.zeros((0, 3)), np.zeros((0, 2))
         else:
             pts_c, valid = backproject(trace.nodes_px, frame.depth_m, frame.K, pp, mask=M)
             pts_w = to_world(pts_c[valid], frame.T_world_camera)
             nodes = trace.nodes_px[valid]
-        t3 = time.perf_counter()
+        t4 = time.perf_counter()
+        view = None if frame.depth_m is None else CameraView(frame.K, frame.T_world_camera, frame.depth_m, M)
         return Observation(
             float(frame.stamp),
             self.camera,
             pts_w,
             nodes,
             M,
-            {"mask": t1 - t0, "trace": t2 - t1, "project": t3 - t2},
+            {"mask": t1 - t0, "trace": t2 - t1, "traverse": t3 - t2, "project": t4 - t3},
             trace,
+            tv,
+            conf,
+            view,
         )
 
     def reset(self) -> None:
@@ -156,7 +177,11 @@ class RopeEstimator:
 
     def add_observation(self, obs: Observation) -> None:
         """Fuse an observation (e.g. one computed elsewhere and delivered later)."""
-        self.fusion.add(obs.camera, obs.stamp, obs.points_world)
+        self.fusion.add(
+            obs.camera, obs.stamp, obs.points_world, view=obs.view,
+            crossings=() if obs.traversal is None else obs.traversal.crossings,
+            implausible=obs.implausible,
+        )
 
     def state(self, now: float) -> RopeState:
         """The fused rope state at ``now`` (seconds)."""

@@ -19,7 +19,9 @@ __all__ = ["Sam2Segmenter"]
 
 _HINT = (
     "download a SAM 2 checkpoint (e.g. sam2.1_hiera_tiny.pt from "
-    "https://github.com/facebookresearch/sam2#download-checkpoints) and pass checkpoint=PATH"
+    "https://github.com/facebookresearch/sam2#download-checkpoints) and set "
+    "perception.sam2_checkpoint = PATH in a --params TOML (or pass checkpoint=PATH); the "
+    "package comes with pip install 'assistdlo[sam2]'"
 )
 
 
@@ -34,8 +36,12 @@ class Sam2Segmenter(Segmenter):
         config: str = "configs/sam2.1/sam2.1_hiera_t.yaml",
         device: str = "cpu",
     ) -> None:
-        if checkpoint is None or not Path(checkpoint).is_file():
-            raise BackendUnavailable(f"segmenter 'sam2' has no weights (checkpoint={checkpoint!r}): {_HINT}")
+        if checkpoint is None or str(checkpoint) == "":
+            raise BackendUnavailable(f"segmenter 'sam2' has no checkpoint (perception.sam2_checkpoint is "
+                                     f"empty): {_HINT}")
+        if not Path(checkpoint).is_file():
+            raise BackendUnavailable(f"segmenter 'sam2': checkpoint {str(checkpoint)!r} "
+                                     f"(perception.sam2_checkpoint) is not a file: {_HINT}")
         try:
             from sam2.build_sam import build_sam2
             from sam2.sam2_image_predictor import SAM2ImagePredictor

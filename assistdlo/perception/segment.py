@@ -18,9 +18,11 @@ images and then tracks. Here the same interface carries two backends:
     frame is searched again (re-detection). An unprompted colour segmenter
     passes every pixel, so ``M = B(I)``.
 ``"sam2"``
-    Registered with ``requires="sam2"``; :func:`make_segmenter` raises
-    :class:`~assistdlo.errors.BackendUnavailable` with the install hint while
-    the package (or its checkpoint) is absent.
+    Registered with ``requires="sam2"``; the user's checkpoint is
+    ``perception.sam2_checkpoint`` (:func:`segmenter_from_params`).
+    :func:`make_segmenter` raises :class:`~assistdlo.errors.BackendUnavailable`
+    naming the ``pip install 'assistdlo[sam2]'`` extra and the checkpoint
+    parameter while the package or the checkpoint file is absent.
 
 Add a backend with :func:`register_segmenter` (qpsolvers-style).
 """
@@ -52,6 +54,7 @@ __all__ = [
     "read_prompt_file",
     "register_segmenter",
     "registered_segmenters",
+    "segmenter_from_params",
 ]
 
 
@@ -450,7 +453,17 @@ register_segmenter(
     _make_sam2,
     requires="sam2",
     hint=(
-        "pip install 'git+https://github.com/facebookresearch/sam2.git' and download a "
-        "checkpoint (e.g. sam2.1_hiera_tiny.pt), then make_segmenter('sam2', checkpoint=PATH)"
+        "pip install 'assistdlo[sam2]' (the sam2 package), and give a checkpoint (e.g. "
+        "sam2.1_hiera_tiny.pt) as perception.sam2_checkpoint = PATH in a --params TOML or "
+        "make_segmenter('sam2', checkpoint=PATH)"
     ),
 )
+
+
+def segmenter_from_params(pp: PerceptionParams) -> Segmenter:
+    """The segmenter ``pp.segmenter`` built from its parameters (``sam2``: ``pp.sam2_checkpoint``)."""
+    if pp.segmenter == "colour":
+        return make_segmenter("colour", params=pp)
+    if pp.segmenter == "sam2":
+        return make_segmenter("sam2", checkpoint=pp.sam2_checkpoint or None)
+    return make_segmenter(pp.segmenter)
