@@ -119,7 +119,9 @@ def segment_trials(events: Iterable[tuple[float, str]], *, time_limit_s: float,
                                    f"{t0:.3f} s, before {nxt} (below the {time_limit_s:g} s time "
                                    "limit, so not a timeout)")
         if out["success"] is not None:
-            out["completion_time_s"] = (out["end_s"] - t0) if out["success"] else float(time_limit_s)
+            # log times are whole nanoseconds: round the difference to them
+            out["completion_time_s"] = (round(out["end_s"] - t0, 9) if out["success"]
+                                        else float(time_limit_s))
         trials.append(out)
     return trials
 
@@ -246,7 +248,14 @@ def _rank(df: pd.DataFrame) -> pd.DataFrame:
     """Fill a missing ``order`` with the trial's rank in time within its participant."""
     if "order" not in df.columns:
         df["order"] = None
-    df["order_source"] = ["given" if not _missing(o) else "log time" for o in df["order"]]
+    if "trial" in df.columns:  # a numeric trial id is the presentation order
+        num = pd.to_numeric(df["trial"], errors="coerce")
+        df["order_source"] = ["given" if not _missing(o) else "trial" if n == n and n == int(n) and n >= 1
+                              else "log time" for o, n in zip(df["order"], num, strict=True)]
+        df["order"] = [int(n) if s == "trial" else o
+                       for o, n, s in zip(df["order"], num, df["order_source"], strict=True)]
+    else:
+        df["order_source"] = ["given" if not _missing(o) else "log time" for o in df["order"]]
     if (df["order_source"] == "log time").any():
         rank = (df.assign(_t=pd.to_numeric(df["start_s"], errors="coerce").fillna(0.0))
                 .sort_values(["_t", "log"]).groupby("participant", sort=False).cumcount() + 1)

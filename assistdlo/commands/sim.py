@@ -23,6 +23,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--rope", default="Blue", help="rope of data/ropes.toml (default Blue)")
     r.add_argument("--shape", default="s_curve", help="straight, s_curve or knot (default s_curve)")
     r.add_argument("--params", metavar="FILE", help="TOML file of parameter overrides")
+    m = r.add_argument_group("trial metadata (written on /trial/meta)")
+    m.add_argument("--participant", help="participant id")
+    m.add_argument("--expertise", help="participant group (e.g. naive, expert)")
+    m.add_argument("--mode", help="the study condition of this trial (any name, e.g. PT, SA-CBF)")
+    m.add_argument("--trial", help="trial id or number")
+    m.add_argument("--outcome", choices=("success", "failure"), default="success",
+                   help="the scripted operator's judgement at the end (default success)")
     r.set_defaults(func=run_record)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
@@ -41,8 +48,13 @@ def run_record(args: argparse.Namespace) -> int:
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise InputError(f"--duration must be a finite number of seconds > 0, got {args.duration!r}")
     params = load_params(args.params)
+    from assistdlo.sim.recorder import OperatorScript
+
+    meta = {k: getattr(args, k) for k in ("participant", "expertise", "mode", "trial")
+            if getattr(args, k) is not None}
     rec = _record_staged(out, fmt, seed=seed, duration_s=args.duration, params=params,
-                         rope=args.rope, shape=args.shape)
+                         rope=args.rope, shape=args.shape, meta=meta,
+                         script=OperatorScript(outcome=args.outcome))
     size = sum(p.stat().st_size for p in ([out] if out.is_file() else out.rglob("*")) if p.is_file())
     print(f"{out} ({fmt}): {rec.n_messages} messages, {rec.n_frames} camera frames, "
           f"{rec.duration_s:.2f} s, {size / 1e6:.2f} MB; prompts {rec.prompts}")

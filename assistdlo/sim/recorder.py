@@ -16,7 +16,11 @@ Topics follow :mod:`assistdlo.io.topics` (realsense and tf conventions):
   millimetres; ``compressed_image_transport``'s format), ``.../camera_info``;
 * ``/vr/<arm>/pose``, ``/franka_<arm>/ee_pose``, ``/assistdlo/<arm>/command``
   (PoseStamped), ``/vr/<arm>/gripper``, ``/franka_<arm>/gripper_closed`` (Bool),
-  ``/assistdlo/mode``, ``/trial/events`` (String).
+  ``/assistdlo/mode`` (``pt``: the robot follows the operator), ``/trial/events``
+  (String: ``start`` at the first sample, ``success`` or ``failure`` at
+  ``OperatorScript.outcome_frac`` of the trial), ``/trial/meta`` (String, a JSON
+  object: ``rope`` and the metadata given, e.g. participant, expertise, the
+  study condition as ``mode``, trial).
 
 Image stamps coincide with TF samples, so the TF pose at an image stamp is
 exactly the pose it was rendered from. The prompts file for the colour
@@ -37,6 +41,7 @@ from assistdlo.errors import InputError
 from assistdlo.files import atomic_write_files
 from assistdlo.io.messages import MessageFactory, to_ns
 from assistdlo.io.topics import TopicMap, default_topic_map
+from assistdlo.io.trial import meta_topic
 from assistdlo.io.writers import open_writer, ros_version_of
 from assistdlo.params import Params, load_params
 from assistdlo.sim.cameras import T_ee_camera, default_ee_poses, intrinsics
@@ -60,8 +65,9 @@ class OperatorScript:
     close_frac: float = 0.8  # gripper command: close
     gripper_delay_s: float = 0.1  # gripper state follows the command
     lift_m: float = 0.03  # lift after closing
-    success_frac: float = 0.97  # 'success' event
+    success_frac: float = 0.97  # the outcome event ('success' unless outcome says otherwise)
     grasp_above_rope_m: float = 0.0  # EE (TCP) height above the rope centreline at grasp
+    outcome: str = "success"  # the operator's judgement at success_frac: 'success' or 'failure'
 
 
 @dataclass(frozen=True)
@@ -96,7 +102,8 @@ def _operator_path(start: Pose, grasp: np.ndarray, times: np.ndarray, duration: 
 def record_trial(out: str | Path, fmt: str = "bag", *, seed: int = 0,
                  duration_s: float | None = None, params: Params | None = None,
                  rope: str = "Blue", shape: str = "s_curve", topic_map: TopicMap | None = None,
-                 script: OperatorScript | None = None) -> RecordedTrial:
+                 script: OperatorScript | None = None,
+                 meta: dict[str, object] | None = None) -> RecordedTrial:
     """Render and write one scripted trial to ``out`` (+ ``<stem>.prompts.json`` beside it).
 
     Parameters
@@ -109,6 +116,9 @@ def record_trial(out: str | Path, fmt: str = "bag", *, seed: int = 0,
         Scene, sensor noise and hand tremor seed; same seed, same log.
     duration_s : float, optional
         Default ``params.replay.record_duration_s``.
+    meta : dict, optional
+        Trial metadata for ``/trial/meta`` (JSON-serialisable values); ``rope``
+        is added when missing.
     """
     params = params or load_params()
     rp, sp = params.replay, params.sim
@@ -116,6 +126,9 @@ def record_trial(out: str | Path, fmt: str = "bag", *, seed: int = 0,
     if not np.isfinite(duration) or duration <= 0.5:
         raise InputError(f"duration_s must be a number > 0.5 s, got {duration_s!r}")
     script = script or OperatorScript()
+    if script.outcome not in ("success", "failure"):
+        raise InputError(f"outcome must be 'success' or 'failure', got {script.outcome!r}")
+    meta = {"rope": rope, **(meta or {})}
     tm = topic_map or default_topic_map()
     out = Path(out)
     rng = np.random.default_rng(seed)
@@ -149,6 +162,7 @@ def record_trial(out: str | Path, fmt: str = "bag", *, seed: int = 0,
     ee_frame = {arm: f"{arm}_ee" for arm in ee0}
     add(T0_S, tm.tf_static, TF, mf.tf_message([
         mf.transform_stamped(T0_S, ee_frame[a], tm.cameras[a].frame, T_ee_cam) for a in sorted(ee0)]))
+    add(T0_S, meta_topic(tm), S, mf.string(json.dumps(meta, sort_keys=True)))
     add(T0_S, tm.mode, S, mf.string("pt"))
     add(T0_S, tm.events, S, mf.string("start"))
     prompts: list[dict] = []
@@ -196,7 +210,7 @@ def record_trial(out: str | Path, fmt: str = "bag", *, seed: int = 0,
         add(T0_S, at.gripper_state, B, mf.bool(False))
         add(t_close, at.gripper_cmd, B, mf.bool(True))
         add(t_close + script.gripper_delay_s, at.gripper_state, B, mf.bool(True))
-    add(T0_S + script.success_frac * duration, tm.events, S, mf.string("success"))
+    add(T0_S + script.success_frac * duration, tm.events, S, mf.string(script.outcome))
     rec.sort(key=lambda r: (r[0], r[1]))
     with open_writer(out, fmt) as w:
         for t, _, topic, msgtype, msg in rec:
