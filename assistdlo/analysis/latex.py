@@ -1,4 +1,4 @@
-"""Paper-ready LaTeX tables (booktabs): wide tables as ``table*`` scaled to the text width,
+"""Paper-ready LaTeX tables (booktabs): wide tables as ``table*`` shrunk to the text width,
 en dashes for ranges and contrasts, proper minus signs, no ``-0.000``, a notes line
 (model, correction, data source) and the best value of a directed metric in bold.
 
@@ -20,7 +20,7 @@ _ESCAPE = {"&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_", "{": r"\{
            "−": "$-$", "≥": r"$\geq$", "≤": r"$\leq$", "α": r"$\alpha$", "χ": r"$\chi$",
            "²": r"\textsuperscript{2}"}
 #: a table wider than this many columns goes into ``table*`` and is scaled to the text width
-WIDE_COLUMNS = 5
+WIDE_COLUMNS = 4
 _NEG_ZERO = re.compile(r"-(?=0(?:\.0+)?(?![\d.]))")
 _MINUS = re.compile(r"(?<![\w.])-(?=\.?\d)")
 
@@ -61,7 +61,8 @@ def to_booktabs(df: pd.DataFrame, caption: str, label: str, notes: str = "",
     lines = [rf"\begin{{{env}}}[t]", r"\centering", rf"\caption{{{tex_cell(caption)}}}",
              rf"\label{{{label}}}"]
     if wide:
-        lines.append(r"\resizebox{\textwidth}{!}{%")
+        # shrink to the text width when wider, never enlarge
+        lines.append(r"\resizebox{\ifdim\width>\textwidth\textwidth\else\width\fi}{!}{%")
     lines += [rf"\begin{{tabular}}{{{spec}}}", r"\toprule",
               " & ".join(rf"\textbf{{{tex_cell(c)}}}" if str(c) else "~" for c in df.columns) + r" \\",
               r"\midrule"]

@@ -170,8 +170,9 @@ def run_report(out: str | Path = "reports", trials: str | Path | pd.DataFrame | 
         rel += [p.relative_to(tmp) for p in write_latex(a, params, source, pub, tmp)]
         meta = {"source": source, "n_participants": int(tr["participant"].nunique()), "n_trials": len(tr),
                 "design": a.design.source, "gee_stars_cov": params.analysis.gee_stars_cov,
-                "small_sample": params.analysis.small_sample, "compared_with_paper": compare,
-                "failures": a.failures}
+                "small_sample": params.analysis.small_sample, "failures": a.failures}
+        if compare:
+            meta["compared_with_paper"] = True
         rel += [p.relative_to(tmp) for p in write_tables(
             tables, tmp, meta, {"interaction": _interaction_json(a.tables["interactions"])})]
         _swap(tmp, out)
