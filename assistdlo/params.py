@@ -954,6 +954,17 @@ class OnlineParams:
         -0.015, "m", "ours",
         "naive depth misestimate from the 2D feed: aims this far below the rope (into the table)",
     )
+    judge_lift_m: float = P(
+        0.03, "m", "ours",
+        "scripted operator's judgement of success: every arm holds a rope segment at least this far "
+        "above where it rested (the lift of the task, clear of the table)",
+        gt=0,
+    )
+    judge_hold_s: float = P(
+        1.0, "s", "ours",
+        "... for this long; the success is stamped when the lift began (a judgement after the fact)",
+        ge=0,
+    )
 
 
 # --------------------------------------------------------------------------- study analysis

@@ -59,6 +59,15 @@ def test_stale_human_input_holds_the_last_safe_pose(run):
     assert held >= 2 * 35  # ~0.4 s of holds per arm at 100 Hz
 
 
+def test_the_input_watchdog_records_one_safety_stop(run):
+    _, stats, _ = run
+    # the trial starts at the first tick; the last VR sample before the dropout is at
+    # 89/90 s, so both arms go stale at the first tick past 0.989 + 0.1 s: one stop, 1.09 s
+    (t0, e0), (t1, e1) = stats.trial_events
+    assert (t0, e0) == (0.0, "start") and e1 == "safety_stop"
+    assert t1 == pytest.approx(1.09, abs=1e-9)
+
+
 def test_stale_rope_turns_assistance_off_with_a_visible_flag(run):
     params, stats, log = run
     # the last frame is at 0.6 s; its cloud times out 1.0 s later
@@ -123,3 +132,44 @@ def test_realtime_session_perceives_off_the_control_thread(workers):
     steps = np.diff(st.tick_times) / 0.01
     np.testing.assert_allclose(steps, np.rint(steps), atol=1e-6)
     assert np.all(steps >= 1 - 1e-9)
+
+
+def test_trial_events_follow_the_operator():
+    from assistdlo.online.trial import TrialEvents
+
+    class Rec:
+        def __init__(self):
+            self.log = []
+
+        def meta(self, t, meta):
+            self.log.append((t, "meta", meta))
+
+        def event(self, t, name):
+            self.log.append((t, name))
+
+    rec = Rec()
+    tr = TrialEvents({"participant": "P03", "trial": None}, start_on="operator")
+    assert tr.begin(0.0, rec) == [] and tr.begin(0.5, rec) == []  # metadata once, no start
+    tr.request("success")  # no trial open: ignored, never recorded
+    assert tr.poll(0.1, rec) == [] and tr.ignored == [(0.1, "success")]
+    tr.request("start")
+    tr.request("safety_stop")
+    tr.request("failure", stamp=0.15)  # judged after the fact: stamped when its state began
+    assert tr.poll(0.2, rec) == [(0.2, "start"), (0.2, "safety_stop"), (0.15, "failure")]
+    assert rec.log[0] == (0.0, "meta", {"participant": "P03"}) and not tr.open
+    with pytest.raises(InputError, match="trial event must be 'start'"):
+        tr.request("done")
+
+
+def test_lift_judge_stamps_success_when_the_lift_began():
+    from assistdlo.online.trial import LiftJudge
+
+    j = LiftJudge(lift_m=0.03, hold_s=1.0)
+    t = np.round(np.arange(0, 3, 0.01), 2)
+    # both arms lift past 3 cm at 0.50 s, the left one drops at 1.20 s, both lift again at 1.40 s
+    out = []
+    for ti in t:
+        left = 0.05 if 0.5 <= ti < 1.2 or ti >= 1.4 else 0.01
+        out.append(j.update(float(ti), {"left": left, "right": 0.04 if ti >= 0.5 else None}))
+    hits = [(ti, o) for ti, o in zip(t, out, strict=True) if o is not None]
+    assert hits == [(2.4, 1.4)]  # judged at 2.40 s (1 s held), stamped 1.40 s

@@ -260,3 +260,29 @@ def test_render_process_delivers_the_in_process_quantised_frame(params):
     finally:
         proc.close()
         sim.close()
+
+
+@pytest.mark.slow
+def test_a_recorded_session_carries_its_trial_into_the_table(params, tmp_path):
+    """Metadata on /trial/meta, `start` at the first tick, the operator's judged success."""
+    from assistdlo.analysis.trialtable import build_trial_table
+    from assistdlo.io.replay import replay_trial
+    from assistdlo.online.trial import TrialEvents
+
+    trial = TrialEvents({"participant": "P09", "expertise": "expert", "rope": "Blue", "mode": "pt",
+                         "trial": 2})
+    path = tmp_path / "s.mcap"
+    res = run_sim_session(params, mode="pt", duration_s=4.0, record=path, seed=3, trial=trial,
+                          cameras=("left", "right"), handle_signals=False)
+    (t0, e0), (t1, e1) = res.stats.trial_events
+    assert (t0, e0) == (0.0, "start") and e1 == "success"
+    # judged once the rope was held >= judge_lift_m for judge_hold_s, stamped when that began
+    assert 0.5 < t1 < 4.0 - params.online.judge_hold_s
+    s = replay_trial(path, tmp_path / "out", mode="recorded", params=params)
+    assert s["outcome"] == "success" and s["completion_time_s"] == pytest.approx(t1 - t0, abs=1e-9)
+    assert s["meta"] == {"participant": "P09", "expertise": "expert", "rope": "Blue", "mode": "pt",
+                         "trial": 2}
+    assert set(s["meta_sources"].values()) == {"topic /trial/meta"} and s["counterfactual"] is False
+    row = build_trial_table([("s", s)], params).table.iloc[0]
+    assert (row["participant"], row["mode"], row["rope"], row["trial"]) == ("P09", "PT", "Blue", 2)
+    assert row["completion_time_s"] == pytest.approx(t1, abs=1e-9) and row["success"]

@@ -7,6 +7,14 @@ Examples::
     assistdlo online --sim --mode va --record s.mcap --clock sim --duration 10
     assistdlo online --sim --switch 5:pt --switch 10:sa-lb
     assistdlo online --ros --mode sa-cbf --record trial.bag   # inside a ROS 1 environment
+    assistdlo online --sim --participant P07 --expertise naive --trial 3 --start-on operator
+
+Trial events go on /trial/events: ``start`` at the session's start (or, with
+``--start-on operator``, when the operator presses s or publishes ``start`` on
+/trial/outcome), ``success``/``failure`` from the operator (keys y / n in the
+terminal, /trial/outcome on ROS, the scripted operator's judgement in the
+simulator), ``safety_stop`` from the input watchdog. The metadata (participant,
+expertise, rope, mode, trial) go on /trial/meta.
 """
 
 from __future__ import annotations
@@ -60,6 +68,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--operator", choices=("expert", "naive"), default="expert",
                    help="scripted operator profile")
     g.add_argument("--seed", type=int, default=0)
+    t = p.add_argument_group("trial (recorded on /trial/events and /trial/meta)")
+    t.add_argument("--participant", help="participant id")
+    t.add_argument("--expertise", help="participant group (default in the simulator: --operator)")
+    t.add_argument("--trial", help="trial id or number")
+    t.add_argument("--start-on", choices=("session", "operator"), default="session",
+                   help="a trial starts with the session (default) or when the operator starts it")
+    t.add_argument("--no-keys", action="store_true",
+                   help="do not read the operator's keys (s start, y success, n failure) from the terminal")
     r = p.add_argument_group("ROS 1")
     r.add_argument("--topics", metavar="FILE", help="topic map TOML (default data/topics.toml)")
     r.add_argument("--prompts", metavar="FILE", help="colour-segmenter prompts JSON")
@@ -83,10 +99,12 @@ def _print_stats(stats, extra: list[str]) -> None:
 
 def summary_lines(stats) -> list[str]:
     """Human-readable lines of a :class:`~assistdlo.online.runner.RunStats`."""
+    events = ", ".join(f"{e} {t:.2f} s" for t, e in stats.trial_events) or "none"
     lines = [f"ticks: {stats.ticks} ({stats.stopped_by or 'duration reached'}; "
              f"{stats.skipped_ticks} skipped late; SCHED_FIFO {stats.rt_priority or 'off'})",
              f"frames: {dict(sorted(stats.frames.items()))}; perceived: "
              f"{dict(sorted(stats.perceived.items()))}; dropped: {dict(sorted(stats.dropped.items()))}"]
+    lines.append(f"trial events: {events}")
     if stats.flags:
         lines.append(f"command flags: {dict(sorted(stats.flags.items()))}")
     lines.extend(f"error: {e}" for e in stats.errors)
@@ -127,19 +145,34 @@ def run(args: argparse.Namespace) -> int:
 
         live = LiveServer(params, host=args.host, port=args.port)
         print(f"Foxglove live view: open {live.url} in Foxglove (Open connection)", flush=True)
-    if args.ros:
-        from assistdlo.online.ros1 import run_ros_node
+    from assistdlo.online.trial import TerminalKeys, TrialEvents
 
-        stats = run_ros_node(params, mode=args.mode, duration_s=args.duration, record=record,
-                             live=live, topics=args.topics, prompts=args.prompts,
-                             on_tick=_on_tick(args.switch))
-        _print_stats(stats, [f"recorded: {record}"] if record else [])
-        return 0
-    from assistdlo.online.session import run_sim_session
+    meta = {"participant": args.participant, "trial": args.trial, "rope": args.rope, "mode": args.mode,
+            "expertise": args.expertise if args.expertise or args.ros else args.operator}
+    trial = TrialEvents(meta, start_on=args.start_on)
+    keys = TerminalKeys(trial) if not args.no_keys else None
+    if keys is not None and keys.active:
+        print("keys: s start a trial, y success, n failure", flush=True)
+    try:
+        if keys is not None:
+            keys.start()
+        if args.ros:
+            from assistdlo.online.ros1 import run_ros_node
 
-    res = run_sim_session(params, mode=args.mode, duration_s=args.duration, record=record,
-                          rope=args.rope, operator=args.operator, seed=args.seed,
-                          realtime=args.clock == "real", live=live, on_tick=_on_tick(args.switch))
+            stats = run_ros_node(params, mode=args.mode, duration_s=args.duration, record=record,
+                                 live=live, topics=args.topics, prompts=args.prompts,
+                                 on_tick=_on_tick(args.switch), trial=trial)
+            _print_stats(stats, [f"recorded: {record}"] if record else [])
+            return 0
+        from assistdlo.online.session import run_sim_session
+
+        res = run_sim_session(params, mode=args.mode, duration_s=args.duration, record=record,
+                              rope=args.rope, operator=args.operator, seed=args.seed,
+                              realtime=args.clock == "real", live=live,
+                              on_tick=_on_tick(args.switch), trial=trial)
+    finally:
+        if keys is not None:
+            keys.close()
     extra = [f"grasped rope segment per arm: {res.grasped or 'none'}"]
     if res.record is not None:
         extra.append(f"recorded: {res.record} (+ {res.prompts.name}); replay it with "

@@ -8,7 +8,9 @@ Subscribes (topic map :class:`~assistdlo.io.topics.TopicMap`, ``data/topics.toml
 * ``/tf`` and ``/tf_static`` (``tf2_msgs/TFMessage``): the optical frames' poses in
   ``world`` at each image stamp (interpolated like replay does);
 * per arm the VR pose ``/vr/<arm>/pose`` and button ``/vr/<arm>/gripper``, the
-  robot's ``/franka_<arm>/ee_pose`` and ``/franka_<arm>/gripper_closed``.
+  robot's ``/franka_<arm>/ee_pose`` and ``/franka_<arm>/gripper_closed``;
+* ``/trial/outcome`` (``std_msgs/String``: ``start``, ``success`` or ``failure``):
+  the operator's (or experimenter's) trial events, recorded on ``/trial/events``.
 
 Publishes ``/assistdlo/<arm>/command`` (``geometry_msgs/PoseStamped`` in ``world``,
 stamped with the control time), ``/assistdlo/<arm>/gripper_command``
@@ -41,7 +43,10 @@ from assistdlo.online.interface import HumanInput, RobotInterface, RobotState
 from assistdlo.params import Params
 from assistdlo.types import ARMS, ArmCommand, CameraFrame
 
-__all__ = ["Ros1Robot", "check_master", "run_ros_node"]
+__all__ = ["OUTCOME_TOPIC", "Ros1Robot", "check_master", "run_ros_node"]
+
+#: the operator's trial events (a TopicMap without an ``outcome`` entry uses it)
+OUTCOME_TOPIC = "/trial/outcome"
 
 
 def _rospy():
@@ -143,6 +148,7 @@ class Ros1Robot(RobotInterface):
         self._button = dict.fromkeys(ARMS, False)
         self._robot: dict[str, RobotState] = {}
         self._gripper = dict.fromkeys(ARMS, False)
+        self._trial: list[str] = []
         self.cameras = tuple(cameras)
         self._subs = []
         sub = rospy.Subscriber
@@ -163,6 +169,8 @@ class Ros1Robot(RobotInterface):
             self._subs.append(sub(at.gripper_cmd, Bool, self._on_button, arm, queue_size=10))
             self._subs.append(sub(at.robot_pose, PoseStamped, self._on_robot, arm, queue_size=10))
             self._subs.append(sub(at.gripper_state, Bool, self._on_gripper, arm, queue_size=10))
+        self._subs.append(sub(getattr(self.tm, "outcome", OUTCOME_TOPIC), String, self._on_outcome,
+                              queue_size=10))
         pub = rospy.Publisher
         self._pub_cmd = {a: pub(self.tm.arms[a].command, PoseStamped, queue_size=100) for a in ARMS}
         self._pub_grip = {a: pub(f"/assistdlo/{a}/gripper_command", Bool, queue_size=100) for a in ARMS}
@@ -235,7 +243,21 @@ class Ros1Robot(RobotInterface):
             if s is not None:
                 self._robot[arm] = RobotState(s.stamp, arm, s.pose, self._gripper[arm])
 
+    def _on_outcome(self, msg: Any) -> None:
+        name = str(msg.data).strip().lower()
+        if name in ("start", "success", "failure"):
+            with self._lock:
+                self._trial.append(name)
+        else:
+            self.rospy.logwarn(f"/trial/outcome: ignored {msg.data!r} (valid: start, success, failure)")
+
     # ------------------------------------------------------------------ interface
+    def poll_trial(self) -> list[str]:
+        """Trial events the operator published on ``/trial/outcome`` since the last call."""
+        with self._lock:
+            out, self._trial = self._trial, []
+        return out
+
     def now(self) -> float:
         """Session time: ROS time minus :attr:`epoch_s`, seconds."""
         t = self.rospy.Time.now()
@@ -356,7 +378,7 @@ def _reference_frames(prompts: str | Path | None, params: Params) -> list[Camera
 def run_ros_node(params: Params, *, mode: str = "sa-cbf", duration_s: float = 3600.0,
                  record: str | Path | None = None, live: Any = None, topics: str | Path | None = None,
                  prompts: str | Path | None = None, on_tick: Callable | None = None,
-                 wait_for_input_s: float | None = None) -> Any:
+                 wait_for_input_s: float | None = None, trial: Any = None) -> Any:
     """Run the assistance node until ``duration_s`` passes or SIGINT/SIGTERM.
 
     Parameters
@@ -367,6 +389,8 @@ def run_ros_node(params: Params, *, mode: str = "sa-cbf", duration_s: float = 36
         replay picks it up.
     wait_for_input_s : float, optional
         Wait up to this long for the first human input before the clock starts.
+    trial : TrialEvents, optional
+        Trial metadata and events (:mod:`assistdlo.online.trial`).
     """
     import time
 
@@ -389,7 +413,7 @@ def run_ros_node(params: Params, *, mode: str = "sa-cbf", duration_s: float = 36
             recorder = SessionRecorder(record, tm, params.sim.depth_scale_m,
                                        prompts=read_prompts(prompts) if prompts is not None else None)
         runner = Runner(robot, params, mode, core=core, recorder=_Announcer(robot, recorder),
-                        live=live, on_tick=on_tick)
+                        live=live, on_tick=on_tick, trial=trial)
         runner.warm_up(_reference_frames(prompts, params))  # before waiting: inputs flow then
         print(f"assistdlo ROS node: epoch {robot.epoch_s} s; waiting for input", flush=True)
         wait = params.online.ros_wait_for_input_s if wait_for_input_s is None else wait_for_input_s

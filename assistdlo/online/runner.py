@@ -12,12 +12,17 @@ Each control tick at ``t = k / control_rate_hz`` (simulated or wall time):
 4. read the robot state; build each arm's :class:`ArmInput` from the latest
    human sample (a zero-order hold of the 90 Hz VR stream, stamped ``t``); a
    sample older than ``control.human_input_timeout_s`` (watchdog) makes the arm
-   hold its last safe pose (flag ``input_stale``);
+   hold its last safe pose (flag ``input_stale``) and records a ``safety_stop``;
 5. run the assistance for both arms (:class:`~assistdlo.assist.loop.AssistLoop`),
    clamp every command into the workspace above the table (a second, idempotent
    safety layer), flag ``rope_stale`` when the rope state is older than
    ``control.rope_timeout_s`` (the modes then pass the human command through);
 6. send the commands, record them and stream them to the live view.
+
+Trial events (:mod:`assistdlo.online.trial`): ``/trial/meta`` and ``start`` at
+the first tick (or ``start`` when the operator asks), outcome requests from the
+operator (terminal keys, the robot's ``poll_trial()``, e.g. ROS
+``/trial/outcome``, or the simulator's judge) applied at the next tick.
 
 Real time: ticks are scheduled on absolute deadlines of ``time.perf_counter``
 (sleep until ``online.spin_s`` before the deadline, then busy-wait; no drift; a
@@ -51,6 +56,7 @@ from assistdlo.assist.safety import WorkspaceBox
 from assistdlo.errors import InputError, format_choices
 from assistdlo.online.interface import HumanInput, RobotInterface
 from assistdlo.online.perception import ProcessPerception, SimulatedPerception, ThreadedPerception
+from assistdlo.online.trial import TrialEvents
 from assistdlo.params import Params
 from assistdlo.types import ARMS, ArmCommand, ArmInput, Pose
 
@@ -85,6 +91,7 @@ class RunStats:
     errors: list[str] = field(default_factory=list)
     stopped_by: str = ""
     rt_priority: int = 0  # SCHED_FIFO priority the real-time loop ran at (0: normal scheduling)
+    trial_events: list[tuple[float, str]] = field(default_factory=list)  # (t, start/success/...)
 
 
 class Runner:
@@ -105,11 +112,13 @@ class Runner:
     live : LiveServer, optional
     on_tick : callable, optional
         ``on_tick(runner, t, commands)`` after each tick (tests, scripted mode switches).
+    trial : TrialEvents, optional
+        The session's trial events and metadata (default: a trial from the first tick).
     """
 
     def __init__(self, robot: RobotInterface, params: Params, mode: str = "sa-cbf", *,
                  core: Any = None, pipelines: dict | None = None, recorder: Any = None,
-                 live: Any = None, on_tick: Any = None) -> None:
+                 live: Any = None, on_tick: Any = None, trial: TrialEvents | None = None) -> None:
         self._check_mode(mode)
         self.robot = robot
         self.params = params
@@ -123,6 +132,8 @@ class Runner:
         self.recorder = recorder
         self.live = live
         self.on_tick = on_tick
+        self.trial = trial if trial is not None else TrialEvents()
+        self._fresh: dict[str, bool] = {}  # arm -> its human input was fresh at the last tick
         self.box = WorkspaceBox(params)
         self.dt = 1.0 / params.control.control_rate_hz
         self._dt_ns = round(1e9 / params.control.control_rate_hz)
@@ -161,6 +172,7 @@ class Runner:
         """Run one control step at control time ``t`` (seconds)."""
         robot, rec, st = self.robot, self.recorder, self.stats
         robot.advance(t)
+        st.trial_events.extend(self.trial.begin(t, rec))
         if self._pending_mode is not None and self._pending_mode != self.mode:
             self.mode = self._pending_mode
             self.core.set_mode(self.mode)
@@ -169,6 +181,8 @@ class Runner:
         self._pending_mode = None
         for h in robot.poll_inputs():
             self._human[h.arm] = h
+        for name in getattr(robot, "poll_trial", list)():
+            self.trial.request(name)
         for f in robot.poll_frames():
             st.frames[f.camera] = st.frames.get(f.camera, 0) + 1
             if f.camera in self.pipelines:
@@ -187,18 +201,24 @@ class Runner:
                 rec.perception_done(t, obs.camera, obs.stamp)
         inputs: dict[str, ArmInput] = {}
         states = {}
+        tripped = False  # the input watchdog trips (one safety stop, however many arms)
         for arm in ARMS:
             s = robot.robot_state(arm)
             states[arm] = s
             if s is not None and rec is not None:
                 rec.robot(t, s)
             h = self._human.get(arm)
-            if h is None or s is None or t - h.stamp > self.params.control.human_input_timeout_s:
+            fresh = h is not None and t - h.stamp <= self.params.control.human_input_timeout_s
+            tripped |= bool(self._fresh.get(arm)) and not fresh
+            self._fresh[arm] = fresh
+            if not fresh or s is None:
                 continue  # watchdog: no fresh human input -> hold the last safe pose below
             # the controller samples the VR stream: the input of this tick is stamped t
             inputs[arm] = ArmInput(t, arm, h.pose, s.pose, h.gripper)
             if rec is not None:
                 rec.human(t, h)
+        if tripped:
+            self.trial.request("safety_stop")
         rope = self.core.rope_state(t)
         rope_stale = rope is None or rope.is_empty or rope.is_stale(t, self.params.control.rope_timeout_s)
         commands = self.core.step(inputs, t) if inputs else {}
@@ -217,6 +237,7 @@ class Runner:
             if h_val is not None and np.isfinite(h_val):
                 st.min_h[arm] = min(st.min_h.get(arm, np.inf), float(h_val))
         robot.send(out)
+        st.trial_events.extend(self.trial.poll(t, rec))
         self._last_cmd.update(out)
         self.last_commands = out
         if rec is not None:
@@ -297,7 +318,6 @@ class Runner:
             self.robot.start()
             if self.recorder is not None:
                 self.recorder.mode(0.0, self.mode)
-                self.recorder.event(0.0, "start")
             if self.robot.realtime:
                 sys.setswitchinterval(self.params.online.gil_switch_interval_s)
                 with _fifo_priority(self.params.online.control_rt_priority) as prio:

@@ -17,6 +17,7 @@ from typing import Any
 from assistdlo.online.record import SessionRecorder
 from assistdlo.online.runner import Runner, RunStats
 from assistdlo.online.simrobot import SimRobot
+from assistdlo.online.trial import LiftJudge, TrialEvents
 from assistdlo.params import Params
 from assistdlo.types import ArmCommand
 
@@ -60,7 +61,8 @@ def run_sim_session(params: Params, *, mode: str = "sa-cbf", duration_s: float =
                     record: str | Path | None = None, rope: str = "Blue", operator: str = "expert",
                     seed: int = 0, realtime: bool = False, live: Any = None,
                     cameras: tuple[str, ...] = ("left", "right", "main"),
-                    on_tick: Callable | None = None, handle_signals: bool = True) -> SessionResult:
+                    on_tick: Callable | None = None, handle_signals: bool = True,
+                    trial: TrialEvents | None = None) -> SessionResult:
     """Run the closed loop against the MuJoCo simulator.
 
     Parameters
@@ -80,6 +82,11 @@ def run_sim_session(params: Params, *, mode: str = "sa-cbf", duration_s: float =
         Foxglove live view.
     on_tick : callable, optional
         ``on_tick(runner, t, commands)`` after every tick.
+    trial : TrialEvents, optional
+        Trial metadata and events (default: a trial from the first tick, metadata
+        ``rope``, ``mode`` and ``expertise`` = the operator profile). The scripted
+        operator judges success (:class:`~assistdlo.online.trial.LiftJudge`:
+        ``online.judge_lift_m`` held ``online.judge_hold_s``, stamped when the lift began).
     """
     from assistdlo.online.runner import check_duration
 
@@ -88,6 +95,9 @@ def run_sim_session(params: Params, *, mode: str = "sa-cbf", duration_s: float =
                      cameras=cameras)
     recorder = None
     result = SessionResult(RunStats())
+    if trial is None:
+        trial = TrialEvents({"rope": rope, "mode": mode, "expertise": operator})
+    judge = LiftJudge(params.online.judge_lift_m, params.online.judge_hold_s)
     try:
         prompts = robot.reference_prompts(("left", "right"))
         segmenters = prompted_segmenters(prompts, params)
@@ -103,17 +113,24 @@ def run_sim_session(params: Params, *, mode: str = "sa-cbf", duration_s: float =
 
         def tick_hook(runner: Runner, t: float, out: dict) -> None:
             result.commands.extend(out[a] for a in sorted(out))
+            lifts: dict[str, float | None] = {}
             for arm in out:
                 seg = robot.sim.grasped_segment(arm)
+                lifts[arm] = None
                 if seg is not None:
                     result.grasped[arm] = seg
                     lift = float(robot.sim.rope_centres()[seg, 2] - rest_z[seg])
+                    lifts[arm] = lift
                     result.rope_lift_m[arm] = max(result.rope_lift_m.get(arm, 0.0), lift)
+            if runner.trial.open:
+                since = judge.update(t, lifts)
+                if since is not None:
+                    runner.trial.request("success", stamp=since)
             if on_tick is not None:
                 on_tick(runner, t, out)
 
         runner = Runner(robot, params, mode, core=core, recorder=recorder, live=live,
-                        on_tick=tick_hook)
+                        on_tick=tick_hook, trial=trial)
     except BaseException as err:  # a failed start-up records nothing (no empty log, no prompts)
         robot.close()
         if recorder is not None:
