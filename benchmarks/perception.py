@@ -12,14 +12,18 @@ Prints, at 640x360 and 1280x720, the median and p99 ms per frame of
 * ``trace (skeletonize)``: the baseline, scikit-image ``skeletonize`` + the
   identical graph pruning (:func:`~assistdlo.perception.skeleton.skeleton_trace`) on the same masks (and,
   for reference, the ``skeletonize`` call alone),
-* ``per-camera full``: :meth:`CameraPipeline.process` (mask + trace + 3D),
+* ``traverse + confidence``: the ordered traversal through crossings (with
+  over/under from depth) and the mask confidence (issue 15),
+* ``per-camera full``: :meth:`CameraPipeline.process` (mask + trace +
+  traversal + confidence + 3D), and ``per-camera w/o new``: the same steps
+  without traversal and confidence (the cost before issue 15), as the baseline,
 
 and the baseline/Voronoi ratio from the same run. CPU time (``thread_time``)
 is reported next to wall time because a shared machine inflates wall time;
 on a loaded machine CPU time is inflated too (cache and core sharing), so the
 minimum is printed as well. Frames: both wrist views of
-every rope colour x shape (seed 0). Targets (issue 2): trace <= 10 ms and
-per-camera <= 33 ms at 640x360. Threads are pinned to one (OpenMP, BLAS, OpenCV).
+every rope colour x shape (seed 0). Targets at 640x360: per-camera <= 10 ms
+(issue 15, one core), trace <= 2.5 ms (the perceive-once issue). Threads are pinned to one (OpenMP, BLAS, OpenCV).
 """
 
 from __future__ import annotations
@@ -43,9 +47,12 @@ from skimage.morphology import skeletonize  # noqa: E402
 
 from assistdlo.params import load_params  # noqa: E402
 from assistdlo.perception.evaluate import evaluate_scene, reference_segmenter  # noqa: E402
+from assistdlo.perception.instance import mask_confidence  # noqa: E402
 from assistdlo.perception.pipeline import CameraPipeline  # noqa: E402
+from assistdlo.perception.project import backproject, to_world  # noqa: E402
 from assistdlo.perception.skeleton import skeleton_trace  # noqa: E402
 from assistdlo.perception.trace import extract_trace  # noqa: E402
+from assistdlo.perception.traverse import traverse  # noqa: E402
 from assistdlo.sim import scene as sim  # noqa: E402
 
 ROPES = ("Blue", "Green", "Red", "Orange")
@@ -87,7 +94,7 @@ def bench_resolution(width: int, height: int, params, segs, n_scenes: int, repea
     fr = frames(width, height, params, n_scenes)
     res: dict[str, list[tuple[float, float]]] = {
         "mask": [], "trace (voronoi)": [], "trace (skeletonize)": [], "  skeletonize call only": [],
-        "per-camera full": [],
+        "traverse + confidence": [], "per-camera full": [], "per-camera w/o new": [],
     }
     nodes_v = nodes_s = 0
     for rope, frame in fr:
@@ -101,12 +108,29 @@ def bench_resolution(width: int, height: int, params, segs, n_scenes: int, repea
             pipe.segmenter.reset()
             return pipe.process(frame)
 
+        def before(pipe=pipe, frame=frame):
+            pipe.segmenter.reset()
+            m = pipe.mask(frame.rgb)
+            tr = extract_trace(m, params.perception)
+            pts, ok = backproject(tr.nodes_px, frame.depth_m, frame.K, params.perception, mask=m)
+            return to_world(pts[ok], frame.T_world_camera)
+
+
         M = mask()
         res["mask"] += timed(mask, repeats)
         res["trace (voronoi)"] += timed(lambda M=M: extract_trace(M, params.perception), repeats)
         res["trace (skeletonize)"] += timed(lambda M=M: skeleton_trace(M, params.perception), repeats)
         res["  skeletonize call only"] += timed(lambda M=M: skeletonize(M), repeats)
+        tr = extract_trace(M, params.perception)
+        res["traverse + confidence"] += timed(
+            lambda tr=tr, M=M, frame=frame: (
+                traverse(tr, params.perception, depth_m=frame.depth_m),
+                mask_confidence(M, tr.path_length_px(), 10.0, params.perception),
+            ),
+            repeats,
+        )
         res["per-camera full"] += timed(full, repeats)
+        res["per-camera w/o new"] += timed(before, repeats)
         nodes_v += len(extract_trace(M, params.perception).nodes_px)
         nodes_s += len(skeleton_trace(M, params.perception).nodes_px)
     return {"frames": len(fr), "times": res, "nodes": (nodes_v / len(fr), nodes_s / len(fr))}
@@ -123,7 +147,7 @@ def main() -> int:
     segs = {r: reference_segmenter(r, params) for r in ROPES}
     print(f"perception benchmark: 1 thread, {n_scenes} scenes x 2 cameras, {repeats} repeats per frame, "
           f"load average {os.getloadavg()[0]:.2f}")
-    print(f"{'resolution':<11} {'step':<22} {'CPU median ms':>14} {'CPU p99 ms':>11} {'CPU min ms':>11} "
+    print(f"{'resolution':<11} {'step':<24} {'CPU median ms':>14} {'CPU p99 ms':>11} {'CPU min ms':>11} "
           f"{'wall median ms':>15} {'wall p99 ms':>12}")
     for width, height in ((640, 360), (1280, 720)):
         r = bench_resolution(width, height, params, segs, n_scenes, repeats)
@@ -131,12 +155,14 @@ def main() -> int:
         for step, ts in r["times"].items():
             wall, cpu = np.array(ts).T
             med[step] = float(np.median(cpu))
-            print(f"{width}x{height:<7} {step:<22} {med[step]:>14.2f} {np.percentile(cpu, 99):>11.2f} "
+            print(f"{width}x{height:<7} {step:<24} {med[step]:>14.2f} {np.percentile(cpu, 99):>11.2f} "
                   f"{cpu.min():>11.2f} {np.median(wall):>15.2f} {np.percentile(wall, 99):>12.2f}")
+        print(f"{width}x{height:<7} ratio per-camera full / w/o new steps (CPU medians): "
+              f"{med['per-camera full'] / med['per-camera w/o new']:.3f}x")
         ratio = med["trace (skeletonize)"] / med["trace (voronoi)"]
         print(f"{width}x{height:<7} ratio skeletonize / voronoi trace (CPU medians): {ratio:.2f}x "
               f"(mean nodes per frame: voronoi {r['nodes'][0]:.0f}, skeleton {r['nodes'][1]:.0f})")
-    print("targets at 640x360: trace <= 10 ms, per-camera full <= 33 ms")
+    print("targets at 640x360: per-camera full <= 10 ms (issue 15), trace (voronoi) <= 2.5 ms")
     if args.quick:
         return 0
     print("\naccuracy (seed 0, 640x360; P/R = 2D precision/recall at 3 px, cov = centreline within 1 cm)")

@@ -17,8 +17,9 @@ the prompted one stays a different strand, and parts of the cable cut off by
 an occluding cable are still reached.
 
 :func:`foreground_mask` is Otsu's split of the HSV channel that separates the
-image best: saturation (on pixels brighter than ``otsu_min_value``) or value,
-chosen by Otsu's separability ``eta = between-class / total variance``. The
+image best: saturation (kept only on pixels brighter than ``otsu_min_value``) or value,
+chosen by Otsu's separability ``eta = between-class / total variance``,
+thresholded midway between the two classes' means. The
 rope side is the prompts' side, or without prompts the minority side (cables
 are thin). On the development photos (coloured cords on a black background)
 value wins in all 60 images (eta 0.95-0.98 against 0.63-0.95).
@@ -54,7 +55,13 @@ __all__ = [
 
 
 def _otsu(values: np.ndarray) -> tuple[float, float]:
-    """Otsu's threshold of uint8 ``values`` (N,) and its separability eta in [0, 1]."""
+    """Threshold of uint8 ``values`` (N,) and Otsu's separability eta in [0, 1].
+
+    Otsu's split gives the two classes; the threshold returned is the midpoint
+    of their means (the Ridler-Calvard fixed point started from Otsu's). Otsu's
+    own threshold sits at the edge of a narrow class: a rope of nearly constant
+    saturation (178-179) would be split in two by it.
+    """
     if values.size == 0:
         return 0.0, 0.0
     thr, _ = cv2.threshold(values.reshape(-1, 1), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
@@ -67,7 +74,8 @@ def _otsu(values: np.ndarray) -> tuple[float, float]:
         return float(thr), 0.0
     m0, m1 = (p[:k] @ x[:k]) / w0, (p[k:] @ x[k:]) / (1.0 - w0)
     var = p @ (x - p @ x) ** 2
-    return float(thr), float(w0 * (1.0 - w0) * (m0 - m1) ** 2 / var) if var > 0 else 0.0
+    eta = float(w0 * (1.0 - w0) * (m0 - m1) ** 2 / var) if var > 0 else 0.0
+    return 0.5 * float(m0 + m1), eta
 
 
 def foreground_mask(
@@ -91,7 +99,7 @@ def foreground_mask(
     k = int(pp.hsv_blur_px) | 1
     sat, val = (cv2.medianBlur(hsv[:, :, c], k) if k > 1 else hsv[:, :, c] for c in (1, 2))
     bright = val >= pp.otsu_min_value
-    thr_s, eta_s = _otsu(sat[bright])
+    thr_s, eta_s = _otsu(sat)
     thr_s = max(thr_s, float(pp.otsu_min_saturation))
     thr_v, eta_v = _otsu(val)
     high = (sat > thr_s) & bright if eta_s >= eta_v else val > thr_v

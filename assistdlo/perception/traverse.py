@@ -57,7 +57,8 @@ class Crossing:
     pixel_uv : tuple of float
         Cluster centre, pixels ``(u, v)``.
     paths : tuple of int
-        Indices (into :attr:`Traversal.paths`) of the two passes' paths; equal for a self-crossing.
+        Indices (into :attr:`Traversal.paths`) of the two passes' paths; equal for a
+        self-crossing; ``-1`` for a strand of another cable that was not selected.
     positions : tuple of int
         Index along each path's points where it passes the crossing.
     over : int or None
@@ -72,7 +73,7 @@ class Crossing:
     @property
     def is_self(self) -> bool:
         """True when one path crosses itself."""
-        return self.paths[0] == self.paths[1]
+        return self.paths[0] == self.paths[1] >= 0
 
     def to_json(self) -> dict:
         return {
@@ -111,13 +112,20 @@ class Traversal:
         return float(np.linalg.norm(np.diff(self.paths[i], axis=0), axis=1).sum())
 
     def select(self, keep: list[int]) -> Traversal:
-        """The paths ``keep`` (in that order) and the crossings among them, renumbered."""
+        """The paths ``keep`` (in that order) and every crossing they take part in, renumbered.
+
+        A crossing with a strand that is not kept (another cable) names that
+        strand as path ``-1`` at position ``-1``.
+        """
         new = {old: k for k, old in enumerate(keep)}
-        cr = tuple(
-            Crossing(c.pixel_uv, (new[c.paths[0]], new[c.paths[1]]), c.positions, c.over)
-            for c in self.crossings if c.paths[0] in new and c.paths[1] in new
-        )
-        return Traversal(tuple(self.paths[i] for i in keep), cr, self.width_px)
+        cr = []
+        for c in self.crossings:
+            if c.paths[0] not in new and c.paths[1] not in new:
+                continue
+            paths = tuple(new.get(p, -1) for p in c.paths)
+            pos = tuple(i if p in new else -1 for p, i in zip(c.paths, c.positions, strict=True))
+            cr.append(Crossing(c.pixel_uv, paths, pos, c.over))  # type: ignore[arg-type]
+        return Traversal(tuple(self.paths[i] for i in keep), tuple(cr), self.width_px)
 
     def crossings_of(self, path: int) -> tuple[Crossing, ...]:
         """Every crossing that path ``path`` takes part in (with itself or another path)."""

@@ -1,0 +1,110 @@
+"""Prompted instance segmentation and the mask confidence (synthetic photos)."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from scipy.spatial import cKDTree
+
+from assistdlo.params import load_params
+from assistdlo.perception.instance import foreground_mask, mask_confidence, segment_instance
+from assistdlo.perception.single import perceive_image
+
+PP = load_params().perception
+
+
+def _scene(colours, curves, background=(12, 12, 12), size=(360, 480), width=10, seed=0) -> np.ndarray:
+    """Cables (RGB colours) along ``curves`` on a plain background, lightly noisy."""
+    h, w = size
+    rng = np.random.default_rng(seed)
+    img = np.empty((h, w, 3), np.float64)
+    img[:] = background
+    img += rng.normal(0, 2, img.shape)
+    for colour, curve in zip(colours, curves, strict=True):
+        m = np.zeros((h, w), np.uint8)
+        cv2.polylines(m, [np.rint(curve * 16).astype(np.int32)], False, 1, width, shift=4)
+        shade = 0.6 + 0.4 * np.clip(cv2.distanceTransform(m, cv2.DIST_L2, 3) / (width / 2), 0, 1)
+        img[m > 0] = np.asarray(colour, float) * shade[m > 0, None]
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def _sine(y0, amp, n=600, w=480):
+    x = np.linspace(20, w - 20, n)
+    return np.column_stack([x, y0 + amp * np.sin(x / 60.0)])
+
+
+def _near(a: np.ndarray, b: np.ndarray, tol=3.0) -> float:
+    return float(np.mean(cKDTree(b).query(a)[0] <= tol))
+
+
+def test_prompts_choose_the_cable_not_its_colour() -> None:
+    # two cables of the SAME colour crossing: only the prompted one comes back, whole
+    a, b = _sine(180, 60), np.column_stack([np.linspace(20, 460, 600), np.linspace(60, 300, 600)])
+    red = (200, 60, 60)
+    rgb = _scene([red, red], [a, b])
+    prompts = a[[100, 250, 400, 550]]
+    res = perceive_image(rgb, PP, prompts_xy=prompts)
+    assert res.mask_source == "instance" and not res.implausible
+    nodes = res.trace.nodes_px
+    assert _near(nodes, a) >= 0.97 and _near(a[5:-5], nodes) >= 0.95  # precision, recall on cable a
+    assert _near(b[40:-40], nodes, 3.0) < 0.2  # cable b is not swallowed
+    assert len(res.trace.paths) == 1  # one ordered path through both crossings
+    assert len(res.crossings) == 1 and res.scene_crossings == 1
+    (x,) = res.crossings
+    assert sorted(x.paths) == [-1, 0] and not x.is_self  # with the other cable, which is not traced
+    assert np.min(np.hypot(*(a - np.array(x.pixel_uv)).T)) < 5 and np.min(np.hypot(*(b - x.pixel_uv).T)) < 5
+
+
+def test_prompt_near_a_crossing_is_outvoted_by_colour() -> None:
+    a, b = _sine(180, 60), np.column_stack([np.full(400, 240.0), np.linspace(20, 340, 400)])
+    rgb = _scene([(40, 90, 210), (220, 200, 40)], [a, b])
+    i = int(np.argmin(np.abs(a[:, 0] - 240)))
+    prompts = np.vstack([a[[80, 200, 500]], [[240.0, a[i, 1] + 3.0]]])  # the last one on the crossing
+    res = perceive_image(rgb, PP, prompts_xy=prompts)
+    assert _near(res.trace.nodes_px, a) >= 0.97
+
+
+def test_implausible_mask_is_flagged_with_reasons() -> None:
+    # a big bright panel covering 40 % of the image, prompted: not a rope
+    rgb = np.full((200, 300, 3), 10, np.uint8)
+    rgb[:, :120] = (200, 200, 190)
+    res = perceive_image(rgb, PP, prompts_xy=np.array([[60.0, 100.0], [30.0, 50.0]]))
+    assert res.implausible and res.trace.is_empty  # the blob is no strand: nothing, flagged
+    assert "2 of 2 prompt(s) outside the mask" in res.confidence.reasons
+    doc = res.to_json()
+    assert doc["implausible"] is True and doc["confidence"]["reasons"]
+    # a mask over 20 % of the image, or far wider than its traced tube, is implausible too
+    big = np.zeros((200, 300), bool)
+    big[:, :120] = True
+    conf = mask_confidence(big, 200.0, 120.0, PP)
+    assert conf.implausible and "covers 40% of the image" in conf.reasons[0]
+    wide = np.zeros((200, 300), bool)
+    wide[90:110, 20:280] = True
+    assert "x its traced tube" in mask_confidence(wide, 260.0, 5.0, PP).reasons[0]
+
+
+def test_confidence_counts_prompts_outside_the_mask() -> None:
+    m = np.zeros((100, 100), bool)
+    m[48:53, 10:90] = True
+    conf = mask_confidence(m, 80.0, 5.0, PP, np.array([[50.0, 50.0], [50.0, 90.0]]))
+    assert conf.prompts_covered == 0.5 and conf.implausible and "1 of 2 prompt" in conf.reasons[0]
+    ok = mask_confidence(m, 80.0, 5.0, PP, np.array([[50.0, 50.0]]))
+    assert not ok.implausible and abs(ok.area_ratio - 1.0) < 0.05  # 400 px over an 80 x 5 tube
+
+
+def test_foreground_picks_value_on_a_dark_background_and_saturation_on_a_grey_table() -> None:
+    a = _sine(180, 60)
+    dark = _scene([(170, 120, 120)], [a])  # desaturated pink cord on black (the mBEST photos)
+    grey = _scene([(30, 80, 200)], [a], background=(150, 150, 145))
+    for rgb in (dark, grey):
+        f = foreground_mask(rgb, PP)
+        truth = np.zeros(f.shape, np.uint8)
+        cv2.polylines(truth, [np.rint(a * 16).astype(np.int32)], False, 1, 10, shift=4)
+        iou = (f & (truth > 0)).sum() / (f | (truth > 0)).sum()
+        assert iou > 0.8, iou
+
+
+def test_segment_instance_without_any_cable_is_empty() -> None:
+    rgb = np.full((120, 160, 3), 128, np.uint8)
+    res = segment_instance(rgb, np.array([[80.0, 60.0]]), PP)
+    assert not res.mask.any() and res.traversal.paths == ()

@@ -1,0 +1,101 @@
+"""Ordered traversal through crossings: strands, crossing list, over/under (synthetic masks)."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from assistdlo.params import load_params
+from assistdlo.perception.trace import extract_trace
+from assistdlo.perception.traverse import traverse
+
+PP = load_params().perception
+
+
+def _mask(polylines, shape=(300, 400), width=9) -> np.ndarray:
+    m = np.zeros(shape, np.uint8)
+    for pl in polylines:
+        cv2.polylines(m, [np.rint(np.asarray(pl) * 16).astype(np.int32)], False, 1, width, shift=4)
+    return m > 0
+
+
+def _line(a, b, n=400) -> np.ndarray:
+    t = np.linspace(0, 1, n)[:, None]
+    return np.asarray(a, float) + t * (np.asarray(b, float) - np.asarray(a, float))
+
+
+def _share_near(points: np.ndarray, curve: np.ndarray, tol: float = 3.0) -> float:
+    return float(np.mean(cKDTree(curve).query(points)[0] <= tol))
+
+
+@pytest.mark.parametrize("angle_deg", [90.0, 50.0, 30.0])
+def test_two_strands_cross_once_and_each_path_goes_straight_through(angle_deg) -> None:
+    c = np.array([200.0, 150.0])
+    a = np.radians(angle_deg)
+    d1, d2 = np.array([1.0, 0.0]), np.array([np.cos(a), np.sin(a)])
+    l1, l2 = _line(c - 150 * d1, c + 150 * d1), _line(c - 120 * d2, c + 120 * d2)
+    tv = traverse(extract_trace(_mask([l1, l2]), PP), PP)
+    assert len(tv.paths) == 2 and len(tv.crossings) == 1
+    # each ordered path lies on one line (through the crossing, not turning onto the other)
+    on = sorted((_share_near(p, l1), _share_near(p, l2)) for p in tv.paths)
+    assert on[0][1] >= 0.97 and on[1][0] >= 0.97, on
+    # and covers it
+    cov = max(_share_near(l1, p) for p in tv.paths), max(_share_near(l2, p) for p in tv.paths)
+    assert min(cov) >= 0.95, cov
+    x = tv.crossings[0]
+    assert np.hypot(*(np.array(x.pixel_uv) - c)) < 0.5 * tv.width_px + 3.0
+    assert sorted(x.paths) == [0, 1] and not x.is_self and x.over is None
+    for p, i in zip(x.paths, x.positions, strict=True):  # the index along each path is at the crossing
+        assert np.hypot(*(tv.paths[p][i] - c)) < tv.width_px
+
+
+def test_a_self_loop_is_one_path_through_its_crossing() -> None:
+    # an alpha loop: the curve crosses itself once
+    t = np.linspace(-1.8, 1.8, 800)
+    curve = np.column_stack([200 + 40 * t * (t**2 - 1), 60 + 60 * t**2])  # crosses itself at t = +-1
+    m = _mask([curve], shape=(400, 400))
+    tr = extract_trace(m, PP)
+    tv = traverse(tr, PP)
+    assert len(tv.paths) == 1 and len(tv.crossings) == 1 and tv.crossings[0].is_self
+    assert _share_near(curve, tv.paths[0]) >= 0.97  # the whole loop, not the geodesic shortcut
+    assert _share_near(curve, tr.nodes_px[tr.path]) < 0.8  # what the endpoint geodesic covers
+    i, j = tv.crossings[0].positions
+    assert abs(i - j) > 50  # two passes far apart along the path
+
+
+def test_over_under_from_depth() -> None:
+    l1, l2 = _line((40, 150), (360, 150)), _line((200, 20), (200, 280))
+    m = _mask([l1, l2])
+    depth = np.full(m.shape, 0.60, np.float32)
+    horiz, vert = _mask([l1]), _mask([l2])
+    depth[horiz] = 0.45
+    depth[vert & ~horiz] = 0.42  # the vertical strand is nearer: over, everywhere including the centre
+    tv = traverse(extract_trace(m, PP), PP, depth_m=depth)
+    (x,) = tv.crossings
+    over_path = tv.paths[x.paths[x.over]]
+    assert _share_near(over_path, l2) >= 0.97
+    tv2 = traverse(extract_trace(m, PP), PP, depth_m=np.where(vert & ~horiz, 0.48, depth).astype(np.float32))
+    assert _share_near(tv2.paths[tv2.crossings[0].paths[tv2.crossings[0].over]], l1) >= 0.97
+
+
+def test_a_dark_seam_at_the_crossing_does_not_break_it() -> None:
+    l1, l2 = _line((40, 150), (360, 150)), _line((200, 20), (200, 280))
+    m = _mask([l1, l2])
+    m[140:161, 193:195] = False  # the under strand is cut by a 2 px seam beside the crossing
+    tv = traverse(extract_trace(m, PP), PP)
+    assert len(tv.crossings) == 1 and len(tv.paths) == 2
+
+
+def test_a_t_junction_is_not_a_crossing_and_results_are_deterministic() -> None:
+    l1, l2 = _line((40, 150), (360, 150)), _line((200, 150), (200, 280))
+    m = _mask([l1, l2])
+    a, b = traverse(extract_trace(m, PP), PP), traverse(extract_trace(m, PP), PP)
+    assert len(a.crossings) == 0 and len(a.paths) == 2
+    assert all(np.array_equal(p, q) for p, q in zip(a.paths, b.paths, strict=True))
+
+
+def test_empty_mask_gives_an_empty_traversal() -> None:
+    tv = traverse(extract_trace(np.zeros((50, 50), bool), PP), PP)
+    assert tv.paths == () and tv.crossings == () and tv.length_px() == 0.0
