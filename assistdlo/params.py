@@ -332,16 +332,18 @@ class PerceptionParams:
         gt=0,
     )
     memory_max_age_s: float = P(
-        10.0, "s", "ours",
-        "rope memory: a remembered (out-of-view) rope point is forgotten after this long "
-        "(0 = no memory, the paper's behaviour)",
+        0.0, "s", "paper",
+        "rope memory (the paper's future work): a rope point seen earlier and now out of both "
+        "views is kept this long, for the barrier only; 0 = no memory, the paper's behaviour "
+        "(try 10 s for the long Blue rope)",
         ge=0,
     )
     memory_clear_m: float = P(
-        0.02, "m", "ours",
-        "rope memory: a remembered point is forgotten when a camera sees its place empty, i.e. "
-        "it projects inside the image with valid depth beyond it by more than this and no "
-        "rope pixel there",
+        0.003, "m", "ours",
+        "rope memory: a remembered point (on the rope's axis) is forgotten when a camera sees "
+        "its place empty: inside the image, no rope pixel, valid depth beyond it by more than "
+        "this. A rope there shows its surface about one radius (6 mm) nearer; the table under "
+        "a rope that has gone is about one radius farther",
         ge=0,
     )
     sam2_checkpoint: str = P(
