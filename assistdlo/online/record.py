@@ -214,6 +214,15 @@ class SessionRecorder:
     def event(self, t: float, name: str) -> None:
         self._put(self.tm.events, "std_msgs/msg/String", t, self.f.string(name))
 
+    def meta(self, t: float, meta: dict) -> None:
+        """Trial metadata on ``/trial/meta`` (std_msgs/String, a JSON object, sorted keys)."""
+        import json
+
+        from assistdlo.io.trial import meta_topic
+
+        self._put(meta_topic(self.tm), "std_msgs/msg/String", t,
+                  self.f.string(json.dumps(meta, sort_keys=True)), before=1)
+
     # ------------------------------------------------------------------ end
     def close(self) -> None:
         """Write everything queued, close the log and rename it into place."""
