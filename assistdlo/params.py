@@ -307,8 +307,9 @@ class PerceptionParams:
         ge=0, le=1,
     )
     implausible_area_frac: float = P(
-        0.2, "-", "issue 15",
-        "a rope mask covering more than this share of the image is implausible (flagged, warned)",
+        0.2, "-", "ours",
+        "a rope mask covering more than this share of the image is implausible (flagged, warned; "
+        "a wrist camera sees at most a few cm of rope width: a few % of the image)",
         gt=0, le=1,
     )
     implausible_tube_ratio: float = P(
