@@ -61,7 +61,8 @@ class Observation:
     confidence : Confidence or None
         Mask area against the traced tube; ``implausible`` masks are not fused.
     view : CameraView or None
-        Intrinsics, pose, depth and mask of the frame (rope memory clears what it shows empty).
+        Intrinsics, pose, depth and mask of the frame, with rope memory on (it forgets what
+        the view shows empty); None otherwise.
     """
 
     stamp: float
@@ -124,7 +125,9 @@ class CameraPipeline:
             pts_w = to_world(pts_c[valid], frame.T_world_camera)
             nodes = trace.nodes_px[valid]
         t4 = time.perf_counter()
-        view = None if frame.depth_m is None else CameraView(frame.K, frame.T_world_camera, frame.depth_m, M)
+        view = None  # only rope memory needs it (and it is pickled across perception processes)
+        if pp.memory_max_age_s > 0 and frame.depth_m is not None:
+            view = CameraView(frame.K, frame.T_world_camera, frame.depth_m, M)
         return Observation(
             float(frame.stamp),
             self.camera,
