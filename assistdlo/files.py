@@ -14,6 +14,7 @@ leaves the previous file (or nothing) in place.
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import shutil
 import tempfile
@@ -22,7 +23,7 @@ from pathlib import Path
 
 from assistdlo.errors import InputError
 
-__all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_files", "atomic_write_text"]
+__all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_files", "atomic_write_text", "disk_error"]
 
 
 @contextlib.contextmanager
@@ -94,13 +95,42 @@ def _check_target(target: Path, is_dir: bool) -> None:
             )
 
 
+_DISK_ERRORS = {errno.ENOSPC: "no space left on device (the disk is full)",
+                errno.EDQUOT: "disk quota exceeded", errno.EROFS: "the file system is read-only",
+                errno.EFBIG: "the file is too large for the file system",
+                errno.EACCES: "permission denied", errno.EPERM: "permission denied",
+                errno.EIO: "input/output error"}
+
+
+def disk_error(target: str | Path, err: OSError, kept: str | Path | None = None) -> InputError:
+    """One clear :class:`InputError` for an ``OSError`` while writing ``target``.
+
+    ``kept`` names a partial file that was deliberately left in place (a
+    recording's ``.partial``); otherwise the message says the partial output
+    was removed (what :func:`atomic_path` does).
+    """
+    reason = _DISK_ERRORS.get(err.errno or -1) or err.strerror or str(err)
+    tail = (f"; what was written so far is kept in {str(kept)!r}" if kept is not None
+            else "; the partial output was removed")
+    return InputError(f"cannot write {str(target)!r}: {reason} [errno {err.errno}]{tail}")
+
+
 def atomic_write_bytes(target: str | Path, data: bytes) -> None:
-    """Write ``data`` to ``target`` atomically (fsync'd temp file + rename)."""
-    with atomic_path(target) as tmp:
-        with open(tmp, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
+    """Write ``data`` to ``target`` atomically (fsync'd temp file + rename).
+
+    A failed write (full disk, quota) is an :class:`InputError` naming ``target``;
+    nothing is left behind.
+    """
+    try:
+        with atomic_path(target) as tmp:
+            with open(tmp, "wb") as fh:
+                fh.write(data)
+                fh.flush()
+                os.fsync(fh.fileno())
+    except InputError:
+        raise
+    except OSError as err:
+        raise disk_error(target, err) from err
 
 
 def atomic_write_files(files: Sequence[tuple[str | Path, bytes]]) -> None:

@@ -46,17 +46,21 @@ def test_replay_of_a_recorded_session_reproduces_the_commands(tmp_path, suffix, 
     path = tmp_path / f"session{suffix}"
     t_switch = round(0.6 * duration_s, 2)
 
-    prompts_during = []
+    during = []
 
     def switch(runner, t, cmds):
-        prompts_during.append(any(tmp_path.glob("session.prompt*")))
+        during.append((len(list(tmp_path.glob("session.prompt*"))), path.exists()))
         if abs(t - t_switch) < 1e-9:
             runner.set_mode("sa-lb")  # a run-time switch, applied at the next tick
 
     res = run_sim_session(params, mode="sa-cbf", duration_s=duration_s, record=path,
                           cameras=("left", "right"), on_tick=switch, handle_signals=False)
     assert path.exists() and res.prompts.exists()
-    assert not any(prompts_during)  # the prompts appear only once the log is in place
+    # the prompts are there from the start (a killed session keeps them: issue 16); the log
+    # appears under its final name only once it is complete (MCAP: renamed from .partial)
+    assert during and all(n == 3 for n, _ in during)
+    assert not any(done for _, done in during)
+    assert not list(tmp_path.glob("*.partial"))
     summary = replay_trial(path, tmp_path / "replay", mode="recorded", params=params)
     assert [m["mode"] for m in summary["modes_recorded"]] == ["sa-cbf", "sa-lb"]
     replayed = _replayed_commands(tmp_path / "replay" / "session.mcap")
@@ -120,9 +124,9 @@ def test_signal_stops_a_realtime_session_and_keeps_the_recording(tmp_path, sig):
     try:
         assert proc.stdout.readline().strip() == "ready"
         deadline = time.monotonic() + 60
-        # wait until the loop runs: the recording's temporary file fills with chunks
+        # wait until the loop runs: the recording's .partial file fills with chunks
         def written() -> int:
-            return sum(p.stat().st_size for p in tmp_path.glob(".rt.mcap.*"))
+            return sum(p.stat().st_size for p in tmp_path.glob("rt.mcap.partial"))
 
         while written() < 200_000 and time.monotonic() < deadline and proc.poll() is None:
             time.sleep(0.1)
@@ -141,7 +145,7 @@ def test_signal_stops_a_realtime_session_and_keeps_the_recording(tmp_path, sig):
     with TrialLog(path, params) as log:
         n_cmd = sum(1 for ev in log.events() if ev.kind == "human")
     assert n_cmd >= ticks  # every tick's inputs are in the file: nothing lost on shutdown
-    assert not list(tmp_path.glob(".rt.mcap.*"))  # no temporary left behind
+    assert not list(tmp_path.glob("*.partial")) and not list(tmp_path.glob(".rt*"))  # renamed
 
 
 def test_a_session_that_fails_to_start_records_nothing(tmp_path, monkeypatch):

@@ -13,11 +13,22 @@ order; :func:`merge_messages` merges several readers deterministically on
 
 Every failure of the underlying library is re-raised as
 :class:`~assistdlo.errors.BagFormatError` with the file name in one line.
+
+Integrity (docs/reliability.md): MCAP chunk CRCs are checked by default
+(``verify=False`` is the ``--no-verify`` escape hatch; rosbags checks the
+chunk CRCs of ROS 2 mcap storage itself, always); an MCAP without a
+summary (a killed recording, a ``.partial``) is read linearly up to its last
+complete chunk with a :class:`~assistdlo.io.audit.DataWarning`; FIFOs, devices
+and unreadable files are :class:`~assistdlo.errors.BagFormatError` naming the
+file instead of a hang or a raw ``PermissionError``.
 """
 
 from __future__ import annotations
 
 import heapq
+import os
+import stat
+import warnings
 from abc import ABC, abstractmethod
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -84,9 +95,13 @@ class LogReader(ABC):
 
     format_name: str = ""
 
-    def __init__(self, path: str | Path, bag_index: int = 0) -> None:
+    def __init__(self, path: str | Path, bag_index: int = 0, verify: bool = True) -> None:
         self.path = Path(path)
         self.bag_index = int(bag_index)
+        #: check checksums (MCAP chunk CRCs) while reading
+        self.verify = bool(verify)
+        #: why the log ended early (a cut tail read up to its last complete chunk), or None
+        self.truncated: str | None = None
 
     def __enter__(self) -> LogReader:
         try:
@@ -131,6 +146,9 @@ class LogReader(ABC):
             except AssistDLOError:
                 raise
             except Exception as err:
+                if type(err).__name__ == "CRCValidationError" or "checksum mismatch" in str(err):
+                    raise _fail(self.path, f"checksum (CRC) mismatch after {seq} messages, the file "
+                                "is corrupt (--no-verify reads it anyway)", err) from err
                 raise _fail(self.path, f"corrupt or truncated after {seq} messages", err) from err
             yield LogMessage(topic, int(t_ns), msgtype, msg, self.bag_index, seq)
             seq += 1
@@ -260,17 +278,32 @@ class McapReader(LogReader):
 
     def open(self) -> None:
         from mcap.reader import make_reader
-        from mcap_protobuf.decoder import DecoderFactory as PbDecoder
-        from mcap_ros1.decoder import DecoderFactory as Ros1Decoder
-        from mcap_ros2.decoder import DecoderFactory as Ros2Decoder
 
         self._fh = open(self.path, "rb")
-        self._reader = make_reader(
-            self._fh, decoder_factories=[Ros1Decoder(), Ros2Decoder(), PbDecoder()])
-        self._summary = self._reader.get_summary()
+        self._reader = make_reader(self._fh, decoder_factories=_decoder_factories(),
+                                   validate_crcs=self.verify)
+        self._linear = None
+        try:
+            self._summary = self._reader.get_summary()
+        except Exception:  # a cut tail where the footer should be
+            self._summary = None
         if self._summary is None:
-            raise BagFormatError(f"{self.path}: MCAP file has no summary section (truncated?)")
-        self.profile = self._reader.get_header().profile
+            self._open_linear()
+        else:
+            self.profile = self._reader.get_header().profile
+
+    def _open_linear(self) -> None:
+        """No summary: scan the file linearly (killed recording, ``.partial``)."""
+        from assistdlo.io.audit import DataWarning
+        from assistdlo.io.mcap_stream import scan
+
+        self._linear = scan(self.path, verify=self.verify)
+        self.profile = self._linear.header.profile
+        self.truncated = self._linear.end
+        warnings.warn(f"{self.path}: MCAP has no summary ({self._linear.end}); read linearly: "
+                      f"{self._linear.n_messages} complete messages, "
+                      f"{self._linear.duration_s:.3f} s (`assistdlo recover` writes a complete file)",
+                      DataWarning, stacklevel=2)
 
     def close(self) -> None:
         fh = getattr(self, "_fh", None)
@@ -283,20 +316,56 @@ class McapReader(LogReader):
         return normalise_msgtype(schema.name) if schema.encoding.startswith("ros") else schema.name
 
     def topics(self) -> dict[str, str]:
-        schemas = self._summary.schemas
-        return {c.topic: self._type_of(schemas.get(c.schema_id))
-                for c in self._summary.channels.values()}
+        if self._linear is not None:
+            schemas, channels = self._linear.schemas, self._linear.channels
+        else:
+            schemas, channels = self._summary.schemas, self._summary.channels
+        return {c.topic: self._type_of(schemas.get(c.schema_id)) for c in channels.values()}
 
     def message_count(self) -> int:
+        if self._linear is not None:
+            return self._linear.n_messages
         stats = self._summary.statistics
         return int(stats.message_count) if stats is not None else -1
 
     def _iter(self, topics: set[str] | None) -> Iterator[tuple[str, int, str, Any]]:
         if topics is not None and not topics:
             return
+        if self._linear is not None:
+            yield from self._iter_linear(topics)
+            return
         for schema, channel, message, decoded in self._reader.iter_decoded_messages(
                 topics=None if topics is None else sorted(topics), log_time_order=True):
             yield channel.topic, message.log_time, self._type_of(schema), decoded
+
+    def _iter_linear(self, topics: set[str] | None) -> Iterator[tuple[str, int, str, Any]]:
+        from mcap.exceptions import DecoderNotFoundError
+
+        from assistdlo.io.mcap_stream import iter_records
+
+        found = self._linear
+        ids = None if topics is None else {i for i, c in found.channels.items() if c.topic in topics}
+        decoders: dict[int, Any] = {}
+        for schema, channel, message in iter_records(self.path, found, self.verify, ids):
+            decode = decoders.get(channel.id)
+            if decode is None:
+                for factory in _decoder_factories():
+                    decode = factory.decoder_for(channel.message_encoding, schema)
+                    if decode is not None:
+                        break
+                else:
+                    raise DecoderNotFoundError(f"no decoder for message encoding "
+                                               f"{channel.message_encoding!r} on {channel.topic!r}")
+                decoders[channel.id] = decode
+            yield channel.topic, message.log_time, self._type_of(schema), decode(message.data)
+
+
+def _decoder_factories() -> list[Any]:
+    from mcap_protobuf.decoder import DecoderFactory as PbDecoder
+    from mcap_ros1.decoder import DecoderFactory as Ros1Decoder
+    from mcap_ros2.decoder import DecoderFactory as Ros2Decoder
+
+    return [Ros1Decoder(), Ros2Decoder(), PbDecoder()]
 
 
 #: detected format -> reader class
@@ -307,17 +376,60 @@ READERS: dict[str, type[LogReader]] = {
 }
 
 
+def _check_readable(path: Path, what: str) -> None:
+    """A regular file we may read (a FIFO would block ``open`` forever)."""
+    try:
+        mode = path.stat().st_mode
+    except PermissionError as err:
+        raise BagFormatError(f"{path}: permission denied: cannot inspect the {what}") from err
+    except OSError as err:
+        raise BagFormatError(f"{path}: cannot inspect the {what}: {err.strerror or err}") from err
+    if not stat.S_ISREG(mode):
+        kind = ("a FIFO (named pipe)" if stat.S_ISFIFO(mode) else "a socket" if stat.S_ISSOCK(mode)
+                else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "not a regular file")
+        raise BagFormatError(f"{path}: the {what} is {kind}; a log must be a regular file or a "
+                             "ROS 2 bag folder")
+    if not os.access(path, os.R_OK):
+        raise BagFormatError(f"{path}: permission denied: the {what} is not readable by this user "
+                             f"(mode {stat.filemode(mode)})")
+
+
 def detect_format(path: str | Path) -> str:
-    """``'rosbag1'``, ``'rosbag2'`` or ``'mcap'`` from the magic bytes (or folder layout)."""
+    """``'rosbag1'``, ``'rosbag2'`` or ``'mcap'`` from the magic bytes (or folder layout).
+
+    Raises
+    ------
+    BagFormatError
+        Missing, empty, unreadable (permissions), not a regular file (FIFO,
+        device, socket) or of an unknown format; the message names ``path``.
+    """
     path = Path(path)
+    try:
+        path.stat()
+    except FileNotFoundError:
+        pass
+    except PermissionError as err:
+        raise BagFormatError(f"{path}: permission denied: a folder on the way to the log is not "
+                             "accessible to this user") from err
+    except OSError as err:
+        raise BagFormatError(f"{path}: cannot inspect the log: {err.strerror or err}") from err
     if path.is_dir():
-        if (path / "metadata.yaml").exists():
+        if not os.access(path, os.R_OK | os.X_OK):
+            raise BagFormatError(f"{path}: permission denied: cannot list the bag folder")
+        meta = path / "metadata.yaml"
+        if meta.exists() or meta.is_symlink():
+            for part in [meta, *sorted(p for p in path.iterdir() if p.suffix in (".db3", ".mcap"))]:
+                _check_readable(part, "ROS 2 bag file")
             return "rosbag2"
         raise BagFormatError(f"{path}: folder is not a ROS 2 bag (no metadata.yaml)")
-    if not path.exists():
+    if not path.exists() and not path.is_symlink():
         raise BagFormatError(f"{path}: log file does not exist")
-    with open(path, "rb") as fh:
-        head = fh.read(16)
+    _check_readable(path, "log file")
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(16)
+    except OSError as err:  # a race with chmod, an I/O error
+        raise BagFormatError(f"{path}: cannot read the log file: {err.strerror or err}") from err
     if not head:
         raise BagFormatError(f"{path}: log file is empty (0 bytes)")
     if head.startswith(_ROSBAG1_MAGIC):
@@ -329,9 +441,12 @@ def detect_format(path: str | Path) -> str:
         f"valid formats are {format_choices(READERS)}")
 
 
-def open_log(path: str | Path, bag_index: int = 0) -> LogReader:
-    """The right :class:`LogReader` for ``path``; use it in a ``with`` block."""
-    return READERS[detect_format(path)](path, bag_index)
+def open_log(path: str | Path, bag_index: int = 0, verify: bool = True) -> LogReader:
+    """The right :class:`LogReader` for ``path``; use it in a ``with`` block.
+
+    ``verify=False`` skips checksum validation (``--no-verify``).
+    """
+    return READERS[detect_format(path)](path, bag_index, verify)
 
 
 def merge_messages(readers: Iterable[LogReader],

@@ -3,7 +3,13 @@
 All writers share one interface (:class:`LogWriter`): a context manager with
 ``write(topic, msgtype, t_ns, msg)``. Every file is written to a temporary
 sibling and renamed into place when the ``with`` block exits cleanly, so an
-error or an interrupt never leaves a half-written log.
+error or an interrupt never leaves a half-written log. A write that fails for
+lack of space (or quota, or a read-only disk) is one
+:class:`~assistdlo.errors.InputError` naming the file, and the partial output
+is removed.
+
+:class:`McapRosWriter` can also write in place (``in_place=True``) with
+:meth:`McapRosWriter.flush`: the session recorder's kill-safe ``.partial`` file.
 
 ROS 1 bags are written uncompressed: Debian's ``rosbag`` 1.15 cannot read the
 LZ4 chunks ``rosbags`` writes (see shared/NOTES.md).
@@ -20,13 +26,14 @@ True
 from __future__ import annotations
 
 import contextlib
+import os
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from assistdlo.errors import InputError, format_choices
-from assistdlo.files import atomic_path
+from assistdlo.files import atomic_path, disk_error
 from assistdlo.io.typestore import msgdef, ros_typestore
 
 __all__ = ["WRITER_FORMATS", "LogWriter", "McapRosWriter", "Ros1BagWriter", "Ros2BagWriter",
@@ -55,25 +62,50 @@ class LogWriter(ABC):
         self._connections: dict[str, Any] = {}
         self.store = ros_typestore(self.ros_version)
 
+    #: write ``path`` itself instead of a temporary sibling (the caller names and renames it)
+    in_place: bool = False
+
     def __enter__(self) -> LogWriter:
-        self._tmp = self._stack.enter_context(atomic_path(self.path, is_dir=self.is_dir))
-        self._open(self._tmp)
+        if self.in_place:
+            self._tmp = self.path
+        else:
+            self._tmp = self._stack.enter_context(atomic_path(self.path, is_dir=self.is_dir))
+        try:
+            self._open(self._tmp)
+        except OSError as err:
+            self._stack.__exit__(type(err), err, None)
+            raise disk_error(self.path, err, self.path if self.in_place else None) from err
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
         try:
             self._close()
-        finally:
-            self._stack.__exit__(exc_type, exc, tb)
+        except OSError as err:  # a full disk while the end of the file is written
+            self._stack.__exit__(type(err), err, None)
+            raise disk_error(self.path, err, self.path if self.in_place else None) from err
+        except BaseException as err:
+            self._stack.__exit__(type(err), err, None)
+            raise
+        self._stack.__exit__(exc_type, exc, tb)
 
     def write(self, topic: str, msgtype: str, t_ns: int, msg: Any) -> None:
-        """Write ``msg`` of ROS 2-style ``msgtype`` on ``topic`` at log time ``t_ns``."""
+        """Write ``msg`` of ROS 2-style ``msgtype`` on ``topic`` at log time ``t_ns``.
+
+        Raises
+        ------
+        InputError
+            A type that differs from the topic's first one, or a failed write
+            (full disk) naming the file.
+        """
         if topic not in self._connections:
             self._connections[topic] = (msgtype, self._add_connection(topic, msgtype))
         known, conn = self._connections[topic]
         if known != msgtype:
             raise InputError(f"topic {topic!r} was opened with type {known!r}, got {msgtype!r}")
-        self._write(conn, int(t_ns), msgtype, msg)
+        try:
+            self._write(conn, int(t_ns), msgtype, msg)
+        except OSError as err:
+            raise disk_error(self.path, err, self.path if self.in_place else None) from err
 
     @abstractmethod
     def _open(self, tmp: Path) -> None: ...
@@ -140,14 +172,26 @@ class Ros2BagWriter(LogWriter):
 
 
 class McapRosWriter(LogWriter):
-    """A plain MCAP file with the ``ros1`` or ``ros2`` profile (zstd chunks)."""
+    """A plain MCAP file with the ``ros1`` or ``ros2`` profile (zstd chunks).
 
-    def __init__(self, path: str | Path, profile: str = "ros1") -> None:
+    Parameters
+    ----------
+    path : str or Path
+    profile : {'ros1', 'ros2'}
+    in_place : bool
+        Write ``path`` directly (no temporary sibling, nothing renamed): the
+        header is on disk at once and every :meth:`flush` ends a complete chunk
+        there, so a killed process leaves a file that
+        :func:`assistdlo.io.mcap_stream.recover` reads up to its last flush.
+    """
+
+    def __init__(self, path: str | Path, profile: str = "ros1", in_place: bool = False) -> None:
         if profile not in ("ros1", "ros2"):
             raise InputError(f"profile must be 'ros1' or 'ros2', got {profile!r}")
         self.ros_version = 1 if profile == "ros1" else 2
         super().__init__(path)
         self.profile = profile
+        self.in_place = bool(in_place)
         self._seq = 0
 
     def _open(self, tmp: Path) -> None:
@@ -156,12 +200,27 @@ class McapRosWriter(LogWriter):
         self._fh = open(tmp, "wb")
         self._writer = Writer(self._fh)
         self._writer.start(profile=self.profile, library="assistdlo")
+        if self.in_place:
+            self._fh.flush()  # the header is on disk from the start: never a 0-byte file
+
+    def flush(self) -> None:
+        """End the chunk in progress and hand everything to the OS (survives a SIGKILL)."""
+        try:
+            self._writer.flush()
+        except OSError as err:
+            raise disk_error(self.path, err, self.path if self.in_place else None) from err
 
     def _close(self) -> None:
         try:
             self._writer.finish()
+            self._fh.flush()
+            if self.in_place:
+                os.fsync(self._fh.fileno())
         finally:
-            self._fh.close()
+            try:
+                self._fh.close()
+            except OSError:
+                pass  # the write error above is the one to report
 
     def _add_connection(self, topic: str, msgtype: str) -> Any:
         text, _ = msgdef(msgtype, self.ros_version)

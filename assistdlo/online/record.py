@@ -23,16 +23,28 @@ commands equal the runner's (the parity test). The colour segmenters' prompts
 are saved beside the log as ``<stem>.prompts.json`` (+ reference PNGs), which
 replay picks up by default.
 
-Messages are serialised on a background thread; :meth:`close` drains the
-queue and renames the finished file into place (atomic: an interrupted
-session never leaves a half-written log under the final name).
+Messages are serialised on a background thread. Kill safety (MCAP, the
+default session format; docs/reliability.md): the log is written under the
+final name plus ``.partial`` (:func:`partial_path`), the prompts are written
+when the session starts, and the thread ends a chunk and hands it to the OS at
+least every ``online.record_flush_s`` (0.5 s). A SIGKILLed session therefore
+leaves ``S.mcap.partial`` with every message up to the last flush, which
+``assistdlo recover S.mcap.partial --out S.mcap`` (or replay itself) reads.
+:meth:`close` finishes the file (summary, indexes), fsyncs it and renames it
+to the final name; a failure there (a full disk) is one
+:class:`~assistdlo.errors.InputError` saying where the partial data is, and
+:attr:`SessionRecorder.error` keeps it for the caller's exit status.
+``.bag`` recordings are written to a temporary sibling and renamed at the end
+(a killed ROS 1 bag has no index).
 """
 
 from __future__ import annotations
 
 import json
+import os
 import queue
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -40,21 +52,39 @@ import cv2
 import numpy as np
 
 from assistdlo.errors import InputError
-from assistdlo.files import atomic_write_files
+from assistdlo.files import atomic_write_files, disk_error
 from assistdlo.io.messages import MessageFactory, to_ns
 from assistdlo.io.topics import TopicMap, default_topic_map
-from assistdlo.io.writers import open_writer, ros_version_of
+from assistdlo.io.writers import McapRosWriter, open_writer, ros_version_of
 from assistdlo.online.interface import HumanInput, RobotState
 from assistdlo.types import ArmCommand, CameraFrame
 
-__all__ = ["SessionRecorder", "format_of", "prompts_path", "read_prompts", "write_prompts"]
+__all__ = ["PARTIAL_SUFFIX", "SessionRecorder", "final_path", "format_of", "partial_path",
+           "prompts_path", "read_prompts", "remove_prompts", "write_prompts"]
 
 _FORMATS = {".bag": "bag", ".mcap": "mcap"}
+
+#: suffix of a recording that is still being written (or whose writer died)
+PARTIAL_SUFFIX = ".partial"
+
+
+def partial_path(path: str | Path) -> Path:
+    """``S.mcap`` -> ``S.mcap.partial``: where a kill-safe recording is written."""
+    path = Path(path)
+    return path if path.name.endswith(PARTIAL_SUFFIX) else path.with_name(path.name + PARTIAL_SUFFIX)
+
+
+def final_path(path: str | Path) -> Path:
+    """``S.mcap.partial`` -> ``S.mcap`` (other paths unchanged)."""
+    path = Path(path)
+    if path.name.endswith(PARTIAL_SUFFIX) and len(path.name) > len(PARTIAL_SUFFIX):
+        return path.with_name(path.name[: -len(PARTIAL_SUFFIX)])
+    return path
 
 
 def format_of(path: str | Path) -> str:
     """Writer format from the extension: ``.bag`` (ROS 1 bag) or ``.mcap`` (MCAP, ros1 profile)."""
-    suffix = Path(path).suffix.lower()
+    suffix = final_path(path).suffix.lower()
     if suffix not in _FORMATS:
         raise InputError(f"recording path {str(path)!r} must end in '.bag' or '.mcap', got {suffix!r}")
     return _FORMATS[suffix]
@@ -97,9 +127,22 @@ def read_prompts(path: str | Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
 
 
 def prompts_path(log_path: str | Path) -> Path:
-    """``<stem>.prompts.json`` beside the log (where replay looks for it)."""
-    log_path = Path(log_path)
+    """``<stem>.prompts.json`` beside the log (where replay looks for it); ``S.mcap.partial`` -> ``S``."""
+    log_path = final_path(log_path)
     return log_path.parent / f"{log_path.stem}.prompts.json"
+
+
+def remove_prompts(log_path: str | Path) -> None:
+    """Remove the prompts file of ``log_path`` and the reference images it lists."""
+    out = prompts_path(log_path)
+    try:
+        entries = json.loads(out.read_text())
+    except (OSError, ValueError):
+        entries = []
+    for e in entries if isinstance(entries, list) else []:
+        if isinstance(e, dict) and isinstance(e.get("image"), str) and "/" not in e["image"]:
+            (out.parent / e["image"]).unlink(missing_ok=True)
+    out.unlink(missing_ok=True)
 
 
 class SessionRecorder:
@@ -113,40 +156,78 @@ class SessionRecorder:
         16UC1 unit (metres per count).
     prompts : dict, optional
         Colour-segmenter prompts (as :func:`write_prompts` takes), written beside
-        the log by :meth:`close` once the log is in place, never by :meth:`abort`
-        or a failed close: a failed recording leaves no prompts behind.
+        the log when the recording starts (a killed session keeps them);
+        :meth:`abort` removes them again, so a session that fails to start
+        leaves nothing behind.
+    flush_s : float, optional
+        MCAP: end a chunk and hand it to the OS at least this often (s; default
+        ``online.record_flush_s``); what a SIGKILL can lose at most, plus the queue.
     """
 
     def __init__(self, path: str | Path, topic_map: TopicMap | None = None,
                  depth_scale_m: float = 0.001,
-                 prompts: dict[str, tuple[np.ndarray, np.ndarray]] | None = None) -> None:
-        self.path = Path(path)
-        self._prompts = prompts
-        #: where :meth:`close` writes the prompts (None without prompts)
-        self.prompts_path = prompts_path(self.path) if prompts else None
+                 prompts: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
+                 flush_s: float | None = None) -> None:
+        from assistdlo.params import OnlineParams
+
+        self.path = final_path(path)
         self.fmt = format_of(self.path)
+        self.flush_s = float(OnlineParams().record_flush_s if flush_s is None else flush_s)
+        if not self.flush_s > 0:
+            raise InputError(f"flush_s must be a number of seconds > 0, got {flush_s!r}")
         self.tm = topic_map or default_topic_map()
         self.depth_scale_m = float(depth_scale_m)
         self.f = MessageFactory(ros_version_of(self.fmt))
-        self._writer = open_writer(self.path, self.fmt)
-        self._writer.__enter__()
+        #: the file being written: ``<path>.partial`` for MCAP (renamed by close), else ``path``
+        self.writing_path = partial_path(self.path) if self.fmt == "mcap" else self.path
+        #: the prompts file (None without prompts), written now
+        self.prompts_path = write_prompts(self.path, prompts) if prompts else None
+        try:
+            if self.fmt == "mcap":
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+                self._writer = McapRosWriter(self.writing_path, "ros1", in_place=True)
+            else:
+                self._writer = open_writer(self.path, self.fmt)
+            self._writer.__enter__()
+        except BaseException:
+            if self.prompts_path is not None:
+                remove_prompts(self.path)
+            raise
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._error: BaseException | None = None
+        #: why the recording failed (one line), or None; the CLI's exit status reads it
+        self.error: str | None = None
         self._closed = False
         self.messages = 0
+        self.flushes = 0
         self._thread = threading.Thread(target=self._drain, name="recorder", daemon=True)
         self._thread.start()
 
     # ------------------------------------------------------------------ plumbing
     def _drain(self) -> None:
+        flush = getattr(self._writer, "flush", None)
+        last_flush = time.monotonic()
+        dirty = False
         while True:
-            item = self._queue.get()
+            timeout = None
+            if flush is not None and dirty:
+                timeout = max(0.0, last_flush + self.flush_s - time.monotonic())
+            try:
+                item = self._queue.get(timeout=timeout)
+            except queue.Empty:
+                item = ()
             if item is None:
                 return
             if self._error is not None:
                 continue
             try:
-                self._writer.write(*item)
+                if item:
+                    self._writer.write(*item)
+                    dirty = True
+                if dirty and flush is not None and time.monotonic() - last_flush >= self.flush_s:
+                    flush()
+                    self.flushes += 1
+                    last_flush, dirty = time.monotonic(), False
             except BaseException as err:
                 self._error = err
 
@@ -225,24 +306,55 @@ class SessionRecorder:
 
     # ------------------------------------------------------------------ end
     def close(self) -> None:
-        """Write everything queued, close the log and rename it into place."""
+        """Write everything queued, finish the log (summary), fsync and rename it into place.
+
+        Raises
+        ------
+        InputError
+            The recording failed (e.g. a full disk); the message names the file
+            and, for MCAP, the ``.partial`` that keeps what was flushed.
+        """
         if self._closed:
             return
         self._closed = True
         self._queue.put(None)
         self._thread.join()
+        kept = self.writing_path if self.fmt == "mcap" else None
         if self._error is not None:
-            self._writer.__exit__(type(self._error), self._error, None)
-            raise InputError(f"recording {self.path} failed: {self._error}") from self._error
-        self._writer.__exit__(None, None, None)
-        if self._prompts:
-            write_prompts(self.path, self._prompts)
+            err = self._error
+            try:
+                self._writer.__exit__(type(err), err, None)
+            except Exception:
+                pass  # the first error is the one to report
+            self._fail(err, kept)
+        try:
+            self._writer.__exit__(None, None, None)
+            if self.fmt == "mcap":
+                os.replace(self.writing_path, self.path)
+        except InputError as err:
+            self._fail(err, kept)
+        except OSError as err:
+            self._fail(disk_error(self.path, err, kept), kept)
+
+    def _fail(self, err: BaseException, kept: Path | None) -> None:
+        detail = str(err) if isinstance(err, InputError) else str(
+            disk_error(self.path, err, kept) if isinstance(err, OSError) else err)
+        hint = (f"; recover it with `assistdlo recover {kept} --out FILE.mcap`"
+                if kept is not None and kept.exists() else "")
+        self.error = f"recording {self.path} failed: {detail}{hint}"
+        raise InputError(self.error) from err
 
     def abort(self, err: BaseException) -> None:
-        """Drop the recording (the final path is left untouched)."""
+        """Drop the recording: no log, no ``.partial``, no prompts (the final path is untouched)."""
         if self._closed:
             return
         self._closed = True
         self._queue.put(None)
         self._thread.join()
-        self._writer.__exit__(type(err), err, None)
+        try:
+            self._writer.__exit__(type(err), err, None)
+        finally:
+            if self.fmt == "mcap":
+                self.writing_path.unlink(missing_ok=True)
+            if self.prompts_path is not None:
+                remove_prompts(self.path)
