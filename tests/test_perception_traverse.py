@@ -5,6 +5,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
 from assistdlo.params import load_params
@@ -99,3 +101,19 @@ def test_a_t_junction_is_not_a_crossing_and_results_are_deterministic() -> None:
 def test_empty_mask_gives_an_empty_traversal() -> None:
     tv = traverse(extract_trace(np.zeros((50, 50), bool), PP), PP)
     assert tv.paths == () and tv.crossings == () and tv.length_px() == 0.0
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.tuples(st.floats(10, 290), st.floats(10, 190)), min_size=2, max_size=7),
+       st.integers(3, 12))
+def test_traversal_invariants_on_random_polylines(points, width) -> None:
+    m = _mask([np.array(points)], shape=(200, 300), width=width)
+    tv = traverse(extract_trace(m, PP), PP)
+    for p in tv.paths:
+        assert p.ndim == 2 and p.shape[1] == 2 and np.all(np.isfinite(p))
+        assert np.all((p >= -0.5) & (p <= np.array([299.5, 199.5])))
+    lengths = [tv.length_px(i) for i in range(len(tv.paths))]
+    assert lengths == sorted(lengths, reverse=True)  # longest first
+    for c in tv.crossings:
+        for path, pos in zip(c.paths, c.positions, strict=True):
+            assert 0 <= path < len(tv.paths) and 0 <= pos < len(tv.paths[path])
