@@ -307,7 +307,7 @@ def _replay(paths: list[Path], tmp_mcap: Path, outs: TrialOutputs, name: str, pa
                             "whether this replay is counterfactual")
         elif counterfactual:
             warnings.append(f"counterfactual: replayed under {mode}, recorded under {recorded}; the "
-                            "rope never responded to these commands (outcome from the recorded events)")
+                            "rope never responded to these commands (the outcome is the recorded trial's)")
         cameras = [c for c in log.cameras if c in _WRIST] or list(log.cameras)
         loop = AssistLoop(params, modes[0][1] if mode == "recorded" else mode, cameras=cameras,
                           segmenters=load_segmenters(opts.prompts, cameras, params))
