@@ -1,10 +1,12 @@
 """Benchmark: the full default ``assistdlo-stats`` report on the bundled data (target < 60 s on 2 cores).
 
 Prints the median wall and CPU time over ``--repeats`` runs of the full report
-(validation, 72 models with every optimizer, 504 contrasts, comparison, figures,
-Markdown/HTML/LaTeX/CSV/JSON), and, as the baseline in the same run, the models
-alone fitted the way a plain script would (one MixedLM optimizer, no fallback,
-no report), with the ratio.
+(validation, 72 models + 16 condition x group interaction models with every
+optimizer, 504 contrasts, 3 Cox models, cluster bootstrap, paper comparison,
+figures in PNG/PDF/SVG, Markdown/HTML/LaTeX/CSV/JSON), and, as the baseline in the
+same run, the models alone fitted the way a plain script would (one MixedLM
+optimizer, no fallback, no report), with the ratio. Measured on the 2-core dev
+machine: before issue 13 full 7.4 s / baseline 3.5 s; after it see the printout.
 
     .venv/bin/python benchmarks/stats.py [--repeats 3]
 """

@@ -36,6 +36,8 @@ def test_demo_writes_every_output(demo_out):
     for name in FIGURES:
         png = out / "figures" / f"{name}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+        assert (out / "figures" / f"{name}.pdf").read_bytes()[:5] == b"%PDF-", name
+        assert "<svg" in (out / "figures" / f"{name}.svg").read_text(), name
     for name in TABLES:
         assert len(pd.read_csv(out / "tables" / f"{name}.csv")) > 0, name
     for name in LATEX:
@@ -43,6 +45,10 @@ def test_demo_writes_every_output(demo_out):
         assert r"\toprule" in tex and r"\bottomrule" in tex and r"\begin{tabular}" in tex, name
     doc = json.loads((out / "tables.json").read_text())
     assert set(TABLES) <= set(doc["tables"]) and doc["meta"]["gee_stars_cov"] == "bias_reduced"
+    assert doc["meta"]["compared_with_paper"] is True
+    for metric, model in (("success", "GEE"), ("tct", "LMM"), ("UND", "LMM")):
+        rec = doc["interaction"][metric][model]
+        assert rec["df"] == 3 and rec["df_denom"] == 21 and 0 <= rec["p"] <= 1 and rec["F"] >= 0
     assert len(doc["tables"]["contrasts"]) == len(pd.read_csv(out / "tables" / "contrasts.csv"))
     md = (out / "report.md").read_text()
     for heading in ("## Methods", "## Published tests and ours", "## Discrepancies", "## Model diagnostics"):
@@ -64,8 +70,24 @@ def test_demo_report_content(demo_out):
     c = pd.read_csv(out / "tables" / "contrasts.csv", keep_default_na=False)
     fam = c[(c["metric"] == "tct") & (c["subgroup"] == "all") & (c["cell"] == "") & (c["factor"] == "mode")]
     assert len(fam) == 6
-    tests = pd.read_csv(out / "tables" / "published_tests.csv")
-    assert tests["p_holm"].notna().all()
+    tests = pd.read_csv(out / "tables" / "published_tests.csv", keep_default_na=False)
+    assert (tests["p_holm"] != "").all()
+    # every qualitative claim is listed, the expert completion times included, with direction
+    assert {"TCT VA vs PT (expert)", "TCT SA-LB vs PT (expert)", "success Blue: SA-CBF vs PT (all)",
+            "INT VA vs PT (all)"} <= set(tests["quantity"])
+    assert tests.set_index("quantity").loc["INT VA vs PT (all)", "claimed_direction"] == "A < B"
+    tte = pd.read_csv(out / "tables" / "time_to_event.csv")
+    assert set(tte["subgroup"]) == {"all", "naive", "expert"} and (tte["hazard_ratio"] > 0).all()
+
+
+@pytest.mark.slow
+def test_demo_latex_compiles(demo_out, tmp_path):
+    from tests.test_stats_latex import compile_and_render
+
+    out, _ = demo_out
+    tex = (out / "latex" / "success_rate.tex").read_text()
+    assert "published (all)" in tex and "\\textbf{85.23 (75/88)}" in tex
+    compile_and_render(out / "latex", tmp_path)
 
 
 def test_cli_parquet_without_survey(tmp_path, capsys):
@@ -76,6 +98,8 @@ def test_cli_parquet_without_survey(tmp_path, capsys):
     assert (tmp_path / "r" / "report.html").is_file()
     assert not (tmp_path / "r" / "figures" / "subjective_naive.png").exists()
     assert (tmp_path / "r" / "figures" / "success_by_mode.png").is_file()
+    md = (tmp_path / "r" / "report.md").read_text()
+    assert "user-supplied" in md and "published" not in md.lower() and "paper" not in md.lower()
 
 
 def test_cli_bad_input_exits_2_with_row_and_column(tmp_path, capsys):

@@ -83,6 +83,18 @@ def test_separated_cell_and_zero_standard_error(tmp_path, capsys):
     assert len(c) and all(p == "" or np.isfinite(float(p)) for p in c["p_unc"])
 
 
+def test_few_participants_get_no_stars(tmp_path, capsys):
+    """4 participants (< analysis.min_clusters_for_stars = 6): a huge effect, but no stars, a note."""
+    df = table(n_part=4, conditions=("slow", "fast"), objects=("x", "y"), repeats=2, p_success=1.0, seed=5)
+    df["completion_time_s"] = 60.0 + np.random.default_rng(5).normal(0, 2, len(df)).round(3)
+    df.loc[df["mode"] == "fast", "completion_time_s"] -= 15.0
+    rc, out, _ = _run(tmp_path, df, capsys=capsys)
+    c = pd.read_csv(out / "tables" / "contrasts.csv", keep_default_na=False)
+    fam = c[(c["metric"] == "tct") & (c["subgroup"] == "all") & (c["cell"] == "") & (c["factor"] == "mode")]
+    assert rc == 0 and float(fam["p_holm"].iloc[0]) < 1e-3
+    assert fam["stars"].tolist() == [""] and "no stars" in fam["note"].iloc[0]
+
+
 def test_confounded_design_is_not_estimable(tmp_path, capsys):
     """Object 'y' is only ever used with condition 'b': the design is rank deficient."""
     df = table(n_part=6, conditions=("a", "b"), objects=("x",))
@@ -140,6 +152,7 @@ def test_property_whole_cli_on_generated_tables(tmp_path_factory, n_part, condit
                                                 repeats, p, const, seed, survey):
     tmp = tmp_path_factory.mktemp("prop")
     df = table(n_part, tuple(conditions), tuple(objects), ("g1", "g2")[:n_groups], repeats, p, const, seed)
+    df = df.sample(frac=0.5 + 0.5 * np.random.default_rng(seed).random(), random_state=seed)   # unbalanced
     f = tmp / "t.csv"
     df.to_csv(f, index=False)
     args = ["--trials", str(f), "--out", str(tmp / "out")]

@@ -33,7 +33,7 @@ FORMATS = ("png", "pdf", "svg")
 _PALETTE = plt.get_cmap("tab10").colors
 _NAMED = {"Green": "#2ca02c", "Blue": "#1f77b4", "Red": "#d62728", "Orange": "#ff7f0e"}
 _DPI = 100
-_SVG_HASH = {"svg.hashsalt": "assistdlo", "path.simplify": True}
+_SVG_HASH = {"svg.hashsalt": "assistdlo", "svg.fonttype": "none", "path.simplify": True}
 
 
 def _colours(levels: tuple[str, ...] | list[str], named: bool = False) -> list:
