@@ -295,6 +295,12 @@ class PerceptionParams:
         "less than this (mBEST pairs by minimal bending; a sharper turn is two ends)",
         gt=0, le=180,
     )
+    instance_tracking: bool = P(
+        False, "-", "ours",
+        "CameraPipeline: the mask is the foreground's strands (through crossings) that lie on the "
+        "previous frame's mask and on the colour model, instead of S AND B (for real cameras "
+        "with similar cables; off keeps the paper's mask and costs nothing)",
+    )
     prompt_hit_widths: float = P(
         1.0, "-", "ours",
         "instance selection: a prompt selects the strands passing within this many rope widths",

@@ -108,3 +108,33 @@ def test_segment_instance_without_any_cable_is_empty() -> None:
     rgb = np.full((120, 160, 3), 128, np.uint8)
     res = segment_instance(rgb, np.array([[80.0, 60.0]]), PP)
     assert not res.mask.any() and res.traversal.paths == ()
+
+
+def test_camera_pipeline_tracks_the_prompted_cable_among_same_coloured_ones() -> None:
+    from assistdlo.perception.pipeline import CameraPipeline
+    from assistdlo.perception.segment import ColourModelSegmenter
+    from assistdlo.types import CameraFrame
+
+    params = load_params(overrides={"perception": {"instance_tracking": True}})
+    red = (200, 60, 60)
+    K = np.array([[400.0, 0, 240], [0, 400.0, 180], [0, 0, 1]])
+    seg = None
+    pipe = None
+    for k in range(4):  # both cables drift a few pixels per frame
+        a = _sine(180 + 3 * k, 60)
+        b = np.column_stack([np.linspace(20, 460, 600), np.linspace(60, 300, 600) - 2 * k])
+        rgb = _scene([red, red], [a, b], seed=k)
+        if pipe is None:
+            seg = ColourModelSegmenter.from_rgb(rgb, a[[100, 300, 500]], params=params)
+            pipe = CameraPipeline("left", params, seg)
+            pipe.prompt_frame(a[[100, 300, 500]])
+        obs = pipe.process(CameraFrame(float(k), "left", rgb, np.full(rgb.shape[:2], 0.5, np.float32),
+                                       K, np.eye(4)))
+        nodes = obs.trace.nodes_px
+        assert _near(nodes, a) >= 0.97 and _near(a[5:-5], nodes) >= 0.95, k
+        assert _near(b[40:-40], nodes) < 0.2, k
+        assert len(obs.points_world) > 100 and not obs.implausible
+    # without instance tracking the colour mask swallows both cables
+    plain = CameraPipeline("left", load_params(), seg)
+    obs = plain.process(CameraFrame(0.0, "left", rgb, None, K, np.eye(4)))
+    assert _near(b[40:-40], obs.trace.nodes_px) > 0.8

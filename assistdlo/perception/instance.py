@@ -37,6 +37,7 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
+from assistdlo.errors import InputError
 from assistdlo.params import Params, PerceptionParams
 from assistdlo.perception.mask import check_mask, clean_mask
 from assistdlo.perception.segment import ColourModelSegmenter, check_rgb, perception_params
@@ -50,6 +51,7 @@ __all__ = [
     "instance_trace",
     "mask_confidence",
     "segment_instance",
+    "select_strands",
     "traversal_trace",
 ]
 
@@ -219,40 +221,69 @@ def _strand_mask(shape: tuple[int, int], paths: list[np.ndarray], width: float) 
     return out > 0
 
 
+def _share_on(mask: np.ndarray, path: np.ndarray) -> float:
+    """Share of the points (K, 2) of ``path`` that fall on ``mask`` (H, W)."""
+    h, w = mask.shape
+    uv = np.rint(path).astype(int)
+    return float(mask[np.clip(uv[:, 1], 0, h - 1), np.clip(uv[:, 0], 0, w - 1)].mean())
+
+
+def select_strands(
+    scene: Traversal, S: np.ndarray, pp: PerceptionParams, prompts_xy: np.ndarray | None = None,
+    prior: np.ndarray | None = None,
+) -> list[int]:
+    """Indices of the strands of ``scene`` that are the prompted cable, longest first.
+
+    With prompts, each prompt votes for its nearest strand (within
+    ``prompt_hit_widths``); without, a strand is a candidate when at least
+    half of it lies on ``prior`` (the previous frame's mask, dilated), or, with
+    no prior either, always. A candidate is kept when at least
+    ``instance_colour_min`` of it lies on the colour model ``S``; if no voted
+    strand passes, the most voted one is kept.
+    """
+    if not scene.paths:
+        return []
+    n = len(scene.paths)
+    colour = np.array([_share_on(S, p) for p in scene.paths])
+    votes = np.zeros(n, dtype=np.int64)
+    if prompts_xy is not None and len(prompts_xy):
+        d = np.column_stack([cKDTree(p).query(prompts_xy)[0] for p in scene.paths])  # (P, n)
+        near = d.min(axis=1) <= pp.prompt_hit_widths * scene.width_px + 2.0
+        np.add.at(votes, np.argmin(d, axis=1)[near], 1)
+    elif prior is not None:
+        votes[[i for i, p in enumerate(scene.paths) if _share_on(prior, p) >= 0.5]] = 1
+    else:
+        votes[:] = 1
+    keep = [i for i in np.flatnonzero(votes).tolist() if colour[i] >= pp.instance_colour_min]
+    if not keep and votes.any() and prompts_xy is not None and len(prompts_xy):
+        keep = [int(np.argmax(votes))]
+    return sorted(keep, key=lambda i: -scene.length_px(i))
+
+
 def segment_instance(
     rgb: np.ndarray,
-    prompts_xy: np.ndarray,
+    prompts_xy: np.ndarray | None,
     params: Params | PerceptionParams | None = None,
     segmenter: ColourModelSegmenter | None = None,
     depth_m: np.ndarray | None = None,
+    prior: np.ndarray | None = None,
 ) -> InstanceResult:
     """The cable under ``prompts_xy`` (P, 2) in ``rgb`` (see module doc).
 
-    ``segmenter`` is the prompted colour model (built from the prompts on ``rgb`` when omitted).
+    ``segmenter`` is the prompted colour model (built from the prompts on
+    ``rgb`` when omitted). Without prompts (tracking), ``prior`` (H, W) bool is
+    the region the cable was in (the previous mask, dilated); see :func:`select_strands`.
     """
     pp = perception_params(params)
     rgb = check_rgb(rgb)
-    prompts = np.asarray(prompts_xy, dtype=np.float64).reshape(-1, 2)
-    seg = segmenter if segmenter is not None else ColourModelSegmenter.from_rgb(rgb, prompts, params=pp)
+    prompts = None if prompts_xy is None else np.asarray(prompts_xy, dtype=np.float64).reshape(-1, 2)
+    if segmenter is None:
+        if prompts is None:
+            raise InputError("segment_instance needs prompts_xy or a prompted segmenter, got neither")
+        segmenter = ColourModelSegmenter.from_rgb(rgb, prompts, params=pp)
     F = clean_mask(foreground_mask(rgb, pp, prompts), pp)
     scene = traverse(extract_trace(F, pp), pp, depth_m=depth_m)
-    if not scene.paths:
-        return InstanceResult(np.zeros_like(F), Traversal.empty(), scene, (), F)
-    S = seg.segment(rgb)
-    trees = [cKDTree(p) for p in scene.paths]
-    d = np.column_stack([t.query(prompts)[0] for t in trees])  # (P, n_paths)
-    votes = np.zeros(len(scene.paths), dtype=np.int64)
-    near = d.min(axis=1) <= pp.prompt_hit_widths * scene.width_px + 2.0
-    np.add.at(votes, np.argmin(d, axis=1)[near], 1)
-    h, w = F.shape
-    colour = np.zeros(len(scene.paths))
-    for i, p in enumerate(scene.paths):
-        uv = np.rint(p).astype(int)
-        colour[i] = S[np.clip(uv[:, 1], 0, h - 1), np.clip(uv[:, 0], 0, w - 1)].mean()
-    keep = [i for i in np.flatnonzero(votes).tolist() if colour[i] >= pp.instance_colour_min]
-    if not keep and votes.any():
-        keep = [int(np.argmax(votes))]
-    keep.sort(key=lambda i: -scene.length_px(i))
+    keep = select_strands(scene, segmenter.segment(rgb), pp, prompts, prior) if scene.paths else []
     mask = F & _strand_mask(F.shape, [scene.paths[i] for i in keep], scene.width_px) if keep else np.zeros_like(F)
     return InstanceResult(mask, scene.select(keep), scene, tuple(keep), F)
 

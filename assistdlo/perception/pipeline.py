@@ -8,6 +8,11 @@
                                         └─> confidence (area vs tube): implausible masks are flagged
     depth ───────────────────────────────────────────────> back-projection ─> T_world_camera ─> points_world
 
+With ``perception.instance_tracking`` the mask step is the prompted instance
+segmentation of :mod:`~assistdlo.perception.instance` instead: the foreground's
+strands through crossings that lie on the previous frame's mask (dilated by
+``tracking_dilate_px``; the whole frame when lost) and on the colour model.
+
 ``RopeEstimator`` runs one pipeline per camera and unites their latest clouds
 in a :class:`~assistdlo.perception.fusion.RopeFusion`. Results are
 deterministic for the same frames; only ``timings_s`` (``time.perf_counter``,
@@ -20,12 +25,18 @@ import time
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from assistdlo.errors import InputError, format_choices
 from assistdlo.params import Params, load_params
 from assistdlo.perception.fusion import RopeFusion
-from assistdlo.perception.instance import Confidence, mask_confidence
+from assistdlo.perception.instance import (
+    Confidence,
+    instance_trace,
+    mask_confidence,
+    segment_instance,
+)
 from assistdlo.perception.mask import clean_mask, hsv_otsu_mask, refine_mask
 from assistdlo.perception.memory import CameraView
 from assistdlo.perception.project import backproject, to_world
@@ -95,6 +106,15 @@ class CameraPipeline:
         if segmenter is None:
             segmenter = segmenter_from_params(pp)
         self.segmenter = segmenter
+        self._prior: np.ndarray | None = None  # previous instance mask (instance_tracking)
+        self._prompts_next: np.ndarray | None = None
+
+    def prompt_frame(self, points_xy: np.ndarray) -> None:
+        """Point prompts (P, 2) on the *next* frame: the cable ``instance_tracking`` follows from then on."""
+        pts = np.asarray(points_xy, dtype=np.float64)
+        if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) == 0 or not np.all(np.isfinite(pts)):
+            raise InputError(f"points_xy must be finite with shape (P, 2), P >= 1, got shape {pts.shape}")
+        self._prompts_next = pts
 
     def mask(self, rgb: np.ndarray) -> np.ndarray:
         """The refined, cleaned rope mask ``M`` (H, W) bool of one image."""
@@ -110,6 +130,8 @@ class CameraPipeline:
         if frame.camera != self.camera:
             raise InputError(f"frame.camera is {frame.camera!r}, but this pipeline is for {self.camera!r}")
         pp = self.params.perception
+        if pp.instance_tracking:
+            return self._process_instance(frame)
         t0 = time.perf_counter()
         M = self.mask(frame.rgb)
         t1 = time.perf_counter()
@@ -125,25 +147,48 @@ class CameraPipeline:
             pts_w = to_world(pts_c[valid], frame.T_world_camera)
             nodes = trace.nodes_px[valid]
         t4 = time.perf_counter()
+        return self._observation(frame, M, trace, tv, conf, pts_w, nodes,
+                                 {"mask": t1 - t0, "trace": t2 - t1, "traverse": t3 - t2, "project": t4 - t3})
+
+    def _process_instance(self, frame: CameraFrame) -> Observation:
+        """``perception.instance_tracking``: the strands on the previous mask and the colour model."""
+        pp = self.params.perception
+        t0 = time.perf_counter()
+        prior = None
+        if self._prior is not None and self._prior.shape == frame.rgb.shape[:2]:
+            k = 2 * int(pp.tracking_dilate_px) + 1
+            prior = cv2.dilate(self._prior.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+        prompts, self._prompts_next = self._prompts_next, None
+        inst = segment_instance(frame.rgb, prompts, pp, self.segmenter, frame.depth_m,  # type: ignore[arg-type]
+                                None if prompts is not None else prior)
+        if prior is not None and not inst.selected:  # lost: re-detect on the whole frame
+            inst = segment_instance(frame.rgb, None, pp, self.segmenter, frame.depth_m, None)  # type: ignore[arg-type]
+        self._prior = inst.mask if inst.selected else None
+        trace = instance_trace(inst, pp)
+        tv = inst.traversal
+        conf = mask_confidence(inst.mask, sum(tv.length_px(i) for i in range(len(tv.paths))),
+                               inst.scene.width_px, pp)
+        t1 = time.perf_counter()
+        pts_w, nodes = np.zeros((0, 3)), np.zeros((0, 2))
+        if frame.depth_m is not None and not trace.is_empty:
+            pts_c, valid = backproject(trace.nodes_px, frame.depth_m, frame.K, pp, mask=inst.mask)
+            pts_w = to_world(pts_c[valid], frame.T_world_camera)
+            nodes = trace.nodes_px[valid]
+        t2 = time.perf_counter()
+        return self._observation(frame, inst.mask, trace, tv, conf, pts_w, nodes,
+                                 {"mask": t1 - t0, "trace": 0.0, "traverse": 0.0, "project": t2 - t1})
+
+    def _observation(self, frame, M, trace, tv, conf, pts_w, nodes, timings) -> Observation:
+        pp = self.params.perception
         view = None  # only rope memory needs it (and it is pickled across perception processes)
         if pp.memory_max_age_s > 0 and frame.depth_m is not None:
             view = CameraView(frame.K, frame.T_world_camera, frame.depth_m, M)
-        return Observation(
-            float(frame.stamp),
-            self.camera,
-            pts_w,
-            nodes,
-            M,
-            {"mask": t1 - t0, "trace": t2 - t1, "traverse": t3 - t2, "project": t4 - t3},
-            trace,
-            tv,
-            conf,
-            view,
-        )
+        return Observation(float(frame.stamp), self.camera, pts_w, nodes, M, timings, trace, tv, conf, view)
 
     def reset(self) -> None:
         """Forget the segmenter's tracking state."""
         self.segmenter.reset()
+        self._prior = None
 
 
 class RopeEstimator:
