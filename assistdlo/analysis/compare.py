@@ -168,6 +168,9 @@ def compare_descriptives(trials: pd.DataFrame, survey: pd.DataFrame | None,
                          tables: dict[str, pd.DataFrame], pub: dict | None = None) -> pd.DataFrame:
     """Every published descriptive number with ours (see module doc)."""
     pub = pub or load_published()
+    items = pub["subjective_means_all"]["columns"]
+    if survey is not None and not all(c in survey.columns for c in (*items, "R-EXP")):
+        survey = None                 # a questionnaire without the paper's items: compare trials only
     exact = check_targets(trials, survey, pub)
     out = exact.rename(columns={"target": "quantity"}).drop(columns="stat")
     out["note"] = "exact reconstruction target"

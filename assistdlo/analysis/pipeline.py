@@ -114,6 +114,16 @@ def _swap(tmp: Path, out: Path) -> None:
         shutil.rmtree(old, ignore_errors=True)
 
 
+def _check_comparable(tr: pd.DataFrame, pub: dict) -> None:
+    """The paper comparison needs data of the paper's design (a subset of its levels)."""
+    want = {"mode": pub["design"]["modes"], "rope": pub["design"]["ropes"], "expertise": ["naive", "expert"]}
+    for col, levels in want.items():
+        extra = sorted(set(tr[col]) - set(levels))
+        if extra:
+            raise InputError(f"--compare-paper needs data of the paper's design: column {col!r} has "
+                             f"{extra}, the paper's levels are {levels}; run without --compare-paper")
+
+
 def _interaction_json(t: pd.DataFrame) -> dict:
     """``{metric: {model: {chisq, df, p, F, df_denom, p_small_sample, note}}}``."""
     out: dict = {}
@@ -143,17 +153,20 @@ def run_report(out: str | Path = "reports", trials: str | Path | pd.DataFrame | 
     t0 = time.perf_counter()
     params = params or Params()
     out = Path(out)
+    out = out.resolve() if out.name in ("", ".", "..") else out
     bundled = trials is None
     compare = bundled if compare_paper is None else compare_paper
     d = _design(design, bundled)
     tr, sv = load_study(trials, survey, params, d)
+    pub = load_published() if compare else None
+    if pub is not None:
+        _check_comparable(tr, pub)
     tmp = _prepare_out(out)
     try:
         a = analyse(tr, sv, params, d)
-        pub = desc = tests = disc = None
+        desc = tests = disc = None
         tables = dict(a.tables)
-        if compare:
-            pub = load_published()
+        if pub is not None:
             desc = compare_descriptives(tr, sv, a.tables, pub)
             tests = compare_tests(a.tables["contrasts"], params, pub)
             disc = _discrepancies(desc, tests)
