@@ -217,8 +217,8 @@ def validate_trials(df: pd.DataFrame, params: Params | None = None,
         raise TrialLogError(source, [(None, None, "has no trials: the table has its columns but "
                                       "zero rows; at least one trial is needed")])
     df = df.reset_index(drop=True).copy()
-    if "expertise" not in df.columns:
-        df["expertise"] = ONE_GROUP
+    if "expertise" not in df.columns or all(_missing(v) or str(v).strip() == "" for v in df["expertise"]):
+        df["expertise"] = ONE_GROUP          # no groups recorded: one group
     if "safety_stops" not in df.columns:
         df["safety_stops"] = 0
     out = df.copy()
