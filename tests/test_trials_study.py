@@ -85,6 +85,11 @@ def test_walkthrough_builds_the_table_from_the_logs(study):
     summary = json.loads((d / "runs" / "P02_PT_Blue.recorded.summary.json").read_text())
     assert summary["meta_sources"]["participant"].startswith("manifest manifest.csv row 5")
     assert summary["meta_sources"]["rope"].startswith("manifest")  # over /trial/meta's rope
+    # the prompts step: frame, prompts and overlay for the bag (its mask covers the rope)
+    doc = json.loads((d / "check.prompts.json").read_text())
+    assert doc[0]["camera"] == "left" and len(doc[0]["points"]) == 4
+    assert (d / "check.prompt_left.png").exists() and (d / "check.prompt_left.overlay.png").exists()
+    assert re.search(r"colour model finds \d{3,} rope pixels", out)
     # the stats report from it
     assert (d / "report" / "report.md").exists() and (d / "report" / "tables.json").exists()
     doc = json.loads((d / "report" / "tables.json").read_text())
