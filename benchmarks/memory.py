@@ -14,8 +14,8 @@ For each seed, the same deterministic MuJoCo session (simulated time, scripted
   usable *seen* rope: the 1 s timeout decides, with or without memory);
 * ``remembered``: share of control ticks whose rope state holds remembered points;
 * ``rope under funnels``: median share of the true rope (the simulator's
-  capsule centres) within one coarse voxel (table plane) of a barrier point:
-  seen points only without memory, seen + remembered with it;
+  capsule centres) within one funnel width ``sa_cbf.sigma_m`` (table plane) of
+  a barrier point: seen points only without memory, seen + remembered with it;
 * ``engaged``: share of SA-CBF commands engaged.
 
 Uses only the public online / sim APIs (``run_sim_session``).
@@ -43,7 +43,7 @@ def run(seed: int, memory_s: float, duration_s: float, width: int, height: int) 
         "perception": {"memory_max_age_s": float(memory_s)},
         "online": {"sim_width_px": width, "sim_height_px": height},
     })
-    voxel = params.perception.voxel_coarse_m
+    radius = params.sa_cbf.sigma_m
     ticks = {"n": 0, "remembered": 0}
     covered: list[float] = []
 
@@ -60,7 +60,7 @@ def run(seed: int, memory_s: float, duration_s: float, width: int, height: int) 
             covered.append(0.0)
         else:
             d, _ = cKDTree(pts[:, :2]).query(truth)
-            covered.append(float(np.mean(d <= voxel)))
+            covered.append(float(np.mean(d <= radius)))
 
     t0 = time.perf_counter()
     res = run_sim_session(params, mode="sa-cbf", duration_s=duration_s, rope="Blue", seed=seed,
