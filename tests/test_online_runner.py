@@ -173,3 +173,25 @@ def test_lift_judge_stamps_success_when_the_lift_began():
         out.append(j.update(float(ti), {"left": left, "right": 0.04 if ti >= 0.5 else None}))
     hits = [(ti, o) for ti, o in zip(t, out, strict=True) if o is not None]
     assert hits == [(2.4, 1.4)]  # judged at 2.40 s (1 s held), stamped 1.40 s
+
+
+def test_terminal_keys_request_trial_events():
+    import os
+    import time
+
+    from assistdlo.online.trial import TerminalKeys, TrialEvents
+
+    master, slave = os.openpty()
+    with os.fdopen(slave, "r") as tty_in:
+        tr = TrialEvents(start_on="operator")
+        keys = TerminalKeys(tr, stream=tty_in, poll_s=0.01).start()
+        assert keys.active
+        os.write(master, b"sxY")  # start, an unbound key, success (case-insensitive)
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline and len(tr._pending) < 2:
+            time.sleep(0.01)
+        keys.close()
+    os.close(master)
+    assert tr.poll(1.0, None) == [(1.0, "start"), (1.0, "success")]
+    with open(os.devnull) as null:
+        assert not TerminalKeys(tr, stream=null).active  # not a terminal: no keys

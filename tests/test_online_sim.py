@@ -286,3 +286,22 @@ def test_a_recorded_session_carries_its_trial_into_the_table(params, tmp_path):
     row = build_trial_table([("s", s)], params).table.iloc[0]
     assert (row["participant"], row["mode"], row["rope"], row["trial"]) == ("P09", "PT", "Blue", 2)
     assert row["completion_time_s"] == pytest.approx(t1, abs=1e-9) and row["success"]
+
+
+def test_cli_session_records_the_trial_metadata(tmp_path, capsys):
+    import json
+
+    from assistdlo.cli import main
+    from assistdlo.io.readers import open_log
+
+    path = tmp_path / "s.bag"
+    (tmp_path / "p.toml").write_text("[online]\nsim_width_px = 160\nsim_height_px = 90\n")
+    assert main(["online", "--sim", "--clock", "sim", "--duration", "0.3", "--record", str(path),
+                 "--participant", "P04", "--trial", "7", "--operator", "naive", "--rope", "Red",
+                 "--mode", "pt", "--params", str(tmp_path / "p.toml"), "--no-keys"]) == 0
+    assert "trial events: start 0.00 s" in capsys.readouterr().out
+    with open_log(path) as r:
+        meta = [json.loads(m.msg.data) for m in r.messages(["/trial/meta"])]
+    # in the simulator the expertise defaults to the scripted operator's profile
+    assert meta == [{"expertise": "naive", "mode": "pt", "participant": "P04", "rope": "Red",
+                     "trial": "7"}]
