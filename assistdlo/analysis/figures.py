@@ -67,10 +67,9 @@ def _bars(ax: plt.Axes, labels: list[str], mean: np.ndarray, lo: np.ndarray, hi:
         err = np.vstack([np.clip(mean - lo, 0, None), np.clip(hi - mean, 0, None)])
         ax.errorbar(x[ok], mean[ok], yerr=err[:, ok], fmt="none", ecolor="black", capsize=4)
     top = np.nanmax(np.r_[hi[np.isfinite(hi)], m, 1.0])
-    for xi, yi, n in zip(x, m, ns, strict=True):
+    for xi, n in zip(x, ns, strict=True):
         ax.text(xi, 0.02 * top, n, ha="center", va="bottom", fontsize=7, color="white",
                 bbox={"boxstyle": "round,pad=0.15", "fc": "black", "alpha": 0.55, "lw": 0})
-        del yi
     ax.set_xticks(x, labels, rotation=30 if len(labels) > 4 else 0, fontsize=8)
     ax.set_ylabel(ylabel)
     ax.set_title(title, fontsize=10)

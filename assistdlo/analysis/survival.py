@@ -5,8 +5,10 @@ success: a condition that rescues hard trials can look slower. The time-to-event
 view uses every trial: a success is an event at its completion time, a failure is
 censored at the time limit (it had not completed by then). ``PHReg`` (statsmodels,
 Efron ties) with the condition and object as fixed effects and robust sandwich
-errors clustered by participant (Lin & Wei 1989). A hazard ratio above 1 means
-*faster* completion than the reference level.
+errors clustered by participant (Lin & Wei 1989); with ``analysis.small_sample`` the
+Wald statistics are also referred to t on (participants - 1) df (``p_small``), which
+the stars and CIs use. A hazard ratio above 1 means *faster* completion than the
+reference level.
 """
 
 from __future__ import annotations
@@ -25,8 +27,8 @@ from assistdlo.params import Params
 __all__ = ["SURVIVAL_COLUMNS", "fit_time_to_event"]
 
 SURVIVAL_COLUMNS = ["subgroup", "factor", "A", "B", "log_hr", "se", "hazard_ratio", "ci_low",
-                    "ci_high", "z", "p_unc", "p_holm", "stars", "n_trials", "n_events",
-                    "n_clusters", "note"]
+                    "ci_high", "z", "p_unc", "p_holm", "p_small", "p_holm_small", "stars", "n_trials",
+                    "n_events", "n_clusters", "note"]
 
 
 def fit_time_to_event(trials: pd.DataFrame, time_limit_s: float, params: Params,
@@ -63,7 +65,10 @@ def fit_time_to_event(trials: pd.DataFrame, time_limit_s: float, params: Params,
     cov = np.asarray(res.cov_params(), dtype=float)
     names = list(X.columns[1:])
     idx = {n: i for i, n in enumerate(names)}
-    zq = stats.norm.ppf(0.5 + params.analysis.ci_level / 2)
+    n_cl = d["participant"].nunique()
+    small = params.analysis.small_sample
+    zq = (stats.t.ppf(0.5 + params.analysis.ci_level / 2, n_cl - 1) if small
+          else stats.norm.ppf(0.5 + params.analysis.ci_level / 2))
     out = []
     for f in factors:
         rows = []
@@ -81,12 +86,14 @@ def fit_time_to_event(trials: pd.DataFrame, time_limit_s: float, params: Params,
             note = "" if ok else "not estimable: no finite standard error or a level with no (or only) events"
             rows.append([subgroup, f, a_lev, b_lev, est, se, np.exp(est) if ok else np.nan,
                          np.exp(est - zq * se) if ok else np.nan, np.exp(est + zq * se) if ok else np.nan,
-                         z, float(2 * stats.norm.sf(abs(z))) if ok else np.nan, np.nan, "", len(d),
-                         int(event.sum()), d["participant"].nunique(), note])
+                         z, float(2 * stats.norm.sf(abs(z))) if ok else np.nan, np.nan,
+                         float(2 * stats.t.sf(abs(z), n_cl - 1)) if ok else np.nan, np.nan, "", len(d),
+                         int(event.sum()), n_cl, note])
         fam = pd.DataFrame(rows, columns=SURVIVAL_COLUMNS)
         fam["p_holm"] = holm(fam["p_unc"].to_numpy())
-        fam["stars"] = [stars(p, params) for p in fam["p_holm"]]
-        if d["participant"].nunique() < params.analysis.min_clusters_for_stars:
+        fam["p_holm_small"] = holm(fam["p_small"].to_numpy())
+        fam["stars"] = [stars(p, params) for p in fam["p_holm_small" if small else "p_holm"]]
+        if n_cl < params.analysis.min_clusters_for_stars:
             fam["stars"] = ""
         out.append(fam)
     return pd.concat(out, ignore_index=True)

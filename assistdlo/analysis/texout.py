@@ -41,7 +41,8 @@ def _notes(a: StudyAnalysis, params: Params, source: str, model: str) -> str:
 def write_latex(a: StudyAnalysis, params: Params, source: str, pub: dict | None, out: Path) -> list[Path]:
     """Write every table; returns the paths (under ``out/latex``)."""
     T, c = a.tables, a.tables["contrasts"]
-    n_part = int(T["models"]["n_participants"].max()) if len(T["models"]) else 0
+    sbm = T["success_by_mode"]
+    n_part = int(sbm.loc[sbm["subgroup"] == "all", "n_participants"].max()) if len(sbm) else 0
     gee = (f"GEE (binomial, logit, exchangeable, clusters = participants, {n_part} participants), "
            f"{params.analysis.gee_stars_cov.replace('_', '-')} covariance")
     lmm = "Linear mixed model, random intercept per participant, REML"

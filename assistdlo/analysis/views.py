@@ -142,6 +142,7 @@ def survival_view(t: pd.DataFrame) -> pd.DataFrame:
         "subgroup": t["subgroup"], "factor": t["factor"], "contrast": t["A"] + f" {DASH} " + t["B"],
         "hazard ratio": t["hazard_ratio"].map(_num), "95% CI": [_ci(a, b, 2) for a, b in
                                                                 zip(t["ci_low"], t["ci_high"], strict=True)],
-        "p": t["p_unc"].map(fmt_p), "p Holm": t["p_holm"].map(fmt_p), "stars": t["stars"],
+        "p": t["p_unc"].map(fmt_p), "p Holm": t["p_holm"].map(fmt_p),
+        "p Holm (t, clusters−1 df)": t["p_holm_small"].map(fmt_p), "stars": t["stars"],
         "trials (completed)": [f"{n} ({e})" for n, e in zip(t["n_trials"], t["n_events"], strict=True)],
         "note": t["note"]})
