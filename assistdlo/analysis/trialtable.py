@@ -41,6 +41,8 @@ from typing import Any
 
 import pandas as pd
 
+from assistdlo.errors import InputError
+
 __all__ = [
     "EXCLUDED_COLUMNS",
     "TABLE_COLUMNS",
@@ -188,7 +190,8 @@ def _flat_row(summary: dict[str, Any]) -> dict[str, Any] | None:
 def _rows_of(name: str, summary: dict[str, Any], params: Any, allow_cf: bool
              ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     modes, ropes = params.study.modes, params.study.ropes
-    log = (summary.get("inputs") or [summary.get("trial") or name])[0]
+    trial = summary.get("trial")
+    log = (summary.get("inputs") or [trial if isinstance(trial, str) and trial else name])[0]
     replay_mode = summary.get("mode")
     base = {"log": log, "replay_mode": replay_mode, "summary": name}
     if "trial_events" not in summary and "outcome_override" not in summary:
@@ -197,8 +200,9 @@ def _rows_of(name: str, summary: dict[str, Any], params: Any, allow_cf: bool
             return [], [{**base, "trial": None, "reason": "no trial events and no outcome fields"}]
         row.setdefault("log", log)
         row["summary"] = name
-        row["mode"] = canonical_name(row.get("mode"), modes)
-        row["rope"] = canonical_name(row.get("rope"), ropes)
+        for col, known in (("mode", modes), ("rope", ropes)):
+            if col in row:
+                row[col] = canonical_name(row[col], known)
         row.setdefault("outcome_source", "summary fields")
         return [row], []
     cf = summary.get("counterfactual")
@@ -319,12 +323,9 @@ def read_summaries(paths: Iterable[str | Path]) -> list[tuple[str, dict[str, Any
 
     Raises
     ------
-    ValueError
-        (an ``InputError`` from the caller's view: raised as
-        :class:`assistdlo.errors.InputError`) naming the file.
+    InputError
+        A missing file, invalid JSON or not a JSON object (naming the file).
     """
-    from assistdlo.errors import InputError
-
     out = []
     for path in paths:
         p = Path(path)
