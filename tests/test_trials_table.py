@@ -220,3 +220,19 @@ def test_a_single_replay_can_show_progress(tmp_path, monkeypatch):
     monkeypatch.setattr(R, "_progress", spy)
     replay_trial(tmp_path / "p.bag", tmp_path / "o", mode="pt", progress=True)
     assert seen == [(True, "p", log.n_messages)]  # the bar runs over every message of the log
+
+
+def test_batch_lists_logs_without_rows_and_rows_without_logs(tmp_path, capsys):
+    for i in (1, 2):
+        write_synthetic_log(tmp_path / "logs" / f"s{i}.bag", "bag", seconds=0.3, seed=i)
+    (tmp_path / "m.csv").write_text("log,participant,rope,mode\ns1,P1,Blue,PT\ns9.bag,P9,Blue,PT\n")
+    assert main(["replay", str(tmp_path / "logs"), "--manifest", str(tmp_path / "m.csv"),
+                 "--mode", "recorded", "--out", str(tmp_path / "runs")]) == 0
+    err = capsys.readouterr().err
+    assert f"no manifest row for {(tmp_path / 'logs' / 's2.bag').resolve()}" in err
+    assert "manifest row 2 names no log given: 's9.bag'" in err
+    assert main(["trials", str(tmp_path / "runs"), "--out", str(tmp_path / "t.csv")]) == 0
+    out = capsys.readouterr().out
+    # s2 replays (its recorded mode is known: pt) but cannot be tabulated without its person
+    assert "1 trials of 1 participants" in out
+    assert "excluded s2.bag trial 1 (s2.recorded.summary.json): no participant, rope (give" in out
