@@ -15,6 +15,7 @@ from scipy.stats import chi2
 from assistdlo.analysis.contrasts import pairwise
 from assistdlo.analysis.firth import firth_logit, firth_lrt, penalised_loglik
 from assistdlo.analysis.models import (
+    ModelFit,
     fit_lmm,
     fit_success,
     holm,
@@ -193,3 +194,33 @@ def test_firth_contrasts_carry_fisher_exact(trials):
     c = pairwise(fit_success(cell, P, factors=("mode",)), "mode", P).set_index(["A", "B"])
     assert c.loc[("SA-CBF", "PT"), "p_exact"] == pytest.approx(2 * 495 / 10626, rel=1e-9)
     assert c.loc[("VA", "PT"), "p_exact"] == pytest.approx(1.0)
+
+
+def _fake_fit(cov: np.ndarray, kind: str = "GEE") -> ModelFit:
+    names = ["Intercept", "mode[b]", "expertise[y]", "mode[b]:expertise[y]"]
+    return ModelFit(metric="success", subgroup="all", cell="", kind=kind, names=names,
+                    beta=np.array([0.1, 0.5, -0.2, 0.8]), covs={"robust": cov, "bias_reduced": cov},
+                    stars_cov="bias_reduced", n_obs=40, n_groups=10,
+                    levels={"mode": ["a", "b"], "expertise": ["x", "y"]})
+
+
+def test_zero_standard_error_is_not_estimable():
+    """Issue 11: est / se_r with se_r == 0 raised ZeroDivisionError; now p = NaN with a note."""
+    cov = np.diag([0.1, 0.0, 0.1, 0.1])
+    out = pairwise(_fake_fit(cov), "mode", P)
+    assert np.isnan(out["p_unc"].iloc[0]) and np.isnan(out["p_robust"].iloc[0])
+    assert "standard error is 0" in out["note"].iloc[0] and out["stars"].iloc[0] == ""
+    cov[1, 1] = np.nan
+    assert "not finite" in pairwise(_fake_fit(cov), "mode", P)["note"].iloc[0]
+
+
+def test_interaction_with_singular_covariance_is_not_estimable():
+    from assistdlo.analysis.contrasts import interaction_test
+
+    ok = interaction_test(_fake_fit(np.eye(4) * 0.04), "mode:expertise", P)
+    # one coefficient 0.8 with variance 0.04: Wald chi-square 0.8^2 / 0.04 = 16 on 1 df,
+    # F = 16 on (1, 10 - 1) df
+    assert ok["chisq"] == pytest.approx(16.0) and ok["df"] == 1 and ok["df_denom"] == 9
+    assert ok["p"] == pytest.approx(chi2.sf(16.0, 1)) and ok["F"] == pytest.approx(16.0)
+    bad = interaction_test(_fake_fit(np.diag([0.1, 0.1, 0.1, 0.0])), "mode:expertise", P)
+    assert np.isnan(bad["chisq"]) and "singular covariance" in bad["note"]
