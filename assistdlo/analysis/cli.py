@@ -29,11 +29,13 @@ __all__ = ["build_parser", "demo", "main"]
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="assistdlo-stats",
-        description="Study analysis: GEE for success, mixed models for times and questionnaires, "
-                    "Holm-corrected contrasts, tables, figures and a report.")
+        description="Study analysis of any design: GEE for success, mixed models for times and "
+                    "questionnaires, a Cox time-to-event model, Holm-corrected contrasts with "
+                    "small-sample tests and effect sizes, condition x group interaction tests, "
+                    "tables, figures and a report (docs/stats.md).")
     p.add_argument("--trials", metavar="FILE", help="trial table (.csv/.parquet); default: bundled data")
-    p.add_argument("--survey", metavar="FILE", help="questionnaire table (.csv/.parquet); default: "
-                   "bundled data when --trials is not given, else none")
+    p.add_argument("--survey", metavar="FILE", help="questionnaire table (.csv/.parquet) for --trials "
+                   "or --summaries; default: none (the bundled data brings its own)")
     p.add_argument("--summaries", metavar="JSON", nargs="+",
                    help="build the trial table from replay summary.json files instead of --trials")
     p.add_argument("--design", metavar="TOML", help="study design file: level order and reference "
@@ -43,7 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
     cmp.add_argument("--compare-paper", dest="compare_paper", action="store_true", default=None,
                      help="compare with the AssistDLO paper's published numbers (default: only for "
                      "the bundled reconstruction)")
-    cmp.add_argument("--no-compare-paper", dest="compare_paper", action="store_false")
+    cmp.add_argument("--no-compare-paper", dest="compare_paper", action="store_false",
+                     help="no comparison, also for the bundled data")
     p.add_argument("--out", default="reports", help="output folder (default: reports); replaced whole")
     p.add_argument("--params", metavar="FILE", help="TOML file of parameter overrides")
     return p
