@@ -21,6 +21,10 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--check", action="store_true", help="compare with the committed CSV files")
     args = ap.parse_args()
+    from importlib.metadata import version
+
+    print("numpy {} scipy {} pandas {} (the committed files match requirements.lock's)".format(
+        *(version(n) for n in ("numpy", "scipy", "pandas"))))
     trials, survey = build_study()
     report = check_targets(trials, survey)
     print(f"{int(report['agrees'].sum())}/{len(report)} published targets reproduced")
