@@ -61,11 +61,18 @@ def _print_summary(s: dict, out: Path) -> None:
     print(f"{s['trial']}: {s['messages_read']} messages, "
           f"{sum(s['frames_processed'].values())} frames, mode {s['mode']}{cf}")
     print(f"  engaged: {arms or '-'}; min barrier h: {s['min_barrier_h_m']}; "
-          f"QP corrections: {s['qp_corrections']}; outcome: {s['outcome']}"
-          + (f" in {s['completion_time_s']:.2f} s" if s["completion_time_s"] is not None else ""))
+          f"QP corrections: {s['qp_corrections']}; outcome: {s['outcome']}" + _tct(s))
     for w in s.get("warnings", []):
         print(f"  warning: {w}", file=sys.stderr)
     print(f"  -> {out / s['outputs']['mcap']} (open in Foxglove), {out / (s['name'] + '.summary.json')}")
+
+
+def _tct(s: dict) -> str:
+    if s["completion_time_s"] is None:
+        return f" ({s['reason']})" if s.get("reason") else ""
+    if s["outcome"] == "success":
+        return f" in {s['completion_time_s']:.2f} s"
+    return f" ({s['reason']}; counts as {s['completion_time_s']:g} s)"
 
 
 def _outcome(args: argparse.Namespace) -> dict | None:
