@@ -17,6 +17,8 @@ Prints, at 640x360 and 1280x720, the median and p99 ms per frame of
 * ``per-camera full``: :meth:`CameraPipeline.process` (mask + trace +
   traversal + confidence + 3D), and ``per-camera w/o new``: the same steps
   without traversal and confidence (the cost before issue 15), as the baseline,
+* ``per-camera instance``: the same with ``perception.instance_tracking`` (the
+  foreground's strands on the previous mask and the colour model),
 
 and the baseline/Voronoi ratio from the same run. CPU time (``thread_time``)
 is reported next to wall time because a shared machine inflates wall time;
@@ -95,7 +97,9 @@ def bench_resolution(width: int, height: int, params, segs, n_scenes: int, repea
     res: dict[str, list[tuple[float, float]]] = {
         "mask": [], "trace (voronoi)": [], "trace (skeletonize)": [], "  skeletonize call only": [],
         "traverse + confidence": [], "per-camera full": [], "per-camera w/o new": [],
+        "per-camera instance": [],
     }
+    inst_params = replace(params, perception=replace(params.perception, instance_tracking=True))
     nodes_v = nodes_s = 0
     for rope, frame in fr:
         pipe = CameraPipeline(frame.camera, params, copy.deepcopy(segs[rope]))
@@ -131,6 +135,9 @@ def bench_resolution(width: int, height: int, params, segs, n_scenes: int, repea
         )
         res["per-camera full"] += timed(full, repeats)
         res["per-camera w/o new"] += timed(before, repeats)
+        inst = CameraPipeline(frame.camera, inst_params, copy.deepcopy(segs[rope]))
+        inst.process(frame)  # the first frame re-detects; then each frame tracks the previous mask
+        res["per-camera instance"] += timed(lambda inst=inst, frame=frame: inst.process(frame), repeats)
         nodes_v += len(extract_trace(M, params.perception).nodes_px)
         nodes_s += len(skeleton_trace(M, params.perception).nodes_px)
     return {"frames": len(fr), "times": res, "nodes": (nodes_v / len(fr), nodes_s / len(fr))}
