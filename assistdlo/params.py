@@ -143,8 +143,9 @@ class PerceptionParams:
     voxel_coarse_m: float = P(
         0.01, "m", "ours",
         "coarse voxel for control: about one rope diameter (11-13 mm), so the "
-        "barrier and intent see one point per centimetre of rope",
-        gt=0,
+        "barrier and intent see one point per centimetre of rope (>= 1 mm: below the depth "
+        "noise it only multiplies points, and 1e-12 overflows Open3D's voxel grid)",
+        ge=0.001,
     )
     voxel_fine_m: float = P(
         0.004, "m", "ours",
@@ -689,6 +690,22 @@ class ElasticaParams:
         "warn above this K: b/L < 0.046 (b/L ~ sqrt(2/K) to 3%), the rope hangs nearly vertically",
         gt=0,
     )
+    length_min_m: float = P(
+        0.01, "m", "ours", "calibrate refuses ropes shorter than this (a cantilever test needs a few cm)",
+        gt=0,
+    )
+    length_max_m: float = P(
+        100.0, "m", "ours", "calibrate refuses ropes longer than this (a bench test; 1e300 m is a typo)", gt=0,
+    )
+    mass_min_kg: float = P(1e-5, "kg", "ours", "calibrate refuses rope masses below this (10 mg)", gt=0)
+    mass_max_kg: float = P(1000.0, "kg", "ours", "calibrate refuses rope masses above this", gt=0)
+    lambda_min_kg_per_m: float = P(
+        1e-5, "kg/m", "ours",
+        "linear density bounds of a DLO: sewing thread ~1e-4 kg/m, heavy cable ~10 kg/m", gt=0,
+    )
+    lambda_max_kg_per_m: float = P(
+        100.0, "kg/m", "ours", "upper linear density bound of calibrate and predict", gt=0,
+    )
 
 
 # --------------------------------------------------------------------------- replay (logged trials)
@@ -1130,6 +1147,7 @@ def _check_defaults() -> None:
 # Pairs of fields of one section whose values must be strictly ordered (lower < upper).
 _ORDERED = (
     ("perception", "depth_min_m", "depth_max_m"),
+    ("perception", "focal_px_min", "focal_px_max"),
     ("workspace", "x_min_m", "x_max_m"),
     ("workspace", "y_min_m", "y_max_m"),
     ("workspace", "min_height_above_table_m", "z_max_m"),

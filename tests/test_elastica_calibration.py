@@ -310,3 +310,41 @@ def test_demo_writes_table_and_figure(tmp_path):
     assert (tmp_path / "figures" / "calibration_ropes.png").stat().st_size > 10_000
     assert "| Blue |" in (tmp_path / "calibration_example.md").read_text()
     assert any("Blue" in ln for ln in lines)
+
+
+@pytest.mark.parametrize(
+    ("length", "mass", "match"),
+    [
+        (1e300, 0.1, r"length = 1e\+300 m is outside the physical range \[0\.01, 100\] m"),
+        (1.0, 5000.0, r"mass = 5000 kg is outside the physical range \[1e-05, 1000\] kg"),
+        (90.0, 2e-4, r"linear density lambda = 2\.22222e-06 kg/m is outside"),
+    ],
+)
+def test_physical_ranges_are_parameters(table, length, mass, match):
+    # issue 16 case 5: calibrate accepted --length 1e300 (EI 9.2e-302)
+    with pytest.raises(InputError, match=match):
+        calibrate(length, mass, 0.5, 0.45, params=P, table=table)
+    wide = ElasticaParams(length_max_m=1e301, lambda_min_kg_per_m=1e-310)
+    if length == 1e300:  # the bounds are the parameters, nothing else
+        assert calibrate(length, mass, 0.5, 0.45, params=wide, table=table).EI_Nm2 < 1e-290
+    with pytest.raises(InputError, match=r"lambda = 1e\+06 kg/m is outside"):
+        predict(0.01, 1e6, 0.5, params=P, table=table)
+
+
+def test_ei_intervals_are_clipped_at_zero_and_unbounded_is_said(table, capsys):
+    # issue 16 case 5: large tolerances printed a negative EI bound
+    c = calibrate(1.2, 0.05, 0.5, 0.45, tol_length_m=0.3, tol_mass_kg=0.04, tol_projection_m=0.05,
+                  params=P, table=table)
+    # d ln EI = 0.04/0.05 + 0.3/1.2 + |3 + eta| 0.3/0.5 + |eta| 0.05/0.45 > 1: the raw first-order
+    # lower bound EI (1 - rel) is negative; a rigidity is not
+    assert c.EI_linear_Nm2[0] == 0.0 and c.EI_linear_Nm2[1] > c.EI_Nm2
+    assert c.EI_interval_Nm2[0] >= 0.0
+    assert main(["calibrate", "--length", "1.2", "--mass", "0.05", "--free-length", "0.5",
+                 "--projection", "0.45", "--tol-length", "0.3", "--tol-mass", "0.04",
+                 "--tol-projection", "0.05"]) == 0
+    out = capsys.readouterr().out
+    assert "EI interval [" in out and ", unbounded] N m^2" in out
+    assert "EI linear   [0 (clipped), " in out and "-" not in out.split("EI linear")[1].split("]")[0]
+    assert main(["calibrate", "--length", "1e300", "--mass", "0.1", "--free-length", "0.5",
+                 "--projection", "0.45"]) == 2
+    assert "outside the physical range" in capsys.readouterr().err

@@ -109,3 +109,26 @@ def test_server_binds_loopback_by_default_and_rejects_bad_ports():
     finally:
         server.close()
         server.close()  # idempotent
+
+
+def test_non_loopback_host_prints_one_warning_line(capfd):
+    # issue 16 case 5: `--host 0.0.0.0` for the live server gave no warning
+    from assistdlo.online.live import is_loopback
+
+    params = load_params()
+    server = LiveServer(params, port=0)
+    try:
+        assert not server.exposed
+    finally:
+        server.close()
+    assert capfd.readouterr().err == ""
+    server = LiveServer(params, host="0.0.0.0", port=0)
+    try:
+        assert server.exposed
+    finally:
+        server.close()
+    err = capfd.readouterr().err
+    assert err.count("\n") == 1 and err.startswith(f"warning: the Foxglove live view on 0.0.0.0:{server.port} "
+                                                   "is unauthenticated")
+    assert [is_loopback(h) for h in ("127.0.0.1", "127.5.0.1", "::1", "[::1]", "localhost", "0.0.0.0",
+                                     "192.168.1.4", "example.org")] == [True] * 5 + [False] * 3

@@ -33,6 +33,7 @@ __all__ = [
     "ElasticaRangeWarning",
     "Prediction",
     "calibrate",
+    "check_physical",
     "ei_from_k",
     "free_length_for_ratio",
     "k_from_ratio",
@@ -230,6 +231,43 @@ def _check_lengths(length_m: float, mass_kg: float, free_length_m: float, projec
         )
 
 
+def _in_range(name: str, value: float, lo: float, hi: float, unit: str, fields: str) -> None:
+    """A measured quantity inside its physical range (bounds: ``elastica.<fields>``)."""
+    if not lo < hi:
+        raise InputError(f"elastica.{fields.replace('/', ' < elastica.')} must hold, got "
+                         f"{lo!r} >= {hi!r}")
+    if not lo <= value <= hi:
+        raise InputError(f"{name} = {value:.6g} {unit} is outside the physical range [{lo:g}, {hi:g}] "
+                         f"{unit} of a rope (elastica.{fields}); check the units")
+
+
+def check_physical(params: ElasticaParams, *, length_m: float | None = None,
+                   mass_kg: float | None = None, lambda_kg_per_m: float | None = None) -> None:
+    """Refuse quantities no rope has (``--length 1e300``), with the bounds as parameters.
+
+    Raises
+    ------
+    InputError
+        Naming the quantity, its value and the ``elastica.*`` bounds.
+    """
+    if length_m is not None:
+        _in_range("length", length_m, params.length_min_m, params.length_max_m, "m",
+                  "length_min_m/length_max_m")
+    if mass_kg is not None:
+        _in_range("mass", mass_kg, params.mass_min_kg, params.mass_max_kg, "kg",
+                  "mass_min_kg/mass_max_kg")
+    if lambda_kg_per_m is None and length_m is not None and mass_kg is not None:
+        lambda_kg_per_m = mass_kg / length_m
+    if lambda_kg_per_m is not None:
+        _in_range("linear density lambda", lambda_kg_per_m, params.lambda_min_kg_per_m,
+                  params.lambda_max_kg_per_m, "kg/m", "lambda_min_kg_per_m/lambda_max_kg_per_m")
+
+
+def _clip_interval(lo: float, hi: float) -> tuple[float, float]:
+    """EI bounds clipped at 0 (a rigidity is never negative); an unbounded side stays ``inf``."""
+    return max(lo, 0.0), max(hi, 0.0)
+
+
 def calibrate(
     length_m: float,
     mass_kg: float,
@@ -259,6 +297,7 @@ def calibrate(
     """
     params, table = _table(params, table)
     _check_lengths(length_m, mass_kg, free_length_m, projection_m)
+    check_physical(params, length_m=length_m, mass_kg=mass_kg)
     tol_free_length_m = tol_length_m if tol_free_length_m is None else tol_free_length_m
     tols = {
         "length_m": float(tol_length_m),
@@ -297,7 +336,7 @@ def calibrate(
                   free_length_m + d * tols["free_length_m"], projection_m + e * tols["projection_m"])
         for a, c, d, e in itertools.product((-1.0, 1.0), repeat=4)
     ]
-    interval = (min(values), max(values))
+    interval = _clip_interval(min(values), max(values))
     # First order: d ln EI = d ln m - d ln L + (3 + eta) d ln L_free - eta d ln b, eta = dlnK/dlnr.
     eta = _dlogk_dlogr(K, table)
     rel = (
@@ -306,7 +345,8 @@ def calibrate(
         + abs(3.0 + eta) * tols["free_length_m"] / free_length_m
         + (abs(eta) * tols["projection_m"] / projection_m if projection_m > 0 else math.inf)
     )
-    linear = (EI * (1.0 - rel), EI * (1.0 + rel))
+    # a relative error above 1 makes the first-order lower bound negative: clip it at 0
+    linear = _clip_interval(EI * (1.0 - rel), EI * (1.0 + rel))
     if warned is not None:
         warnings.warn(warned, ElasticaRangeWarning, stacklevel=2)
     return Calibration(
@@ -370,6 +410,9 @@ def predict(
     _positive("EI", EI_Nm2)
     _positive("lambda", lambda_kg_per_m)
     _positive("free length", free_length_m)
+    check_physical(params, lambda_kg_per_m=lambda_kg_per_m)
+    _in_range("free length", free_length_m, params.length_min_m, params.length_max_m, "m",
+              "length_min_m/length_max_m")
     K = lambda_kg_per_m * params.g_m_per_s2 * free_length_m**3 / EI_Nm2
     if not table.K[0] <= K <= table.K[-1]:
         raise InputError(

@@ -180,17 +180,23 @@ def _measure(args: argparse.Namespace, params: Params, table) -> int:
     if args.json:
         print(json.dumps(dict(c.to_dict(), saved=saved), indent=2))
         return 0
-    lo, hi = c.EI_interval_Nm2
-    llo, lhi = c.EI_linear_Nm2
     print(f"lambda      {c.lambda_kg_per_m:.6g} kg/m")
     print(f"b/L_free    {c.ratio:.8f}")
     print(f"K           {c.K:.6g}")
     print(f"EI          {c.EI_Nm2:.6g} N m^2")
-    print(f"EI interval [{lo:.6g}, {hi:.6g}] N m^2 (corners of the tolerance box)")
-    print(f"EI linear   [{llo:.6g}, {lhi:.6g}] N m^2 (first-order worst case)")
+    print(f"EI interval {_interval(c.EI_interval_Nm2)} N m^2 (corners of the tolerance box)")
+    print(f"EI linear   {_interval(c.EI_linear_Nm2)} N m^2 (first-order worst case)")
     if saved:
         print(f"saved rope {args.save!r} -> {saved}")
     return 0
+
+
+def _interval(bounds: tuple[float, float]) -> str:
+    """``[lo, hi]``; a bound the tolerances do not limit reads 0 (clipped) or 'unbounded'."""
+    lo, hi = bounds
+    low = "0 (clipped)" if lo <= 0.0 else f"{lo:.6g}"
+    high = "unbounded" if not math.isfinite(hi) else f"{hi:.6g}"
+    return f"[{low}, {high}]"
 
 
 def _save(args: argparse.Namespace, c) -> str:

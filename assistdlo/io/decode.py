@@ -7,22 +7,40 @@ follow REP 118: colour ``rgb8``/``bgr8``; depth ``16UC1`` in millimetres
 (0 = invalid) or ``32FC1`` in metres (NaN or 0 = invalid);
 ``CompressedImage`` PNG/JPEG via :func:`cv2.imdecode` (a 16-bit PNG is depth
 in millimetres).
+
+Corrupt frames (docs/reliability.md) raise :class:`CorruptImageError`: raw
+data shorter than its size, a PNG that fails its CRC, a truncated JPEG, and a
+JPEG whose entropy data libjpeg reports as corrupt (its C warnings on stderr
+are captured around the decode and become the message; JPEG has no checksum,
+so a flip that decodes without a warning cannot be seen). :class:`CorruptFrames`
+counts and skips them per topic (the summary's ``frames_corrupt``), or makes
+them an error with ``strict``. :func:`check_camera_info_size` refuses a
+``camera_info`` whose size differs from its images'.
 """
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
+import tempfile
+import threading
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
 import cv2
 import numpy as np
 
-from assistdlo.errors import BagFormatError, format_choices
+from assistdlo.errors import BagFormatError, InputError, format_choices
 from assistdlo.types import Pose
 
 __all__ = [
     "ROLE_TYPES",
+    "CorruptFrames",
+    "CorruptImageError",
     "TransformSample",
+    "check_camera_info_size",
     "check_type",
     "decode_bool",
     "decode_camera_info",
@@ -36,6 +54,7 @@ __all__ = [
 ]
 
 COLOR_ENCODINGS = ("rgb8", "bgr8")
+_F32_MAX = float(np.finfo(np.float32).max)
 DEPTH_ENCODINGS = ("16UC1", "32FC1")
 
 #: role -> message types accepted for it
@@ -49,6 +68,10 @@ ROLE_TYPES: dict[str, tuple[str, ...]] = {
     "header": ("std_msgs/msg/Header",),
     "tf": ("tf2_msgs/msg/TFMessage", "foxglove.FrameTransforms"),
 }
+
+
+class CorruptImageError(BagFormatError):
+    """One image message that cannot be decoded faithfully (skipped and counted by replay)."""
 
 
 def check_type(where: str, topic: str, msgtype: str, role: str) -> None:
@@ -102,19 +125,114 @@ def _raw(msg: Any, where: str, valid: tuple[str, ...]) -> tuple[np.ndarray, str]
     buf = _bytes(msg.data)
     row = w * ch * dt.itemsize
     if step < row or buf.size < step * h:
-        raise BagFormatError(f"{where}: image data of {buf.size} bytes is too short for "
+        raise CorruptImageError(f"{where}: image data of {buf.size} bytes is too short for "
                              f"{w}x{h} {encoding} with step {step}")
     rows = buf[: step * h].reshape(h, step)[:, :row]
     arr = np.ascontiguousarray(rows).view(dt).reshape((h, w, ch) if ch > 1 else (h, w))
     return arr.astype(dtype, copy=False), encoding
 
 
+_STDERR_LOCK = threading.Lock()
+_STDERR_SINK: list[Any] = []
+
+
+@contextlib.contextmanager
+def _c_stderr() -> Iterator[list[str]]:
+    """Capture what C code writes to file descriptor 2 (libjpeg/libpng warnings) meanwhile."""
+    out: list[str] = []
+    with _STDERR_LOCK:
+        try:
+            if not _STDERR_SINK:
+                _STDERR_SINK.append(tempfile.TemporaryFile())
+            sink = _STDERR_SINK[0].fileno()
+            sys.stderr.flush()
+            saved = os.dup(2)
+        except (OSError, ValueError, AttributeError):  # no usable fd 2: decode uncaptured
+            yield out
+            return
+        os.dup2(sink, 2)
+        try:
+            yield out
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            n = os.lseek(sink, 0, os.SEEK_CUR)
+            if n:
+                os.lseek(sink, 0, os.SEEK_SET)
+                out.append(os.read(sink, n).decode("utf-8", "replace").strip())
+                os.ftruncate(sink, 0)
+                os.lseek(sink, 0, os.SEEK_SET)
+
+
 def _imdecode(msg: Any, where: str) -> np.ndarray:
-    img = cv2.imdecode(_bytes(msg.data), cv2.IMREAD_UNCHANGED)
+    fmt = str(msg.format)
+    with _c_stderr() as warned:
+        img = cv2.imdecode(_bytes(msg.data), cv2.IMREAD_UNCHANGED)
+    detail = " ".join(" ".join(warned).split())
     if img is None:
-        raise BagFormatError(f"{where}: CompressedImage (format {str(msg.format)!r}) could not "
-                             f"be decoded; valid formats are 'png' and 'jpeg'")
+        raise CorruptImageError(f"{where}: CompressedImage (format {fmt!r}) could not be decoded"
+                                + (f" ({detail})" if detail else "")
+                                + "; valid formats are 'png' and 'jpeg'")
+    if detail:
+        raise CorruptImageError(f"{where}: CompressedImage (format {fmt!r}) is corrupt: the decoder "
+                                f"reported {detail!r}")
     return img
+
+
+class CorruptFrames:
+    """Count and skip corrupt image messages per topic, or refuse them (``strict``).
+
+    >>> frames = CorruptFrames()
+    >>> def bad():
+    ...     raise CorruptImageError("t.bag: topic '/c' at log time 1.0 s: data too short")
+    >>> import warnings
+    >>> with warnings.catch_warnings(record=True):
+    ...     warnings.simplefilter("always")
+    ...     frames.decode("/c", bad) is None
+    True
+    >>> frames.total, frames.by_topic
+    (1, {'/c': 1})
+    """
+
+    def __init__(self, strict: bool = False) -> None:
+        self.strict = bool(strict)
+        self.by_topic: dict[str, int] = {}
+
+    @property
+    def total(self) -> int:
+        """``frames_corrupt`` of the summary."""
+        return sum(self.by_topic.values())
+
+    def decode(self, topic: str, fn: Callable[..., Any], *args: Any) -> Any:
+        """``fn(*args)``, or None (counted, with a DataWarning) when the image is corrupt."""
+        try:
+            return fn(*args)
+        except CorruptImageError as err:
+            if self.strict:
+                raise CorruptImageError(f"{err} (--strict)") from err
+            from assistdlo.io.audit import warn
+
+            self.by_topic[topic] = self.by_topic.get(topic, 0) + 1
+            warn(f"{err}; frame skipped")
+            return None
+
+
+def check_camera_info_size(info_topic: str, info_wh: tuple[int, int], image_topic: str,
+                           image_hw: tuple[int, ...]) -> None:
+    """Refuse a ``camera_info`` whose width x height differs from its images' (K would be off).
+
+    Raises
+    ------
+    BagFormatError
+        Naming both topics and sizes.
+    """
+    w, h = int(info_wh[0]), int(info_wh[1])
+    H, W = int(image_hw[0]), int(image_hw[1])
+    if (w, h) != (W, H):
+        raise BagFormatError(
+            f"camera_info topic {info_topic!r} is {w}x{h} but the images on {image_topic!r} are "
+            f"{W}x{H}: its intrinsics K are for another resolution (rope points would be "
+            "projected at the wrong scale); record the camera_info of this image stream")
 
 
 def decode_color(msg: Any, msgtype: str, where: str) -> np.ndarray:
@@ -147,6 +265,9 @@ def decode_depth(msg: Any, msgtype: str, where: str, depth_scale_m: float = 0.00
     else:
         arr, encoding = _raw(msg, where, DEPTH_ENCODINGS)
     if encoding == "16UC1":
+        if not 0.0 < depth_scale_m <= _F32_MAX / 65535.0:  # else float32 overflows (a RuntimeWarning)
+            raise InputError(f"depth scale (sim.depth_scale_m) must be in (0, {_F32_MAX / 65535.0:.3g}] "
+                             f"m per 16UC1 unit, got {depth_scale_m!r}")
         depth = arr.astype(np.float32) * np.float32(depth_scale_m)
         depth[arr == 0] = np.nan
     else:

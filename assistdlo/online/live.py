@@ -11,7 +11,10 @@ It publishes with the very schemas and topics of replay's MCAP
 
 Watch it: open Foxglove (app or https://app.foxglove.dev), "Open connection",
 ``ws://127.0.0.1:8765``; add a 3D panel (frame ``world``) and an Image panel.
-The server binds to ``127.0.0.1`` unless told otherwise (``--host``).
+The server binds to ``127.0.0.1`` unless told otherwise (``--host``); any
+other address prints a one-line warning on stderr: the WebSocket stream has
+no authentication or encryption, so anyone who can reach the address can watch
+(use an SSH tunnel to a loopback server instead).
 
 Publishing is rate-limited so the 100 Hz control thread only pays for it a
 few times per second: rope clouds when a new perception result arrived, poses
@@ -21,7 +24,9 @@ barrier mesh at ``replay.barrier_mesh_rate_hz``.
 
 from __future__ import annotations
 
+import ipaddress
 import json
+import sys
 from typing import Any
 
 import numpy as np
@@ -31,7 +36,18 @@ from assistdlo.io.foxglove_out import ReplayMcapWriter, _ts
 from assistdlo.params import Params
 from assistdlo.types import ArmCommand, CameraFrame, Pose, RopeState
 
-__all__ = ["LiveServer"]
+__all__ = ["LiveServer", "is_loopback"]
+
+
+def is_loopback(host: str) -> bool:
+    """True for a loopback bind address (``127.0.0.0/8``, ``::1``, ``localhost``)."""
+    name = host.strip().strip("[]")
+    if name.lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(name).is_loopback
+    except ValueError:
+        return False  # a host name or an interface address: reachable from elsewhere
 
 
 def _ns(t: float) -> int:
@@ -71,6 +87,12 @@ class LiveServer(ReplayMcapWriter):
             raise InputError(f"cannot start the Foxglove server on {host}:{port}: {err}") from err
         self.host = host
         self.port = int(self._server.port)
+        #: the server is reachable from other machines (warned about on stderr)
+        self.exposed = not is_loopback(host)
+        if self.exposed:
+            print(f"warning: the Foxglove live view on {host}:{self.port} is unauthenticated and "
+                  "unencrypted: anyone who can reach it can watch the session (bind 127.0.0.1 and "
+                  "use an SSH tunnel)", file=sys.stderr, flush=True)
         self._status = foxglove.Channel("/assist/status", message_encoding="json", context=self._ctx)
         self._last_rope_stamp: float | None = None
         self._last_pose = self._last_scene = self._last_mesh = -np.inf
