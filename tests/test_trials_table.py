@@ -12,6 +12,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
@@ -236,3 +238,39 @@ def test_batch_lists_logs_without_rows_and_rows_without_logs(tmp_path, capsys):
     # s2 replays (its recorded mode is known: pt) but cannot be tabulated without its person
     assert "1 trials of 1 participants" in out
     assert "excluded s2.bag trial 1 (s2.recorded.summary.json): no participant, rope (give" in out
+
+
+_EVENT = st.tuples(st.floats(0, 1000, allow_nan=False), st.sampled_from(
+    ["start", "success", "failure", "safety_stop", "pause"]))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(_EVENT, max_size=30), st.floats(1, 500), st.integers(1, 4))
+def test_segmentation_invariants(events, limit, k_fail):
+    events = sorted(events, key=lambda e: e[0])
+    tr = segment_trials(events, time_limit_s=limit, safety_stops_for_failure=k_fail, log_end_s=1000.0)
+    assert len(tr) == sum(e == "start" for _, e in events)  # one trial per start
+    for t in tr:
+        if t["excluded"]:
+            assert t["success"] is None and t["completion_time_s"] is None
+            continue
+        assert 0.0 <= t["completion_time_s"] <= limit and t["start_s"] <= t["end_s"] <= t["start_s"] + limit
+        if t["success"]:
+            assert t["completion_time_s"] == pytest.approx(t["end_s"] - t["start_s"], abs=1e-9)
+            assert t["failure_reason"] == "" and t["safety_stops"] < k_fail
+        else:
+            assert t["completion_time_s"] == limit and t["failure_reason"] in (
+                "operator", "time_limit", "safety_stops")
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.text(alphabet=st.characters(codec="utf-8", exclude_categories=["Cs"]), max_size=200))
+def test_any_manifest_text_parses_or_is_one_clear_error(tmp_path_factory, text):
+    p = tmp_path_factory.mktemp("m") / "m.csv"
+    p.write_text(text, encoding="utf-8")
+    try:
+        m = Manifest.read(p)
+    except InputError as err:
+        assert "manifest" in str(err)
+    else:
+        assert all(r.log for r in m.rows)
