@@ -242,7 +242,7 @@ def decode_color(msg: Any, msgtype: str, where: str) -> np.ndarray:
         if img.ndim == 2:
             img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
         if img.dtype != np.uint8 or img.shape[2] not in (3, 4):
-            raise BagFormatError(f"{where}: compressed colour image must be 8-bit, 3 channels; "
+            raise CorruptImageError(f"{where}: compressed colour image must be 8-bit, 3 channels; "
                                  f"got dtype {img.dtype} shape {img.shape}")
         code = cv2.COLOR_BGRA2RGB if img.shape[2] == 4 else cv2.COLOR_BGR2RGB
         return cv2.cvtColor(img, code)
@@ -259,7 +259,7 @@ def decode_depth(msg: Any, msgtype: str, where: str, depth_scale_m: float = 0.00
     if msgtype.endswith("CompressedImage"):
         img = _imdecode(msg, where)
         if img.dtype != np.uint16 or img.ndim != 2:
-            raise BagFormatError(f"{where}: compressed depth must be a 16-bit single-channel "
+            raise CorruptImageError(f"{where}: compressed depth must be a 16-bit single-channel "
                                  f"PNG (millimetres); got dtype {img.dtype} shape {img.shape}")
         arr, encoding = img, "16UC1"
     else:
