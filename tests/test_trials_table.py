@@ -274,3 +274,19 @@ def test_any_manifest_text_parses_or_is_one_clear_error(tmp_path_factory, text):
         assert "manifest" in str(err)
     else:
         assert all(r.log for r in m.rows)
+
+
+def test_recorded_mode_falls_back_to_the_trial_condition(tmp_path, capsys):
+    write_synthetic_log(tmp_path / "lab.bag", "bag", seconds=0.4, seed=8)
+    (tmp_path / "topics.toml").write_text('mode = "/no/mode"\n')  # a lab bag without the mode topic
+    base = ["replay", str(tmp_path / "lab.bag"), "--topics", str(tmp_path / "topics.toml"),
+            "--mode", "recorded", "--out", str(tmp_path / "o")]
+    assert main(base) == 2
+    assert "--mode recorded needs the mode topic '/no/mode'" in capsys.readouterr().err
+    (tmp_path / "m.csv").write_text("log,participant,rope,mode\nlab,P1,Blue,Sa-Cbf\n")
+    assert main([*base, "--manifest", str(tmp_path / "m.csv")]) == 0
+    s = json.loads((tmp_path / "o" / "lab.recorded.summary.json").read_text())
+    assert s["recorded_mode"] == "sa-cbf" and s["counterfactual"] is False
+    assert s["qp_corrections"] >= 0 and s["meta"]["mode"] == "Sa-Cbf"
+    row = build_trial_table([("s", s)], load_params()).table.iloc[0]
+    assert (row["mode"], row["recorded_mode"]) == ("SA-CBF", "SA-CBF")
