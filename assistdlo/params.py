@@ -766,6 +766,18 @@ class ReplayParams:
         "std of the scripted operator's hand tremor added to each VR sample (seeded)",
         ge=0,
     )
+    stamp_max_offset_s: float = P(
+        5.0, "s", "ours",
+        "a header stamp further than this outside the log's time range is unusable and the "
+        "receive time is used (a warning); sensor latency is milliseconds, clock offsets hours",
+        gt=0,
+    )
+    stale_temp_age_s: float = P(
+        3600.0, "s", "ours",
+        "a batch removes its temporaries older than this at start (any age while it holds the "
+        "output folder's lock); a live trial's temporary is seconds old",
+        ge=0,
+    )
     images_jpeg_quality: int = P(
         80, "-", "ours",
         "JPEG quality of the colour frames `replay --images` adds to the output MCAP (enough to "

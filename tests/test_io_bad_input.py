@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -10,6 +11,7 @@ from rosbags.typesys import get_types_from_msg
 
 from assistdlo.cli import main
 from assistdlo.errors import BagFormatError, MissingTopicError
+from assistdlo.io.audit import DataWarning
 from assistdlo.io.messages import MessageFactory
 from assistdlo.io.replay import replay_trial
 from assistdlo.io.synthetic import write_synthetic_log
@@ -40,9 +42,16 @@ def test_truncated_and_corrupt(tmp_path, src, kind):
     data = (SAMPLES / src).read_bytes()
     bad = tmp_path / f"{kind}{Path(src).suffix}"
     bad.write_bytes(data[: len(data) // 2] if kind == "truncated" else _garble(data, 1))
-    with pytest.raises(BagFormatError, match=str(bad)) as info:
-        _events(bad)
+    with warnings.catch_warnings(record=True) as got:
+        warnings.simplefilter("always")
+        with pytest.raises(BagFormatError, match=str(bad)) as info:
+            _events(bad)
     assert "\n" not in str(info.value)
+    if src.endswith(".mcap") and kind == "truncated":
+        # no summary: read linearly up to the last complete chunk, said in a DataWarning (issue 16);
+        # half of the sample holds no complete chunk, so the trial then has no messages
+        assert [w.category for w in got] == [DataWarning]
+        assert "read linearly: 0 complete messages" in str(got[0].message)
 
 
 def test_not_a_log_and_empty_file(tmp_path):
