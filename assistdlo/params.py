@@ -43,6 +43,7 @@ else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 __all__ = [
+    "AdaptiveParams",
     "AnalysisParams",
     "ControlParams",
     "ElasticaParams",
@@ -466,6 +467,136 @@ class SACBFParams:
         "dt = 10 ms, ||grad h||_1 <= 2.2 for the paper's funnels)",
         gt=0, lt=1,
     )
+
+
+# --------------------------------------------------------------------------- adaptive arbitration
+@dataclass(frozen=True)
+class AdaptiveParams:
+    """The ``adaptive`` mode: authority alpha from VA (0) to SA-CBF (1), estimated online."""
+
+    window_s: float = P(
+        5.0, "s", "ours",
+        "sliding window of the proficiency estimates: one approach across the 0.3 m engagement "
+        "radius at 0.1 m/s takes 3 s, so the window holds a whole approach and forgets the last but one",
+        gt=0,
+    )
+    prior_struggle: float = P(
+        0.5, "-", "ours",
+        "struggle score assumed before the window has filled, blended out as it fills: the "
+        "midpoint, so no expertise group is presumed",
+        ge=0, le=1,
+    )
+    grasp_radius_m: float = P(
+        0.05, "m", "ours",
+        "phase 'grasp' (open gripper) within this distance of the target, else 'approach': the "
+        "intent's r_step, the neighbourhood the grasp point is chosen in",
+        gt=0,
+    )
+    hesitation_speed_m_per_s: float = P(
+        0.01, "m/s", "ours",
+        "an approach sample slower than this outside the grasp radius is hesitation: a resting VR "
+        "hand drifts 1-3 mm/s, deliberate reaches run at 5-30 cm/s",
+        gt=0,
+    )
+    min_path_m: float = P(
+        0.02, "m", "ours",
+        "approach-path efficiency (distance gained towards the target / path length) is scored only "
+        "over at least this much approach path; a shorter window is neutral for it",
+        gt=0,
+    )
+    overshoot_depth_m: float = P(
+        0.01, "m", "ours",
+        "a depth-overshoot event: the human's hand enters deeper than this below the target point "
+        "(about a rope diameter: the gripper would press the rope into the table)",
+        gt=0,
+    )
+    failed_grasp_s: float = P(
+        1.5, "s", "ours",
+        "a grasp released within this time is a failed grasp (a miss or a slip); lifting and "
+        "transporting a rope takes longer",
+        ge=0,
+    )
+    grasp_miss_m: float = P(
+        0.03, "m", "ours",
+        "closing the gripper farther than this from the target (a seen rope point) is a failed grasp: "
+        "half a finger opening plus a rope radius",
+        gt=0,
+    )
+    tremor_lowpass_s: float = P(
+        0.05, "s", "ours",
+        "time constant of the low-pass whose residual velocity is tremor: a 3 Hz cut-off, above "
+        "deliberate reaching (< 2 Hz), below physiological tremor (4-12 Hz)",
+        gt=0,
+    )
+    tremor_ref_m_per_s: float = P(
+        0.03, "m/s", "ours",
+        "tremor RMS scored as full struggle: 0.6 mm at 8 Hz, a visibly shaking hand",
+        gt=0,
+    )
+    events_ref: int = P(
+        3, "-", "ours",
+        "depth-overshoot or failed-grasp events in one window scored as full struggle (three safety "
+        "stops fail a trial in the paper's protocol)",
+        ge=1,
+    )
+    weight_efficiency: float = P(1.0, "-", "ours", "weight of (1 - approach-path efficiency) in the struggle score; "
+                                 "equal weights: no study data to fit them", ge=0)
+    weight_hesitation: float = P(1.0, "-", "ours", "weight of the hesitation share in the struggle score", ge=0)
+    weight_overshoot: float = P(1.0, "-", "ours", "weight of depth-overshoot events in the struggle score", ge=0)
+    weight_failed_grasp: float = P(1.0, "-", "ours", "weight of failed grasps in the struggle score", ge=0)
+    weight_tremor: float = P(1.0, "-", "ours", "weight of tremor in the struggle score", ge=0)
+    struggle_low: float = P(
+        0.2, "-", "ours",
+        "struggle score at and below which the operator counts as proficient (alpha target 0); "
+        "alpha rises linearly to 1 at struggle_high",
+        ge=0, lt=1,
+    )
+    struggle_high: float = P(0.5, "-", "ours", "struggle score at and above which the operator needs full "
+                             "action assistance", gt=0, le=1)
+    coverage_ref_m: float = P(
+        0.3, "m", "ours",
+        "seen rope length (coarse points x voxel) of full coverage: the engagement radius, the "
+        "local context SA-CBF acts in",
+        gt=0,
+    )
+    fresh_s: float = P(
+        0.3, "s", "ours",
+        "rope state this old is fully trusted (three perception periods); trust then falls "
+        "linearly to 0 at control.rope_timeout_s",
+        ge=0,
+    )
+    implausible_confidence: float = P(
+        0.5, "-", "ours",
+        "confidence factor while a camera's mask is flagged implausible (its cloud was not fused; "
+        "the other view still stands)",
+        ge=0, le=1,
+    )
+    confidence_low: float = P(
+        0.3, "-", "ours",
+        "perceptual confidence at and below which action assistance is withheld (visual only); "
+        "full authority is allowed from confidence_high",
+        ge=0, lt=1,
+    )
+    confidence_high: float = P(0.7, "-", "ours", "perceptual confidence from which full authority is "
+                               "allowed", gt=0, le=1)
+    hysteresis: float = P(
+        0.1, "-", "ours",
+        "alpha's goal moves only when the target leaves a band of this half-width around it (or "
+        "reaches alpha_min or alpha_max): estimate noise under a tenth of full authority never "
+        "moves the command",
+        ge=0, lt=1,
+    )
+    rate_per_s: float = P(
+        0.5, "1/s", "ours",
+        "largest |d alpha / dt|: a full swing takes 2 s, slower than a human reaction (0.2-0.5 s), "
+        "so a change of authority never feels like a push, yet within one approach (3 s)",
+        gt=0,
+    )
+    alpha_initial: float = P(0.0, "-", "ours", "authority at a session's first step (VA): action assistance "
+                             "is earned by the estimates", ge=0, le=1)
+    alpha_min: float = P(0.0, "-", "ours", "lowest authority (0 = VA)", ge=0, le=1)
+    alpha_max: float = P(1.0, "-", "ours", "highest authority (1 = SA-CBF); alpha_min = alpha_max = 1 "
+                         "reproduces SA-CBF", ge=0, le=1)
 
 
 # --------------------------------------------------------------------------- control
@@ -1078,6 +1209,7 @@ class Params:
     intent: IntentParams = field(default_factory=IntentParams)
     sa_lb: SALBParams = field(default_factory=SALBParams)
     sa_cbf: SACBFParams = field(default_factory=SACBFParams)
+    adaptive: AdaptiveParams = field(default_factory=AdaptiveParams)
     control: ControlParams = field(default_factory=ControlParams)
     workspace: Workspace = field(default_factory=Workspace)
     study: StudyParams = field(default_factory=StudyParams)
@@ -1165,6 +1297,8 @@ _ORDERED = (
     ("workspace", "min_height_above_table_m", "z_max_m"),
     ("sim", "depth_min_m", "depth_max_m"),
     ("elastica", "k_min", "k_max"),
+    ("adaptive", "struggle_low", "struggle_high"),
+    ("adaptive", "confidence_low", "confidence_high"),
     ("elastica", "warn_k_small", "warn_k_large"),
     ("analysis", "star_3", "star_2"),
     ("analysis", "star_2", "star_1"),
