@@ -265,3 +265,32 @@ def test_recover_refuses_non_mcap_and_bad_out(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # a complete file reads without any warning
         assert _all(tmp_path / "x.mcap") == _all(SAMPLES / "sample_trial.mcap")
+
+
+def test_full_disk_in_the_foxglove_output_stops_at_once_and_removes_it():
+    # case 5: a full disk -> FoxgloveError from replay (and a corrupt file renamed into place)
+    script = textwrap.dedent("""
+        import sys
+        import numpy as np
+        from assistdlo.errors import InputError
+        from assistdlo.io.foxglove_out import ReplayMcapWriter
+        from assistdlo.types import RopeState
+        rng = np.random.default_rng(0)
+        w = ReplayMcapWriter(sys.argv[1] + "/out.mcap")
+        k = 0
+        try:
+            with w:
+                for k in range(300):
+                    pts = rng.normal(size=(2000, 3))
+                    w.rope(10**9 + k * 10**7, RopeState(1.0 + 0.01 * k, pts, pts))
+        except InputError as err:
+            print("ERR", err)
+            print("AT", k)
+    """)
+    r = _in_small_tmpfs(script)
+    assert "Traceback (most recent call last)" not in r.stderr.replace('traceback: Some("Traceback', "")
+    lines = r.stdout.splitlines()
+    assert lines[0] == ("ERR cannot write '/mnt/out.mcap': no space left on device (the disk is full) "
+                        "[errno 28]; the partial output was removed"), r.stdout
+    assert int(lines[1].split()[1]) < 150  # stopped at the first failed write (~110 of 300), not at close
+    assert set(lines[2:]) == {".", ".."}

@@ -14,7 +14,11 @@ topic                     schema                  content
 ``/tf``                   foxglove.FrameTransforms camera poses at each image stamp
 ========================  ======================  ===========================================
 
-The file is written to a temporary sibling and renamed on a clean exit.
+The file is written to a temporary sibling and renamed on a clean exit. The
+SDK writes through a Python file object here (:class:`_Sink`), so the first
+failed write (a full disk) stops the replay at once with one
+:class:`~assistdlo.errors.InputError` naming the file, and the partial output
+is removed; the SDK itself would only log each failure and raise at close.
 """
 
 from __future__ import annotations
@@ -25,7 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from assistdlo.files import atomic_path
+from assistdlo.errors import InputError
+from assistdlo.files import atomic_path, disk_error
 from assistdlo.types import ArmCommand, Pose, RopeState
 
 __all__ = ["ReplayMcapWriter"]
@@ -55,6 +60,40 @@ def _pose(p: Pose):
                    orientation=fm.Quaternion(x=qx, y=qy, z=qz, w=qw))
 
 
+class _Sink:
+    """The file the SDK writes to; remembers the first ``OSError`` (the SDK only logs it)."""
+
+    def __init__(self, path: Path) -> None:
+        self._fh = open(path, "wb")
+        self.error: OSError | None = None
+
+    def write(self, data: bytes) -> int:
+        try:
+            return self._fh.write(data)
+        except OSError as err:
+            self.error = self.error or err
+            raise
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        return self._fh.seek(offset, whence)
+
+    def tell(self) -> int:
+        return self._fh.tell()
+
+    def flush(self) -> None:
+        try:
+            self._fh.flush()
+        except OSError as err:
+            self.error = self.error or err
+            raise
+
+    def close(self) -> None:
+        try:
+            self._fh.close()
+        except OSError as err:
+            self.error = self.error or err
+
+
 class ReplayMcapWriter:
     """Write one trial's replay outputs to an MCAP file atomically.
 
@@ -75,6 +114,7 @@ class ReplayMcapWriter:
         self.world_frame = world_frame
         self._stack = contextlib.ExitStack()
         self._channels: dict[str, object] = {}
+        self._sink: _Sink | None = None  # (the live server logs to its context, not to a file)
         self.messages_written = 0
 
     def __enter__(self) -> ReplayMcapWriter:
@@ -82,14 +122,32 @@ class ReplayMcapWriter:
 
         tmp = self._stack.enter_context(atomic_path(self.path)) if self.atomic else self.path
         self._ctx = foxglove.Context()
-        self._writer = foxglove.open_mcap(tmp, context=self._ctx)
+        try:
+            self._sink = _Sink(tmp)
+        except OSError as err:
+            self._stack.__exit__(type(err), err, None)
+            raise disk_error(self.path, err) from err
+        self._writer = foxglove.open_mcap(self._sink, context=self._ctx)
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
+        failure: BaseException | None = None
         try:
             self._writer.close()
-        finally:
+        except Exception as err:  # FoxgloveError (a RuntimeError) after a failed write
+            failure = err
+        self._sink.close()
+        if failure is None and self._sink.error is None:
             self._stack.__exit__(exc_type, exc, tb)
+            return
+        error = self._sink.error
+        clean = disk_error(self.path, error) if error is not None else InputError(
+            f"cannot write {str(self.path)!r}: {failure}; the partial output was removed")
+        self._stack.__exit__(InputError, clean, None)  # removes the temporary file
+        if exc is not None:
+            return  # the body's own error propagates
+        raise clean from (error or failure)
+
 
     def _channel(self, topic: str, kind: str):
         if topic not in self._channels:
@@ -101,6 +159,8 @@ class ReplayMcapWriter:
     def _log(self, topic: str, kind: str, msg: object, t_ns: int) -> None:
         self._channel(topic, kind).log(msg, log_time=int(t_ns))
         self.messages_written += 1
+        if self._sink is not None and self._sink.error is not None:  # the SDK logged it and went on
+            raise disk_error(self.path, self._sink.error)
 
     # ------------------------------------------------------------------ content
     def rope(self, t_ns: int, state: RopeState) -> None:
