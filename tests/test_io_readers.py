@@ -42,6 +42,27 @@ def test_topics_and_counts_match_what_was_written(log):
     assert [m.sequence for m in msgs] == list(range(len(msgs)))
 
 
+def test_topic_counts_match_the_messages(log, tmp_path):
+    from collections import Counter
+
+    with open_log(log.path) as reader:
+        counts = reader.topic_counts()
+        seen = Counter(m.topic for m in reader.messages())
+    assert counts == dict(seen) and set(counts) == set(log.topics)
+    if log.path.suffix == ".mcap":  # the same counts from a summary-less copy (linear read)
+        import warnings
+
+        from assistdlo.io.mcap_stream import scan
+
+        cut = tmp_path / "cut.mcap"
+        data = log.path.read_bytes()
+        cut.write_bytes(data[: len(data) - 8])  # the closing magic lost: no usable summary
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            with open_log(cut) as reader:
+                assert reader.topic_counts() == dict(seen) and scan(cut).end is not None
+
+
 def test_topic_filter(log):
     with open_log(log.path) as reader:
         msgs = list(reader.messages(["/vr/left/pose"]))

@@ -51,6 +51,8 @@ class LinearScan:
         By id, as the file defines them.
     log_times_ns : list[int]
         Log time of every complete message, in file order.
+    channel_counts : dict[int, int]
+        Complete messages per channel id.
     end : str or None
         Why reading stopped before a footer (``None``: the file is complete).
     has_summary : bool
@@ -61,6 +63,7 @@ class LinearScan:
     schemas: dict[int, Any] = field(default_factory=dict)
     channels: dict[int, Any] = field(default_factory=dict)
     log_times_ns: list[int] = field(default_factory=list)
+    channel_counts: dict[int, int] = field(default_factory=dict)
     end: str | None = None
     has_summary: bool = False
     attachments: list[Any] = field(default_factory=list)
@@ -120,6 +123,7 @@ def scan(path: str | Path, verify: bool = True) -> LinearScan:
                 out.end = rec[1]
             elif isinstance(rec, Message):
                 out.log_times_ns.append(int(rec.log_time))
+                out.channel_counts[rec.channel_id] = out.channel_counts.get(rec.channel_id, 0) + 1
             elif isinstance(rec, Schema):
                 out.schemas[rec.id] = rec
             elif isinstance(rec, Channel):

@@ -130,6 +130,10 @@ class LogReader(ABC):
         """Number of messages in the log."""
 
     @abstractmethod
+    def topic_counts(self) -> dict[str, int]:
+        """Topic -> number of messages (for :func:`assistdlo.io.audit.audit_streams`)."""
+
+    @abstractmethod
     def _iter(self, topics: set[str] | None) -> Iterator[tuple[str, int, str, Any]]:
         """(topic, log_time_ns, msgtype, decoded msg) in log-time order."""
 
@@ -255,6 +259,12 @@ class RosbagsReader(LogReader):
     def message_count(self) -> int:
         return int(self._reader.message_count)
 
+    def topic_counts(self) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for c in self._reader.connections:
+            out[c.topic] = out.get(c.topic, 0) + int(c.msgcount)
+        return out
+
     def _iter(self, topics: set[str] | None) -> Iterator[tuple[str, int, str, Any]]:
         conns = [c for c in self._reader.connections if topics is None or c.topic in topics]
         if not conns:
@@ -327,6 +337,26 @@ class McapReader(LogReader):
             return self._linear.n_messages
         stats = self._summary.statistics
         return int(stats.message_count) if stats is not None else -1
+
+    def topic_counts(self) -> dict[str, int]:
+        """Per topic; a file whose summary has no statistics is counted by one linear pass."""
+        if self._linear is None and self._summary.statistics is None:
+            from assistdlo.io.mcap_stream import scan
+
+            self._linear_counts = getattr(self, "_linear_counts", None) or scan(self.path, self.verify)
+            found = self._linear_counts
+        elif self._linear is not None:
+            found = self._linear
+        else:
+            per_channel = self._summary.statistics.channel_message_counts
+            out: dict[str, int] = {}
+            for cid, c in self._summary.channels.items():
+                out[c.topic] = out.get(c.topic, 0) + int(per_channel.get(cid, 0))
+            return out
+        out = {c.topic: 0 for c in found.channels.values()}
+        for cid, n in found.channel_counts.items():
+            out[found.channels[cid].topic] += n
+        return out
 
     def _iter(self, topics: set[str] | None) -> Iterator[tuple[str, int, str, Any]]:
         if topics is not None and not topics:
