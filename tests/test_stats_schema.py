@@ -146,7 +146,7 @@ def _summaries(tmp_path, raw_trials, n_participants=2):
     sub = raw_trials[raw_trials["participant"].isin(sorted(set(raw_trials["participant"]))[:n_participants])]
     for i, r in enumerate(sub.itertuples(index=False)):
         body = {"participant_id": r.participant, "expertise": r.expertise, "mode": r.mode,
-                "rope": r.rope, "trial_index": int(r.order), "duration_s": float(r.completion_time_s),
+                "rope": r.rope, "trial_index": int(r.order), "completion_time_s": float(r.completion_time_s),
                 "safety_stop_count": int(r.safety_stops), "bag": f"trial{i}.bag",
                 "commands": {"n": 10}}
         if i % 2:

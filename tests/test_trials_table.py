@@ -191,10 +191,15 @@ def test_meta_topic_and_manifest_merge(tmp_path):
 def test_summaries_with_trial_columns_pass_through():
     """Hand-made summaries that already hold a trial's columns (as schema.trials_from_summaries reads)."""
     flat = {"participant_id": "P3", "expertise": "expert", "mode": "sa-lb", "rope": "red",
-            "trial_index": 2, "duration_s": 31.5, "safety_stop_count": 0, "outcome": "success"}
+            "trial_index": 2, "completion_time_s": 31.5, "safety_stop_count": 0, "outcome": "success"}
     t = build_trial_table([("f.json", flat)], load_params()).table
     assert t.loc[0, ["participant", "mode", "rope", "order", "completion_time_s", "success"]].tolist() == \
         ["P3", "SA-LB", "Red", 2, 31.5, True]
+    # the log's length is never taken for a completion time (the bug of issue 12)
+    flat = {**flat, "duration_s": 40.0}
+    del flat["completion_time_s"]
+    t = build_trial_table([("g.json", flat)], load_params()).table
+    assert "completion_time_s" not in t.columns or t["completion_time_s"].isna().all()
 
 
 def test_trials_cli_errors(tmp_path, capsys):
@@ -290,3 +295,21 @@ def test_recorded_mode_falls_back_to_the_trial_condition(tmp_path, capsys):
     assert s["qp_corrections"] >= 0 and s["meta"]["mode"] == "Sa-Cbf"
     row = build_trial_table([("s", s)], load_params()).table.iloc[0]
     assert (row["mode"], row["recorded_mode"]) == ("SA-CBF", "SA-CBF")
+
+
+def test_stats_from_summaries_lists_the_excluded_trials(tmp_path, capsys):
+    from assistdlo.analysis.cli import main as stats_main
+    from assistdlo.analysis.schema import trials_from_summaries
+
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    no_start = {"mode": "sa-cbf", "recorded_mode": "sa-cbf", "inputs": ["a.bag"],
+                "trial_events": [{"t_s": 3.0, "event": "success"}], "meta": {"participant": "P1"}}
+    (runs / "a.sa-cbf.summary.json").write_text(json.dumps(no_start))
+    left_out: list[dict] = []
+    with pytest.raises(InputError, match=r"no usable trial \(1 excluded; .*no 'start'"):
+        trials_from_summaries([runs], load_params(), excluded=left_out)
+    assert [r["summary"] for r in left_out] == [str(runs / "a.sa-cbf.summary.json")]
+    assert stats_main(["--summaries", str(runs), "--out", str(tmp_path / "rep")]) == 2
+    err = capsys.readouterr().err
+    assert "no usable trial" in err and "Traceback" not in err

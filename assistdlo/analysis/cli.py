@@ -4,7 +4,7 @@ Usage::
 
     assistdlo-stats                                   # bundled reconstruction -> reports/
     assistdlo-stats --trials T.csv --survey S.csv --design design.toml --out reports/
-    assistdlo-stats --summaries runs/*/summary.json   # trial table from replay summaries
+    assistdlo-stats --summaries runs/                 # trial table from replay summaries
 
 The paper comparison is on for the bundled reconstruction only; ``--compare-paper``
 turns it on for other data of the paper's design, ``--no-compare-paper`` off.
@@ -36,8 +36,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trials", metavar="FILE", help="trial table (.csv/.parquet); default: bundled data")
     p.add_argument("--survey", metavar="FILE", help="questionnaire table (.csv/.parquet) for --trials "
                    "or --summaries; default: none (the bundled data brings its own)")
-    p.add_argument("--summaries", metavar="JSON", nargs="+",
-                   help="build the trial table from replay summary.json files instead of --trials")
+    p.add_argument("--summaries", metavar="PATH", nargs="+",
+                   help="build the trial table from replay summaries instead of --trials: "
+                   "<trial>.<mode>.summary.json files or the folders assistdlo replay wrote them to")
     p.add_argument("--design", metavar="TOML", help="study design file: level order and reference "
                    "levels, questionnaire items and scales, subgroups, time limit (see "
                    "data/study/design.toml); default: levels from the data in order of appearance")
@@ -63,7 +64,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.summaries and args.trials:
             print("assistdlo-stats: error: give --trials or --summaries, not both", file=sys.stderr)
             return 2
-        trials = trials_from_summaries(args.summaries, params) if args.summaries else args.trials
+        trials = args.trials
+        if args.summaries:
+            left_out: list[dict] = []
+            trials = trials_from_summaries(args.summaries, params, excluded=left_out)
+            for row in left_out:
+                print(f"assistdlo-stats: warning: excluded {row['summary']} (trial "
+                      f"{row.get('trial')}): {row['reason']}", file=sys.stderr)
         if args.survey and trials is None:
             print("assistdlo-stats: error: --survey needs --trials or --summaries (the bundled "
                   "data has its own questionnaire table)", file=sys.stderr)

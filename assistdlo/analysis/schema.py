@@ -28,23 +28,18 @@ allowed; ``expertise``, ``order`` and ``safety_stops`` are optional. Every probl
 reported as ``<file> row <n> (line <n+1>), column '<col>': ...`` in one
 :class:`TrialLogError` (an :class:`~assistdlo.errors.InputError`).
 
-Replay summaries: :func:`trials_from_summaries` reads the per-trial ``summary.json``
-that ``assistdlo replay`` writes and maps these keys (top level, or inside a
-``"trial"`` object) onto the trial columns:
-
-- ``participant`` (or ``participant_id``), ``expertise``, ``mode``, ``rope``, ``order`` (or
-  ``trial_index``)
-- ``success`` (bool) or ``outcome``: ``success``/``failure``/``time_limit``/``safety_stops``
-  (anything but ``success`` is a failure; ``time_limit``/``safety_stops`` also fill
-  ``failure_reason``)
-- ``completion_time_s`` (or ``duration_s``), ``safety_stops`` (or ``safety_stop_count``)
-
-Other top-level scalar keys are kept as extra columns.
+Replay summaries: :func:`trials_from_summaries` builds the table from the
+``<trial>.<mode>.summary.json`` files that ``assistdlo replay`` writes (or folders of
+them), through :mod:`assistdlo.analysis.trialtable`: trials from the recorded trial
+events, metadata from the manifest or ``/trial/meta``. A hand-made summary without
+events may carry the trial columns itself (top level, or inside a ``"trial"`` object):
+``participant`` (or ``participant_id``), ``expertise``, ``mode``, ``rope``, ``order`` (or
+``trial_index``), ``success`` or ``outcome``, ``completion_time_s`` (never the log's
+``duration_s``), ``safety_stops`` (or ``safety_stop_count``).
 """
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -370,52 +365,37 @@ def validate_survey(df: pd.DataFrame, trials: pd.DataFrame | None = None,
     return out
 
 
-_KEYMAP = {"participant_id": "participant", "trial_index": "order", "duration_s": "completion_time_s",
-           "safety_stop_count": "safety_stops"}
+def trials_from_summaries(paths: Iterable[str | Path], params: Params | None = None, *,
+                          excluded: list[dict] | None = None) -> pd.DataFrame:
+    """Build and validate a trial table from replay summaries (files or replay output folders).
 
+    The table is :func:`assistdlo.analysis.trialtable.build_trial_table`'s (the one place that
+    turns trial events into trials); trials it leaves out are not in the returned frame (use
+    :func:`~assistdlo.analysis.trialtable.table_from_summary_files` to see them and why).
 
-def trials_from_summaries(paths: Iterable[str | Path], params: Params | None = None) -> pd.DataFrame:
-    """Build and validate a trial table from replay ``summary.json`` files (keys: module doc).
+    Parameters
+    ----------
+    excluded : list, optional
+        Receives one dict per trial left out (``log``, ``summary``, ``trial``, ``reason``).
 
     Raises
     ------
     InputError
         A file is missing or not a JSON object; TrialLogError for schema problems.
     """
-    rows = []
-    names = []
-    for path in paths:
-        p = Path(path)
-        try:
-            data = json.loads(p.read_text(encoding="utf-8"))
-        except FileNotFoundError as err:
-            raise InputError(f"replay summary {str(p)!r} does not exist") from err
-        except json.JSONDecodeError as err:
-            raise InputError(f"replay summary {str(p)!r} is not valid JSON: {err}") from err
-        except UnicodeDecodeError as err:
-            raise InputError(f"replay summary {str(p)!r} is not a JSON text file (binary content, "
-                             f"e.g. a log file; give the summary.json that replay writes)") from err
-        except OSError as err:
-            raise InputError(f"replay summary {str(p)!r} could not be read: {err.strerror or err}") from err
-        if not isinstance(data, dict):
-            raise InputError(f"replay summary {str(p)!r} must be a JSON object, got {type(data).__name__}")
-        flat = {k: v for k, v in data.items() if not isinstance(v, (dict, list))}
-        if isinstance(data.get("trial"), dict):
-            flat.update({k: v for k, v in data["trial"].items() if not isinstance(v, (dict, list))})
-        row = {_KEYMAP.get(k, k): v for k, v in flat.items()}
-        if "success" not in row and "outcome" in row:
-            outcome = str(row["outcome"]).strip().lower()
-            row["success"] = outcome == "success"
-            if outcome in ("time_limit", "safety_stops"):
-                row.setdefault("failure_reason", outcome)
-        row["source_file"] = str(p)
-        rows.append(row)
-        names.append(p.name)
-    if not rows:
+    from assistdlo.analysis.trialtable import table_from_summary_files
+
+    params = params or Params()
+    tt = table_from_summary_files(list(paths), params)
+    if excluded is not None:
+        excluded.extend(tt.excluded.to_dict("records"))
+    if tt.table.empty and tt.excluded.empty:
         raise InputError("trials_from_summaries: no summary files given")
-    df = pd.DataFrame(rows)
-    for c in TRIAL_COLUMNS:
-        if c not in df.columns:
-            raise TrialLogError("replay summaries", [(None, c, "no summary has this key (or an alias: "
-                                                      f"{format_choices(k for k, v in _KEYMAP.items() if v == c) if c in _KEYMAP.values() else 'none'})")])
-    return validate_trials(df, params, source="replay summaries")
+    if tt.table.empty:
+        first = tt.excluded.iloc[0]
+        raise InputError(f"replay summaries: no usable trial ({len(tt.excluded)} excluded; "
+                         f"{first['summary']}: {first['reason']})")
+    missing = [c for c in TRIAL_COLUMNS if c not in tt.table.columns]
+    if missing:
+        raise TrialLogError("replay summaries", [(None, c, "no summary has this key") for c in missing])
+    return validate_trials(tt.table, params, source="replay summaries")

@@ -176,7 +176,8 @@ def _flat_row(summary: dict[str, Any]) -> dict[str, Any] | None:
     flat = {k: v for k, v in summary.items() if not isinstance(v, (dict, list))}
     if isinstance(summary.get("trial"), dict):
         flat.update({k: v for k, v in summary["trial"].items() if not isinstance(v, (dict, list))})
-    keymap = {"participant_id": "participant", "trial_index": "order", "duration_s": "completion_time_s",
+    # a log's length (duration_s) is never a completion time: a hand-made summary names its TCT
+    keymap = {"participant_id": "participant", "trial_index": "order",
               "safety_stop_count": "safety_stops"}
     row = {keymap.get(k, k): v for k, v in flat.items()}
     if "success" not in row and "outcome" in row:
@@ -333,8 +334,16 @@ def read_summaries(paths: Iterable[str | Path]) -> list[tuple[str, dict[str, Any
             data = json.loads(p.read_text(encoding="utf-8"))
         except FileNotFoundError as err:
             raise InputError(f"replay summary {str(p)!r} does not exist") from err
-        except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        except json.JSONDecodeError as err:
             raise InputError(f"replay summary {str(p)!r} is not valid JSON: {err}") from err
+        except UnicodeDecodeError as err:
+            raise InputError(f"replay summary {str(p)!r} is not a JSON text file (binary content, "
+                             "e.g. a log file; give the .summary.json that replay writes)") from err
+        except IsADirectoryError as err:
+            raise InputError(f"replay summary {str(p)!r} is a folder with no *.summary.json") from err
+        except OSError as err:
+            raise InputError(f"replay summary {str(p)!r} could not be read: {err.strerror or err}"
+                             ) from err
         if not isinstance(data, dict):
             raise InputError(f"replay summary {str(p)!r} must be a JSON object, got "
                              f"{type(data).__name__}")
