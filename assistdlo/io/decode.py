@@ -133,7 +133,7 @@ def _raw(msg: Any, where: str, valid: tuple[str, ...]) -> tuple[np.ndarray, str]
 
 
 _STDERR_LOCK = threading.Lock()
-_STDERR_SINK: list[Any] = []
+_STDERR_SINK: list[int] = []
 
 
 @contextlib.contextmanager
@@ -142,9 +142,11 @@ def _c_stderr() -> Iterator[list[str]]:
     out: list[str] = []
     with _STDERR_LOCK:
         try:
-            if not _STDERR_SINK:
-                _STDERR_SINK.append(tempfile.TemporaryFile())
-            sink = _STDERR_SINK[0].fileno()
+            if not _STDERR_SINK:  # one unlinked temporary file per process, as a bare fd
+                fd, name = tempfile.mkstemp(prefix="assistdlo-stderr-")
+                os.unlink(name)
+                _STDERR_SINK.append(fd)
+            sink = _STDERR_SINK[0]
             sys.stderr.flush()
             saved = os.dup(2)
         except (OSError, ValueError, AttributeError):  # no usable fd 2: decode uncaptured
