@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
+import re
 import shutil
 import tempfile
 from collections.abc import Iterator, Sequence
@@ -23,7 +24,8 @@ from pathlib import Path
 
 from assistdlo.errors import InputError
 
-__all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_files", "atomic_write_text", "disk_error"]
+__all__ = ["ATOMIC_TMP_RE", "atomic_path", "atomic_write_bytes", "atomic_write_files", "atomic_write_text",
+           "disk_error", "target_of"]
 
 
 @contextlib.contextmanager
@@ -102,6 +104,17 @@ _DISK_ERRORS = {errno.ENOSPC: "no space left on device (the disk is full)",
                 errno.EIO: "input/output error"}
 
 
+#: the names :func:`atomic_path` gives its temporaries: ``.<target name>.<8 random>.tmp<suffix>``
+ATOMIC_TMP_RE = re.compile(r"^\.(?P<name>.+)\.[A-Za-z0-9_]{8}\.tmp(\.[^/]*)?$")
+
+
+def target_of(path: str | Path) -> Path:
+    """The final path an :func:`atomic_path` temporary stands for (other paths unchanged)."""
+    path = Path(path)
+    m = ATOMIC_TMP_RE.match(path.name)
+    return path.with_name(m.group("name")) if m else path
+
+
 def disk_error(target: str | Path, err: OSError, kept: str | Path | None = None) -> InputError:
     """One clear :class:`InputError` for an ``OSError`` while writing ``target``.
 
@@ -109,6 +122,7 @@ def disk_error(target: str | Path, err: OSError, kept: str | Path | None = None)
     recording's ``.partial``); otherwise the message says the partial output
     was removed (what :func:`atomic_path` does).
     """
+    target = target_of(target)  # name the file the user asked for, not its hidden temporary
     reason = _DISK_ERRORS.get(err.errno or -1) or err.strerror or str(err)
     tail = (f"; what was written so far is kept in {str(kept)!r}" if kept is not None
             else "; the partial output was removed")

@@ -294,3 +294,34 @@ def test_full_disk_in_the_foxglove_output_stops_at_once_and_removes_it():
                         "[errno 28]; the partial output was removed"), r.stdout
     assert int(lines[1].split()[1]) < 150  # stopped at the first failed write (~110 of 300), not at close
     assert set(lines[2:]) == {".", ".."}
+
+
+_CLI_ON_FULL_DISK = textwrap.dedent("""
+    import sys
+    from assistdlo.cli import main
+    print("RC", main(sys.argv[2:]), flush=True)
+""")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("cmd", [
+    ["sim", "record", "--out", "/mnt/t.bag", "--duration", "2"],
+    ["replay", str(SAMPLES / "sample_trial.bag"), "--out", "/mnt/out"],
+])
+def test_cli_on_a_full_disk_is_one_clean_error(cmd):
+    # case 5: a full disk -> FoxgloveError / OSError tracebacks from replay and sim record
+    env = dict(os.environ, MUJOCO_GL="osmesa", PYOPENGL_PLATFORM="osmesa")
+    if shutil.which("unshare") is None or subprocess.run(["unshare", "-rm", "true"]).returncode:
+        pytest.skip("no user/mount namespaces here")
+    sh = f"mount -t tmpfs -o size=300k none /mnt && {sys.executable} -c \"$0\" \"$@\"; ls -aR /mnt"
+    r = subprocess.run(["unshare", "-rm", "sh", "-c", sh, _CLI_ON_FULL_DISK, "/mnt", *cmd],
+                       capture_output=True, text=True, timeout=600, env=env)
+    out = r.stdout + r.stderr
+    assert "Traceback (most recent call last)" not in out.replace('traceback: Some("Traceback', ""), out
+    assert "no space left on device" in out, out
+    if cmd[0] == "replay":  # the file asked for, not its hidden temporary
+        assert "cannot write '/mnt/out/sample_trial.sa-cbf.mcap': no space left" in out, out
+    rc = int(r.stdout.split("RC ", 1)[1].split()[0])
+    assert rc != 0
+    listing = r.stdout.split("RC ", 1)[1].split("\n", 1)[1]
+    assert ".tmp" not in listing and ".mcap\n" not in listing and ".bag\n" not in listing, listing

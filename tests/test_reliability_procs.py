@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from assistdlo.errors import InputError
-from assistdlo.files import atomic_path
+from assistdlo.files import atomic_path, target_of
 from assistdlo.io.procs import folder_lock, is_temporary, remove_stale_temporaries
 
 # a batch-like parent: a forkserver pool (as assistdlo.io.batch makes it) running long trials
@@ -86,6 +86,7 @@ def test_temporary_names_are_never_trials(tmp_path):
     with atomic_path(tmp_path / "trial_01.mcap") as tmp:
         tmp.write_bytes(b"x")
         assert is_temporary(tmp)  # the very name atomic_path makes
+        assert target_of(tmp) == tmp_path / "trial_01.mcap"  # what error messages name
     with atomic_path(tmp_path / "bag2", is_dir=True) as tmp:
         tmp.mkdir()
         assert is_temporary(tmp)

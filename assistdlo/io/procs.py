@@ -32,7 +32,6 @@ import contextlib
 import ctypes
 import errno
 import os
-import re
 import shutil
 import signal
 import sys
@@ -42,6 +41,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from assistdlo.errors import InputError
+from assistdlo.files import ATOMIC_TMP_RE
 
 __all__ = ["PR_SET_PDEATHSIG", "die_with_parent", "folder_lock", "is_temporary",
            "remove_stale_temporaries", "set_parent_death_signal"]
@@ -50,7 +50,7 @@ __all__ = ["PR_SET_PDEATHSIG", "die_with_parent", "folder_lock", "is_temporary",
 PR_SET_PDEATHSIG = 1
 
 #: ``.<target name>.<mkstemp's 8 random characters>.tmp<suffix>`` (assistdlo.files.atomic_path)
-_ATOMIC_TMP = re.compile(r"^\..+\.[A-Za-z0-9_]{8}\.tmp(\.[^/]*)?$")
+_ATOMIC_TMP = ATOMIC_TMP_RE
 #: a recording still being written, or whose writer died (assistdlo.online.record)
 _PARTIAL = ".partial"
 #: the lock file of :func:`folder_lock`
