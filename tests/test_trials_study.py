@@ -111,7 +111,7 @@ def test_another_mode_and_other_params_replay_again(study):
     cf = json.loads((d / "runs" / "P01_PT_Blue.sa-cbf.summary.json").read_text())
     assert cf["counterfactual"] is True and cf["outcome_source"] == "recorded events"
     # the mode sweep still tabulates its recorded-mode rows; the counterfactual ones are listed
-    out = _bash("assistdlo trials runs --out t2.csv --params design.toml", d)
+    out = _bash("assistdlo trials runs --out t2.csv --design design.toml", d)
     assert "8 trials of 2 participants" in out and "8 excluded" in out and "counterfactual" in out
     assert pd.read_csv(d / "t2.csv")["replay_mode"].eq("recorded").all()
     (d / "p.toml").write_text("[replay]\nscene_rate_hz = 5.0\n")

@@ -3,7 +3,7 @@
 Examples::
 
     assistdlo trials runs --out trials.csv
-    assistdlo trials runs/p01 runs/p02 --out trials.csv --params design.toml
+    assistdlo trials runs/p01 runs/p02 --out trials.csv --design design.toml
     assistdlo trials runs --out all.csv --allow-counterfactual
 
 One row per trial from each ``*.summary.json`` (rules:
@@ -23,7 +23,7 @@ import pandas as pd
 
 from assistdlo.errors import InputError
 from assistdlo.files import atomic_write_text
-from assistdlo.params import load_params
+from assistdlo.params import Params, load_params
 
 _MAX_LISTED = 20
 
@@ -36,9 +36,32 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default="trials.csv", metavar="CSV", help="table to write (default trials.csv)")
     p.add_argument("--params", metavar="FILE",
                    help="TOML overrides, e.g. [study] time_limit_s (default: the paper's 180 s)")
+    p.add_argument("--design", metavar="TOML",
+                   help="study design file (as assistdlo-stats --design reads it): its condition "
+                   "and object names are matched case-insensitively, its time_limit_s counts "
+                   "failures")
     p.add_argument("--allow-counterfactual", action="store_true",
                    help="keep replays under a mode other than the recorded one")
     p.set_defaults(func=run)
+
+
+def with_design(params: Params, design_path: str | Path) -> Params:
+    """``params`` with the study design's conditions, objects and time limit.
+
+    The design's names come first in ``study.modes``/``study.ropes`` (then the built-in mode
+    names, so a replay mode such as ``sa-cbf`` still maps onto ``SA-CBF``).
+    """
+    from assistdlo.analysis.design import load_design
+
+    design = load_design(design_path)
+    study: dict[str, object] = {}
+    if design.conditions:
+        study["modes"] = list(dict.fromkeys([*design.conditions, *params.study.modes]))
+    if design.objects:
+        study["ropes"] = list(dict.fromkeys([*design.objects, *params.study.ropes]))
+    if design.time_limit_s is not None:
+        study["time_limit_s"] = float(design.time_limit_s)
+    return params.replace(study=study) if study else params
 
 
 def _failed_replays(folders: list[Path]) -> list[dict]:
@@ -65,6 +88,8 @@ def run(args: argparse.Namespace) -> int:
     )
 
     params = load_params(args.params)
+    if args.design:
+        params = with_design(params, args.design)
     folders = [Path(p) for p in args.inputs]
     for f in folders:
         if not f.exists():
