@@ -232,3 +232,37 @@ def test_skeletonize_baseline_agrees_with_voronoi() -> None:
         d, _ = cKDTree(sk.nodes_px).query(vo.nodes_px)
         assert np.mean(d <= 2.0) >= 0.97
     assert len(sk.edges) >= len(sk.nodes_px)  # the figure-eight's cycles survive there too
+
+
+def test_medial_graph_radius_equals_a_kdtree_query_to_the_bit() -> None:
+    """The Voronoi-vertex radius (min over its ridge points) is exactly the nearest contour sample."""
+    from assistdlo.perception.trace import medial_graph
+
+    for m in (draw(s_curve(), 10), draw(figure_eight(), 12, closed=True)):
+        c = contour_samples(m, PP.contour_step_px)
+        g = medial_graph(m, c, PP.edge_samples)
+        ref, _ = cKDTree(c).query(g.nodes_px)
+        assert len(g.nodes_px) > 100
+        np.testing.assert_array_equal(g.radius_px, ref)
+        # and the trace with the k-d tree query gives the same bytes
+        from assistdlo.perception.trace import trace_graph
+
+        a = trace_graph(g.nodes_px, g.edges, g.lengths_px, c, PP, radius_px=g.radius_px)
+        b = trace_graph(g.nodes_px, g.edges, g.lengths_px, c, PP)
+        assert a.nodes_px.tobytes() == b.nodes_px.tobytes() and a.edges.tobytes() == b.edges.tobytes()
+
+
+def test_repeated_edges_and_self_loops_are_summed_like_scipy() -> None:
+    """The direct CSR build falls back to coo_matrix.tocsr (which sums) on repeated edges."""
+    from scipy.sparse import coo_matrix
+
+    from assistdlo.perception.trace import _symmetric
+
+    for edges in (np.array([[0, 1], [1, 2], [2, 0]]), np.array([[0, 1], [1, 0], [2, 2], [1, 2]])):
+        w = np.arange(1.0, len(edges) + 1)
+        g = _symmetric(3, edges, w)
+        i2, j2 = np.r_[edges[:, 0], edges[:, 1]], np.r_[edges[:, 1], edges[:, 0]]
+        ref = coo_matrix((np.r_[w, w], (i2, j2)), shape=(3, 3)).tocsr()
+        np.testing.assert_array_equal(g.indptr, ref.indptr)
+        np.testing.assert_array_equal(g.indices, ref.indices)
+        np.testing.assert_array_equal(g.data, ref.data)

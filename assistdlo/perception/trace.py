@@ -33,6 +33,8 @@ longest first, ``Trace.path`` the longest.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from itertools import chain
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -44,7 +46,10 @@ from assistdlo.params import Params, PerceptionParams
 from assistdlo.perception.mask import check_mask
 from assistdlo.perception.segment import perception_params
 
-__all__ = ["Trace", "contour_samples", "extract_trace", "prune_graph", "trace_graph", "voronoi_graph"]
+__all__ = [
+    "MedialGraph", "Trace", "contour_samples", "extract_trace", "medial_graph", "prune_graph", "trace_graph",
+    "voronoi_graph",
+]
 
 
 def _empty_int(shape: tuple[int, ...]) -> np.ndarray:
@@ -103,7 +108,7 @@ class Trace:
 
 def contour_samples(mask: np.ndarray, step_px: int) -> np.ndarray:
     """Every ``step_px``-th boundary pixel of every contour (outer and hole), shape (C, 2) (u, v)."""
-    m = check_mask(mask).astype(np.uint8)
+    m = np.ascontiguousarray(check_mask(mask)).view(np.uint8)  # no copy: findContours only reads it
     contours, _ = cv2.findContours(m, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
     step = max(1, int(step_px))
     parts = [c[::step, 0, :] for c in contours if len(c) >= 3]
@@ -118,9 +123,92 @@ def _inside(mask: np.ndarray, pts: np.ndarray) -> np.ndarray:
     u = np.rint(pts[:, 0]).astype(np.int64)
     v = np.rint(pts[:, 1]).astype(np.int64)
     ok = (u >= 0) & (u < w) & (v >= 0) & (v < h)
-    out = np.zeros(len(pts), dtype=bool)
-    out[ok] = mask[v[ok], u[ok]]
-    return out
+    ok[ok] = mask.ravel()[v[ok] * w + u[ok]]
+    return ok
+
+
+def _ridges(vor: Voronoi) -> np.ndarray:
+    """``vor.ridge_vertices`` as an (R, 2) int array (one flat pass over scipy's list of pairs)."""
+    rv = vor.ridge_vertices
+    flat = np.fromiter(chain.from_iterable(rv), dtype=np.int64)
+    if len(flat) != 2 * len(rv):  # every 2-D ridge is a segment; keep a general fallback anyway
+        return np.asarray([r for r in rv if len(r) == 2], dtype=np.int64).reshape(-1, 2)
+    return flat.reshape(-1, 2)
+
+
+class MedialGraph(NamedTuple):
+    """The Voronoi medial-axis graph of one mask (:func:`medial_graph`)."""
+
+    nodes_px: np.ndarray  # (V, 2) float64, pixel (u, v)
+    edges: np.ndarray  # (E, 2) int, indices into nodes_px
+    lengths_px: np.ndarray  # (E,) float64
+    radius_px: np.ndarray  # (V,) float64, distance of each node to its nearest contour sample
+
+
+def _empty_graph() -> MedialGraph:
+    return MedialGraph(np.zeros((0, 2)), _empty_int((0, 2)), np.zeros(0), np.zeros(0))
+
+
+def _vertex_radius(vor: Voronoi, ridges: np.ndarray, vin: np.ndarray) -> np.ndarray:
+    """Distance of every Voronoi vertex to its nearest input point, shape (V,) (inf where not ``vin``).
+
+    A Voronoi vertex is the centre of an empty circle through the input points
+    of its ridges, so the nearest sample is one of them: the minimum over the
+    (at most a few) ridge points equals a k-d tree query over all samples, to
+    the bit (the same ``sqrt(du**2 + dv**2)``), without building the tree.
+    """
+    pts = vor.points
+    site = vor.ridge_points  # (R, 2), the two input points each ridge separates
+    v = np.concatenate([ridges[:, 0], ridges[:, 0], ridges[:, 1], ridges[:, 1]])
+    s = np.concatenate([site[:, 0], site[:, 1], site[:, 0], site[:, 1]])
+    keep = v >= 0
+    keep[keep] = vin[v[keep]]
+    v, s = v[keep], s[keep]
+    du = vor.vertices[v, 0] - pts[s, 0]
+    dv = vor.vertices[v, 1] - pts[s, 1]
+    radius = np.full(len(vor.vertices), np.inf)
+    np.minimum.at(radius, v, np.sqrt(du * du + dv * dv))
+    return radius
+
+
+def medial_graph(mask: np.ndarray, contour_px: np.ndarray, edge_samples: int) -> MedialGraph:
+    """Voronoi vertices and edges of ``contour_px`` that lie inside ``mask``, with their radii.
+
+    ``mask`` is (H, W) bool; ``contour_px`` (C, 2) the contour samples (u, v).
+    """
+    if len(contour_px) < 4:
+        return _empty_graph()
+    try:
+        vor = Voronoi(contour_px)
+    except (QhullError, ValueError):
+        return _empty_graph()  # degenerate (collinear) samples: a one-pixel line has no medial axis
+    verts = vor.vertices  # (V, 2)
+    all_ridges = _ridges(vor)
+    vin = _inside(mask, verts)
+    ok = (all_ridges >= 0).all(axis=1)
+    ridges = all_ridges[ok]
+    ridges = ridges[vin[ridges[:, 0]] & vin[ridges[:, 1]]]
+    if len(ridges) == 0:
+        return _empty_graph()
+    a, b = verts[ridges[:, 0]], verts[ridges[:, 1]]
+    length = np.linalg.norm(b - a, axis=1)
+    n = np.maximum(int(edge_samples), np.ceil(length).astype(np.int64))  # samples per edge
+    edge_of = np.repeat(np.arange(len(ridges)), n)
+    start = np.cumsum(n) - n
+    k = np.arange(n.sum()) - np.repeat(start, n)  # 0..n-1 within each edge
+    t = (k + 1.0) / (np.repeat(n, n) + 1.0)
+    pts = a[edge_of] + t[:, None] * (b - a)[edge_of]
+    # both ends of every edge are inside the image, so its samples are too: a flat lookup, no bounds
+    w = mask.shape[1]
+    sample_in = mask.ravel()[np.rint(pts[:, 1]).astype(np.int64) * w + np.rint(pts[:, 0]).astype(np.int64)]
+    bad = np.zeros(len(ridges), dtype=bool)
+    bad[edge_of[~sample_in]] = True
+    ridges, length = ridges[~bad], length[~bad]
+    used = np.zeros(len(verts), dtype=bool)  # np.unique(ridges, return_inverse=True) without the sort
+    used[ridges.ravel()] = True
+    new_id = np.cumsum(used) - 1
+    radius = _vertex_radius(vor, all_ridges, used)
+    return MedialGraph(verts[used], new_id[ridges], length, radius[used])
 
 
 def voronoi_graph(
@@ -134,34 +222,7 @@ def voronoi_graph(
     edges : (E, 2) int, indices into ``nodes_px``
     lengths : (E,) float64, pixels
     """
-    empty = (np.zeros((0, 2)), _empty_int((0, 2)), np.zeros(0))
-    if len(contour_px) < 4:
-        return empty
-    try:
-        vor = Voronoi(contour_px)
-    except (QhullError, ValueError):
-        return empty  # degenerate (collinear) samples: a one-pixel line has no medial axis
-    verts = vor.vertices  # (V, 2)
-    ridges = np.asarray(vor.ridge_vertices, dtype=np.int64).reshape(-1, 2)
-    vin = _inside(mask, verts)
-    ok = (ridges >= 0).all(axis=1)
-    ridges = ridges[ok]
-    ridges = ridges[vin[ridges[:, 0]] & vin[ridges[:, 1]]]
-    if len(ridges) == 0:
-        return empty
-    a, b = verts[ridges[:, 0]], verts[ridges[:, 1]]
-    length = np.linalg.norm(b - a, axis=1)
-    n = np.maximum(int(edge_samples), np.ceil(length).astype(np.int64))  # samples per edge
-    edge_of = np.repeat(np.arange(len(ridges)), n)
-    start = np.cumsum(n) - n
-    k = np.arange(n.sum()) - np.repeat(start, n)  # 0..n-1 within each edge
-    t = (k + 1.0) / (np.repeat(n, n) + 1.0)
-    pts = a[edge_of] + t[:, None] * (b - a)[edge_of]
-    bad = np.zeros(len(ridges), dtype=bool)
-    bad[edge_of[~_inside(mask, pts)]] = True
-    ridges, length = ridges[~bad], length[~bad]
-    used, inverse = np.unique(ridges, return_inverse=True)
-    return verts[used], inverse.reshape(-1, 2), length
+    return medial_graph(mask, contour_px, edge_samples)[:3]
 
 
 def _argmax_finite(dist: np.ndarray) -> np.ndarray:
@@ -258,11 +319,23 @@ def prune_graph(
 
 
 def _symmetric(n: int, edges: np.ndarray, lengths: np.ndarray) -> csr_matrix:
-    """Symmetric CSR adjacency with edge lengths (coincident vertices stay connected)."""
+    """Symmetric CSR adjacency with edge lengths (coincident vertices stay connected).
+
+    The canonical CSR (column indices sorted in each row) is built directly; a
+    graph with repeated edges or self-loops goes through ``coo_matrix.tocsr``,
+    which sums them.
+    """
     w = np.maximum(lengths, 1e-9)
+    w2 = np.concatenate([w, w])
     i2 = np.concatenate([edges[:, 0], edges[:, 1]])
     j2 = np.concatenate([edges[:, 1], edges[:, 0]])
-    return coo_matrix((np.concatenate([w, w]), (i2, j2)), shape=(n, n)).tocsr()
+    order = np.lexsort((j2, i2))
+    i_s, j_s = i2[order], j2[order]
+    if len(order) > 1 and ((i_s[1:] == i_s[:-1]) & (j_s[1:] == j_s[:-1])).any():
+        return coo_matrix((w2, (i2, j2)), shape=(n, n)).tocsr()
+    indptr = np.zeros(n + 1, dtype=np.int32)
+    np.cumsum(np.bincount(i_s, minlength=n), out=indptr[1:])
+    return csr_matrix((w2[order], j_s.astype(np.int32), indptr), shape=(n, n))
 
 
 def extract_trace(mask: np.ndarray, params: Params | PerceptionParams | None = None) -> Trace:
@@ -276,12 +349,17 @@ def extract_trace(mask: np.ndarray, params: Params | PerceptionParams | None = N
         k = 2 * int(pp.mask_erode_px) + 1
         m = cv2.erode(m.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
     contour = contour_samples(m, pp.contour_step_px)
-    nodes, edges, lengths = voronoi_graph(m, contour, pp.edge_samples)
-    return trace_graph(nodes, edges, lengths, contour, pp)
+    g = medial_graph(m, contour, pp.edge_samples)
+    return trace_graph(g.nodes_px, g.edges, g.lengths_px, contour, pp, radius_px=g.radius_px)
 
 
 def trace_graph(
-    nodes: np.ndarray, edges: np.ndarray, lengths: np.ndarray, contour: np.ndarray, pp: PerceptionParams
+    nodes: np.ndarray,
+    edges: np.ndarray,
+    lengths: np.ndarray,
+    contour: np.ndarray,
+    pp: PerceptionParams,
+    radius_px: np.ndarray | None = None,
 ) -> Trace:
     """Endpoints, pruning, ordering and resampling of a medial-axis graph (steps 3-5).
 
@@ -291,12 +369,16 @@ def trace_graph(
     edges : (E, 2) int
     lengths : (E,) float, pixels
     contour : (C, 2) float, the mask's contour samples (for the rope width)
+    radius_px : (V,) float, optional
+        Each node's distance to the nearest contour sample (:func:`medial_graph` has it);
+        queried from a k-d tree of ``contour`` when omitted.
     """
     if len(edges) == 0:
         return Trace.empty(contour)
     n = len(nodes)
     G = _symmetric(n, edges, lengths)
-    n_comp, comp = connected_components(G, directed=False)
+    # G is symmetric: its strong components are the undirected ones, without scipy's transpose
+    n_comp, comp = connected_components(G, directed=True, connection="strong")
     comp_nodes = np.bincount(comp, minlength=n_comp)
     comp_edges = np.bincount(comp[edges[:, 0]], minlength=n_comp)
     comp_len = np.bincount(comp[edges[:, 0]], weights=lengths, minlength=n_comp)
@@ -334,7 +416,10 @@ def trace_graph(
     min_branch = float(pp.min_branch_px)
     if pp.min_branch_widths > 0:
         main = np.asarray(comps[0][1])
-        radius, _ = cKDTree(contour).query(nodes[main])  # inscribed radius along the main path
+        if radius_px is None:
+            radius, _ = cKDTree(contour).query(nodes[main])  # inscribed radius along the main path
+        else:
+            radius = radius_px[main]
         min_branch = max(min_branch, pp.min_branch_widths * 2.0 * float(np.median(radius)))
     alive = prune_graph(n, edges, protected, lengths, min_branch, G)
     traced = np.zeros(n, dtype=bool)
