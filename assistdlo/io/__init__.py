@@ -29,13 +29,14 @@ synthetic
 
 Determinism
 -----------
-For the same logs and parameters, ``<trial>.mcap``, ``<trial>.summary.json``
+For the same logs and parameters, ``<trial>.<mode>.mcap``, ``<trial>.<mode>.summary.json``
 and the batch ``index.csv`` are byte-identical whatever ``--workers`` or
-executor; ``<trial>.timing.json`` (wall-clock latencies per stage, real-time
-factor) is the only output that changes between runs.
+executor; ``<trial>.<mode>.timing.json`` (wall-clock latencies per stage, real-time
+factor) is the only output that changes between runs. (:func:`~assistdlo.io.replay.replay_trial`
+called from Python names them ``<trial>.*``.)
 
 Replay of the bundled sample, then open the result in Foxglove (File > Open
-local file, or ``foxglove-studio reports/replay/sample_trial.mcap``)::
+local file, or ``foxglove-studio reports/replay/sample_trial.sa-cbf.mcap``)::
 
     assistdlo replay data/samples/sample_trial.bag --mode sa-cbf --out reports/replay
     assistdlo replay 'logs/*.bag' --workers 2 --out reports/replay   # batch + index.csv
