@@ -38,7 +38,7 @@ def compile_and_render(latex_dir: Path, tmp: Path) -> Path:
     exe, ppm = shutil.which("pdflatex"), shutil.which("pdftoppm")
     if exe is None or ppm is None:
         why = "pdflatex/pdftoppm missing (Debian texlive-latex-base texlive-latex-recommended poppler-utils)"
-        if os.environ.get("CI"):
+        if os.environ.get("ASSISTDLO_REQUIRE_TEX") or os.environ.get("CI"):
             pytest.fail(why)
         pytest.skip(why)
     build = tmp / "tex"
