@@ -25,7 +25,7 @@ from pathlib import Path
 from assistdlo.errors import InputError
 
 __all__ = ["ATOMIC_TMP_RE", "atomic_path", "atomic_write_bytes", "atomic_write_files", "atomic_write_text",
-           "disk_error", "target_of"]
+           "disk_error", "prepare_target", "target_of"]
 
 
 @contextlib.contextmanager
@@ -47,17 +47,7 @@ def atomic_path(target: str | Path, *, suffix: str | None = None, is_dir: bool =
     is_dir : bool
         The writer creates a directory (e.g. a ROS 2 bag folder).
     """
-    target = Path(target)
-    _check_target(target, is_dir)
-    try:
-        target.parent.mkdir(parents=True, exist_ok=True)
-    except (FileExistsError, NotADirectoryError) as err:
-        raise InputError(
-            f"cannot write {str(target)!r}: a part of its folder {str(target.parent)!r} is a file"
-        ) from err
-    except OSError as err:
-        raise InputError(f"cannot write {str(target)!r}: cannot create its folder "
-                         f"{str(target.parent)!r}: {err.strerror or err}") from err
+    target = prepare_target(target, is_dir)
     suffix = target.suffix if suffix is None else suffix
     try:
         fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=f".tmp{suffix}", dir=target.parent)
@@ -78,6 +68,26 @@ def atomic_path(target: str | Path, *, suffix: str | None = None, is_dir: bool =
         elif tmp.exists():
             tmp.unlink()
         raise
+
+
+def prepare_target(target: str | Path, is_dir: bool = False) -> Path:
+    """Check that ``target`` may be (re)written and create its folder; InputError otherwise.
+
+    What :func:`atomic_path` does before it writes; for writers that name their
+    own files (the session recorder's ``.partial``).
+    """
+    target = Path(target)
+    _check_target(target, is_dir)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError) as err:
+        raise InputError(
+            f"cannot write {str(target)!r}: a part of its folder {str(target.parent)!r} is a file"
+        ) from err
+    except OSError as err:
+        raise InputError(f"cannot write {str(target)!r}: cannot create its folder "
+                         f"{str(target.parent)!r}: {err.strerror or err}") from err
+    return target
 
 
 def _check_target(target: Path, is_dir: bool) -> None:

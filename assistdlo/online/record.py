@@ -52,7 +52,7 @@ import cv2
 import numpy as np
 
 from assistdlo.errors import InputError
-from assistdlo.files import atomic_write_files, disk_error
+from assistdlo.files import atomic_write_files, disk_error, prepare_target
 from assistdlo.io.messages import MessageFactory, to_ns
 from assistdlo.io.topics import TopicMap, default_topic_map
 from assistdlo.io.writers import McapRosWriter, open_writer, ros_version_of
@@ -180,11 +180,13 @@ class SessionRecorder:
         self.f = MessageFactory(ros_version_of(self.fmt))
         #: the file being written: ``<path>.partial`` for MCAP (renamed by close), else ``path``
         self.writing_path = partial_path(self.path) if self.fmt == "mcap" else self.path
+        if self.fmt == "mcap":  # the final name must be writable: refuse now, not at close
+            prepare_target(self.path)
+            prepare_target(self.writing_path)
         #: the prompts file (None without prompts), written now
         self.prompts_path = write_prompts(self.path, prompts) if prompts else None
         try:
             if self.fmt == "mcap":
-                self.path.parent.mkdir(parents=True, exist_ok=True)
                 self._writer = McapRosWriter(self.writing_path, "ros1", in_place=True)
             else:
                 self._writer = open_writer(self.path, self.fmt)
