@@ -481,9 +481,10 @@ class AdaptiveParams:
         gt=0,
     )
     prior_struggle: float = P(
-        0.5, "-", "ours",
-        "struggle score assumed before the window has filled, blended out as it fills: the "
-        "midpoint, so no expertise group is presumed",
+        0.3, "-", "ours",
+        "struggle score assumed before the window has filled, blended out as it fills: a third of "
+        "the way up the struggle ramp, so an unknown operator starts with a little authority and "
+        "evidence, not a presumed expertise group, decides the rest",
         ge=0, le=1,
     )
     grasp_radius_m: float = P(
@@ -496,6 +497,12 @@ class AdaptiveParams:
         0.01, "m/s", "ours",
         "an approach sample slower than this outside the grasp radius is hesitation: a resting VR "
         "hand drifts 1-3 mm/s, deliberate reaches run at 5-30 cm/s",
+        gt=0,
+    )
+    hesitation_lowpass_s: float = P(
+        0.5, "s", "ours",
+        "time constant of the low-passed hand velocity that hesitation is judged on: a 0.3 Hz "
+        "cut-off averages out tremor (4-12 Hz) and corrective sub-movements (2-5 Hz)",
         gt=0,
     )
     min_path_m: float = P(

@@ -10,7 +10,7 @@ from __future__ import annotations
 import copy
 import inspect
 
-from assistdlo.assist.modes import MODES, Mode, _mode_class
+from assistdlo.assist.modes import ALL_MODES, MODES, Mode, _mode_class
 from assistdlo.assist.ropeindex import IndexCache
 from assistdlo.errors import InputError, format_choices
 from assistdlo.params import Params
@@ -48,14 +48,14 @@ class BimanualAssist:
 
     Parameters
     ----------
-    mode : {'pt', 'va', 'sa-lb', 'sa-cbf'}
+    mode : {'pt', 'va', 'sa-lb', 'sa-cbf', 'adaptive'}
     params : Params
     cache : IndexCache, optional
         The KD-tree cache both arms share (it holds only data derived from the
         rope state, keyed by the state object, so sharing it is safe).
     **kwargs
-        Further mode arguments (``intent=``, and for SA-CBF ``solver=``,
-        ``funnels=``); each mode gets those it accepts, so a live switch to PT
+        Further mode arguments (``intent=``, for SA-CBF and adaptive ``solver=``,
+        ``funnels=``, for adaptive ``authority=``); each mode gets those it accepts, so a live switch to PT
         ignores ``solver=``. Objects are templates: each arm gets its own copy
         (``clone()`` where the object has one, e.g. a QP solver, else
         ``copy.deepcopy``) at every :meth:`set_mode`, so no warm start, target
@@ -68,11 +68,13 @@ class BimanualAssist:
     """
 
     def __init__(self, mode: str, params: Params, *, cache: IndexCache | None = None, **kwargs) -> None:
-        valid = set().union(*(_keywords(_mode_class(m)) for m in MODES)) - {"cache"}
+        fixed = set().union(*(_keywords(_mode_class(m)) for m in MODES)) - {"cache"}
+        extra = sorted(set().union(*(_keywords(_mode_class(m)) for m in ALL_MODES)) - {"cache"} - fixed)
         for key in kwargs:
-            if key not in valid:
-                raise InputError(f"BimanualAssist mode argument must be {format_choices(sorted(valid))}, "
-                                 f"got {key!r}")
+            if key not in fixed and key not in extra:
+                # the fixed modes' arguments first, then those only the adaptive mode takes
+                raise InputError(f"BimanualAssist mode argument must be {format_choices(sorted(fixed))}, "
+                                 f"got {key!r} (or, for the adaptive mode, {format_choices(extra)})")
         self.params = params
         self._kwargs = kwargs
         self.cache = cache if cache is not None else IndexCache()

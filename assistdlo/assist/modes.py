@@ -1,4 +1,4 @@
-"""The four control modes (PT, VA, SA-LB, SA-CBF) behind one per-arm interface.
+"""The control modes (PT, VA, SA-LB, SA-CBF and ``adaptive``) behind one per-arm interface.
 
 ``mode.step(rope, inp, t) -> ArmCommand`` for one arm; :class:`~assistdlo.assist.bimanual.BimanualAssist`
 runs one mode instance per arm with a shared KD-tree cache.
@@ -43,9 +43,12 @@ from assistdlo.errors import InputError, format_choices
 from assistdlo.params import Params
 from assistdlo.types import ARMS, ArmCommand, ArmInput, Pose, RopeState
 
-__all__ = ["MODES", "Mode", "make_mode"]
+__all__ = ["ALL_MODES", "MODES", "Mode", "make_mode"]
 
+# the paper's four fixed modes (the study's conditions), and with them the fifth, adaptive one
+# (:mod:`~assistdlo.assist.adaptive`: VA blended towards SA-CBF by an online authority alpha)
 MODES = ("pt", "va", "sa-lb", "sa-cbf")
+ALL_MODES = (*MODES, "adaptive")
 
 
 class _Out:
@@ -321,12 +324,12 @@ def make_mode(name: str, arm: str, params: Params, **kwargs) -> Mode:
 
     Parameters
     ----------
-    name : {'pt', 'va', 'sa-lb', 'sa-cbf'}
+    name : {'pt', 'va', 'sa-lb', 'sa-cbf', 'adaptive'}
     arm : {'left', 'right'}
     params : Params
     **kwargs
-        Passed to the mode (``intent=``, ``cache=``, and for SA-CBF ``solver=``,
-        ``funnels=``).
+        Passed to the mode (``intent=``, ``cache=``, for SA-CBF and adaptive
+        ``solver=``, ``funnels=``, for adaptive ``authority=``).
 
     Raises
     ------
@@ -338,10 +341,14 @@ def make_mode(name: str, arm: str, params: Params, **kwargs) -> Mode:
 
 def _mode_class(name: str) -> type[Mode]:
     """The class of mode ``name`` (case-insensitive); InputError listing the valid names."""
+    from assistdlo.assist.adaptive import AdaptiveAssist
     from assistdlo.assist.sacbf import ControlBarrierAssist
 
-    classes = {"pt": PassThrough, "va": VisualAssist, "sa-lb": LinearBlend, "sa-cbf": ControlBarrierAssist}
+    classes = {"pt": PassThrough, "va": VisualAssist, "sa-lb": LinearBlend, "sa-cbf": ControlBarrierAssist,
+               "adaptive": AdaptiveAssist}
     key = name.lower() if isinstance(name, str) else name
     if key not in classes:
-        raise InputError(f"mode must be {format_choices(MODES)}, got {name!r}")
+        # the fixed modes first: the paper's conditions, then the adaptive one
+        raise InputError(f"mode must be {format_choices(MODES)}, got {name!r} (or 'adaptive', "
+                         f"VA blended towards SA-CBF by an online authority)")
     return classes[key]

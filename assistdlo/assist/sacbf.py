@@ -126,6 +126,17 @@ class ControlBarrierAssist(Mode):
         return self._barrier
 
     def _compute(self, rope, inp, t):
+        x_h, v_h, x_r, q_prev = self._prepare(inp)
+        if inp.gripper_closed:  # post-grasp handover, then free tracking
+            return self._grasp_step(inp, t, x_h, x_r, q_prev)
+        self._grasp = None
+        target = self._assist_target(rope, inp, t)
+        if target is None:
+            return self._pass(inp, {"assist_unavailable"})
+        return self._approach_step(rope, inp, target, x_h, v_h, x_r, q_prev, 1.0)
+
+    def _prepare(self, inp) -> tuple[list[float], list[float], list[float], list[float]]:
+        """This step's human position and velocity, x_r and the previous orientation (lists of floats)."""
         # scalar arithmetic on lists of floats: numpy calls on 3-vectors cost more than the maths
         x_h = inp.human.position.tolist()
         v_h = self._human_velocity(inp.stamp, x_h)
@@ -135,27 +146,32 @@ class ControlBarrierAssist(Mode):
         else:
             x_r = inp.robot.position.tolist()
         q_prev = last[1] if last is not None else inp.human.quaternion.tolist()
+        return x_h, v_h, x_r, q_prev
 
-        if inp.gripper_closed:  # post-grasp handover, then free tracking
-            if self._grasp is None:
-                self._grasp = (t, x_r, q_prev)
-            t0, x_g, q_g = self._grasp
-            eta = 1.0 if self.c.handover_s <= 0.0 else min(1.0, max(0.0, (t - t0) / self.c.handover_s))
-            x = [(1.0 - eta) * x_g[k] + eta * x_h[k] for k in range(3)]
-            q = slerp_floats(q_g, inp.human.quaternion.tolist(), eta)
-            flags = {"handover"} if eta < 1.0 else set()
-            return _Out(x, q, "grasp", engaged=eta < 1.0, flags=flags, diagnostics={"eta": eta})
-        self._grasp = None
+    def _grasp_step(self, inp, t, x_h, x_r, q_prev) -> _Out:
+        """Gripper closed: the pose at closure blended back to the human's over ``handover_s``."""
+        if self._grasp is None:
+            self._grasp = (t, x_r, q_prev)
+        t0, x_g, q_g = self._grasp
+        eta = 1.0 if self.c.handover_s <= 0.0 else min(1.0, max(0.0, (t - t0) / self.c.handover_s))
+        x = [(1.0 - eta) * x_g[k] + eta * x_h[k] for k in range(3)]
+        q = slerp_floats(q_g, inp.human.quaternion.tolist(), eta)
+        flags = {"handover"} if eta < 1.0 else set()
+        return _Out(x, q, "grasp", engaged=eta < 1.0, flags=flags, diagnostics={"eta": eta})
 
-        target = self._assist_target(rope, inp, t)
-        if target is None:
-            return self._pass(inp, {"assist_unavailable"})
+    def _approach_step(self, rope, inp, target, x_h, v_h, x_r, q_prev, authority: float) -> _Out:
+        """Gripper open with a target: pass-through outside the engagement zone, else the CBF QP.
+
+        ``authority`` in [0, 1] scales the engagement radius and the attraction
+        ``v_target`` (1 for SA-CBF; the ``adaptive`` mode's alpha). The QP and its
+        barrier constraint are the same whatever it is.
+        """
         memo = self._target_floats
         if memo is None or memo[0] is not target:
             memo = self._target_floats = (target, target.position.tolist(), target.quaternion.tolist())
         x_a = memo[1]
         d = math.dist(x_h, x_a)
-        eps_e = self.c.engagement_radius_m
+        eps_e = self.c.engagement_radius_m * authority
         if d >= eps_e:
             out = self._pass(inp)
             out.target = target
@@ -163,7 +179,8 @@ class ControlBarrierAssist(Mode):
             return out
 
         dta = self.dt_attract
-        v_target = [(x_a[0] - x_r[0]) / dta, (x_a[1] - x_r[1]) / dta, (x_a[2] - x_r[2]) / dta]
+        v_target = [(x_a[0] - x_r[0]) / dta * authority, (x_a[1] - x_r[1]) / dta * authority,
+                    (x_a[2] - x_r[2]) / dta * authority]
         speed_h = math.sqrt(v_h[0] * v_h[0] + v_h[1] * v_h[1] + v_h[2] * v_h[2])
         breakaway = (
             v_h[0] * v_target[0] + v_h[1] * v_target[1] + v_h[2] * v_target[2] < 0.0
