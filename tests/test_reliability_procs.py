@@ -20,17 +20,21 @@ from assistdlo.io.procs import folder_lock, is_temporary, remove_stale_temporari
 _PARENT = textwrap.dedent("""
     import multiprocessing as mp, os, sys, time
     from concurrent.futures import ProcessPoolExecutor
-    from assistdlo.io.procs import die_with_parent
+    from assistdlo.io.procs import worker_init
 
     def trial(k):
         time.sleep(600)
+
+    def own_init():  # the pool's own initializer, as io.batch has one
+        import signal
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
 
     if __name__ == "__main__":
         ctx = mp.get_context("forkserver")
         use = sys.argv[1] == "hygiene"
         ex = ProcessPoolExecutor(max_workers=2, mp_context=ctx,
-                                 initializer=die_with_parent if use else None,
-                                 initargs=(os.getpid(),) if use else ())
+                                 initializer=worker_init if use else own_init,
+                                 initargs=(os.getpid(), own_init) if use else ())
         futs = [ex.submit(trial, k) for k in range(4)]
         time.sleep(3)  # both workers run a trial
         from multiprocessing import forkserver, resource_tracker

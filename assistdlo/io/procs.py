@@ -37,14 +37,14 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from assistdlo.errors import InputError
 from assistdlo.files import ATOMIC_TMP_RE
 
 __all__ = ["PR_SET_PDEATHSIG", "die_with_parent", "folder_lock", "is_temporary",
-           "remove_stale_temporaries", "set_parent_death_signal"]
+           "remove_stale_temporaries", "set_parent_death_signal", "worker_init"]
 
 #: linux/prctl.h
 PR_SET_PDEATHSIG = 1
@@ -141,6 +141,17 @@ def die_with_parent(batch_pid: int, grace_s: float = 5.0, poll_s: float = 0.5) -
         os._exit(1)
 
     threading.Thread(target=watch, name="parent-watchdog", daemon=True).start()
+
+
+def worker_init(batch_pid: int, then: Callable[[], None] | None = None) -> None:
+    """:func:`die_with_parent`, then the pool's own initializer ``then`` (a module-level function).
+
+    The one-line form for an existing pool: ``ProcessPoolExecutor(..., initializer=worker_init,
+    initargs=(os.getpid(), _worker_init))``.
+    """
+    die_with_parent(batch_pid)
+    if then is not None:
+        then()
 
 
 def is_temporary(path: str | Path) -> bool:
