@@ -163,3 +163,15 @@ def test_missing_or_empty_streams_warn_or_fail_strict():
                                              r".* \(--strict\)"):
         raise_if_strict(issues, strict=True, where="t.bag")
     assert raise_if_strict([], strict=True, where="t.bag") == []
+
+
+def test_tiny_coarse_voxel_is_a_config_error(tmp_path, capsys):
+    # case 5: `[perception] voxel_coarse_m = 1e-12` ended in an Open3D RuntimeError
+    from assistdlo.cli import main
+
+    toml = tmp_path / "p.toml"
+    toml.write_text("[perception]\nvoxel_coarse_m = 1e-12\n")
+    assert main(["replay", str(SAMPLES / "sample_trial.bag"), "--params", str(toml),
+                 "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "voxel_coarse_m must be >= 0.001 m, got 1e-12" in err and err.count("\n") == 1
