@@ -8,6 +8,21 @@ Examples::
     assistdlo online --sim --switch 5:pt --switch 10:sa-lb
     assistdlo online --ros --mode sa-cbf --record trial.bag   # inside a ROS 1 environment
     assistdlo online --sim --participant P07 --expertise naive --trial 3 --start-on operator
+    assistdlo online --sim --input foxglove              # drive it yourself from Foxglove
+    assistdlo online --sim --input keyboard              # ... or from this terminal (keys below)
+
+Teleop (--input foxglove / keyboard; the scripted operator is off): Foxglove's
+Teleop panel publishes geometry_msgs/Twist on /cmd_vel (m/s, world frame, the
+driven arm's hand; --speed-scale, clamped to v_max), a gamepad sensor_msgs/Joy
+(left stick x/y, right stick z/yaw, A gripper, B other arm, Y next mode), the
+3D panel's pose/point publish tool "move the hand above this point"; live
+parameters (mode, sa_cbf gamma/sigma/zeta/epsilon/funnels/engagement radius,
+sa_lb h/c/r, scripted operator on/off) and services start_trial, mark_success,
+mark_failure, reset_rope, emergency_stop, release_emergency_stop. A silent
+input holds the hand. With --ros a dead-man applies: hold the gamepad's LB or
+publish on /teleop/keepalive at >= 10 Hz. Control is served on loopback only
+unless --allow-remote-control (the protocol has no authentication; --tls-cert
+and --tls-key serve wss://). docs/drive-it-yourself.md has the layout to import.
 
 Trial events go on /trial/events: ``start`` at the session's start (or, with
 ``--start-on operator``, when the operator presses s or publishes ``start`` on
@@ -58,6 +73,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--host", default=None, help="Foxglove bind address (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=None, help="Foxglove port (default 8765; 0 = any)")
     p.add_argument("--params", metavar="FILE", help="TOML file of parameter overrides")
+    i = p.add_argument_group("teleop (a person drives)")
+    i.add_argument("--input", choices=("scripted", "foxglove", "keyboard"), default="scripted",
+                   help="who drives: the scripted VR operator (simulator default; the VR controllers "
+                        "with --ros), Foxglove client publishing (serves the live view too), or this "
+                        "terminal's keys")
+    i.add_argument("--cmd-vel-topic", metavar="TOPIC", default=None,
+                   help="Twist topic of --input foxglove (default online.teleop_cmd_vel_topic, /cmd_vel)")
+    i.add_argument("--speed-scale", type=float, default=None, metavar="K",
+                   help="hand velocity = K x Twist linear (default online.teleop_speed_scale, 1.0)")
+    i.add_argument("--allow-remote-control", action="store_true",
+                   help="allow Foxglove control on a --host other than loopback (no authentication!)")
+    i.add_argument("--tls-cert", metavar="PEM", help="serve wss:// with this certificate (and --tls-key)")
+    i.add_argument("--tls-key", metavar="PEM", help="the certificate's private key")
     p.add_argument("--rt-priority", type=int, default=None, metavar="N",
                    help="run the control thread under SCHED_FIFO priority N (1-99; needs "
                         "CAP_SYS_NICE or `ulimit -r`; default online.control_rt_priority, 0 = off)")
@@ -76,6 +104,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="a trial starts with the session (default) or when the operator starts it")
     t.add_argument("--no-keys", action="store_true",
                    help="do not read the operator's keys (s start, y success, n failure) from the terminal")
+    from assistdlo.online.keyboard import HELP
+
+    p.epilog = "--input keyboard " + HELP
     r = p.add_argument_group("ROS 1")
     r.add_argument("--topics", metavar="FILE", help="topic map TOML (default data/topics.toml)")
     r.add_argument("--prompts", metavar="FILE", help="colour-segmenter prompts JSON")
@@ -138,21 +169,45 @@ def run(args: argparse.Namespace) -> int:
         if not 0 <= args.rt_priority <= 99:
             raise InputError(f"--rt-priority must be 0 (off) to 99, got {args.rt_priority}")
         params = params.replace(online={"control_rt_priority": args.rt_priority})
+    if args.speed_scale is not None:
+        params = params.replace(online={"teleop_speed_scale": args.speed_scale})
     record = None if args.no_record else (args.record or session_path(params, "ros" if args.ros else "sim"))
-    live = None
-    if args.foxglove:
-        from assistdlo.online.live import LiveServer
-
-        live = LiveServer(params, host=args.host, port=args.port)
-        print(f"Foxglove live view: open {live.url} in Foxglove (Open connection)", flush=True)
+    live = _live_server(args, params)
     from assistdlo.online.trial import TerminalKeys, TrialEvents
 
+    teleop_on = args.input != "scripted"
+    expertise = args.expertise if args.expertise or args.ros or teleop_on else args.operator
     meta = {"participant": args.participant, "trial": args.trial, "rope": args.rope, "mode": args.mode,
-            "expertise": args.expertise if args.expertise or args.ros else args.operator}
+            "expertise": expertise, "input": args.input if teleop_on else None}
     trial = TrialEvents(meta, start_on=args.start_on)
-    keys = TerminalKeys(trial) if not args.no_keys else None
-    if keys is not None and keys.active:
-        print("keys: s start a trial, y success, n failure", flush=True)
+    teleop = keys = None
+    bound: dict = {}
+    if teleop_on:
+        from assistdlo.online.teleop import Teleop
+
+        teleop = Teleop(params, clock=lambda: 0.0)  # the session gives it the robot's clock
+    if args.input == "keyboard":
+        from assistdlo.online.keyboard import HELP, KeyboardTeleop
+        from assistdlo.online.teleop_actions import session_action
+
+        def act(name: str) -> None:
+            _ok, message = session_action(bound.get("runner"), teleop, name)
+            print(message, flush=True)
+
+        keys = KeyboardTeleop(teleop, act)
+        if not keys.active:
+            raise InputError("--input keyboard needs a terminal on stdin (or use --input foxglove)")
+        print(HELP, flush=True)
+    elif not args.no_keys:
+        keys = TerminalKeys(trial)
+        if keys.active:
+            print("keys: s start a trial, y success, n failure", flush=True)
+
+    def on_start(runner) -> None:
+        bound["runner"] = runner
+        if hasattr(live, "attach"):
+            live.attach(runner, teleop)
+
     try:
         if keys is not None:
             keys.start()
@@ -161,7 +216,8 @@ def run(args: argparse.Namespace) -> int:
 
             stats = run_ros_node(params, mode=args.mode, duration_s=args.duration, record=record,
                                  live=live, topics=args.topics, prompts=args.prompts,
-                                 on_tick=_on_tick(args.switch), trial=trial)
+                                 on_tick=_on_tick(args.switch), trial=trial, teleop=teleop,
+                                 on_start=on_start)
             _print_stats(stats, [f"recorded: {record}"] if record else [])
             return 0
         from assistdlo.online.session import run_sim_session
@@ -169,7 +225,8 @@ def run(args: argparse.Namespace) -> int:
         res = run_sim_session(params, mode=args.mode, duration_s=args.duration, record=record,
                               rope=args.rope, operator=args.operator, seed=args.seed,
                               realtime=args.clock == "real", live=live,
-                              on_tick=_on_tick(args.switch), trial=trial)
+                              on_tick=_on_tick(args.switch), trial=trial, teleop=teleop,
+                              on_start=on_start)
     finally:
         if keys is not None:
             keys.close()
@@ -179,6 +236,49 @@ def run(args: argparse.Namespace) -> int:
                      f"`assistdlo replay {res.record} --mode recorded`")
     _print_stats(res.stats, extra)
     return 0
+
+
+def _live_server(args: argparse.Namespace, params: Params):
+    """The Foxglove server: none, the live view, or (``--input foxglove``) the view plus teleop control."""
+    from assistdlo.online.live import is_loopback
+
+    tls = [args.tls_cert, args.tls_key]
+    if any(tls) and not all(tls):
+        raise InputError("TLS needs both --tls-cert and --tls-key")
+    if args.input != "foxglove":
+        if any(tls):
+            raise InputError("--tls-cert/--tls-key serve Foxglove control: use them with --input foxglove")
+        if args.allow_remote_control:
+            raise InputError("--allow-remote-control applies to --input foxglove")
+        if not args.foxglove:
+            return None
+        from assistdlo.online.live import LiveServer
+
+        live = LiveServer(params, host=args.host, port=args.port)
+        print(f"Foxglove live view: open {live.url} in Foxglove (Open connection)", flush=True)
+        return live
+    host = params.online.foxglove_host if args.host is None else args.host
+    if not is_loopback(host) and not args.allow_remote_control:
+        raise InputError(f"--input foxglove on --host {host!r} (not loopback) needs --allow-remote-control: "
+                         "the Foxglove WebSocket protocol has no authentication, anyone who can reach "
+                         "the address could drive the robot (or bind 127.0.0.1 and use an SSH tunnel)")
+    pem = []
+    for flag, path in (("--tls-cert", args.tls_cert), ("--tls-key", args.tls_key)):
+        if path is None:
+            pem.append(None)
+            continue
+        try:
+            pem.append(Path(path).read_bytes())
+        except OSError as err:
+            raise InputError(f"{flag} {path!r} cannot be read: {err.strerror or err}") from err
+    from assistdlo.online.foxglove_input import TeleopServer
+
+    live = TeleopServer(params, host=host, port=args.port, allow_remote_control=args.allow_remote_control,
+                        tls_cert=pem[0], tls_key=pem[1], cmd_vel_topic=args.cmd_vel_topic)
+    print(f"Foxglove teleop: open {live.url} in Foxglove (Open connection), import the layout "
+          "data/foxglove/teleop-layout.json; the Teleop panel drives the left hand on "
+          f"{live.cmd_vel_topic}", flush=True)
+    return live
 
 
 def demo(out: Path, params: Params) -> list[str]:

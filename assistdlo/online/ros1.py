@@ -378,7 +378,8 @@ def _reference_frames(prompts: str | Path | None, params: Params) -> list[Camera
 def run_ros_node(params: Params, *, mode: str = "sa-cbf", duration_s: float = 3600.0,
                  record: str | Path | None = None, live: Any = None, topics: str | Path | None = None,
                  prompts: str | Path | None = None, on_tick: Callable | None = None,
-                 wait_for_input_s: float | None = None, trial: Any = None) -> Any:
+                 wait_for_input_s: float | None = None, trial: Any = None, teleop: Any = None,
+                 on_start: Callable | None = None) -> Any:
     """Run the assistance node until ``duration_s`` passes or SIGINT/SIGTERM.
 
     Parameters
@@ -391,6 +392,12 @@ def run_ros_node(params: Params, *, mode: str = "sa-cbf", duration_s: float = 36
         Wait up to this long for the first human input before the clock starts.
     trial : TrialEvents, optional
         Trial metadata and events (:mod:`assistdlo.online.trial`).
+    teleop : Teleop, optional
+        A person drives from Foxglove or the keyboard instead of the VR
+        controllers (:class:`~assistdlo.online.teleop.TeleopRobot`); on a real
+        robot the dead-man applies (``teleop.deadman`` is set).
+    on_start : callable, optional
+        ``on_start(runner)`` before the first tick.
     """
     import time
 
@@ -405,7 +412,13 @@ def run_ros_node(params: Params, *, mode: str = "sa-cbf", duration_s: float = 36
         from assistdlo.io.replay import load_segmenters
 
         segmenters = load_segmenters(prompts, ("left", "right"), params)
-    robot = Ros1Robot(params, tm)
+    robot: Any = Ros1Robot(params, tm)
+    if teleop is not None:
+        from assistdlo.online.teleop import TeleopRobot
+
+        teleop.deadman = True
+        teleop.clock = robot.now
+        robot = TeleopRobot(robot, teleop, scripted=False)
     recorder = None
     try:
         core = make_core(params, mode, segmenters=segmenters)
@@ -418,8 +431,10 @@ def run_ros_node(params: Params, *, mode: str = "sa-cbf", duration_s: float = 36
         print(f"assistdlo ROS node: epoch {robot.epoch_s} s; waiting for input", flush=True)
         wait = params.online.ros_wait_for_input_s if wait_for_input_s is None else wait_for_input_s
         deadline = time.monotonic() + wait
-        while time.monotonic() < deadline and not robot._inputs:
+        while teleop is None and time.monotonic() < deadline and not robot._inputs:
             time.sleep(0.01)
+        if on_start is not None:
+            on_start(runner)
     except BaseException as err:  # a failed start-up records nothing (no empty log, no prompts)
         robot.close()
         if recorder is not None:

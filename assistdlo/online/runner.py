@@ -92,6 +92,7 @@ class RunStats:
     stopped_by: str = ""
     rt_priority: int = 0  # SCHED_FIFO priority the real-time loop ran at (0: normal scheduling)
     trial_events: list[tuple[float, str]] = field(default_factory=list)  # (t, start/success/...)
+    notes: list[tuple[float, str]] = field(default_factory=list)  # (t, live change / reset_rope / ...)
 
 
 class Runner:
@@ -138,6 +139,11 @@ class Runner:
         self.dt = 1.0 / params.control.control_rate_hz
         self._dt_ns = round(1e9 / params.control.control_rate_hz)
         self._pending_mode: str | None = None
+        self._lock = threading.Lock()
+        self._pending_params: list[tuple[str, Any]] = []  # accepted live changes, applied at the next tick
+        self._pending_notes: list[str] = []               # events to record at the next tick
+        #: accepted live parameter changes as applied: (tick time s, name, value)
+        self.param_changes: list[tuple[float, str, Any]] = []
         self._stop = threading.Event()
         self._human: dict[str, HumanInput] = {}
         self._last_cmd: dict[str, ArmCommand] = {}
@@ -162,6 +168,62 @@ class Runner:
         self._check_mode(mode)
         self._pending_mode = mode
 
+    def set_param(self, name: str, value: Any) -> Any:
+        """Request a live parameter change (:mod:`assistdlo.online.live_params`), thread-safe.
+
+        Validated now against the parameters as they will be at the next tick
+        (:class:`~assistdlo.errors.ConfigError` naming the valid range when
+        refused: nothing changes); applied at the next tick and recorded there
+        as a ``param`` event on ``/trial/events`` (a mode also on the mode
+        topic). Returns the value as it will be stored.
+        """
+        from assistdlo.online.live_params import validate
+
+        with self._lock:
+            base = self._next_params()
+            _, stored = validate(base, name, value)
+            self._pending_params.append((name, stored))
+        return stored
+
+    def _next_params(self) -> Params:
+        from assistdlo.online.live_params import validate
+
+        p = self.params
+        for name, value in self._pending_params:
+            p, _ = validate(p, name, value)
+        return p
+
+    def note(self, text: str) -> None:
+        """Record ``text`` on ``/trial/events`` at the next tick (e.g. ``reset_rope``), thread-safe."""
+        with self._lock:
+            self._pending_notes.append(str(text))
+
+    def _apply_live(self, t: float) -> None:
+        """Apply the accepted live changes and notes at tick ``t`` (logged 1 ns before it)."""
+        from assistdlo.online.live_params import TUNABLES, apply_to_loop, event_text, validate
+
+        with self._lock:
+            changes, self._pending_params = self._pending_params, []
+            notes, self._pending_notes = self._pending_notes, []
+        rec = self.recorder
+        for name, value in changes:
+            if name == "mode":
+                self._pending_mode = value
+            elif name == "online.scripted_operator":
+                setter = getattr(self.robot, "set_scripted", None)
+                if setter is not None:
+                    setter(bool(value))
+            elif name in TUNABLES:
+                self.params, _ = validate(self.params, name, value)
+                if hasattr(self.core, "assist"):
+                    apply_to_loop(self.core, self.params)
+            self.param_changes.append((t, name, value))
+            notes.append(event_text(name, value))
+        if rec is not None:
+            for text in notes:
+                rec.event(t - 1e-9, text)  # before the tick's human samples: replay applies it first
+        self.stats.notes.extend((t, n) for n in notes)
+
     def stop(self, reason: str = "stop()") -> None:
         """End the loop after the current tick (thread- and signal-safe)."""
         self.stats.stopped_by = self.stats.stopped_by or reason
@@ -173,6 +235,8 @@ class Runner:
         robot, rec, st = self.robot, self.recorder, self.stats
         robot.advance(t)
         st.trial_events.extend(self.trial.begin(t, rec))
+        if self._pending_params or self._pending_notes:
+            self._apply_live(t)
         if self._pending_mode is not None and self._pending_mode != self.mode:
             self.mode = self._pending_mode
             self.core.set_mode(self.mode)

@@ -62,7 +62,8 @@ def run_sim_session(params: Params, *, mode: str = "sa-cbf", duration_s: float =
                     seed: int = 0, realtime: bool = False, live: Any = None,
                     cameras: tuple[str, ...] = ("left", "right", "main"),
                     on_tick: Callable | None = None, handle_signals: bool = True,
-                    trial: TrialEvents | None = None) -> SessionResult:
+                    trial: TrialEvents | None = None, teleop: Any = None, scripted: bool | None = None,
+                    on_start: Callable | None = None) -> SessionResult:
     """Run the closed loop against the MuJoCo simulator.
 
     Parameters
@@ -87,16 +88,36 @@ def run_sim_session(params: Params, *, mode: str = "sa-cbf", duration_s: float =
         ``rope``, ``mode`` and ``expertise`` = the operator profile). The scripted
         operator judges success (:class:`~assistdlo.online.trial.LiftJudge`:
         ``online.judge_lift_m`` held ``online.judge_hold_s``, stamped when the lift began).
+    teleop : Teleop or True, optional
+        A person drives (:mod:`assistdlo.online.teleop`): the robot is wrapped
+        in a :class:`~assistdlo.online.teleop.TeleopRobot` whose teleop clock is
+        the robot's; ``True`` makes a fresh :class:`~assistdlo.online.teleop.Teleop`.
+        The scripted operator is then off (and judges nothing) unless ``scripted``.
+    scripted : bool, optional
+        The scripted operator drives (default: True without ``teleop``, else False);
+        switched live by the ``online.scripted_operator`` parameter.
+    on_start : callable, optional
+        ``on_start(runner)`` once the runner is built, before the first tick
+        (the Foxglove input server binds to it there).
     """
     from assistdlo.online.runner import check_duration
 
     check_duration(duration_s)
-    robot = SimRobot(params, rope=rope, operator=operator, seed=seed, realtime=realtime,
-                     cameras=cameras)
+    robot: Any = SimRobot(params, rope=rope, operator=operator, seed=seed, realtime=realtime,
+                          cameras=cameras)
+    if scripted is None:
+        scripted = teleop is None or teleop is False
+    if teleop is not None and teleop is not False:
+        from assistdlo.online.teleop import Teleop, TeleopRobot
+
+        teleop = Teleop(params, robot.now) if teleop is True else teleop
+        teleop.clock = robot.now
+        robot = TeleopRobot(robot, teleop, scripted=scripted)
     recorder = None
     result = SessionResult(RunStats())
     if trial is None:
-        trial = TrialEvents({"rope": rope, "mode": mode, "expertise": operator})
+        trial = TrialEvents({"rope": rope, "mode": mode, "expertise": operator if scripted else None,
+                             "input": None if scripted else "teleop"})
     judge = LiftJudge(params.online.judge_lift_m, params.online.judge_hold_s)
     try:
         prompts = robot.reference_prompts(("left", "right"))
@@ -122,7 +143,7 @@ def run_sim_session(params: Params, *, mode: str = "sa-cbf", duration_s: float =
                     lift = float(robot.sim.rope_centres()[seg, 2] - rest_z[seg])
                     lifts[arm] = lift
                     result.rope_lift_m[arm] = max(result.rope_lift_m.get(arm, 0.0), lift)
-            if runner.trial.open:
+            if runner.trial.open and getattr(runner.robot, "scripted", True):
                 since = judge.update(t, lifts)
                 if since is not None:
                     runner.trial.request("success", stamp=since)
@@ -137,6 +158,12 @@ def run_sim_session(params: Params, *, mode: str = "sa-cbf", duration_s: float =
             recorder.abort(err)
         raise
     result.runner = runner
+    if on_start is not None:
+        try:
+            on_start(runner)
+        except BaseException:
+            runner.close()
+            raise
     warm = [robot.reference_frames[c] for c in sorted(robot.reference_frames)] if realtime else None
     result.stats = runner.run(duration_s, handle_signals=handle_signals, warm_up=warm)  # closes all
     return result
