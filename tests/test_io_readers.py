@@ -42,6 +42,13 @@ def test_topics_and_counts_match_what_was_written(log):
     assert [m.sequence for m in msgs] == list(range(len(msgs)))
 
 
+def test_time_range_is_known_before_reading(log):
+    with open_log(log.path) as reader:
+        first_last = reader.time_range_ns()
+        times = [m.log_time_ns for m in reader.messages()]
+    assert first_last == (min(times), max(times))
+
+
 def test_topic_counts_match_the_messages(log, tmp_path):
     from collections import Counter
 

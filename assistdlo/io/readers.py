@@ -134,6 +134,14 @@ class LogReader(ABC):
         """Topic -> number of messages (for :func:`assistdlo.io.audit.audit_streams`)."""
 
     @abstractmethod
+    def time_range_ns(self) -> tuple[int, int] | None:
+        """(first, last) log time of the messages, ns; None for an empty log.
+
+        Known before any message is read (the ``log_range_s`` of
+        :class:`assistdlo.io.audit.StampAudit`).
+        """
+
+    @abstractmethod
     def _iter(self, topics: set[str] | None) -> Iterator[tuple[str, int, str, Any]]:
         """(topic, log_time_ns, msgtype, decoded msg) in log-time order."""
 
@@ -265,6 +273,11 @@ class RosbagsReader(LogReader):
             out[c.topic] = out.get(c.topic, 0) + int(c.msgcount)
         return out
 
+    def time_range_ns(self) -> tuple[int, int] | None:
+        if not self.message_count():
+            return None
+        return int(self._reader.start_time), int(self._reader.end_time) - 1  # rosbags: end + 1 ns
+
     def _iter(self, topics: set[str] | None) -> Iterator[tuple[str, int, str, Any]]:
         conns = [c for c in self._reader.connections if topics is None or c.topic in topics]
         if not conns:
@@ -337,6 +350,18 @@ class McapReader(LogReader):
             return self._linear.n_messages
         stats = self._summary.statistics
         return int(stats.message_count) if stats is not None else -1
+
+    def time_range_ns(self) -> tuple[int, int] | None:
+        if self._linear is not None:
+            times = self._linear.log_times_ns
+            return (min(times), max(times)) if times else None
+        stats = self._summary.statistics
+        if stats is not None:
+            return (int(stats.message_start_time), int(stats.message_end_time)) \
+                if stats.message_count else None
+        starts = [c.message_start_time for c in self._summary.chunk_indexes]
+        ends = [c.message_end_time for c in self._summary.chunk_indexes]
+        return (min(starts), max(ends)) if starts else None
 
     def topic_counts(self) -> dict[str, int]:
         """Per topic; a file whose summary has no statistics is counted by one linear pass."""
