@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 
 from assistdlo.assist.loop import AssistLoop
-from assistdlo.assist.modes import MODES
+from assistdlo.assist.modes import ALL_MODES, MODES
 from assistdlo.errors import InputError, MissingTopicError, format_choices
 from assistdlo.files import atomic_path
 from assistdlo.io.foxglove_out import ReplayMcapWriter
@@ -57,7 +57,7 @@ from assistdlo.types import ArmInput, Pose
 __all__ = ["REPLAY_MODES", "TrialOutputs", "barrier_mesh", "load_segmenters", "output_name",
            "output_paths", "replay_trial", "trial_name"]
 
-REPLAY_MODES = (*MODES, "recorded")
+REPLAY_MODES = (*MODES, "recorded", "adaptive")
 _WRIST = ("left", "right")
 
 
@@ -190,7 +190,8 @@ def replay_trial(paths: str | Path | Sequence[str | Path], out_dir: str | Path, 
         paths = [paths]
     paths = [Path(p) for p in paths]
     if mode not in REPLAY_MODES:
-        raise InputError(f"mode must be {format_choices(REPLAY_MODES)}, got {mode!r}")
+        raise InputError(f"mode must be {format_choices((*MODES, 'recorded'))}, got {mode!r} "
+                         f"(or 'adaptive', VA blended towards SA-CBF by an online authority)")
     name = name or trial_name(paths[0])
     outs = output_paths(out_dir, name)
     prompts = prompts if prompts is not None else default_prompts(paths[0])
@@ -286,18 +287,18 @@ def _replay(paths: list[Path], tmp_mcap: Path, outs: TrialOutputs, name: str, pa
         condition = str(meta.get("mode", "")).strip().lower()
         modes = list(log.modes)
         if mode == "recorded":
-            if not modes and condition in MODES:
+            if not modes and condition in ALL_MODES:
                 modes = [(0.0, condition)]  # the condition the participant had
             if not modes:
                 raise MissingTopicError(f"{log.name}: --mode recorded needs the mode topic "
                                         f"{tm.mode!r}, which has no messages, or a known mode "
                                         f"{format_choices(MODES)} as the trial's 'mode' (manifest "
                                         f"or {meta_topic(tm)!r}); got {meta.get('mode')!r}")
-            bad = sorted({m for _, m in modes} - set(MODES))
+            bad = sorted({m for _, m in modes} - set(ALL_MODES))
             if bad:
                 raise InputError(f"{log.name}: topic {tm.mode!r} has mode(s) {bad}; valid modes "
-                                 f"are {format_choices(MODES)}")
-        recorded = modes[0][1] if modes else (condition if condition in MODES else None)
+                                 f"are {format_choices(ALL_MODES)}")
+        recorded = modes[0][1] if modes else (condition if condition in ALL_MODES else None)
         counterfactual = (None if recorded is None else
                           mode != "recorded" and any(m != mode for m in {recorded, *(m for _, m in modes)}))
         override = _outcome_override(opts)

@@ -88,6 +88,22 @@ class ReplayStats:
         self._last: dict[str, tuple[float, bool]] = {}
         self._gripper: dict[tuple[str, str], bool] = {}
         self.timings: defaultdict[str, list[float]] = defaultdict(list)
+        self.alpha: dict[str, list[float]] = {}  # arm -> [n, sum, min, max, s at 0, s at 1] (adaptive)
+        self._alpha_last: dict[str, tuple[float, float]] = {}
+
+    def _authority(self, cmd: ArmCommand) -> None:
+        """The adaptive mode's alpha (commands with ``alpha_reason``): count, sum, range, time at 0 and 1."""
+        alpha = cmd.diagnostics["alpha"]
+        acc = self.alpha.setdefault(cmd.arm, [0, 0.0, alpha, alpha, 0.0, 0.0])
+        acc[0] += 1
+        acc[1] += alpha
+        acc[2], acc[3] = min(acc[2], alpha), max(acc[3], alpha)
+        prev = self._alpha_last.get(cmd.arm)
+        if prev is not None:  # the interval since the last command at that command's alpha
+            dt = min(max(cmd.stamp - prev[0], 0.0), self.params.replay.engaged_gap_max_s)
+            acc[4] += dt if prev[1] == 0.0 else 0.0
+            acc[5] += dt if prev[1] == 1.0 else 0.0
+        self._alpha_last[cmd.arm] = (cmd.stamp, alpha)
 
     def frame(self, camera: str, processed: bool) -> None:
         (self.frames if processed else self.frames_skipped)[camera] += 1
@@ -115,6 +131,8 @@ class ReplayStats:
             self.min_h = h if self.min_h is None else min(self.min_h, h)
         self.qp_active += cmd.diagnostics.get("qp_active", 0.0) > 0.0
         self.qp_clamped += "qp_clamped" in cmd.flags
+        if "alpha_reason" in cmd.diagnostics:
+            self._authority(cmd)
 
     def gripper(self, arm: str, source: str, stamp: float, closed: bool) -> None:
         key = (arm, source)
@@ -161,6 +179,9 @@ class ReplayStats:
             "qp_corrections": int(self.qp_active),
             "qp_clamped": int(self.qp_clamped),
             "grasp_events": self.grasps,
+            **({"alpha": {a: {"commands": int(v[0]), "mean": _round(v[1] / v[0]), "min": _round(v[2]),
+                              "max": _round(v[3]), "time_at_0_s": _round(v[4]), "time_at_1_s": _round(v[5])}
+                          for a, v in sorted(self.alpha.items())}} if self.alpha else {}),
             "trial_events": [{"t_s": _round(t), "event": e} for t, e in self.events],
             "log_start_s": _round(t0), "log_end_s": _round(t1),
             **({"outcome_override": override} if override else {}),
