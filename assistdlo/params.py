@@ -535,9 +535,16 @@ class AdaptiveParams:
         "deliberate reaching (< 2 Hz), below physiological tremor (4-12 Hz)",
         gt=0,
     )
+    tremor_jitter_s: float = P(
+        0.013, "s", "ours",
+        "time constant of the low-pass applied first, 1 / (2 pi 12 Hz): tremor is the 3-12 Hz band of "
+        "the hand velocity; above it lie tracker jitter and the finite difference's noise, which grow "
+        "with the input rate (the path length of the efficiency uses this velocity too)",
+        gt=0,
+    )
     tremor_ref_m_per_s: float = P(
         0.03, "m/s", "ours",
-        "tremor RMS scored as full struggle: 0.6 mm at 8 Hz, a visibly shaking hand",
+        "band-passed tremor RMS scored as full struggle: about 0.6 mm at 8 Hz, a visibly shaking hand",
         gt=0,
     )
     events_ref: int = P(

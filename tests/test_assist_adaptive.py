@@ -158,20 +158,27 @@ def test_proficiency_components_by_hand():
     assert c["efficiency"] == pytest.approx(1.0, abs=1e-3) and c["hesitation"] == pytest.approx(1.0)
 
 
+def _ema_gain(z_inv: complex, tau: float) -> complex:
+    """Frequency response of y += k (v - y), k = 1 - exp(-dt / tau): k / (1 - (1 - k) z^-1)."""
+    k = 1.0 - math.exp(-DT / tau)
+    return k / (1 - (1 - k) * z_inv)
+
+
 def test_tremor_of_an_8_hz_oscillation():
-    """RMS residual of x = A sin(w t) sampled at dt, by hand.
+    """RMS band of x = A sin(w t) sampled at dt, by hand.
 
     The backward difference has gain |1 - e^{-j th}| / dt = 2 sin(th / 2) / dt at th = w dt; the
-    residual after the EMA y += k (v - y) is the high-pass (1 - k)(1 - z^-1) / (1 - (1 - k) z^-1),
-    gain (1 - k) 2 sin(th / 2) / |1 - (1 - k) e^{-j th}|; the RMS of a sinusoid is amplitude / sqrt 2.
+    band is the difference of the two EMAs (:func:`_ema_gain`); the RMS of a sinusoid is its
+    amplitude / sqrt 2.
     """
     est = ProficiencyEstimator(PARAMS)
     amp, w = 0.0005, 2 * math.pi * 8.0
     _feed(est, lambda t: START + np.array([amp * math.sin(w * t), 0.0, 0.0]), 5.0, target=None)
-    th, k = w * DT, 1.0 - math.exp(-DT / A.tremor_lowpass_s)
+    th = w * DT
+    z_inv = complex(math.cos(th), -math.sin(th))
     diff = 2 * math.sin(th / 2) / DT
-    high = (1 - k) * 2 * math.sin(th / 2) / abs(1 - (1 - k) * complex(math.cos(th), -math.sin(th)))
-    expected = amp * diff * high / math.sqrt(2)  # 0.0148 m/s (the continuous formula gives 0.0165)
+    band = abs(_ema_gain(z_inv, A.tremor_jitter_s) - _ema_gain(z_inv, A.tremor_lowpass_s))
+    expected = amp * diff * band / math.sqrt(2)
     # the window's start transient and its sampling of the period: within 2 %
     assert est.components()["tremor"] * A.tremor_ref_m_per_s == pytest.approx(expected, rel=0.02)
 

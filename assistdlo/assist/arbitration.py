@@ -127,7 +127,7 @@ class Arbitrator:
         near = x_a is not None and math.dist(x_h, x_a) < a.grasp_radius_m
         phase = 2 if inp.gripper_closed else (1 if near else 0)
         est = self.proficiency
-        est.update(inp.stamp, x_h, inp.gripper_closed, x_a, near)
+        est.update(inp.stamp, x_h, inp.gripper_closed, x_a, near, inp.robot.position.tolist())
         struggle = est.struggle()
         confidence = perceptual_confidence(rope, t, self.params)
         by_operator = _ramp(struggle, a.struggle_low, a.struggle_high)

@@ -6,18 +6,21 @@ state and the intent target into a *struggle score* in [0, 1] (0: proficient,
 ``adaptive.window_s`` seconds of human input:
 
 * **approach-path efficiency** (phases approach and grasp): distance gained
-  towards the current target divided by the path length travelled, scored
-  ``1 - efficiency``; neutral (left out) under ``min_path_m`` of path;
+  towards the current target divided by the path length travelled (of the
+  jitter-filtered velocity, see tremor), scored ``1 - efficiency``; neutral
+  (left out) under ``min_path_m`` of path;
 * **hesitation**: the share of approach time (outside ``grasp_radius_m`` of the
   target) with the hand speed, low-passed with time constant
   ``hesitation_lowpass_s``, under ``hesitation_speed_m_per_s``;
 * **depth overshoot**: entries of the hand deeper than ``overshoot_depth_m``
-  below the target point (below the table without a target), per
+  below the target point (re-armed once the hand is back above the target
+  point, so tremor at the threshold counts once), per ``events_ref``;
+* **failed grasps**: a gripper (robot) closed farther than ``grasp_miss_m`` from
+  the last target aimed at, or released within ``failed_grasp_s``, per
   ``events_ref``;
-* **failed grasps**: a gripper closed farther than ``grasp_miss_m`` from the
-  target, or released within ``failed_grasp_s``, per ``events_ref``;
-* **tremor**: the RMS of the velocity's residual after a first-order low-pass
-  (time constant ``tremor_lowpass_s``), per ``tremor_ref_m_per_s``.
+* **tremor**: the RMS of the hand velocity's 3-12 Hz band (the difference of
+  two first-order low-passes, time constants ``tremor_jitter_s`` and
+  ``tremor_lowpass_s``), per ``tremor_ref_m_per_s``.
 
 The score is their weighted mean (``weight_*``), blended with
 ``prior_struggle`` while the window is still filling. Only distinct,
@@ -72,14 +75,16 @@ class ProficiencyEstimator:
         self._overshoots: deque[float] = deque()
         self._failed: deque[float] = deque()
         self._prev: tuple[float, list[float]] | None = None  # (stamp, position)
-        self._v_lp: list[float] | None = None  # low-passed velocity (tremor), m/s
+        self._v_fast: list[float] | None = None  # jitter-filtered velocity (12 Hz), m/s
+        self._v_lp: list[float] | None = None  # low-passed velocity (tremor, 3 Hz), m/s
         self._v_slow: list[float] | None = None  # low-passed velocity (hesitation), m/s
-        self._deep = False  # the hand is below the overshoot depth now
+        self._deep = False  # the hand entered below the overshoot depth and is not back above the target
         self._closed_at: float | None = None  # stamp the gripper closed (None: open)
         self._closed_missed = False
+        self._aim: list[float] | None = None  # the last target while the gripper was open
 
     def update(self, stamp: float, x_h: list[float], gripper_closed: bool,
-               target: list[float] | None, near_target: bool) -> None:
+               target: list[float] | None, near_target: bool, x_robot: list[float] | None = None) -> None:
         """Add one human sample.
 
         Parameters
@@ -93,34 +98,42 @@ class ProficiencyEstimator:
             The intent target (a seen rope point) while the gripper is open.
         near_target : bool
             The hand is within ``grasp_radius_m`` of the target (phase grasp).
+        x_robot : list of 3 floats, optional
+            The gripper (robot) position, metres: a grasp is judged where the gripper
+            closed, which assistance may have moved away from the hand (default ``x_h``).
         """
         a = self.a
-        self._gripper(stamp, gripper_closed, x_h, target)
-        z_ref = target[2] if target is not None else None
-        deep = z_ref is not None and x_h[2] < z_ref - a.overshoot_depth_m
-        if deep and not self._deep:
-            self._overshoots.append(stamp)
-        self._deep = deep
+        if target is not None:
+            self._aim = target
+        self._gripper(stamp, gripper_closed, x_h if x_robot is None else x_robot)
+        if target is not None:
+            # an entry deeper than overshoot_depth below the target; re-armed back above the target
+            z_ref = target[2]
+            if not self._deep and x_h[2] < z_ref - a.overshoot_depth_m:
+                self._overshoots.append(stamp)
+                self._deep = True
+            elif self._deep and x_h[2] > z_ref:
+                self._deep = False
         prev = self._prev
         if prev is not None and stamp <= prev[0]:
             return  # a repeated stamp: nothing new
         self._prev = (stamp, x_h)
         if prev is None or stamp - prev[0] > self.gap_s:
-            self._v_lp = self._v_slow = None
+            self._v_fast = self._v_lp = self._v_slow = None
             self._expire(stamp)
             return
         dt = stamp - prev[0]
         p = prev[1]
         dx = (x_h[0] - p[0], x_h[1] - p[1], x_h[2] - p[2])
-        step = math.sqrt(dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2])
         v = (dx[0] / dt, dx[1] / dt, dx[2] / dt)
+        fast = self._v_fast = _lowpass(self._v_fast, v, dt, a.tremor_jitter_s)
         lp = self._v_lp = _lowpass(self._v_lp, v, dt, a.tremor_lowpass_s)
         slow = self._v_slow = _lowpass(self._v_slow, v, dt, a.hesitation_lowpass_s)
-        r = (v[0] - lp[0], v[1] - lp[1], v[2] - lp[2])
+        r = (fast[0] - lp[0], fast[1] - lp[1], fast[2] - lp[2])
         tremor = (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]) * dt
         path = progress = approach = hesitation = 0.0
         if target is not None and not gripper_closed:
-            path = step
+            path = math.sqrt(fast[0] * fast[0] + fast[1] * fast[1] + fast[2] * fast[2]) * dt
             progress = math.dist(p, target) - math.dist(x_h, target)
             if not near_target:
                 approach = dt
@@ -134,11 +147,12 @@ class ProficiencyEstimator:
             s[i] += sample[i + 1]
         self._expire(stamp)
 
-    def _gripper(self, stamp: float, closed: bool, x_h: list[float], target: list[float] | None) -> None:
-        """Failed grasps: closing far from the target, or releasing within ``failed_grasp_s``."""
+    def _gripper(self, stamp: float, closed: bool, x_grip: list[float]) -> None:
+        """Failed grasps: closing far from the last aim, or releasing within ``failed_grasp_s``."""
         if closed and self._closed_at is None:
             self._closed_at = stamp
-            self._closed_missed = target is None or math.dist(x_h, target) > self.a.grasp_miss_m
+            aim = self._aim
+            self._closed_missed = aim is None or math.dist(x_grip, aim) > self.a.grasp_miss_m
             if self._closed_missed:
                 self._failed.append(stamp)
         elif not closed and self._closed_at is not None:
