@@ -172,3 +172,59 @@ def test_keyboard_keys_over_a_pty_drive_the_hand_and_call_actions(params):
     assert keys.keys == 6
     assert calls == ["start_trial", "mode", "emergency_stop"]
     assert tp.arm == "right" and tp.counts["twists"] == 1
+
+
+def test_the_shipped_foxglove_layout_is_the_generated_one(params):
+    import json
+    from pathlib import Path
+
+    from assistdlo.online.teleop_layout import GOAL_TOPIC, teleop_layout
+
+    shipped = json.loads((Path(__file__).parents[1] / "data/foxglove/teleop-layout.json").read_text())
+    assert shipped == json.loads(teleop_layout(params).to_json())
+    text = json.dumps(shipped)
+    assert '"topic": "/cmd_vel"' in text and GOAL_TOPIC in text and '"serviceName": "mark_success"' in text
+
+
+def test_goals_and_bad_messages_from_a_client_are_bounded_and_reported(params):
+    import json
+
+    from assistdlo.online.foxglove_input import TeleopServer
+
+    server = TeleopServer(params, port=0)
+    try:
+        tp = Teleop(params, _Clock())
+        server.attach(None, tp)
+        server.advertised(1, 5, "/teleop/goal", "geometry_msgs/msg/PointStamped", "json")
+        server.message(1, 5, json.dumps({"header": {"frame_id": "world"},
+                                         "point": {"x": 0.5, "y": 0.0, "z": 0.01}}).encode())
+        assert tp.counts["goals"] == 1 and "goals_clamped" not in tp.counts
+        server.message(1, 5, json.dumps({"header": {"frame_id": "world"},
+                                         "point": {"x": 9.0, "y": 0.0, "z": 0.0}}).encode())
+        assert tp.counts["goals_clamped"] == 1 and "outside the workspace" in server.statuses[-1][1]
+        server.message(1, 5, json.dumps({"header": {"frame_id": "camera"}, "point": {}}).encode())
+        assert "must be in frame 'world'" in server.statuses[-1][1]
+        server.advertised(1, 6, "/cmd_vel", "geometry_msgs/Twist", "json")
+        server.message(1, 6, b'{"linear": {"x": "fast"}}')
+        assert "linear.x must be a finite number" in server.statuses[-1][1]
+        server.message(1, 6, b"not json")
+        assert server.received["refused"] == 3 and tp.counts.get("twists", 0) == 0
+        assert server.call("mark_success") == (False, "the session has not started")
+    finally:
+        server.close()
+
+
+def test_cli_serves_foxglove_teleop_and_refuses_keyboard_without_a_terminal(tmp_path, capsys):
+    from assistdlo.cli import main
+
+    toml = tmp_path / "p.toml"
+    toml.write_text("[online]\nsim_width_px = 160\nsim_height_px = 90\n")
+    rc = main(["online", "--sim", "--input", "foxglove", "--port", "0", "--clock", "sim", "--duration",
+               "0.2", "--no-record", "--params", str(toml), "--no-keys"])
+    out = capsys.readouterr().out
+    assert rc == 0 and "Foxglove teleop: open ws://127.0.0.1:" in out and "/cmd_vel" in out
+    assert "ticks: 20" in out
+    rc = main(["online", "--sim", "--input", "keyboard", "--duration", "0.2", "--no-record"])
+    assert rc == 2 and "--input keyboard needs a terminal" in capsys.readouterr().err
+    rc = main(["online", "--sim", "--tls-cert", "c.pem", "--duration", "0.2", "--no-record"])
+    assert rc == 2 and "both --tls-cert and --tls-key" in capsys.readouterr().err

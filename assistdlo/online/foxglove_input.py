@@ -30,14 +30,16 @@ capabilities and ignores any client message.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import sys
 import threading
+from collections.abc import Iterator
 from typing import Any
 
 from assistdlo.errors import ConfigError, InputError
-from assistdlo.online.live import LiveServer
+from assistdlo.online.live import LiveServer, is_loopback
 from assistdlo.online.live_params import current_values
 from assistdlo.online.teleop_actions import ACTIONS, session_action
 from assistdlo.params import Params
@@ -88,11 +90,11 @@ class TeleopServer(LiveServer):
                  tls_key: bytes | None = None, cmd_vel_topic: str | None = None) -> None:
         if (tls_cert is None) != (tls_key is None):
             raise InputError("TLS needs both a certificate and a key (--tls-cert and --tls-key)")
-        super().__init__(params, host=host, port=port)
         import foxglove
         from foxglove.websocket import Capability
 
-        self.control = not self.exposed or bool(allow_remote_control)
+        exposed = not is_loopback(params.online.foxglove_host if host is None else host)
+        self.control = not exposed or bool(allow_remote_control)
         self.cmd_vel_topic = cmd_vel_topic or params.online.teleop_cmd_vel_topic
         self.tls = tls_cert is not None
         self.runner: Any = None
@@ -104,17 +106,11 @@ class TeleopServer(LiveServer):
         #: status messages sent to clients: (level, text)
         self.statuses: list[tuple[str, str]] = []
         caps = [Capability.ClientPublish, Capability.Parameters, Capability.Services] if self.control else []
-        services = self._services() if self.control else None
-        # the live view's server has no control capabilities: serve again on the same port with them
-        self._server.stop()
-        try:
-            self._server = foxglove.start_server(
-                name="assistdlo", host=self.host, port=self.port, context=self._ctx, capabilities=caps,
-                server_listener=_Listener(self), supported_encodings=["json"], services=services,
-                tls_cert=tls_cert, tls_key=tls_key)
-        except Exception as err:
-            self._server = None
-            raise InputError(f"cannot start the Foxglove teleop server on {self.host}:{self.port}: {err}") from err
+        options = {"capabilities": caps, "server_listener": _Listener(self), "supported_encodings": ["json"],
+                   "services": self._services() if self.control else None,
+                   "tls_cert": tls_cert, "tls_key": tls_key}
+        with _server_options(foxglove, options):
+            super().__init__(params, host=host, port=port)
         self._teleop_status = foxglove.Channel("/teleop/status", message_encoding="json", context=self._ctx)
         self._last_teleop_status = -math.inf
         if self.exposed and self.control:
@@ -304,6 +300,30 @@ class TeleopServer(LiveServer):
             "t": t, "arm": tp.arm, "grippers": grippers, "emergency_stop": tp.stopped,
             "input_live": tp.live(t), "deadman": tp.deadman, "last_input": tp.last_input,
         }).encode(), log_time=round(t * 1e9))
+
+
+_START_LOCK = threading.Lock()
+
+
+@contextlib.contextmanager
+def _server_options(foxglove: Any, options: dict[str, Any]) -> Iterator[None]:
+    """While the live view starts its server, start it with ``options`` (capabilities, listener, TLS).
+
+    :class:`~assistdlo.online.live.LiveServer` starts a view-only server; until
+    it takes server options itself, its ``foxglove.start_server`` call gets
+    ours added (one server, bound once, on one context).
+    """
+    original = foxglove.start_server
+
+    def start_server(**kwargs: Any) -> Any:
+        return original(**kwargs, **options)
+
+    with _START_LOCK:
+        foxglove.start_server = start_server
+        try:
+            yield
+        finally:
+            foxglove.start_server = original
 
 
 class _Listener:
