@@ -200,6 +200,13 @@ def test_overshoot_and_failed_grasp_events_and_their_expiry():
     # closing 5 cm from the target (> grasp_miss_m) is a failed grasp at once
     _feed(est2, lambda t: TARGET + np.array([0.05, 0.0, 0.0]), 0.5, closed=lambda t: t >= 0.2)
     assert est2.components()["failed_grasp"] == pytest.approx(1 / A.events_ref)
+    # ... unless assistance brought the gripper onto the target: the grasp is judged where it closed
+    est3 = ProficiencyEstimator(params)
+    for k in range(50):
+        t = k * DT
+        est3.update(t, (TARGET + np.array([0.05, 0.0, 0.0])).tolist(), t >= 0.2, None if t >= 0.2 else
+                    TARGET.tolist(), False, x_robot=(TARGET + np.array([0.005, 0.0, 0.0])).tolist())
+    assert est3.components()["failed_grasp"] == 0.0
     # a window later the events have expired
     _feed(est, lambda t: TARGET + np.array([0.0, 0.0, 0.05]), 0.0)
     for k in range(int(10.0 / DT) + 2):
