@@ -240,3 +240,38 @@ def test_a_non_loopback_host_refuses_client_publishing_unless_allowed(capfd):
                "--duration", "1", "--no-record"])
     err = capfd.readouterr().err
     assert rc == 2 and "--allow-remote-control" in err and "no authentication" in err
+
+
+_TLS_SCRIPT = """
+import asyncio, json, ssl, sys
+import websockets
+from assistdlo.online.foxglove_input import TeleopServer
+from assistdlo.params import load_params
+cert, key = sys.argv[1], sys.argv[2]
+server = TeleopServer(load_params(), port=0, tls_cert=open(cert, "rb").read(), tls_key=open(key, "rb").read())
+ctx = ssl.create_default_context(cafile=cert)
+ctx.check_hostname = False
+async def info():
+    async with websockets.connect(f"wss://127.0.0.1:{server.port}", subprotocols=["foxglove.sdk.v1"],
+                                  ssl=ctx, open_timeout=20) as ws:
+        return json.loads(await asyncio.wait_for(ws.recv(), 20))
+print(server.url.split(":")[0], json.dumps(asyncio.run(info())["capabilities"]))
+server.close()
+"""
+
+
+@pytest.mark.skipif(__import__("shutil").which("openssl") is None, reason="needs the openssl command")
+def test_tls_serves_wss_with_the_given_certificate(tmp_path):
+    import subprocess
+    import sys
+
+    cert, key = tmp_path / "c.pem", tmp_path / "k.pem"
+    subprocess.run(["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-subj", "/CN=localhost",
+                    "-days", "1", "-keyout", str(key), "-out", str(cert)], check=True, capture_output=True)
+    # in a child interpreter: run in-process, pytest then failed at session end with a CPython
+    # SystemError ("AST constructor recursion depth mismatch") after the TLS handshake
+    out = subprocess.run([sys.executable, "-c", _TLS_SCRIPT, str(cert), str(key)], capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    scheme, caps = out.stdout.split(" ", 1)
+    assert scheme == "wss" and "clientPublish" in json.loads(caps)
