@@ -155,7 +155,12 @@ def test_proficiency_components_by_hand():
     far = TARGET + np.array([0.0, 0.0, 1.0])
     _feed(est, lambda t: far + np.array([0.005 * t, 0.0, 0.0]), 5.0)
     c = est.components()
+    # hesitation counts from the first 2 cm of path (after 4 s at 5 mm/s): all of that second
     assert c["efficiency"] == pytest.approx(1.0, abs=1e-3) and c["hesitation"] == pytest.approx(1.0)
+    # a resting (idle) hand never starts an approach: no hesitation evidence at all
+    idle = ProficiencyEstimator(PARAMS)
+    _feed(idle, lambda t: far, 5.0)
+    assert idle.components()["hesitation"] is None
 
 
 def _ema_gain(z_inv: complex, tau: float) -> complex:

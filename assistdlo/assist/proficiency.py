@@ -10,8 +10,9 @@ state and the intent target into a *struggle score* in [0, 1] (0: proficient,
   jitter-filtered velocity, see tremor), scored ``1 - efficiency``; neutral
   (left out) under ``min_path_m`` of path;
 * **hesitation**: the share of approach time (outside ``grasp_radius_m`` of the
-  target) with the hand speed, low-passed with time constant
-  ``hesitation_lowpass_s``, under ``hesitation_speed_m_per_s``;
+  target, once the hand has moved ``min_path_m`` since the last release, so a
+  resting idle arm does not count) with the hand speed, low-passed with time
+  constant ``hesitation_lowpass_s``, under ``hesitation_speed_m_per_s``;
 * **depth overshoot**: entries of the hand deeper than ``overshoot_depth_m``
   below the target point (re-armed once the hand is back above the target
   point, so tremor at the threshold counts once), per ``events_ref``;
@@ -82,6 +83,7 @@ class ProficiencyEstimator:
         self._closed_at: float | None = None  # stamp the gripper closed (None: open)
         self._closed_missed = False
         self._aim: list[float] | None = None  # the last target while the gripper was open
+        self._travelled = 0.0  # approach path since the start or the last release, m
 
     def update(self, stamp: float, x_h: list[float], gripper_closed: bool,
                target: list[float] | None, near_target: bool, x_robot: list[float] | None = None) -> None:
@@ -135,7 +137,10 @@ class ProficiencyEstimator:
         if target is not None and not gripper_closed:
             path = math.sqrt(fast[0] * fast[0] + fast[1] * fast[1] + fast[2] * fast[2]) * dt
             progress = math.dist(p, target) - math.dist(x_h, target)
-            if not near_target:
+            self._travelled += path
+            # an approach is under way once the hand has moved min_path_m since the last release:
+            # a hand resting at its start pose (the idle arm) is not hesitating
+            if not near_target and self._travelled >= a.min_path_m:
                 approach = dt
                 # the low-passed speed: a trembling hand that makes no headway still hesitates
                 if math.sqrt(slow[0] * slow[0] + slow[1] * slow[1] + slow[2] * slow[2]) < a.hesitation_speed_m_per_s:
@@ -159,6 +164,7 @@ class ProficiencyEstimator:
             if not self._closed_missed and stamp - self._closed_at < self.a.failed_grasp_s:
                 self._failed.append(stamp)
             self._closed_at = None
+            self._travelled = 0.0
 
     def _expire(self, now: float) -> None:
         start = now - self.a.window_s
