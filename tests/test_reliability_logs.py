@@ -325,3 +325,31 @@ def test_cli_on_a_full_disk_is_one_clean_error(cmd):
     assert rc != 0
     listing = r.stdout.split("RC ", 1)[1].split("\n", 1)[1]
     assert ".tmp" not in listing and ".mcap\n" not in listing and ".bag\n" not in listing, listing
+
+
+def test_linear_read_tells_damage_from_a_cut_tail(tmp_path):
+    # a damaged chunk in the middle is an error, never mistaken for where the writer died
+    path = tmp_path / "s.mcap.partial"
+    _session_like(path, n=30, flush_every=10)
+    good = path.read_bytes()
+    path.write_bytes(_flip_inside_first_chunk(good))  # zstd data: no longer decompresses
+    for verify in (True, False):
+        with pytest.raises(BagFormatError, match=r"s\.mcap\.partial: corrupt MCAP record \(ZstdError"):
+            scan(path, verify=verify)
+    # an uncompressed chunk decodes after a flip: only its CRC tells
+    from mcap.writer import CompressionType, Writer
+
+    raw = tmp_path / "raw.mcap.partial"
+    with open(raw, "wb") as fh:
+        w = Writer(fh, compression=CompressionType.NONE)
+        w.start("ros1", "test")
+        ch = w.register_channel("/a", "ros1", w.register_schema("std_msgs/Bool", "ros1msg", b"bool data"))
+        for k in range(20):
+            w.add_message(ch, log_time=k, data=b"\x01", publish_time=k)
+        w.flush()
+    data = bytearray(raw.read_bytes())
+    data[data.index(b"\x01\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00", 40) + 5] ^= 0x40
+    raw.write_bytes(bytes(data))
+    with pytest.raises(BagFormatError, match=r"raw\.mcap\.partial: MCAP CRC check failed.*--no-verify"):
+        scan(raw)
+    assert scan(raw, verify=False).n_messages == 20

@@ -89,20 +89,40 @@ def _crc_error() -> type:
 
 def _records(path: Path, verify: bool, fh: Any) -> Iterator[Any]:
     """Records of ``fh`` in file order; the last item is ``('end', reason or None)``."""
+    from mcap.exceptions import RecordLengthLimitExceeded
     from mcap.stream_reader import StreamReader
 
-    reader = StreamReader(fh, validate_crcs=verify)
+    src = _Source(fh)
+    reader = StreamReader(src, validate_crcs=verify)
     crc_error = _crc_error()
     try:
         yield from reader.records
     except crc_error as err:
         raise BagFormatError(f"{path}: MCAP CRC check failed ({err}); the file is corrupt "
                              "(read it anyway with --no-verify)") from err
-    except Exception as err:  # a cut tail: EOF inside a record, garbage length, bad opcode
+    except Exception as err:
         detail = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        yield ("end", f"incomplete record after the last complete chunk ({detail})")
-        return
+        # a cut tail (the writer died there): a read ran into the end of the file, or the
+        # last length field is garbage; anything else is a complete record that is damaged
+        if src.short_read or isinstance(err, RecordLengthLimitExceeded):
+            yield ("end", f"incomplete record after the last complete chunk ({detail})")
+            return
+        raise BagFormatError(f"{path}: corrupt MCAP record ({type(err).__name__}: {detail})") from err
     yield ("end", None)
+
+
+class _Source:
+    """The file as StreamReader reads it, remembering whether a read hit the end of the file."""
+
+    def __init__(self, fh: Any) -> None:
+        self._fh = fh
+        self.short_read = False
+
+    def read(self, n: int = -1) -> bytes:
+        data = self._fh.read(n)
+        if n is not None and n >= 0 and len(data) < n:
+            self.short_read = True
+        return data
 
 
 def scan(path: str | Path, verify: bool = True) -> LinearScan:
