@@ -863,6 +863,18 @@ class ReplayParams:
         gt=0,
     )
     workers: int = P(1, "-", "ours", "default number of worker processes for batch replay", ge=1)
+    perception_workers: int = P(
+        1, "-", "ours",
+        "default processes that decode and perceive one trial's frames (one camera each; 1 = in "
+        "the replay process); outputs are byte-identical for any number",
+        ge=1,
+    )
+    perception_readahead_frames: int = P(
+        4, "frames", "ours",
+        "frames per perception worker sent ahead of the event loop (keeps both cameras' workers "
+        "busy while assistance runs; each is one encoded colour + depth image in memory)",
+        ge=1,
+    )
     scene_rate_hz: float = P(
         10.0, "Hz", "ours",
         "rate of ghost-target SceneUpdates in the output MCAP: the perception rate, enough "

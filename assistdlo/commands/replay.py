@@ -8,6 +8,14 @@ are ``<trial>.<mode>.mcap/.summary.json/.timing.json``, so several modes share
 one folder. ``--manifest`` gives each log its trial metadata; ``--start/--end/
 --outcome`` give an outcome to logs without ``/trial/events``. Exit status 1
 when any trial of a batch failed.
+
+``--mode pt,va,sa-lb,sa-cbf`` (or ``all``) reads and perceives each log once
+for every mode. What perception produced is kept in the perception cache
+(``$ASSISTDLO_CACHE``, default the user cache folder): a later replay of the
+same log with the same perception parameters, prompts and topic map reads only
+the non-image topics (``--no-cache``, ``--refresh-cache``; the timing file says
+whether it was used). ``--perception-workers N`` decodes and perceives a
+trial's cameras in N processes. Outputs are byte-identical in every case.
 """
 
 from __future__ import annotations
@@ -30,9 +38,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "Foxglove MCAP + JSON summary per trial")
     p.add_argument("inputs", nargs="+", metavar="BAG|DIR|GLOB",
                    help="a log, a folder of logs or a glob pattern (quote it)")
-    p.add_argument("--mode", default="sa-cbf", choices=REPLAY_MODES,
-                   help="control mode to replay under; 'recorded' follows /assistdlo/mode "
-                   "(default: sa-cbf)")
+    p.add_argument("--mode", default="sa-cbf", metavar="MODE[,MODE...]",
+                   help=f"control mode(s) to replay under: {', '.join(REPLAY_MODES)}, a comma-separated "
+                   "list or 'all' (pt,va,sa-lb,sa-cbf): read and perceived once, one output set per "
+                   "mode; 'recorded' follows /assistdlo/mode (default: sa-cbf)")
     p.add_argument("--params", metavar="FILE", help="TOML file of parameter overrides")
     p.add_argument("--topics", metavar="FILE", help="TOML topic map (default: data/topics.toml)")
     p.add_argument("--prompts", metavar="FILE",
@@ -42,6 +51,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="worker processes for a batch (default: params replay.workers)")
     p.add_argument("--dask", metavar="ADDRESS", help="submit the batch to this Dask scheduler")
+    p.add_argument("--perception-workers", type=int, default=None, metavar="N",
+                   help="processes that decode and perceive one trial's frames, one camera each "
+                   "(default: params replay.perception_workers); outputs are byte-identical")
+    c = p.add_mutually_exclusive_group()
+    c.add_argument("--no-cache", action="store_true",
+                   help="neither read nor write the perception cache ($ASSISTDLO_CACHE, default "
+                   "~/.cache/assistdlo)")
+    c.add_argument("--refresh-cache", action="store_true",
+                   help="perceive again and rewrite the perception cache")
     p.add_argument("--force", action="store_true", help="replay even trials whose outputs are complete")
     p.add_argument("--manifest", metavar="CSV",
                    help="trial metadata, one row per log: log, participant, expertise, rope, mode, "
@@ -101,9 +119,10 @@ def _report_manifest(res) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from assistdlo.errors import InputError
     from assistdlo.io.batch import find_trials, replay_batch, replay_key
     from assistdlo.io.readers import detect_format
-    from assistdlo.io.replay import output_name, replay_trial
+    from assistdlo.io.replay import output_name, parse_modes, replay_sweep
     from assistdlo.io.topics import load_topic_map
     from assistdlo.io.trial import Manifest
 
@@ -111,6 +130,11 @@ def run(args: argparse.Namespace) -> int:
     tm = load_topic_map(args.topics)
     out = Path(args.out)
     outcome = _outcome(args)
+    modes = parse_modes(args.mode)
+    cache = "off" if args.no_cache else "refresh" if args.refresh_cache else "use"
+    pworkers = params.replay.perception_workers if args.perception_workers is None else args.perception_workers
+    if pworkers < 1:
+        raise InputError(f"--perception-workers must be >= 1, got {pworkers}")
     manifest = Manifest.read(args.manifest) if args.manifest else None
     single = len(args.inputs) == 1 and not args.dask and args.workers is None and (
         Path(args.inputs[0]).is_file() or (Path(args.inputs[0]) / "metadata.yaml").exists())
@@ -124,18 +148,23 @@ def run(args: argparse.Namespace) -> int:
                 meta, source = dict(rows[log].values), f"manifest {manifest.path.name} row {rows[log].row}"
             else:
                 print(f"  warning: no manifest row names {log}", file=sys.stderr)
-        key = replay_key(log, args.mode, params, tm, args.prompts, meta, outcome, args.images)
-        s = replay_trial(log, out, mode=args.mode, params=params, topic_map=tm, prompts=args.prompts,
-                         name=output_name(log, args.mode), meta=meta, meta_source=source,
-                         outcome=outcome, images=args.images, progress=sys.stderr.isatty(), key=key)
-        _print_summary(s, out)
+        from assistdlo.io.batch import content_sha256
+
+        sha = content_sha256(log)
+        keys = [replay_key(log, m, params, tm, args.prompts, meta, outcome, args.images, sha) for m in modes]
+        summaries = replay_sweep(log, out, modes=modes, params=params, topic_map=tm, prompts=args.prompts,
+                                 names=[output_name(log, m) for m in modes], meta=meta, meta_source=source,
+                                 outcome=outcome, images=args.images, progress=sys.stderr.isatty(),
+                                 keys=keys, cache=cache, perception_workers=pworkers)
+        for s in summaries:
+            _print_summary(s, out)
         return 0
     trials = find_trials(args.inputs, exclude=out)
     workers = params.replay.workers if args.workers is None else args.workers
-    res = replay_batch(trials, out, mode=args.mode, params=params, workers=workers,
+    res = replay_batch(trials, out, mode=modes, params=params, workers=workers,
                        dask=args.dask, resume=not args.force, progress=True, topic_map=tm,
                        prompts=args.prompts, manifest=manifest, roots=args.inputs,
-                       outcome=outcome, images=args.images)
+                       outcome=outcome, images=args.images, cache=cache, perception_workers=pworkers)
     print(f"{len(trials)} trials: {len(res.replayed)} replayed, {len(res.skipped)} up to date, "
           f"{len(res.failed)} failed -> {res.index}")
     _report_manifest(res)

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import csv
 import glob
-import hashlib
 import io
 import json
 from collections.abc import Callable, Iterable, Sequence
@@ -39,7 +38,15 @@ from typing import Any
 
 from assistdlo.errors import InputError
 from assistdlo.files import atomic_write_text
-from assistdlo.io.replay import default_prompts, output_name, output_paths, replay_trial, trial_name
+from assistdlo.io.perception_cache import content_sha256, digest, prompts_sha256
+from assistdlo.io.replay import (
+    default_prompts,
+    output_name,
+    output_paths,
+    parse_modes,
+    replay_sweep,
+    trial_name,
+)
 from assistdlo.io.topics import TopicMap, default_topic_map
 from assistdlo.io.trial import Manifest, ManifestRow
 from assistdlo.params import Params
@@ -52,6 +59,7 @@ __all__ = [
     "replay_batch",
     "replay_job",
     "replay_key",
+    "sweep_job",
 ]
 
 INDEX_COLUMNS = (
@@ -116,48 +124,25 @@ def find_trials(spec: str | Path | Sequence[str | Path], exclude: str | Path | N
     return out
 
 
-def _sha256_of(path: Path) -> str:
-    """Content hash of a file, or of a folder's files (relative names and contents)."""
-    h = hashlib.sha256()
-    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
-    for f in files:
-        h.update(f.relative_to(path).as_posix().encode() if f != path else b"")
-        with open(f, "rb") as fh:
-            for chunk in iter(lambda: fh.read(1 << 20), b""):
-                h.update(chunk)
-    return h.hexdigest()
-
-
-def _digest(obj: Any) -> str:
-    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()
-
-
-def _prompts_digest(prompts: Path | None) -> str:
-    """Hash of a prompts file and the reference images it names ('' without prompts)."""
-    if prompts is None:
-        return ""
-    h = hashlib.sha256(prompts.read_bytes())
-    try:
-        entries = json.loads(prompts.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError):
-        entries = []  # replay reports the bad file itself
-    for e in entries if isinstance(entries, list) else []:
-        img = prompts.parent / str(e.get("image", "")) if isinstance(e, dict) else None
-        if img is not None and img.is_file():
-            h.update(img.read_bytes())
-    return h.hexdigest()
+_sha256_of = content_sha256
+_digest = digest
+_prompts_digest = prompts_sha256
 
 
 def replay_key(log: str | Path, mode: str, params: Params, topic_map: TopicMap | None = None,
                prompts: str | Path | None = None, meta: dict[str, Any] | None = None,
-               outcome: dict[str, Any] | None = None, images: bool = False) -> dict[str, Any]:
-    """Everything that changes a replay's outputs, hashed (``key_sha256`` over the rest)."""
+               outcome: dict[str, Any] | None = None, images: bool = False,
+               input_sha256: str | None = None) -> dict[str, Any]:
+    """Everything that changes a replay's outputs, hashed (``key_sha256`` over the rest).
+
+    ``input_sha256``: the log's :func:`~assistdlo.io.perception_cache.content_sha256`, when known.
+    """
     from assistdlo import __version__
     from assistdlo.io.replay import _params_digest
 
     log = Path(log)
     prompt = Path(prompts) if prompts is not None else default_prompts(log)
-    key = {"input_sha256": _sha256_of(log), "mode": mode, "params_sha256": _params_digest(params),
+    key = {"input_sha256": input_sha256 or _sha256_of(log), "mode": mode, "params_sha256": _params_digest(params),
            "topics_sha256": _digest((topic_map or default_topic_map()).to_dict()),
            "prompts_sha256": _prompts_digest(prompt),
            "meta_sha256": _digest({"meta": meta or {}, "outcome": outcome or {}}) if meta or outcome else "",
@@ -186,22 +171,40 @@ def _one_line(err: BaseException, log: Path) -> str:
     return f"{type(err).__name__}: {text}"
 
 
+def sweep_job(log: str | Path, out_dir: str | Path, modes: Sequence[str], params: Params,
+              topic_map: TopicMap | None = None, prompts: str | Path | None = None,
+              meta: dict[str, Any] | None = None, meta_source: str = "manifest",
+              outcome: dict[str, Any] | None = None, images: bool = False,
+              keys: Sequence[dict[str, Any] | None] | None = None, cache: str = "off",
+              cache_folder: str | Path | None = None, perception_workers: int = 1) -> list[dict[str, Any]]:
+    """Replay one trial under ``modes`` in one pass (:func:`~assistdlo.io.replay.replay_sweep`).
+
+    Never raises for a bad trial: every mode gets status 'failed' and the one-line error.
+    """
+    log = Path(log)
+    modes = list(modes)
+    keys = list(keys) if keys is not None else [None] * len(modes)
+    names = [output_name(log, m) for m in modes]
+    try:
+        summaries = replay_sweep(log, out_dir, modes=modes, params=params, topic_map=topic_map,
+                                 prompts=prompts, names=names, meta=meta, meta_source=meta_source,
+                                 outcome=outcome, images=images, keys=keys, cache=cache,
+                                 cache_folder=cache_folder, perception_workers=perception_workers)
+    except Exception as err:  # the batch boundary: one bad trial must not stop the others
+        return [{"output": n, "trial": trial_name(log), "status": "failed", "error": _one_line(err, log),
+                 "key": k or {}, "mode": m} for n, k, m in zip(names, keys, modes, strict=True)]
+    return [{"output": n, "trial": trial_name(log), "status": "ok", "error": "", "summary": s}
+            for n, s in zip(names, summaries, strict=True)]
+
+
 def replay_job(log: str | Path, out_dir: str | Path, mode: str, params: Params,
                topic_map: TopicMap | None = None, prompts: str | Path | None = None,
                meta: dict[str, Any] | None = None, meta_source: str = "manifest",
                outcome: dict[str, Any] | None = None, images: bool = False,
-               key: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Replay one trial; never raises for a bad trial (status 'failed' + one-line error)."""
-    log = Path(log)
-    name = output_name(log, mode)
-    try:
-        summary = replay_trial(log, out_dir, mode=mode, params=params, topic_map=topic_map,
-                               prompts=prompts, name=name, meta=meta, meta_source=meta_source,
-                               outcome=outcome, images=images, key=key)
-    except Exception as err:  # the batch boundary: one bad trial must not stop the others
-        return {"output": name, "trial": trial_name(log), "status": "failed",
-                "error": _one_line(err, log), "key": key or {}, "mode": mode}
-    return {"output": name, "trial": trial_name(log), "status": "ok", "error": "", "summary": summary}
+               key: dict[str, Any] | None = None, **kw: Any) -> dict[str, Any]:
+    """Replay one trial under one mode; never raises for a bad trial (status 'failed' + one-line error)."""
+    return sweep_job(log, out_dir, [mode], params, topic_map, prompts, meta, meta_source, outcome,
+                     images, [key], **kw)[0]
 
 
 def _row(result: dict[str, Any]) -> dict[str, Any]:
@@ -281,8 +284,8 @@ def _worker_init() -> None:
     signal.signal(signal.SIGINT, _worker_sigint)
 
 
-def _pool_job(*args: Any) -> dict[str, Any]:
-    """:func:`replay_job` in a pool worker, interruptible only inside the trial.
+def _pool_job(*args: Any) -> list[dict[str, Any]]:
+    """:func:`sweep_job` in a pool worker, interruptible only inside the trial.
 
     A terminal's SIGINT reaches the whole process group. A worker that died of it
     between two trials would mark the pool broken, and the executor would then kill
@@ -294,7 +297,7 @@ def _pool_job(*args: Any) -> dict[str, Any]:
         raise KeyboardInterrupt
     _WORKER["in_trial"] = True
     try:
-        return replay_job(*args)
+        return sweep_job(*args)
     finally:
         _WORKER["in_trial"] = False
 
@@ -310,16 +313,22 @@ def _submit_pool(workers: int) -> tuple[Callable[..., Future], Callable[[], None
     return ex.submit, lambda: ex.shutdown(wait=True, cancel_futures=True)
 
 
-def replay_batch(trials: Iterable[str | Path], out_dir: str | Path, *, mode: str = "sa-cbf",
+def replay_batch(trials: Iterable[str | Path], out_dir: str | Path, *,
+                 mode: str | Sequence[str] = "sa-cbf",
                  params: Params, workers: int = 1, dask: str | None = None,
                  resume: bool = True, progress: bool = False,
                  topic_map: TopicMap | None = None, prompts: str | Path | None = None,
                  manifest: Manifest | None = None, roots: Sequence[str | Path] = (),
-                 outcome: dict[str, Any] | None = None, images: bool = False) -> BatchResult:
+                 outcome: dict[str, Any] | None = None, images: bool = False, cache: str = "off",
+                 cache_folder: str | Path | None = None, perception_workers: int = 1) -> BatchResult:
     """Replay ``trials`` into ``out_dir`` and write ``out_dir/index.csv``.
 
     Parameters
     ----------
+    mode : str or sequence of str
+        One mode, a comma-separated list, ``'all'`` or a list: each trial is read
+        and perceived once for all its modes that are not up to date (one
+        :func:`sweep_job`), with one ``<trial>.<mode>.*`` set and one index row per mode.
     workers : int
         Worker processes (1: replay in this process). Ignored with ``dask``.
     dask : str, optional
@@ -337,7 +346,10 @@ def replay_batch(trials: Iterable[str | Path], out_dir: str | Path, *, mode: str
         ``start_s``/``end_s``/``outcome`` for every trial (see :func:`~assistdlo.io.replay.replay_trial`).
     images : bool
         Colour frames in the output MCAPs.
+    cache, cache_folder, perception_workers
+        As :func:`~assistdlo.io.replay.replay_trial` (every worker shares the cache folder).
     """
+    modes = parse_modes(mode)
     logs = [Path(t) for t in trials]
     names = [trial_name(p) for p in logs]
     dup = sorted({n for n in names if names.count(n) > 1})
@@ -359,33 +371,40 @@ def replay_batch(trials: Iterable[str | Path], out_dir: str | Path, *, mode: str
         row = rows.get(log)
         meta = dict(row.values) if row is not None else None
         src = f"{source} row {row.row}" if row is not None else source
-        key = replay_key(log, mode, params, topic_map, prompts, meta, outcome, images)
-        if resume and is_complete(log, out_dir, key):
-            name = output_name(log, mode)
-            summary = json.loads(output_paths(out_dir, name).summary.read_text())
-            res.rows.append(_row({"output": name, "trial": trial_name(log), "status": "ok",
-                                  "summary": summary}))
-            res.skipped.append(name)
-        else:
-            todo.append((log, out_dir, mode, params, topic_map, prompts, meta, src, outcome, images,
-                         key))
+        pending_modes, pending_keys = [], []
+        log_sha = _sha256_of(log)  # once per log, not once per mode
+        for m in modes:
+            key = replay_key(log, m, params, topic_map, prompts, meta, outcome, images, log_sha)
+            if resume and is_complete(log, out_dir, key):
+                name = output_name(log, m)
+                summary = json.loads(output_paths(out_dir, name).summary.read_text())
+                res.rows.append(_row({"output": name, "trial": trial_name(log), "status": "ok",
+                                      "summary": summary}))
+                res.skipped.append(name)
+            else:
+                pending_modes.append(m)
+                pending_keys.append(key)
+        if pending_modes:
+            todo.append((log, out_dir, pending_modes, params, topic_map, prompts, meta, src, outcome,
+                         images, pending_keys, cache, cache_folder, perception_workers))
 
-    def collect(result: dict[str, Any]) -> None:
-        res.rows.append(_row(result))
-        if result["status"] == "ok":
-            res.replayed.append(result["output"])
-        else:
-            res.failed.append((result["output"], result["error"]))
+    def collect(results: list[dict[str, Any]]) -> None:
+        for result in results:
+            res.rows.append(_row(result))
+            if result["status"] == "ok":
+                res.replayed.append(result["output"])
+            else:
+                res.failed.append((result["output"], result["error"]))
 
     from rich.progress import Progress
 
     with Progress(disable=not progress, transient=False) as bar:
-        task = bar.add_task(f"replay ({mode})", total=len(todo))
+        task = bar.add_task(f"replay ({','.join(modes)})", total=len(todo))
         if dask:
             _run_dask(dask, todo, collect, lambda: bar.advance(task))
         elif workers == 1 or len(todo) <= 1:
             for job in todo:
-                collect(replay_job(*job))
+                collect(sweep_job(*job))
                 bar.advance(task)
         else:
             submit, shutdown = _submit_pool(min(workers, len(todo)))
@@ -417,9 +436,10 @@ def _run_dask(address: str, todo: list[tuple], collect: Callable[[dict], None],
     except OSError as err:
         raise InputError(f"cannot connect to the Dask scheduler at {address!r}: {err}") from err
     try:
-        futs = [client.submit(replay_job, str(job[0]), str(job[1]), *job[2:5],
-                              None if job[5] is None else str(job[5]), *job[6:], pure=False,
-                              key=f"replay-{output_name(job[0], job[2])}-{i}")
+        futs = [client.submit(sweep_job, str(job[0]), str(job[1]), *job[2:5],
+                              None if job[5] is None else str(job[5]), *job[6:12],
+                              None if job[12] is None else str(job[12]), job[13], pure=False,
+                              key=f"replay-{trial_name(job[0])}-{'-'.join(job[2])}-{i}")
                 for i, job in enumerate(todo)]
         for f in dask_completed(futs):
             collect(f.result())

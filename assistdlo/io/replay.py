@@ -37,7 +37,7 @@ import json
 import os
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -48,14 +48,16 @@ from assistdlo.assist.modes import ALL_MODES, MODES
 from assistdlo.errors import InputError, MissingTopicError, format_choices
 from assistdlo.files import atomic_path
 from assistdlo.io.foxglove_out import ReplayMcapWriter
+from assistdlo.io.perception_cache import Perceived
+from assistdlo.io.perception_source import PerceptionSource
 from assistdlo.io.summary import ReplayStats
 from assistdlo.io.topics import TopicMap
 from assistdlo.io.trial import OUTCOME_COLUMNS, TrialLog, meta_topic
 from assistdlo.params import Params, load_params
 from assistdlo.types import ArmInput, Pose
 
-__all__ = ["REPLAY_MODES", "TrialOutputs", "barrier_mesh", "load_segmenters", "output_name",
-           "output_paths", "replay_trial", "trial_name"]
+__all__ = ["CACHE_MODES", "REPLAY_MODES", "SWEEP_ALL", "TrialOutputs", "barrier_mesh", "load_segmenters",
+           "output_name", "output_paths", "parse_modes", "replay_sweep", "replay_trial", "trial_name"]
 
 REPLAY_MODES = (*MODES, "recorded", "adaptive")
 _WRIST = ("left", "right")
@@ -143,13 +145,45 @@ def _params_digest(params: Params) -> str:
     return hashlib.sha256(json.dumps(params.to_dict(), sort_keys=True).encode()).hexdigest()
 
 
+#: the four modes of ``--mode all`` (the paper's conditions)
+SWEEP_ALL = MODES
+#: ``cache`` values: read and write, recompute and write, neither
+CACHE_MODES = ("use", "refresh", "off")
+
+
+def parse_modes(spec: str | Sequence[str]) -> list[str]:
+    """``'sa-cbf'``, ``'pt,va'``, ``'all'`` (the four paper modes) or a list -> mode names.
+
+    Raises
+    ------
+    InputError
+        An unknown or repeated mode.
+    """
+    items = [spec] if isinstance(spec, str) else list(spec)
+    out: list[str] = []
+    for item in items:
+        for m in str(item).split(","):
+            m = m.strip().lower()
+            for one in (SWEEP_ALL if m == "all" else (m,)):
+                if one not in REPLAY_MODES:
+                    raise InputError(f"mode must be {format_choices(REPLAY_MODES)} or 'all' (a "
+                                     f"comma-separated list sweeps several), got {m!r}")
+                if one in out:
+                    raise InputError(f"mode {one!r} is given twice in {spec!r}")
+                out.append(one)
+    if not out:
+        raise InputError(f"no mode given in {spec!r}")
+    return out
+
+
 def replay_trial(paths: str | Path | Sequence[str | Path], out_dir: str | Path, *,
                  mode: str = "sa-cbf", params: Params | None = None,
                  topic_map: TopicMap | None = None, prompts: str | Path | None = None,
                  name: str | None = None, meta: dict[str, Any] | None = None,
                  meta_source: str = "manifest", outcome: dict[str, Any] | None = None,
                  images: bool = False, progress: bool = False,
-                 key: dict[str, Any] | None = None) -> dict[str, Any]:
+                 key: dict[str, Any] | None = None, cache: str = "off",
+                 cache_folder: str | Path | None = None, perception_workers: int = 1) -> dict[str, Any]:
     """Replay one trial and write its outputs; returns the summary dict.
 
     Parameters
@@ -158,7 +192,7 @@ def replay_trial(paths: str | Path | Sequence[str | Path], out_dir: str | Path, 
         The trial's log(s): ROS 1 bag, ROS 2 bag folder or MCAP.
     out_dir : path
         Output folder (created).
-    mode : {'pt', 'va', 'sa-lb', 'sa-cbf', 'recorded'}
+    mode : {'pt', 'va', 'sa-lb', 'sa-cbf', 'recorded', 'adaptive'}
         'recorded' follows the mode topic, or the trial's condition (``meta``
         or ``/trial/meta`` ``mode``) when the log has none.
     prompts : path, optional
@@ -179,44 +213,91 @@ def replay_trial(paths: str | Path | Sequence[str | Path], out_dir: str | Path, 
         Show a ``rich`` progress bar (messages read).
     key : dict, optional
         The batch key of this replay (stored in the summary; see :mod:`assistdlo.io.batch`).
+    cache : {'off', 'use', 'refresh'}
+        The perception cache (:mod:`assistdlo.io.perception_cache`): 'use' reads a
+        valid entry (else perceives and writes one), 'refresh' perceives and
+        rewrites it, 'off' neither. The outputs are byte-identical either way;
+        the timing file says whether the cache was used.
+    cache_folder : path, optional
+        Default :func:`~assistdlo.io.perception_cache.cache_dir`.
+    perception_workers : int
+        Processes that decode and perceive frames (1: in this process); the
+        outputs are byte-identical (:mod:`assistdlo.io.perception_pool`).
 
     Raises
     ------
     InputError
         Bad mode; :class:`~assistdlo.errors.BagFormatError` and subclasses for bad logs.
     """
+    if mode not in REPLAY_MODES:
+        raise InputError(f"mode must be {format_choices((*MODES, 'recorded'))}, got {mode!r} "
+                         f"(or 'adaptive', VA blended towards SA-CBF by an online authority)")
+    return replay_sweep(paths, out_dir, modes=[mode], params=params, topic_map=topic_map,
+                        prompts=prompts, names=None if name is None else [name], meta=meta,
+                        meta_source=meta_source, outcome=outcome, images=images, progress=progress,
+                        keys=None if key is None else [key], cache=cache, cache_folder=cache_folder,
+                        perception_workers=perception_workers)[0]
+
+
+def replay_sweep(paths: str | Path | Sequence[str | Path], out_dir: str | Path, *,
+                 modes: str | Sequence[str], params: Params | None = None,
+                 topic_map: TopicMap | None = None, prompts: str | Path | None = None,
+                 names: Sequence[str] | None = None, meta: dict[str, Any] | None = None,
+                 meta_source: str = "manifest", outcome: dict[str, Any] | None = None,
+                 images: bool = False, progress: bool = False,
+                 keys: Sequence[dict[str, Any] | None] | None = None, cache: str = "off",
+                 cache_folder: str | Path | None = None,
+                 perception_workers: int = 1) -> list[dict[str, Any]]:
+    """Replay one trial under several modes in one pass; returns one summary per mode.
+
+    The log is read and perceived once; one :class:`~assistdlo.assist.loop.AssistLoop`
+    per mode runs on the same observation stream (one shared rope estimator) and
+    writes its own MCAP, summary and timing file, each byte-identical (MCAP and
+    summary) to a :func:`replay_trial` of that mode alone. ``modes`` is a list or
+    a :func:`parse_modes` string; ``names`` and ``keys`` go with it (default
+    names: :func:`output_name` of the first log, except for a single mode, whose
+    default is the log's stem). Other parameters as :func:`replay_trial`.
+    """
     params = params or load_params()
     if isinstance(paths, (str, Path)):
         paths = [paths]
     paths = [Path(p) for p in paths]
-    if mode not in REPLAY_MODES:
-        raise InputError(f"mode must be {format_choices((*MODES, 'recorded'))}, got {mode!r} "
-                         f"(or 'adaptive', VA blended towards SA-CBF by an online authority)")
-    name = name or trial_name(paths[0])
-    outs = output_paths(out_dir, name)
+    modes = parse_modes(modes)
+    if cache not in CACHE_MODES:
+        raise InputError(f"cache must be {format_choices(CACHE_MODES)}, got {cache!r}")
+    if not isinstance(perception_workers, int) or isinstance(perception_workers, bool) or \
+            perception_workers < 1:
+        raise InputError(f"perception workers must be an integer >= 1, got {perception_workers!r}")
+    if names is None:
+        names = [trial_name(paths[0])] if len(modes) == 1 else [output_name(paths[0], m) for m in modes]
+    keys = list(keys) if keys is not None else [None] * len(modes)
+    if len(names) != len(modes) or len(keys) != len(modes):
+        raise InputError(f"give one name and one key per mode: {len(modes)} modes, {len(names)} "
+                         f"names, {len(keys)} keys")
     prompts = prompts if prompts is not None else default_prompts(paths[0])
-    opts = _Options(mode, topic_map, prompts, dict(meta or {}), meta_source, outcome, images,
-                    progress, key)
+    opts = _Options(modes, topic_map, prompts, dict(meta or {}), meta_source, outcome, images,
+                    progress, keys, cache, cache_folder, perception_workers)
     wall0 = time.perf_counter()
-    stats = ReplayStats(params)
-    # all three outputs go to temporary files first; on success they are renamed
-    # mcap, timing, then summary (the summary marks a complete set); on any error
-    # or interrupt every temporary file is removed
+    outs = [output_paths(out_dir, n) for n in names]
+    # every output goes to a temporary file first; on success they are renamed (per
+    # mode: mcap, timing, then summary, which marks a complete set); on any error or
+    # interrupt every temporary file is removed
     with contextlib.ExitStack() as stack:
-        tmp_summary = stack.enter_context(atomic_path(outs.summary))
-        tmp_timing = stack.enter_context(atomic_path(outs.timing))
-        tmp_mcap = stack.enter_context(atomic_path(outs.mcap))
-        summary, timing = _replay(paths, tmp_mcap, outs, name, params, opts, stats)
-        timing["wall_s"] = time.perf_counter() - wall0
-        timing["realtime_factor"] = summary["duration_s"] / timing["wall_s"]
-        _write(tmp_timing, json.dumps(timing, indent=2, sort_keys=True) + "\n")
-        _write(tmp_summary, json.dumps(summary, indent=2, sort_keys=True) + "\n")
-    return summary
+        tmps = [(stack.enter_context(atomic_path(o.summary)), stack.enter_context(atomic_path(o.timing)),
+                 stack.enter_context(atomic_path(o.mcap))) for o in outs]
+        results = _replay(paths, [t[2] for t in tmps], outs, list(names), params, opts)
+        wall = time.perf_counter() - wall0
+        for (tmp_summary, tmp_timing, _), (summary, timing) in zip(tmps, results, strict=True):
+            timing["wall_s"] = wall
+            timing["realtime_factor"] = summary["duration_s"] / wall
+            _write(tmp_timing, json.dumps(timing, indent=2, sort_keys=True) + "\n")
+            _write(tmp_summary, json.dumps(summary, indent=2, sort_keys=True) + "\n")
+    return [s for s, _ in results]
 
 
 @dataclass(frozen=True)
 class _Options:
-    mode: str
+    modes: list[str]
     topic_map: TopicMap | None
     prompts: str | Path | None
     meta: dict[str, Any]
@@ -224,7 +305,10 @@ class _Options:
     outcome: dict[str, Any] | None
     images: bool
     progress: bool
-    key: dict[str, Any] | None
+    keys: list[dict[str, Any] | None]
+    cache: str = "off"
+    cache_folder: str | Path | None = None
+    perception_workers: int = 1
 
 
 def _write(path: Path, text: str) -> None:
@@ -278,59 +362,102 @@ def _missing_streams(log: TrialLog, mode: str, override: bool) -> list[str]:
     return out
 
 
-def _replay(paths: list[Path], tmp_mcap: Path, outs: TrialOutputs, name: str, params: Params,
-            opts: _Options, stats: ReplayStats) -> tuple[dict[str, Any], dict[str, Any]]:
-    mode = opts.mode
-    with TrialLog(paths, params, opts.topic_map) as log:
+@dataclass
+class _ModeRun:
+    """One mode's assistance, statistics and MCAP within a (sweep) replay."""
+
+    mode: str
+    loop: AssistLoop
+    stats: ReplayStats
+    out: ReplayMcapWriter
+    commanded: dict[str, Pose] = field(default_factory=dict)
+    targets: dict[str, Pose | None] = field(default_factory=dict)
+    last_scene: float = -np.inf
+    last_mesh: float = -np.inf
+    mesh_version: int = 0
+
+    @property
+    def recorded(self) -> bool:
+        return self.mode == "recorded"
+
+
+def _mode_context(log: TrialLog, mode: str, meta: dict[str, Any], opts: _Options
+                  ) -> tuple[list[tuple[float, str]], str | None, bool | None, list[str], Any]:
+    """A mode's recorded-mode list, recorded mode, counterfactual flag, warnings and outcome override."""
+    tm = log.tm
+    condition = str(meta.get("mode", "")).strip().lower()
+    modes = list(log.modes)
+    if mode == "recorded":
+        if not modes and condition in ALL_MODES:
+            modes = [(0.0, condition)]  # the condition the participant had
+        if not modes:
+            raise MissingTopicError(f"{log.name}: --mode recorded needs the mode topic "
+                                    f"{tm.mode!r}, which has no messages, or a known mode "
+                                    f"{format_choices(MODES)} as the trial's 'mode' (manifest "
+                                    f"or {meta_topic(tm)!r}); got {meta.get('mode')!r}")
+        bad = sorted({m for _, m in modes} - set(ALL_MODES))
+        if bad:
+            raise InputError(f"{log.name}: topic {tm.mode!r} has mode(s) {bad}; valid modes "
+                             f"are {format_choices(ALL_MODES)}")
+    recorded = modes[0][1] if modes else (condition if condition in ALL_MODES else None)
+    counterfactual = (None if recorded is None else
+                      mode != "recorded" and any(m != mode for m in {recorded, *(m for _, m in modes)}))
+    override = _outcome_override(opts)
+    warnings = _missing_streams(log, mode, override is not None)
+    if recorded is None:
+        warnings.append(f"no mode topic {tm.mode!r} and no known trial 'mode': cannot tell "
+                        "whether this replay is counterfactual")
+    elif counterfactual:
+        warnings.append(f"counterfactual: replayed under {mode}, recorded under {recorded}; the "
+                        "rope never responded to these commands (the outcome is the recorded trial's)")
+    return modes, recorded, counterfactual, warnings, override
+
+
+def _replay(paths: list[Path], tmp_mcaps: list[Path], outs: list[TrialOutputs], names: list[str],
+            params: Params, opts: _Options) -> list[tuple[dict[str, Any], dict[str, Any]]]:
+    with TrialLog(paths, params, opts.topic_map) as log, contextlib.ExitStack() as writers:
         tm = log.tm
         meta, sources = _trial_meta(log, opts)
-        condition = str(meta.get("mode", "")).strip().lower()
-        modes = list(log.modes)
-        if mode == "recorded":
-            if not modes and condition in ALL_MODES:
-                modes = [(0.0, condition)]  # the condition the participant had
-            if not modes:
-                raise MissingTopicError(f"{log.name}: --mode recorded needs the mode topic "
-                                        f"{tm.mode!r}, which has no messages, or a known mode "
-                                        f"{format_choices(MODES)} as the trial's 'mode' (manifest "
-                                        f"or {meta_topic(tm)!r}); got {meta.get('mode')!r}")
-            bad = sorted({m for _, m in modes} - set(ALL_MODES))
-            if bad:
-                raise InputError(f"{log.name}: topic {tm.mode!r} has mode(s) {bad}; valid modes "
-                                 f"are {format_choices(ALL_MODES)}")
-        recorded = modes[0][1] if modes else (condition if condition in ALL_MODES else None)
-        counterfactual = (None if recorded is None else
-                          mode != "recorded" and any(m != mode for m in {recorded, *(m for _, m in modes)}))
-        override = _outcome_override(opts)
-        warnings = _missing_streams(log, mode, override is not None)
-        if recorded is None:
-            warnings.append(f"no mode topic {tm.mode!r} and no known trial 'mode': cannot tell "
-                            "whether this replay is counterfactual")
-        elif counterfactual:
-            warnings.append(f"counterfactual: replayed under {mode}, recorded under {recorded}; the "
-                            "rope never responded to these commands (the outcome is the recorded trial's)")
+        contexts = [_mode_context(log, m, meta, opts) for m in opts.modes]
         cameras = [c for c in log.cameras if c in _WRIST] or list(log.cameras)
-        loop = AssistLoop(params, modes[0][1] if mode == "recorded" else mode, cameras=cameras,
-                          segmenters=load_segmenters(opts.prompts, cameras, params))
-        stats.modes = list(log.modes)
-        with _progress(opts.progress, name, log.counts) as advance:
-            _run(log, loop, tmp_mcap, stats, params, mode == "recorded", opts.images, advance)
-        t_first, t_last = log.time_range
-        messages_read = log.messages_read
-    if stats.observations and stats.empty_observations == stats.observations:
-        warnings.append(f"all {stats.observations} observations were empty (no rope found): check "
-                        "the depth stream and the prompts")
+        segmenters = load_segmenters(opts.prompts, cameras, params)
+        source = PerceptionSource.open(log, paths, params, opts, cameras, segmenters)
+        estimator = source.estimator  # one rope estimate for every mode
+        runs = []
+        for mode, tmp, ctx in zip(opts.modes, tmp_mcaps, contexts, strict=True):
+            loop = AssistLoop(params, ctx[0][0][1] if mode == "recorded" else mode, estimator=estimator)
+            stats = ReplayStats(params)
+            stats.modes = list(log.modes)
+            out = writers.enter_context(ReplayMcapWriter(tmp, tm.world_frame, atomic=False))
+            runs.append(_ModeRun(mode, loop, stats, out))
+        label = names[0] if len(names) == 1 else f"{trial_name(paths[0])} x {len(names)} modes"
+        with _progress(opts.progress, label, log.counts) as advance:
+            _run(log, runs, source, params, opts.images, advance)
+        t_first, t_last = source.time_range(log)
+        messages_read = source.messages_read(log)
+        source.finish(log)
+    results = []
     duration = float(t_last - t_first)
-    summary = stats.summary(
-        name=name, inputs=[p.name for p in paths], mode=mode, duration_s=duration,
-        messages_read=messages_read, params_sha256=_params_digest(params),
-        outputs={"mcap": outs.mcap.name, "timing": outs.timing.name},
-        log_range_s=(t_first, t_last), override=override)
-    summary.update(
-        trial=trial_name(paths[0]), name=name, meta=meta, meta_sources=sources, recorded_mode=recorded, counterfactual=counterfactual,
-        outcome_source=(override or {}).get("source") or ("recorded events" if stats.events else None),
-        images=bool(opts.images), warnings=warnings, replay_key=opts.key or {})
-    return summary, stats.timing(0.0, duration)
+    for run, o, name, key, (_, recorded, counterfactual, warnings, override) in zip(
+            runs, outs, names, opts.keys, contexts, strict=True):
+        stats = run.stats
+        if stats.observations and stats.empty_observations == stats.observations:
+            warnings.append(f"all {stats.observations} observations were empty (no rope found): check "
+                            "the depth stream and the prompts")
+        summary = stats.summary(
+            name=name, inputs=[p.name for p in paths], mode=run.mode, duration_s=duration,
+            messages_read=messages_read, params_sha256=_params_digest(params),
+            outputs={"mcap": o.mcap.name, "timing": o.timing.name},
+            log_range_s=(t_first, t_last), override=override)
+        summary.update(
+            trial=trial_name(paths[0]), name=name, meta=meta, meta_sources=sources, recorded_mode=recorded,
+            counterfactual=counterfactual,
+            outcome_source=(override or {}).get("source") or ("recorded events" if stats.events else None),
+            images=bool(opts.images), warnings=warnings, replay_key=key or {})
+        timing = stats.timing(0.0, duration)
+        timing.update(source.timing_info(), sweep_modes=list(opts.modes))
+        results.append((summary, timing))
+    return results
 
 
 @contextlib.contextmanager
@@ -357,100 +484,103 @@ def _jpeg(rgb: np.ndarray, quality: int) -> bytes:
     return buf.tobytes()
 
 
-def _image(out: ReplayMcapWriter, camera: str, frame_id: str, stamp: float, rgb: np.ndarray,
-           quality: int) -> None:
-    """A colour frame on ``/camera/<camera>/image`` as ``foxglove.CompressedImage``."""
+def _image_message(camera: str, frame_id: str, stamp: float, rgb: np.ndarray, quality: int) -> Any:
+    """A colour frame as ``foxglove.CompressedImage`` (JPEG)."""
     from foxglove.messages import CompressedImage, Timestamp
 
     t = _ns(stamp)
-    msg = CompressedImage(timestamp=Timestamp(t // 1_000_000_000, t % 1_000_000_000),
-                          frame_id=frame_id, data=_jpeg(rgb, quality), format="jpeg")
-    out._log(f"/camera/{camera}/image", "CompressedImage", msg, t)
+    return CompressedImage(timestamp=Timestamp(t // 1_000_000_000, t % 1_000_000_000),
+                           frame_id=frame_id, data=_jpeg(rgb, quality), format="jpeg")
 
 
-def _run(log: TrialLog, loop: AssistLoop, mcap_path: Path, stats: ReplayStats,
-         params: Params, recorded: bool, images: bool = False,
-         advance: Any = lambda n: None) -> None:
-    """The event loop of :func:`replay_trial` (writes the MCAP)."""
+def _run(log: TrialLog, runs: list[_ModeRun], source: PerceptionSource, params: Params,
+         images: bool = False, advance: Any = lambda n: None) -> None:
+    """The event loop of :func:`replay_sweep`: perception once, every mode's assistance (writes the MCAPs)."""
     tm = log.tm
     deferred = log.has_perception_done
-    pending: dict[tuple[str, float], Any] = {}
+    pending: dict[tuple[str, float], Perceived] = {}
     robot_rec: dict[str, Pose] = {}
-    commanded: dict[str, Pose] = {}
     grip_cmd: dict[str, bool] = {}
     grip_state: dict[str, bool] = {}
     has_cmd = {a: tm.arms[a].gripper_cmd in log.topics for a in log.arms}
-    targets: dict[str, Pose | None] = {}
     scene_dt = 1.0 / params.replay.scene_rate_hz
     mesh_dt = 1.0 / params.replay.barrier_mesh_rate_hz
-    last_scene = last_mesh = -np.inf
-    mesh_version = 0
+    fusion = source.fusion
+    cameras = runs[0].loop.cameras
 
-    with ReplayMcapWriter(mcap_path, tm.world_frame, atomic=False) as out:
+    def observe(obs: Perceived, t: float) -> None:
+        obs.add_to(fusion)  # one fusion for every mode
+        for r in runs:
+            r.loop.observations += 1
+            r.stats.observation(len(obs.points_world), obs.timings_s)
+            r.out.rope(_ns(t), r.loop.rope_state(t))
 
-        def rope_changed(t: float) -> None:
-            out.rope(_ns(t), loop.rope_state(t))
-
-        for ev in log.events():
-            advance(log.messages_read)
-            kind, src = ev.kind, ev.source
-            if kind == "frame":
-                frame = ev.value
-                if src not in loop.cameras:
-                    stats.frame(src, processed=False)
-                    continue
-                stats.frame(src, processed=True)
-                out.transforms(_ns(ev.stamp), [(tm.world_frame, tm.cameras[src].frame,
-                                                frame.T_world_camera)])
-                if images:
-                    _image(out, src, tm.cameras[src].frame, ev.stamp, frame.rgb,
-                           params.replay.images_jpeg_quality)
-                if deferred:
-                    pending[(src, round(ev.stamp, 6))] = loop.perceive(frame)
-                else:
-                    obs = loop.on_camera_frame(frame)
-                    stats.observation(len(obs.points_world), obs.timings_s)
-                    rope_changed(ev.stamp)
-            elif kind == "perception_done":
-                obs = pending.pop((src, round(ev.stamp, 6)), None)
-                if obs is not None:
-                    loop.on_observation(obs)
-                    stats.observation(len(obs.points_world), obs.timings_s)
-                    rope_changed(ev.t)
-            elif kind == "human":
-                arm = src
-                robot = robot_rec.get(arm) if recorded else commanded.get(arm, robot_rec.get(arm))
-                closed = grip_cmd.get(arm, False) if has_cmd[arm] else grip_state.get(arm, False)
+    for ev, result in source.events(log):
+        advance(log.messages_read)
+        kind, src = ev.kind, ev.source
+        if kind == "frame":
+            if src not in cameras:
+                for r in runs:
+                    r.stats.frame(src, processed=False)
+                continue
+            T = ev.value.T_world_camera
+            for r in runs:
+                r.stats.frame(src, processed=True)
+                r.out.transforms(_ns(ev.stamp), [(tm.world_frame, tm.cameras[src].frame, T)])
+            if images:
+                msg = _image_message(src, tm.cameras[src].frame, ev.stamp, source.rgb(ev.value),
+                                     params.replay.images_jpeg_quality)
+                for r in runs:
+                    r.out._log(f"/camera/{src}/image", "CompressedImage", msg, _ns(ev.stamp))
+            obs = result
+            if deferred:
+                pending[(src, round(ev.stamp, 6))] = obs
+            else:
+                observe(obs, ev.stamp)
+        elif kind == "perception_done":
+            obs = pending.pop((src, round(ev.stamp, 6)), None)
+            if obs is not None:
+                observe(obs, ev.t)
+        elif kind == "human":
+            arm = src
+            closed = grip_cmd.get(arm, False) if has_cmd[arm] else grip_state.get(arm, False)
+            for r in runs:
+                robot = robot_rec.get(arm) if r.recorded else r.commanded.get(arm, robot_rec.get(arm))
                 inp = ArmInput(ev.stamp, arm, ev.value, robot if robot is not None else ev.value, closed)
                 t0 = time.perf_counter()
-                cmd = loop.on_arm_input(inp)
-                stats.timings["assist.step"].append(time.perf_counter() - t0)
-                commanded[arm] = cmd.pose
-                stats.command(cmd)
-                out.command(_ns(ev.stamp), cmd, ev.value)
-                targets[arm] = cmd.target
-                if ev.stamp - last_scene >= scene_dt:
-                    last_scene = ev.stamp
-                    mesh = None
-                    barrier = next((b for a in sorted(loop.assist.arms)
-                                    if (b := getattr(loop.assist.arms[a], "last_barrier", None))
-                                    is not None), None)
-                    rope = loop.rope_state(ev.stamp)
-                    if (barrier is not None and loop.observations != mesh_version
-                            and len(rope.coarse) and ev.stamp - last_mesh >= mesh_dt):
-                        mesh = barrier_mesh(barrier, rope.coarse, params)
-                        mesh_version, last_mesh = loop.observations, ev.stamp
-                    out.scene(_ns(ev.stamp), dict(targets), mesh)
-            elif kind == "robot":
-                robot_rec[src] = ev.value
-            elif kind == "gripper_cmd":
-                grip_cmd[src] = ev.value
-                stats.gripper(src, "command", ev.t, ev.value)
-            elif kind == "gripper_state":
-                grip_state[src] = ev.value
-                stats.gripper(src, "state", ev.t, ev.value)
-            elif kind == "mode":
-                if recorded:
-                    loop.set_mode(ev.value)
-            elif kind == "trial":
-                stats.events.append((ev.t, ev.value))
+                cmd = r.loop.on_arm_input(inp)
+                r.stats.timings["assist.step"].append(time.perf_counter() - t0)
+                r.commanded[arm] = cmd.pose
+                r.stats.command(cmd)
+                r.out.command(_ns(ev.stamp), cmd, ev.value)
+                r.targets[arm] = cmd.target
+                if ev.stamp - r.last_scene >= scene_dt:
+                    _scene(r, ev.stamp, params, mesh_dt)
+        elif kind == "robot":
+            robot_rec[src] = ev.value
+        elif kind in ("gripper_cmd", "gripper_state"):
+            (grip_cmd if kind == "gripper_cmd" else grip_state)[src] = ev.value
+            for r in runs:
+                r.stats.gripper(src, "command" if kind == "gripper_cmd" else "state", ev.t, ev.value)
+        elif kind == "mode":
+            for r in runs:
+                if r.recorded:
+                    r.loop.set_mode(ev.value)
+        elif kind == "trial":
+            for r in runs:
+                r.stats.events.append((ev.t, ev.value))
+
+
+def _scene(r: _ModeRun, stamp: float, params: Params, mesh_dt: float) -> None:
+    """The mode's ghosts and, when the rope changed, its barrier surface on ``/assist/scene``."""
+    r.last_scene = stamp
+    mesh = None
+    loop = r.loop
+    barrier = next((b for a in sorted(loop.assist.arms)
+                    if (b := getattr(loop.assist.arms[a], "last_barrier", None)) is not None), None)
+    rope = loop.rope_state(stamp)
+    if (barrier is not None and loop.observations != r.mesh_version
+            and len(rope.coarse) and stamp - r.last_mesh >= mesh_dt):
+        mesh = barrier_mesh(barrier, rope.coarse, params)
+        r.mesh_version, r.last_mesh = loop.observations, stamp
+    r.out.scene(_ns(stamp), dict(r.targets), mesh)

@@ -39,6 +39,7 @@ import json
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -51,7 +52,8 @@ from assistdlo.io.topics import TopicMap, default_topic_map
 from assistdlo.params import Params
 from assistdlo.types import CameraFrame, Pose
 
-__all__ = ["META_TOPIC", "Event", "Manifest", "ManifestRow", "TrialLog", "meta_topic"]
+__all__ = ["META_TOPIC", "EncodedFrame", "EncodedMessage", "Event", "Manifest", "ManifestRow", "TrialLog",
+           "meta_topic"]
 
 #: default topic of the trial metadata (a TopicMap without a ``meta`` entry uses it)
 META_TOPIC = "/trial/meta"
@@ -246,9 +248,21 @@ class TrialLog:
         T = self.tf.lookup(self.tm.world_frame, frame_id, stamp) @ pose.as_matrix()
         return Pose.from_matrix(T)
 
-    def events(self) -> Iterator[Event]:
-        """Every event of the trial in log-time order (see the module docstring)."""
-        main = [t for t, (k, _, _) in self._roles.items() if k not in ("tf", "tf_static", "info", "meta")]
+    def events(self, images: bool = True, decode: bool = True) -> Iterator[Event]:
+        """Every event of the trial in log-time order (see the module docstring).
+
+        Parameters
+        ----------
+        images : bool
+            False: leave the colour and depth topics unread (connection filtering):
+            no ``frame`` events (a replay from the perception cache).
+        decode : bool
+            False: a ``frame`` event's value is an :class:`EncodedFrame` (picklable,
+            images still encoded) for decoding elsewhere (perception workers).
+        """
+        skip = ("tf", "tf_static", "info", "meta") + (() if images else ("color", "depth"))
+        main = [t for t, (k, _, _) in self._roles.items() if k not in skip]
+        self.image_messages = 0
         pending: dict[tuple[str, float], dict[str, Any]] = {}
         last_stamp: dict[str, float] = {}
         depth_scale = self.params.sim.depth_scale_m
@@ -262,11 +276,14 @@ class TrialLog:
             self._t_last = t
             kind, source, _ = self._roles[m.topic]
             if kind in ("color", "depth"):
+                self.image_messages += 1
                 stamp, frame_id = D.decode_header(m.msg)
                 self._monotonic(m, stamp, last_stamp)
                 key = (source, round(stamp, 6))
                 slot = pending.setdefault(key, {"frame_id": frame_id})
-                if kind == "color":
+                if not decode:
+                    slot["rgb" if kind == "color" else "depth"] = _encoded(m, self._where(m))
+                elif kind == "color":
                     slot["rgb"] = D.decode_color(m.msg, m.msgtype, self._where(m))
                 else:
                     slot["depth"] = D.decode_depth(m.msg, m.msgtype, self._where(m), depth_scale)
@@ -276,8 +293,9 @@ class TrialLog:
                         del pending[k]  # colour or depth that never got its partner
                     frame_id = slot["frame_id"] or self.tm.cameras[source].frame
                     T = self.tf.lookup(self.tm.world_frame, frame_id, stamp)
-                    frame = CameraFrame(stamp, source, slot["rgb"], slot.get("depth"),
-                                        self._K_at(source, stamp), T)
+                    cls = CameraFrame if decode else EncodedFrame
+                    frame = cls(stamp, source, slot["rgb"], slot.get("depth"),
+                                self._K_at(source, stamp), T)
                     yield Event(t, "frame", source, stamp, frame)
             elif kind in ("human", "robot"):
                 stamp, frame_id, pose = D.decode_pose_stamped(m.msg, m.msgtype)
@@ -293,6 +311,49 @@ class TrialLog:
         if n_main == 0:
             raise BagFormatError(f"{self.name}: no messages on the topics replay reads "
                                  f"({format_choices(sorted(main))})")
+
+
+@dataclass(frozen=True)
+class EncodedMessage:
+    """The image fields of a colour or depth message, picklable (no generated message class)."""
+
+    msgtype: str
+    where: str
+    fields: dict[str, Any]
+
+    def decode_color(self) -> np.ndarray:
+        return D.decode_color(SimpleNamespace(**self.fields), self.msgtype, self.where)
+
+    def decode_depth(self, depth_scale_m: float) -> np.ndarray:
+        return D.decode_depth(SimpleNamespace(**self.fields), self.msgtype, self.where, depth_scale_m)
+
+
+_IMAGE_FIELDS = ("format", "data", "encoding", "height", "width", "step", "is_bigendian")
+
+
+def _encoded(m: LogMessage, where: str) -> EncodedMessage:
+    fields = {f: getattr(m.msg, f) for f in _IMAGE_FIELDS if hasattr(m.msg, f)}
+    if "data" in fields:
+        fields["data"] = np.array(D._bytes(fields["data"]))  # own the bytes (not a view into the reader)
+    return EncodedMessage(m.msgtype, where, fields)
+
+
+@dataclass(frozen=True)
+class EncodedFrame:
+    """A camera frame with its images still encoded (``TrialLog.events(decode=False)``)."""
+
+    stamp: float
+    camera: str
+    rgb: EncodedMessage
+    depth: EncodedMessage | None
+    K: np.ndarray
+    T_world_camera: np.ndarray
+
+    def decode(self, depth_scale_m: float) -> CameraFrame:
+        """The :class:`~assistdlo.types.CameraFrame` (colour and depth decoded here)."""
+        depth = None if self.depth is None else self.depth.decode_depth(depth_scale_m)
+        return CameraFrame(self.stamp, self.camera, self.rgb.decode_color(), depth, self.K,
+                           self.T_world_camera)
 
 
 # ---------------------------------------------------------------------- manifest

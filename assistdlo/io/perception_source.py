@@ -1,0 +1,207 @@
+"""Where a replay's observations come from: this process, the worker pool, or the perception cache.
+
+:meth:`PerceptionSource.open` picks one for a trial and yields the trial's
+events with each perceived frame's result (:class:`~assistdlo.io.perception_cache.Perceived`):
+
+* **cache hit** (``cache='use'`` and a valid entry): only the non-image topics
+  are read; frame events come back from the cache at their recorded places
+  among the other events, and the fused states come from it too
+  (:class:`~assistdlo.io.perception_cache.CachedFusion`);
+* **workers** (``perception_workers > 1``): frames travel encoded to the warm
+  pool (:mod:`assistdlo.io.perception_pool`);
+* otherwise the frames are decoded and perceived here.
+
+Without a hit and with the cache on, what perception produced is recorded and
+written to the cache when the replay succeeds (:meth:`finish`). The cache is
+not used with rope memory on (it needs every frame's depth and mask) or with
+``images`` (the colour frames go into the MCAP); :meth:`timing_info` says so.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from assistdlo.errors import AssistDLOError
+from assistdlo.io.perception_cache import (
+    CachedFusion,
+    FrameRecord,
+    Perceived,
+    PerceptionRecord,
+    RecordingFusion,
+    cache_key,
+    cache_path,
+    content_sha256,
+    load_record,
+    save_record,
+)
+from assistdlo.io.topics import default_topic_map
+from assistdlo.io.trial import Event, TrialLog
+from assistdlo.params import Params
+from assistdlo.perception.fusion import RopeFusion
+from assistdlo.perception.pipeline import RopeEstimator
+
+__all__ = ["PerceptionSource"]
+
+
+class PerceptionSource:
+    """A trial's perception for :func:`~assistdlo.io.replay.replay_sweep` (see the module doc).
+
+    Attributes
+    ----------
+    estimator : RopeEstimator
+        The one estimator every mode's loop shares; its ``fusion`` is cached,
+        recording or plain.
+    """
+
+    def __init__(self, params: Params, estimator: RopeEstimator, cameras: list[str]) -> None:
+        self.params = params
+        self.estimator = estimator
+        self.cameras = cameras
+        self.record: PerceptionRecord | None = None  # a cache hit
+        self.recording: PerceptionRecord | None = None  # to be written
+        self.pool: Any = None
+        self.workers = 1
+        self.cache_info: dict[str, Any] = {"used": False}
+        self.folder: Path | None = None
+
+    @property
+    def fusion(self) -> RopeFusion:
+        return self.estimator.fusion
+
+    @classmethod
+    def open(cls, log: TrialLog, paths: list[Path], params: Params, opts: Any, cameras: list[str],
+             segmenters: dict | None) -> PerceptionSource:
+        """Choose the source for one trial (``opts``: the replay's options)."""
+        est = RopeEstimator(params, cameras=cameras, segmenters=segmenters)
+        src = cls(params, est, cameras)
+        info = src.cache_info
+        info["mode"] = opts.cache
+        reason = None
+        if params.perception.memory_max_age_s > 0:
+            reason = "rope memory (perception.memory_max_age_s > 0) needs every frame's depth and mask"
+        elif opts.images:
+            reason = "--images writes the colour frames, so they are read and decoded"
+        if opts.cache != "off" and reason is None:
+            key0 = opts.keys[0] or {}
+            shas = ([key0["input_sha256"]] if len(paths) == 1 and key0.get("input_sha256")
+                    else [content_sha256(p) for p in paths])
+            key = cache_key(shas, params, (opts.topic_map or default_topic_map()).to_dict(), opts.prompts)
+            src.folder = None if opts.cache_folder is None else Path(opts.cache_folder)
+            info["file"] = str(cache_path(key, src.folder))
+            rec = load_record(key, src.folder) if opts.cache == "use" else None
+            if rec is not None:
+                src.record = rec
+                est.fusion = CachedFusion(params, rec.states)
+                info.update(used=True, state="hit")
+                return src
+            src.recording = PerceptionRecord(key)
+            est.fusion = RecordingFusion(params)
+            info["state"] = "miss" if opts.cache == "use" else "refresh"
+        elif reason is not None and opts.cache != "off":
+            info.update(state="off", reason=reason)
+        else:
+            info["state"] = "off"
+        if opts.perception_workers > 1:
+            from assistdlo.io.perception_pool import shared_pool
+
+            src.pool = shared_pool(opts.perception_workers)
+            src.pool.start_trial(params, cameras, segmenters)
+            src.workers = opts.perception_workers
+        return src
+
+    # ------------------------------------------------------------------ events
+    def events(self, log: TrialLog) -> Iterator[tuple[Event, Perceived | None]]:
+        """The trial's events in log order, each frame of ``cameras`` with its result."""
+        if self.record is not None:
+            yield from self._cached(log)
+            return
+        cams = set(self.cameras)
+        if self.pool is not None:
+            from assistdlo.io.perception_pool import perceived_events
+
+            window = self.params.replay.perception_readahead_frames * self.workers
+            stream = perceived_events(log.events(decode=False), self.pool, self.cameras, window)
+        else:
+            stream = ((ev, self._perceive(ev.value) if ev.kind == "frame" and ev.source in cams else None)
+                      for ev in log.events())
+        n_other = 0
+        rec = self.recording
+        for ev, result in stream:
+            if ev.kind != "frame":
+                n_other += 1
+            elif rec is not None:
+                rec.frames.append(_frame_record(n_other, ev, result))
+            yield ev, result
+
+    def _perceive(self, frame: Any) -> Perceived:
+        return Perceived.from_observation(self.estimator.pipelines[frame.camera].process(frame))
+
+    def _cached(self, log: TrialLog) -> Iterator[tuple[Event, Perceived | None]]:
+        frames = self.record.frames
+        i, n_other = 0, 0
+
+        def due() -> Iterator[tuple[Event, Perceived | None]]:
+            nonlocal i
+            while i < len(frames) and frames[i].after == n_other:
+                f = frames[i]
+                i += 1
+                obs = (Perceived(f.camera, f.stamp, f.points_world, f.crossings, f.implausible)
+                       if f.perceived else None)
+                yield Event(f.t, "frame", f.camera, f.stamp, f), obs
+
+        for ev in log.events(images=False):
+            yield from due()
+            n_other += 1
+            yield ev, None
+        yield from due()
+
+    def rgb(self, frame: Any) -> np.ndarray:
+        """The colour image of a frame event's value (decoded here for an encoded frame)."""
+        rgb = frame.rgb
+        return rgb if isinstance(rgb, np.ndarray) else rgb.decode_color()
+
+    # ------------------------------------------------------------------ totals
+    def time_range(self, log: TrialLog) -> tuple[float, float]:
+        """The log's time range over every topic replay reads (images included)."""
+        if self.record is not None:
+            lo, hi = log.time_range
+            return (min(x for x in (lo, self.record.t_first) if x is not None),
+                    max(x for x in (hi, self.record.t_last) if x is not None))
+        return log.time_range
+
+    def messages_read(self, log: TrialLog) -> int:
+        """Messages a full read counts (a cached replay adds the image messages it skipped)."""
+        return log.messages_read + (self.record.image_messages if self.record is not None else 0)
+
+    def finish(self, log: TrialLog) -> None:
+        """Write the recorded perception to the cache (a failure is noted, never raised)."""
+        rec = self.recording
+        if rec is None:
+            return
+        rec.t_first, rec.t_last = log.time_range
+        rec.image_messages = log.image_messages
+        rec.states = dict(self.fusion.recorded)
+        try:
+            save_record(rec, self.folder)
+            self.cache_info["written"] = True
+        except (OSError, AssistDLOError) as err:
+            self.cache_info.update(written=False, error=f"{type(err).__name__}: {err}")
+
+    def timing_info(self) -> dict[str, Any]:
+        """What the timing file says about perception: cache use and workers."""
+        info = dict(self.cache_info)
+        if isinstance(self.fusion, CachedFusion):
+            info["fusion_misses"] = self.fusion.misses
+        return {"perception_cache": info, "perception_workers": self.workers if self.record is None else 0}
+
+
+def _frame_record(after: int, ev: Event, result: Perceived | None) -> FrameRecord:
+    if result is None:
+        return FrameRecord(after, ev.t, ev.source, ev.stamp, ev.value.T_world_camera)
+    return FrameRecord(after, ev.t, ev.source, ev.stamp, ev.value.T_world_camera, True,
+                       np.asarray(result.points_world, dtype=np.float64), tuple(result.crossings),
+                       bool(result.implausible))
