@@ -1160,6 +1160,52 @@ class OnlineParams:
         "... for this long; the success is stamped when the lift began (a judgement after the fact)",
         ge=0,
     )
+    teleop_cmd_vel_topic: str = P(
+        "/cmd_vel", "-", "ours", "Foxglove teleop: geometry_msgs/Twist topic (the Teleop panel's default)",
+    )
+    teleop_speed_scale: float = P(
+        1.0, "-", "ours",
+        "Foxglove teleop: hand velocity = scale x Twist linear (m/s); every axis is then clamped to "
+        "sa_cbf.v_max_m_per_s",
+        gt=0,
+    )
+    teleop_twist_timeout_s: float = P(
+        0.25, "s", "ours",
+        "Foxglove teleop: a Twist moves the hand until the next one or this long after it arrived "
+        "(a silent input holds the hand; set the Teleop panel's publish rate above 1 / this)",
+        gt=0,
+    )
+    teleop_joy_speed_m_per_s: float = P(
+        0.1, "m/s", "ours", "Foxglove teleop: hand speed per axis at full gamepad stick deflection", gt=0,
+    )
+    teleop_yaw_rate_rad_s: float = P(
+        0.5, "rad/s", "ours", "Foxglove teleop: hand yaw rate at full stick / Twist angular.z = 1", gt=0,
+    )
+    teleop_hover_m: float = P(
+        0.05, "m", "ours",
+        "Foxglove teleop: a PoseStamped/PointStamped from the 3D panel moves the hand this far above "
+        "the point (at v_max)",
+        ge=0,
+    )
+    teleop_joy_axis_x: int = P(1, "-", "ours", "sensor_msgs/Joy axis of hand +x (left stick up, ROS joy sign)", ge=0)
+    teleop_joy_axis_y: int = P(0, "-", "ours", "Joy axis of hand +y (left stick left)", ge=0)
+    teleop_joy_axis_z: int = P(3, "-", "ours", "Joy axis of hand +z (right stick up)", ge=0)
+    teleop_joy_axis_yaw: int = P(2, "-", "ours", "Joy axis of hand yaw (right stick left = +yaw)", ge=0)
+    teleop_joy_button_gripper: int = P(0, "-", "ours", "Joy button toggling the gripper (A)", ge=0)
+    teleop_joy_button_arm: int = P(1, "-", "ours", "Joy button switching the driven arm (B)", ge=0)
+    teleop_joy_button_mode: int = P(3, "-", "ours", "Joy button cycling the assistance mode (Y)", ge=0)
+    teleop_joy_button_deadman: int = P(
+        4, "-", "ours", "Joy button held as the dead-man switch with --ros (LB)", ge=0,
+    )
+    teleop_deadman_rate_hz: float = P(
+        10.0, "Hz", "ours",
+        "with --ros, Foxglove input counts only while a held dead-man button or a keep-alive "
+        "(/teleop/keepalive) arrives at least this often; otherwise the arms hold",
+        gt=0,
+    )
+    teleop_keyboard_speed_m_per_s: float = P(
+        0.05, "m/s", "ours", "--input keyboard: hand speed while a movement key repeats", gt=0,
+    )
 
 
 # --------------------------------------------------------------------------- study analysis
@@ -1238,52 +1284,6 @@ class Params:
     adaptive: AdaptiveParams = field(default_factory=AdaptiveParams)
     control: ControlParams = field(default_factory=ControlParams)
     workspace: Workspace = field(default_factory=Workspace)
-    teleop_cmd_vel_topic: str = P(
-        "/cmd_vel", "-", "ours", "Foxglove teleop: geometry_msgs/Twist topic (the Teleop panel's default)",
-    )
-    teleop_speed_scale: float = P(
-        1.0, "-", "ours",
-        "Foxglove teleop: hand velocity = scale x Twist linear (m/s); every axis is then clamped to "
-        "sa_cbf.v_max_m_per_s",
-        gt=0,
-    )
-    teleop_twist_timeout_s: float = P(
-        0.25, "s", "ours",
-        "Foxglove teleop: a Twist moves the hand until the next one or this long after it arrived "
-        "(a silent input holds the hand; set the Teleop panel's publish rate above 1 / this)",
-        gt=0,
-    )
-    teleop_joy_speed_m_per_s: float = P(
-        0.1, "m/s", "ours", "Foxglove teleop: hand speed per axis at full gamepad stick deflection", gt=0,
-    )
-    teleop_yaw_rate_rad_s: float = P(
-        0.5, "rad/s", "ours", "Foxglove teleop: hand yaw rate at full stick / Twist angular.z = 1", gt=0,
-    )
-    teleop_hover_m: float = P(
-        0.05, "m", "ours",
-        "Foxglove teleop: a PoseStamped/PointStamped from the 3D panel moves the hand this far above "
-        "the point (at v_max)",
-        ge=0,
-    )
-    teleop_joy_axis_x: int = P(1, "-", "ours", "sensor_msgs/Joy axis of hand +x (left stick up, ROS joy sign)", ge=0)
-    teleop_joy_axis_y: int = P(0, "-", "ours", "Joy axis of hand +y (left stick left)", ge=0)
-    teleop_joy_axis_z: int = P(3, "-", "ours", "Joy axis of hand +z (right stick up)", ge=0)
-    teleop_joy_axis_yaw: int = P(2, "-", "ours", "Joy axis of hand yaw (right stick left = +yaw)", ge=0)
-    teleop_joy_button_gripper: int = P(0, "-", "ours", "Joy button toggling the gripper (A)", ge=0)
-    teleop_joy_button_arm: int = P(1, "-", "ours", "Joy button switching the driven arm (B)", ge=0)
-    teleop_joy_button_mode: int = P(3, "-", "ours", "Joy button cycling the assistance mode (Y)", ge=0)
-    teleop_joy_button_deadman: int = P(
-        4, "-", "ours", "Joy button held as the dead-man switch with --ros (LB)", ge=0,
-    )
-    teleop_deadman_rate_hz: float = P(
-        10.0, "Hz", "ours",
-        "with --ros, Foxglove input counts only while a held dead-man button or a keep-alive "
-        "(/teleop/keepalive) arrives at least this often; otherwise the arms hold",
-        gt=0,
-    )
-    teleop_keyboard_speed_m_per_s: float = P(
-        0.05, "m/s", "ours", "--input keyboard: hand speed while a movement key repeats", gt=0,
-    )
     study: StudyParams = field(default_factory=StudyParams)
     sim: SimParams = field(default_factory=SimParams)
     elastica: ElasticaParams = field(default_factory=ElasticaParams)
