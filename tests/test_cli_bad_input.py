@@ -231,13 +231,15 @@ def _prompts() -> dict:
     return {"left": (rgb, np.array([[4.0, 12.0], [20.0, 12.0]])), "right": (rgb, np.array([[8.0, 11.5]]))}
 
 
-def test_session_recorder_writes_prompts_only_after_the_log(tmp_path):
+def test_session_recorder_writes_prompts_at_start(tmp_path):
+    # issue 16: a killed session keeps its prompts beside the recoverable .partial log
     from assistdlo.online.record import SessionRecorder
 
     log = tmp_path / "s.mcap"
     rec = SessionRecorder(log, prompts=_prompts())
     rec.event(0.5, "start")
-    assert rec.prompts_path == tmp_path / "s.prompts.json" and not rec.prompts_path.exists()
+    assert rec.prompts_path == tmp_path / "s.prompts.json" and rec.prompts_path.exists()
+    assert not log.exists()  # the log is still s.mcap.partial
     rec.close()
     assert log.is_file()
     entries = json.loads(rec.prompts_path.read_text())
