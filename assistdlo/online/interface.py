@@ -22,7 +22,11 @@ __all__ = ["HumanInput", "RobotInterface", "RobotState"]
 
 @dataclass(frozen=True)
 class HumanInput:
-    """One operator input sample of one arm: VR controller pose and gripper button."""
+    """One operator input sample of one arm: VR controller pose and gripper button.
+
+    The scripted operator, the VR controllers (ROS) and a person's Foxglove or
+    keyboard input (:class:`~assistdlo.online.teleop.Teleop`) all produce it.
+    """
 
     stamp: float
     arm: str

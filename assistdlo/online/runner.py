@@ -2,7 +2,10 @@
 
 Each control tick at ``t = k / control_rate_hz`` (simulated or wall time):
 
-1. ``robot.advance(t)``; apply a requested mode switch (recorded on ``/assistdlo/mode``);
+1. ``robot.advance(t)``; apply the accepted live parameter changes (:meth:`Runner.set_param`,
+   :mod:`assistdlo.online.live_params`) and notes (:meth:`Runner.note`), recorded on
+   ``/trial/events`` one nanosecond before the tick so replay applies them first; apply a
+   requested mode switch (recorded on ``/assistdlo/mode``);
 2. drain the operator's samples and the camera frames; hand each wrist frame
    to its camera's perception worker if that worker is idle (else drop it,
    counted); record the accepted frames;
