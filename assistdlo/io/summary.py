@@ -114,7 +114,8 @@ class ReplayStats:
         self.rope_points.append(int(n_points))
         for k, v in timings_s.items():
             self.timings[f"perception.{k}"].append(float(v))
-        self.timings["perception.total"].append(float(sum(timings_s.values())))
+        if timings_s:  # none for a result from the perception cache
+            self.timings["perception.total"].append(float(sum(timings_s.values())))
 
     def command(self, cmd: ArmCommand) -> None:
         arm = cmd.arm
