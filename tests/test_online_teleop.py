@@ -228,3 +228,42 @@ def test_cli_serves_foxglove_teleop_and_refuses_keyboard_without_a_terminal(tmp_
     assert rc == 2 and "--input keyboard needs a terminal" in capsys.readouterr().err
     rc = main(["online", "--sim", "--tls-cert", "c.pem", "--duration", "0.2", "--no-record"])
     assert rc == 2 and "both --tls-cert and --tls-key" in capsys.readouterr().err
+
+
+def test_services_stop_reset_and_switch_mode_at_the_next_tick(params):
+    from assistdlo.online.foxglove_input import TeleopServer
+    from assistdlo.online.runner import Runner, make_core
+    from assistdlo.online.simrobot import SimRobot
+    from assistdlo.online.teleop import TeleopRobot
+
+    sim = SimRobot(params, cameras=())
+    tp = Teleop(params, sim.now)
+    robot = TeleopRobot(sim, tp)
+    runner = Runner(robot, params, "pt", core=make_core(params, "pt"))
+    server = TeleopServer(params, port=0)
+    try:
+        server.attach(runner, tp)
+        for k in range(5):
+            out = runner.tick(k / 100)
+        assert "input_stale" not in out["left"].flags  # a silent teleop holds the hand, fresh
+        rope0 = sim.sim.rope_centres().copy()
+        sim.sim.data.qpos[robot._rope0["qpos_index"][:3]] += 0.05  # disturb the rope's root
+        assert server.call("reset_rope")[0] and server.call("emergency_stop")[0]
+        buttons = [0] * 8
+        buttons[params.online.teleop_joy_button_mode] = 1
+        tp.joy([0.0] * 6, buttons)  # Y: next mode
+        for k in range(5, 30):
+            out = runner.tick(k / 100)
+        assert runner.mode == "va" and "input_stale" in out["left"].flags and tp.stopped
+        np.testing.assert_allclose(sim.sim.rope_centres(), rope0, atol=5e-3)
+        notes = [n for _, n in runner.stats.notes]
+        assert notes[:2] == ["reset_rope", "emergency_stop"] and '"mode"' in notes[2]
+        assert ("safety_stop" in [e for _, e in runner.stats.trial_events])
+        assert server.call("release_emergency_stop")[0]
+        out = runner.tick(0.30)
+        out = runner.tick(0.31)
+        assert "input_stale" not in out["left"].flags and not tp.stopped
+        assert server.call("launch")[0] is False
+    finally:
+        server.close()
+        runner.close()
