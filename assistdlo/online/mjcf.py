@@ -19,9 +19,12 @@ Contents
   fingers' plane), tilted to look down at the TCP;
 * a fixed main camera ``main`` looking at the workspace from the operator's side.
 
-Gripper geoms do not collide: a grasp is a weld equality ``<arm>_grasp_<i>`` that
+Gripper geoms do not collide by default: a grasp is a weld equality ``<arm>_grasp_<i>`` that
 :class:`assistdlo.online.sim.MujocoSim` activates when the gripper closes with a
-rope segment ``rope_<i>`` between its fingers (see there).
+rope segment ``rope_<i>`` between its fingers (see there). With
+``finger_contact=True`` (the in-silico study) the fingers push the rope (not the
+table: contact bit 2, which only the rope's geoms accept), so a gripper that
+lands beside or on the rope disturbs it as a real one does.
 """
 
 from __future__ import annotations
@@ -118,12 +121,13 @@ def _xyaxes_looking(pos: np.ndarray, target: np.ndarray) -> str:
     return _f(np.concatenate([x, y]))
 
 
-def _rope_xml(spec: SceneSpec, params: Params) -> str:
+def _rope_xml(spec: SceneSpec, params: Params, finger_contact: bool = False) -> str:
     on = params.online
     r = spec.rope
     rgba = _f(np.append(np.asarray(r.colour_rgb, dtype=float) / 255.0, 1.0))
     seg = spec.segment_m
     seg_mass = r.lambda_kg_per_m * seg
+    affinity = ' conaffinity="3"' if finger_contact else ""  # bit 2: the fingers (see build_mjcf)
     # Capsules along the body's local y axis: fromto from (0,0,0) to (0,seg,0).
     lines = []
     indent = "      "
@@ -141,7 +145,7 @@ def _rope_xml(spec: SceneSpec, params: Params) -> str:
         lines.append(
             f'{pad}<geom name="rope_g{i}" type="capsule" fromto="0 0 0 0 {seg:.9g} 0" '
             f'size="{r.radius_m:.9g}" mass="{seg_mass:.9g}" rgba="{rgba}" '
-            f'friction="{on.sim_rope_friction:.9g} 0.005 0.0001" condim="3"/>'
+            f'friction="{on.sim_rope_friction:.9g} 0.005 0.0001" condim="3"{affinity}/>'
         )
         lines.append(f'{pad}<site name="rope_s{i}" pos="0 {0.5 * seg:.9g} 0" size="0.001" group="4"/>')
     for i in reversed(range(spec.n_segments)):
@@ -149,7 +153,7 @@ def _rope_xml(spec: SceneSpec, params: Params) -> str:
     return "\n".join(lines)
 
 
-def _gripper_xml(arm: str, spec: SceneSpec, params: Params) -> str:
+def _gripper_xml(arm: str, spec: SceneSpec, params: Params, finger_contact: bool = False) -> str:
     on = params.online
     pos = spec.gripper_start[arm]
     half_open = 0.5 * on.sim_gripper_open_m
@@ -159,7 +163,8 @@ def _gripper_xml(arm: str, spec: SceneSpec, params: Params) -> str:
     # (MuJoCo cameras look along -z_cam; xyaxes gives x_cam, y_cam and z_cam = x_cam x y_cam)
     fwd = np.array([-cam_y, 0.0, -cam_z]) / np.hypot(cam_y, cam_z)
     cam_axes = _f(np.concatenate([[0.0, 1.0, 0.0], np.cross(-fwd, [0.0, 1.0, 0.0])]))
-    finger = 'type="box" size="0.01 0.006 0.03" pos="0 0 0.03" rgba="0.35 0.35 0.38 1" contype="0" conaffinity="0"'
+    contact = 'contype="2" conaffinity="0"' if finger_contact else 'contype="0" conaffinity="0"'
+    finger = f'type="box" size="0.01 0.006 0.03" pos="0 0 0.03" rgba="0.35 0.35 0.38 1" {contact}'
     return f"""
     <body name="{arm}_gripper" mocap="true" pos="{_f(pos)}">
       <geom name="{arm}_palm" type="box" size="0.015 0.045 0.012" pos="0 0 0.072"
@@ -177,7 +182,8 @@ def _gripper_xml(arm: str, spec: SceneSpec, params: Params) -> str:
     </body>"""
 
 
-def build_mjcf(params: Params, rope: str | Rope = "Blue") -> tuple[str, SceneSpec]:
+def build_mjcf(params: Params, rope: str | Rope = "Blue",
+               finger_contact: bool = False) -> tuple[str, SceneSpec]:
     """The scene as an MJCF string, and its :class:`SceneSpec`.
 
     Parameters
@@ -186,6 +192,8 @@ def build_mjcf(params: Params, rope: str | Rope = "Blue") -> tuple[str, SceneSpe
         ``online.sim_*`` and ``workspace`` fields shape the scene.
     rope : str or Rope
         A rope of ``data/ropes.toml`` (name) or a :class:`Rope`.
+    finger_contact : bool
+        The fingers collide with the rope (never with the table).
     """
     spec = scene_spec(params, rope)
     on = params.online
@@ -195,7 +203,7 @@ def build_mjcf(params: Params, rope: str | Rope = "Blue") -> tuple[str, SceneSpe
     ty = 0.5 * (ws.y_min_m + ws.y_max_m)
     sx = 0.5 * (ws.x_max_m - ws.x_min_m)
     sy = 0.5 * (ws.y_max_m - ws.y_min_m)
-    grippers = "\n".join(_gripper_xml(arm, spec, params) for arm in ARMS)
+    grippers = "\n".join(_gripper_xml(arm, spec, params, finger_contact) for arm in ARMS)
     actuators = "\n".join(
         f'    <position name="{arm}_{s}" joint="{arm}_slide_{s}" kp="50" ctrlrange="0 {0.5 * on.sim_gripper_open_m:.9g}"/>'
         for arm in ARMS
@@ -230,7 +238,7 @@ def build_mjcf(params: Params, rope: str | Rope = "Blue") -> tuple[str, SceneSpe
     <camera name="main" pos="{_f(spec.main_camera_pos)}"
             xyaxes="{_xyaxes_looking(spec.main_camera_pos, spec.main_camera_target)}"
             fovy="{on.sim_fovy_deg:.9g}"/>
-{_rope_xml(spec, params)}
+{_rope_xml(spec, params, finger_contact)}
 {grippers}
   </worldbody>
   <actuator>

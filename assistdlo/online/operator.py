@@ -16,8 +16,11 @@ the operator's eyes), then plays the phases
 
 Motions between waypoints follow a minimum-jerk profile at
 ``operator_speed_m_per_s``; hand tremor is a seeded Ornstein-Uhlenbeck process
-of the profile's standard deviation added to the position. Samples are stamped
-at exactly ``k / vr_rate_hz`` (rounded to the nanosecond).
+of the profile's standard deviation added to the position (:class:`Tremor`).
+Samples are stamped at exactly ``k / vr_rate_hz`` (rounded to the nanosecond).
+
+The in-silico study's planning operator (:class:`assistdlo.study.operator.UntangleOperator`)
+builds on :func:`min_jerk`, :class:`Tremor` and :class:`HumanSample`.
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ from assistdlo.errors import InputError, format_choices
 from assistdlo.params import Params
 from assistdlo.types import Pose
 
-__all__ = ["PROFILES", "HumanSample", "OperatorProfile", "ScriptedOperator", "profile"]
+__all__ = ["PROFILES", "HumanSample", "OperatorProfile", "ScriptedOperator", "Tremor", "min_jerk", "profile"]
 
 PROFILES = ("expert", "naive")
 
@@ -67,9 +70,42 @@ class HumanSample:
     phase: str
 
 
-def _min_jerk(s: float) -> float:
+def min_jerk(s: float) -> float:
+    """Minimum-jerk progress (0..1) at normalised time ``s`` (clipped to [0, 1])."""
     s = min(max(s, 0.0), 1.0)
     return s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+
+
+_min_jerk = min_jerk
+
+
+class Tremor:
+    """Hand tremor: an Ornstein-Uhlenbeck process sampled at ``rate_hz``.
+
+    Parameters
+    ----------
+    std_m : float
+        Stationary standard deviation per axis, metres.
+    rate_hz : float
+        Sampling rate (the VR rate).
+    rng : numpy.random.Generator
+        Draws come from this generator (three normals per sample).
+    tau_s : float
+        Correlation time (s).
+    """
+
+    def __init__(self, std_m: float, rate_hz: float, rng: np.random.Generator, tau_s: float = 0.2) -> None:
+        self.std_m = float(std_m)
+        dt = 1.0 / rate_hz
+        self._a = float(np.exp(-dt / tau_s))
+        self._rng = rng
+        self.value = np.zeros(3)
+
+    def sample(self) -> np.ndarray:
+        """The next offset (3,), metres."""
+        a = self._a
+        self.value = a * self.value + self.std_m * np.sqrt(1 - a * a) * self._rng.standard_normal(3)
+        return self.value
 
 
 class ScriptedOperator:
@@ -99,7 +135,7 @@ class ScriptedOperator:
         on = params.online
         self.rate_hz = params.control.vr_rate_hz
         self._rng = np.random.default_rng(seed)
-        self._noise = np.zeros(3)
+        self._tremor_process = Tremor(prof.noise_m, self.rate_hz, self._rng)
         self._k = 0
         t = np.asarray(rope_tangent, dtype=float)
         # x along the rope, fingers (opening along gripper y) across it, as intent's yaw
@@ -139,11 +175,7 @@ class ScriptedOperator:
 
     def _tremor(self) -> np.ndarray:
         # OU process sampled at the VR rate: tau = 0.2 s, stationary std = noise_m
-        dt = 1.0 / self.rate_hz
-        tau = 0.2
-        a = np.exp(-dt / tau)
-        self._noise = a * self._noise + self.profile.noise_m * np.sqrt(1 - a * a) * self._rng.standard_normal(3)
-        return self._noise
+        return self._tremor_process.sample()
 
     def _nominal(self, t: float, robot: Pose | None) -> tuple[np.ndarray, bool, str]:
         t0 = 0.0

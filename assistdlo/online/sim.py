@@ -11,6 +11,14 @@ equality ``<arm>_grasp_<i>`` between the gripper and that segment is activated
 with the current relative pose (the rope is held where it was touched, as
 friction between closed fingers does). Opening the gripper deactivates it. The
 fingers close on the rope's radius (or fully when nothing was caught).
+
+For the in-silico study (:mod:`assistdlo.study`): ``finger_contact`` lets the
+open fingers push the rope (a holding gripper's fingers stop colliding, the
+weld holds the rope); :meth:`MujocoSim.set_layout` lays the rope along any
+polyline, and ``memory_tau_s`` gives it plastic memory: the rest angles of its
+joints creep towards the current ones with that time constant, so a rope laid
+in a loop, or carried somewhere and released, stays where it was put instead
+of springing back straight (a rope that was coiled keeps its set).
 """
 
 from __future__ import annotations
@@ -56,16 +64,22 @@ class MujocoSim:
     render : bool
         Create an in-process renderer (simulated-time mode). The real-time
         backend renders in a child process instead.
+    finger_contact : bool
+        Open fingers collide with the rope (see the module notes).
+    memory_tau_s : float, optional
+        Plastic memory time constant (s); None: elastic rope (fixed rest shape).
     """
 
     def __init__(self, params: Params, rope: str = "Blue", shape: str = "s_curve",
-                 render: bool = True) -> None:
+                 render: bool = True, *, finger_contact: bool = False,
+                 memory_tau_s: float | None = None) -> None:
         if mujoco is None:  # pragma: no cover
             raise BackendUnavailable("the simulator needs MuJoCo: pip install mujoco") from _IMPORT_ERROR
         if shape not in SHAPES:
             raise InputError(f"shape must be {format_choices(SHAPES)}, got {shape!r}")
         self.params = params
-        self.xml, self.spec = build_mjcf(params, rope)
+        self.xml, self.spec = build_mjcf(params, rope, finger_contact=finger_contact)
+        self.memory_tau_s = memory_tau_s
         spec: SceneSpec = self.spec
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)
@@ -83,6 +97,12 @@ class MujocoSim:
                       for arm in ARMS for i in range(spec.n_segments)}
         self._act = {(arm, s): mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{arm}_{s}")
                      for arm in ARMS for s in ("a", "b")}
+        self._fingers = {arm: [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{arm}_finger_{s}")
+                               for s in ("a", "b")] for arm in ARMS}
+        self._finger_contype = {arm: int(m.geom_contype[self._fingers[arm][0]]) for arm in ARMS}
+        self._ball_adr = np.array([m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"rope_j{i}")]
+                                   for i in range(1, spec.n_segments)], dtype=int)
+        self._restore_fingers: set[str] = set()
         self._closed = dict.fromkeys(ARMS, False)
         self._grasped: dict[str, int | None] = dict.fromkeys(ARMS, None)
         if shape == "s_curve":
@@ -120,8 +140,11 @@ class MujocoSim:
 
     def settle(self, seconds: float) -> None:
         """Step physics with the grippers idle so the rope comes to rest on the table."""
-        for _ in range(round(seconds / self.model.opt.timestep)):
+        dt = float(self.model.opt.timestep)
+        for k in range(round(seconds / dt)):
             mujoco.mj_step(self.model, self.data)
+            if self.memory_tau_s is not None and k % 2 == 1:
+                self._creep(1.0 - np.exp(-2.0 * dt / self.memory_tau_s))
         self.data.time = 0.0
         self.data.qvel[:] = 0.0
 
@@ -135,9 +158,68 @@ class MujocoSim:
         """Integrate physics up to simulated time ``t`` (seconds)."""
         dt = float(self.model.opt.timestep)
         target = int(np.floor(t / dt + 1e-9))
+        n = target - self._n_steps
         while self._n_steps < target:
             mujoco.mj_step(self.model, self.data)
             self._n_steps += 1
+        if self.memory_tau_s is not None and n > 0:
+            self._creep(1.0 - np.exp(-n * dt / self.memory_tau_s))
+        for arm in sorted(self._restore_fingers):
+            tcp = self.data.mocap_pos[self._mocap[arm]]
+            clear = 0.5 * self.params.online.sim_gripper_open_m + 2.0 * self.spec.rope.radius_m
+            if np.min(np.linalg.norm(self.data.site_xpos[self._site] - tcp, axis=1)) > clear:
+                for g in self._fingers[arm]:
+                    self.model.geom_contype[g] = self._finger_contype[arm]
+                self._restore_fingers.discard(arm)
+
+    def _creep(self, a: float) -> None:
+        """Move the ball joints' rest quaternions a fraction ``a`` towards the current ones."""
+        idx = self._ball_adr[:, None] + np.arange(4)  # (n-1, 4)
+        rest = self.model.qpos_spring[idx]
+        cur = self.data.qpos[idx]
+        cur = np.where((np.sum(rest * cur, axis=1) < 0)[:, None], -cur, cur)  # same hemisphere
+        q = (1.0 - a) * rest + a * cur
+        self.model.qpos_spring[idx] = q / np.linalg.norm(q, axis=1, keepdims=True)
+
+    # ------------------------------------------------------------------ layouts
+    def set_layout(self, points: np.ndarray) -> None:
+        """Lay the rope along a polyline of its joints and make that its rest shape.
+
+        Parameters
+        ----------
+        points : ndarray, shape (n_segments + 1, 3)
+            World positions (m) of the joints and the far tip; each segment takes the
+            direction of its chord (its length stays ``spec.segment_m``).
+        """
+        pts = np.asarray(points, dtype=float)
+        n = self.spec.n_segments
+        if pts.shape != (n + 1, 3) or not np.all(np.isfinite(pts)):
+            raise InputError(f"set_layout needs finite points of shape ({n + 1}, 3), got {pts.shape}")
+        d = np.diff(pts, axis=0)
+        d = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)  # (n, 3)
+        y = np.array([0.0, 1.0, 0.0])
+        R = [Rotation.align_vectors([d[0]], [y])[0]]
+        for i in range(1, n):  # parallel transport: the smallest turn from one chord to the next
+            turn = Rotation.align_vectors([d[i]], [d[i - 1]])[0]
+            R.append(turn * R[-1])
+        self.data.qpos[0:3] = pts[0]
+        q = R[0].as_quat()
+        self.data.qpos[3:7] = (q[3], q[0], q[1], q[2])
+        for i in range(1, n):
+            q = (R[i - 1].inv() * R[i]).as_quat()
+            adr = self._ball_adr[i - 1]
+            self.data.qpos[adr:adr + 4] = (q[3], q[0], q[1], q[2])
+            self.model.qpos_spring[adr:adr + 4] = (q[3], q[0], q[1], q[2])
+        self.data.qvel[:] = 0.0
+        mujoco.mj_forward(self.model, self.data)
+
+    def rope_polyline(self) -> np.ndarray:
+        """Ground-truth joint positions and the far tip (n_segments + 1, 3), world metres."""
+        n = self.spec.n_segments
+        bodies = [self._body[i] for i in range(n)]
+        pts = self.data.xpos[bodies]
+        tip = pts[-1] + self.data.xmat[bodies[-1]].reshape(3, 3) @ np.array([0.0, self.spec.segment_m, 0.0])
+        return np.vstack([pts, tip])
 
     # ------------------------------------------------------------------ robot
     def set_command(self, arm: str, pose: Pose, gripper_closed: bool) -> None:
@@ -174,6 +256,8 @@ class MujocoSim:
             self.data.eq_active[eq] = 1
             self._grasped[arm] = i
             travel = half - self.spec.rope.radius_m
+            for g in self._fingers[arm]:  # the weld holds the rope; the fingers stop pushing it
+                self.model.geom_contype[g] = 0
         for s in ("a", "b"):
             self.data.ctrl[self._act[(arm, s)]] = max(travel, 0.0)
         self._closed[arm] = True
@@ -183,6 +267,8 @@ class MujocoSim:
         if i is not None:
             self.data.eq_active[self._weld[(arm, i)]] = 0
         self._grasped[arm] = None
+        if self._finger_contype[arm]:
+            self._restore_fingers.add(arm)  # once the open fingers are clear of the rope
         for s in ("a", "b"):
             self.data.ctrl[self._act[(arm, s)]] = 0.0
         self._closed[arm] = False

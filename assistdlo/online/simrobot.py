@@ -26,9 +26,11 @@ recorded session replays bit-identically.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import numpy as np
 
+from assistdlo.errors import InputError
 from assistdlo.online.interface import HumanInput, RobotInterface, RobotState
 from assistdlo.online.operator import ScriptedOperator, profile
 from assistdlo.online.render import RenderProcess, quantise_frame
@@ -56,16 +58,29 @@ class SimRobot(RobotInterface):
     shape : {'straight', 's_curve'}
     cameras : tuple[str, ...]
         Cameras to render ('left', 'right', 'main').
+    sim : MujocoSim, optional
+        A prepared simulator (the in-silico study lays out its rope first);
+        ``rope`` and ``shape`` are then unused.
+    operators : dict[str, operator], optional
+        Per arm an object with ``next_stamp()`` and ``sample(robot_pose)`` (the
+        scripted grasp-and-pull operators by default).
+    frame_source : callable, optional
+        ``frame_source(camera, t) -> CameraFrame`` instead of MuJoCo's renderer
+        (simulated time only; the study's ``oracle`` perception).
     """
 
     name = "sim"
 
     def __init__(self, params: Params, rope: str = "Blue", operator: str = "expert", seed: int = 0,
                  realtime: bool = False, shape: str = "s_curve",
-                 cameras: tuple[str, ...] = ("left", "right", "main")) -> None:
+                 cameras: tuple[str, ...] = ("left", "right", "main"), *, sim: MujocoSim | None = None,
+                 operators: dict | None = None, frame_source: Callable | None = None) -> None:
         self.params = params
         self.realtime = bool(realtime)
-        self.sim = MujocoSim(params, rope, shape, render=not self.realtime)
+        if frame_source is not None and self.realtime:
+            raise InputError("frame_source= works in simulated time only (realtime=False)")
+        self.frame_source = frame_source
+        self.sim = sim if sim is not None else MujocoSim(params, rope, shape, render=not self.realtime)
         self.cameras = tuple(cameras)
         self._render_procs: dict[str, RenderProcess] = {}
         if self.realtime:
@@ -76,11 +91,11 @@ class SimRobot(RobotInterface):
                                    policy=params.online.worker_policy)
                 for cam in self.cameras
             }
-        prof = profile(operator, params)
         centres = self.sim.rope_centres()
-        self.operators: dict[str, ScriptedOperator] = {}
+        self.operators: dict = dict(operators or {})
         rng = np.random.default_rng(seed)
-        for arm in ARMS:
+        prof = profile(operator, params) if not self.operators else None
+        for arm in ARMS if not self.operators else ():
             start = self.sim.ee_pose(arm).position
             i = int(np.argmin(np.linalg.norm(centres[:, :2] - start[:2], axis=1)))
             i = min(max(i, 1), len(centres) - 2)
@@ -91,7 +106,7 @@ class SimRobot(RobotInterface):
                 seed=int(rng.integers(2**31)))
         self.grasp_segment = {
             arm: int(np.argmin(np.linalg.norm(centres - op.grasp_point, axis=1)))
-            for arm, op in self.operators.items()
+            for arm, op in self.operators.items() if hasattr(op, "grasp_point")
         }
         self._period_ns = {
             cam: round(1e9 / (params.online.main_camera_rate_hz if cam == "main" and self.realtime
@@ -144,7 +159,10 @@ class SimRobot(RobotInterface):
             if proc.pending < _MAX_PENDING_RENDERS:  # a busy driver drops frames
                 proc.request(cam, t, self.sim.data)
             return
-        self._frames.append(quantise_frame(self.sim.render(cam, t), self.params.sim.depth_scale_m))
+        self._frames.append(quantise_frame(self._render(cam, t), self.params.sim.depth_scale_m))
+
+    def _render(self, cam: str, t: float) -> CameraFrame:
+        return self.frame_source(cam, t) if self.frame_source is not None else self.sim.render(cam, t)
 
     def reference_prompts(self, cameras: tuple[str, ...] = ("left", "right")) -> dict[str, tuple]:
         """Per camera a reference image and positive point prompts on the rope.
@@ -158,11 +176,12 @@ class SimRobot(RobotInterface):
         dict[str, (rgb (H, W, 3) uint8, points_xy (P, 2) float)]
         """
         out = {}
-        renderer_owner = self.sim if self.sim.renderer is not None else MujocoSim(
+        own = self.sim.renderer is not None or self.frame_source is not None
+        renderer_owner = self.sim if own else MujocoSim(
             self.params, render=True)
         try:
             for cam in cameras:
-                f = renderer_owner.render(cam, 0.0) if renderer_owner is self.sim else None
+                f = self._render(cam, 0.0) if renderer_owner is self.sim else None
                 if f is None:  # real-time: render the current state in a private sim
                     renderer_owner.data.qpos[:] = self.sim.data.qpos
                     renderer_owner.data.mocap_pos[:] = self.sim.data.mocap_pos

@@ -27,7 +27,7 @@ from typing import Any
 
 from assistdlo.errors import InputError, format_choices
 
-__all__ = ["EVENTS", "KEYS", "LiftJudge", "TerminalKeys", "TrialEvents"]
+__all__ = ["EVENTS", "KEYS", "HeldJudge", "LiftJudge", "TerminalKeys", "TrialEvents"]
 
 EVENTS = ("start", "success", "failure", "safety_stop")
 #: terminal keys of the operator (and what they record)
@@ -103,7 +103,41 @@ class TrialEvents:
         return t, name
 
 
-class LiftJudge:
+class HeldJudge:
+    """Success once a judged state has lasted ``hold_s``; the success is stamped when it began.
+
+    Parameters
+    ----------
+    hold_s : float
+        s.
+    """
+
+    def __init__(self, hold_s: float) -> None:
+        self.hold_s = float(hold_s)
+        self._since: float | None = None
+        self.judged = False
+
+    @property
+    def streak(self) -> bool:
+        """The judged state holds now (not yet long enough, or judged)."""
+        return self._since is not None
+
+    def update_state(self, t: float, held: bool) -> float | None:
+        """Feed tick ``t`` with whether the state holds; returns the success stamp once."""
+        if self.judged:
+            return None
+        if not held:
+            self._since = None
+            return None
+        if self._since is None:
+            self._since = t
+        if t - self._since >= self.hold_s - 1e-9:
+            self.judged = True
+            return self._since
+        return None
+
+
+class LiftJudge(HeldJudge):
     """The scripted operator's judgement: success once the rope is held up long enough.
 
     The state judged is "every arm holds a rope segment lifted at least
@@ -119,25 +153,13 @@ class LiftJudge:
     """
 
     def __init__(self, lift_m: float, hold_s: float) -> None:
+        super().__init__(hold_s)
         self.lift_m = float(lift_m)
-        self.hold_s = float(hold_s)
-        self._since: float | None = None
-        self.judged = False
 
     def update(self, t: float, lifts_m: dict[str, float | None]) -> float | None:
         """Feed tick ``t`` with each arm's current lift (None: holds nothing); returns a success stamp once."""
-        if self.judged:
-            return None
         held = bool(lifts_m) and all(v is not None and v >= self.lift_m for v in lifts_m.values())
-        if not held:
-            self._since = None
-            return None
-        if self._since is None:
-            self._since = t
-        if t - self._since >= self.hold_s - 1e-9:
-            self.judged = True
-            return self._since
-        return None
+        return self.update_state(t, held)
 
 
 class TerminalKeys:

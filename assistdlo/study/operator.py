@@ -1,0 +1,245 @@
+"""The in-silico participant: a planning operator that untangles the rope, one crossing at a time.
+
+It extends the scripted grasp-and-pull operator (:mod:`assistdlo.online.operator`:
+minimum-jerk legs, OU tremor, 90 Hz samples, waiting for the gripper to arrive)
+with a plan made from what it sees. Each *move*:
+
+1. ``look``: look at the rope (``insilico.look_s`` plus a hesitation) and plan;
+   with no crossing left it keeps looking (the trial ends once the rope has stayed
+   crossing-free long enough);
+2. pick a crossing (the one whose over-strand has the shortest free tail) and its
+   over-strand (the under-strand with chance ``p_under``); the strand's *tail* is
+   its side of the crossing that runs to a rope end without meeting the crossing
+   again; the grasp point lies ``insilico.tail_grasp_fraction`` along the tail,
+   plus the aiming error (Gaussian, ``grasp_error_m`` per axis);
+3. ``approach`` the point at ``online.operator_hover_m``, ``hesitate``, ``descend``
+   to the seen rope height plus the depth misestimate, ``settle`` (until the TCP
+   is within ``online.operator_reach_tol_m`` of the aim or
+   ``online.operator_settle_timeout_s``), ``close``;
+4. ``lift`` by ``online.operator_lift_m``, ``carry`` the strand across the other
+   strand: perpendicular to the other strand's local line, to the grasp point's
+   mirror image across it plus ``insilico.carry_margin_m`` (at most
+   ``insilico.carry_max_m``, inside the workspace), so the tail swings over the
+   other strand about the crossing (undoing the curl), ``lower`` it, ``release``
+   and ``retreat`` upwards; then look again (a check: the move may have failed,
+   another crossing may remain).
+
+The arm nearer the grasp point (by its start y) moves; the other holds its start
+pose. Both arms stream samples all the time (no watchdog trips).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from assistdlo.online.operator import HumanSample, Tremor, min_jerk
+from assistdlo.params import Params
+from assistdlo.sim.centreline import arc_length
+from assistdlo.study.layout import crossings
+from assistdlo.study.skill import Skill
+from assistdlo.types import ARMS, Pose
+
+__all__ = ["Leg", "UntangleOperator"]
+
+_CLOSE_HOLD_S = 0.3
+
+
+@dataclass
+class Leg:
+    """One leg of a move: go to ``goal`` (m) with the button ``grip``; ``duration`` None: by speed."""
+
+    phase: str
+    goal: np.ndarray
+    grip: bool
+    duration: float | None = None
+    wait_near: bool = False  # settle: also ends once the robot reaches the goal
+
+
+class _ArmView:
+    """One arm's VR stream of the shared operator (``next_stamp`` / ``sample`` like ScriptedOperator)."""
+
+    def __init__(self, op: UntangleOperator, arm: str) -> None:
+        self.op, self.arm = op, arm
+
+    def next_stamp(self) -> float:
+        return self.op.next_stamp(self.arm)
+
+    def sample(self, robot: Pose | None = None) -> HumanSample:
+        return self.op.sample(self.arm, robot)
+
+
+class UntangleOperator:
+    """Both hands of one simulated participant in one trial.
+
+    Parameters
+    ----------
+    params : Params
+    skill : Skill
+        The participant's skill under this trial's mode.
+    see : callable
+        ``see() -> (polyline (N, 3), radius_m)``: the rope as the operator sees it now.
+    starts : dict[str, ndarray (3,)]
+        Each arm's start hand position.
+    seed : int
+    """
+
+    def __init__(self, params: Params, skill: Skill, see: Callable[[], tuple[np.ndarray, float]],
+                 starts: dict[str, np.ndarray], seed: int = 0) -> None:
+        self.params = params
+        self.skill = skill
+        self.see = see
+        self.rate_hz = params.control.vr_rate_hz
+        self._rng = np.random.default_rng(seed)
+        self._k = dict.fromkeys(ARMS, 0)
+        self._tremor = {a: Tremor(skill.tremor_m, self.rate_hz, np.random.default_rng(self._rng.integers(2**31)))
+                        for a in ARMS}
+        self.starts = {a: np.asarray(starts[a], dtype=float) for a in ARMS}
+        self.hand = {a: self.starts[a].copy() for a in ARMS}   # nominal hand positions
+        self.grip = dict.fromkeys(ARMS, False)
+        self.active = ARMS[0]
+        self._legs: list[Leg] = []
+        self._leg_t0 = 0.0
+        self._leg_from = self.hand[self.active].copy()
+        self._t = 0.0
+        self.phase = "look"
+        self.moves = 0
+        #: the current grasp aim (3,) during approach..close of a move, else None
+        self.aim: np.ndarray | None = None
+        self.move_id = 0
+        self._last_finished = ""
+        self._quat = {a: np.array([0.0, 0.0, 0.0, 1.0]) for a in ARMS}
+        self._new_look(0.0)
+
+    def views(self) -> dict[str, _ArmView]:
+        """Per-arm objects for :class:`~assistdlo.online.simrobot.SimRobot` (``operators=``)."""
+        return {a: _ArmView(self, a) for a in ARMS}
+
+    # ------------------------------------------------------------------ timing
+    def next_stamp(self, arm: str) -> float:
+        return round(self._k[arm] * 1e9 / self.rate_hz) / 1e9
+
+    def _jitter(self) -> float:
+        return float(self._rng.uniform(0.5, 1.5))
+
+    def _dur(self, a: np.ndarray, b: np.ndarray) -> float:
+        return max(float(np.linalg.norm(b - a)) / self.skill.speed_m_per_s, 0.2)
+
+    # ------------------------------------------------------------------ planning
+    def _new_look(self, t: float) -> None:
+        hold = self.hand[self.active].copy()
+        self._legs = [Leg("look", hold, self.grip[self.active],
+                          self.params.insilico.look_s + self.skill.hesitation_s * self._jitter())]
+        self._start_leg(t)
+
+    def _start_leg(self, t: float) -> None:
+        self._leg_t0 = t
+        self._leg_from = self.hand[self.active].copy()
+        if self._legs:
+            self.phase = self._legs[0].phase
+
+    def _plan(self, t: float) -> None:
+        """Plan the next move from what the operator sees (or keep looking)."""
+        pts, radius = self.see()
+        cr = crossings(pts, radius)
+        self.aim = None
+        if len(cr) == 0:
+            self._new_look(t)
+            return
+        s = arc_length(pts)
+        seg_mid = 0.5 * (s[1:] + s[:-1])
+
+        def tail(k: int, m: int) -> tuple[float, int]:  # (length, direction along the rope)
+            return (s[-1] - seg_mid[k], 1) if k > m else (seg_mid[k], -1)
+
+        over, under = min(cr, key=lambda c: tail(int(c[0]), int(c[1]))[0])
+        k, m = (int(under), int(over)) if self._rng.random() < self.skill.p_under else (int(over), int(under))
+        length, sign = tail(k, m)
+        ins, on = self.params.insilico, self.params.online
+        sg = seg_mid[k] + sign * ins.tail_grasp_fraction * length
+        g = np.array([np.interp(sg, s, pts[:, i]) for i in range(3)])
+        aim = g.copy()
+        aim[:2] += self._rng.normal(0.0, self.skill.grasp_error_m, 2)
+        # carry across the other strand's local line, to its far side
+        q = 0.5 * (pts[m] + pts[m + 1])
+        u = pts[m + 1, :2] - pts[m, :2]
+        u = u / max(np.linalg.norm(u), 1e-12)
+        nrm = np.array([-u[1], u[0]])
+        side = float(np.dot(g[:2] - q[:2], nrm))
+        dist = min(2.0 * abs(side) + ins.carry_margin_m, ins.carry_max_m)  # to its mirror image
+        target = aim.copy()
+        target[:2] += -np.sign(side or 1.0) * nrm * dist
+        ws = self.params.workspace
+        target[0] = np.clip(target[0], ws.x_min_m + 0.05, ws.x_max_m - 0.05)
+        target[1] = np.clip(target[1], ws.y_min_m + 0.05, ws.y_max_m - 0.05)
+        table = ws.table_height_m
+        low = aim.copy()
+        low[2] = max(aim[2] + self.skill.depth_error_m, table - 0.02)
+        hover = aim + np.array([0.0, 0.0, on.operator_hover_m])
+        lifted = aim + np.array([0.0, 0.0, on.operator_lift_m])
+        carried = np.array([target[0], target[1], lifted[2]])
+        put = np.array([target[0], target[1], table + radius + 0.02])
+        up = np.array([target[0], target[1], table + on.operator_hover_m])
+        arm = min(ARMS, key=lambda a: abs(self.starts[a][1] - aim[1]))
+        if arm != self.active:
+            self.active = arm
+        h = self.skill.hesitation_s
+        self._legs = [Leg("approach", hover, False)]
+        if h > 0:
+            self._legs.append(Leg("hesitate", hover, False, h * self._jitter()))
+        self._legs += [Leg("descend", low, False),
+                       Leg("settle", low, False, on.operator_settle_timeout_s, wait_near=True)]
+        if h > 0:
+            self._legs.append(Leg("hesitate", low, False, h * self._jitter()))
+        self._legs += [Leg("close", low, True, _CLOSE_HOLD_S), Leg("lift", lifted, True),
+                       Leg("carry", carried, True), Leg("lower", put, True),
+                       Leg("release", put, False, _CLOSE_HOLD_S), Leg("retreat", up, False)]
+        t_k = pts[min(k + 1, len(pts) - 1), :2] - pts[k, :2]
+        yaw = float(np.arctan2(t_k[1], t_k[0]))
+        yaw = (yaw + 0.5 * np.pi) % np.pi - 0.5 * np.pi
+        self._quat[arm] = np.array([0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)])
+        self.aim = aim
+        self.move_id += 1
+        self.moves += 1
+        self._start_leg(t)
+
+    # ------------------------------------------------------------------ playing
+    def _advance(self, t: float, robot: Pose | None) -> None:
+        """Move the active hand along the legs up to time ``t``."""
+        for _ in range(64):  # legs that ended before t are finished in order
+            if not self._legs:
+                if self._last_finished == "look":
+                    self._plan(t)
+                else:
+                    self._new_look(t)
+            leg = self._legs[0]
+            dur = leg.duration if leg.duration is not None else self._dur(self._leg_from, leg.goal)
+            done = t - self._leg_t0 >= dur
+            if leg.wait_near and robot is not None and not done:
+                done = bool(np.linalg.norm(robot.position - leg.goal) < self.params.online.operator_reach_tol_m)
+            self.phase = leg.phase
+            self.grip[self.active] = leg.grip
+            if not done:
+                s = min_jerk((t - self._leg_t0) / dur)
+                self.hand[self.active] = self._leg_from + (leg.goal - self._leg_from) * s
+                return
+            self.hand[self.active] = leg.goal.copy()
+            self._legs.pop(0)
+            self._last_finished = leg.phase
+            if leg.phase == "close":
+                self.aim = None  # the grasp happened: the disturbance window is over
+            self._leg_t0 = t if leg.wait_near else min(self._leg_t0 + dur, t)
+            self._leg_from = self.hand[self.active].copy()
+
+    def sample(self, arm: str, robot: Pose | None = None) -> HumanSample:
+        """The next 90 Hz sample of ``arm``; ``robot``: that arm's TCP pose now."""
+        t = self.next_stamp(arm)
+        self._k[arm] += 1
+        if arm == self.active and t >= self._t:
+            self._t = t
+            self._advance(t, robot)
+        pos = self.hand[arm] + self._tremor[arm].sample()
+        grip = self.grip[arm] if arm == self.active else False
+        return HumanSample(t, Pose(pos, self._quat[arm]), grip, self.phase if arm == self.active else "hold")
