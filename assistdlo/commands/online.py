@@ -218,8 +218,9 @@ def run(args: argparse.Namespace) -> int:
                                  live=live, topics=args.topics, prompts=args.prompts,
                                  on_tick=_on_tick(args.switch), trial=trial, teleop=teleop,
                                  on_start=on_start)
-            _print_stats(stats, [f"recorded: {record}"] if record else [])
-            return 0
+            error = _recording_error(bound.get("runner"))
+            _print_stats(stats, [f"recorded: {record}"] if record and not error else [])
+            return 1 if error else 0
         from assistdlo.online.session import run_sim_session
 
         res = run_sim_session(params, mode=args.mode, duration_s=args.duration, record=record,
@@ -231,11 +232,18 @@ def run(args: argparse.Namespace) -> int:
         if keys is not None:
             keys.close()
     extra = [f"grasped rope segment per arm: {res.grasped or 'none'}"]
-    if res.record is not None:
+    error = _recording_error(res.runner)
+    if res.record is not None and not error:
         extra.append(f"recorded: {res.record} (+ {res.prompts.name}); replay it with "
                      f"`assistdlo replay {res.record} --mode recorded`")
     _print_stats(res.stats, extra)
-    return 0
+    return 1 if error else 0
+
+
+def _recording_error(runner) -> str | None:
+    """Why the session's recording failed (the recorder's one line; printed among the stats' errors)."""
+    error = getattr(getattr(runner, "recorder", None), "error", None)
+    return error if isinstance(error, str) else None
 
 
 def _live_server(args: argparse.Namespace, params: Params):

@@ -30,12 +30,10 @@ capabilities and ignores any client message.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
 import sys
 import threading
-from collections.abc import Iterator
 from typing import Any
 
 from assistdlo.errors import ConfigError, InputError
@@ -109,8 +107,7 @@ class TeleopServer(LiveServer):
         options = {"capabilities": caps, "server_listener": _Listener(self), "supported_encodings": ["json"],
                    "services": self._services() if self.control else None,
                    "tls_cert": tls_cert, "tls_key": tls_key}
-        with _server_options(foxglove, options):
-            super().__init__(params, host=host, port=port)
+        super().__init__(params, host=host, port=port, server_options=options)
         self._teleop_status = foxglove.Channel("/teleop/status", message_encoding="json", context=self._ctx)
         self._last_teleop_status = -math.inf
         if self.exposed and self.control:
@@ -300,30 +297,6 @@ class TeleopServer(LiveServer):
             "t": t, "arm": tp.arm, "grippers": grippers, "emergency_stop": tp.stopped,
             "input_live": tp.live(t), "deadman": tp.deadman, "last_input": tp.last_input,
         }).encode(), log_time=round(t * 1e9))
-
-
-_START_LOCK = threading.Lock()
-
-
-@contextlib.contextmanager
-def _server_options(foxglove: Any, options: dict[str, Any]) -> Iterator[None]:
-    """While the live view starts its server, start it with ``options`` (capabilities, listener, TLS).
-
-    :class:`~assistdlo.online.live.LiveServer` starts a view-only server; until
-    it takes server options itself, its ``foxglove.start_server`` call gets
-    ours added (one server, bound once, on one context).
-    """
-    original = foxglove.start_server
-
-    def start_server(**kwargs: Any) -> Any:
-        return original(**kwargs, **options)
-
-    with _START_LOCK:
-        foxglove.start_server = start_server
-        try:
-            yield
-        finally:
-            foxglove.start_server = original
 
 
 class _Listener:

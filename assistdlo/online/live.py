@@ -65,10 +65,13 @@ class LiveServer(ReplayMcapWriter):
     port : int, optional
         TCP port (default ``params.online.foxglove_port``; 0 picks a free one).
     world_frame : str
+    server_options : dict, optional
+        Further ``foxglove.start_server`` keywords (capabilities, a server
+        listener, services, TLS): :class:`~assistdlo.online.foxglove_input.TeleopServer`.
     """
 
     def __init__(self, params: Params, host: str | None = None, port: int | None = None,
-                 world_frame: str = "world") -> None:
+                 world_frame: str = "world", server_options: dict[str, Any] | None = None) -> None:
         super().__init__("/dev/null", world_frame)
         try:
             import foxglove
@@ -82,7 +85,7 @@ class LiveServer(ReplayMcapWriter):
         self._ctx = foxglove.Context()
         try:
             self._server = foxglove.start_server(name="assistdlo", host=host, port=port,
-                                                 context=self._ctx)
+                                                 context=self._ctx, **(server_options or {}))
         except Exception as err:
             raise InputError(f"cannot start the Foxglove server on {host}:{port}: {err}") from err
         self.host = host

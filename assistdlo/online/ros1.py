@@ -424,7 +424,8 @@ def run_ros_node(params: Params, *, mode: str = "sa-cbf", duration_s: float = 36
         core = make_core(params, mode, segmenters=segmenters)
         if record is not None:
             recorder = SessionRecorder(record, tm, params.sim.depth_scale_m,
-                                       prompts=read_prompts(prompts) if prompts is not None else None)
+                                       prompts=read_prompts(prompts) if prompts is not None else None,
+                                       flush_s=params.online.record_flush_s)
         runner = Runner(robot, params, mode, core=core, recorder=_Announcer(robot, recorder),
                         live=live, on_tick=on_tick, trial=trial)
         runner.warm_up(_reference_frames(prompts, params))  # before waiting: inputs flow then

@@ -127,7 +127,8 @@ def run_sim_session(params: Params, *, mode: str = "sa-cbf", duration_s: float =
         core = make_core(params, mode, segmenters=segmenters)
         if record is not None:
             # the prompts are written by close(), after the log is in place
-            recorder = SessionRecorder(record, depth_scale_m=params.sim.depth_scale_m, prompts=prompts)
+            recorder = SessionRecorder(record, depth_scale_m=params.sim.depth_scale_m, prompts=prompts,
+                                       flush_s=params.online.record_flush_s)
             result.prompts = recorder.prompts_path
             result.record = Path(record)
         rest_z = robot.sim.rope_centres()[:, 2].copy()  # (n,) rope at rest
