@@ -172,6 +172,7 @@ class TeleopServer(LiveServer):
             return False
         self.status("info", f"set {name} = {stored!r} (from the next control tick; logged on /trial/events)")
         self._count("params_set")
+        self.publish_parameters()  # every subscribed client sees it (a gamepad's mode press too)
         return True
 
     def parameters(self, names: list[str] | None = None) -> list[Any]:
