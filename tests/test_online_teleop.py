@@ -267,3 +267,20 @@ def test_services_stop_reset_and_switch_mode_at_the_next_tick(params):
     finally:
         server.close()
         runner.close()
+
+
+def test_a_gamepad_at_rest_does_not_cancel_the_teleop_panel(params):
+    clock = _Clock()
+    tp = Teleop(params, clock)
+    _run(tp, clock, 0.05)
+    tp.twist([0.1, 0.0, 0.0])
+    tp.joy([0.0] * 6, [0] * 8)  # a Joystick panel publishing its idle sticks
+    s = _run(tp, clock, 0.2)
+    assert s[-2].pose.position[0] > START.position[0] + 0.01
+    axes = [0.0] * 6
+    axes[params.online.teleop_joy_axis_y] = -1.0  # stick right: the gamepad drives now
+    tp.joy(axes, [0] * 8)
+    tp.joy([0.0] * 6, [0] * 8)  # ... and its release stops the hand
+    x = tp.hand("left").position.copy()
+    _run(tp, clock, 0.4)
+    np.testing.assert_allclose(tp.hand("left").position, x, atol=1e-12)

@@ -97,6 +97,7 @@ class Teleop:
         self._vel = np.zeros(3)      # m/s, world, of the driven arm
         self._yaw_rate = 0.0         # rad/s
         self._vel_until = -math.inf  # session time the velocity holds until
+        self._vel_source = ""        # what set the velocity last: twist, joy
         self._goal: np.ndarray | None = None
         self._buttons: tuple[int, ...] = ()
         self._alive_at = -math.inf   # last dead-man button held / keep-alive, session time
@@ -121,6 +122,7 @@ class Teleop:
                                  -self.yaw_max, self.yaw_max))
         self._vel, self._yaw_rate = v, yaw_rate
         self._vel_until = now + self._timeout
+        self._vel_source = kind
         if np.any(v != 0.0) or yaw_rate != 0.0:
             self._goal = None  # a velocity command overrides a goal
         self.last_input = (now, kind)
@@ -155,7 +157,10 @@ class Teleop:
                 self._alive(now)
             else:
                 self._alive_gap = math.inf
-            self._set_velocity(now, v, on.teleop_yaw_rate_rad_s * axis(on.teleop_joy_axis_yaw), "joy")
+            yaw = on.teleop_yaw_rate_rad_s * axis(on.teleop_joy_axis_yaw)
+            # sticks at rest do not cancel another source's motion (a Teleop panel next to a gamepad)
+            if np.any(v != 0.0) or yaw != 0.0 or self._vel_source == "joy":
+                self._set_velocity(now, v, yaw, "joy")
             if on.teleop_joy_button_gripper in pressed:
                 hand = self._hands.get(self.arm)
                 if hand is not None:
