@@ -1,38 +1,39 @@
-"""Replay speed of the bundled sample trial: recorded duration / wall time, per mode.
+"""Replay speed: perceive once, assist many (issue 18), every target in one run.
 
-Run: ``.venv/bin/python benchmarks/replay.py [--reps 3] [--copies 4]``
+Run: ``.venv/bin/python benchmarks/replay.py [--reps 3] [--quick]``
 
-* Pinned to one core (``sched_setaffinity``; BLAS/OpenMP threads 1).
-* Baseline in the same run: reading and decoding the log only (TrialLog
-  events: images decoded, TF looked up), i.e. the I/O floor of a replay.
-* Per mode: median wall time over ``--reps`` runs, real-time factor
-  (trial duration / wall), ratio of wall time to the I/O baseline, and the
-  per-stage medians / p99 from the replay's ``timing.json``.
-* Batch scaling: ``--copies`` copies of the sample, 1 worker vs 2 workers.
-Target (issue 4): >= 20x real time with SA-CBF.
+Every ratio is against the **uncached single-process baseline** measured in the
+same run: ``replay_trial(log, out, mode='sa-cbf')`` with the cache off and one
+process (perception, decoding, fusion, assistance, MCAP and JSON written,
+fsync included). Medians over ``--reps``; wall time (``perf_counter``) next to
+the CPU time of this process (``process_time``; perception workers' CPU is not
+in it) and the load average, because the machine is shared: rerun when the
+load average is above the core count. Not timed: interpreter start-up and one
+warm-up replay per block (lazy imports, the rosbags type store, the perception
+pool's start) -- except in the CLI block, which times whole ``assistdlo
+replay`` processes, start-up included.
 
-What is timed (printed at the top of the output too): one call of
-``replay_trial(sample, out_dir, mode=M)``, from entry to return: opening the
-bag, the TF / camera-info pre-pass, reading and decoding every message on the
-topic map's topics, perception of every frame, one assistance step per human
-input, fusion, the Foxglove MCAP, and the summary and timing JSON (written
-atomically, fsync included). Not timed: interpreter start-up, imports, and a
-warm-up replay before the timed ones (its time is printed as "first replay in
-this process": it includes lazy imports and builds the rosbags type store and
-deserializers, which later replays of logs with the same message definitions
-reuse). ``wall_s`` is
-``time.perf_counter``; ``cpu_s`` is ``time.process_time`` of this process,
-which on a shared machine is the better estimate of a quiet core. The SA-CBF
-split uses the replay's own per-stage sums (``timing.json``, perf_counter).
+Blocks and targets (2-core machine):
+
+1. sample trial, one core (``sched_setaffinity``): a 4-mode sweep
+   (``--mode all``) <= 1.6x one SA-CBF replay; a cached SA-CBF replay >= 25x
+   real time (stretch 50x);
+2. sample trial, both cores: 2 perception workers >= 1.4x faster than 1;
+3. CLI, a 40 s ``assistdlo sim record`` trial: cached <= 0.35x the uncached time;
+4. a realistic bag made by ``sim record`` (640x480, 15 Hz, two cameras, 30 s;
+   generated into a temporary folder, never committed): uncached with 2
+   perception workers >= 3x real time, cached >= 20x;
+5. per-camera perception at 640x360 <= 10 ms median and the Voronoi trace
+   <= 2.5 ms (CPU medians, from ``benchmarks/perception.py``).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shutil
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -40,132 +41,174 @@ from pathlib import Path
 
 for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
     os.environ.setdefault(var, "1")
+os.environ.setdefault("MUJOCO_GL", "osmesa")
+os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 SAMPLE = ROOT / "data" / "samples" / "sample_trial.bag"
+CLI = [sys.executable, "-m", "assistdlo.cli"]
+REALISTIC = """[replay]
+record_width_px = 640
+record_height_px = 480
+[perception]
+rate_hz = 15.0
+"""
+ROWS: list[tuple[str, str, str, bool]] = []
 
 
-def io_only(params) -> tuple[float, float]:
-    """(wall s, CPU s) of reading the sample: TrialLog open + pre-pass + every event."""
-    from assistdlo.io.trial import TrialLog
-
-    t0, c0 = time.perf_counter(), time.process_time()
-    with TrialLog(SAMPLE, params) as log:
-        for _ in log.events():
-            pass
-    return time.perf_counter() - t0, time.process_time() - c0
+def load() -> str:
+    return f"load {os.getloadavg()[0]:.1f}"
 
 
-def stage_sum_s(stages: dict, name: str) -> float:
-    """Total seconds of one stage of a replay's timing.json (mean x count)."""
-    st = stages.get(name)
-    return 0.0 if st is None else st["mean_ms"] * st["n"] / 1e3
+def median_run(fn, reps: int) -> tuple[float, float]:
+    """Median (wall s, CPU s of this process) of ``reps`` calls of ``fn``."""
+    walls, cpus = [], []
+    for _ in range(reps):
+        t0, c0 = time.perf_counter(), time.process_time()
+        fn()
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    return statistics.median(walls), statistics.median(cpus)
 
 
-def perception_cpu(params) -> float:
-    """CPU s of perceiving every frame of the sample (decoded beforehand), as replay does."""
-    from assistdlo.assist.loop import AssistLoop
-    from assistdlo.io.replay import default_prompts, load_segmenters
-    from assistdlo.io.trial import TrialLog
+def target(name: str, value: float, goal: float, unit: str, higher_is_better: bool) -> None:
+    ok = value >= goal if higher_is_better else value <= goal
+    sign = ">=" if higher_is_better else "<="
+    ROWS.append((name, f"{value:.2f}{unit}", f"{sign} {goal:g}{unit}", ok))
 
-    with TrialLog(SAMPLE, params) as log:
-        frames = [ev.value for ev in log.events() if ev.kind == "frame"]
-        cams = list(log.cameras)
-    loop = AssistLoop(params, "sa-cbf", cameras=cams,
-                      segmenters=load_segmenters(default_prompts(SAMPLE), cams, params))
-    c0 = time.process_time()
-    for f in frames:
-        loop.perceive(f)
-    return time.process_time() - c0
+
+def show(label: str, wall: float, cpu: float, duration: float) -> None:
+    print(f"  {label:<44} wall {wall:7.3f} s  cpu {cpu:7.3f} s  {duration / wall:6.1f}x real time "
+          f"({duration / cpu:6.1f}x on cpu)  {load()}")
+
+
+def record(out: Path, seconds: float, params: Path | None = None) -> tuple[Path, float]:
+    """``assistdlo sim record`` into ``out`` (seed 0); returns (log, wall s)."""
+    cmd = [*CLI, "sim", "record", "--out", str(out), "--duration", str(seconds)]
+    if params is not None:
+        cmd += ["--params", str(params)]
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, capture_output=True, text=True)
+    return out, time.perf_counter() - t0
+
+
+def cli_replay(log: Path, out: Path, *flags: str) -> float:
+    t0 = time.perf_counter()
+    subprocess.run([*CLI, "replay", str(log), "--mode", "sa-cbf", "--out", str(out), *flags],
+                   check=True, capture_output=True, text=True)
+    return time.perf_counter() - t0
+
+
+def sample_blocks(tmp: Path, reps: int, params) -> None:
+    from assistdlo.io.replay import replay_sweep, replay_trial
+
+    cache = tmp / "cache"
+    one_core = {sorted(os.sched_getaffinity(0))[0]} if hasattr(os, "sched_setaffinity") else None
+    all_cores = set(os.sched_getaffinity(0)) if one_core else None
+    if one_core:
+        os.sched_setaffinity(0, one_core)
+    s = replay_trial(SAMPLE, tmp / "warm", mode="sa-cbf", params=params)  # warm-up
+    duration = s["duration_s"]
+    replay_trial(SAMPLE, tmp / "fill", mode="sa-cbf", params=params, cache="refresh", cache_folder=cache)
+    print(f"1. sample trial {SAMPLE.name} ({duration:.2f} s recorded), one core, {reps} reps")
+    base = median_run(lambda: replay_trial(SAMPLE, tmp / "base", mode="sa-cbf", params=params), reps)
+    show("uncached sa-cbf, 1 process (baseline)", *base, duration)
+    sweep = median_run(lambda: replay_sweep(SAMPLE, tmp / "sweep", modes="all", params=params), reps)
+    show("uncached 4-mode sweep (--mode all)", *sweep, duration)
+    hit = median_run(lambda: replay_trial(SAMPLE, tmp / "hit", mode="sa-cbf", params=params, cache="use",
+                                          cache_folder=cache), reps)
+    show("cached sa-cbf", *hit, duration)
+    target("sample: 4-mode sweep / one sa-cbf replay (wall)", sweep[0] / base[0], 1.6, "x", False)
+    print(f"  (same ratio on cpu: {sweep[1] / base[1]:.2f}x)")
+    target("sample: cached sa-cbf, one core (wall)", duration / hit[0], 25, "x rt", True)
+    print(f"  (cached on cpu: {duration / hit[1]:.1f}x real time; stretch 50x)")
+    if all_cores:
+        os.sched_setaffinity(0, all_cores)
+    print(f"2. sample trial, {os.cpu_count()} cores: perception workers")
+    replay_trial(SAMPLE, tmp / "warm2", mode="sa-cbf", params=params, perception_workers=2)  # pool start
+    w1 = median_run(lambda: replay_trial(SAMPLE, tmp / "w1", mode="sa-cbf", params=params), reps)
+    show("uncached, 1 perception worker (in process)", *w1, duration)
+    w2 = median_run(lambda: replay_trial(SAMPLE, tmp / "w2", mode="sa-cbf", params=params,
+                                         perception_workers=2), reps)
+    show("uncached, 2 perception workers (warm pool)", *w2, duration)
+    target("sample: speed-up of 2 perception workers over 1 (wall)", w1[0] / w2[0], 1.4, "x", True)
+
+
+def cli_block(tmp: Path, reps: int, seconds: float) -> None:
+    log, gen = record(tmp / "cli_trial.bag", seconds)
+    env_cache = tmp / "cli_cache"
+    os.environ["ASSISTDLO_CACHE"] = str(env_cache)
+    print(f"3. CLI on a {seconds:g} s `sim record` trial (generated in {gen:.1f} s), whole processes, "
+          f"{reps} reps")
+    cli_replay(log, tmp / "cli_fill", "--refresh-cache")
+    unc = statistics.median(cli_replay(log, tmp / "cli_unc", "--no-cache") for _ in range(reps))
+    hit = statistics.median(cli_replay(log, tmp / "cli_hit") for _ in range(reps))
+    print(f"  uncached (--no-cache) {unc:.2f} s, cached {hit:.2f} s wall, start-up included  {load()}")
+    target(f"CLI {seconds:g} s trial: cached / uncached (wall)", hit / unc, 0.35, "x", False)
+
+
+def realistic_block(tmp: Path, reps: int, seconds: float, params) -> None:
+    from assistdlo.io.replay import replay_trial
+
+    cfg = tmp / "realistic.toml"
+    cfg.write_text(REALISTIC)
+    log, gen = record(tmp / "realistic.bag", seconds, cfg)
+    cache = tmp / "real_cache"
+    print(f"4. realistic bag: 640x480, 15 Hz, two cameras, {seconds:g} s (`sim record`, "
+          f"{log.stat().st_size / 1e6:.0f} MB, generated in {gen:.1f} s), {reps} reps")
+    base = median_run(lambda: replay_trial(log, tmp / "r1", mode="sa-cbf", params=params), 1)
+    show("uncached, 1 process (baseline, 1 rep)", *base, seconds)
+    w2 = median_run(lambda: replay_trial(log, tmp / "r2", mode="sa-cbf", params=params,
+                                         perception_workers=2, cache="refresh", cache_folder=cache), reps)
+    show("uncached, 2 perception workers (writes cache)", *w2, seconds)
+    hit = median_run(lambda: replay_trial(log, tmp / "r3", mode="sa-cbf", params=params, cache="use",
+                                          cache_folder=cache), reps)
+    show("cached", *hit, seconds)
+    target("realistic: uncached, 2 perception workers (wall)", seconds / w2[0], 3, "x rt", True)
+    target("realistic: cached (wall)", seconds / hit[0], 20, "x rt", True)
+
+
+def perception_block(reps: int) -> None:
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import numpy as np
+    from perception import bench_resolution
+
+    from assistdlo.params import load_params
+    from assistdlo.perception.evaluate import reference_segmenter
+
+    params = load_params()
+    segs = {r: reference_segmenter(r, params) for r in ("Blue", "Green", "Red", "Orange")}
+    r = bench_resolution(640, 360, params, segs, 12, reps)
+    med = {k: float(np.median(np.array(v)[:, 1])) for k, v in r["times"].items()}
+    print(f"5. perception at 640x360, 24 frames x {reps} repeats, one thread (CPU medians)  {load()}")
+    for k in ("per-camera full", "per-camera instance", "trace (voronoi)", "trace (skeletonize)"):
+        print(f"  {k:<24} {med[k]:6.2f} ms")
+    target("per-camera perception at 640x360 (cpu median)", med["per-camera full"], 10, " ms", False)
+    target("Voronoi trace at 640x360 (cpu median)", med["trace (voronoi)"], 2.5, " ms", False)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reps", type=int, default=3)
-    ap.add_argument("--copies", type=int, default=4)
+    ap.add_argument("--quick", action="store_true", help="short generated bags (4 s, 6 s), to try the script")
     args = ap.parse_args()
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
-    from assistdlo.io.batch import replay_batch
-    from assistdlo.io.replay import REPLAY_MODES, replay_trial
     from assistdlo.params import load_params
 
     params = load_params()
     tmp = Path(tempfile.mkdtemp(prefix="assistdlo_bench_"))
+    print(f"replay benchmark: {os.cpu_count()} CPUs, {load()}; baseline = uncached single-process "
+          "sa-cbf replay of the same log in this run")
     try:
-        t0, c0 = time.perf_counter(), time.process_time()
-        replay_trial(SAMPLE, tmp / "warm", mode="sa-cbf", params=params)  # first: builds caches
-        cold_w, cold_c = time.perf_counter() - t0, time.process_time() - c0
-        duration = json.loads((tmp / "warm" / "sample_trial.summary.json").read_text())["duration_s"]
-        ios = [io_only(params) for _ in range(args.reps)]
-        base = statistics.median(w for w, _ in ios)
-        base_cpu = statistics.median(c for _, c in ios)
-        print(f"sample: {SAMPLE.name}, {duration:.2f} s recorded, 1 core "
-              f"(cpu {sorted(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity') else '?'}), "
-              f"{args.reps} reps (medians), load average {os.getloadavg()[0]:.1f}")
-        print("timed: one replay_trial() call, entry to return (open, read, decode, TF, perception, "
-              "assistance, MCAP + JSON written); not timed: start-up, imports, one warm-up replay")
-        print(f"first replay in this process (sa-cbf; lazy imports, type store, deserializers): "
-              f"{cold_w:.3f} s wall, {cold_c:.3f} s cpu, {duration / cold_w:.2f}x real time")
-        print(f"baseline I/O only (read + decode + TF): {base:.3f} s wall, {base_cpu:.3f} s cpu, "
-              f"{duration / base:.1f}x real time ({duration / base_cpu:.1f}x on cpu)")
-        print(f"{'mode':<9} {'wall_s':>7} {'cpu_s':>6} {'x_realtime':>10} {'x_rt_cpu':>8} {'vs_io':>6}"
-              "   stage medians / p99 (ms)")
-        for mode in REPLAY_MODES:
-            walls, cpus, stages = [], [], None
-            for r in range(args.reps):
-                out = tmp / f"{mode}{r}"
-                t0, c0 = time.perf_counter(), time.process_time()
-                replay_trial(SAMPLE, out, mode=mode, params=params)
-                walls.append(time.perf_counter() - t0)
-                cpus.append(time.process_time() - c0)
-                stages = json.loads((out / "sample_trial.timing.json").read_text())["stages"]
-            w, c = statistics.median(walls), statistics.median(cpus)
-            if mode == "sa-cbf":
-                cpus_cbf = cpus
-            st = "  ".join(f"{k.split('.')[-1]} {v['median_ms']:.2f}/{v['p99_ms']:.2f}"
-                           for k, v in stages.items() if k in ("perception.total", "perception.mask",
-                                                               "perception.trace", "assist.step"))
-            print(f"{mode:<9} {w:7.3f} {c:6.3f} {duration / w:10.2f} {duration / c:8.2f} {w / base:6.2f}   {st}")
-            if mode == "sa-cbf":
-                split = (stage_sum_s(stages, "perception.total"), stage_sum_s(stages, "assist.step"))
-        _, assist = split
-        cpu_cbf = statistics.median(cpus_cbf)
-        perc = statistics.median(perception_cpu(params) for _ in range(args.reps))
-        rest = cpu_cbf - base_cpu - perc
-        print(f"sa-cbf CPU split: I/O {base_cpu:.3f} s (baseline above) + perception {perc:.3f} s "
-              f"(decoded frames alone) + the rest {rest:.3f} s (assistance ~{assist:.3f} s wall "
-              f"in timing.json, fusion, MCAP, JSON) = {cpu_cbf:.3f} s; 20x needs <= "
-              f"{duration / 20:.3f} s")
-        print("(x_rt_cpu = duration / CPU time of this process: what a quiet core would give; "
-              f"load average now {os.getloadavg()[0]:.1f})")
-        # batch scaling
-        src = tmp / "batch_in"
-        src.mkdir()
-        for i in range(args.copies):
-            shutil.copy(SAMPLE, src / f"copy{i}.bag")
-            shutil.copy(SAMPLE.with_suffix("").with_name("sample_trial.prompts.json"),
-                        src / f"copy{i}.prompts.json")
-            for cam in ("left", "right"):
-                shutil.copy(SAMPLE.parent / f"sample_trial.prompt_{cam}.png", src / f"sample_trial.prompt_{cam}.png")
-        if hasattr(os, "sched_setaffinity"):
-            os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))
-        walls = {}
-        for label, workers in (("1", 1), ("2 cold", 2), ("2 warm", 2)):
-            # "cold" includes starting the fork server (it imports open3d & co. once);
-            # "warm" reuses it, as every later pool in a process does
-            t0 = time.perf_counter()
-            res = replay_batch(sorted(src.glob("*.bag")), tmp / f"batch{len(walls)}", mode="sa-cbf",
-                               params=params, workers=workers, resume=False)
-            walls[label] = time.perf_counter() - t0
-            assert res.ok, res.failed
-        print(f"batch of {args.copies} sample copies (sa-cbf), {os.cpu_count()} CPUs, load "
-              f"{os.getloadavg()[0]:.1f}: 1 worker {walls['1']:.2f} s; 2 workers {walls['2 cold']:.2f} s "
-              f"cold (speed-up {walls['1'] / walls['2 cold']:.2f}x), {walls['2 warm']:.2f} s with the "
-              f"fork server warm (speed-up {walls['1'] / walls['2 warm']:.2f}x)")
+        sample_blocks(tmp, args.reps, params)
+        cli_block(tmp, args.reps, 4.0 if args.quick else 40.0)
+        realistic_block(tmp, args.reps, 6.0 if args.quick else 30.0, params)
+        perception_block(3 if args.quick else 5)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+    print(f"\ntargets ({load()}):")
+    for name, value, goal, ok in ROWS:
+        print(f"  {'PASS' if ok else 'MISS'}  {name:<56} {value:>10}  (target {goal})")
 
 
 if __name__ == "__main__":

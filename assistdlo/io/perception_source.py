@@ -19,7 +19,7 @@ not used with rope memory on (it needs every frame's depth and mask) or with
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -57,7 +57,7 @@ class PerceptionSource:
         recording or plain.
     """
 
-    def __init__(self, params: Params, estimator: RopeEstimator, cameras: list[str]) -> None:
+    def __init__(self, params: Params, estimator: RopeEstimator | None, cameras: list[str]) -> None:
         self.params = params
         self.estimator = estimator
         self.cameras = cameras
@@ -74,10 +74,12 @@ class PerceptionSource:
 
     @classmethod
     def open(cls, log: TrialLog, paths: list[Path], params: Params, opts: Any, cameras: list[str],
-             segmenters: dict | None) -> PerceptionSource:
-        """Choose the source for one trial (``opts``: the replay's options)."""
-        est = RopeEstimator(params, cameras=cameras, segmenters=segmenters)
-        src = cls(params, est, cameras)
+             segmenters: Callable[[], dict | None]) -> PerceptionSource:
+        """Choose the source for one trial (``opts``: the replay's options).
+
+        ``segmenters()`` builds the prompted segmenters (called only when frames are perceived).
+        """
+        src = cls(params, None, cameras)
         info = src.cache_info
         info["mode"] = opts.cache
         reason = None
@@ -95,21 +97,25 @@ class PerceptionSource:
             rec = load_record(key, src.folder) if opts.cache == "use" else None
             if rec is not None:
                 src.record = rec
-                est.fusion = CachedFusion(params, rec.states)
+                src.estimator = RopeEstimator(params, cameras=cameras)  # its pipelines never run
+                src.estimator.fusion = CachedFusion(params, rec.states)
                 info.update(used=True, state="hit")
                 return src
             src.recording = PerceptionRecord(key)
-            est.fusion = RecordingFusion(params)
             info["state"] = "miss" if opts.cache == "use" else "refresh"
         elif reason is not None and opts.cache != "off":
             info.update(state="off", reason=reason)
         else:
             info["state"] = "off"
+        segs = segmenters()
+        src.estimator = RopeEstimator(params, cameras=cameras, segmenters=segs)
+        if src.recording is not None:
+            src.estimator.fusion = RecordingFusion(params)
         if opts.perception_workers > 1:
             from assistdlo.io.perception_pool import shared_pool
 
             src.pool = shared_pool(opts.perception_workers)
-            src.pool.start_trial(params, cameras, segmenters)
+            src.pool.start_trial(params, cameras, segs)
             src.workers = opts.perception_workers
         return src
 

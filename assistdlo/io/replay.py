@@ -420,8 +420,9 @@ def _replay(paths: list[Path], tmp_mcaps: list[Path], outs: list[TrialOutputs], 
         meta, sources = _trial_meta(log, opts)
         contexts = [_mode_context(log, m, meta, opts) for m in opts.modes]
         cameras = [c for c in log.cameras if c in _WRIST] or list(log.cameras)
-        segmenters = load_segmenters(opts.prompts, cameras, params)
-        source = PerceptionSource.open(log, paths, params, opts, cameras, segmenters)
+        # the prompt model is built only when frames are perceived (not on a cache hit)
+        source = PerceptionSource.open(log, paths, params, opts, cameras,
+                                       lambda: load_segmenters(opts.prompts, cameras, params))
         estimator = source.estimator  # one rope estimate for every mode
         runs = []
         for mode, tmp, ctx in zip(opts.modes, tmp_mcaps, contexts, strict=True):
