@@ -152,10 +152,7 @@ class TeleopServer(LiveServer):
         r = self.runner
         if r is None:
             return {}
-        mode = r._pending_mode or r.mode
-        params = r._next_params()
-        pending = dict(r._pending_params)
-        mode = pending.get("mode", mode)
+        params, mode, pending = r.upcoming()
         scripted = pending.get("online.scripted_operator", getattr(r.robot, "scripted", True))
         return current_values(params, mode, scripted)
 

@@ -188,6 +188,12 @@ class Runner:
             self._pending_params.append((name, stored))
         return stored
 
+    def upcoming(self) -> tuple[Params, str, dict[str, Any]]:
+        """``(params, mode, pending)`` as of the next tick: accepted changes included, and those changes."""
+        with self._lock:
+            pending = dict(self._pending_params)
+            return self._next_params(), pending.get("mode", self._pending_mode or self.mode), pending
+
     def _next_params(self) -> Params:
         from assistdlo.online.live_params import validate
 

@@ -32,7 +32,7 @@ _TRIAL = {"start_trial": "start", "mark_success": "success", "mark_failure": "fa
 
 def next_mode(runner: Any) -> str:
     """Request the mode after the current one (in ``MODES`` order); returns it."""
-    current = runner._pending_mode or runner.mode
+    current = runner.upcoming()[1]
     mode = MODES[(MODES.index(current) + 1) % len(MODES)] if current in MODES else MODES[0]
     return runner.set_param("mode", mode)
 
