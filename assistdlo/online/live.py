@@ -16,6 +16,10 @@ other address prints a one-line warning on stderr: the WebSocket stream has
 no authentication or encryption, so anyone who can reach the address can watch
 (use an SSH tunnel to a loopback server instead).
 
+To take the controls from the same window (client publishing, live
+parameters, trial services) see :class:`~assistdlo.online.foxglove_input.TeleopServer`
+and ``docs/drive-it-yourself.md``.
+
 Publishing is rate-limited so the 100 Hz control thread only pays for it a
 few times per second: rope clouds when a new perception result arrived, poses
 at ``online.live_pose_rate_hz``, the scene at ``replay.scene_rate_hz`` and the
