@@ -138,3 +138,26 @@ def test_camera_pipeline_tracks_the_prompted_cable_among_same_coloured_ones() ->
     plain = CameraPipeline("left", load_params(), seg)
     obs = plain.process(CameraFrame(0.0, "left", rgb, None, K, np.eye(4)))
     assert _near(b[40:-40], obs.trace.nodes_px) > 0.8
+
+
+def _dark_scene(seed: int = 0) -> np.ndarray:
+    """A black cable (polyline) over darker and lighter blobs on a dark grey table (grey RGB)."""
+    rng = np.random.default_rng(seed)
+    img = np.full((360, 640), 40.0)
+    for x, y, r, v in [(150, 230, 42, 25), (255, 160, 52, 48), (408, 220, 48, 30), (20, 282, 30, 12),
+                       (490, 140, 22, 30), (610, 260, 32, 30), (225, 345, 20, 10)]:
+        cv2.circle(img, (x, y), r, v, -1)
+    cv2.polylines(img, [np.array([[50, 300], [200, 100], [350, 250], [600, 80]], np.int32)], False, 8, 9)
+    img += rng.normal(0, 2, img.shape)
+    return np.repeat(np.clip(img, 0, 255).astype(np.uint8)[:, :, None], 3, axis=2)
+
+
+def test_implausible_mask_reports_no_crossing_count() -> None:
+    # the cable has no crossing; the dark blobs make the mask implausible and give spurious ones
+    res = perceive_image(_dark_scene(), PP, prompts_xy=np.array([[125.0, 200.0], [275.0, 175.0],
+                                                                 [475.0, 165.0]]))
+    assert res.implausible
+    doc = res.to_json()
+    assert doc["n_crossings"] is None and doc["crossings"] == [] and res.n_crossings is None
+    assert "n_scene_crossings" not in doc
+    assert any(n.startswith("crossings not counted: the mask is implausible") for n in res.notes)

@@ -81,7 +81,11 @@ def test_implausible_cloud_is_not_fused_and_flagged() -> None:
     f.add("left", 0.0, _rope(-0.3, 0.3), implausible=True, crossings=("x",))
     s = f.state(0.0)
     assert s.is_empty and "implausible" in s.flags and s.implausible_cameras == ("left",)
-    assert s.crossings == {"left": ("x",)} and s.n_crossings == 1
+    # an implausible mask's crossings cannot judge topology: none reported, n_crossings is None
+    assert s.crossings == {} and s.n_crossings is None
+    f.add("right", 0.0, _rope(-0.3, 0.3), crossings=("y", "z"))
+    s = f.state(0.0)
+    assert s.crossings == {"right": ("y", "z")} and s.n_crossings == 2
 
 
 def test_rope_state_validates_remembered_points() -> None:
@@ -91,3 +95,45 @@ def test_rope_state_validates_remembered_points() -> None:
     with pytest.raises(InputError, match=r"RopeState\.remembered must be finite"):
         RopeState(0.0, np.zeros((0, 3)), np.zeros((0, 3)), remembered=np.full((1, 3), np.nan),
                   remembered_age_s=np.zeros(1))
+
+
+def _write_rope_states(path, states) -> None:
+    from assistdlo.io.foxglove_out import ReplayMcapWriter
+
+    with ReplayMcapWriter(path) as w:
+        for k, st in enumerate(states):
+            w.rope(1_000_000_000 * (k + 1), st)
+
+
+def test_replay_mcap_shows_remembered_points_apart_with_their_age(tmp_path) -> None:
+    from assistdlo.io.readers import open_log
+
+    seen = _rope(0.0, 0.1, 5)
+    rem = _rope(0.2, 0.3, 4)
+    age = np.array([1.5, 2.0, 3.0, 4.5])
+    states = [RopeState(1.0, seen, seen),  # before memory holds anything: no /rope/remembered
+              RopeState(2.0, seen, seen, remembered=rem, remembered_age_s=age),
+              RopeState(3.0, seen, seen)]  # memory emptied: an empty cloud clears the display
+    _write_rope_states(tmp_path / "m.mcap", states)
+    with open_log(tmp_path / "m.mcap") as r:
+        msgs = [m for m in r.messages() if m.topic == "/rope/remembered"]
+        assert r.topics()["/rope/remembered"] == "foxglove.PointCloud"
+    assert [m.log_time_ns for m in msgs] == [2_000_000_000, 3_000_000_000]
+    pc = msgs[0].msg
+    assert [f.name for f in pc.fields] == ["x", "y", "z", "age_s", "red", "green", "blue", "alpha"]
+    rec = np.frombuffer(pc.data, dtype=[("xyza", "<f4", 4), ("rgba", "u1", 4)])
+    assert pc.point_stride == 20 and len(rec) == 4
+    np.testing.assert_allclose(rec["xyza"][:, :3], rem, atol=1e-7)
+    np.testing.assert_allclose(rec["xyza"][:, 3], age, rtol=1e-6)
+    # alpha falls with age: 255 for the newest, 0.25 * 255 for the oldest (linear in between)
+    np.testing.assert_array_equal(rec["rgba"][:, 3], np.rint(255 * (1 - 0.75 * (age - 1.5) / 3.0)))
+    assert len(msgs[1].msg.data) == 0
+
+
+def test_replay_mcap_without_memory_writes_no_remembered_topic(tmp_path) -> None:
+    from assistdlo.io.readers import open_log
+
+    seen = _rope(0.0, 0.1, 5)
+    _write_rope_states(tmp_path / "a.mcap", [RopeState(1.0, seen, seen), RopeState(2.0, seen, seen)])
+    with open_log(tmp_path / "a.mcap") as r:
+        assert sorted(r.topics()) == ["/rope/coarse", "/rope/fine"]

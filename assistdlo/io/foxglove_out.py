@@ -8,6 +8,8 @@ topic                     schema                  content
 ========================  ======================  ===========================================
 ``/rope/fine``            foxglove.PointCloud     fine rope cloud (display), float32 x y z
 ``/rope/coarse``          foxglove.PointCloud     coarse rope cloud (control)
+``/rope/remembered``      foxglove.PointCloud     rope memory: out-of-view points, x y z age_s and
+                                                  red green blue alpha (grey, fading with age)
 ``/assist/scene``         foxglove.SceneUpdate    ghost target per arm; SA-CBF barrier mesh
 ``/assist/<arm>/command`` foxglove.PoseInFrame    commanded end-effector pose
 ``/assist/<arm>/human``   foxglove.PoseInFrame    the operator's input pose
@@ -19,6 +21,18 @@ SDK writes through a Python file object here (:class:`_Sink`), so the first
 failed write (a full disk) stops the replay at once with one
 :class:`~assistdlo.errors.InputError` naming the file, and the partial output
 is removed; the SDK itself would only log each failure and raise at close.
+
+``/rope/remembered`` carries the :class:`~assistdlo.types.RopeState`'s
+remembered points (rope memory, ``perception.memory_max_age_s > 0``): rope
+seen earlier and now out of both views, used by the barrier only. They are
+drawn apart from the seen ``/rope/fine`` cloud: each point has its age in
+seconds (``age_s``, for Foxglove's colour-map mode) and its own colour
+fields, a light grey whose alpha falls from 1 (just left the view) to
+``_REMEMBERED_ALPHA_MIN`` (the oldest point of the message); Foxglove's 3D
+panel draws them with "Color mode: RGBA (separate fields)". The topic is
+written from the first state that holds remembered points on (an empty cloud
+then clears the display), so a run without memory writes exactly the topics
+and bytes it wrote before.
 """
 
 from __future__ import annotations
@@ -38,6 +52,8 @@ __all__ = ["ReplayMcapWriter"]
 _GHOST_RGBA = {"left": (0.2, 0.6, 1.0, 0.5), "right": (1.0, 0.5, 0.1, 0.5)}
 _BARRIER_RGBA = (0.6, 0.2, 0.8, 0.35)
 _GHOST_SIZE_M = (0.06, 0.02, 0.02)  # a flat box along the gripper's x axis
+_REMEMBERED_RGB = (200, 200, 210)  # remembered rope: light grey (seen rope keeps the panel's colour)
+_REMEMBERED_ALPHA_MIN = 0.25  # alpha of the oldest remembered point in a message (the newest: 1)
 
 
 @functools.cache
@@ -108,6 +124,8 @@ class ReplayMcapWriter:
         writes ``path`` directly, for callers that manage a temporary path.
     """
 
+    _remembered_on = False  # /rope/remembered is written from the first remembered point on
+
     def __init__(self, path: str | Path, world_frame: str = "world", atomic: bool = True) -> None:
         self.path = Path(path)
         self.atomic = atomic
@@ -164,7 +182,7 @@ class ReplayMcapWriter:
 
     # ------------------------------------------------------------------ content
     def rope(self, t_ns: int, state: RopeState) -> None:
-        """Fine and coarse rope clouds as ``foxglove.PointCloud``."""
+        """Fine and coarse rope clouds as ``foxglove.PointCloud``, and the remembered points apart."""
         from foxglove.messages import PackedElementField, PackedElementFieldNumericType, PointCloud
 
         f32 = PackedElementFieldNumericType.Float32
@@ -174,6 +192,30 @@ class ReplayMcapWriter:
             msg = PointCloud(timestamp=_ts(t_ns), frame_id=self.world_frame, pose=_pose(Pose.identity()),
                              point_stride=12, fields=fields, data=data)
             self._log(f"/rope/{name}", "PointCloud", msg, t_ns)
+        if len(state.remembered) or self._remembered_on:
+            self._remembered_on = True
+            self._log("/rope/remembered", "PointCloud", self._remembered_cloud(t_ns, state), t_ns)
+
+    def _remembered_cloud(self, t_ns: int, state: RopeState):
+        """``state.remembered`` (R, 3) as a PointCloud: x y z age_s (float32), red green blue alpha (uint8)."""
+        from foxglove.messages import PackedElementField, PackedElementFieldNumericType, PointCloud
+
+        f32, u8 = PackedElementFieldNumericType.Float32, PackedElementFieldNumericType.Uint8
+        fields = [PackedElementField(name=n, offset=4 * i, type=f32) for i, n in enumerate(("x", "y", "z", "age_s"))]
+        fields += [PackedElementField(name=n, offset=16 + i, type=u8)
+                   for i, n in enumerate(("red", "green", "blue", "alpha"))]
+        pts = np.asarray(state.remembered, dtype=np.float64).reshape(-1, 3)
+        age = np.asarray(state.remembered_age_s, dtype=np.float64).reshape(-1)
+        rec = np.zeros(len(pts), dtype=[("xyza", "<f4", 4), ("rgba", "u1", 4)])  # 20 bytes per point
+        rec["xyza"][:, :3] = pts
+        rec["xyza"][:, 3] = age
+        if len(pts):
+            span = max(float(age.max() - age.min()), 1e-9)
+            alpha = 1.0 - (1.0 - _REMEMBERED_ALPHA_MIN) * (age - age.min()) / span
+            rec["rgba"][:, :3] = _REMEMBERED_RGB
+            rec["rgba"][:, 3] = np.rint(255 * alpha).astype(np.uint8)
+        return PointCloud(timestamp=_ts(t_ns), frame_id=self.world_frame, pose=_pose(Pose.identity()),
+                          point_stride=rec.itemsize, fields=fields, data=rec.tobytes())
 
     def command(self, t_ns: int, cmd: ArmCommand, human: Pose) -> None:
         """Commanded and human poses of one arm as ``foxglove.PoseInFrame``."""

@@ -11,7 +11,8 @@ Flags: ``empty`` when no point survives; ``stale`` when clouds were received
 but every one is older than the timeout (the state then carries the newest
 stamp seen, so consumers can also test its age); ``implausible`` when a
 camera's latest mask was implausible: its cloud is *not* fused (an empty
-contribution), so control never acts on it.
+contribution), so control never acts on it, and its crossings are not reported
+(``RopeState.n_crossings`` is None when no plausible camera counted any).
 
 With ``memory_max_age_s > 0`` a :class:`~assistdlo.perception.memory.RopeMemory`
 keeps rope seen earlier and now out of view: the state's ``remembered`` points
@@ -127,7 +128,7 @@ class RopeFusion:
             sources,
             remembered=rem,
             remembered_age_s=age,
-            crossings={c: x[0] for c, x in extra.items() if x[0]},
+            crossings={c: x[0] for c, x in extra.items() if x[0] and not x[1]},  # none from implausible
             implausible_cameras=tuple(c for c, x in extra.items() if x[1]),
         )
         self._cache = (key, state)

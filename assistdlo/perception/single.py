@@ -55,13 +55,18 @@ class ImageResult:
     points_cam: np.ndarray | None = None  # (K, 3) metres, camera optical frame (0 where invalid)
     valid: np.ndarray | None = None  # (K,) bool
     notes: tuple[str, ...] = field(default_factory=tuple)
-    crossings: tuple[Crossing, ...] = ()  # indices refer to trace.paths
+    crossings: tuple[Crossing, ...] = ()  # indices refer to trace.paths; () when implausible
     confidence: Confidence | None = None
-    scene_crossings: int | None = None  # every crossing of the foreground (prompted runs)
+    scene_crossings: int | None = None  # every crossing of the foreground (prompted, plausible runs)
 
     @property
     def implausible(self) -> bool:
         return self.confidence is not None and self.confidence.implausible
+
+    @property
+    def n_crossings(self) -> int | None:
+        """The crossing count, None when the mask is implausible (it cannot judge topology)."""
+        return None if self.implausible else len(self.crossings)
 
     def to_json(self) -> dict:
         """JSON-ready summary: nodes in pixels, paths, edges, crossings, confidence and 3D points."""
@@ -80,7 +85,7 @@ class ImageResult:
             "paths": [p.tolist() for p in t.paths],
             "edges": t.edges.tolist(),
             "path_length_px": round(t.path_length_px(), 3),
-            "n_crossings": len(self.crossings),
+            "n_crossings": self.n_crossings,
             "crossings": [c.to_json() for c in self.crossings],
         }
         if self.scene_crossings is not None:
@@ -145,10 +150,15 @@ def perceive_image(
         notes.append("no rope trace found (empty or all-background mask)")
     if conf.implausible and not trace.is_empty:
         notes.append("implausible mask: " + "; ".join(conf.reasons))
+    crossings = tv.crossings
+    if conf.implausible:  # a count on a wrong mask would judge topology wrongly: none is reported
+        if crossings:
+            notes.append(f"crossings not counted: the mask is implausible ({len(crossings)} found on it)")
+        crossings, scene_crossings = (), None
     points = valid = None
     if depth_m is not None:
         points, valid = backproject(trace.nodes_px, depth_m, K, pp, mask=m)
-    return ImageResult(m, trace, source, points, valid, tuple(notes), tv.crossings, conf, scene_crossings)
+    return ImageResult(m, trace, source, points, valid, tuple(notes), crossings, conf, scene_crossings)
 
 
 def draw_overlay(
