@@ -304,8 +304,27 @@ class CachedFusion(_KeyedFusion):
 
 
 # ---------------------------------------------------------------------- Parquet
-def _flat(a: np.ndarray) -> list[float]:
-    return np.asarray(a, dtype=np.float64).reshape(-1).tolist()
+_FLOAT_LISTS = ("T_world_camera", "points", "fine")
+
+
+def _float_lists(arrays: list[np.ndarray | None]) -> Any:
+    """One Arrow ``list<double>`` column from per-row arrays (None: a null row), without Python floats."""
+    import pyarrow as pa
+
+    flat = [np.zeros(0) if x is None else np.asarray(x, dtype=np.float64).reshape(-1) for x in arrays]
+    offsets = np.zeros(len(flat) + 1, dtype=np.int32)
+    np.cumsum([len(x) for x in flat], out=offsets[1:])
+    values = np.concatenate(flat) if flat else np.zeros(0)
+    mask = pa.array([x is None for x in arrays], type=pa.bool_())
+    return pa.ListArray.from_arrays(pa.array(offsets), pa.array(values), mask=mask)
+
+
+def _rows_of(column: Any, width: int) -> list[np.ndarray]:
+    """Per-row float arrays of shape (-1, width) of a ``list<double>`` column (null rows: empty)."""
+    arr = column.combine_chunks()
+    offsets = arr.offsets.to_numpy()
+    values = arr.values.to_numpy(zero_copy_only=False)
+    return [values[offsets[i]:offsets[i + 1]].reshape(-1, width) for i in range(len(arr))]
 
 
 def save_record(record: PerceptionRecord, folder: str | Path | None = None) -> Path:
@@ -315,7 +334,7 @@ def save_record(record: PerceptionRecord, folder: str | Path | None = None) -> P
 
     rows: dict[str, list[Any]] = {k: [] for k in (
         "kind", "after", "t", "camera", "stamp", "T_world_camera", "perceived", "points",
-        "crossings", "implausible", "state_key", "fine", "implausible_cameras")}
+        "crossings", "implausible", "state_key", "fine", "implausible_cameras")}  # one entry per row
 
     def add(**kv: Any) -> None:
         for k in rows:
@@ -323,10 +342,10 @@ def save_record(record: PerceptionRecord, folder: str | Path | None = None) -> P
 
     for f in record.frames:
         add(kind="frame", after=f.after, t=f.t, camera=f.camera, stamp=f.stamp,
-            T_world_camera=_flat(f.T_world_camera), perceived=f.perceived, points=_flat(f.points_world),
+            T_world_camera=f.T_world_camera, perceived=f.perceived, points=f.points_world,
             crossings=json.dumps(_crossings_json(f.crossings)), implausible=f.implausible)
     for key, st in record.states.items():
-        add(kind="state", stamp=st.stamp, points=_flat(st.coarse), fine=_flat(st.fine),
+        add(kind="state", stamp=st.stamp, points=st.coarse, fine=st.fine,
             state_key=json.dumps([list(k) for k in key]),
             crossings=json.dumps({c: _crossings_json(x) for c, x in sorted(st.crossings.items())}),
             implausible_cameras=list(st.implausible_cameras))
@@ -339,7 +358,9 @@ def save_record(record: PerceptionRecord, folder: str | Path | None = None) -> P
     ], metadata={"assistdlo": json.dumps({
         "key": record.key, "t_first": record.t_first, "t_last": record.t_last,
         "image_messages": record.image_messages})})
-    table = pa.table(rows, schema=schema)
+    columns = {k: (_float_lists(v) if k in _FLOAT_LISTS else pa.array(v, type=schema.field(k).type))
+               for k, v in rows.items()}
+    table = pa.Table.from_arrays(list(columns.values()), schema=schema)
     path = cache_path(record.key, folder)
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp:
@@ -360,22 +381,23 @@ def load_record(key: dict[str, Any], folder: str | Path | None = None) -> Percep
         meta = json.loads(table.schema.metadata[b"assistdlo"])
         if meta.get("key") != key:
             return None
-        cols = table.to_pydict()
+        cols = {k: table.column(k).to_pylist() for k in table.column_names if k not in _FLOAT_LISTS}
+        T_rows, points, fines = (_rows_of(table.column(k), w) for k, w in
+                                 (("T_world_camera", 4), ("points", 3), ("fine", 3)))
     except (OSError, KeyError, ValueError, TypeError, pa.ArrowException):
         return None  # a damaged or foreign file is a miss; the replay rewrites it
     rec = PerceptionRecord(key, t_first=meta["t_first"], t_last=meta["t_last"],
                            image_messages=int(meta["image_messages"]))
     for i, kind in enumerate(cols["kind"]):
-        pts = np.asarray(cols["points"][i], dtype=np.float64).reshape(-1, 3)
+        pts = points[i]
         if kind == "frame":
             rec.frames.append(FrameRecord(
-                int(cols["after"][i]), cols["t"][i], cols["camera"][i], cols["stamp"][i],
-                np.asarray(cols["T_world_camera"][i], dtype=np.float64).reshape(4, 4),
+                int(cols["after"][i]), cols["t"][i], cols["camera"][i], cols["stamp"][i], T_rows[i],
                 bool(cols["perceived"][i]), pts, _crossings_from(json.loads(cols["crossings"][i])),
                 bool(cols["implausible"][i])))
         else:
             skey = tuple((c, float(s), int(n)) for c, s, n in json.loads(cols["state_key"][i]))
-            fine = np.asarray(cols["fine"][i], dtype=np.float64).reshape(-1, 3)
+            fine = fines[i]
             crossings = {c: _crossings_from(x) for c, x in json.loads(cols["crossings"][i]).items()}
             rec.states[skey] = RopeState(cols["stamp"][i], pts, fine, {c: s for c, s, _ in skey},
                                          crossings=crossings,
