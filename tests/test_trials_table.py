@@ -7,10 +7,12 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 from pathlib import Path
 
 import cv2
 import numpy as np
+import pandas as pd
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -81,9 +83,11 @@ def test_the_sample_trial_row_has_tct_3_88_s(sample_runs, capsys):
     assert float(r["completion_time_s"]) == pytest.approx(ev["success"] - ev["start"], abs=1e-3)
     x = list(csv.DictReader((d / "t.excluded.csv").open()))
     assert [e["replay_mode"] for e in x] == ["sa-cbf"] and "counterfactual" in x[0]["reason"]
-    # unless asked: then both replays of the one trial are there once (the recorded one)
+    # unless asked: then the counterfactual replay is an extra row beside the real one
     assert main(["trials", str(d / "runs"), "--out", str(d / "all.csv"), "--allow-counterfactual"]) == 0
-    assert "already in the table" in capsys.readouterr().out
+    rows = list(csv.DictReader((d / "all.csv").open()))
+    assert [(r["replay_mode"], r["counterfactual"]) for r in rows] == [("recorded", "False"),
+                                                                     ("SA-CBF", "True")]
 
 
 def test_counterfactual_summary_and_images(sample_runs):
@@ -313,3 +317,199 @@ def test_stats_from_summaries_lists_the_excluded_trials(tmp_path, capsys):
     assert stats_main(["--summaries", str(runs), "--out", str(tmp_path / "rep")]) == 2
     err = capsys.readouterr().err
     assert "no usable trial" in err and "Traceback" not in err
+
+
+# --- review fixes (issue 12 review) -------------------------------------------------------------
+
+def _summary(events, *, mode="recorded", recorded="pt", cf=False, sha="a" * 64, log="t1.bag",
+             start=1000.0, end=1020.0, cond=None, **meta):
+    """A replay summary as `assistdlo replay` writes it (the keys the trial table reads);
+    ``cond`` is the manifest's condition (meta ``mode``)."""
+    return {"mode": mode, "recorded_mode": recorded, "counterfactual": cf, "inputs": [log],
+            "log_start_s": start, "log_end_s": end, "replay_key": {"input_sha256": sha},
+            "trial_events": [{"t_s": t, "event": e} for t, e in events],
+            "meta": {"participant": "P1", "rope": "Blue", **({"mode": cond} if cond else {}), **meta}}
+
+
+_OK = [(1000.0, "start"), (1010.0, "success")]
+
+
+def test_logs_with_one_file_name_in_two_folders_are_two_trials(tmp_path, capsys):
+    # two participants' t1.bag (different content): two trials, not one
+    a = _summary(_OK, sha="a" * 64, participant="P1")
+    b = _summary(_OK, sha="b" * 64, participant="P2")
+    tt = build_trial_table([("siteA/t1.recorded.summary.json", a), ("siteB/t1.recorded.summary.json", b)],
+                           load_params())
+    assert tt.table["participant"].tolist() == ["P1", "P2"] and tt.excluded.empty
+    # the same recording replayed twice (same content hash) is one trial, wherever its summaries are
+    tt = build_trial_table([("x/t1.recorded.summary.json", a), ("y/t1.recorded.summary.json", a)],
+                           load_params())
+    assert len(tt.table) == 1 and "already in the table from x/t1" in tt.excluded.at[0, "reason"]
+    # hand-made summaries without a content hash: the summary's folder tells them apart
+    for s in (a, b):
+        del s["replay_key"]
+    tt = build_trial_table([("p01/t1.s.json", a), ("p02/t1.s.json", b)], load_params())
+    assert tt.table["participant"].tolist() == ["P1", "P2"]
+    # through the CLI, as the reviewer ran it: runs/p01 runs/p02
+    for d, s in (("p01", a), ("p02", b)):
+        (tmp_path / d).mkdir()
+        (tmp_path / d / "t1.recorded.summary.json").write_text(json.dumps(s))
+    assert main(["trials", str(tmp_path / "p01"), str(tmp_path / "p02"), "--out",
+                 str(tmp_path / "t.csv")]) == 0
+    assert "2 trials of 2 participants" in capsys.readouterr().out
+
+
+def test_a_counterfactual_replay_never_replaces_the_real_row():
+    # recorded under VA, replayed with --mode va (real) and --mode pt (counterfactual): the
+    # counterfactual's summary name sorts first, the real row must still be the table's
+    va = _summary(_OK, mode="va", recorded="va", cond="VA")
+    pt = {**va, "mode": "pt", "counterfactual": True}
+    rec = {**va, "mode": "recorded"}
+    P = load_params()
+    one = build_trial_table([("r/t1.pt.summary.json", pt), ("r/t1.va.summary.json", va)], P).table
+    assert one[["replay_mode", "counterfactual"]].values.tolist() == [["VA", False]]
+    both = build_trial_table([("r/t1.pt.summary.json", pt), ("r/t1.va.summary.json", va)], P,
+                             allow_counterfactual=True)
+    assert both.table[["mode", "replay_mode", "counterfactual", "summary"]].values.tolist() == [
+        ["VA", "VA", False, "r/t1.va.summary.json"], ["VA", "PT", True, "r/t1.pt.summary.json"]]
+    # two real replays of the trial are one row: the --mode recorded one
+    tt = build_trial_table([("r/t1.va.summary.json", va), ("r/t1.recorded.summary.json", rec),
+                            ("r/t1.pt.summary.json", pt)], P, allow_counterfactual=True)
+    assert tt.table["replay_mode"].tolist() == ["recorded", "PT"]
+    assert tt.excluded["summary"].tolist() == ["r/t1.va.summary.json"]
+
+
+def test_the_design_time_limit_counts_failures_in_trials_and_stats(tmp_path, capsys):
+    from assistdlo.analysis.cli import main as stats_main
+
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    k = 0
+    for p, group in (("P1", "naive"), ("P2", "expert"), ("P3", "naive"), ("P4", "expert")):
+        for m in ("pt", "sa-cbf"):
+            for rope in ("Blue", "Green"):
+                k += 1
+                ev = [(1000.0, "start"), (1000.0 + 5 + k, "failure" if k % 3 == 0 else "success")]
+                s = _summary(ev, recorded=m, sha=f"{k:064x}", log=f"{p}_{m}_{rope}.bag", end=1300.0,
+                             participant=p, expertise=group, rope=rope, cond=m.upper())
+                (runs / f"{p}_{m}_{rope}.recorded.summary.json").write_text(json.dumps(s))
+    (tmp_path / "d.toml").write_text('conditions = ["PT", "SA-CBF"]\ntime_limit_s = 100\n')
+    assert main(["trials", str(runs), "--out", str(tmp_path / "t.csv"), "--design",
+                 str(tmp_path / "d.toml")]) == 0
+    t = list(csv.DictReader((tmp_path / "t.csv").open()))
+    # failures count as the design's 100 s, not study.time_limit_s's 180 s
+    assert sorted({float(r["completion_time_s"]) for r in t if r["success"] == "False"}) == [100.0]
+    capsys.readouterr()
+    assert stats_main(["--summaries", str(runs), "--design", str(tmp_path / "d.toml"), "--out",
+                       str(tmp_path / "rep")]) == 0, capsys.readouterr().err
+    cells = json.loads((tmp_path / "rep" / "tables.json").read_text())
+    assert "valid is (0, 100]" not in json.dumps(cells)
+
+
+@pytest.mark.parametrize("events,match", [
+    ("start at 0", r"x\.pt\.summary\.json'?: trial_events must be a list .* got str"),
+    ([{"event": "start"}], r"trial_events\[0\] must be an object with keys 't_s' and 'event'"),
+    ([{"t_s": "abc", "event": "start"}], r"trial_events\[0\]\.t_s: .*finite number.*'abc'"),
+    ([{"t_s": 0, "event": "start"}, {"t_s": float("nan"), "event": "success"}],
+     r"trial_events\[1\]\.t_s: .*finite number of seconds, got nan"),
+    ([{"t_s": True, "event": "start"}], r"trial_events\[0\]\.t_s: .*got True"),
+    ([{"t_s": 0, "event": 3}], r"trial_events\[0\]\.event must be a name \(text\), got 3"),
+])
+def test_malformed_trial_events_are_one_error_naming_the_file(tmp_path, capsys, events, match):
+    s = {"mode": "pt", "recorded_mode": "pt", "inputs": ["x.bag"], "trial_events": events,
+         "meta": {"participant": "P1", "rope": "Blue"}}
+    with pytest.raises(InputError, match=match):
+        build_trial_table([("runs/x.pt.summary.json", s)], load_params())
+    (tmp_path / "x.pt.summary.json").write_text(json.dumps(s))  # NaN as JSON's NaN
+    assert main(["trials", str(tmp_path), "--out", str(tmp_path / "t.csv")]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and re.search(match, err) and str(tmp_path / "x.pt") in err
+
+
+def test_event_times_must_be_finite():
+    for bad in (float("nan"), float("inf")):
+        with pytest.raises(InputError, match=r"trial event time must be a finite number of seconds"):
+            segment_trials([(0.0, "start"), (bad, "success")], **RULES)
+
+
+def test_a_success_at_its_start_or_an_override_past_the_log_is_excluded():
+    P = load_params()
+    # --start 0 --end 0 --outcome success: a TCT of 0 s would poison the statistics
+    s = _summary([], start=100.0, end=101.0)
+    del s["trial_events"]
+    zero = {**s, "outcome_override": {"start_s": 0.0, "end_s": 0.0, "outcome": "success",
+                                      "source": "command line"}}
+    tt = build_trial_table([("z.json", zero)], P)
+    assert tt.table.empty and "a completion time of 0 s is not a trial" in tt.excluded.at[0, "reason"]
+    assert segment_trials([(5.0, "start"), (5.0, "success")], **RULES)[0]["success"] is None
+    # --end 3 s into a log of 1 s: not this recording
+    late = {**s, "outcome_override": {"start_s": 0.5, "end_s": 3.0, "outcome": "success",
+                                      "source": "command line"}}
+    tt = build_trial_table([("l.json", late)], P)
+    assert tt.table.empty
+    assert tt.excluded.at[0, "reason"] == ("command line: --start/--end 3.000 s is past the log's end "
+                                           "(1.000 s after its first message)")
+    ok = {**s, "outcome_override": {"start_s": 0.25, "end_s": 0.75, "outcome": "success"}}
+    assert build_trial_table([("o.json", ok)], P).table.at[0, "completion_time_s"] == 0.5
+
+
+def test_a_condition_that_contradicts_the_recorded_mode_is_flagged(tmp_path, capsys):
+    sham = _summary(_OK, recorded="pt", cond="SA-CBF", sha="1" * 64, log="a.bag")
+    same = _summary(_OK, recorded="sa-cbf", cond="Sa-Cbf", sha="2" * 64, log="b.bag")
+    unknown = _summary(_OK, recorded=None, cond="SA-CBF", sha="3" * 64, log="c.bag")
+    t = build_trial_table([("a.json", sham), ("b.json", same), ("c.json", unknown)], load_params()).table
+    assert t[["log", "mode", "condition_mismatch"]].values.tolist() == [
+        ["a.bag", "SA-CBF", True], ["b.bag", "SA-CBF", False], ["c.bag", "SA-CBF", False]]
+    assert t["recorded_mode"].tolist()[:2] == ["PT", "SA-CBF"] and pd.isna(t.at[2, "recorded_mode"])
+    for name, s in (("a", sham), ("b", same)):
+        (tmp_path / f"{name}.recorded.summary.json").write_text(json.dumps(s))
+    assert main(["trials", str(tmp_path), "--out", str(tmp_path / "t.csv")]) == 0
+    out = capsys.readouterr().out
+    assert "warning: 1 trial(s) were recorded under another mode than their condition" in out
+    assert "a.bag: condition 'SA-CBF', recorded mode 'PT'" in out and "b.bag:" not in out
+
+
+def test_an_empty_run_leaves_no_stale_table(tmp_path, capsys):
+    (tmp_path / "runs").mkdir()
+    (tmp_path / "runs" / "a.recorded.summary.json").write_text(json.dumps(_summary([(3.0, "success")])))
+    out = tmp_path / "t.csv"
+    out.write_text("log,participant\nold.bag,P9\n")
+    assert main(["trials", str(tmp_path / "runs"), "--out", str(out)]) == 2
+    assert "no trial could be tabulated" in capsys.readouterr().err
+    assert pd.read_csv(out).empty and out.read_text().startswith("log,participant,expertise,rope,mode")
+
+
+def test_the_table_is_written_in_the_format_of_its_suffix(tmp_path, capsys):
+    (tmp_path / "runs").mkdir()
+    s = _summary(_OK, trial=3)
+    (tmp_path / "runs" / "a.recorded.summary.json").write_text(json.dumps(s))
+    assert main(["trials", str(tmp_path / "runs"), "--out", str(tmp_path / "t.parquet")]) == 0
+    assert (tmp_path / "t.parquet").read_bytes()[:4] == b"PAR1"
+    t = pd.read_parquet(tmp_path / "t.parquet")
+    assert t[["participant", "completion_time_s", "success"]].values.tolist() == [["P1", 10.0, True]]
+    assert main(["trials", str(tmp_path / "runs"), "--out", str(tmp_path / "t.xlsx")]) == 2
+    assert "--out '" + str(tmp_path / "t.xlsx") + "': unknown table format '.xlsx'; valid are " \
+        "'.csv' or '.parquet'" in capsys.readouterr().err
+    assert not (tmp_path / "t.xlsx").exists()
+
+
+def test_manifest_headers_and_row_lengths(tmp_path):
+    p = tmp_path / "m.csv"
+    p.write_text("Log, Participant ,MODE,Session\nt1.bag,P1,PT,am\n\nt2.bag,P2,VA,pm\n")
+    m = Manifest.read(p)
+    assert [r.values for r in m.rows] == [{"log": "t1.bag", "participant": "P1", "mode": "PT",
+                                           "Session": "am"},
+                                          {"log": "t2.bag", "participant": "P2", "mode": "VA",
+                                           "Session": "pm"}]
+    for text, match in [
+            ("log,participant\nt1.bag,P1\nt2.bag,P2,extra\n",
+             r"m\.csv' row 2 \(line 3\): 3 fields, the header has 2 \('log' or 'participant'\)"),
+            ("log,participant,rope\nt1.bag,P1\n", r"row 1 \(line 2\): 2 fields, the header has 3"),
+            ("log,Log\nt1,t2\n", r"column\(s\) 'log' named twice in the header"),
+            ("log,start_s,end_s,outcome\nx,1.5,1.5,success\n",
+             r"row 1 \(line 2\): a success needs end_s after start_s \(got 1\.5 and 1\.5")]:
+        p.write_text(text)
+        with pytest.raises(InputError, match=match):
+            Manifest.read(p)
+    p.write_text("log,start_s,end_s,outcome\nx,1.5,1.5,failure\n")  # a failure at once is a failure
+    assert Manifest.read(p).rows[0].values["end_s"] == "1.5"

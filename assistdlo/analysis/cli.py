@@ -57,17 +57,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``assistdlo-stats``; returns the exit status."""
     args = build_parser().parse_args(argv)
     try:
+        from assistdlo.analysis.design import apply_design_to_params, load_design
         from assistdlo.analysis.pipeline import run_report
         from assistdlo.analysis.schema import trials_from_summaries
 
         params = load_params(args.params)
+        design = load_design(args.design) if args.design else None
         if args.summaries and args.trials:
             print("assistdlo-stats: error: give --trials or --summaries, not both", file=sys.stderr)
             return 2
         trials = args.trials
         if args.summaries:
             left_out: list[dict] = []
-            trials = trials_from_summaries(args.summaries, params, excluded=left_out)
+            # the design's time limit and level names count failures and match names
+            trials = trials_from_summaries(args.summaries, apply_design_to_params(params, design),
+                                           excluded=left_out)
             for row in left_out:
                 print(f"assistdlo-stats: warning: excluded {row['summary']} (trial "
                       f"{row.get('trial')}): {row['reason']}", file=sys.stderr)
@@ -76,7 +80,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                   "data has its own questionnaire table)", file=sys.stderr)
             return 2
         res = run_report(args.out, trials=trials, survey=args.survey, params=params,
-                         design=args.design, compare_paper=args.compare_paper)
+                         design=design, compare_paper=args.compare_paper)
     except AssistDLOError as err:
         print(f"assistdlo-stats: error: {' / '.join(str(err).splitlines())}", file=sys.stderr)
         return 2

@@ -31,14 +31,15 @@ import numpy as np
 import pandas as pd
 
 from assistdlo.errors import ConfigError, format_choices
+from assistdlo.params import Params
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["FACTOR_COLUMNS", "Item", "StudyDesign", "infer_design", "load_design", "paper_design",
-           "paper_design_path"]
+__all__ = ["FACTOR_COLUMNS", "Item", "StudyDesign", "apply_design_to_params", "infer_design",
+           "load_design", "paper_design", "paper_design_path"]
 
 #: Trial-table column of each design factor.
 FACTOR_COLUMNS = {"conditions": "mode", "objects": "rope", "groups": "expertise"}
@@ -171,6 +172,33 @@ def load_design(path: str | Path) -> StudyDesign:
     return StudyDesign(**kw)
 
 
+def apply_design_to_params(params: Params, design: StudyDesign | str | Path | None) -> Params:
+    """``params`` with the study design's conditions, objects and time limit.
+
+    What turns replay summaries into the trial table (``assistdlo trials``,
+    ``assistdlo-stats --summaries``) reads ``study.modes``/``study.ropes`` (names
+    matched case-insensitively) and ``study.time_limit_s`` (failures, timeouts):
+    the design's names come first (then the built-in mode names, so a replay mode
+    such as ``sa-cbf`` still maps onto ``SA-CBF``) and its ``time_limit_s``
+    replaces the parameter's.
+
+    Parameters
+    ----------
+    design : StudyDesign, path of a design TOML file, or None (``params`` unchanged)
+    """
+    if design is None:
+        return params
+    d = design if isinstance(design, StudyDesign) else load_design(design)
+    study: dict[str, object] = {}
+    if d.conditions:
+        study["modes"] = list(dict.fromkeys([*d.conditions, *params.study.modes]))
+    if d.objects:
+        study["ropes"] = list(dict.fromkeys([*d.objects, *params.study.ropes]))
+    if d.time_limit_s is not None:
+        study["time_limit_s"] = float(d.time_limit_s)
+    return params.replace(study=study) if study else params
+
+
 def paper_design_path() -> Path:
     """The AssistDLO paper's design file, ``data/study/design.toml``."""
     from assistdlo.analysis.published import STUDY_DIR
@@ -209,6 +237,11 @@ def infer_design(trials: pd.DataFrame, survey: pd.DataFrame | None = None,
             kw[key] = kept + tuple(v for v in seen if v not in set(listed))
         else:
             kw[key] = seen
+    if d.subgroups is not None:
+        orphan = [g for g in d.subgroups if g not in kw["groups"]]
+        if orphan:
+            notes.append(f"subgroups {orphan} of the design match no group of the data "
+                         f"({list(kw['groups'])}) and are not analysed")
     if d.time_limit_s is None:
         kw["time_limit_s"] = time_limit_s
     if survey is not None:

@@ -19,11 +19,13 @@ safety_stops           int      hardware safety stops in the trial, >= 0
 Questionnaire table: ``participant``, ``mode``, ``rope`` and one column per item (the
 paper's: ``MD PD TD PS EF`` NASA-TLX 0-10, ``CTRL HELP UND INT WANT FGHT SAVE R-EXP
 R-PROP`` Likert 1-7; any others with a design file naming their scales). Empty
-answers are allowed (left out of that item's model); every row must match a trial.
+answers are allowed (left out of that item's model); every row must match a trial, and
+there is one row per participant, mode and rope (a repeated row is an error).
 
 Levels of ``mode`` (the condition), ``rope`` (the object) and ``expertise`` (the
 group) are the study's own (a design file may fix them, see
-:mod:`assistdlo.analysis.design`); repeated trials per participant and cell are
+:mod:`assistdlo.analysis.design`); names are matched case-insensitively and spelled as
+the design's (without one, as their first appearance); repeated trials per participant and cell are
 allowed; ``expertise``, ``order`` and ``safety_stops`` are optional. Every problem is
 reported as ``<file> row <n> (line <n+1>), column '<col>': ...`` in one
 :class:`TrialLogError` (an :class:`~assistdlo.errors.InputError`).
@@ -78,7 +80,8 @@ LIKERT_ITEMS = ("CTRL", "HELP", "UND", "INT", "WANT", "FGHT", "SAVE", "R-EXP", "
 SURVEY_ITEMS = TLX_ITEMS + LIKERT_ITEMS
 #: The 12 per-mode subjective metrics of the paper's table, in its column order.
 SUBJECTIVE_ITEMS = ("MD", "PD", "TD", "PS", "EF", "CTRL", "INT", "FGHT", "SAVE", "UND", "HELP", "WANT")
-_MAX_LISTED = 20
+#: problems spelled out in one error; the rest are counted ("... and N more")
+_MAX_LISTED = 5
 _TRUE = {"true", "1", "yes", "success", "t", "y"}
 _FALSE = {"false", "0", "no", "failure", "f", "n"}
 
@@ -95,6 +98,20 @@ class TrialLogError(InputError):
             lines.append(f"... and {more} more")
         head = f"{source}: {len(problems)} problem(s) in the trial log" if len(problems) > 1 else ""
         super().__init__("\n".join([head, *lines]) if head else lines[0])
+
+
+def _show(v: object) -> str:
+    """``repr`` of a cell value as the user wrote it: numpy scalars as plain numbers (-1, not np.int64(-1))."""
+    if isinstance(v, np.generic):
+        v = v.item()
+    return repr(v)
+
+
+def _canonical(v: object, choices: tuple[str, ...]) -> object:
+    """``v`` spelled as in ``choices`` when it matches one case-insensitively; else unchanged."""
+    if not isinstance(v, str):
+        return v
+    return next((c for c in choices if c.lower() == v.lower()), v)
 
 
 def _where(source: str, row: int | None, col: str | None) -> str:
@@ -223,6 +240,10 @@ def validate_trials(df: pd.DataFrame, params: Params | None = None,
     if "order" not in df.columns:
         df["order"] = out.groupby("participant", sort=False, dropna=False).cumcount() + 1
     valid = {c: _design_levels(design, c) for c in ("expertise", "mode", "rope")}
+    for col, choices in valid.items():
+        if choices is None:  # no design: 'pt' and 'PT' are one level, spelled as first seen
+            seen = tuple(v for v in pd.unique(out[col].dropna()) if isinstance(v, str))
+            out[col] = out[col].map(lambda v, lv=seen: _canonical(v, lv))
     success, time_s, stops, order = [], [], [], []
     for i in range(len(df)):
         row = i + 1
@@ -233,21 +254,24 @@ def validate_trials(df: pd.DataFrame, params: Params | None = None,
             if _missing(v) or v == "":
                 problems.append((row, col, f"empty {col}" + (f"; valid are {format_choices(choices)}"
                                                              if choices else "")))
-            elif choices is not None and v not in choices:
+            elif choices is not None and _canonical(v, choices) not in choices:
                 problems.append((row, col, f"got {v!r}; valid are {format_choices(choices)} "
                                  "(the design file's levels)"))
+            elif choices is not None:
+                out.at[i, col] = _canonical(v, choices)  # 'sa-cbf' -> the design's 'SA-CBF'
+
         o = _as_int(df.at[i, "order"])
         if o is None or o < 1:
-            problems.append((row, "order", f"got {df.at[i, 'order']!r}; must be an integer >= 1"))
+            problems.append((row, "order", f"got {_show(df.at[i, 'order'])}; must be an integer >= 1"))
         order.append(o if o is not None else -1)
         s = _parse_bool(df.at[i, "success"])
         if s is None:
-            problems.append((row, "success", f"got {df.at[i, 'success']!r}; valid are "
+            problems.append((row, "success", f"got {_show(df.at[i, 'success'])}; valid are "
                              "True/False, 1/0, yes/no or success/failure"))
         success.append(bool(s))
         k = _as_int(df.at[i, "safety_stops"])
         if k is None or k < 0:
-            problems.append((row, "safety_stops", f"got {df.at[i, 'safety_stops']!r}; must be an "
+            problems.append((row, "safety_stops", f"got {_show(df.at[i, 'safety_stops'])}; must be an "
                              "integer >= 0"))
             k = 0
         elif s and k >= k_fail:
@@ -258,13 +282,13 @@ def validate_trials(df: pd.DataFrame, params: Params | None = None,
         try:
             t = float(raw_t)
         except (TypeError, ValueError):
-            problems.append((row, "completion_time_s", f"got {raw_t!r}; must be a number of seconds"))
+            problems.append((row, "completion_time_s", f"got {_show(raw_t)}; must be a number of seconds"))
             t = float("nan")
         if np.isnan(t):
             if s:
                 problems.append((row, "completion_time_s", "missing for a successful trial"))
         elif not 0.0 < t <= limit:
-            problems.append((row, "completion_time_s", f"got {t!r} s; valid is (0, {limit:g}] s "
+            problems.append((row, "completion_time_s", f"got {t:g} s; valid is (0, {limit:g}] s "
                              "(the trial time limit)"))
         time_s.append(t)
     out["order"] = np.asarray(order, dtype=int)
@@ -318,8 +342,10 @@ def validate_survey(df: pd.DataFrame, trials: pd.DataFrame | None = None,
                     source: str = "survey", design=None) -> pd.DataFrame:
     """Check a questionnaire table and return a normalised copy (float answers, NaN unanswered).
 
-    Rows are keyed by ``participant, mode, rope``; repeated rows per key are allowed
-    (repeated trials). Items are the design file's (integers on their scale), else
+    Rows are keyed by ``participant, mode, rope``: one answer per participant and cell
+    (repeated *trials* are allowed, a repeated questionnaire row is an error naming
+    both rows). Level names are spelled as the design's (or, without a design file,
+    as the trial table's) when they match case-insensitively. Items are the design file's (integers on their scale), else
     every column with numbers in it (any value; a non-number there is an error).
 
     Raises
@@ -339,7 +365,23 @@ def validate_survey(df: pd.DataFrame, trials: pd.DataFrame | None = None,
     out = df.copy()
     for col in ("participant", "mode", "rope"):
         out[col] = _text(df[col])
+    for col in ("mode", "rope"):
+        levels = _design_levels(design, col)
+        if levels is None and trials is not None:
+            levels = tuple(str(v) for v in pd.unique(trials[col].dropna()))
+        if levels:
+            out[col] = out[col].map(lambda v, lv=levels: _canonical(v, lv))
     problems: list[tuple[int | None, str | None, str]] = []
+    first: dict[tuple, int] = {}
+    for i, key in enumerate(zip(out["participant"], out["mode"], out["rope"], strict=True)):
+        if any(_missing(k) for k in key):
+            continue
+        if key in first:
+            problems.append((i + 1, "participant", f"participant {key[0]!r}, mode {key[1]!r}, rope "
+                             f"{key[2]!r} is already answered in row {first[key]}: the "
+                             "questionnaire has one row per participant and cell"))
+        else:
+            first[key] = i + 1
     for item, lo, hi, integer in items:
         vals = np.full(len(df), np.nan)
         for i, v in enumerate(df[item].tolist()):
@@ -347,10 +389,10 @@ def validate_survey(df: pd.DataFrame, trials: pd.DataFrame | None = None,
                 continue
             f = _number(v)
             if lo is not None and (f is None or (integer and f != int(f)) or not lo <= f <= hi):
-                problems.append((i + 1, item, f"got {v!r}; valid are {'integers' if integer else 'numbers'} "
+                problems.append((i + 1, item, f"got {_show(v)}; valid are {'integers' if integer else 'numbers'} "
                                  f"{lo:g}..{hi:g}"))
             elif f is None:
-                problems.append((i + 1, item, f"got {v!r}; must be a number"))
+                problems.append((i + 1, item, f"got {_show(v)}; must be a number"))
             else:
                 vals[i] = f
         out[item] = vals

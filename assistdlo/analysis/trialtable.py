@@ -24,16 +24,29 @@ Rows (:func:`build_trial_table`)
     ``replay_mode`` and ``recorded_mode`` beside it, ``trial`` (the trial's id,
     or its number within the log), ``order``, ``success``,
     ``completion_time_s``, ``safety_stops``, ``failure_reason``, ``start_s``,
-    ``end_s``, ``outcome_source``, ``counterfactual``, ``summary`` and any
-    extra manifest columns. Counterfactual replays (``--mode`` other than the
-    recorded mode: the rope never responded to those commands) are excluded
-    unless ``allow_counterfactual``; a trial replayed several times is kept
-    once (the recorded-mode replay first).
+    ``end_s``, ``outcome_source``, ``counterfactual``, ``condition_mismatch``
+    (the recorded mode is known and is not the manifest's or ``/trial/meta``'s
+    condition: the labels say one condition, the controller ran another),
+    ``summary`` and any extra manifest columns. Counterfactual replays
+    (``--mode`` other than the recorded mode: the rope never responded to those
+    commands) are excluded unless ``allow_counterfactual``.
+
+Duplicates
+    A trial is identified by the content of its log (the summary's
+    ``replay_key.input_sha256``; for a hand-made summary without it, the
+    summary's folder and the log's file name), its trial id and start time, so
+    two participants' ``t1.bag`` in different folders are two trials. Replays
+    of one trial that are not counterfactual (``--mode recorded`` and ``--mode
+    <the recorded mode>``) are kept once, the ``recorded`` replay first. With
+    ``allow_counterfactual`` each counterfactual replay mode of a trial is an
+    *extra* row (``counterfactual`` True, its ``replay_mode``), beside the
+    trial's real row, never instead of it.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -57,7 +70,8 @@ __all__ = [
 
 TABLE_COLUMNS = ("log", "participant", "expertise", "rope", "mode", "replay_mode", "recorded_mode",
                  "trial", "order", "success", "completion_time_s", "safety_stops", "failure_reason",
-                 "start_s", "end_s", "outcome_source", "counterfactual", "summary")
+                 "start_s", "end_s", "outcome_source", "counterfactual", "condition_mismatch",
+                 "summary")
 EXCLUDED_COLUMNS = ("log", "replay_mode", "trial", "summary", "reason")
 _META = ("participant", "expertise", "rope", "mode", "trial", "order")
 #: bookkeeping keys of a manifest row or /trial/meta that are not table columns
@@ -88,9 +102,16 @@ def segment_trials(events: Iterable[tuple[float, str]], *, time_limit_s: float,
         Per trial, in order: ``index`` (1-based), ``start_s``, ``end_s``,
         ``success`` (bool, or None when excluded), ``completion_time_s`` (s),
         ``safety_stops``, ``failure_reason`` ('' on success), ``excluded``
-        ('' or why). Events before the first ``start`` form no trial.
+        ('' or why). Events before the first ``start`` form no trial; a
+        ``success`` at its ``start`` time (a completion time of 0 s) is
+        excluded, never tabulated.
+
+    Raises
+    ------
+    InputError
+        An event time that is not a finite number (NaN, inf, text).
     """
-    ev = sorted(((float(t), str(e).strip().lower()) for t, e in events), key=lambda x: x[0])
+    ev = sorted(((_finite_time(t), str(e).strip().lower()) for t, e in events), key=lambda x: x[0])
     starts = [i for i, (_, e) in enumerate(ev) if e == "start"]
     trials = []
     for k, i in enumerate(starts):
@@ -111,7 +132,11 @@ def segment_trials(events: Iterable[tuple[float, str]], *, time_limit_s: float,
                 out.update(end_s=t, success=e == "success",
                            failure_reason="" if e == "success" else "operator")
                 break
-        if out["success"] is None:
+        if out["success"] and not out["end_s"] > t0:
+            out.update(success=None, end_s=None, failure_reason="",
+                       excluded=f"'success' at {t0:.3f} s, the time of its 'start': a completion "
+                                "time of 0 s is not a trial (give an end after the start)")
+        elif out["success"] is None:
             if bound is not None and bound - t0 >= time_limit_s:
                 out.update(end_s=t0 + time_limit_s, success=False, failure_reason="time_limit")
             else:
@@ -126,6 +151,44 @@ def segment_trials(events: Iterable[tuple[float, str]], *, time_limit_s: float,
                                         else float(time_limit_s))
         trials.append(out)
     return trials
+
+
+def _finite_time(t: Any) -> float:
+    if isinstance(t, bool):
+        raise InputError(f"trial event time must be a finite number of seconds, got {t!r}")
+    try:
+        f = float(t)
+    except (TypeError, ValueError) as err:
+        raise InputError(f"trial event time must be a finite number of seconds, got {t!r}") from err
+    if not math.isfinite(f):
+        raise InputError(f"trial event time must be a finite number of seconds, got {t!r}")
+    return f
+
+
+def _events_of(name: str, raw: Any) -> list[tuple[float, str]]:
+    """``trial_events`` checked: a list of ``{"t_s": finite number, "event": str}``.
+
+    Raises
+    ------
+    InputError
+        Naming the summary file, the event's index and what is wrong.
+    """
+    where = f"replay summary {name!r}: trial_events"
+    if not isinstance(raw, list):
+        raise InputError(f"{where} must be a list of {{\"t_s\": seconds, \"event\": name}} objects, "
+                         f"got {type(raw).__name__} {str(raw)[:40]!r}")
+    out = []
+    for i, e in enumerate(raw):
+        if not isinstance(e, dict) or "t_s" not in e or "event" not in e:
+            raise InputError(f"{where}[{i}] must be an object with keys 't_s' and 'event', got "
+                             f"{str(e)[:60]!r}")
+        if not isinstance(e["event"], str):
+            raise InputError(f"{where}[{i}].event must be a name (text), got {e['event']!r}")
+        try:
+            out.append((_finite_time(e["t_s"]), e["event"]))
+        except InputError as err:
+            raise InputError(f"{where}[{i}].t_s: {err}") from err
+    return out
 
 
 def canonical_name(value: Any, known: Sequence[str]) -> Any:
@@ -153,19 +216,33 @@ def _limits(params: Any) -> tuple[float, int]:
     return float(st.time_limit_s), int(st.safety_stops_for_failure)
 
 
-def _trials_of(summary: dict[str, Any], params: Any) -> tuple[list[dict[str, Any]], str]:
+def _trials_of(name: str, summary: dict[str, Any], params: Any) -> tuple[list[dict[str, Any]], str]:
     """The trials of one summary and where their outcome came from."""
     limit, k_fail = _limits(params)
     given = summary.get("outcome_override")
     if given:  # --start/--end/--outcome or manifest columns, seconds from the log's start
-        t0 = float(summary.get("log_start_s") or 0.0)
-        events = [(t0 + float(given["start_s"]), "start")]
-        if given.get("end_s") is not None:
-            events.append((t0 + float(given["end_s"]), str(given["outcome"])))
-        return (segment_trials(events, time_limit_s=limit, safety_stops_for_failure=k_fail),
-                str(given.get("source", "given")))
+        if not isinstance(given, dict) or "start_s" not in given:
+            raise InputError(f"replay summary {name!r}: outcome_override must be an object with "
+                             f"'start_s' (and 'end_s', 'outcome'), got {str(given)[:60]!r}")
+        try:
+            t0 = _finite_time(summary.get("log_start_s") or 0.0)
+            events = [(t0 + _finite_time(given["start_s"]), "start")]
+            if given.get("end_s") is not None:
+                events.append((t0 + _finite_time(given["end_s"]), str(given.get("outcome"))))
+        except InputError as err:
+            raise InputError(f"replay summary {name!r}: outcome_override: {err}") from err
+        source = str(given.get("source", "given"))
+        end = summary.get("log_end_s")
+        late = [t for t, _ in events if end is not None and t > float(end) + 1e-9]
+        if late:  # an override past the log's end describes another recording
+            tr = {"index": 1, "start_s": events[0][0], "end_s": None, "success": None,
+                  "completion_time_s": None, "safety_stops": 0, "failure_reason": "",
+                  "excluded": f"{source}: --start/--end {max(late) - t0:.3f} s is past the log's end "
+                              f"({float(end) - t0:.3f} s after its first message)"}
+            return [tr], source
+        return (segment_trials(events, time_limit_s=limit, safety_stops_for_failure=k_fail), source)
     if "trial_events" in summary:
-        events = [(e["t_s"], e["event"]) for e in summary["trial_events"]]
+        events = _events_of(name, summary["trial_events"])
         return (segment_trials(events, time_limit_s=limit, safety_stops_for_failure=k_fail,
                                log_end_s=summary.get("log_end_s")), "recorded events")
     return [], ""
@@ -217,13 +294,17 @@ def _rows_of(name: str, summary: dict[str, Any], params: Any, allow_cf: bool
     condition = meta.get("mode")
     if _missing(condition):
         condition = recorded
-    trials, source = _trials_of(summary, params)
+    trials, source = _trials_of(name, summary, params)
     if not trials:
         return [], [{**base, "trial": None, "reason": "no 'start' in the trial events (give "
                                                       "--start/--end/--outcome or manifest columns)"}]
     missing = [f for f in ("participant", "rope") if _missing(meta.get(f))]
     if _missing(condition):
         missing.append("mode")
+    mismatch = bool(not _missing(recorded) and not _missing(condition)
+                    and str(canonical_name(recorded, modes)).lower()
+                    != str(canonical_name(condition, modes)).lower())
+    key = _content_key(name, summary, log)
     rows, excluded = [], []
     extras = {k: v for k, v in meta.items() if k not in _META and k not in _NOT_EXTRA}
     several = len(trials) > 1
@@ -244,9 +325,19 @@ def _rows_of(name: str, summary: dict[str, Any], params: Any, allow_cf: bool
             "success": bool(tr["success"]), "completion_time_s": tr["completion_time_s"],
             "safety_stops": tr["safety_stops"], "failure_reason": tr["failure_reason"],
             "start_s": tr["start_s"], "end_s": tr["end_s"], "outcome_source": source,
-            "counterfactual": cf, "summary": name,
+            "counterfactual": bool(cf), "condition_mismatch": mismatch, "summary": name,
+            "_content": key,
         })
     return rows, excluded
+
+
+def _content_key(name: str, summary: dict[str, Any], log: str) -> str:
+    """What identifies the recording: its content hash, else the summary's folder and the log name."""
+    key = summary.get("replay_key")
+    sha = key.get("input_sha256") if isinstance(key, dict) else None
+    if isinstance(sha, str) and sha:
+        return f"sha256:{sha}"
+    return f"path:{Path(name).parent.as_posix()}/{log}"
 
 
 def _rank(df: pd.DataFrame) -> pd.DataFrame:
@@ -288,12 +379,15 @@ def build_trial_table(summaries: Iterable[tuple[str, dict[str, Any]]], params: A
         r, x = _rows_of(name, s, params, allow_counterfactual)
         rows += r
         excluded += x
-    # one row per (log, trial): the recorded-mode replay first, then by name
-    rows.sort(key=lambda r: (str(r["log"]), str(r.get("trial")), r.get("replay_mode") != "recorded",
-                             str(r["summary"])))
+    # one row per recorded trial (rules: module docstring): real replays before counterfactual
+    # ones, the 'recorded' replay first, then by summary name
+    rows.sort(key=lambda r: (str(r["log"]), str(r.get("trial")), bool(r.get("counterfactual")),
+                             str(r.get("replay_mode")).lower() != "recorded", str(r["summary"])))
     kept, seen = [], {}
     for r in rows:
-        key = (r["log"], r.get("trial"), r.get("start_s"))
+        content = r.pop("_content", None) or r["log"]
+        cf_mode = str(r.get("replay_mode")).lower() if r.get("counterfactual") else None
+        key = (content, str(r.get("trial")), r.get("start_s"), cf_mode)
         if key in seen:
             excluded.append({"log": r["log"], "replay_mode": r.get("replay_mode"), "trial": r.get("trial"),
                              "summary": r["summary"],

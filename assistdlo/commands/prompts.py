@@ -21,6 +21,14 @@ a log by default) is a JSON list, one object per reference image::
 
 ``image`` is relative to the file, ``points`` are pixels ``[u, v]`` (column,
 row) on the rope, ``labels`` (1 rope, 0 background, per point) is optional.
+
+The mask the points give is checked as perception checks every mask
+(:func:`assistdlo.perception.instance.mask_confidence`): a mask covering more
+than ``perception.implausible_area_frac`` of the frame, far larger than its
+traced tube, or missing some of the points is written with a loud warning
+(stderr); when *no* point lies on the mask (points on the background, whose
+colour model finds no rope under them) nothing is written and the exit status
+is 2.
 """
 
 from __future__ import annotations
@@ -28,6 +36,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -121,6 +130,30 @@ def _overlay(rgb: np.ndarray, mask: np.ndarray | None, points: np.ndarray) -> np
     return bgr
 
 
+def check_mask(mask: np.ndarray, pts: np.ndarray, params) -> list[str]:
+    """Why the prompts' mask is implausible (``[]`` when it is not): the perception check.
+
+    Raises
+    ------
+    InputError
+        No prompt lies on the mask (the prompts are not on a rope).
+    """
+    from assistdlo.perception.instance import mask_confidence
+    from assistdlo.perception.trace import extract_trace
+    from assistdlo.perception.traverse import traverse
+
+    trace = extract_trace(mask, params)
+    tv = traverse(trace, params)
+    length = (sum(tv.length_px(i) for i in range(len(tv.paths))) if tv.paths
+              else trace.path_length_px())
+    conf = mask_confidence(mask, length, tv.width_px or 1.0, params, pts)
+    if conf.mask_px == 0 or conf.prompts_covered == 0.0:
+        raise InputError(f"none of the {len(pts)} --point pixels lies on the rope mask their colour "
+                         f"model gives ({conf.mask_px} pixels; " + "; ".join(conf.reasons)
+                         + "): put the points on the rope (look at the frame image first)")
+    return list(conf.reasons)
+
+
 def run(args: argparse.Namespace) -> int:
     import cv2
 
@@ -150,6 +183,7 @@ def run(args: argparse.Namespace) -> int:
         from assistdlo.perception.segment import ColourModelSegmenter
 
         mask = ColourModelSegmenter.from_rgb(rgb, pts, params=params).segment(rgb)
+        implausible = check_mask(mask, pts, params)
         entries.append({"camera": args.camera, "image": image, "points": np.round(pts, 2).tolist()})
         entries.sort(key=lambda e: str(e.get("camera")))
         files.append((out, (json.dumps(entries, indent=1) + "\n").encode()))
@@ -164,6 +198,11 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(f"  {len(pts)} points; the colour model finds {int(mask.sum())} rope pixels "
               f"({100 * mask.mean():.1f} % of the frame) -> {out}")
+        if implausible:
+            print(f"assistdlo prompts: WARNING: implausible rope mask ({'; '.join(implausible)}): "
+                  f"these prompts will not find the rope; check {overlay} and put the points on "
+                  "the rope", file=sys.stderr)
+            print(f"  WARNING: implausible rope mask ({'; '.join(implausible)})")
     print(f"  overlay: {overlay}")
     return 0
 

@@ -9,21 +9,26 @@ Examples::
 One row per trial from each ``*.summary.json`` (rules:
 :mod:`assistdlo.analysis.trialtable`); trials left out (counterfactual replays,
 no usable events, no metadata, failed replays of ``index.csv``) are listed with
-their reason on stdout and in ``<out stem>.excluded.csv``. Exit status 0 when
-a table was written, 2 when no trial could be tabulated.
+their reason on stdout and in ``<out stem>.excluded.csv``. ``--out`` is CSV
+(``.csv``) or Parquet (``.parquet``), chosen by its suffix. Rows whose
+recorded mode is not the condition the manifest or ``/trial/meta`` names
+(``condition_mismatch``) are warned about. Exit status 0 when a table was
+written, 2 when no trial could be tabulated (``--out`` is then replaced by a
+table with the header only, so no earlier table survives).
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import io
 from pathlib import Path
 
 import pandas as pd
 
-from assistdlo.errors import InputError
-from assistdlo.files import atomic_write_text
-from assistdlo.params import Params, load_params
+from assistdlo.errors import InputError, format_choices
+from assistdlo.files import atomic_write_bytes, atomic_write_text
+from assistdlo.params import load_params
 
 _MAX_LISTED = 20
 
@@ -33,7 +38,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("inputs", nargs="+", metavar="OUT_DIR",
                    help="folders written by `assistdlo replay` (or summary.json files)")
-    p.add_argument("--out", default="trials.csv", metavar="CSV", help="table to write (default trials.csv)")
+    p.add_argument("--out", default="trials.csv", metavar="CSV",
+                   help="table to write: .csv or .parquet (default trials.csv)")
     p.add_argument("--params", metavar="FILE",
                    help="TOML overrides, e.g. [study] time_limit_s (default: the paper's 180 s)")
     p.add_argument("--design", metavar="TOML",
@@ -43,25 +49,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--allow-counterfactual", action="store_true",
                    help="keep replays under a mode other than the recorded one")
     p.set_defaults(func=run)
-
-
-def with_design(params: Params, design_path: str | Path) -> Params:
-    """``params`` with the study design's conditions, objects and time limit.
-
-    The design's names come first in ``study.modes``/``study.ropes`` (then the built-in mode
-    names, so a replay mode such as ``sa-cbf`` still maps onto ``SA-CBF``).
-    """
-    from assistdlo.analysis.design import load_design
-
-    design = load_design(design_path)
-    study: dict[str, object] = {}
-    if design.conditions:
-        study["modes"] = list(dict.fromkeys([*design.conditions, *params.study.modes]))
-    if design.objects:
-        study["ropes"] = list(dict.fromkeys([*design.objects, *params.study.ropes]))
-    if design.time_limit_s is not None:
-        study["time_limit_s"] = float(design.time_limit_s)
-    return params.replace(study=study) if study else params
 
 
 def _failed_replays(folders: list[Path]) -> list[dict]:
@@ -81,15 +68,19 @@ def _failed_replays(folders: list[Path]) -> list[dict]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from assistdlo.analysis.design import apply_design_to_params
     from assistdlo.analysis.trialtable import (
+        TABLE_COLUMNS,
         build_trial_table,
         read_summaries,
         summary_files,
     )
 
-    params = load_params(args.params)
-    if args.design:
-        params = with_design(params, args.design)
+    out = Path(args.out)
+    if out.suffix.lower() not in _WRITERS:
+        raise InputError(f"--out {str(out)!r}: unknown table format {out.suffix!r}; valid are "
+                         f"{format_choices(sorted(_WRITERS))}")
+    params = apply_design_to_params(load_params(args.params), args.design)
     folders = [Path(p) for p in args.inputs]
     for f in folders:
         if not f.exists():
@@ -103,10 +94,10 @@ def run(args: argparse.Namespace) -> int:
                            allow_counterfactual=args.allow_counterfactual)
     excluded = pd.concat([tt.excluded, pd.DataFrame(failed, columns=tt.excluded.columns)],
                          ignore_index=True) if failed else tt.excluded
-    out = Path(args.out)
     side = out.with_name(f"{out.stem}.excluded.csv")
-    if len(tt.table):
-        atomic_write_text(out, tt.table.to_csv(index=False, lineterminator="\n"))
+    # an empty run replaces the table by its header: a stale table never survives
+    table = tt.table if len(tt.table) else pd.DataFrame(columns=list(TABLE_COLUMNS))
+    atomic_write_bytes(out, _WRITERS[out.suffix.lower()](table))
     atomic_write_text(side, excluded.to_csv(index=False, lineterminator="\n"))
     n_p = tt.table["participant"].nunique() if len(tt.table) else 0
     print(f"{len(files)} summaries: {len(tt.table)} trials of {n_p} participants"
@@ -116,7 +107,44 @@ def run(args: argparse.Namespace) -> int:
         print(f"  excluded {r.log}{trial} ({Path(str(r.summary)).name}): {r.reason}")
     if len(excluded) > _MAX_LISTED:
         print(f"  ... and {len(excluded) - _MAX_LISTED} more in {side}")
+    _warn_mismatch(tt.table)
     if not len(tt.table):
         raise InputError(f"no trial could be tabulated from {', '.join(map(str, folders))} "
                          f"({len(excluded)} excluded, listed above)")
     return 0
+
+
+def _warn_mismatch(table: pd.DataFrame) -> None:
+    """Warn about rows whose recorded mode is not the labelled condition."""
+    if not len(table) or "condition_mismatch" not in table.columns:
+        return
+    bad = table[table["condition_mismatch"].astype(bool)]
+    if not len(bad):
+        return
+    print(f"  warning: {len(bad)} trial(s) were recorded under another mode than their condition "
+          "(column condition_mismatch): the manifest or /trial/meta labels do not match what the "
+          "controller ran")
+    for r in bad.head(_MAX_LISTED).itertuples(index=False):
+        print(f"    {r.log}: condition {r.mode!r}, recorded mode {r.recorded_mode!r}")
+    if len(bad) > _MAX_LISTED:
+        print(f"    ... and {len(bad) - _MAX_LISTED} more")
+
+
+def _csv_bytes(df: pd.DataFrame) -> bytes:
+    return df.to_csv(index=False, lineterminator="\n").encode("utf-8")
+
+
+def _parquet_bytes(df: pd.DataFrame) -> bytes:
+    """Parquet (pyarrow); object columns of mixed types (a trial id 3 or 'a') are written as text."""
+    df = df.copy()
+    for c in df.columns:
+        if df[c].dtype == object:
+            kinds = {type(v) for v in df[c] if v is not None and v == v}
+            if len(kinds) > 1:
+                df[c] = [None if v is None or v != v else str(v) for v in df[c]]
+    buf = io.BytesIO()
+    df.to_parquet(buf, engine="pyarrow", index=False)
+    return buf.getvalue()
+
+
+_WRITERS = {".csv": _csv_bytes, ".parquet": _parquet_bytes}

@@ -381,7 +381,9 @@ class Manifest:
     ``participant``, ``expertise``, ``rope``, ``mode``, ``trial``/``order``, any
     free extra columns, and optionally ``start_s``, ``end_s``, ``outcome``
     (seconds from the log's first message; ``success``/``failure``) for logs
-    without ``/trial/events``.
+    without ``/trial/events``. The known column names are matched
+    case-insensitively (``Log``, ``Participant`` ...); free columns keep their
+    spelling. Every row has as many fields as the header.
     """
 
     def __init__(self, path: str | Path, rows: list[ManifestRow]) -> None:
@@ -395,22 +397,33 @@ class Manifest:
         Raises
         ------
         InputError
-            Missing or unreadable file, no ``log`` column, an empty or repeated ``log``.
+            Missing or unreadable file, no ``log`` column, a column named twice, a row
+            with more or fewer fields than the header, an empty or repeated ``log``.
         """
         p = Path(path)
         try:
             with open(p, newline="", encoding="utf-8-sig") as fh:
-                reader = csv.DictReader(fh)
-                header = [h.strip() for h in reader.fieldnames or []]
-                raw = list(reader)
+                lines = [r for r in csv.reader(fh) if r]  # blank lines are no rows
         except FileNotFoundError as err:
             raise InputError(f"manifest {str(p)!r} does not exist") from err
         except (OSError, UnicodeDecodeError, csv.Error) as err:
             raise InputError(f"manifest {str(p)!r} could not be read as CSV: {err}") from err
+        header = [_manifest_column(h) for h in (lines[0] if lines else [])]
+        twice = sorted({h for h in header if h and header.count(h) > 1})
+        if twice:
+            raise InputError(f"manifest {str(p)!r}: column(s) {format_choices(twice)} named twice "
+                             "in the header (names are case-insensitive)")
         if "log" not in header:
             raise InputError(f"manifest {str(p)!r} has no 'log' column (one row per log: log, "
                              f"participant, expertise, rope, mode, trial, ...); its columns are "
                              f"{format_choices(header) if header else '(none)'}")
+        raw = []
+        for i, fields in enumerate(lines[1:], start=1):
+            if len(fields) != len(header):
+                raise InputError(f"manifest {str(p)!r} row {i} (line {i + 1}): {len(fields)} fields, "
+                                 f"the header has {len(header)} ({format_choices(header)}); quote "
+                                 "values that hold a comma")
+            raw.append(dict(zip(header, fields, strict=True)))
         rows, seen = [], {}
         for i, r in enumerate(raw, start=1):
             vals = {str(k).strip(): str(v).strip() for k, v in r.items()
@@ -464,6 +477,16 @@ class Manifest:
         return matched, [Path(p) for p in logs if Path(p) not in matched], unused
 
 
+#: manifest columns whose names are matched case-insensitively (free columns keep their spelling)
+_MANIFEST_KNOWN = ("log", "participant", "expertise", "rope", "mode", "trial", "order", *OUTCOME_COLUMNS)
+
+
+def _manifest_column(name: str) -> str:
+    """A header cell: stripped; a known column's name in lower case (``Log`` -> ``log``)."""
+    h = name.strip()
+    return h.lower() if h.lower() in _MANIFEST_KNOWN else h
+
+
 def _check_outcome(path: Path, i: int, vals: dict[str, str]) -> None:
     given = [c for c in OUTCOME_COLUMNS if c in vals]
     if not given:
@@ -487,3 +510,7 @@ def _check_outcome(path: Path, i: int, vals: dict[str, str]) -> None:
                          "'success', 'failure'")
     if "end_s" in vals and float(vals["end_s"]) < float(vals["start_s"]):
         raise InputError(f"{where}: end_s {vals['end_s']} is before start_s {vals['start_s']}")
+    if ("end_s" in vals and vals["outcome"].lower() == "success"
+            and not float(vals["end_s"]) > float(vals["start_s"])):
+        raise InputError(f"{where}: a success needs end_s after start_s (got {vals['end_s']} and "
+                         f"{vals['start_s']}: a completion time of 0 s)")
