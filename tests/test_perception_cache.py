@@ -163,3 +163,12 @@ def test_concurrent_writers_and_readers_see_whole_files(tmp_path):
 def test_an_empty_cache_variable_means_the_default(monkeypatch, bad):
     monkeypatch.setenv("ASSISTDLO_CACHE", bad)
     assert cache_dir().name in ("assistdlo", "Cache")
+
+
+def test_a_change_to_the_perception_code_is_a_new_key(monkeypatch):
+    import assistdlo.io.perception_cache as pc
+
+    base = cache_key(["a" * 64], PARAMS, TOPICS, None)
+    assert base["code_sha256"] == pc.code_sha256() and len(base["code_sha256"]) == 64
+    monkeypatch.setattr(pc, "code_sha256", lambda: "0" * 64)  # as after editing perception/trace.py
+    assert cache_key(["a" * 64], PARAMS, TOPICS, None)["key_sha256"] != base["key_sha256"]

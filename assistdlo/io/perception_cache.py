@@ -14,8 +14,9 @@ what was recorded. A replay (:mod:`assistdlo.io.replay`) records, per log,
 
 in one Parquet file (pyarrow, zstd) named by the SHA-256 of its key
 (:func:`cache_key`: the logs' content hashes, the perception, sim and TF
-parameters, the prompts file and images, the topic map and the package
-version). A cached replay reads only the non-image topics, and neither
+parameters, the prompts file and images, the topic map, the package version
+and a hash of the perception and decoding sources, so that a development
+checkout never gets a stale hit). A cached replay reads only the non-image topics, and neither
 decodes, traces nor fuses again (:class:`CachedFusion`): its MCAP and summary
 are byte-identical to the uncached replay's.
 
@@ -35,6 +36,7 @@ file says why).
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -61,6 +63,7 @@ __all__ = [
     "cache_dir",
     "cache_key",
     "cache_path",
+    "code_sha256",
     "content_sha256",
     "digest",
     "load_record",
@@ -121,6 +124,26 @@ def prompts_sha256(prompts: str | Path | None) -> str:
     return h.hexdigest()
 
 
+#: the code whose output the cache holds: a change to any of these files (without a version bump,
+#: e.g. in a development checkout) is a new key, never a stale hit
+_CODE = ("perception", "io/decode.py", "io/trial.py", "io/tf.py", "io/readers.py", "io/perception_cache.py",
+         "io/perception_source.py", "io/perception_pool.py", "types.py", "params.py")
+
+
+@functools.lru_cache(maxsize=1)
+def code_sha256() -> str:
+    """SHA-256 of the sources of the perception, decoding and fusion code (see ``_CODE``)."""
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for name in _CODE:
+        p = root / name
+        for f in sorted(p.rglob("*.py")) if p.is_dir() else [p]:
+            if f.is_file():
+                h.update(f.relative_to(root).as_posix().encode())
+                h.update(f.read_bytes())
+    return h.hexdigest()
+
+
 def cache_key(inputs_sha256: Sequence[str], params: Params, topics: dict[str, Any],
               prompts: str | Path | None) -> dict[str, Any]:
     """Everything perception's output depends on; ``key_sha256`` hashes the rest.
@@ -143,6 +166,7 @@ def cache_key(inputs_sha256: Sequence[str], params: Params, topics: dict[str, An
         "topics_sha256": digest(topics),
         "prompts_sha256": prompts_sha256(prompts),
         "version": __version__,
+        "code_sha256": code_sha256(),
     }
     key["key_sha256"] = digest(key)
     return key
