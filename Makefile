@@ -24,7 +24,7 @@ LOCK_FLAGS := --extra test --universal --python-version 3.10 --generate-hashes \
 export MUJOCO_GL ?= osmesa
 export PYOPENGL_PLATFORM ?= osmesa
 
-.PHONY: demo test test-latest lint bench sysdeps sysdeps-auto lock lock-upgrade clean install
+.PHONY: demo test test-latest lint bench sysdeps sysdeps-auto lock lock-upgrade clean install insilico
 
 install: $(STAMP)
 
@@ -63,6 +63,18 @@ lock: $(STAMP)
 lock-upgrade: $(STAMP)
 	$(PY) -m pip install -q uv==$(UV_VERSION)
 	$(VENV)/bin/uv pip compile pyproject.toml $(LOCK_FLAGS) --upgrade -o $(LOCK)
+
+# The bundled in-silico study: simulate the design (resumable), report like a lab, copy the
+# report into docs/insilico/. INSILICO_DESIGN=data/insilico/reduced.toml for the reduced one.
+INSILICO_DESIGN ?= data/insilico/default.toml
+INSILICO_OUT ?= reports/insilico
+insilico: $(STAMP)
+	MUJOCO_GL=osmesa PYOPENGL_PLATFORM=osmesa $(VENV)/bin/assistdlo study simulate --design $(INSILICO_DESIGN) --out $(INSILICO_OUT)/runs --workers 2
+	MUJOCO_GL=osmesa PYOPENGL_PLATFORM=osmesa $(VENV)/bin/assistdlo study report $(INSILICO_OUT)/runs --out $(INSILICO_OUT)/report --workers 2
+	mkdir -p docs/insilico
+	cp $(INSILICO_OUT)/report/report.md $(INSILICO_OUT)/report/trials.csv $(INSILICO_OUT)/report/tables.csv \
+	   $(INSILICO_OUT)/report/directions.csv $(INSILICO_OUT)/report/disturbance.csv \
+	   $(INSILICO_OUT)/report/fig_*.png docs/insilico/
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check assistdlo tests benchmarks scripts

@@ -327,6 +327,70 @@ class PerceptionParams:
         "not a rope (a blob, background) and is flagged implausible",
         gt=1,
     )
+    instance_tube_margin_px: int = P(
+        3, "px", "ours",
+        "instance mask: foreground pixels within (rope width + this) / 2 of a kept strand (the "
+        "Voronoi width is the inscribed diameter; the margin keeps the boundary pixels)",
+        ge=0,
+    )
+    prompt_hit_margin_px: float = P(
+        2.0, "px", "ours",
+        "instance selection: a prompt selects a strand within prompt_hit_widths rope widths plus "
+        "this (a click on the cable's edge on a thin cable)",
+        ge=0,
+    )
+    instance_prior_min: float = P(
+        0.5, "-", "ours",
+        "instance tracking: a strand is a candidate when at least this share of its nodes lies on "
+        "the previous frame's mask, dilated (a crossing cable passes it only briefly)",
+        gt=0, le=1,
+    )
+    crossing_dir_start_widths: float = P(
+        0.5, "-", "ours",
+        "traversal: a strand's direction at a crossing is measured from this many rope widths "
+        "along it (past the junction's distortion) ...",
+        ge=0,
+    )
+    crossing_dir_start_frac: float = P(
+        0.3, "-", "ours",
+        "traversal: ... or from this share of the strand's length when that is shorter (a short "
+        "strand keeps a usable baseline)",
+        ge=0, lt=1,
+    )
+    crossing_width_ratio_max: float = P(
+        1.6, "-", "ours",
+        "traversal: two strand ends are paired through a crossing only when their inscribed "
+        "widths differ by less than this factor (width continuity: a thin cable does not continue "
+        "as a thick one); same-width pairs are preferred in the matching",
+        gt=1,
+    )
+    crossing_over_from_widths: float = P(
+        0.75, "-", "ours",
+        "over/under: each pass's depth is sampled from this many rope widths of arc length from "
+        "the crossing (outside the other strand, which hides the centre of both) ...",
+        ge=0,
+    )
+    crossing_over_to_widths: float = P(
+        2.5, "-", "ours", "over/under: ... to this many widths", gt=0,
+    )
+    crossing_over_min_m: float = P(
+        0.001, "m", "ours",
+        "over/under: undecided when the two passes' median depths agree within this (a few "
+        "times a D405's depth noise at 20 cm)",
+        ge=0,
+    )
+    blob_core_frac: float = P(
+        0.5, "-", "ours",
+        "clean-up: a blob-shaped component's core is where the inscribed radius exceeds this share "
+        "of its largest one; a thinner rope touching the blob survives outside the core's opening",
+        gt=0, lt=1,
+    )
+    blob_margin_frac: float = P(
+        0.5, "-", "ours",
+        "clean-up: the blob is removed up to (1 + this) x the core radius from its core (covers "
+        "the corners a disc opening rounds off: a right angle leaves 0.41 x the radius)",
+        ge=0,
+    )
     focal_px_min: float = P(
         10.0, "px", "ours", "perceive: smallest plausible focal length (fx, fy) in pixels", gt=0,
     )
@@ -712,11 +776,14 @@ class InsilicoParams:
         ge=0,
     )
     tail_grasp_fraction: float = P(
-        0.5, "-", "ours", "the operator grasps the over-strand's free tail this far along it from the crossing",
+        0.8, "-", "ours", "the operator grasps the over-strand's free tail this far along it from the crossing",
         gt=0, lt=1,
     )
+    tail_grasp_max_m: float = P(
+        0.12, "m", "ours", "... but at most this far from the crossing (a long tail is taken near it)", gt=0,
+    )
     carry_margin_m: float = P(0.05, "m", "ours", "the strand is carried this far past the under-strand", ge=0)
-    carry_max_m: float = P(0.4, "m", "ours", "longest carry of one move", gt=0)
+    carry_max_m: float = P(0.3, "m", "ours", "longest carry of one move", gt=0)
     participant_spread: float = P(
         0.3, "-", "ours", "between-participant spread: sigma of the log-normal factor on each group mean",
         ge=0,

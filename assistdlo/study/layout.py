@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from assistdlo.sim.centreline import arc_length, find_crossings_2d, resample_polyline
+from assistdlo.sim.centreline import arc_length, find_crossings_2d
 
 __all__ = ["count_crossings", "crossings", "layout_points"]
 
@@ -49,10 +49,10 @@ def count_crossings(polyline: np.ndarray, radius_m: float) -> int:
 def _trochoid(k: int, rng: np.random.Generator, n: int = 2000) -> np.ndarray:
     """A 2D curve with ``k`` loops and straight tails (arbitrary scale)."""
     a = 1.0
-    b = a * rng.uniform(1.9, 2.4)  # b/a > ~1.3 makes a clear loop; > 1 any loop
+    b = a * rng.uniform(4.0, 5.5)  # b/a > 1 makes loops; large b/a: round loops, short humps
     t = np.linspace(-0.5 * np.pi, (2 * k - 0.5) * np.pi, n)
     loops = np.stack([a * t - b * np.sin(t), -b * np.cos(t)], axis=1)
-    tail = rng.uniform(2.0, 3.5) * b
+    tail = rng.uniform(0.6, 1.2) * b
     d0 = loops[1] - loops[0]
     d1 = loops[-1] - loops[-2]
     head = loops[0] - tail * d0 / np.linalg.norm(d0) * np.linspace(1, 0, 50)[:-1, None]
@@ -87,10 +87,9 @@ def layout_points(n_segments: int, length_m: float, radius_m: float, centre_xy: 
         s = arc_length(xy)
         xy = xy * (length_m / s[-1])
         seg = length_m / n_segments
-        pts2 = resample_polyline(np.column_stack([xy, np.zeros(len(xy))]), seg)[:, :2]
-        if len(pts2) < n_segments + 1:
-            pts2 = np.vstack([pts2, pts2[-1] + (pts2[-1] - pts2[-2])])
-        pts2 = pts2[: n_segments + 1]
+        s = arc_length(xy)
+        s_new = np.linspace(0.0, s[-1], n_segments + 1)  # joints at equal arc length
+        pts2 = np.column_stack([np.interp(s_new, s, xy[:, 0]), np.interp(s_new, s, xy[:, 1])])
         ang = rng.uniform(-np.pi, np.pi)
         c, sn = np.cos(ang), np.sin(ang)
         pts2 = pts2 @ np.array([[c, sn], [-sn, c]])

@@ -10,8 +10,8 @@ with a plan made from what it sees. Each *move*:
 2. pick a crossing (the one whose over-strand has the shortest free tail) and its
    over-strand (the under-strand with chance ``p_under``); the strand's *tail* is
    its side of the crossing that runs to a rope end without meeting the crossing
-   again; the grasp point lies ``insilico.tail_grasp_fraction`` along the tail,
-   plus the aiming error (Gaussian, ``grasp_error_m`` per axis);
+   again; the grasp point lies ``insilico.tail_grasp_fraction`` along the tail
+   (at most ``insilico.tail_grasp_max_m`` from the crossing), plus the aiming error (Gaussian, ``grasp_error_m`` per axis);
 3. ``approach`` the point at ``online.operator_hover_m``, ``hesitate``, ``descend``
    to the seen rope height plus the depth misestimate, ``settle`` (until the TCP
    is within ``online.operator_reach_tol_m`` of the aim or
@@ -158,13 +158,13 @@ class UntangleOperator:
         k, m = (int(under), int(over)) if self._rng.random() < self.skill.p_under else (int(over), int(under))
         length, sign = tail(k, m)
         ins, on = self.params.insilico, self.params.online
-        sg = seg_mid[k] + sign * ins.tail_grasp_fraction * length
+        sg = seg_mid[k] + sign * min(ins.tail_grasp_fraction * length, ins.tail_grasp_max_m)
         g = np.array([np.interp(sg, s, pts[:, i]) for i in range(3)])
         aim = g.copy()
         aim[:2] += self._rng.normal(0.0, self.skill.grasp_error_m, 2)
         # carry across the other strand's local line, to its far side
         q = 0.5 * (pts[m] + pts[m + 1])
-        u = pts[m + 1, :2] - pts[m, :2]
+        u = pts[min(m + 2, len(pts) - 1), :2] - pts[max(m - 1, 0), :2]  # the other strand's tangent
         u = u / max(np.linalg.norm(u), 1e-12)
         nrm = np.array([-u[1], u[0]])
         side = float(np.dot(g[:2] - q[:2], nrm))

@@ -126,6 +126,9 @@ def simulate(design: StudyDesign, out_dir: str | Path, *, workers: int = 1, dask
         if not done:
             todo.append(s)
     skipped = len(specs) - len(todo)
+    # round robin over participants (each one's first trial, then each one's second, ...) so that
+    # an interrupted run leaves a balanced part of the design
+    todo.sort(key=lambda s: (s["order"], names.index(s["name"])))
 
     def collect(row: dict) -> None:
         rows[row["trial"]] = row

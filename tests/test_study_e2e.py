@@ -1,0 +1,103 @@
+"""The in-silico study end to end: tiny design -> logs -> replay -> trials -> stats, and a failing operator."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from assistdlo.ropes import data_dir
+from assistdlo.study.design import load_design, trial_specs
+from assistdlo.study.simulate import read_manifest, simulate
+from assistdlo.study.trial import run_trial
+
+os.environ.setdefault("MUJOCO_GL", "osmesa")
+os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+
+TINY = data_dir() / "insilico" / "tiny.toml"
+
+
+def _replayed_commands(mcap):
+    """(arm, log time ns) -> commanded pose (7,) from replay's Foxglove MCAP."""
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    out = {}
+    with open(mcap, "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for _, ch, msg, dec in reader.iter_decoded_messages(
+                topics=["/assist/left/command", "/assist/right/command"]):
+            p, q = dec.pose.position, dec.pose.orientation
+            out[(ch.topic.split("/")[2], msg.log_time)] = np.array([p.x, p.y, p.z, q.x, q.y, q.z, q.w])
+    return out
+
+
+@pytest.mark.slow
+def test_tiny_design_end_to_end(tmp_path):
+    from assistdlo.study.report import make_report
+
+    design = load_design(TINY)
+    runs, out = tmp_path / "runs", tmp_path / "report"
+    res = simulate(design, runs, workers=1)
+    assert (res["trials"], res["ran"], res["failed"]) == (4, 4, 0)
+    again = simulate(design, runs, workers=1)  # resumable: nothing left to do
+    assert (again["ran"], again["skipped"]) == (0, 4)
+    rows = {r["log"]: r for r in read_manifest(runs / "manifest.csv")}
+    assert len(rows) == 4 and all((runs / log).is_file() for log in rows)
+
+    make_report(runs, out)
+    trials = pd.read_csv(out / "trials.csv")
+    # the table's rows are the logs, with the logs' metadata and outcomes
+    assert sorted(trials["log"]) == sorted(rows)
+    for t in trials.itertuples():
+        m = rows[t.log]
+        assert (t.participant, t.expertise, t.rope) == (m["participant"], m["expertise"], m["rope"])
+        assert t.mode.lower() == m["mode"] and t.recorded_mode.lower() == m["mode"]
+        # success is the simulator's crossing count at the end
+        assert bool(t.success) == (int(m["crossings_end"]) == 0) == (m["success_sim"] == "True")
+        if t.success:
+            assert t.completion_time_s == pytest.approx(float(m["tct_sim_s"]), abs=1e-6)
+            assert t.completion_time_s <= design.time_limit_s
+        else:
+            assert t.completion_time_s == design.time_limit_s and int(m["crossings_start"]) >= 1
+    assert int(trials["participant"].nunique()) == 2
+    report = (out / "report.md").read_text()
+    assert "simulated participants" in report and "oracle" in report
+    for f in ("fig_disturbance.png", "fig_success_tct.png", "tables.csv", "directions.csv", "disturbance.csv"):
+        assert (out / f).stat().st_size > 0
+    assert (out / "stats").is_dir() and any((out / "stats").iterdir())
+    table = pd.read_csv(out / "tables.csv")
+    allm = table[(table.expertise == "all") & (table.rope == "all") & (table["mode"] != "all")]
+    assert int(allm.trials.sum()) == 4 and int(allm.successes.sum()) == int(trials.success.sum())
+
+    # `--mode recorded` replays reproduce the runner's commands: re-run the shortest trial in
+    # process (deterministic: the same log) keeping every command sent, compare with the replay
+    spec = min(trial_specs(design), key=lambda s: float(rows[f"{s['name']}.mcap"]["sim_s"]))
+    again_dir = tmp_path / "again"
+    again_dir.mkdir()
+    res1 = run_trial(spec, again_dir, keep_commands=True)
+    assert res1.events == [(e[0], e[1]) for e in res1.events] and res1.crossings_end == int(
+        rows[f"{spec['name']}.mcap"]["crossings_end"])
+    sent = {(c.arm, round(c.stamp * 1e9)): np.concatenate([c.pose.position, c.pose.quaternion])
+            for c in res1.commands}
+    replayed = _replayed_commands(out / "replay" / f"{spec['name']}.recorded.mcap")
+    assert set(replayed) == set(sent)
+    err = max(float(np.max(np.abs(replayed[k] - sent[k]))) for k in sent)
+    assert err <= 1e-9, err
+
+
+@pytest.mark.slow
+def test_an_operator_who_misses_the_rope_fails_its_trials(tmp_path):
+    # aiming error (std 0.25 m per axis) far larger than the rope's spacing (a few cm)
+    design = load_design(data={
+        "participants": {"naive": 1}, "modes": ["pt"], "ropes": ["Green"], "seed": 5, "time_limit_s": 12.0,
+        "perception": "oracle",
+        "params": {"online": {"sim_width_px": 160, "sim_height_px": 90},
+                   "insilico": {"naive_grasp_error_m": 0.25, "participant_spread": 0.0, "naive_p_under": 0.0}}})
+    for spec in trial_specs(design):
+        res = run_trial(spec, tmp_path)
+        assert not res.success and res.crossings_end >= 1, res
+        assert res.moves >= 1 and res.tct_s is None
+        assert [n for _, n in res.events] == ["start", "failure"]
