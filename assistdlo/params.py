@@ -360,8 +360,8 @@ class PerceptionParams:
     crossing_width_ratio_max: float = P(
         1.6, "-", "ours",
         "traversal: two strand ends are paired through a crossing only when their inscribed "
-        "widths differ by less than this factor (width continuity: a thin cable does not continue "
-        "as a thick one); same-width pairs are preferred in the matching",
+        "widths (twice the median inscribed radius near each end) differ by less than this factor "
+        "(width continuity: a thin cable does not continue as a thick one it touches)",
         gt=1,
     )
     crossing_over_from_widths: float = P(

@@ -92,6 +92,12 @@ def timed(fn, repeats: int) -> list[tuple[float, float]]:
     return ts
 
 
+def traverse_and_confidence(tr, M, depth_m, pp):
+    """What CameraPipeline.process does after the trace: traversal, then the confidence on its width."""
+    tv = traverse(tr, pp, depth_m=depth_m)
+    return tv, mask_confidence(M, sum(tv.length_px(i) for i in range(len(tv.paths))), tv.width_px, pp)
+
+
 def bench_resolution(width: int, height: int, params, segs, n_scenes: int, repeats: int) -> dict:
     fr = frames(width, height, params, n_scenes)
     res: dict[str, list[tuple[float, float]]] = {
@@ -127,10 +133,7 @@ def bench_resolution(width: int, height: int, params, segs, n_scenes: int, repea
         res["  skeletonize call only"] += timed(lambda M=M: skeletonize(M), repeats)
         tr = extract_trace(M, params.perception)
         res["traverse + confidence"] += timed(
-            lambda tr=tr, M=M, frame=frame: (
-                traverse(tr, params.perception, depth_m=frame.depth_m),
-                mask_confidence(M, tr.path_length_px(), 10.0, params.perception),
-            ),
+            lambda tr=tr, M=M, frame=frame: traverse_and_confidence(tr, M, frame.depth_m, params.perception),
             repeats,
         )
         res["per-camera full"] += timed(full, repeats)
@@ -166,6 +169,8 @@ def main() -> int:
                   f"{cpu.min():>11.2f} {np.median(wall):>15.2f} {np.percentile(wall, 99):>12.2f}")
         print(f"{width}x{height:<7} ratio per-camera full / w/o new steps (CPU medians): "
               f"{med['per-camera full'] / med['per-camera w/o new']:.3f}x")
+        print(f"{width}x{height:<7} ratio per-camera instance / full (CPU medians): "
+              f"{med['per-camera instance'] / med['per-camera full']:.3f}x")
         ratio = med["trace (skeletonize)"] / med["trace (voronoi)"]
         print(f"{width}x{height:<7} ratio skeletonize / voronoi trace (CPU medians): {ratio:.2f}x "
               f"(mean nodes per frame: voronoi {r['nodes'][0]:.0f}, skeleton {r['nodes'][1]:.0f})")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+import pytest
 from scipy.spatial import cKDTree
 
 from assistdlo.params import load_params
@@ -161,3 +162,60 @@ def test_implausible_mask_reports_no_crossing_count() -> None:
     assert doc["n_crossings"] is None and doc["crossings"] == [] and res.n_crossings is None
     assert "n_scene_crossings" not in doc
     assert any(n.startswith("crossings not counted: the mask is implausible") for n in res.notes)
+
+
+def test_confidence_judges_the_prompted_foreground_not_the_tube_cut_from_it() -> None:
+    # a bright cable ends on a bright stripe across the image (22 % of it): the instance mask is
+    # the cable's tube (4 %), plausible by construction; the foreground the prompts touch is not
+    rng = np.random.default_rng(0)
+    img = np.full((360, 640, 3), 25.0)
+    img[220:300, :] = (205, 200, 195)
+    cv2.polylines(img, [np.array([[30, 60], [300, 120], [420, 232]], np.int32)], False, (210, 205, 200), 10)
+    img = np.clip(img + rng.normal(0, 2, img.shape), 0, 255).astype(np.uint8)
+    res = perceive_image(img, PP, prompts_xy=np.array([[100.0, 76.0], [250.0, 109.0], [350.0, 165.0]]))
+    assert res.mask.mean() < 0.06 and res.confidence.prompts_covered == 1.0
+    assert res.implausible and res.confidence.region_px > 0.22 * img.shape[0] * img.shape[1]
+    assert res.confidence.reasons == ("the prompted foreground covers 24% of the image (> 20%)",)
+    assert res.to_json()["confidence"]["region_px"] == res.confidence.region_px
+
+
+def test_tracking_works_on_the_region_of_interest_only(monkeypatch) -> None:
+    # while tracking, the foreground is traced in the box around the previous mask grown by
+    # tracking_dilate_px (not the whole frame); the result matches a whole-frame run
+    from assistdlo.perception import instance
+    from assistdlo.perception.pipeline import CameraPipeline
+    from assistdlo.perception.segment import ColourModelSegmenter
+    from assistdlo.types import CameraFrame
+
+    params = load_params(overrides={"perception": {"instance_tracking": True}})
+    K = np.array([[400.0, 0, 240], [0, 400.0, 180], [0, 0, 1]])
+    a = np.column_stack([np.linspace(40, 300, 400), 120 + 20 * np.sin(np.linspace(0, 3, 400))])
+    far = np.column_stack([np.linspace(60, 420, 400), np.full(400, 300.0)])  # same colour, far away
+    rgb = _scene([(200, 60, 60)] * 2, [a, far])
+    seg = ColourModelSegmenter.from_rgb(rgb, a[[50, 200, 350]], params=params)
+    pipe = CameraPipeline("left", params, seg)
+    pipe.prompt_frame(a[[50, 200, 350]])
+    frame = CameraFrame(0.0, "left", rgb, np.full(rgb.shape[:2], 0.5, np.float32), K, np.eye(4))
+    first = pipe.process(frame)
+    shapes = []
+    real = instance.extract_trace
+    monkeypatch.setattr(instance, "extract_trace", lambda m, pp: shapes.append(m.shape) or real(m, pp))
+    second = pipe.process(CameraFrame(0.1, "left", rgb, frame.depth_m, K, np.eye(4)))
+    (h, w), d = shapes[0], params.perception.tracking_dilate_px
+    assert len(shapes) == 1 and h * w < 0.5 * rgb.shape[0] * rgb.shape[1]
+    assert h <= np.ptp(a[:, 1]) + 2 * d + 12 and w <= np.ptp(a[:, 0]) + 2 * d + 12
+    assert _near(second.trace.nodes_px, a) >= 0.97 and _near(a[5:-5], second.trace.nodes_px) >= 0.95
+    assert _near(far[20:-20], second.trace.nodes_px) == 0.0
+    np.testing.assert_array_equal(second.mask, first.mask)  # the same cable, placed back in the frame
+    assert second.confidence.image_frac == pytest.approx(first.confidence.image_frac)
+
+
+def test_colour_at_is_the_untracked_segmentation_at_those_pixels() -> None:
+    from assistdlo.perception.segment import ColourModelSegmenter
+
+    a = _sine(180, 60)
+    rgb = _scene([(40, 90, 210), (220, 200, 40)], [a, _sine(100, 30)])
+    seg = ColourModelSegmenter.from_rgb(rgb, a[[100, 300, 500]], params=PP)
+    uv = np.random.default_rng(0).integers(0, [480, 360], size=(500, 2))
+    S = seg.segment(rgb)
+    np.testing.assert_array_equal(seg.colour_at(rgb, uv), S[uv[:, 1], uv[:, 0]])

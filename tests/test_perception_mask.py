@@ -250,3 +250,30 @@ def test_prompts_on_the_image_border_are_accepted_and_outside_rejected():
     assert seg.is_prompted
     with pytest.raises(InputError, match=r"points_xy must lie inside the 30x20 image.*\[\[29\.5, 3\.0\]\]"):
         ColourModelSegmenter.from_rgb(rgb, np.array([[29.5, 3.0]]))
+
+
+def _cable_and_box(touching: bool, seed: int = 0) -> np.ndarray:
+    """A red cable (10 px) on a grey table running into (or stopping short of) a red box."""
+    rng = np.random.default_rng(seed)
+    img = np.full((360, 640, 3), 180.0)
+    cv2.rectangle(img, (330, 60), (620, 330), (200, 30, 30), -1)
+    cv2.line(img, (20, 200), (330 if touching else 290, 200), (200, 30, 30), 10)
+    return np.clip(img + rng.normal(0, 2, img.shape), 0, 255).astype(np.uint8)
+
+
+def test_cable_touching_a_same_coloured_box_keeps_its_elongated_remainder() -> None:
+    from assistdlo.perception.single import perceive_image
+
+    prompts = np.array([[60.0, 200.0], [150.0, 200.0], [250.0, 200.0]])
+    res = perceive_image(_cable_and_box(touching=True), PP, prompts_xy=prompts)
+    nodes = res.trace.nodes_px
+    assert not res.implausible and len(res.trace.paths) == 1
+    off = np.abs(nodes[:, 1] - 200)  # the cut end is an arc around the blob: its tip may veer a little
+    assert np.mean(off <= 2) >= 0.95 and off.max() <= 5 and nodes[:, 0].max() < 330  # none on the box
+    assert res.trace.path_length_px() > 250  # 15..330 px minus the margin cut next to the box
+    # the box alone is still a blob: nothing of it is kept
+    box = np.zeros((360, 640), bool)
+    box[60:331, 330:621] = True
+    assert not clean_mask(box, PP).any()
+    apart = perceive_image(_cable_and_box(touching=False), PP, prompts_xy=prompts)
+    assert apart.trace.path_length_px() > 260 and not apart.implausible

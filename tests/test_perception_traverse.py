@@ -117,3 +117,19 @@ def test_traversal_invariants_on_random_polylines(points, width) -> None:
     for c in tv.crossings:
         for path, pos in zip(c.paths, c.positions, strict=True):
             assert 0 <= path < len(tv.paths) and 0 <= pos < len(tv.paths[path])
+
+
+def test_pairing_keeps_width_continuity_where_bending_alone_would_swap_cables() -> None:
+    # a thin cable (5 px) bent into a V touches a thick one (15 px) bent into a Λ tip to tip:
+    # by bending alone, thin-left continues straight into thick-right (bend ~0); by width it
+    # cannot (15 / 5 > crossing_width_ratio_max) and each cable stays one path.
+    m = np.zeros((300, 400), np.uint8)
+    thin_pts = np.array([[20.0, 246.5], [200.0, 156.5], [380.0, 246.5]])
+    thick_pts = np.array([[20.0, 53.5], [200.0, 143.5], [380.0, 53.5]])
+    for pts, w in ((thin_pts, 5), (thick_pts, 15)):
+        cv2.polylines(m, [np.rint(pts * 16).astype(np.int32)], False, 1, w, lineType=cv2.LINE_AA, shift=4)
+    tv = traverse(extract_trace(m > 0, PP), PP)
+    assert len(tv.paths) == 2
+    for p in tv.paths:
+        ends = sorted(np.rint(p[[0, -1], 1]).tolist())
+        assert ends[1] - ends[0] < 10, ends  # both ends on the same cable (same side of the touch)

@@ -16,7 +16,8 @@ channel instead and keeps the rope's side.
 
 :func:`clean_mask` removes components smaller than ``min_component_px``,
 blob-shaped components (area / max-inscribed-radius^2 < ``min_elongation``:
-boxes, cups) and fills holes smaller than ``min_hole_px`` (the inside of a
+boxes, cups), but keeps the elongated remainder of a blob-shaped component
+outside the blob's opening (a rope touching a box of its colour), and fills holes smaller than ``min_hole_px`` (the inside of a
 real loop is larger and stays a hole, so the loop survives tracing). Holes
 are the inner contours of ``cv2.findContours(RETR_CCOMP)``; a hole's size is
 its contour polygon's area, which runs through the surrounding rope pixels'
@@ -130,6 +131,7 @@ def clean_mask(mask: np.ndarray, params: Params | PerceptionParams | None = None
     area = stats[:, cv2.CC_STAT_AREA].astype(np.float64)
     keep = area >= pp.min_component_px
     keep[0] = True  # background: never "removed"
+    blobs = []
     if pp.min_elongation > 0:
         dist = cv2.distanceTransform(m, cv2.DIST_L2, 3)
         for i in np.flatnonzero(keep[1:]) + 1:  # max inscribed radius, within each component's box
@@ -137,9 +139,47 @@ def clean_mask(mask: np.ndarray, params: Params | PerceptionParams | None = None
             box = lab[y0 : y0 + bh, x0 : x0 + bw] == i
             r_max = float(dist[y0 : y0 + bh, x0 : x0 + bw][box].max())
             keep[i] = area[i] >= pp.min_elongation * max(r_max, 0.5) ** 2
+            if not keep[i]:
+                blobs.append((i, r_max))
     for i in np.flatnonzero(~keep).tolist():
         _set_component(m, lab, stats[i], i, 0)
+    for i, r_max in blobs:  # a rope touching a blob (a box of its colour) survives the blob
+        _keep_remainder(m, lab, stats[i], i, dist, r_max, pp)
     return m.astype(bool)
+
+
+def _keep_remainder(
+    m: np.ndarray, lab: np.ndarray, stat: np.ndarray, i: int, dist: np.ndarray, r_max: float,
+    pp: PerceptionParams,
+) -> None:
+    """Put back the rope-like parts of the blob-shaped component ``i`` into ``m`` (in place).
+
+    The blob's *core* is where the inscribed radius exceeds ``blob_core_frac x
+    r_max``; a disc opening of that radius (the pixels within it of the core)
+    is the blob body. What lies farther than ``(1 + blob_margin_frac)`` radii
+    from the core (the margin covers the corners an opening rounds off) is the
+    remainder: a thinner rope that touched the blob. Each remainder component
+    that is large and elongated enough (the tests of :func:`clean_mask`) is kept.
+    """
+    x0, y0, bw, bh = (int(v) for v in stat[:4])
+    comp = lab[y0 : y0 + bh, x0 : x0 + bw] == i
+    r_core = pp.blob_core_frac * r_max
+    core = comp & (dist[y0 : y0 + bh, x0 : x0 + bw] > r_core)
+    if not core.any():
+        return
+    to_core = cv2.distanceTransform((~core).view(np.uint8), cv2.DIST_L2, 3)  # px to the nearest core pixel
+    rest = (comp & (to_core > (1.0 + pp.blob_margin_frac) * r_core)).view(np.uint8)
+    n, rl, st, _ = _components(rest)
+    if n <= 1:
+        return
+    d_rest = cv2.distanceTransform(rest, cv2.DIST_L2, 3)
+    sub = m[y0 : y0 + bh, x0 : x0 + bw]
+    for j in range(1, n):
+        part = rl == j
+        a = float(st[j, cv2.CC_STAT_AREA])
+        r = float(d_rest[part].max())
+        if a >= pp.min_component_px and a >= pp.min_elongation * max(r, 0.5) ** 2:
+            sub[part] = 1
 
 
 def _set_component(m: np.ndarray, lab: np.ndarray, stat: np.ndarray, i: int, value: int) -> None:

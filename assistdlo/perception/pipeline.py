@@ -151,23 +151,37 @@ class CameraPipeline:
                                  {"mask": t1 - t0, "trace": t2 - t1, "traverse": t3 - t2, "project": t4 - t3})
 
     def _process_instance(self, frame: CameraFrame) -> Observation:
-        """``perception.instance_tracking``: the strands on the previous mask and the colour model."""
+        """``perception.instance_tracking``: the strands on the previous mask and the colour model.
+
+        While tracking, the work is done on the region of interest only: the
+        box around the previous mask grown by ``tracking_dilate_px`` (the
+        strands must lie on the previous mask dilated by as much anyway). A
+        lost cable is looked for on the whole frame.
+        """
         pp = self.params.perception
         t0 = time.perf_counter()
-        prior = None
-        if self._prior is not None and self._prior.shape == frame.rgb.shape[:2]:
-            k = 2 * int(pp.tracking_dilate_px) + 1
-            prior = cv2.dilate(self._prior.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+        h, w = frame.rgb.shape[:2]
         prompts, self._prompts_next = self._prompts_next, None
-        inst = segment_instance(frame.rgb, prompts, pp, self.segmenter, frame.depth_m,  # type: ignore[arg-type]
-                                None if prompts is not None else prior)
-        if prior is not None and not inst.selected:  # lost: re-detect on the whole frame
-            inst = segment_instance(frame.rgb, None, pp, self.segmenter, frame.depth_m, None)  # type: ignore[arg-type]
+        inst = None
+        prev = self._prior if self._prior is not None and self._prior.shape == (h, w) else None
+        if prompts is None and prev is not None:
+            d = int(pp.tracking_dilate_px)
+            bx, by, bw, bh = cv2.boundingRect(prev.view(np.uint8))
+            x0, y0, x1, y1 = max(bx - d, 0), max(by - d, 0), min(bx + bw + d, w), min(by + bh + d, h)
+            k = 2 * d + 1
+            prev_roi = prev[y0:y1, x0:x1]
+            prior = cv2.dilate(prev_roi.view(np.uint8), np.ones((k, k), np.uint8)) > 0
+            depth = None if frame.depth_m is None else frame.depth_m[y0:y1, x0:x1]
+            roi = segment_instance(frame.rgb[y0:y1, x0:x1], None, pp, self.segmenter, depth,  # type: ignore[arg-type]
+                                   prior, prev_roi)
+            if roi.selected:
+                inst = roi.placed(x0, y0, (h, w))
+        if inst is None:  # prompted, first or lost: the whole frame
+            inst = segment_instance(frame.rgb, prompts, pp, self.segmenter, frame.depth_m)  # type: ignore[arg-type]
         self._prior = inst.mask if inst.selected else None
         trace = instance_trace(inst, pp)
         tv = inst.traversal
-        conf = mask_confidence(inst.mask, sum(tv.length_px(i) for i in range(len(tv.paths))),
-                               inst.scene.width_px, pp)
+        conf = inst.confidence(pp, prompts)
         t1 = time.perf_counter()
         pts_w, nodes = np.zeros((0, 3)), np.zeros((0, 2))
         if frame.depth_m is not None and not trace.is_empty:

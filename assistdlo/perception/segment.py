@@ -359,6 +359,17 @@ class ColourModelSegmenter(Segmenter):
         idx = (q[..., 0].astype(np.uint16) << (2 * bits)) | (q[..., 1].astype(np.uint16) << bits)
         return np.take(self._lut, idx | q[..., 2])
 
+    def colour_at(self, rgb: np.ndarray, uv: np.ndarray) -> np.ndarray:
+        """The colour model (no tracking ROI) at pixels ``uv`` (K, 2) int of ``rgb``: (K,) bool.
+
+        What :meth:`segment` of an untracked frame gives there, for K pixels
+        instead of the whole image (the instance step only asks at its strands).
+        """
+        if self._lut is None:
+            return np.ones(len(uv), dtype=bool)
+        px = rgb[uv[:, 1], uv[:, 0]][None]  # (1, K, 3)
+        return self._classify(px)[0] > 0
+
     def segment(self, rgb: np.ndarray) -> np.ndarray:
         rgb = check_rgb(rgb)
         if self._lut is None:

@@ -144,8 +144,11 @@ def perceive_image(
         full = extract_trace(m, pp)
         tv = traverse(full, pp, depth_m=depth_m)
         trace = traversal_trace(tv, full.contour_px) if tv.paths else full
-    conf = mask_confidence(m, sum(tv.length_px(i) for i in range(len(tv.paths))) if tv.paths
-                           else trace.path_length_px(), tv.width_px or 1.0, pp, prompts)
+    if source == "instance":  # judged on the prompted foreground: the mask is its tube by construction
+        conf = inst.confidence(pp, prompts)
+    else:
+        conf = mask_confidence(m, sum(tv.length_px(i) for i in range(len(tv.paths))) if tv.paths
+                               else trace.path_length_px(), tv.width_px or 1.0, pp, prompts)
     if trace.is_empty:
         notes.append("no rope trace found (empty or all-background mask)")
     if conf.implausible and not trace.is_empty:

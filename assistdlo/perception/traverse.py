@@ -15,13 +15,17 @@ centreline per strand that goes *through* each crossing:
    inside a cluster are dropped. A strand end within ``crossing_gap_widths``
    of a cluster (a dark seam at the crossing cut the mask) joins it.
 3. Each remaining segment end at a cluster is a *port* with the direction in
-   which the strand leaves the cluster (measured between ``0.5`` and
-   ``crossing_dir_widths`` widths along the segment, past the junction's
-   distortion). Ports are paired by minimal bending: a maximum-weight matching
+   which the strand leaves the cluster and its width, both measured between
+   ``crossing_dir_start_widths`` and ``crossing_dir_widths`` widths along the
+   segment, past the junction's distortion (the width is twice the median
+   inscribed radius, the Voronoi node's distance to the contour, there).
+   Ports are paired by minimal bending: a maximum-weight matching
    (``networkx.max_weight_matching``) with weight ``max_bend - bend`` for each
    pair whose bending angle ``bend = angle(d_i, -d_j)`` is below
-   ``crossing_max_bend_deg``. A T (a strand ending on another) pairs the two
-   straight ports and leaves the third as an end.
+   ``crossing_max_bend_deg`` and whose widths differ by less than the factor
+   ``crossing_width_ratio_max`` (width continuity: a thin cable touching a
+   thick one does not continue as it). A T (a strand ending on another)
+   pairs the two straight ports and leaves the third as an end.
 4. Segments joined through paired ports are chains: each is one ordered path
    (a closed loop without ends is opened at its lowest port). Inside a cluster
    the path is the straight line between the two ports' junctions.
@@ -163,11 +167,23 @@ def _seg_len(xy: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
 
 
+def _port_window(s: np.ndarray, width: float, pp: PerceptionParams) -> tuple[float, float]:
+    """Arc-length window (d1, d2) of a segment, from its port, where its direction and width are read."""
+    total = float(s[-1])
+    return (min(pp.crossing_dir_start_widths * width, pp.crossing_dir_start_frac * total),
+            min(pp.crossing_dir_widths * width, total))
+
+
+def _port_width(radius: np.ndarray, s: np.ndarray, width: float, pp: PerceptionParams) -> float:
+    """Twice the median inscribed radius (K,) of a segment's nodes in its port window, pixels."""
+    d1, d2 = _port_window(s, width, pp)
+    r = radius[(s >= d1) & (s <= d2)]
+    return 2.0 * float(np.median(r if len(r) else radius))
+
+
 def _port_direction(xy: np.ndarray, s: np.ndarray, width: float, pp: PerceptionParams) -> np.ndarray:
     """Unit direction (2,) in which a segment (K, 2), starting at its port, leaves the cluster."""
-    total = s[-1]
-    d1 = min(0.5 * width, 0.3 * total)
-    d2 = min(pp.crossing_dir_widths * width, total)
+    d1, d2 = _port_window(s, width, pp)
     p1 = np.array([np.interp(d1, s, xy[:, 0]), np.interp(d1, s, xy[:, 1])])
     p2 = np.array([np.interp(d2, s, xy[:, 0]), np.interp(d2, s, xy[:, 1])])
     d = p2 - p1
@@ -206,8 +222,9 @@ def traverse(
     if trace.is_empty or len(trace.edges) == 0:
         return Traversal.empty()
     nodes = trace.nodes_px
+    radius = _radii(trace)  # (N,) inscribed radius of each node, pixels
     if width_px is None:
-        width_px = _width(trace)
+        width_px = 2.0 * float(np.median(radius)) if len(radius) else 1.0
     width = max(float(width_px), 1.0)
     G = nx.Graph()
     G.add_edges_from(map(tuple, trace.edges.tolist()))
@@ -276,17 +293,21 @@ def traverse(
     for ci, pl in ports.items():
         if len(pl) < 2:
             continue
-        dirs = []
+        dirs, widths = [], []
         for k, end in pl:
-            xy = nodes[segs[k]] if end == 0 else nodes[segs[k][::-1]]
-            dirs.append(_port_direction(xy, _seg_len(xy), width, pp))
+            sg = segs[k] if end == 0 else segs[k][::-1]
+            xy = nodes[sg]
+            s = _seg_len(xy)
+            dirs.append(_port_direction(xy, s, width, pp))
+            widths.append(max(_port_width(radius[sg], s, width, pp), 1.0))
         M = nx.Graph()
         for i in range(len(pl)):
             for j in range(i + 1, len(pl)):
                 if pl[i][0] == pl[j][0]:
                     continue  # a segment's two ends at one cluster: a small loop, never paired to itself
                 bend = math.acos(max(-1.0, min(1.0, -float(dirs[i] @ dirs[j]))))
-                if bend < max_bend:
+                ratio = max(widths[i], widths[j]) / min(widths[i], widths[j])
+                if bend < max_bend and ratio < pp.crossing_width_ratio_max:
                     M.add_edge(i, j, weight=max_bend - bend)
         for i, j in sorted(tuple(sorted(e)) for e in nx.max_weight_matching(M, maxcardinality=True)):
             S.add_edge(pl[i], pl[j], kind="pass", cluster=ci)
@@ -349,7 +370,7 @@ def traverse(
                 c = Crossing((float(centre[ci][0]), float(centre[ci][1])), (pa, pb), (ia, ib))
                 crossings.append(c)
     if depth_m is not None:
-        crossings = [crossing_over(c, paths, depth_m, width) for c in crossings]
+        crossings = [crossing_over(c, paths, depth_m, width, pp) for c in crossings]
     return Traversal(paths, tuple(crossings), width)
 
 
@@ -369,36 +390,42 @@ def _pass_position(pair: tuple[tuple[int, int], tuple[int, int]], where: dict) -
     return pa, (ia + ib) // 2
 
 
-def _width(trace: Trace) -> float:
-    """Twice the median inscribed radius of the trace nodes (contour distance), pixels."""
+def _radii(trace: Trace) -> np.ndarray:
+    """Inscribed radius (N,) of each trace node: its distance to the nearest contour sample, pixels."""
     from scipy.spatial import cKDTree
 
     if len(trace.contour_px) < 2 or len(trace.nodes_px) == 0:
-        return 1.0
+        return np.full(len(trace.nodes_px), 0.5)
     r, _ = cKDTree(trace.contour_px).query(trace.nodes_px)
-    return 2.0 * float(np.median(r))
+    return np.asarray(r, dtype=np.float64)
 
 
-def crossing_over(c: Crossing, paths: tuple[np.ndarray, ...], depth_m: np.ndarray, width: float) -> Crossing:
+def crossing_over(
+    c: Crossing, paths: tuple[np.ndarray, ...], depth_m: np.ndarray, width: float,
+    params: Params | PerceptionParams | None = None,
+) -> Crossing:
     """``c`` with ``over`` set from the depth of each pass just beside the crossing.
 
-    Each pass is sampled at its own path points between ``0.75`` and ``2.5``
-    widths of arc length from the crossing (outside the other strand, which
-    covers the centre of both); the pass with the smaller median valid depth
-    (nearer the camera) is over. Undecided (None) when either pass has no valid
-    depth there or the two agree within 1 mm.
+    Each pass is sampled at its own path points between
+    ``crossing_over_from_widths`` and ``crossing_over_to_widths`` widths of arc
+    length from the crossing (outside the other strand, which covers the
+    centre of both); the pass with the smaller median valid depth (nearer the
+    camera) is over. Undecided (None) when either pass has no valid depth
+    there or the two agree within ``crossing_over_min_m``.
     """
+    pp = perception_params(params)
     h, w = depth_m.shape
     meds = []
     for p, i in zip(c.paths, c.positions, strict=True):
         xy = paths[p]
         s = _seg_len(xy)
         ds = np.abs(s - s[min(i, len(s) - 1)])
-        uv = np.rint(xy[(ds >= 0.75 * width) & (ds <= 2.5 * width)]).astype(int)
+        near = (ds >= pp.crossing_over_from_widths * width) & (ds <= pp.crossing_over_to_widths * width)
+        uv = np.rint(xy[near]).astype(int)
         ok = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
         d = depth_m[uv[ok, 1], uv[ok, 0]].astype(np.float64)
         d = d[np.isfinite(d) & (d > 0)]
         meds.append(float(np.median(d)) if len(d) else math.nan)
-    if not all(map(math.isfinite, meds)) or abs(meds[0] - meds[1]) < 1e-3:
+    if not all(map(math.isfinite, meds)) or abs(meds[0] - meds[1]) < pp.crossing_over_min_m:
         return c
     return Crossing(c.pixel_uv, c.paths, c.positions, 0 if meds[0] < meds[1] else 1)
