@@ -62,3 +62,36 @@ def test_a_point_that_is_not_u_v_is_a_usage_error(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         main(["prompts", str(BAG), "--point", "1;2", "--out", str(tmp_path / "x.json")])
     assert e.value.code == 2 and "--point must be U,V in pixels" in capsys.readouterr().err
+
+
+def test_a_prompt_on_the_background_is_warned_loudly(tmp_path, capsys):
+    # (0, 0) is table, not rope: its colour model takes ~97 % of the frame for rope
+    out = tmp_path / "bg.prompts.json"
+    assert main(["prompts", str(BAG), "--camera", "left", "--at", "0", "--point", "0,0",
+                 "--out", str(out)]) == 0
+    cap = capsys.readouterr()
+    assert re.search(r"WARNING: implausible rope mask \(mask covers 9\d% of the image \(> 20%\)\)", cap.err)
+    assert "WARNING: implausible rope mask" in cap.out and out.exists()
+    # the recorder's own prompts give a plausible mask: no warning
+    ref = {e["camera"]: e for e in json.loads((SAMPLES / "sample_trial.prompts.json").read_text())}
+    args = [a for u, v in ref["left"]["points"] for a in ("--point", f"{u},{v}")]
+    assert main(["prompts", str(BAG), "--camera", "left", "--at", "0", *args,
+                 "--out", str(tmp_path / "ok.json")]) == 0
+    assert "WARNING" not in capsys.readouterr().err
+
+
+def test_prompts_off_their_mask_are_an_error():
+    from assistdlo.commands.prompts import check_mask
+    from assistdlo.errors import InputError
+    from assistdlo.params import load_params
+
+    mask = np.zeros((120, 160), bool)
+    mask[58:63, 20:140] = True  # a straight rope 120 px long, 5 px wide
+    P = load_params()
+    assert check_mask(mask, np.array([[30.0, 60.0], [100.0, 61.0]]), P) == []
+    assert check_mask(mask, np.array([[30.0, 60.0], [100.0, 10.0]]), P) == ["1 of 2 prompt(s) outside the mask"]
+    with pytest.raises(InputError, match=r"none of the 2 --point pixels lies on the rope mask .*"
+                       r"2 of 2 prompt\(s\) outside the mask\): put the points on the rope"):
+        check_mask(mask, np.array([[5.0, 5.0], [150.0, 100.0]]), P)
+    with pytest.raises(InputError, match=r"none of the 1 --point pixels .*\(0 pixels; empty mask"):
+        check_mask(np.zeros((50, 50), bool), np.array([[5.0, 5.0]]), P)

@@ -143,14 +143,16 @@ def test_summaries_that_are_not_json(tmp_path, capsys):
 names = st.text(alphabet="abcdefghijklmnopqrstuvwxyz-_ ", min_size=1, max_size=6).map(str.strip).filter(bool)
 
 
-@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+# ~4 s per example on the 2-core CI machine: 15 examples fit in about a minute
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(n_part=st.integers(1, 5), conditions=st.lists(names, min_size=1, max_size=4, unique=True),
        objects=st.lists(names, min_size=1, max_size=3, unique=True), n_groups=st.integers(1, 2),
        repeats=st.integers(1, 2), p=st.sampled_from([0.0, 1.0, 0.5, None]), const=st.booleans(),
        seed=st.integers(0, 100), survey=st.booleans())
-def test_property_whole_cli_on_generated_tables(tmp_path_factory, n_part, conditions, objects, n_groups,
-                                                repeats, p, const, seed, survey):
+def test_property_whole_cli_on_generated_tables(tmp_path_factory, capsys, n_part, conditions, objects,
+                                                n_groups, repeats, p, const, seed, survey):
     tmp = tmp_path_factory.mktemp("prop")
+    capsys.readouterr()
     df = table(n_part, tuple(conditions), tuple(objects), ("g1", "g2")[:n_groups], repeats, p, const, seed)
     df = df.sample(frac=0.5 + 0.5 * np.random.default_rng(seed).random(), random_state=seed)   # unbalanced
     f = tmp / "t.csv"
@@ -164,7 +166,10 @@ def test_property_whole_cli_on_generated_tables(tmp_path_factory, n_part, condit
         s.to_csv(tmp / "s.csv", index=False)
         args += ["--survey", str(tmp / "s.csv")]
     rc = main(args)
-    assert rc in (0, 2)
+    err = capsys.readouterr().err
+    assert rc in (0, 2) and "Traceback" not in err, err
+    if rc == 2:  # one clean line, never a traceback
+        assert err.startswith("assistdlo-stats: error: ") and err.count("\n") == 1, err
     if rc == 0:
         doc = json.loads((tmp / "out" / "tables.json").read_text())
         assert doc["meta"]["n_trials"] == len(df)

@@ -19,6 +19,7 @@ import pandas as pd
 import pytest
 
 from assistdlo.analysis.cli import main
+from assistdlo.errors import ConfigError
 from tests.test_stats_r import _r_term, _require_r
 
 pytestmark = [pytest.mark.r, pytest.mark.slow]
@@ -196,3 +197,29 @@ def test_nothing_mentions_the_paper(run):
                 assert word not in text, (path.name, word)
     md = (out / "report.md").read_text()
     assert "haptic" in md and "novice" in md and "Condition x group interaction" in md
+
+
+def test_subgroups_matching_no_group_are_named(tmp_path):
+    """A design's ``subgroups`` that match no group of the data are not dropped silently."""
+    from assistdlo.analysis.design import infer_design, load_design
+
+    trials = pd.DataFrame({"mode": ["a", "b"], "rope": ["x", "x"], "expertise": ["g1", "g2"]})
+    (tmp_path / "d.toml").write_text('subgroups = ["x", "g2"]\n')   # no groups: nothing to check here
+    d = infer_design(trials, given=load_design(tmp_path / "d.toml"))
+    assert d.notes == ("subgroups ['x'] of the design match no group of the data (['g1', 'g2']) "
+                       "and are not analysed",)
+    assert d.analysed_subgroups() == ("all", "g2")
+    (tmp_path / "e.toml").write_text('groups = ["g1", "g2"]\nsubgroups = ["x"]\n')
+    with pytest.raises(ConfigError, match=r"subgroups \['x'\] are not among the groups \['g1', 'g2'\]"):
+        load_design(tmp_path / "e.toml")
+
+
+def test_apply_design_to_params(tmp_path):
+    from assistdlo.analysis.design import apply_design_to_params
+    from assistdlo.params import load_params
+
+    (tmp_path / "d.toml").write_text('conditions = ["manual", "SA-CBF"]\ntime_limit_s = 100\n')
+    p = apply_design_to_params(load_params(), tmp_path / "d.toml")
+    assert p.study.time_limit_s == 100.0 and list(p.study.modes[:2]) == ["manual", "SA-CBF"]
+    assert "PT" in p.study.modes and list(p.study.modes).count("SA-CBF") == 1
+    assert apply_design_to_params(load_params(), None).study.time_limit_s == 180.0

@@ -224,3 +224,53 @@ def test_interaction_with_singular_covariance_is_not_estimable():
     assert ok["p"] == pytest.approx(chi2.sf(16.0, 1)) and ok["F"] == pytest.approx(16.0)
     bad = interaction_test(_fake_fit(np.diag([0.1, 0.1, 0.1, 0.0])), "mode:expertise", P)
     assert np.isnan(bad["chisq"]) and "singular covariance" in bad["note"]
+
+
+def test_bias_reduced_gee_covariance_by_hand():
+    """The bias-reduced sandwich against the Mancl-DeRouen formula computed with numpy.
+
+    Mancl & DeRouen (2001), Biometrics 57:126-134, eq. (5):
+    ``V = A^-1 [sum_i D_i' V_i^-1 (I - H_ii)^-1 e_i e_i' (I - H_ii)^-T V_i^-1 D_i] A^-1`` with
+    ``A = sum_i D_i' V_i^-1 D_i``, ``H_ii = D_i A^-1 D_i' V_i^-1``, ``D_i = diag(mu(1-mu)) X_i``,
+    ``V_i = W^1/2 R(alpha) W^1/2`` (exchangeable, binomial scale 1), evaluated at the fitted beta and
+    alpha; without the (I - H_ii)^-1 factor it is Liang & Zeger's robust sandwich.
+    """
+    rng = np.random.default_rng(7)
+    rows = []
+    for i in range(8):                     # 8 clusters x 2 modes x 2 ropes x 2 repeats
+        u = rng.normal(0, 0.8)
+        for m in ("a", "b"):
+            for r in ("x", "y"):
+                for _ in range(2):
+                    eta = -0.2 + 0.9 * (m == "b") - 0.5 * (r == "y") + u
+                    rows.append({"participant": f"p{i}", "expertise": "g", "mode": m, "rope": r,
+                                 "success": bool(rng.random() < 1 / (1 + np.exp(-eta)))})
+    df = pd.DataFrame(rows)
+    fit = fit_success(df, P)
+    assert fit.kind == "GEE" and fit.names == ["Intercept", "mode[b]", "rope[y]"]
+    X = np.column_stack([np.ones(len(df)), df["mode"].eq("b"), df["rope"].eq("y")]).astype(float)
+    y, g = df["success"].to_numpy(float), df["participant"].to_numpy()
+    alpha = fit.extra["exchangeable_corr"]
+    mu = 1 / (1 + np.exp(-X @ fit.beta))
+    A, parts = np.zeros((3, 3)), []
+    for c in pd.unique(g):
+        k = g == c
+        w, n = mu[k] * (1 - mu[k]), int(k.sum())
+        D = w[:, None] * X[k]
+        R = (1 - alpha) * np.eye(n) + alpha * np.ones((n, n))
+        Vinv = np.linalg.inv(np.sqrt(w)[:, None] * R * np.sqrt(w)[None, :])
+        A += D.T @ Vinv @ D
+        parts.append((D, Vinv, y[k] - mu[k], n))
+    Ainv = np.linalg.inv(A)
+    meat_lz, meat_md = np.zeros((3, 3)), np.zeros((3, 3))
+    for D, Vinv, e, n in parts:
+        s = D.T @ Vinv @ e
+        meat_lz += np.outer(s, s)
+        H = D @ Ainv @ D.T @ Vinv
+        s = D.T @ Vinv @ np.linalg.solve(np.eye(n) - H, e)
+        meat_md += np.outer(s, s)
+    np.testing.assert_allclose(fit.covs["robust"], Ainv @ meat_lz @ Ainv, rtol=1e-9, atol=0)
+    np.testing.assert_allclose(fit.covs["bias_reduced"], Ainv @ meat_md @ Ainv, rtol=1e-9, atol=0)
+    # the reference values themselves (SEs), so a change of either side shows
+    np.testing.assert_allclose(np.sqrt(np.diag(fit.covs["bias_reduced"])),
+                               [0.47946219, 0.66944136, 0.4775545], rtol=1e-6)

@@ -183,3 +183,48 @@ def test_summaries_missing_key(tmp_path, raw_trials):
     bad.write_text("[1, 2]")
     with pytest.raises(InputError, match="must be a JSON object"):
         trials_from_summaries([bad])
+
+
+def test_a_repeated_questionnaire_row_is_an_error(raw_trials, raw_survey):
+    """One answer per participant x cell: a second row for P01/PT/Green would count twice."""
+    t = validate_trials(raw_trials)
+    s = raw_survey.copy()
+    key = s.loc[0, ["participant", "mode", "rope"]].tolist()
+    s = pd.concat([s, s.iloc[[0]]], ignore_index=True)
+    with pytest.raises(TrialLogError, match=rf"survey.csv, row 353 \(line 354\), column 'participant': "
+                       rf"participant '{key[0]}', mode '{key[1]}', rope '{key[2]}' is already answered "
+                       r"in row 1: the questionnaire has one row per participant and cell"):
+        validate_survey(s, t, source="survey.csv", design=PAPER)
+    # repeated *trials* of that cell stay allowed, with their one questionnaire row
+    rep = validate_trials(pd.concat([raw_trials, raw_trials.iloc[[0]]], ignore_index=True))
+    assert len(validate_survey(raw_survey, rep, design=PAPER)) == 352
+
+
+def test_level_names_match_the_design_case_insensitively(raw_trials, raw_survey):
+    df = raw_trials.copy()
+    df["mode"] = df["mode"].str.lower()                      # 'sa-cbf' for the design's 'SA-CBF'
+    df["rope"] = df["rope"].str.upper()
+    t = validate_trials(df, design=PAPER)
+    assert set(t["mode"]) == {"PT", "VA", "SA-LB", "SA-CBF"} and set(t["rope"]) == set(PAPER.objects)
+    s = raw_survey.copy()
+    s["mode"] = s["mode"].str.lower()
+    assert set(validate_survey(s, t, design=PAPER)["mode"]) == set(PAPER.conditions)
+    # without a design file, 'pt' and 'PT' are one level, spelled as first seen
+    df = raw_trials.copy()
+    df.loc[df.index[1::2], "mode"] = df.loc[df.index[1::2], "mode"].str.lower()
+    first = str(df["mode"].iloc[0])
+    t = validate_trials(df)
+    assert t["mode"].nunique() == 4 and first in set(t["mode"])
+
+
+def test_errors_show_plain_values_and_at_most_five_problems(raw_trials):
+    df = raw_trials.copy()
+    df["order"] = df["order"].astype("int64")
+    df.loc[:7, "order"] = -1                                 # 8 problems
+    with pytest.raises(TrialLogError) as info:
+        validate_trials(df, source="t.csv")
+    msg = str(info.value)
+    assert "t.csv, row 1 (line 2), column 'order': got -1; must be an integer >= 1" in msg
+    assert "np.int64" not in msg and msg.count("column 'order'") == 5
+    assert msg.splitlines()[0] == "t.csv: 8 problem(s) in the trial log"
+    assert msg.splitlines()[-1] == "... and 3 more"

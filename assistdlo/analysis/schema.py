@@ -288,7 +288,7 @@ def validate_trials(df: pd.DataFrame, params: Params | None = None,
             if s:
                 problems.append((row, "completion_time_s", "missing for a successful trial"))
         elif not 0.0 < t <= limit:
-            problems.append((row, "completion_time_s", f"got {t:g} s; valid is (0, {limit:g}] s "
+            problems.append((row, "completion_time_s", f"got {t!r} s; valid is (0, {limit:g}] s "
                              "(the trial time limit)"))
         time_s.append(t)
     out["order"] = np.asarray(order, dtype=int)
