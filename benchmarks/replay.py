@@ -30,7 +30,9 @@ Blocks and targets (2-core machine):
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import resource
 import shutil
 import statistics
 import subprocess
@@ -93,11 +95,22 @@ def record(out: Path, seconds: float, params: Path | None = None) -> tuple[Path,
     return out, time.perf_counter() - t0
 
 
-def cli_replay(log: Path, out: Path, *flags: str) -> float:
-    t0 = time.perf_counter()
+def children_cpu() -> float:
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
+def cli_replay(log: Path, out: Path, *flags: str) -> tuple[float, float]:
+    """(wall s, CPU s) of one ``assistdlo replay`` process; checks that the cache did what was asked."""
+    t0, c0 = time.perf_counter(), children_cpu()
     subprocess.run([*CLI, "replay", str(log), "--mode", "sa-cbf", "--out", str(out), *flags],
                    check=True, capture_output=True, text=True)
-    return time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, children_cpu() - c0
+    state = json.loads((out / f"{log.stem}.sa-cbf.timing.json").read_text())["perception_cache"]["state"]
+    want = {"--no-cache": "off", "--refresh-cache": "refresh"}.get(flags[0] if flags else "", "hit")
+    if state != want:
+        print(f"  note: a replay asked for {want!r} got cache state {state!r} (the sources changed?)")
+    return wall, cpu
 
 
 def sample_blocks(tmp: Path, reps: int, params) -> None:
@@ -142,10 +155,14 @@ def cli_block(tmp: Path, reps: int, seconds: float) -> None:
     print(f"3. CLI on a {seconds:g} s `sim record` trial (generated in {gen:.1f} s), whole processes, "
           f"{reps} reps")
     cli_replay(log, tmp / "cli_fill", "--refresh-cache")
-    unc = statistics.median(cli_replay(log, tmp / "cli_unc", "--no-cache") for _ in range(reps))
-    hit = statistics.median(cli_replay(log, tmp / "cli_hit") for _ in range(reps))
-    print(f"  uncached (--no-cache) {unc:.2f} s, cached {hit:.2f} s wall, start-up included  {load()}")
-    target(f"CLI {seconds:g} s trial: cached / uncached (wall)", hit / unc, 0.35, "x", False)
+    unc = [cli_replay(log, tmp / "cli_unc", "--no-cache") for _ in range(reps)]
+    hit = [cli_replay(log, tmp / "cli_hit") for _ in range(reps)]
+    (uw, uc), (hw, hc) = ((statistics.median(w for w, _ in r), statistics.median(c for _, c in r))
+                          for r in (unc, hit))
+    print(f"  uncached (--no-cache) {uw:.2f} s wall {uc:.2f} s cpu; cached {hw:.2f} s wall {hc:.2f} s cpu; "
+          f"start-up included  {load()}")
+    target(f"CLI {seconds:g} s trial: cached / uncached (wall)", hw / uw, 0.35, "x", False)
+    print(f"  (same ratio on cpu: {hc / uc:.2f}x)")
 
 
 def realistic_block(tmp: Path, reps: int, seconds: float, params) -> None:
