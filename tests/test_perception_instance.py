@@ -219,3 +219,21 @@ def test_colour_at_is_the_untracked_segmentation_at_those_pixels() -> None:
     uv = np.random.default_rng(0).integers(0, [480, 360], size=(500, 2))
     S = seg.segment(rgb)
     np.testing.assert_array_equal(seg.colour_at(rgb, uv), S[uv[:, 1], uv[:, 0]])
+
+
+def test_instance_constants_are_parameters() -> None:
+    # the tube margin widens the mask where F is wider than the strand (the crossing cable);
+    # the prompt margin decides whether a click beside the cable selects it
+    from assistdlo.perception.instance import select_strands
+
+    a, b = _sine(180, 60), np.column_stack([np.linspace(20, 460, 600), np.linspace(60, 300, 600)])
+    rgb = _scene([(200, 60, 60)] * 2, [a, b])
+    prompts = a[[100, 300, 500]]
+    res = segment_instance(rgb, prompts, PP)
+    wide = load_params(overrides={"perception": {"instance_tube_margin_px": 30}}).perception
+    assert segment_instance(rgb, prompts, wide).mask.sum() > res.mask.sum() + 100
+    off = a[[300]] + [0.0, 17.0]  # 17 px below the centreline: beyond one width (10.6 px) + 2 px
+    colour = np.ones(len(res.scene.paths))
+    assert select_strands(res.scene, colour, PP, off) == []
+    lenient = load_params(overrides={"perception": {"prompt_hit_margin_px": 10.0}}).perception
+    assert select_strands(res.scene, colour, lenient, off) == [res.selected[0]]

@@ -133,3 +133,22 @@ def test_pairing_keeps_width_continuity_where_bending_alone_would_swap_cables() 
     for p in tv.paths:
         ends = sorted(np.rint(p[[0, -1], 1]).tolist())
         assert ends[1] - ends[0] < 10, ends  # both ends on the same cable (same side of the touch)
+
+
+def test_over_under_thresholds_are_parameters() -> None:
+    # depths 0.45 and 0.42 m beside the crossing differ by 30 mm: decided by default (1 mm),
+    # undecided when crossing_over_min_m asks for 5 cm
+    l1, l2 = _line((40, 150), (360, 150)), _line((200, 20), (200, 280))
+    m = _mask([l1, l2])
+    depth = np.full(m.shape, 0.60, np.float32)
+    horiz, vert = _mask([l1]), _mask([l2])
+    depth[horiz] = 0.45
+    depth[vert & ~horiz] = 0.42
+    tr = extract_trace(m, PP)
+    assert traverse(tr, PP, depth_m=depth).crossings[0].over is not None
+    strict = load_params(overrides={"perception": {"crossing_over_min_m": 0.05}}).perception
+    assert traverse(tr, strict, depth_m=depth).crossings[0].over is None
+    # sampling only beyond the strands' ends (50-60 widths away) finds no depth: undecided
+    far = load_params(overrides={"perception": {"crossing_over_from_widths": 50.0,
+                                                "crossing_over_to_widths": 60.0}}).perception
+    assert traverse(tr, far, depth_m=depth).crossings[0].over is None
