@@ -41,6 +41,8 @@ def main() -> None:
     specs = [s for s in trial_specs(design) if s["mode"] == "sa-cbf"][: args.runs]
     per_s: dict[str, list[float]] = {}
     with tempfile.TemporaryDirectory() as tmp:
+        for perception in ("oracle", "rendered"):  # warm-up: imports, first OpenGL context, caches
+            run_trial({**specs[0], "perception": perception, "time_limit_s": 1.0, "name": f"warm-{perception}"}, tmp)
         for perception in ("oracle", "rendered"):
             per_s[perception] = []
             for i, s in enumerate(specs):

@@ -182,3 +182,16 @@ def test_set_layout_puts_the_joints_on_the_polyline():
     with pytest.raises(InputError, match="shape"):
         sim.set_layout(pts[:-1])
     sim.close()
+
+
+def test_cli_refuses_a_bad_design_in_one_line(tmp_path, capsys):
+    from assistdlo.cli import main
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text('participants = { naive = 1 }\nmodes = ["pt", "warp"]\n')
+    assert main(["study", "simulate", "--design", str(bad), "--out", str(tmp_path / "runs")]) == 2
+    err = capsys.readouterr().err
+    assert "modes = 'warp'" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "runs").exists()
+    assert main(["study", "report", str(tmp_path / "none"), "--out", str(tmp_path / "rep")]) == 2
+    assert "no design file" in capsys.readouterr().err
