@@ -101,3 +101,20 @@ def test_an_operator_who_misses_the_rope_fails_its_trials(tmp_path):
         assert not res.success and res.crossings_end >= 1, res
         assert res.moves >= 1 and res.tct_s is None
         assert [n for _, n in res.events] == ["start", "failure"]
+
+
+@pytest.mark.slow
+def test_dask_runs_the_same_trials_as_this_process(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    design = load_design(data={
+        "participants": {"expert": 1}, "modes": ["pt"], "ropes": ["Green"], "seed": 9, "time_limit_s": 2.0,
+        "params": {"online": {"sim_width_px": 160, "sim_height_px": 90}}})
+    here = simulate(design, tmp_path / "here", workers=1)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster:
+        there = simulate(design, tmp_path / "dask", dask=cluster.scheduler_address)
+    assert here["failed"] == there["failed"] == 0 and there["ran"] == 1
+    a, b = read_manifest(tmp_path / "here" / "manifest.csv"), read_manifest(tmp_path / "dask" / "manifest.csv")
+    drop = ("wall_s",)
+    assert [{k: v for k, v in r.items() if k not in drop} for r in a] == \
+        [{k: v for k, v in r.items() if k not in drop} for r in b]
