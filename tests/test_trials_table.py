@@ -513,3 +513,13 @@ def test_manifest_headers_and_row_lengths(tmp_path):
             Manifest.read(p)
     p.write_text("log,start_s,end_s,outcome\nx,1.5,1.5,failure\n")  # a failure at once is a failure
     assert Manifest.read(p).rows[0].values["end_s"] == "1.5"
+
+
+def test_hand_made_trial_rows_in_two_folders_are_two_trials():
+    flat = {"participant": "P1", "mode": "PT", "rope": "Blue", "success": True,
+            "completion_time_s": 12.5, "inputs": ["t1.bag"]}
+    tt = build_trial_table([("a/t1.json", flat), ("b/t1.json", {**flat, "participant": "P2"})],
+                           load_params())
+    assert tt.table["participant"].tolist() == ["P1", "P2"] and tt.excluded.empty
+    # without order, trial or start time the order is the rows' rank within the participant
+    assert tt.table["order"].tolist() == [1, 1]

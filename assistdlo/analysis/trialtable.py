@@ -282,6 +282,7 @@ def _rows_of(name: str, summary: dict[str, Any], params: Any, allow_cf: bool
             if col in row:
                 row[col] = canonical_name(row[col], known)
         row.setdefault("outcome_source", "summary fields")
+        row["_content"] = _content_key(name, summary, str(row["log"]))
         return [row], []
     cf = summary.get("counterfactual")
     if cf and not allow_cf:
@@ -353,7 +354,8 @@ def _rank(df: pd.DataFrame) -> pd.DataFrame:
     else:
         df["order_source"] = ["given" if not _missing(o) else "log time" for o in df["order"]]
     if (df["order_source"] == "log time").any():
-        rank = (df.assign(_t=pd.to_numeric(df["start_s"], errors="coerce").fillna(0.0))
+        start = df["start_s"] if "start_s" in df.columns else pd.Series(0.0, index=df.index)
+        rank = (df.assign(_t=pd.to_numeric(start, errors="coerce").fillna(0.0))
                 .sort_values(["_t", "log"]).groupby("participant", sort=False).cumcount() + 1)
         df["order"] = [o if s == "given" else int(rank[i])
                        for i, (o, s) in enumerate(zip(df["order"], df["order_source"], strict=True))]

@@ -47,7 +47,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "and object names are matched case-insensitively, its time_limit_s counts "
                    "failures")
     p.add_argument("--allow-counterfactual", action="store_true",
-                   help="keep replays under a mode other than the recorded one")
+                   help="keep replays under a mode other than the recorded one, as extra rows "
+                   "(counterfactual True) beside the trial's real row")
     p.set_defaults(func=run)
 
 
