@@ -132,3 +132,33 @@ def test_non_loopback_host_prints_one_warning_line(capfd):
                                                    "is unauthenticated")
     assert [is_loopback(h) for h in ("127.0.0.1", "127.5.0.1", "::1", "[::1]", "localhost", "0.0.0.0",
                                      "192.168.1.4", "example.org")] == [True] * 5 + [False] * 3
+
+
+def test_a_rope_wholly_out_of_view_still_shows_its_remembered_points():
+    # no seen point (empty), three remembered ones: the live view keeps publishing them
+    from assistdlo.types import RopeState
+
+    params = load_params()
+    server = LiveServer(params, port=0)
+    remembered = np.array([[0.4, 0.0, 0.01], [0.41, 0.0, 0.01], [0.42, 0.0, 0.01]])
+    rope = RopeState(stamp=1.0, coarse=np.zeros((0, 3)), fine=np.zeros((0, 3)),
+                     remembered=remembered, remembered_age_s=np.array([0.5, 1.0, 2.0]))
+    stop = threading.Event()
+
+    def feed():
+        t = 2.0
+        while not stop.is_set():
+            server.update(t, rope, {}, {}, "sa-cbf", rope_stale=True)
+            t += 0.05
+            stop.wait(0.05)
+
+    feeder = threading.Thread(target=feed, daemon=True)
+    feeder.start()
+    try:
+        channel, payload = asyncio.run(_receive_one(server.url, "/rope/remembered", 20.0))
+    finally:
+        stop.set()
+        feeder.join(5)
+        server.close()
+    cloud = _message_class(channel["schemaName"], channel["schema"]).FromString(payload)
+    assert len(cloud.data) == 3 * cloud.point_stride

@@ -137,8 +137,10 @@ def run(args: argparse.Namespace) -> int:
     if args.overlay:
         over = cv2.cvtColor(draw_overlay(rgb, res.mask, res.trace, res.crossings), cv2.COLOR_RGB2BGR)
     _write_outputs(args.json, json.dumps(doc) + "\n", args.overlay, over)
+    crossings = ("crossings not counted (implausible mask)" if res.n_crossings is None
+                 else f"{len(res.crossings)} crossing(s)")
     print(f"{res.mask_source}: {len(res.trace.nodes_px)} nodes, {len(res.trace.paths)} path(s), "
-          f"{res.trace.path_length_px():.0f} px, {len(res.crossings)} crossing(s) -> {args.json}")
+          f"{res.trace.path_length_px():.0f} px, {crossings} -> {args.json}")
     for note in res.notes:
         print(f"{'warning' if note.startswith('implausible') else 'note'}: {note}")
     if args.overlay:

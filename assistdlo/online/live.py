@@ -2,7 +2,7 @@
 
 It publishes with the very schemas and topics of replay's MCAP
 (:class:`assistdlo.io.foxglove_out.ReplayMcapWriter`, whose methods it reuses):
-``/rope/fine`` and ``/rope/coarse`` (``foxglove.PointCloud``), ``/assist/scene``
+``/rope/fine``, ``/rope/coarse`` and ``/rope/remembered`` (``foxglove.PointCloud``), ``/assist/scene``
 (ghost targets and the SA-CBF barrier surface, ``foxglove.SceneUpdate``),
 ``/assist/<arm>/command`` and ``/assist/<arm>/human`` (``foxglove.PoseInFrame``),
 ``/tf`` (``foxglove.FrameTransforms``), plus the main camera on
@@ -102,6 +102,7 @@ class LiveServer(ReplayMcapWriter):
                   "use an SSH tunnel)", file=sys.stderr, flush=True)
         self._status = foxglove.Channel("/assist/status", message_encoding="json", context=self._ctx)
         self._last_rope_stamp: float | None = None
+        self._last_remembered = -np.inf
         self._last_pose = self._last_scene = self._last_mesh = -np.inf
         self._mesh_version: Any = None
 
@@ -133,8 +134,12 @@ class LiveServer(ReplayMcapWriter):
                humans: dict[str, Pose], mode: str, rope_stale: bool, barrier: Any = None) -> None:
         """Publish what changed at control time ``t`` (called every tick)."""
         t_ns = _ns(t)
-        if rope is not None and not rope.is_empty and rope.stamp != self._last_rope_stamp:
-            self._last_rope_stamp = rope.stamp
+        fresh = rope is not None and not rope.is_empty and rope.stamp != self._last_rope_stamp
+        # a rope wholly out of view still shows what memory keeps of it (/rope/remembered)
+        held = (rope is not None and rope.is_empty and len(rope.remembered) > 0
+                and t - self._last_remembered >= 1.0 / self.params.online.live_pose_rate_hz)
+        if fresh or held:
+            self._last_rope_stamp, self._last_remembered = rope.stamp, t
             self.rope(t_ns, rope)
         if t - self._last_pose >= 1.0 / self.params.online.live_pose_rate_hz:
             self._last_pose = t
