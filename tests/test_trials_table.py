@@ -506,6 +506,7 @@ def test_manifest_headers_and_row_lengths(tmp_path):
              r"m\.csv' row 2 \(line 3\): 3 fields, the header has 2 \('log' or 'participant'\)"),
             ("log,participant,rope\nt1.bag,P1\n", r"row 1 \(line 2\): 2 fields, the header has 3"),
             ("log,Log\nt1,t2\n", r"column\(s\) 'log' named twice in the header"),
+            ("log;participant\nt1;P1\n", r"no 'log' column .*; the manifest is comma-separated, not ';'"),
             ("log,start_s,end_s,outcome\nx,1.5,1.5,success\n",
              r"row 1 \(line 2\): a success needs end_s after start_s \(got 1\.5 and 1\.5")]:
         p.write_text(text)

@@ -416,7 +416,9 @@ class Manifest:
         if "log" not in header:
             raise InputError(f"manifest {str(p)!r} has no 'log' column (one row per log: log, "
                              f"participant, expertise, rope, mode, trial, ...); its columns are "
-                             f"{format_choices(header) if header else '(none)'}")
+                             f"{format_choices(header) if header else '(none)'}"
+                             + ("; the manifest is comma-separated, not ';'" if len(header) == 1
+                                and ";" in header[0] else ""))
         raw = []
         for i, fields in enumerate(lines[1:], start=1):
             if len(fields) != len(header):
