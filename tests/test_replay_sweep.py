@@ -171,3 +171,18 @@ def test_batch_sweeps_each_trial_once_and_keeps_per_mode_keys(tmp_path):
     assert sorted(again.skipped) == ["a.pt", "a.va", "b.pt", "b.va"]
     assert sorted(again.replayed) == ["a.sa-cbf", "b.sa-cbf"]
     assert timing(out, "a.sa-cbf")["perception_cache"]["used"] is True
+
+
+def test_a_worker_error_is_raised_here_and_the_pool_stays_usable(tmp_path):
+    bad = write_synthetic_log(tmp_path / "bad.bag", "bag", seconds=0.3, color_encoding="mono8").path
+    errors = []
+    for workers in (1, 2):
+        with pytest.raises(Exception) as info:
+            replay_trial(bad, tmp_path / f"out{workers}", mode="pt", perception_workers=workers)
+        errors.append((type(info.value), str(info.value)))
+    assert errors[0] == errors[1] and "mono8" in errors[0][1]
+    assert not list((tmp_path / "out2").glob("*"))  # no partial outputs
+    good = write_synthetic_log(tmp_path / "good.bag", "bag", seconds=0.3, seed=4).path
+    replay_trial(good, tmp_path / "ref", mode="pt")
+    replay_trial(good, tmp_path / "again", mode="pt", perception_workers=2)  # results of 'bad' dropped
+    assert outputs(tmp_path / "again", "good") == outputs(tmp_path / "ref", "good")
