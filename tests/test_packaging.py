@@ -196,8 +196,9 @@ def test_cli_replay_without_libusb_prints_one_line(tmp_path):
     from assistdlo.ropes import data_dir
 
     cli = str(Path(sys.executable).with_name("assistdlo"))
+    # --no-cache: a cached replay would not need open3d at all
     res = subprocess.run([cli, "replay", str(data_dir() / "samples" / "sample_trial.bag"),
-                          "--out", str(tmp_path / "out")],
+                          "--no-cache", "--out", str(tmp_path / "out")],
                          env=_env_with_stub(tmp_path), capture_output=True, text=True, timeout=300)
     assert res.returncode == 2, res.stdout + res.stderr
     assert "Traceback" not in res.stderr
