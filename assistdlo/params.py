@@ -1020,6 +1020,12 @@ class ReplayParams:
         "busy while assistance runs; each is one encoded colour + depth image in memory)",
         ge=1,
     )
+    cache_max_mb: float = P(
+        2048.0, "MB", "ours",
+        "size limit of the perception cache folder: after a write, the least recently used "
+        "entries beyond it are removed (0 = no limit)",
+        ge=0,
+    )
     scene_rate_hz: float = P(
         10.0, "Hz", "ours",
         "rate of ghost-target SceneUpdates in the output MCAP: the perception rate, enough "

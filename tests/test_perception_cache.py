@@ -172,3 +172,21 @@ def test_a_change_to_the_perception_code_is_a_new_key(monkeypatch):
     assert base["code_sha256"] == pc.code_sha256() and len(base["code_sha256"]) == 64
     monkeypatch.setattr(pc, "code_sha256", lambda: "0" * 64)  # as after editing perception/trace.py
     assert cache_key(["a" * 64], PARAMS, TOPICS, None)["key_sha256"] != base["key_sha256"]
+
+
+def test_the_least_recently_used_entries_go_beyond_the_size_limit(tmp_path):
+    import os
+
+    from assistdlo.io.perception_cache import prune_cache
+
+    keys = [cache_key([c * 64], PARAMS, TOPICS, None) for c in "abcd"]
+    paths = [save_record(PerceptionRecord(k), tmp_path) for k in keys]
+    for i, p in enumerate(paths):
+        os.utime(p, (1000.0 + i, 1000.0 + i))  # a oldest ... d newest
+    assert load_record(keys[0], tmp_path) is not None  # a hit makes 'a' the most recent
+    size = paths[0].stat().st_size
+    assert prune_cache(tmp_path, 0, keep=None) == []  # 0 = no limit
+    removed = prune_cache(tmp_path, 2.5 * size, keep=paths[1])
+    assert removed == [paths[2], paths[3]]  # oldest first; b is kept; a was just read
+    assert paths[0].exists() and paths[1].exists()  # just used, and the one kept
+    assert sum(p.stat().st_size for p in tmp_path.glob("*.parquet")) <= 2.5 * size

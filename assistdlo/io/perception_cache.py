@@ -36,6 +36,7 @@ file says why).
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import json
@@ -68,6 +69,7 @@ __all__ = [
     "digest",
     "load_record",
     "prompts_sha256",
+    "prune_cache",
     "save_record",
 ]
 
@@ -392,11 +394,46 @@ def save_record(record: PerceptionRecord, folder: str | Path | None = None) -> P
     return path
 
 
+def prune_cache(folder: str | Path | None, max_bytes: float, keep: Path | None = None) -> list[Path]:
+    """Remove the least recently used entries until the folder holds at most ``max_bytes``.
+
+    ``keep`` (the entry just written) is never removed; ``max_bytes <= 0`` removes nothing.
+    A hit refreshes an entry's modification time, so "used" counts reads too. An
+    entry that another process removes first, or reads while it goes, is a miss there.
+    Returns the removed files.
+    """
+    if max_bytes <= 0:
+        return []
+    entries = []
+    for p in Path(folder if folder is not None else cache_dir()).glob("perception-*.parquet"):
+        try:
+            st = p.stat()
+        except OSError:
+            continue
+        entries.append((st.st_mtime, p.name, p, st.st_size))
+    total = sum(e[3] for e in entries)
+    removed = []
+    for _, _, p, size in sorted(entries):
+        if total <= max_bytes:
+            break
+        if keep is not None and p == keep:
+            continue
+        try:
+            p.unlink()
+        except OSError:
+            continue
+        total -= size
+        removed.append(p)
+    return removed
+
+
 def load_record(key: dict[str, Any], folder: str | Path | None = None) -> PerceptionRecord | None:
     """The cached record of ``key``, or None (absent, unreadable, or another key)."""
     path = cache_path(key, folder)
     if not path.is_file():
         return None
+    with contextlib.suppress(OSError):
+        os.utime(path)  # recently used (see prune_cache)
     import pyarrow as pa
     import pyarrow.parquet as pq
 

@@ -36,6 +36,7 @@ from assistdlo.io.perception_cache import (
     cache_path,
     content_sha256,
     load_record,
+    prune_cache,
     save_record,
 )
 from assistdlo.io.topics import default_topic_map
@@ -192,8 +193,11 @@ class PerceptionSource:
         rec.image_messages = log.image_messages
         rec.states = dict(self.fusion.recorded)
         try:
-            save_record(rec, self.folder)
+            path = save_record(rec, self.folder)
             self.cache_info["written"] = True
+            removed = prune_cache(self.folder, self.params.replay.cache_max_mb * 1e6, keep=path)
+            if removed:
+                self.cache_info["evicted"] = len(removed)
         except (OSError, AssistDLOError) as err:
             self.cache_info.update(written=False, error=f"{type(err).__name__}: {err}")
 
