@@ -153,14 +153,16 @@ def test_proficiency_components_by_hand():
     # at 5 mm/s it is also hesitation, all of it
     est = ProficiencyEstimator(PARAMS)
     far = TARGET + np.array([0.0, 0.0, 1.0])
-    _feed(est, lambda t: far + np.array([0.005 * t, 0.0, 0.0]), 5.0)
+    _feed(est, lambda t: far + np.array([0.005 * t, 0.0, 0.0]), 9.5)
     c = est.components()
-    # hesitation counts from the first 2 cm of path (after 4 s at 5 mm/s): all of that second
+    # the approach is under way after the first 2 cm (4 s at 5 mm/s): the window (4.5, 9.5] s
+    # holds 2.5 cm of path, none of it gained, all of it slower than 1 cm/s
     assert c["efficiency"] == pytest.approx(1.0, abs=1e-3) and c["hesitation"] == pytest.approx(1.0)
-    # a resting (idle) hand never starts an approach: no hesitation evidence at all
+    # a resting (idle) hand never starts an approach, however long it trembles (1 mm at 8 Hz
+    # for 20 s: 8 cm of path, never 2 cm from where it rests): no efficiency or hesitation evidence
     idle = ProficiencyEstimator(PARAMS)
-    _feed(idle, lambda t: far, 5.0)
-    assert idle.components()["hesitation"] is None
+    _feed(idle, lambda t: far + 0.001 * math.sin(2 * math.pi * 8.0 * t), 20.0)
+    assert idle.components()["hesitation"] is None and idle.components()["efficiency"] is None
 
 
 def _ema_gain(z_inv: complex, tau: float) -> complex:

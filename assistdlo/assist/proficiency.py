@@ -5,14 +5,18 @@ state and the intent target into a *struggle score* in [0, 1] (0: proficient,
 1: struggling). Five signals, each scored in [0, 1] over the last
 ``adaptive.window_s`` seconds of human input:
 
+Efficiency and hesitation count only while an approach is under way: once the
+hand is ``min_path_m`` from where it was at the start or the last release (a
+displacement, so tremor never adds up to one), so a resting idle arm gives no
+evidence either way.
+
 * **approach-path efficiency** (phases approach and grasp): distance gained
   towards the current target divided by the path length travelled (of the
   jitter-filtered velocity, see tremor), scored ``1 - efficiency``; neutral
   (left out) under ``min_path_m`` of path;
 * **hesitation**: the share of approach time (outside ``grasp_radius_m`` of the
-  target, once the hand has moved ``min_path_m`` since the last release, so a
-  resting idle arm does not count) with the hand speed, low-passed with time
-  constant ``hesitation_lowpass_s``, under ``hesitation_speed_m_per_s``;
+  target) with the hand speed, low-passed with time constant
+  ``hesitation_lowpass_s``, under ``hesitation_speed_m_per_s``;
 * **depth overshoot**: entries of the hand deeper than ``overshoot_depth_m``
   below the target point (re-armed once the hand is back above the target
   point, so tremor at the threshold counts once), per ``events_ref``;
@@ -83,7 +87,8 @@ class ProficiencyEstimator:
         self._closed_at: float | None = None  # stamp the gripper closed (None: open)
         self._closed_missed = False
         self._aim: list[float] | None = None  # the last target while the gripper was open
-        self._travelled = 0.0  # approach path since the start or the last release, m
+        self._anchor: list[float] | None = None  # the hand at the start or the last release
+        self._underway = False  # the hand has left the anchor by min_path_m since
 
     def update(self, stamp: float, x_h: list[float], gripper_closed: bool,
                target: list[float] | None, near_target: bool, x_robot: list[float] | None = None) -> None:
@@ -107,7 +112,7 @@ class ProficiencyEstimator:
         a = self.a
         if target is not None:
             self._aim = target
-        self._gripper(stamp, gripper_closed, x_h if x_robot is None else x_robot)
+        self._gripper(stamp, gripper_closed, x_h if x_robot is None else x_robot, x_h)
         if target is not None:
             # an entry deeper than overshoot_depth below the target; re-armed back above the target
             z_ref = target[2]
@@ -135,16 +140,22 @@ class ProficiencyEstimator:
         tremor = (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]) * dt
         path = progress = approach = hesitation = 0.0
         if target is not None and not gripper_closed:
-            path = math.sqrt(fast[0] * fast[0] + fast[1] * fast[1] + fast[2] * fast[2]) * dt
-            progress = math.dist(p, target) - math.dist(x_h, target)
-            self._travelled += path
-            # an approach is under way once the hand has moved min_path_m since the last release:
-            # a hand resting at its start pose (the idle arm) is not hesitating
-            if not near_target and self._travelled >= a.min_path_m:
-                approach = dt
-                # the low-passed speed: a trembling hand that makes no headway still hesitates
-                if math.sqrt(slow[0] * slow[0] + slow[1] * slow[1] + slow[2] * slow[2]) < a.hesitation_speed_m_per_s:
-                    hesitation = dt
+            speed_slow = math.sqrt(slow[0] * slow[0] + slow[1] * slow[1] + slow[2] * slow[2])
+            # an approach is under way once the hand is min_path_m from where it was at the start
+            # or the last release (a displacement, so tremor never adds up to one): a hand resting
+            # at its start pose (the idle arm) neither hesitates nor travels inefficiently
+            if self._anchor is None:
+                self._anchor = x_h
+            if not self._underway:
+                self._underway = math.dist(x_h, self._anchor) >= a.min_path_m
+            if self._underway:
+                path = math.sqrt(fast[0] * fast[0] + fast[1] * fast[1] + fast[2] * fast[2]) * dt
+                progress = math.dist(p, target) - math.dist(x_h, target)
+                if not near_target:
+                    approach = dt
+                    # the low-passed speed: a trembling hand that makes no headway still hesitates
+                    if speed_slow < a.hesitation_speed_m_per_s:
+                        hesitation = dt
         sample = (stamp, dt, path, progress, approach, hesitation, tremor)
         self._samples.append(sample)
         s = self._sums
@@ -152,7 +163,7 @@ class ProficiencyEstimator:
             s[i] += sample[i + 1]
         self._expire(stamp)
 
-    def _gripper(self, stamp: float, closed: bool, x_grip: list[float]) -> None:
+    def _gripper(self, stamp: float, closed: bool, x_grip: list[float], x_h: list[float]) -> None:
         """Failed grasps: closing far from the last aim, or releasing within ``failed_grasp_s``."""
         if closed and self._closed_at is None:
             self._closed_at = stamp
@@ -164,7 +175,7 @@ class ProficiencyEstimator:
             if not self._closed_missed and stamp - self._closed_at < self.a.failed_grasp_s:
                 self._failed.append(stamp)
             self._closed_at = None
-            self._travelled = 0.0
+            self._anchor, self._underway = x_h, False
 
     def _expire(self, now: float) -> None:
         start = now - self.a.window_s
