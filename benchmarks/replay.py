@@ -209,6 +209,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--quick", action="store_true", help="short generated bags (4 s, 6 s), to try the script")
+    ap.add_argument("--blocks", default="sample,cli,realistic,perception",
+                    help="comma-separated blocks to run (default: all): sample, cli, realistic, perception")
     args = ap.parse_args()
     from assistdlo.params import load_params
 
@@ -216,11 +218,16 @@ def main() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="assistdlo_bench_"))
     print(f"replay benchmark: {os.cpu_count()} CPUs, {load()}; baseline = uncached single-process "
           "sa-cbf replay of the same log in this run")
+    blocks = {b.strip() for b in args.blocks.split(",")}
     try:
-        sample_blocks(tmp, args.reps, params)
-        cli_block(tmp, args.reps, 4.0 if args.quick else 40.0)
-        realistic_block(tmp, args.reps, 6.0 if args.quick else 30.0, params)
-        perception_block(3 if args.quick else 5)
+        if "sample" in blocks:
+            sample_blocks(tmp, args.reps, params)
+        if "cli" in blocks:
+            cli_block(tmp, args.reps, 4.0 if args.quick else 40.0)
+        if "realistic" in blocks:
+            realistic_block(tmp, args.reps, 6.0 if args.quick else 30.0, params)
+        if "perception" in blocks:
+            perception_block(3 if args.quick else 5)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     print(f"\ntargets ({load()}):")
