@@ -30,6 +30,8 @@ from assistdlo.study.design import StudyDesign, load_design
 
 __all__ = ["directions", "make_report", "summary_tables"]
 
+_IMPLAUSIBLE_M = 1.2  # m: farther than the table's width (a rope that fell off it)
+
 _DISCLAIMER = (
     "**These are simulated participants**, not people: a planning operator model with "
     "per-participant skills drawn from assumed group distributions, in a MuJoCo rope "
@@ -115,6 +117,10 @@ def _sign(x: float, tol: float) -> str:
     return "higher" if x > tol else "lower" if x < -tol else "same"
 
 
+def _agree(sim: str, paper: str) -> str:
+    return "n/a" if "n/a" in (sim, paper) else "yes" if sim == paper else "no"
+
+
 def directions(table: pd.DataFrame, published: dict[str, Any], reference: str = "PT") -> pd.DataFrame:
     """Direction of each effect vs ``reference`` (and between groups and ropes), simulated vs paper."""
     pub_s = {m: v["rate_pct"] / 100 for m, v in published["success_by_mode_all"].items() if isinstance(v, dict)}
@@ -131,7 +137,7 @@ def directions(table: pd.DataFrame, published: dict[str, Any], reference: str = 
             rows.append({"effect": f"{what}: {m} vs {reference}", "simulated": s, "paper": p,
                          "simulated_value": f"{sim_d[m]:.3g} vs {sim_d[reference]:.3g}",
                          "paper_value": f"{pub[m]:.3g} vs {pub[reference]:.3g}" if p != "n/a" else "",
-                         "agrees": "yes" if s == p else ("n/a" if "n/a" in (s, p) else "no")})
+                         "agrees": _agree(s, p)})
     nv = published.get("naive", {}).get("success_rate_pct", {})
     cell = table[(table.rope == "all") & (table["mode"] != "all") & (table.expertise == "naive")].set_index("mode")
     if "SA-CBF" in cell.index and reference in cell.index and "SA-CBF" in nv and reference in nv:
@@ -140,7 +146,7 @@ def directions(table: pd.DataFrame, published: dict[str, Any], reference: str = 
         rows.append({"effect": f"naive success rate: SA-CBF vs {reference}", "simulated": s, "paper": p,
                      "simulated_value": f"{cell.success_rate['SA-CBF']:.3g} vs {cell.success_rate[reference]:.3g}",
                      "paper_value": f"{nv['SA-CBF'] / 100:.3g} vs {nv[reference] / 100:.3g}",
-                     "agrees": "yes" if s == p else "no"})
+                     "agrees": _agree(s, p)})
     grp = table[(table["mode"] == "all") & (table.rope == "all") & (table.expertise != "all")].set_index("expertise")
     if {"naive", "expert"} <= set(grp.index):
         n_ok = sum(published["naive"]["success_counts_of_48"].values())
@@ -153,7 +159,7 @@ def directions(table: pd.DataFrame, published: dict[str, Any], reference: str = 
         p = _sign(pe - pn, 1e-9)
         rows.append({"effect": "success rate: expert vs naive", "simulated": s, "paper": p,
                      "simulated_value": f"{grp.success_rate['expert']:.3g} vs {grp.success_rate['naive']:.3g}",
-                     "paper_value": f"{pe:.3g} vs {pn:.3g} (derived counts)", "agrees": "yes" if s == p else "no"})
+                     "paper_value": f"{pe:.3g} vs {pn:.3g} (derived counts)", "agrees": _agree(s, p)})
     rp = table[(table["mode"] == "all") & (table.expertise == "all") & (table.rope != "all")].set_index("rope")
     br = published.get("by_rope_all", {})
     if {"Blue", "Green"} <= set(rp.index) and {"Blue", "Green"} <= set(br):
@@ -163,7 +169,7 @@ def directions(table: pd.DataFrame, published: dict[str, Any], reference: str = 
             rows.append({"effect": f"{what}: Blue vs Green", "simulated": s, "paper": p,
                          "simulated_value": f"{rp[col]['Blue']:.3g} vs {rp[col]['Green']:.3g}",
                          "paper_value": f"{br['Blue'][key]:.3g} vs {br['Green'][key]:.3g}",
-                         "agrees": "yes" if s == p else "no"})
+                         "agrees": _agree(s, p)})
     return pd.DataFrame(rows, columns=["effect", "simulated", "paper", "simulated_value", "paper_value", "agrees"])
 
 
@@ -175,8 +181,9 @@ def _figures(trials: pd.DataFrame, out: Path, modes: list[str]) -> list[str]:
 
     made = []
     fig, ax = plt.subplots(figsize=(5.5, 3.2))
-    data = [pd.to_numeric(trials.loc[trials["mode"] == m, "disturbance_max_m"], errors="coerce").dropna() * 1000
-            for m in modes]
+    d = pd.to_numeric(trials["disturbance_max_m"], errors="coerce")
+    d = d.where(d <= _IMPLAUSIBLE_M)
+    data = [d[trials["mode"] == m].dropna() * 1000 for m in modes]
     ax.boxplot(data, showfliers=True)
     for i, d in enumerate(data, start=1):
         ax.plot(np.full(len(d), i) + np.linspace(-0.12, 0.12, len(d)), d, "k.", ms=3, alpha=0.6)
@@ -260,9 +267,13 @@ def make_report(runs: str | Path, out_dir: str | Path, *, design_path: str | Pat
     modes = _conditions(design)
     table = summary_tables(trials)
     atomic_write_text(out / "tables.csv", table.to_csv(index=False))
-    dist = (trials.assign(d=pd.to_numeric(trials["disturbance_max_m"], errors="coerce"))
-            .groupby("mode", sort=False)["d"].agg(["count", "mean", "median", "max"]).reindex(modes).reset_index())
-    dist.columns = ["mode", "trials", "mean_m", "median_m", "max_m"]
+    d = pd.to_numeric(trials["disturbance_max_m"], errors="coerce")
+    # a rope point moving farther than the table is wide left the table (the physics lost it): such
+    # a trial's disturbance is not a measurement; counted and left out of the statistics
+    lost = d > _IMPLAUSIBLE_M
+    dist = (trials.assign(d=d.where(~lost), lost=lost).groupby("mode", sort=False)
+            .agg(trials=("d", "size"), implausible=("lost", "sum"), mean_m=("d", "mean"),
+                 median_m=("d", "median"), max_m=("d", "max")).reindex(modes).reset_index())
     atomic_write_text(out / "disturbance.csv", dist.to_csv(index=False))
     dirs = directions(table, load_published(), reference=modes[0])
     atomic_write_text(out / "directions.csv", dirs.to_csv(index=False))
@@ -310,7 +321,9 @@ def _markdown(design: StudyDesign, trials: pd.DataFrame, table: pd.DataFrame, di
         "",
         "Per trial, the largest displacement of rope points farther than "
         f"{ins.neighbourhood_m * 1000:g} mm from the aimed grasp point during each grasp's approach "
-        "(move start to gripper closing), relative to where they lay at the move's start.",
+        "(move start to gripper closing), relative to where they lay at the move's start. "
+        f"`implausible`: trials where a rope point moved more than {_IMPLAUSIBLE_M:g} m (the rope "
+        "left the table: a simulation failure), left out of the statistics.",
         "",
         _md_table(dist),
         "",
