@@ -10,6 +10,10 @@ and each frame's result is taken when the event loop reaches that frame, so
 results join the other events in log order and the outputs are byte-identical
 to a single-process replay.
 
+Each worker runs OpenCV single-threaded (``cv2.setNumThreads(1)``): the
+workers are the parallelism, and OpenCV's own thread pool in each of them
+would oversubscribe the cores (the results do not depend on it).
+
 The pool is warm: started once per process (``forkserver``, with the
 perception stack preloaded in the server, so each worker starts in
 milliseconds) and reused by every later replay in that process; open3d is not
@@ -39,10 +43,13 @@ _PRELOAD = ("assistdlo.perception.pipeline", "assistdlo.io.trial", "assistdlo.io
 
 def _worker(inbox: Any, outbox: Any) -> None:
     """A worker's loop: ``('trial', params, {camera: segmenter})``, ``('frame', EncodedFrame)``, ``None``."""
+    import cv2
+
     from assistdlo.io.procs import set_parent_death_signal
     from assistdlo.perception.pipeline import CameraPipeline
 
     set_parent_death_signal()
+    cv2.setNumThreads(1)  # the pool is the parallelism: one OpenCV thread per worker, no oversubscription
     pipes: dict[str, CameraPipeline] = {}
     depth_scale, trial = 0.001, 0
     while True:
