@@ -37,7 +37,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from assistdlo.assist.modes import MODES
+from assistdlo.assist.modes import ALL_MODES
 from assistdlo.errors import InputError, format_choices
 from assistdlo.params import Params, load_params
 
@@ -48,9 +48,9 @@ def _switch(text: str) -> tuple[float, str]:
         when = float(t)
     except ValueError:
         when = float("nan")
-    if not sep or mode not in MODES or not when >= 0:
+    if not sep or mode not in ALL_MODES or not when >= 0:
         raise argparse.ArgumentTypeError(
-            f"--switch must be SECONDS:MODE with MODE {format_choices(MODES)}, got {text!r}")
+            f"--switch must be SECONDS:MODE with MODE {format_choices(ALL_MODES)}, got {text!r}")
     return when, mode
 
 
@@ -60,7 +60,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     where = p.add_mutually_exclusive_group(required=True)
     where.add_argument("--sim", action="store_true", help="the embedded MuJoCo simulator")
     where.add_argument("--ros", action="store_true", help="a ROS 1 robot (rospy node)")
-    p.add_argument("--mode", default="sa-cbf", choices=MODES, help="initial assistance mode")
+    p.add_argument("--mode", default="sa-cbf", choices=ALL_MODES, help="initial assistance mode")
     p.add_argument("--switch", type=_switch, action="append", default=[], metavar="T:MODE",
                    help="switch mode at T seconds (repeatable)")
     p.add_argument("--duration", type=float, default=30.0, metavar="S", help="session length (s)")

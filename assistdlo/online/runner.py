@@ -54,7 +54,7 @@ from typing import Any
 
 import numpy as np
 
-from assistdlo.assist.modes import MODES
+from assistdlo.assist.modes import ALL_MODES
 from assistdlo.assist.safety import WorkspaceBox
 from assistdlo.errors import InputError, format_choices
 from assistdlo.online.interface import HumanInput, RobotInterface
@@ -106,7 +106,7 @@ class Runner:
     robot : RobotInterface
     params : Params
     mode : str
-        Initial mode, one of ``MODES``; :meth:`set_mode` switches at run time.
+        Initial mode, one of ``ALL_MODES`` (the four modes and ``adaptive``); :meth:`set_mode` switches at run time.
     core : AssistLoop, optional
         The assistance core (default :func:`make_core`).
     pipelines : dict[str, CameraPipeline], optional
@@ -162,8 +162,8 @@ class Runner:
 
     @staticmethod
     def _check_mode(mode: str) -> None:
-        if mode not in MODES:
-            raise InputError(f"mode must be {format_choices(MODES)}, got {mode!r}")
+        if mode not in ALL_MODES:
+            raise InputError(f"mode must be {format_choices(ALL_MODES)}, got {mode!r}")
 
     # ------------------------------------------------------------------ control
     def set_mode(self, mode: str) -> None:
