@@ -121,11 +121,19 @@ def test_unsupported_encoding(tmp_path):
 
 
 def test_non_monotonic_stamps(tmp_path):
+    # issue 16: stamps that run backwards are counted per topic with a warning; --strict refuses them
+    from assistdlo.io.audit import DataWarning
+
     path = tmp_path / "backwards.mcap"
     write_synthetic_log(path, "mcap", seconds=0.3, reverse_pose_stamps=True)
-    with pytest.raises(BagFormatError, match=r"backwards.mcap: non-monotonic header stamps on topic "
-                       r"'/vr/left/pose'"):
-        _events(path)
+    with pytest.warns(DataWarning, match=r"topic '/vr/left/pose': \d+ non-monotonic header stamps"):
+        with TrialLog(path, load_params()) as log:
+            n = sum(1 for _ in log.events())
+    assert n > 0 and log.stamps.report()["/vr/left/pose"]["non_monotonic"] > 0
+    with pytest.raises(BagFormatError, match=r"backwards.mcap: topic '/vr/left/pose': \d+ non-monotonic "
+                       r"header stamps.*\(--strict\)"):
+        with TrialLog(path, load_params(), strict=True) as log:
+            sum(1 for _ in log.events())
 
 
 def test_missing_transform_names_frames_and_time(tmp_path):

@@ -2,20 +2,15 @@
 
 from __future__ import annotations
 
-import inspect
-
 import numpy as np
 import pytest
 
-import assistdlo.io.replay as replay_module
-from assistdlo.online.live_params import apply_param_event, event_text
+from assistdlo.assist.live_params import apply_param_event, event_text
 from assistdlo.online.teleop import Teleop
 from assistdlo.params import load_params
 
 OVERRIDES = {"online": {"sim_width_px": 320, "sim_height_px": 180,
                         "sim_gripper_start_height_m": 0.25, "operator_speed_m_per_s": 0.15}}
-#: io/replay.py applies parameter events (assistdlo.online.live_params.apply_param_event)
-HOOKED = "apply_param_event" in inspect.getsource(replay_module)
 
 
 def test_apply_param_event_rebuilds_the_modes_with_the_new_value():
@@ -29,9 +24,6 @@ def test_apply_param_event_rebuilds_the_modes_with_the_new_value():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(not HOOKED, strict=True,
-                   reason="io/replay.py does not apply parameter events yet (the one-line hook in "
-                          "assistdlo.online.live_params.apply_param_event's docstring)")
 def test_a_mid_run_blend_change_replays_to_the_same_commands(tmp_path):
     from assistdlo.io.replay import replay_trial
     from assistdlo.online.session import run_sim_session

@@ -64,6 +64,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--manifest", metavar="CSV",
                    help="trial metadata, one row per log: log, participant, expertise, rope, mode, "
                    "trial/order, free extra columns (wins over the logs' /trial/meta)")
+    p.add_argument("--no-verify", action="store_true",
+                   help="do not check the logs' checksums (MCAP chunk CRCs): read a damaged file anyway")
+    p.add_argument("--strict", action="store_true",
+                   help="a corrupt frame, an unusable header stamp or a missing expected stream "
+                   "(depth, camera_info, poses) is an error, not a warning")
     p.add_argument("--images", action="store_true",
                    help="add the colour frames (foxglove.CompressedImage, JPEG) to the output MCAP")
     g = p.add_argument_group("outcome of logs without /trial/events (seconds from the log's start)")
@@ -80,9 +85,24 @@ def _print_summary(s: dict, out: Path) -> None:
           f"{sum(s['frames_processed'].values())} frames, mode {s['mode']}{cf}")
     print(f"  engaged: {arms or '-'}; min barrier h: {s['min_barrier_h_m']}; "
           f"QP corrections: {s['qp_corrections']}; outcome: {s['outcome']}" + _tct(s))
+    if s.get("barrier"):
+        print(f"  barrier: {_barrier_line(s['barrier'])}")
+    if s.get("frames_corrupt"):
+        print(f"  corrupt frames skipped: {s['frames_corrupt']}")
     for w in s.get("warnings", []):
         print(f"  warning: {w}", file=sys.stderr)
     print(f"  -> {out / s['outputs']['mcap']} (open in Foxglove), {out / (s['name'] + '.summary.json')}")
+
+
+def _barrier_line(b: dict) -> str:
+    """The barrier accounting in one line: commands below -tolerance per cause, time, min h."""
+    lv = b["last_valid"]
+    causes = ", ".join(f"{c} {v['n_below']} ({v['time_below_s']:.2f} s, min {1e3 * v['min_h_m']:.1f} mm)"
+                       for c, v in lv["by_cause"].items() if v["n_below"])
+    mn = "-" if lv["min_h_m"] is None else f"{1e3 * lv['min_h_m']:.1f} mm"
+    return (f"{lv['n_below']} of {b['commands']} commands below -{1e3 * b['tolerance_m']:.2f} mm "
+            f"for {lv['time_below_s']:.2f} s (min h {mn}, against the last valid barrier)"
+            + (f": {causes}" if causes else ""))
 
 
 def _tct(s: dict) -> str:
@@ -107,6 +127,9 @@ def _outcome(args: argparse.Namespace) -> dict | None:
             raise InputError(f"{flag} must be a finite number of seconds >= 0, got {v!r}")
     if args.end is not None and args.end < args.start:
         raise InputError(f"--end {args.end} is before --start {args.start}")
+    if args.outcome == "success" and not args.end > args.start:
+        raise InputError(f"--outcome success needs --end after --start (got --start {args.start}, "
+                         f"--end {args.end}: a completion time of 0 s)")
     return {"start_s": args.start, "end_s": args.end, "outcome": args.outcome, "source": "command line"}
 
 
@@ -155,7 +178,8 @@ def run(args: argparse.Namespace) -> int:
         summaries = replay_sweep(log, out, modes=modes, params=params, topic_map=tm, prompts=args.prompts,
                                  names=[output_name(log, m) for m in modes], meta=meta, meta_source=source,
                                  outcome=outcome, images=args.images, progress=sys.stderr.isatty(),
-                                 keys=keys, cache=cache, perception_workers=pworkers)
+                                 keys=keys, cache=cache, perception_workers=pworkers,
+                                 verify=not args.no_verify, strict=args.strict)
         for s in summaries:
             _print_summary(s, out)
         return 0
@@ -164,7 +188,8 @@ def run(args: argparse.Namespace) -> int:
     res = replay_batch(trials, out, mode=modes, params=params, workers=workers,
                        dask=args.dask, resume=not args.force, progress=True, topic_map=tm,
                        prompts=args.prompts, manifest=manifest, roots=args.inputs,
-                       outcome=outcome, images=args.images, cache=cache, perception_workers=pworkers)
+                       outcome=outcome, images=args.images, cache=cache, perception_workers=pworkers,
+                       verify=not args.no_verify, strict=args.strict)
     print(f"{len(trials)} trials: {len(res.replayed)} replayed, {len(res.skipped)} up to date, "
           f"{len(res.failed)} failed -> {res.index}")
     _report_manifest(res)

@@ -43,10 +43,12 @@ from typing import Any
 
 import numpy as np
 
+from assistdlo.assist.live_params import apply_param_event
 from assistdlo.assist.loop import AssistLoop
 from assistdlo.assist.modes import ALL_MODES, MODES
 from assistdlo.errors import InputError, MissingTopicError, format_choices
 from assistdlo.files import atomic_path
+from assistdlo.io.barrier_audit import BarrierAudit
 from assistdlo.io.foxglove_out import ReplayMcapWriter
 from assistdlo.io.perception_cache import Perceived
 from assistdlo.io.perception_source import PerceptionSource
@@ -183,7 +185,8 @@ def replay_trial(paths: str | Path | Sequence[str | Path], out_dir: str | Path, 
                  meta_source: str = "manifest", outcome: dict[str, Any] | None = None,
                  images: bool = False, progress: bool = False,
                  key: dict[str, Any] | None = None, cache: str = "off",
-                 cache_folder: str | Path | None = None, perception_workers: int = 1) -> dict[str, Any]:
+                 cache_folder: str | Path | None = None, perception_workers: int = 1,
+                 verify: bool = True, strict: bool = False) -> dict[str, Any]:
     """Replay one trial and write its outputs; returns the summary dict.
 
     Parameters
@@ -223,6 +226,11 @@ def replay_trial(paths: str | Path | Sequence[str | Path], out_dir: str | Path, 
     perception_workers : int
         Processes that decode and perceive frames (1: in this process); the
         outputs are byte-identical (:mod:`assistdlo.io.perception_pool`).
+    verify : bool
+        Check the logs' checksums (MCAP chunk CRCs); False is ``--no-verify``.
+    strict : bool
+        Corrupt frames, unusable stamps and missing expected streams are errors,
+        not warnings (``--strict``).
 
     Raises
     ------
@@ -236,7 +244,7 @@ def replay_trial(paths: str | Path | Sequence[str | Path], out_dir: str | Path, 
                         prompts=prompts, names=None if name is None else [name], meta=meta,
                         meta_source=meta_source, outcome=outcome, images=images, progress=progress,
                         keys=None if key is None else [key], cache=cache, cache_folder=cache_folder,
-                        perception_workers=perception_workers)[0]
+                        perception_workers=perception_workers, verify=verify, strict=strict)[0]
 
 
 def replay_sweep(paths: str | Path | Sequence[str | Path], out_dir: str | Path, *,
@@ -247,7 +255,8 @@ def replay_sweep(paths: str | Path | Sequence[str | Path], out_dir: str | Path, 
                  images: bool = False, progress: bool = False,
                  keys: Sequence[dict[str, Any] | None] | None = None, cache: str = "off",
                  cache_folder: str | Path | None = None,
-                 perception_workers: int = 1) -> list[dict[str, Any]]:
+                 perception_workers: int = 1, verify: bool = True,
+                 strict: bool = False) -> list[dict[str, Any]]:
     """Replay one trial under several modes in one pass; returns one summary per mode.
 
     The log is read and perceived once; one :class:`~assistdlo.assist.loop.AssistLoop`
@@ -276,7 +285,7 @@ def replay_sweep(paths: str | Path | Sequence[str | Path], out_dir: str | Path, 
                          f"names, {len(keys)} keys")
     prompts = prompts if prompts is not None else default_prompts(paths[0])
     opts = _Options(modes, topic_map, prompts, dict(meta or {}), meta_source, outcome, images,
-                    progress, keys, cache, cache_folder, perception_workers)
+                    progress, keys, cache, cache_folder, perception_workers, bool(verify), bool(strict))
     wall0 = time.perf_counter()
     outs = [output_paths(out_dir, n) for n in names]
     # every output goes to a temporary file first; on success they are renamed (per
@@ -309,6 +318,8 @@ class _Options:
     cache: str = "off"
     cache_folder: str | Path | None = None
     perception_workers: int = 1
+    verify: bool = True
+    strict: bool = False
 
 
 def _write(path: Path, text: str) -> None:
@@ -370,6 +381,7 @@ class _ModeRun:
     loop: AssistLoop
     stats: ReplayStats
     out: ReplayMcapWriter
+    barrier: BarrierAudit
     commanded: dict[str, Pose] = field(default_factory=dict)
     targets: dict[str, Pose | None] = field(default_factory=dict)
     last_scene: float = -np.inf
@@ -415,7 +427,7 @@ def _mode_context(log: TrialLog, mode: str, meta: dict[str, Any], opts: _Options
 
 def _replay(paths: list[Path], tmp_mcaps: list[Path], outs: list[TrialOutputs], names: list[str],
             params: Params, opts: _Options) -> list[tuple[dict[str, Any], dict[str, Any]]]:
-    with TrialLog(paths, params, opts.topic_map) as log, contextlib.ExitStack() as writers:
+    with TrialLog(paths, params, opts.topic_map, verify=opts.verify, strict=opts.strict) as log, contextlib.ExitStack() as writers:
         tm = log.tm
         meta, sources = _trial_meta(log, opts)
         contexts = [_mode_context(log, m, meta, opts) for m in opts.modes]
@@ -430,18 +442,24 @@ def _replay(paths: list[Path], tmp_mcaps: list[Path], outs: list[TrialOutputs], 
             stats = ReplayStats(params)
             stats.modes = list(log.modes)
             out = writers.enter_context(ReplayMcapWriter(tmp, tm.world_frame, atomic=False))
-            runs.append(_ModeRun(mode, loop, stats, out))
+            runs.append(_ModeRun(mode, loop, stats, out, BarrierAudit(params)))
         label = names[0] if len(names) == 1 else f"{trial_name(paths[0])} x {len(names)} modes"
         with _progress(opts.progress, label, log.counts) as advance:
             _run(log, runs, source, params, opts.images, advance)
         t_first, t_last = source.time_range(log)
         messages_read = source.messages_read(log)
         source.finish(log)
+        audit = _log_audit(log)
     results = []
     duration = float(t_last - t_first)
+    _check_override(contexts[0][4], duration, log.name)
     for run, o, name, key, (_, recorded, counterfactual, warnings, override) in zip(
             runs, outs, names, opts.keys, contexts, strict=True):
         stats = run.stats
+        warnings = warnings + audit["warnings"]
+        if override and stats.events:
+            warnings.append(f"{override['source']} replaces the {len(stats.events)} recorded trial "
+                            f"event(s) on {log.tm.events!r}: the outcome is the given one, not the log's")
         if stats.observations and stats.empty_observations == stats.observations:
             warnings.append(f"all {stats.observations} observations were empty (no rope found): check "
                             "the depth stream and the prompts")
@@ -454,11 +472,45 @@ def _replay(paths: list[Path], tmp_mcaps: list[Path], outs: list[TrialOutputs], 
             trial=trial_name(paths[0]), name=name, meta=meta, meta_sources=sources, recorded_mode=recorded,
             counterfactual=counterfactual,
             outcome_source=(override or {}).get("source") or ("recorded events" if stats.events else None),
-            images=bool(opts.images), warnings=warnings, replay_key=key or {})
+            images=bool(opts.images), warnings=warnings, replay_key=key or {},
+            frames_corrupt=audit["frames_corrupt"], frames_corrupt_by_topic=audit["frames_corrupt_by_topic"],
+            streams_missing=audit["streams_missing"], stamps=audit["stamps"], barrier=run.barrier.report())
         timing = stats.timing(0.0, duration)
         timing.update(source.timing_info(), sweep_modes=list(opts.modes))
         results.append((summary, timing))
     return results
+
+
+def _log_audit(log: TrialLog) -> dict[str, Any]:
+    """What the log's audits found (docs/reliability.md): summary fields and warnings."""
+    # a missing depth topic is already one of _missing_streams' warnings (what it means)
+    warnings = [str(i) for i in log.stream_issues if not (i.role.endswith(" depth") and i.problem == "missing")]
+    warnings += log.stamps.problems()
+    if log.corrupt.total:
+        by = ", ".join(f"{t!r} {n}" for t, n in sorted(log.corrupt.by_topic.items()))
+        warnings.append(f"{log.corrupt.total} corrupt image message(s) skipped ({by})")
+    return {"warnings": warnings, "frames_corrupt": log.corrupt.total,
+            "frames_corrupt_by_topic": dict(sorted(log.corrupt.by_topic.items())),
+            "streams_missing": [{"role": i.role, "topic": i.topic, "problem": i.problem}
+                                for i in log.stream_issues],
+            "stamps": log.stamps.report()}
+
+
+def _check_override(override: dict[str, Any] | None, duration_s: float, where: str) -> None:
+    """A given start or end must lie within the log; a success needs end after start."""
+    if not override:
+        return
+    cli = override.get("source") == "command line"
+    for key in ("start_s", "end_s"):
+        v = override.get(key)
+        if v is not None and v > duration_s + 1e-9:
+            flag = f"--{key[:-2]}" if cli else f"{override.get('source')} column {key!r}"
+            raise InputError(f"{where}: {flag} {v:g} s is past the log's end (the log is "
+                             f"{duration_s:.3f} s long, from its first message)")
+    end = override.get("end_s")
+    if end is not None and override.get("outcome") == "success" and not end > override["start_s"]:
+        raise InputError(f"{where}: a success needs the end after the start (got start "
+                         f"{override['start_s']:g} s, end {end:g} s: a completion time of 0 s)")
 
 
 @contextlib.contextmanager
@@ -553,6 +605,7 @@ def _run(log: TrialLog, runs: list[_ModeRun], source: PerceptionSource, params: 
                 r.stats.timings["assist.step"].append(time.perf_counter() - t0)
                 r.commanded[arm] = cmd.pose
                 r.stats.command(cmd)
+                r.barrier.add(cmd, r.loop.rope_state(ev.stamp), r.loop.assist.arms[arm])
                 r.out.command(_ns(ev.stamp), cmd, ev.value)
                 r.targets[arm] = cmd.target
                 if ev.stamp - r.last_scene >= scene_dt:
@@ -569,7 +622,9 @@ def _run(log: TrialLog, runs: list[_ModeRun], source: PerceptionSource, params: 
                     r.loop.set_mode(ev.value)
         elif kind == "trial":
             for r in runs:
-                r.stats.events.append((ev.t, ev.value))
+                # a live parameter change (issue 20) applies from this stamp on; not a trial event
+                if not apply_param_event(r.loop, ev.value):
+                    r.stats.events.append((ev.t, ev.value))
 
 
 def _scene(r: _ModeRun, stamp: float, params: Params, mesh_dt: float) -> None:

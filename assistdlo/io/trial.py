@@ -27,8 +27,13 @@ and from a manifest CSV (:class:`Manifest`, one row per log), which wins.
 Colour and depth topics may be image_transport's ``<topic>/compressed``
 (``sensor_msgs/CompressedImage``: JPEG/PNG colour, 16-bit PNG depth in mm, as
 ``compressed_image_transport`` writes them) when ``<topic>`` itself is absent.
-Header stamps on image and pose topics must not decrease: a log whose stamps
-run backwards raises :class:`~assistdlo.errors.BagFormatError`.
+Header stamps on image and pose topics go through a
+:class:`~assistdlo.io.audit.StampAudit`: zero, non-monotonic and far-off stamps
+are counted per topic (:attr:`TrialLog.stamps`), and an unusable stamp is
+replaced by the receive (log) time, with a warning. Corrupt image messages are
+counted and skipped (:attr:`TrialLog.corrupt`); a ``camera_info`` whose size
+differs from its images' is an error; ``strict`` makes every such finding an
+error (docs/reliability.md).
 """
 
 from __future__ import annotations
@@ -36,6 +41,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import json
+import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,6 +52,7 @@ import numpy as np
 
 from assistdlo.errors import BagFormatError, InputError, MissingTopicError, format_choices
 from assistdlo.io import decode as D
+from assistdlo.io.audit import StampAudit, StreamIssue, audit_streams, raise_if_strict
 from assistdlo.io.readers import LogMessage, LogReader, merge_messages, open_log
 from assistdlo.io.tf import TFBuffer
 from assistdlo.io.topics import TopicMap, default_topic_map
@@ -85,10 +92,15 @@ class TrialLog:
     params : Params
         ``params.replay.tf_max_gap_s`` and ``params.sim.depth_scale_m`` are used.
     topic_map : TopicMap, optional
+    verify : bool
+        Check the logs' checksums (MCAP chunk CRCs; ``--no-verify`` turns it off).
+    strict : bool
+        A corrupt frame, an unusable stamp or a missing expected stream is an
+        error instead of a warning (``--strict``).
     """
 
     def __init__(self, paths: str | Path | Sequence[str | Path], params: Params,
-                 topic_map: TopicMap | None = None) -> None:
+                 topic_map: TopicMap | None = None, verify: bool = True, strict: bool = False) -> None:
         if isinstance(paths, (str, Path)):
             paths = [paths]
         self.paths = [Path(p) for p in paths]
@@ -98,13 +110,18 @@ class TrialLog:
         self._stack = contextlib.ExitStack()
         self.readers: list[LogReader] = []
         self.messages_read = 0
+        self.verify = bool(verify)
+        self.strict = bool(strict)
+        #: corrupt image messages, counted per topic (the summary's ``frames_corrupt``)
+        self.corrupt = D.CorruptFrames(self.strict)
 
     # ------------------------------------------------------------------ open / check
     def __enter__(self) -> TrialLog:
         try:
             for i, p in enumerate(self.paths):
-                self.readers.append(self._stack.enter_context(open_log(p, bag_index=i)))
+                self.readers.append(self._stack.enter_context(open_log(p, bag_index=i, verify=self.verify)))
             self._check()
+            self._audit_streams()
             self._prepass()
         except BaseException:
             self._stack.close()
@@ -170,10 +187,33 @@ class TrialLog:
         self.has_perception_done = self.tm.perception_done in have
         self.has_depth = {c: self.image_topics[c][1] in have for c in self.cameras}
 
+    def _audit_streams(self) -> None:
+        """Expected streams (depth, camera_info, poses) missing or empty: warnings, errors if strict."""
+        counts: dict[str, int] = {}
+        for r in self.readers:
+            for t, n in r.topic_counts().items():
+                counts[t] = counts.get(t, 0) + n
+        expected = {}
+        for c in self.cameras:
+            expected[f"{c} depth"] = self.image_topics[c][1]
+            expected[f"{c} camera_info"] = self.tm.cameras[c].info
+        for a in self.arms:
+            expected[f"{a} human pose"] = self.tm.arms[a].human_pose
+            expected[f"{a} robot pose"] = self.tm.arms[a].robot_pose
+        #: the expected streams that are missing or empty
+        self.stream_issues: list[StreamIssue] = audit_streams(expected, counts)
+        raise_if_strict(self.stream_issues, self.strict, self.name)
+        ranges = [r.time_range_ns() for r in self.readers]
+        ranges = [x for x in ranges if x is not None]
+        log_range = (min(a for a, _ in ranges) * 1e-9, max(b for _, b in ranges) * 1e-9) if ranges else None
+        #: header-stamp findings per topic (unusable stamps fall back to the receive time)
+        self.stamps = StampAudit(log_range, self.params.replay.stamp_max_offset_s)
+
     def _prepass(self) -> None:
         """Load TF, camera info and mode changes (needed before their log time)."""
         self.tf = TFBuffer(self.params.replay.tf_max_gap_s)
         self.camera_info: dict[str, list[tuple[float, np.ndarray]]] = {c: [] for c in self.cameras}
+        self.camera_info_size: dict[str, tuple[int, int]] = {}
         self.modes: list[tuple[float, str]] = []
         #: the merged /trial/meta objects (str keys)
         self.meta: dict[str, Any] = {}
@@ -186,9 +226,10 @@ class TrialLog:
                 for s in D.decode_tf(m.msg, m.msgtype):
                     self.tf.add(s, static=kind == "tf_static")
             elif kind == "info":
-                K, _, _, _ = D.decode_camera_info(m.msg, m.msgtype)
+                K, w, h, _ = D.decode_camera_info(m.msg, m.msgtype)
                 stamp, _ = D.decode_header(m.msg)
                 self.camera_info[source].append((stamp, K))
+                self.camera_info_size.setdefault(source, (int(w), int(h)))
             elif kind == "meta":
                 self.meta.update(self._meta(m))
             else:
@@ -235,12 +276,25 @@ class TrialLog:
     def _where(self, m: LogMessage) -> str:
         return f"{self.paths[m.bag_index]}: topic {m.topic!r} at log time {m.log_time:.6f} s"
 
-    def _monotonic(self, m: LogMessage, stamp: float, last: dict[str, float]) -> None:
-        prev = last.get(m.topic)
-        if prev is not None and stamp < prev - 1e-9:
-            raise BagFormatError(f"{self.paths[m.bag_index]}: non-monotonic header stamps on topic "
-                                 f"{m.topic!r}: {stamp:.6f} s after {prev:.6f} s")
-        last[m.topic] = stamp
+    def _stamp(self, topic: str, stamp: float, t: float) -> float:
+        """The time of one message (:class:`StampAudit`); stamp 0 at log time 0 is a real stamp."""
+        if stamp == 0.0 and abs(t) < 1e-9:
+            # a clock that starts at 0 (a simulated session's first tick): usable, not a zero stamp
+            self.stamps.stamp(topic, math.nextafter(0.0, 1.0), t)
+            return 0.0
+        return self.stamps.stamp(topic, stamp, t)
+
+    def _check_size(self, camera: str, topic: str, image: np.ndarray) -> None:
+        """The first colour frame of each camera: its camera_info must have its size."""
+        if camera in self._size_checked:
+            return
+        self._size_checked.add(camera)
+        w, h = self.camera_info_size.get(camera, (0, 0))
+        if w > 0 and h > 0:  # a camera_info without a size (0x0) cannot be checked
+            try:
+                D.check_camera_info_size(self.tm.cameras[camera].info, (w, h), topic, image.shape)
+            except BagFormatError as err:
+                raise BagFormatError(f"{self.name}: {err}") from err
 
     def _pose_in_world(self, frame_id: str, pose: Pose, stamp: float) -> Pose:
         if frame_id.lstrip("/") in ("", self.tm.world_frame):
@@ -264,7 +318,9 @@ class TrialLog:
         main = [t for t, (k, _, _) in self._roles.items() if k not in skip]
         self.image_messages = 0
         pending: dict[tuple[str, float], dict[str, Any]] = {}
-        last_stamp: dict[str, float] = {}
+        self._size_checked: set[str] = set()
+        self.stamps = StampAudit(self.stamps.log_range_s, self.stamps.max_offset_s)  # per read
+        self.corrupt = D.CorruptFrames(self.strict)
         depth_scale = self.params.sim.depth_scale_m
         self._t_first = self._t_last = None
         n_main = 0
@@ -278,15 +334,25 @@ class TrialLog:
             if kind in ("color", "depth"):
                 self.image_messages += 1
                 stamp, frame_id = D.decode_header(m.msg)
-                self._monotonic(m, stamp, last_stamp)
+                stamp = self._stamp(m.topic, stamp, t)
                 key = (source, round(stamp, 6))
                 slot = pending.setdefault(key, {"frame_id": frame_id})
                 if not decode:
-                    slot["rgb" if kind == "color" else "depth"] = _encoded(m, self._where(m))
+                    value = _encoded(m, self._where(m))
                 elif kind == "color":
-                    slot["rgb"] = D.decode_color(m.msg, m.msgtype, self._where(m))
+                    value = self.corrupt.decode(m.topic, D.decode_color, m.msg, m.msgtype, self._where(m))
+                    if value is not None:
+                        self._check_size(source, m.topic, value)
                 else:
-                    slot["depth"] = D.decode_depth(m.msg, m.msgtype, self._where(m), depth_scale)
+                    value = self.corrupt.decode(m.topic, D.decode_depth, m.msg, m.msgtype, self._where(m),
+                                                depth_scale)
+                if value is None:  # corrupt: this stamp gives no frame (its partner is dropped)
+                    slot["corrupt"] = True
+                    continue
+                slot["rgb" if kind == "color" else "depth"] = value
+                if slot.get("corrupt"):
+                    del pending[key]
+                    continue
                 if "rgb" in slot and ("depth" in slot or not self.has_depth[source]):
                     del pending[key]
                     for k in [k for k in pending if k[0] == source and k[1] < key[1]]:
@@ -299,7 +365,7 @@ class TrialLog:
                     yield Event(t, "frame", source, stamp, frame)
             elif kind in ("human", "robot"):
                 stamp, frame_id, pose = D.decode_pose_stamped(m.msg, m.msgtype)
-                self._monotonic(m, stamp, last_stamp)
+                stamp = self._stamp(m.topic, stamp, t)
                 yield Event(t, kind, source, stamp, self._pose_in_world(frame_id, pose, stamp))
             elif kind in ("gripper_cmd", "gripper_state"):
                 yield Event(t, kind, source, t, D.decode_bool(m.msg))
@@ -311,6 +377,7 @@ class TrialLog:
         if n_main == 0:
             raise BagFormatError(f"{self.name}: no messages on the topics replay reads "
                                  f"({format_choices(sorted(main))})")
+        raise_if_strict(self.stamps.problems(), self.strict, self.name)
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ the controls (foxglove-sdk's public server API: ``Capability.ClientPublish``,
   / ``PointStamped`` (the 3D panel's publish tool, frame ``world``) and any
   message on ``/teleop/keepalive`` (the ``--ros`` dead-man);
   each goes to the session's :class:`~assistdlo.online.teleop.Teleop`;
-* **parameters**: the live names of :mod:`assistdlo.online.live_params`, each
+* **parameters**: the live names of :mod:`assistdlo.assist.live_params`, each
   set validated by its declared range and acknowledged (status ``Info``) or
   refused (status ``Warning`` with the valid range; nothing changes);
 * **services** (``std_srvs/Trigger``-like, JSON ``{}`` in,
@@ -38,7 +38,7 @@ from typing import Any
 
 from assistdlo.errors import ConfigError, InputError
 from assistdlo.online.live import LiveServer, is_loopback
-from assistdlo.online.live_params import current_values
+from assistdlo.assist.live_params import current_values
 from assistdlo.online.teleop_actions import ACTIONS, session_action
 from assistdlo.params import Params
 

@@ -3,7 +3,7 @@
 Each control tick at ``t = k / control_rate_hz`` (simulated or wall time):
 
 1. ``robot.advance(t)``; apply the accepted live parameter changes (:meth:`Runner.set_param`,
-   :mod:`assistdlo.online.live_params`) and notes (:meth:`Runner.note`), recorded on
+   :mod:`assistdlo.assist.live_params`) and notes (:meth:`Runner.note`), recorded on
    ``/trial/events`` one nanosecond before the tick so replay applies them first; apply a
    requested mode switch (recorded on ``/assistdlo/mode``);
 2. drain the operator's samples and the camera frames; hand each wrist frame
@@ -172,7 +172,7 @@ class Runner:
         self._pending_mode = mode
 
     def set_param(self, name: str, value: Any) -> Any:
-        """Request a live parameter change (:mod:`assistdlo.online.live_params`), thread-safe.
+        """Request a live parameter change (:mod:`assistdlo.assist.live_params`), thread-safe.
 
         Validated now against the parameters as they will be at the next tick
         (:class:`~assistdlo.errors.ConfigError` naming the valid range when
@@ -180,7 +180,7 @@ class Runner:
         as a ``param`` event on ``/trial/events`` (a mode also on the mode
         topic). Returns the value as it will be stored.
         """
-        from assistdlo.online.live_params import validate
+        from assistdlo.assist.live_params import validate
 
         with self._lock:
             base = self._next_params()
@@ -195,7 +195,7 @@ class Runner:
             return self._next_params(), pending.get("mode", self._pending_mode or self.mode), pending
 
     def _next_params(self) -> Params:
-        from assistdlo.online.live_params import validate
+        from assistdlo.assist.live_params import validate
 
         p = self.params
         for name, value in self._pending_params:
@@ -209,7 +209,7 @@ class Runner:
 
     def _apply_live(self, t: float) -> None:
         """Apply the accepted live changes and notes at tick ``t`` (logged 1 ns before it)."""
-        from assistdlo.online.live_params import TUNABLES, apply_to_loop, event_text, validate
+        from assistdlo.assist.live_params import TUNABLES, apply_to_loop, event_text, validate
 
         with self._lock:
             changes, self._pending_params = self._pending_params, []
