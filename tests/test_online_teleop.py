@@ -7,10 +7,10 @@ import os
 import numpy as np
 import pytest
 
+from assistdlo.assist.live_params import LIVE, event_text, parse_event, validate
 from assistdlo.errors import ConfigError, InputError
 from assistdlo.online.interface import RobotState
 from assistdlo.online.keyboard import KeyboardTeleop
-from assistdlo.assist.live_params import LIVE, event_text, parse_event, validate
 from assistdlo.online.teleop import Teleop
 from assistdlo.params import load_params
 from assistdlo.types import Pose

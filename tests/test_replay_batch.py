@@ -15,6 +15,7 @@ import pytest
 
 from assistdlo.cli import main
 from assistdlo.io.batch import find_trials, replay_batch
+from assistdlo.io.procs import LOCK_NAME
 from assistdlo.io.synthetic import write_synthetic_log
 from assistdlo.params import load_params
 
@@ -151,7 +152,7 @@ def test_sigint_leaves_no_partial_outputs(tmp_path, workers):
     # signal (-SIGINT) after printing 'interrupted' (cause not pinned down): both are a stop on SIGINT
     assert proc.returncode in (130, -signal.SIGINT), err.decode()
     assert "interrupted" in err.decode() or proc.returncode == -signal.SIGINT
-    names = [p.name for p in out.iterdir()]
+    names = [p.name for p in out.iterdir() if p.name != LOCK_NAME]  # the batch's folder lock stays
     assert not [n for n in names if ".tmp" in n], names  # no temporary files left
     assert "index.csv" not in names
     done = {n.removesuffix(".summary.json") for n in names if n.endswith(".summary.json")}

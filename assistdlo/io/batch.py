@@ -29,9 +29,11 @@ from __future__ import annotations
 import csv
 import glob
 import io
+import itertools
 import json
+import os
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -39,6 +41,7 @@ from typing import Any
 from assistdlo.errors import InputError
 from assistdlo.files import atomic_write_text
 from assistdlo.io.perception_cache import content_sha256, digest, prompts_sha256
+from assistdlo.io.procs import folder_lock, is_temporary, remove_stale_temporaries, worker_init
 from assistdlo.io.replay import (
     default_prompts,
     output_name,
@@ -54,6 +57,7 @@ from assistdlo.params import Params
 __all__ = [
     "INDEX_COLUMNS",
     "BatchResult",
+    "batch_names",
     "find_trials",
     "is_complete",
     "replay_batch",
@@ -90,8 +94,39 @@ class BatchResult:
 
 
 def _is_log(p: Path) -> bool:
-    return (p.is_dir() and (p / "metadata.yaml").exists()) or (
-        p.is_file() and p.suffix in (".bag", ".mcap"))
+    """A ROS 2 bag folder or a .bag/.mcap file, never a temporary or a ``.partial`` recording."""
+    return ((p.is_dir() and (p / "metadata.yaml").exists()) or (
+        p.is_file() and p.suffix in (".bag", ".mcap"))) and not is_temporary(p)
+
+
+def batch_names(logs: Sequence[str | Path], roots: Sequence[str | Path] = ()) -> list[str]:
+    """One unique trial name per log: :func:`~assistdlo.io.replay.trial_name` where that is unique,
+    else the log's path relative to its root (the folder given), without suffix, joined by ``__``
+    (``logs/a/t.bag`` and ``logs/b/t.bag`` under ``logs`` -> ``a__t``, ``b__t``).
+
+    Raises
+    ------
+    InputError
+        Names that are still not unique (logs outside every root).
+    """
+    logs = [Path(p) for p in logs]
+    names = [trial_name(p) for p in logs]
+    root_dirs = sorted((Path(r).resolve() for r in roots if Path(r).is_dir()), key=lambda r: -len(r.parts))
+    out = []
+    for p, n in zip(logs, names, strict=True):
+        res = p.resolve()
+        root = next((r for r in root_dirs if r in res.parents), None)
+        if names.count(n) == 1 or root is None:
+            out.append(n)
+            continue
+        rel = res.relative_to(root)
+        out.append("__".join((*rel.parent.parts, trial_name(rel))))
+    dup = sorted({n for n in out if out.count(n) > 1})
+    if dup:
+        raise InputError(f"trial names must be unique within a batch (outputs are "
+                         f"<name>.<mode>.mcap); duplicates: {dup} (give their folder, so that "
+                         "their paths below it name them)")
+    return out
 
 
 def find_trials(spec: str | Path | Sequence[str | Path], exclude: str | Path | None = None) -> list[Path]:
@@ -151,9 +186,12 @@ def replay_key(log: str | Path, mode: str, params: Params, topic_map: TopicMap |
     return key
 
 
-def is_complete(log: Path, out_dir: str | Path, key: dict[str, Any]) -> bool:
-    """True when the replay's outputs all exist and its summary holds the same ``key``."""
-    outs = output_paths(out_dir, output_name(log, key["mode"]))
+def is_complete(log: Path, out_dir: str | Path, key: dict[str, Any], name: str | None = None) -> bool:
+    """True when the replay's outputs all exist and its summary holds the same ``key``.
+
+    ``name``: the trial's name in its batch (:func:`batch_names`; default its :func:`trial_name`).
+    """
+    outs = output_paths(out_dir, _output(log, key["mode"], name))
     if not all(p.exists() for p in outs.all()):
         return False
     try:
@@ -162,6 +200,10 @@ def is_complete(log: Path, out_dir: str | Path, key: dict[str, Any]) -> bool:
         return False
     return isinstance(summary, dict) and (summary.get("replay_key") or {}).get("key_sha256") == \
         key["key_sha256"]
+
+
+def _output(log: Path, mode: str, name: str | None) -> str:
+    return output_name(log, mode) if name is None else f"{name}.{mode}"
 
 
 def _one_line(err: BaseException, log: Path) -> str:
@@ -176,24 +218,28 @@ def sweep_job(log: str | Path, out_dir: str | Path, modes: Sequence[str], params
               meta: dict[str, Any] | None = None, meta_source: str = "manifest",
               outcome: dict[str, Any] | None = None, images: bool = False,
               keys: Sequence[dict[str, Any] | None] | None = None, cache: str = "off",
-              cache_folder: str | Path | None = None, perception_workers: int = 1) -> list[dict[str, Any]]:
+              cache_folder: str | Path | None = None, perception_workers: int = 1,
+              verify: bool = True, strict: bool = False, trial: str | None = None) -> list[dict[str, Any]]:
     """Replay one trial under ``modes`` in one pass (:func:`~assistdlo.io.replay.replay_sweep`).
 
+    ``trial``: its name in the batch (:func:`batch_names`; default :func:`trial_name`).
     Never raises for a bad trial: every mode gets status 'failed' and the one-line error.
     """
     log = Path(log)
     modes = list(modes)
     keys = list(keys) if keys is not None else [None] * len(modes)
-    names = [output_name(log, m) for m in modes]
+    trial = trial or trial_name(log)
+    names = [f"{trial}.{m}" for m in modes]
     try:
         summaries = replay_sweep(log, out_dir, modes=modes, params=params, topic_map=topic_map,
                                  prompts=prompts, names=names, meta=meta, meta_source=meta_source,
                                  outcome=outcome, images=images, keys=keys, cache=cache,
-                                 cache_folder=cache_folder, perception_workers=perception_workers)
+                                 cache_folder=cache_folder, perception_workers=perception_workers,
+                                 verify=verify, strict=strict, trial=trial)
     except Exception as err:  # the batch boundary: one bad trial must not stop the others
-        return [{"output": n, "trial": trial_name(log), "status": "failed", "error": _one_line(err, log),
+        return [{"output": n, "trial": trial, "status": "failed", "error": _one_line(err, log),
                  "key": k or {}, "mode": m} for n, k, m in zip(names, keys, modes, strict=True)]
-    return [{"output": n, "trial": trial_name(log), "status": "ok", "error": "", "summary": s}
+    return [{"output": n, "trial": trial, "status": "ok", "error": "", "summary": s}
             for n, s in zip(names, summaries, strict=True)]
 
 
@@ -309,7 +355,9 @@ def _submit_pool(workers: int) -> tuple[Callable[..., Future], Callable[[], None
     # progress bar); preloading the replay stack there makes each worker start in ms
     ctx = mp.get_context("forkserver")
     ctx.set_forkserver_preload(list(_PRELOAD))
-    ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init)
+    # workers die with the batch (issue 16: a SIGKILLed parent orphaned them), then ignore SIGINT between trials
+    ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=worker_init,
+                             initargs=(os.getpid(), _worker_init))
     return ex.submit, lambda: ex.shutdown(wait=True, cancel_futures=True)
 
 
@@ -320,7 +368,8 @@ def replay_batch(trials: Iterable[str | Path], out_dir: str | Path, *,
                  topic_map: TopicMap | None = None, prompts: str | Path | None = None,
                  manifest: Manifest | None = None, roots: Sequence[str | Path] = (),
                  outcome: dict[str, Any] | None = None, images: bool = False, cache: str = "off",
-                 cache_folder: str | Path | None = None, perception_workers: int = 1) -> BatchResult:
+                 cache_folder: str | Path | None = None, perception_workers: int = 1,
+                 verify: bool = True, strict: bool = False) -> BatchResult:
     """Replay ``trials`` into ``out_dir`` and write ``out_dir/index.csv``.
 
     Parameters
@@ -346,20 +395,33 @@ def replay_batch(trials: Iterable[str | Path], out_dir: str | Path, *,
         ``start_s``/``end_s``/``outcome`` for every trial (see :func:`~assistdlo.io.replay.replay_trial`).
     images : bool
         Colour frames in the output MCAPs.
-    cache, cache_folder, perception_workers
+    cache, cache_folder, perception_workers, verify, strict
         As :func:`~assistdlo.io.replay.replay_trial` (every worker shares the cache folder).
+
+    The batch holds ``out_dir``'s :func:`~assistdlo.io.procs.folder_lock` while it runs
+    and first removes the temporaries a killed batch left there. Trials with the same
+    file name in different folders are told apart by their path (:func:`batch_names`).
     """
     modes = parse_modes(mode)
     logs = [Path(t) for t in trials]
-    names = [trial_name(p) for p in logs]
-    dup = sorted({n for n in names if names.count(n) > 1})
-    if dup:
-        raise InputError(f"trial names must be unique within a batch (outputs are "
-                         f"<name>.<mode>.mcap); duplicates: {dup}")
+    names = batch_names(logs, roots)
     if not isinstance(workers, int) or workers < 1:
         raise InputError(f"workers must be an integer >= 1, got {workers!r}")
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    with folder_lock(out_dir):
+        # nobody else writes here while we hold the lock: every temporary is a dead writer's
+        remove_stale_temporaries(out_dir, 0)
+        return _batch(logs, names, out_dir, modes, params, workers, dask, resume, progress, topic_map,
+                      prompts, manifest, roots, outcome, images, cache, cache_folder, perception_workers,
+                      verify, strict)
+
+
+def _batch(logs: list[Path], names: list[str], out_dir: Path, modes: list[str], params: Params,
+           workers: int, dask: str | None, resume: bool, progress: bool, topic_map: TopicMap | None,
+           prompts: str | Path | None, manifest: Manifest | None, roots: Sequence[str | Path],
+           outcome: dict[str, Any] | None, images: bool, cache: str, cache_folder: str | Path | None,
+           perception_workers: int, verify: bool, strict: bool) -> BatchResult:
+    """:func:`replay_batch` once the folder is locked."""
     res = BatchResult()
     rows: dict[Path, ManifestRow] = {}
     source = ""
@@ -367,7 +429,7 @@ def replay_batch(trials: Iterable[str | Path], out_dir: str | Path, *,
         rows, res.unmatched_logs, res.unused_rows = manifest.match(logs, roots)
         source = f"manifest {manifest.path.name}"
     todo = []
-    for log in logs:
+    for log, trial in zip(logs, names, strict=True):
         row = rows.get(log)
         meta = dict(row.values) if row is not None else None
         src = f"{source} row {row.row}" if row is not None else source
@@ -375,10 +437,10 @@ def replay_batch(trials: Iterable[str | Path], out_dir: str | Path, *,
         log_sha = _sha256_of(log)  # once per log, not once per mode
         for m in modes:
             key = replay_key(log, m, params, topic_map, prompts, meta, outcome, images, log_sha)
-            if resume and is_complete(log, out_dir, key):
-                name = output_name(log, m)
+            if resume and is_complete(log, out_dir, key, trial):
+                name = f"{trial}.{m}"
                 summary = json.loads(output_paths(out_dir, name).summary.read_text())
-                res.rows.append(_row({"output": name, "trial": trial_name(log), "status": "ok",
+                res.rows.append(_row({"output": name, "trial": trial, "status": "ok",
                                       "summary": summary}))
                 res.skipped.append(name)
             else:
@@ -386,7 +448,8 @@ def replay_batch(trials: Iterable[str | Path], out_dir: str | Path, *,
                 pending_keys.append(key)
         if pending_modes:
             todo.append((log, out_dir, pending_modes, params, topic_map, prompts, meta, src, outcome,
-                         images, pending_keys, cache, cache_folder, perception_workers))
+                         images, pending_keys, cache, cache_folder, perception_workers, verify, strict,
+                         trial))
 
     def collect(results: list[dict[str, Any]]) -> None:
         for result in results:
@@ -407,12 +470,18 @@ def replay_batch(trials: Iterable[str | Path], out_dir: str | Path, *,
                 collect(sweep_job(*job))
                 bar.advance(task)
         else:
-            submit, shutdown = _submit_pool(min(workers, len(todo)))
+            n = min(workers, len(todo))
+            submit, shutdown = _submit_pool(n)
             try:
-                futs = [submit(_pool_job, *job) for job in todo]
-                for f in as_completed(futs):
-                    collect(f.result())
-                    bar.advance(task)
+                # one trial per worker in flight: on SIGINT nothing queued is left to start
+                jobs = iter(todo)
+                running = {submit(_pool_job, *job) for job in itertools.islice(jobs, n)}
+                while running:
+                    done, running = wait(running, return_when=FIRST_COMPLETED)
+                    for f in done:
+                        collect(f.result())
+                        bar.advance(task)
+                    running |= {submit(_pool_job, *job) for job in itertools.islice(jobs, len(done))}
             finally:
                 shutdown()
     res.failed.sort()
@@ -438,8 +507,8 @@ def _run_dask(address: str, todo: list[tuple], collect: Callable[[dict], None],
     try:
         futs = [client.submit(sweep_job, str(job[0]), str(job[1]), *job[2:5],
                               None if job[5] is None else str(job[5]), *job[6:12],
-                              None if job[12] is None else str(job[12]), job[13], pure=False,
-                              key=f"replay-{trial_name(job[0])}-{'-'.join(job[2])}-{i}")
+                              None if job[12] is None else str(job[12]), *job[13:], pure=False,
+                              key=f"replay-{job[16]}-{'-'.join(job[2])}-{i}")
                 for i, job in enumerate(todo)]
         for f in dask_completed(futs):
             collect(f.result())

@@ -245,6 +245,8 @@ class PerceptionRecord:
     t_first: float | None = None
     t_last: float | None = None
     image_messages: int = 0
+    #: what the image topics' audits found: ``{"stamps": {topic: counts}, "corrupt": {topic: n}}``
+    audit: dict[str, Any] = field(default_factory=dict)
 
 
 def _crossings_json(crossings: Sequence[Any]) -> list[list[Any]]:
@@ -383,7 +385,7 @@ def save_record(record: PerceptionRecord, folder: str | Path | None = None) -> P
         ("fine", f64s), ("implausible_cameras", pa.list_(pa.string())),
     ], metadata={"assistdlo": json.dumps({
         "key": record.key, "t_first": record.t_first, "t_last": record.t_last,
-        "image_messages": record.image_messages})})
+        "image_messages": record.image_messages, "audit": record.audit})})
     columns = {k: (_float_lists(v) if k in _FLOAT_LISTS else pa.array(v, type=schema.field(k).type))
                for k, v in rows.items()}
     table = pa.Table.from_arrays(list(columns.values()), schema=schema)
@@ -448,7 +450,7 @@ def load_record(key: dict[str, Any], folder: str | Path | None = None) -> Percep
     except (OSError, KeyError, ValueError, TypeError, pa.ArrowException):
         return None  # a damaged or foreign file is a miss; the replay rewrites it
     rec = PerceptionRecord(key, t_first=meta["t_first"], t_last=meta["t_last"],
-                           image_messages=int(meta["image_messages"]))
+                           image_messages=int(meta["image_messages"]), audit=dict(meta.get("audit") or {}))
     for i, kind in enumerate(cols["kind"]):
         pts = points[i]
         if kind == "frame":

@@ -165,11 +165,15 @@ def _close_shared() -> None:
 
 
 def perceived_events(events: Iterable[Any], pool: PerceptionPool, cameras: Iterable[str],
-                     window: int) -> Iterator[tuple[Any, Perceived | None]]:
+                     window: int, corrupt: Any = None) -> Iterator[tuple[Any, Perceived | None]]:
     """``(event, result)`` in the order of ``events``; ``result`` for frames of ``cameras``.
 
-    Up to ``window`` frames are in the workers at once (read ahead).
+    Up to ``window`` frames are in the workers at once (read ahead). A frame whose
+    image a worker found corrupt is counted in ``corrupt``
+    (:class:`~assistdlo.io.decode.CorruptFrames`, which may raise with ``strict``)
+    and left out, as the in-process replay leaves it out; without ``corrupt`` it raises.
     """
+    from assistdlo.io.decode import CorruptImageError
     cams = set(cameras)
     buf: deque = deque()
     inflight = 0
@@ -190,6 +194,17 @@ def perceived_events(events: Iterable[Any], pool: PerceptionPool, cameras: Itera
         ev = buf.popleft()
         if ev.kind == "frame" and ev.source in cams:
             inflight -= 1
-            yield ev, pool.result(ev.source)
+            try:
+                result = pool.result(ev.source)
+            except CorruptImageError as err:
+                if corrupt is None:
+                    raise
+                corrupt.decode(getattr(err, "topic", "") or ev.source, _raise, err)
+                continue
+            yield ev, result
         else:
             yield ev, None
+
+
+def _raise(err: BaseException) -> None:
+    raise err

@@ -131,7 +131,8 @@ class PerceptionSource:
             from assistdlo.io.perception_pool import perceived_events
 
             window = self.params.replay.perception_readahead_frames * self.workers
-            stream = perceived_events(log.events(decode=False), self.pool, self.cameras, window)
+            stream = perceived_events(log.events(decode=False), self.pool, self.cameras, window,
+                                      log.corrupt)
         else:
             stream = ((ev, self._perceive(ev.value) if ev.kind == "frame" and ev.source in cams else None)
                       for ev in log.events())
@@ -165,6 +166,16 @@ class PerceptionSource:
             n_other += 1
             yield ev, None
         yield from due()
+        # the image topics' audits, as the replay that wrote the entry found them
+        audit = self.record.audit
+        log.stamps._counts.update({t: dict(c) for t, c in audit.get("stamps", {}).items()})
+        log.corrupt.by_topic.update(audit.get("corrupt", {}))
+        if log.strict:
+            from assistdlo.io.audit import raise_if_strict
+
+            n = sum(log.corrupt.by_topic.values())
+            raise_if_strict(log.stamps.problems() + ([f"{n} corrupt image message(s)"] if n else []),
+                            True, log.name)
 
     def rgb(self, frame: Any) -> np.ndarray:
         """The colour image of a frame event's value (decoded here for an encoded frame)."""
@@ -191,6 +202,9 @@ class PerceptionSource:
             return
         rec.t_first, rec.t_last = log.time_range
         rec.image_messages = log.image_messages
+        images = {t for c in log.cameras for t in log.image_topics[c]}
+        rec.audit = {"stamps": {t: c for t, c in log.stamps.report().items() if t in images},
+                     "corrupt": dict(log.corrupt.by_topic)}
         rec.states = dict(self.fusion.recorded)
         try:
             path = save_record(rec, self.folder)

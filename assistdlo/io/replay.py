@@ -77,9 +77,15 @@ class TrialOutputs:
         return (self.mcap, self.summary, self.timing)
 
 
+#: the suffix of a recording still being written, or whose writer was killed (``S.mcap.partial``)
+PARTIAL_SUFFIX = ".partial"
+
+
 def trial_name(path: str | Path) -> str:
-    """Name of a trial from its (first) log: the file stem or bag folder name."""
+    """Name of a trial from its (first) log: the file stem or bag folder name (``S.mcap.partial`` -> ``S``)."""
     p = Path(path)
+    if p.name.endswith(PARTIAL_SUFFIX) and len(p.name) > len(PARTIAL_SUFFIX):
+        p = p.with_name(p.name[: -len(PARTIAL_SUFFIX)])
     return p.name if p.is_dir() else p.stem
 
 
@@ -256,7 +262,7 @@ def replay_sweep(paths: str | Path | Sequence[str | Path], out_dir: str | Path, 
                  keys: Sequence[dict[str, Any] | None] | None = None, cache: str = "off",
                  cache_folder: str | Path | None = None,
                  perception_workers: int = 1, verify: bool = True,
-                 strict: bool = False) -> list[dict[str, Any]]:
+                 strict: bool = False, trial: str | None = None) -> list[dict[str, Any]]:
     """Replay one trial under several modes in one pass; returns one summary per mode.
 
     The log is read and perceived once; one :class:`~assistdlo.assist.loop.AssistLoop`
@@ -265,7 +271,8 @@ def replay_sweep(paths: str | Path | Sequence[str | Path], out_dir: str | Path, 
     summary) to a :func:`replay_trial` of that mode alone. ``modes`` is a list or
     a :func:`parse_modes` string; ``names`` and ``keys`` go with it (default
     names: :func:`output_name` of the first log, except for a single mode, whose
-    default is the log's stem). Other parameters as :func:`replay_trial`.
+    default is the log's stem). ``trial`` is the summary's ``trial`` (default the log's
+    :func:`trial_name`; a batch gives a unique name). Other parameters as :func:`replay_trial`.
     """
     params = params or load_params()
     if isinstance(paths, (str, Path)):
@@ -285,7 +292,8 @@ def replay_sweep(paths: str | Path | Sequence[str | Path], out_dir: str | Path, 
                          f"names, {len(keys)} keys")
     prompts = prompts if prompts is not None else default_prompts(paths[0])
     opts = _Options(modes, topic_map, prompts, dict(meta or {}), meta_source, outcome, images,
-                    progress, keys, cache, cache_folder, perception_workers, bool(verify), bool(strict))
+                    progress, keys, cache, cache_folder, perception_workers, bool(verify), bool(strict),
+                    trial or trial_name(paths[0]))
     wall0 = time.perf_counter()
     outs = [output_paths(out_dir, n) for n in names]
     # every output goes to a temporary file first; on success they are renamed (per
@@ -320,6 +328,7 @@ class _Options:
     perception_workers: int = 1
     verify: bool = True
     strict: bool = False
+    trial: str = ""
 
 
 def _write(path: Path, text: str) -> None:
@@ -469,7 +478,7 @@ def _replay(paths: list[Path], tmp_mcaps: list[Path], outs: list[TrialOutputs], 
             outputs={"mcap": o.mcap.name, "timing": o.timing.name},
             log_range_s=(t_first, t_last), override=override)
         summary.update(
-            trial=trial_name(paths[0]), name=name, meta=meta, meta_sources=sources, recorded_mode=recorded,
+            trial=opts.trial or trial_name(paths[0]), name=name, meta=meta, meta_sources=sources, recorded_mode=recorded,
             counterfactual=counterfactual,
             outcome_source=(override or {}).get("source") or ("recorded events" if stats.events else None),
             images=bool(opts.images), warnings=warnings, replay_key=key or {},

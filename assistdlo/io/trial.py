@@ -320,7 +320,7 @@ class TrialLog:
         pending: dict[tuple[str, float], dict[str, Any]] = {}
         self._size_checked: set[str] = set()
         self.stamps = StampAudit(self.stamps.log_range_s, self.stamps.max_offset_s)  # per read
-        self.corrupt = D.CorruptFrames(self.strict)
+        self.corrupt.by_topic.clear()  # in place: a perception pool counts into it too
         depth_scale = self.params.sim.depth_scale_m
         self._t_first = self._t_last = None
         n_main = 0
@@ -339,6 +339,11 @@ class TrialLog:
                 slot = pending.setdefault(key, {"frame_id": frame_id})
                 if not decode:
                     value = _encoded(m, self._where(m))
+                    if kind == "color" and source not in self._size_checked:  # decoded here once
+                        rgb = self.corrupt.decode(m.topic, value.decode_color)
+                        value = None if rgb is None else value
+                        if rgb is not None:
+                            self._check_size(source, m.topic, rgb)
                 elif kind == "color":
                     value = self.corrupt.decode(m.topic, D.decode_color, m.msg, m.msgtype, self._where(m))
                     if value is not None:
@@ -387,12 +392,24 @@ class EncodedMessage:
     msgtype: str
     where: str
     fields: dict[str, Any]
+    topic: str = ""
 
     def decode_color(self) -> np.ndarray:
-        return D.decode_color(SimpleNamespace(**self.fields), self.msgtype, self.where)
+        with self._topic_on_error():
+            return D.decode_color(SimpleNamespace(**self.fields), self.msgtype, self.where)
 
     def decode_depth(self, depth_scale_m: float) -> np.ndarray:
-        return D.decode_depth(SimpleNamespace(**self.fields), self.msgtype, self.where, depth_scale_m)
+        with self._topic_on_error():
+            return D.decode_depth(SimpleNamespace(**self.fields), self.msgtype, self.where, depth_scale_m)
+
+    @contextlib.contextmanager
+    def _topic_on_error(self) -> Iterator[None]:
+        """A corrupt image's error carries its topic (``err.topic``, kept when pickled)."""
+        try:
+            yield
+        except D.CorruptImageError as err:
+            err.topic = self.topic
+            raise
 
 
 _IMAGE_FIELDS = ("format", "data", "encoding", "height", "width", "step", "is_bigendian")
@@ -402,7 +419,7 @@ def _encoded(m: LogMessage, where: str) -> EncodedMessage:
     fields = {f: getattr(m.msg, f) for f in _IMAGE_FIELDS if hasattr(m.msg, f)}
     if "data" in fields:
         fields["data"] = np.array(D._bytes(fields["data"]))  # own the bytes (not a view into the reader)
-    return EncodedMessage(m.msgtype, where, fields)
+    return EncodedMessage(m.msgtype, where, fields, m.topic)
 
 
 @dataclass(frozen=True)
