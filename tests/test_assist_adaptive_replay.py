@@ -35,7 +35,7 @@ def test_alpha_statistics_by_hand():
 
 
 def test_sample_trial_replays_in_adaptive_mode(tmp_path):
-    assert "adaptive" in REPLAY_MODES
+    assert "adaptive" in REPLAY_MODES and "adaptive" in ALL_MODES
     a = replay_trial(BAG, tmp_path / "a", mode="adaptive")
     b = replay_trial(BAG, tmp_path / "b", mode="adaptive")
     assert (tmp_path / "a" / "sample_trial.summary.json").read_bytes() == \
@@ -49,14 +49,11 @@ def test_sample_trial_replays_in_adaptive_mode(tmp_path):
 
 
 @pytest.mark.slow
-def test_recorded_adaptive_session_replays_to_1e9(tmp_path, monkeypatch):
+def test_recorded_adaptive_session_replays_to_1e9(tmp_path):
     """Online sim (SA-CBF, switched live to adaptive) recorded, then replay --mode recorded."""
-    import assistdlo.online.runner as runner_module
     from assistdlo.online.session import run_sim_session
     from tests.test_online_record import OVERRIDES, _replayed_commands
 
-    # the runner validates against the fixed modes until online/runner.py takes ALL_MODES
-    monkeypatch.setattr(runner_module, "MODES", ALL_MODES)
     params = load_params(overrides=OVERRIDES)
     path = tmp_path / "session.bag"
 
