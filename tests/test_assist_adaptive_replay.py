@@ -73,3 +73,25 @@ def test_recorded_adaptive_session_replays_to_1e9(tmp_path):
     adaptive = [c for c in res.commands if "alpha_reason" in c.diagnostics]
     assert len(adaptive) > 300 and any(c.engaged for c in adaptive)  # the parity is not pass-through
     assert s["alpha"]["left"]["commands"] == sum(c.arm == "left" for c in adaptive)
+
+
+def test_replay_mcap_carries_each_arms_authority(tmp_path):
+    # the authority is plotted from /assist/<arm>/authority; its mean equals the summary's
+    from mcap.reader import make_reader
+
+    s = replay_trial(BAG, tmp_path / "a", mode="adaptive")
+    alphas: dict[str, list[float]] = {"left": [], "right": []}
+    with open(tmp_path / "a" / "sample_trial.mcap", "rb") as fh:
+        for _schema, channel, message in make_reader(fh).iter_messages():
+            if channel.topic.endswith("/authority"):
+                doc = json.loads(message.data)
+                assert 0.0 <= doc["alpha"] <= 1.0 and isinstance(doc["reason"], str)
+                alphas[channel.topic.split("/")[2]].append(doc["alpha"])
+    for arm, values in alphas.items():
+        assert len(values) == s["alpha"][arm]["commands"]
+        assert np.mean(values) == pytest.approx(s["alpha"][arm]["mean"], abs=1e-9)
+    # a fixed mode writes no authority topic
+    replay_trial(BAG, tmp_path / "v", mode="va")
+    with open(tmp_path / "v" / "sample_trial.mcap", "rb") as fh:
+        assert not any(c.topic.endswith("/authority")
+                       for c in make_reader(fh).get_summary().channels.values())

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import json
 from pathlib import Path
 
 import numpy as np
@@ -218,11 +219,35 @@ class ReplayMcapWriter:
                           point_stride=rec.itemsize, fields=fields, data=rec.tobytes())
 
     def command(self, t_ns: int, cmd: ArmCommand, human: Pose) -> None:
-        """Commanded and human poses of one arm as ``foxglove.PoseInFrame``."""
+        """Commanded and human poses of one arm as ``foxglove.PoseInFrame``.
+
+        A command of the adaptive mode (its diagnostics carry ``alpha_reason``) also logs its
+        authority on ``/assist/<arm>/authority`` (JSON: ``alpha``, ``reason``, ``alpha_target``,
+        ``proficiency``, ``confidence``, ``phase``), to plot in Foxglove.
+        """
         PoseInFrame = _fm().PoseInFrame
         for name, pose in (("command", cmd.pose), ("human", human)):
             msg = PoseInFrame(timestamp=_ts(t_ns), frame_id=self.world_frame, pose=_pose(pose))
             self._log(f"/assist/{cmd.arm}/{name}", "PoseInFrame", msg, t_ns)
+        if "alpha_reason" in cmd.diagnostics:
+            self._authority(t_ns, cmd)
+
+    def _authority(self, t_ns: int, cmd: ArmCommand) -> None:
+        from assistdlo.assist.arbitration import reason_name
+
+        d = cmd.diagnostics
+        doc = {"alpha": float(d["alpha"]), "reason": reason_name(d["alpha_reason"]),
+               **{k: float(d[k]) for k in ("alpha_target", "proficiency", "confidence", "phase")
+                  if k in d}}
+        topic = f"/assist/{cmd.arm}/authority"
+        if topic not in self._channels:
+            import foxglove
+
+            self._channels[topic] = foxglove.Channel(topic, message_encoding="json", context=self._ctx)
+        self._channels[topic].log(json.dumps(doc, sort_keys=True).encode(), log_time=int(t_ns))
+        self.messages_written += 1
+        if self._sink is not None and self._sink.error is not None:
+            raise disk_error(self.path, self._sink.error)
 
     def scene(self, t_ns: int, targets: dict[str, Pose | None],
               mesh: tuple[np.ndarray, np.ndarray] | None = None, clear_mesh: bool = False) -> None:
