@@ -78,7 +78,7 @@ def _err(path: Path | None, key: str, value: Any, valid: str) -> ConfigError:
 
 def load_design(path: str | Path | None = None, data: dict | None = None) -> StudyDesign:
     """Parse a design TOML file (or its ``data`` as a dict); one clear error per bad key."""
-    from assistdlo.online.runner import MODES as RUNNER_MODES
+    from assistdlo.assist.modes import ALL_MODES as RUNNER_MODES
     from assistdlo.ropes import get_rope
 
     p = Path(path) if path is not None else None
