@@ -53,7 +53,7 @@ test-latest: sysdeps-auto
 	$(LATEST_VENV)/bin/python -m pip install -q --upgrade --upgrade-strategy eager -e '.[test]'
 	$(LATEST_VENV)/bin/python -m pip freeze --exclude-editable > $(LATEST_VENV)/resolved.txt
 	@echo "resolved unpinned (differences from $(LOCK)):"; \
-	$(PY) scripts/lockdiff.py $(LOCK) $(LATEST_VENV)/resolved.txt || true
+	$(LATEST_VENV)/bin/python scripts/lockdiff.py $(LOCK) $(LATEST_VENV)/resolved.txt || true
 	ASSISTDLO_UNLOCKED=1 $(LATEST_VENV)/bin/python -m pytest -q -p no:cacheprovider
 
 lock: $(STAMP)
