@@ -9,12 +9,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import shutil
 import signal
-import subprocess
-import sys
-import time
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -288,18 +284,9 @@ def test_batch_removes_stale_temporaries_and_never_takes_them_as_trials(tmp_path
 @pytest.mark.slow
 def test_sigint_to_the_batch_parent_starts_no_further_trial(tmp_path):
     # case 4: SIGINT to the parent alone let three more trials start
-    src = tmp_path / "in"
-    src.mkdir()
-    for i in range(8):
-        write_synthetic_log(src / f"t{i}.bag", "bag", seconds=1.5, seed=i)
-    out = tmp_path / "out"
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen([sys.executable, "-m", "assistdlo.cli", "replay", str(src), "--out", str(out),
-                             "--workers", "2", "--mode", "pt", "--no-cache"], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
-    deadline = time.time() + 120
-    while time.time() < deadline and not list(out.glob("*.summary.json")):
-        time.sleep(0.02)
+    from tests.test_replay_batch import start_batch_until_first_trial
+
+    proc, out = start_batch_until_first_trial(tmp_path, 8, 2, "--mode", "pt", "--no-cache")
     proc.send_signal(signal.SIGINT)  # the parent alone (its workers get nothing)
     done_at_signal = len(list(out.glob("*.summary.json")))
     _, err = proc.communicate(timeout=120)

@@ -132,20 +132,27 @@ def test_cli_batch_exit_code(trials, tmp_path, capsys):
     assert main(["replay", *ok, "--out", str(tmp_path), "--mode", "pt"]) == 0
 
 
-@pytest.mark.parametrize("workers", [1, 2])
-def test_sigint_leaves_no_partial_outputs(tmp_path, workers):
+def start_batch_until_first_trial(tmp_path: Path, n: int, workers: int, *args: str
+                                  ) -> tuple[subprocess.Popen, Path]:
+    """``assistdlo replay`` of ``n`` synthetic 1.5 s trials in a new session, once a first trial is done."""
     src = tmp_path / "in"
     src.mkdir()
-    for i in range(6):
+    for i in range(n):
         write_synthetic_log(src / f"t{i}.bag", "bag", seconds=1.5, seed=i)
     out = tmp_path / "out"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.Popen([sys.executable, "-m", "assistdlo.cli", "replay", str(src), "--out", str(out),
-                             "--workers", str(workers), "--mode", "sa-cbf"], env=env,
+                             "--workers", str(workers), *args], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
     deadline = time.time() + 120
     while time.time() < deadline and not list(out.glob("*.summary.json")):
-        time.sleep(0.05)
+        time.sleep(0.02)
+    return proc, out
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_sigint_leaves_no_partial_outputs(tmp_path, workers):
+    proc, out = start_batch_until_first_trial(tmp_path, 6, workers, "--mode", "sa-cbf")
     os.killpg(proc.pid, signal.SIGINT)  # like Ctrl-C in a terminal: the whole process group
     _, err = proc.communicate(timeout=60)
     # 130 from the CLI's interrupt handler; in some runs the process then still ends by the
