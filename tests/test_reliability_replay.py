@@ -116,6 +116,12 @@ def test_corrupt_jpeg_is_counted_skipped_and_strict_fails(tmp_path, baseline, ca
     s2 = _replay(bag, tmp_path / "pool", perception_workers=2)
     assert (s2["frames_corrupt"], s2["frames_processed"]) == (1, s["frames_processed"])
     assert (tmp_path / "pool" / "cut.mcap").read_bytes() == (tmp_path / "out" / "cut.mcap").read_bytes()
+    # a perception-cache hit reads no image, yet its summary says the same (the entry keeps the audit)
+    for run in ("miss", "hit"):
+        _replay(bag, tmp_path / run, cache="use", cache_folder=tmp_path / "cache")
+    assert (tmp_path / "hit" / "cut.summary.json").read_bytes() == \
+        (tmp_path / "miss" / "cut.summary.json").read_bytes() == (tmp_path / "out" / "cut.summary.json").read_bytes()
+    assert json.loads((tmp_path / "hit" / "cut.timing.json").read_text())["perception_cache"]["state"] == "hit"
     # --strict: an error naming the topic
     rc = main(["replay", str(bag), "--out", str(tmp_path / "strict"), "--prompts", str(PROMPTS),
                "--no-cache", "--strict"])

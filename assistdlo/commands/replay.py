@@ -16,6 +16,12 @@ same log with the same perception parameters, prompts and topic map reads only
 the non-image topics (``--no-cache``, ``--refresh-cache``; the timing file says
 whether it was used). ``--perception-workers N`` decodes and perceives a
 trial's cameras in N processes. Outputs are byte-identical in every case.
+
+MCAP checksums are checked (``--no-verify`` reads a damaged file anyway). A
+corrupt image is skipped and counted, an unusable header stamp is replaced by
+the receive time, and a missing depth, camera_info or pose stream is named, each
+with a warning and a summary field; ``--strict`` makes any of them an error. The
+summary lines give the barrier accounting (commands below the barrier, per cause).
 """
 
 from __future__ import annotations

@@ -23,8 +23,14 @@ Outputs in ``out_dir`` (each written atomically, the summary last), named
   events and the trials they hold (:mod:`assistdlo.analysis.trialtable`), trial
   metadata with each field's source, ``recorded_mode``, ``counterfactual``
   (``--mode`` other than the recorded mode: the rope never responded to those
-  commands; the outcome is the recorded events'), ``warnings`` (missing streams);
-  byte-identical;
+  commands; the outcome is the recorded events'), ``warnings`` (missing streams,
+  unusable stamps, corrupt frames, an outcome that replaces the recorded events),
+  and the audits of docs/reliability.md: ``frames_corrupt``/``frames_corrupt_by_topic``
+  (skipped image messages), ``streams_missing`` (expected depth, camera_info and pose
+  streams absent or empty), ``stamps`` (per topic: zero, non-finite, out-of-range and
+  non-monotonic header stamps, receive-time fallbacks) and ``barrier``
+  (:mod:`assistdlo.io.barrier_audit`: every command against its step's and the last
+  valid barrier, per cause); byte-identical;
 * ``<name>.timing.json``: wall-clock latencies per stage; differs run to run.
 """
 
