@@ -269,3 +269,25 @@ def test_wheel_installs_into_a_fresh_venv_and_runs_the_demo(tmp_path):
                     "assistdlo/data/samples/sample_trial.bag", "assistdlo/data/study/trials.csv"):
         assert shipped in names
     assert "__pycache__" not in names
+
+
+@pytest.mark.slow
+def test_online_sim_without_libosmesa_is_one_line(tmp_path):
+    # the real loader: libOSMesa hidden in a private mount namespace; the render processes
+    # report the failure to the parent, which prints one line (no child tracebacks)
+    lib = next((p.resolve() for p in (Path("/usr/lib/x86_64-linux-gnu/libOSMesa.so.8"),
+                                      Path("/usr/lib/aarch64-linux-gnu/libOSMesa.so.8")) if p.exists()),
+               None)
+    if os.geteuid() != 0 or shutil.which("unshare") is None or lib is None:
+        pytest.skip("needs root, unshare and libOSMesa to hide it from the loader")
+    cli = Path(sys.executable).with_name("assistdlo")
+    script = (f"mount --bind /dev/null {lib} && MUJOCO_GL=osmesa exec {cli} online --sim "
+              "--duration 0.5 --no-record")
+    res = subprocess.run(["unshare", "-m", "--propagation", "private", "sh", "-c", script],
+                         capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    if "mount" in res.stderr and res.returncode not in (1, 2):
+        pytest.skip(f"cannot make a private mount namespace here: {res.stderr.strip()}")
+    assert res.returncode == 2, res.stdout + res.stderr
+    assert "Traceback" not in res.stderr
+    (line,) = res.stderr.strip().splitlines()
+    assert "cannot load the system library libOSMesa.so" in line and "make sysdeps" in line

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from assistdlo.errors import BackendUnavailable
+from assistdlo.errors import AssistDLOError, BackendUnavailable, SystemLibraryMissing
 from assistdlo.online.priority import lower_priority
 from assistdlo.types import CameraFrame, Pose
 
@@ -110,6 +110,11 @@ class CameraRenderer:
         try:
             self._renderer = mujoco.Renderer(model, self.height, self.width)
         except Exception as err:
+            if os.environ.get("MUJOCO_GL") == "osmesa" and "OSMesa" in str(err):
+                raise SystemLibraryMissing(
+                    "MuJoCo's offscreen rendering (MUJOCO_GL=osmesa) cannot load the system library "
+                    "libOSMesa.so: install the Debian/Ubuntu package libosmesa6 with 'sudo make "
+                    "sysdeps' (or: sudo apt-get install -y libosmesa6)") from err
             raise BackendUnavailable(
                 f"MuJoCo offscreen rendering failed with MUJOCO_GL={os.environ.get('MUJOCO_GL')!r}: "
                 f"{err}. On a headless Debian machine: apt-get install libosmesa6 and set "
@@ -176,10 +181,14 @@ def _render_main(xml: str, width: int, height: int, depth_scale_m: float,
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent shuts the driver down
     lower_priority(nice, policy)  # a camera driver yields the CPU to the control loop
-    mujoco = _mujoco()
-    model = mujoco.MjModel.from_xml_string(xml)
-    data = mujoco.MjData(model)
-    renderer = CameraRenderer(model, width, height, depth_scale_m, camera_names)
+    try:
+        mujoco = _mujoco()
+        model = mujoco.MjModel.from_xml_string(xml)
+        data = mujoco.MjData(model)
+        renderer = CameraRenderer(model, width, height, depth_scale_m, camera_names)
+    except AssistDLOError as err:  # the parent raises it: one line, no child traceback
+        conn.send(("error", type(err).__name__, str(err)))
+        return
     shm = shared_memory.SharedMemory(name=shm_name)
     rgb_slots, depth_slots = _frame_views(shm.buf, n_slots, width, height)
     conn.send("ready")
@@ -277,6 +286,9 @@ class RenderProcess:
                 "the render process exited while starting; a script that runs a real-time "
                 "session must guard its entry point with `if __name__ == \"__main__\":` "
                 "(multiprocessing 'spawn' re-imports the main module)") from err
+        if isinstance(msg, tuple) and msg and msg[0] == "error":  # the child could not render
+            _kind, name, text = msg
+            raise (SystemLibraryMissing if name == "SystemLibraryMissing" else BackendUnavailable)(text)
         if msg != "ready":  # pragma: no cover - protocol error
             raise BackendUnavailable(f"render process sent {msg!r} instead of 'ready'")
         self._ready = True
