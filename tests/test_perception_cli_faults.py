@@ -112,3 +112,20 @@ def test_json_carries_crossings_and_confidence(tmp_path) -> None:
     c = doc["crossings"][0]
     assert abs(c["pixel_uv"][0] - 100) < 3 and abs(c["pixel_uv"][1] - 100) < 3 and sorted(c["paths"]) == [0, 1]
     assert doc["confidence"]["implausible"] is False and doc["implausible"] is False
+
+
+def test_an_empty_prompt_file_is_an_error_not_an_unprompted_run(tmp_path):
+    # issue 16: `--prompts` holding [] used to run unprompted, silently
+    import json as _json
+
+    from assistdlo.errors import InputError as _InputError
+    from assistdlo.perception.segment import read_prompt_file
+
+    empty = tmp_path / "p.prompts.json"
+    empty.write_text("[]")
+    with pytest.raises(_InputError, match=r"holds no prompts"):
+        read_prompt_file(empty)
+    cv2.imwrite(str(tmp_path / "ref.png"), np.zeros((8, 8, 3), np.uint8))
+    empty.write_text(_json.dumps([{"image": "ref.png", "points": []}]))
+    with pytest.raises(_InputError, match=r"entry 0 has no points"):
+        read_prompt_file(empty)

@@ -187,6 +187,10 @@ def read_prompt_file(path: str | Path) -> list[PromptEntry]:
     except (OSError, json.JSONDecodeError) as err:
         raise InputError(f"prompt file {path}: cannot read JSON ({err})") from err
     entries = []
+    if doc == [] or doc == {}:
+        raise InputError(f"prompt file {path}: holds no prompts ({json.dumps(doc)}); give at least one "
+                         "entry with 'points' on the rope and its reference 'image' (make one with "
+                         "`assistdlo prompts LOG`)")
     for i, entry in enumerate(doc if isinstance(doc, list) else [doc]):
         if not isinstance(entry, dict) or "points" not in entry or "image" not in entry:
             raise InputError(
@@ -202,6 +206,9 @@ def read_prompt_file(path: str | Path) -> list[PromptEntry]:
         except (TypeError, ValueError) as err:
             raise InputError(f"prompt file {path}: entry {i} 'points' must be [[u, v], ...] pixel "
                              f"coordinates, got {entry['points']!r:.80}") from err
+        if len(points) == 0:
+            raise InputError(f"prompt file {path}: entry {i} has no points; give at least one [u, v] "
+                             "pixel on the rope")
         camera = entry.get("camera")
         entries.append(PromptEntry(None if camera is None else str(camera),
                                    cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), points, entry.get("labels")))
