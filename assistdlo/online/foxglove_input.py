@@ -36,9 +36,9 @@ import sys
 import threading
 from typing import Any
 
+from assistdlo.assist.live_params import current_values
 from assistdlo.errors import ConfigError, InputError
 from assistdlo.online.live import LiveServer, is_loopback
-from assistdlo.assist.live_params import current_values
 from assistdlo.online.teleop_actions import ACTIONS, session_action
 from assistdlo.params import Params
 
