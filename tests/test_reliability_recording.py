@@ -149,3 +149,22 @@ def test_full_disk_during_a_recording_is_one_clear_error(tmp_path):
     assert "kept in '/mnt/s.mcap.partial'" in lines[0] and "assistdlo recover" in lines[0]
     assert lines[1] == "ATTR True"
     assert "s.mcap" not in lines[2:]  # no final file that does not hold the session
+
+
+@pytest.mark.slow
+def test_online_on_a_full_disk_exits_non_zero_and_claims_no_recording(tmp_path):
+    # case 3: `assistdlo online` on a full disk exited 0 and printed "recorded: ..." for a file
+    # that did not exist; a 2 MB tmpfs in a private mount namespace is the full disk
+    if shutil.which("unshare") is None or subprocess.run(["unshare", "-rm", "true"]).returncode:
+        pytest.skip("no user/mount namespaces here")
+    cli = Path(sys.executable).with_name("assistdlo")
+    cmd = (f"mount -t tmpfs -o size=2m none /mnt && {cli} online --sim --duration 3 --clock sim "
+           "--record /mnt/s.mcap; echo rc=$?; ls -a /mnt")
+    r = subprocess.run(["unshare", "-rm", "sh", "-c", cmd], capture_output=True, text=True,
+                       timeout=300, env=ENV, cwd=tmp_path)
+    assert "Traceback" not in r.stderr, r.stderr
+    assert "rc=1" in r.stdout, r.stdout[-2000:]
+    assert "recorded:" not in r.stdout
+    assert "no space left on device" in r.stdout and "assistdlo recover /mnt/s.mcap.partial" in r.stdout
+    listing = r.stdout.split("rc=1", 1)[1].split()
+    assert "s.mcap" not in listing and "s.mcap.partial" in listing and "s.prompts.json" in listing

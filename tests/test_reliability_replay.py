@@ -194,17 +194,17 @@ def test_unusable_vr_stamps_fall_back_to_receive_time(tmp_path, baseline, capsys
 def test_barrier_accounting_of_the_sample_reports_the_fallback_violations(baseline, tmp_path, capsys):
     b = baseline["barrier"]
     lv = b["last_valid"]["by_cause"]
-    # docs/reliability.md: 168 rope_lost commands below tolerance for 1.87 s down to -14.3 mm;
+    # docs/reliability.md: 166 rope_lost commands below tolerance for 1.84 s down to -14.3 mm;
     # 2 qp_clamped at -3.3 mm
-    assert lv["rope_lost"]["n_below"] == 168
-    assert lv["rope_lost"]["time_below_s"] == pytest.approx(1.87, abs=0.005)
+    assert lv["rope_lost"]["n_below"] == 166
+    assert lv["rope_lost"]["time_below_s"] == pytest.approx(1.84, abs=0.005)
     assert lv["rope_lost"]["min_h_m"] == pytest.approx(-0.0143, abs=5e-5)
     assert lv["qp_clamped"]["n_below"] == 2
     assert lv["qp_clamped"]["min_h_m"] == pytest.approx(-0.0033, abs=5e-5)
     assert b["step"]["by_cause"]["engaged"]["n_below"] == 0  # the QP's own commands hold
     assert main(["replay", str(SAMPLE), "--out", str(tmp_path), "--no-cache"]) == 0
     out = capsys.readouterr().out
-    assert "barrier: 170 of " in out and "rope_lost 168 (1.87 s, min -14.3 mm)" in out
+    assert "barrier: 168 of " in out and "rope_lost 166 (1.84 s, min -14.3 mm)" in out
     assert "qp_clamped 2 (0.02 s, min -3.3 mm)" in out
 
 

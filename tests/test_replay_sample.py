@@ -149,3 +149,29 @@ def test_demo_step_writes_the_cbf_replay(cbf, tmp_path):
     lines = demo(tmp_path, load_params())
     assert len(lines) == 3 and "SA-CBF" in lines[0] and "outcome success" in lines[1]
     assert sha(tmp_path / "replay" / "sample_trial.mcap") == sha(out / "sample_trial.mcap")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["sample_trial.bag", "sample_trial.mcap"])
+def test_the_documented_command_regenerates_the_sample_byte_for_byte(name, tmp_path):
+    # data/samples/README.md: `assistdlo sim record --out data/samples/<name>` (seed 0, 4 s), under
+    # the versions of requirements.lock (JPEG encoding follows the OpenCV release)
+    import subprocess
+    import sys
+
+    from tests.test_packaging import LOCK, UNLOCKED
+    from tests.test_packaging import locked_versions as _locked
+
+    cli = Path(sys.executable).with_name("assistdlo")
+    res = subprocess.run([str(cli), "sim", "record", "--out", str(tmp_path / name)],
+                         capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    same = (tmp_path / name).read_bytes() == (SAMPLES / name).read_bytes()
+    if not same and UNLOCKED:
+        import cv2
+        pytest.xfail(f"outside the lock: opencv {cv2.__version__} (locked "
+                     f"{_locked(LOCK).get('opencv-python-headless')}) encodes other JPEG bytes")
+    assert same, f"{name}: regenerate the sample with the documented command under the lock"
+    for side in ("left", "right"):
+        png = f"sample_trial.prompt_{side}.png"
+        assert (tmp_path / png).read_bytes() == (SAMPLES / png).read_bytes()
