@@ -1,4 +1,5 @@
-"""Atomic file output: write to a temporary sibling, then rename over the target.
+"""Atomic file output (write to a temporary sibling, then rename over the target), and
+:func:`read_toml`, the one reader of the TOML files a user hands in.
 
 A reader never sees a half-written file, and an interrupted or failed write
 leaves the previous file (or nothing) in place.
@@ -18,14 +19,38 @@ import errno
 import os
 import re
 import shutil
+import sys
 import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
-from assistdlo.errors import InputError
+from assistdlo.errors import ConfigError, InputError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
 
 __all__ = ["ATOMIC_TMP_RE", "atomic_path", "atomic_write_bytes", "atomic_write_files", "atomic_write_text",
-           "disk_error", "prepare_target", "target_of"]
+           "disk_error", "prepare_target", "read_toml", "target_of"]
+
+
+def read_toml(path: str | Path, what: str) -> dict[str, Any]:
+    """The TOML document in ``path``; ``what`` names the file in errors (e.g. ``"design file"``).
+
+    Raises
+    ------
+    ConfigError
+        The file does not exist, cannot be read or is not valid TOML (naming the file).
+    """
+    p = Path(path)
+    try:
+        return tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError as err:
+        raise ConfigError(f"{what} {str(p)!r} does not exist") from err
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
+        raise ConfigError(f"{what} {str(p)!r} could not be read as TOML: {err}") from err
 
 
 @contextlib.contextmanager

@@ -23,7 +23,6 @@ range. The AssistDLO paper's design is ``data/study/design.toml``
 
 from __future__ import annotations
 
-import sys
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -31,12 +30,8 @@ import numpy as np
 import pandas as pd
 
 from assistdlo.errors import ConfigError, format_choices
+from assistdlo.files import read_toml
 from assistdlo.params import Params
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 __all__ = ["FACTOR_COLUMNS", "Item", "StudyDesign", "apply_design_to_params", "infer_design",
            "load_design", "paper_design", "paper_design_path"]
@@ -138,12 +133,7 @@ def load_design(path: str | Path) -> StudyDesign:
     """
     p = Path(path)
     where = str(p)
-    try:
-        doc = tomllib.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError as err:
-        raise ConfigError(f"design file {where!r} does not exist") from err
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
-        raise ConfigError(f"design file {where!r} could not be read as TOML: {err}") from err
+    doc = read_toml(p, "design file")
     bad = set(doc) - _TOP_KEYS
     if bad:
         raise ConfigError(f"{where}: unknown key(s) {sorted(bad)}; valid are {format_choices(sorted(_TOP_KEYS))}")

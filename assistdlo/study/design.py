@@ -25,7 +25,6 @@ its crossing count is drawn in ``[insilico.crossings_min, crossings_max]``.
 from __future__ import annotations
 
 import hashlib
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,12 +32,8 @@ from typing import Any
 import numpy as np
 
 from assistdlo.errors import ConfigError, InputError, format_choices
+from assistdlo.files import read_toml
 from assistdlo.params import Params, load_params
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 __all__ = ["PERCEPTION", "StudyDesign", "load_design", "trial_specs"]
 
@@ -85,12 +80,7 @@ def load_design(path: str | Path | None = None, data: dict | None = None) -> Stu
     if data is None:
         if p is None:
             raise InputError("load_design needs a path or data")
-        try:
-            data = tomllib.loads(p.read_text(encoding="utf-8"))
-        except FileNotFoundError as e:
-            raise InputError(f"design file {str(p)!r} does not exist") from e
-        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as e:
-            raise ConfigError(f"design {str(p)!r} could not be read as TOML: {e}") from e
+        data = read_toml(p, "design file")
     unknown = sorted(set(data) - _KEYS)
     if unknown:
         raise _err(p, unknown[0], data[unknown[0]], f"known keys are {format_choices(sorted(_KEYS))}")
