@@ -22,7 +22,7 @@ from assistdlo.commands.common import check_seed
 from assistdlo.errors import BackendUnavailable, InputError
 from assistdlo.io.batch import find_trials
 from assistdlo.params import Params
-from tests.conftest import require_or_skip
+from tests.conftest import free_port, require_or_skip
 
 ROOT = Path(__file__).resolve().parents[1]
 HEADER = "participant,expertise,mode,rope,order,success,completion_time_s,safety_stops\n"
@@ -192,12 +192,6 @@ def test_replay_empty_glob_and_folder_keep_their_message(tmp_path):
 
 
 # --------------------------------------------------------------------------- online --ros
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_check_master_fails_fast_on_a_silent_listener():
     require_or_skip("rospy", "ASSISTDLO_REQUIRE_ROS", "the ROS 1 backend")
     from assistdlo.online.ros1 import check_master
@@ -213,7 +207,7 @@ def test_check_master_fails_fast_on_a_silent_listener():
 
 def test_online_ros_without_master_exits_with_the_uri():
     require_or_skip("rospy", "ASSISTDLO_REQUIRE_ROS", "the ROS 1 backend")
-    uri = f"http://127.0.0.1:{_free_port()}"
+    uri = f"http://127.0.0.1:{free_port()}"
     env = dict(os.environ, ROS_MASTER_URI=uri)
     t0 = time.monotonic()
     # without the master check rospy.init_node waits forever: the timeout would fire

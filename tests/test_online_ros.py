@@ -15,19 +15,13 @@ stale (after the player finished) hold the last pose and are not replayed
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import signal
-import socket
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from tests.conftest import require_or_skip
+from tests.conftest import stop_process
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = ROOT / "data" / "samples" / "sample_trial.bag"
@@ -93,76 +87,31 @@ json.dump(got, open(sys.argv[1], "w"))
 """
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _stop(proc: subprocess.Popen, timeout: float = 15.0) -> None:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-
-
 @pytest.mark.slow
-def test_ros_node_commands_match_replay_of_what_it_consumed(tmp_path):
-    require_or_skip("rospy", "ASSISTDLO_REQUIRE_ROS", "the ROS 1 backend needs Debian's python3-rospy")
-    if shutil.which("roscore") is None:
-        if os.environ.get("ASSISTDLO_REQUIRE_ROS"):
-            pytest.fail("roscore is required here (ASSISTDLO_REQUIRE_ROS is set)")
-        pytest.skip("roscore not installed (Debian ros-core)")
+def test_ros_node_commands_match_replay_of_what_it_consumed(ros_master, tmp_path):
     from assistdlo.io.replay import replay_trial
     from assistdlo.params import load_params
     from tests.test_online_record import _replayed_commands
 
-    port = _free_port()
-    env = dict(os.environ, ROS_MASTER_URI=f"http://127.0.0.1:{port}", ROS_IP="127.0.0.1",
-               ROS_HOME=str(tmp_path / ".ros"), ROS_LOG_DIR=str(tmp_path / ".ros" / "log"),
-               PYTHONPATH=str(ROOT))
-    procs: list[subprocess.Popen] = []
-
-    def start(args, **kw):
-        p = subprocess.Popen(args, env=env, cwd=str(tmp_path), stdout=subprocess.PIPE,
-                             stderr=subprocess.STDOUT, text=True, **kw)
-        procs.append(p)
-        return p
-
-    start(["roscore", "-p", str(port)])  # stopped (SIGINT, wait) in the finally below
-    try:
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline:
-            ok = subprocess.run(["rostopic", "list"], env=env, capture_output=True, timeout=10)
-            if ok.returncode == 0:
-                break
-            time.sleep(0.3)
-        else:
-            pytest.fail("roscore did not come up")
-        listener = start([sys.executable, "-c", _LISTENER, str(tmp_path / "received.json")])
-        assert listener.stdout.readline().strip() == "listening"
-        record = tmp_path / "node.bag"
-        node = start([sys.executable, "-m", "assistdlo.cli", "online", "--ros", "--mode", "sa-cbf",
-                      "--duration", "5.5", "--record", str(record),
-                      "--prompts", str(SAMPLE.with_suffix(".prompts.json"))])
+    start = ros_master.start
+    listener = start([sys.executable, "-c", _LISTENER, str(tmp_path / "received.json")])
+    assert listener.stdout.readline().strip() == "listening"
+    record = tmp_path / "node.bag"
+    node = start([sys.executable, "-m", "assistdlo.cli", "online", "--ros", "--mode", "sa-cbf",
+                  "--duration", "5.5", "--record", str(record),
+                  "--prompts", str(SAMPLE.with_suffix(".prompts.json"))])
+    line = node.stdout.readline()
+    while line and "epoch" not in line:
         line = node.stdout.readline()
-        while line and "epoch" not in line:
-            line = node.stdout.readline()
-        epoch = int(line.split("epoch")[1].split()[0])
-        player = start([sys.executable, "-c", _PLAYER, str(SAMPLE)])
-        out, _ = player.communicate(timeout=60)
-        assert player.returncode == 0 and "played" in out, out
-        node_out, _ = node.communicate(timeout=60)
-        assert node.returncode == 0, node_out
-        print(node_out)  # shown with -s: ticks, frames, perception, flags
-        _stop(listener)
-        received = json.loads((tmp_path / "received.json").read_text())
-    finally:
-        for p in reversed(procs):
-            _stop(p)
+    epoch = int(line.split("epoch")[1].split()[0])
+    player = start([sys.executable, "-c", _PLAYER, str(SAMPLE)])
+    out, _ = player.communicate(timeout=60)
+    assert player.returncode == 0 and "played" in out, out
+    node_out, _ = node.communicate(timeout=60)
+    assert node.returncode == 0, node_out
+    print(node_out)  # shown with -s: ticks, frames, perception, flags
+    stop_process(listener)
+    received = json.loads((tmp_path / "received.json").read_text())
     assert record.exists() and (tmp_path / "node.prompts.json").exists()
     # what the subscriber got, in session time (ns since the node's epoch)
     got = {(r[0], (r[1] - epoch) * 10**9 + r[2]): np.array(r[3:]) for r in received}

@@ -4,19 +4,14 @@ from __future__ import annotations
 
 import asyncio
 import json
-import os
-import shutil
 import struct
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from tests.conftest import require_or_skip
-from tests.test_online_ros import _free_port, _stop
+from tests.conftest import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -60,51 +55,25 @@ async def _drive(url: str) -> None:
 
 
 @pytest.mark.slow
-def test_ros_teleop_moves_only_while_the_deadman_keepalive_arrives(tmp_path):
-    require_or_skip("rospy", "ASSISTDLO_REQUIRE_ROS", "the ROS 1 backend needs Debian's python3-rospy")
-    if shutil.which("roscore") is None:
-        if os.environ.get("ASSISTDLO_REQUIRE_ROS"):
-            pytest.fail("roscore is required here (ASSISTDLO_REQUIRE_ROS is set)")
-        pytest.skip("roscore not installed (Debian ros-core)")
+def test_ros_teleop_moves_only_while_the_deadman_keepalive_arrives(ros_master, tmp_path):
     from assistdlo.io.readers import open_log
 
-    port = _free_port()
-    env = dict(os.environ, ROS_MASTER_URI=f"http://127.0.0.1:{port}", ROS_IP="127.0.0.1",
-               ROS_HOME=str(tmp_path / ".ros"), ROS_LOG_DIR=str(tmp_path / ".ros" / "log"),
-               PYTHONPATH=str(ROOT))
-    procs: list[subprocess.Popen] = []
-
-    def start(args):
-        p = subprocess.Popen(args, env=env, cwd=str(tmp_path), stdout=subprocess.PIPE,
-                             stderr=subprocess.STDOUT, text=True)
-        procs.append(p)
-        return p
-
-    start(["roscore", "-p", str(port)])
+    start = ros_master.start
     record = tmp_path / "node.bag"
-    try:
-        deadline = time.monotonic() + 30
-        while subprocess.run(["rostopic", "list"], env=env, capture_output=True, timeout=10).returncode:
-            if time.monotonic() > deadline:
-                pytest.fail("roscore did not come up")
-            time.sleep(0.3)
-        robot = start([sys.executable, "-c", _ROBOT, "20"])
-        assert robot.stdout.readline().strip() == "publishing"
-        ws_port = _free_port()
-        node = start([sys.executable, "-m", "assistdlo.cli", "online", "--ros", "--input", "foxglove",
-                      "--port", str(ws_port), "--mode", "pt", "--duration", "5", "--record", str(record)])
-        lines = []
+    robot = start([sys.executable, "-c", _ROBOT, "20"])
+    assert robot.stdout.readline().strip() == "publishing"
+    ws_port = free_port()
+    node = start([sys.executable, "-m", "assistdlo.cli", "online", "--ros", "--input", "foxglove",
+                  "--port", str(ws_port), "--mode", "pt", "--duration", "5", "--record", str(record)])
+    lines = []
+    line = node.stdout.readline()
+    while line and "epoch" not in line:
+        lines.append(line)
         line = node.stdout.readline()
-        while line and "epoch" not in line:
-            lines.append(line)
-            line = node.stdout.readline()
-        assert any(f"ws://127.0.0.1:{ws_port}" in x for x in lines), lines
-        asyncio.run(_drive(f"ws://127.0.0.1:{ws_port}"))
-        node_out, _ = node.communicate(timeout=60)
-        assert node.returncode == 0, node_out
-    finally:
-        for p in reversed(procs):
-            _stop(p)
+    assert any(f"ws://127.0.0.1:{ws_port}" in x for x in lines), lines
+    asyncio.run(_drive(f"ws://127.0.0.1:{ws_port}"))
+    node_out, _ = node.communicate(timeout=60)
+    assert node.returncode == 0, node_out
     with open_log(record) as r:
         cmds = [(m.log_time, m.msg.pose.position.x) for m in r.messages(["/assistdlo/left/command"])]
         humans = [m.log_time for m in r.messages(["/vr/left/pose"])]

@@ -3,17 +3,10 @@
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
-
-from tests.conftest import require_or_skip
-from tests.test_online_ros import _free_port, _stop
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -34,52 +27,24 @@ print("published", flush=True)
 
 
 @pytest.mark.slow
-def test_outcome_topic_becomes_trial_events(tmp_path):
-    require_or_skip("rospy", "ASSISTDLO_REQUIRE_ROS", "the ROS 1 backend needs Debian's python3-rospy")
-    if shutil.which("roscore") is None:
-        if os.environ.get("ASSISTDLO_REQUIRE_ROS"):
-            pytest.fail("roscore is required here (ASSISTDLO_REQUIRE_ROS is set)")
-        pytest.skip("roscore not installed (Debian ros-core)")
+def test_outcome_topic_becomes_trial_events(ros_master, tmp_path):
     from assistdlo.io.readers import open_log
 
-    port = _free_port()
-    env = dict(os.environ, ROS_MASTER_URI=f"http://127.0.0.1:{port}", ROS_IP="127.0.0.1",
-               ROS_HOME=str(tmp_path / ".ros"), ROS_LOG_DIR=str(tmp_path / ".ros" / "log"),
-               PYTHONPATH=str(ROOT))
     (tmp_path / "p.toml").write_text("[online]\nros_wait_for_input_s = 0.0\n")
-    procs: list[subprocess.Popen] = []
-
-    def start(args):
-        p = subprocess.Popen(args, env=env, cwd=str(tmp_path), stdout=subprocess.PIPE,
-                             stderr=subprocess.STDOUT, text=True)
-        procs.append(p)
-        return p
-
-    start(["roscore", "-p", str(port)])
-    try:
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline:
-            if subprocess.run(["rostopic", "list"], env=env, capture_output=True, timeout=10).returncode == 0:
-                break
-            time.sleep(0.3)
-        else:
-            pytest.fail("roscore did not come up")
-        record = tmp_path / "n.bag"
-        node = start([sys.executable, "-m", "assistdlo.cli", "online", "--ros", "--duration", "6",
-                      "--record", str(record), "--params", str(tmp_path / "p.toml"), "--no-keys",
-                      "--start-on", "operator", "--participant", "P05", "--trial", "2",
-                      "--rope", "Red", "--mode", "va"])
+    start = ros_master.start
+    record = tmp_path / "n.bag"
+    node = start([sys.executable, "-m", "assistdlo.cli", "online", "--ros", "--duration", "6",
+                  "--record", str(record), "--params", str(tmp_path / "p.toml"), "--no-keys",
+                  "--start-on", "operator", "--participant", "P05", "--trial", "2",
+                  "--rope", "Red", "--mode", "va"])
+    line = node.stdout.readline()
+    while line and "epoch" not in line:  # the loop starts right after this line
         line = node.stdout.readline()
-        while line and "epoch" not in line:  # the loop starts right after this line
-            line = node.stdout.readline()
-        operator = start([sys.executable, "-c", _OPERATOR])
-        out, _ = operator.communicate(timeout=60)
-        assert operator.returncode == 0 and "published" in out, out
-        node_out, _ = node.communicate(timeout=60)
-        assert node.returncode == 0, node_out
-    finally:
-        for p in reversed(procs):
-            _stop(p)
+    operator = start([sys.executable, "-c", _OPERATOR])
+    out, _ = operator.communicate(timeout=60)
+    assert operator.returncode == 0 and "published" in out, out
+    node_out, _ = node.communicate(timeout=60)
+    assert node.returncode == 0, node_out
     with open_log(record) as r:
         msgs = list(r.messages(["/trial/events", "/trial/meta"]))
     events = [(m.log_time, m.msg.data) for m in msgs if m.topic == "/trial/events"]
