@@ -12,26 +12,12 @@ from assistdlo.ropes import data_dir
 from assistdlo.study.design import load_design, trial_specs
 from assistdlo.study.simulate import read_manifest, simulate
 from assistdlo.study.trial import run_trial
+from tests.test_online_record import _replayed_commands
 
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
 
 TINY = data_dir() / "insilico" / "tiny.toml"
-
-
-def _replayed_commands(mcap):
-    """(arm, log time ns) -> commanded pose (7,) from replay's Foxglove MCAP."""
-    from mcap.reader import make_reader
-    from mcap_protobuf.decoder import DecoderFactory
-
-    out = {}
-    with open(mcap, "rb") as fh:
-        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
-        for _, ch, msg, dec in reader.iter_decoded_messages(
-                topics=["/assist/left/command", "/assist/right/command"]):
-            p, q = dec.pose.position, dec.pose.orientation
-            out[(ch.topic.split("/")[2], msg.log_time)] = np.array([p.x, p.y, p.z, q.x, q.y, q.z, q.w])
-    return out
 
 
 @pytest.mark.slow
