@@ -29,6 +29,7 @@ import numpy as np
 
 from assistdlo.errors import AssistDLOError, BackendUnavailable, SystemLibraryMissing
 from assistdlo.online.priority import lower_priority
+from assistdlo.sysdeps import require
 from assistdlo.types import CameraFrame, Pose
 
 __all__ = ["CameraRenderer", "RenderProcess", "camera_intrinsics", "optical_pose", "quantise_frame"]
@@ -37,13 +38,10 @@ _MJ_TO_OPTICAL = np.diag([1.0, -1.0, -1.0])
 
 
 def _mujoco():
+    """MuJoCo, set up for offscreen rendering (a missing package or library is one clear error)."""
     os.environ.setdefault("MUJOCO_GL", "osmesa")
     os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
-    try:
-        import mujoco
-    except ImportError as err:  # pragma: no cover - mujoco is a dependency
-        raise BackendUnavailable("the simulator needs MuJoCo: pip install mujoco") from err
-    return mujoco
+    return require("mujoco")
 
 
 def quantise_frame(frame: CameraFrame, depth_scale_m: float) -> CameraFrame:
