@@ -41,6 +41,7 @@ import contextlib
 import functools
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -176,7 +177,11 @@ class ReplayMcapWriter:
         return self._channels[topic]
 
     def _log(self, topic: str, kind: str, msg: object, t_ns: int) -> None:
-        self._channel(topic, kind).log(msg, log_time=int(t_ns))
+        self._write(self._channel(topic, kind), msg, t_ns)
+
+    def _write(self, channel: Any, msg: object, t_ns: int) -> None:
+        """Log ``msg`` on ``channel`` at ``t_ns``; a failed write (full disk) is one clear error."""
+        channel.log(msg, log_time=int(t_ns))
         self.messages_written += 1
         if self._sink is not None and self._sink.error is not None:  # the SDK logged it and went on
             raise disk_error(self.path, self._sink.error)
@@ -244,10 +249,7 @@ class ReplayMcapWriter:
             import foxglove
 
             self._channels[topic] = foxglove.Channel(topic, message_encoding="json", context=self._ctx)
-        self._channels[topic].log(json.dumps(doc, sort_keys=True).encode(), log_time=int(t_ns))
-        self.messages_written += 1
-        if self._sink is not None and self._sink.error is not None:
-            raise disk_error(self.path, self._sink.error)
+        self._write(self._channels[topic], json.dumps(doc, sort_keys=True).encode(), t_ns)
 
     def scene(self, t_ns: int, targets: dict[str, Pose | None],
               mesh: tuple[np.ndarray, np.ndarray] | None = None, clear_mesh: bool = False) -> None:
