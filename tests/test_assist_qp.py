@@ -198,15 +198,15 @@ def test_batch_matches_scalar_exact():
 
 def test_registry_lists_and_errors():
     assert {"exact", "osqp"} <= set(available_solvers())
-    with pytest.raises(InputError, match=r"QP solver must be 'exact' or 'osqp', got 'cvx'"):
+    with pytest.raises(InputError, match=r"QP solver 'cvx' is not registered; choose 'exact' or 'osqp'"):
         make_solver("cvx")
-    qpmod.register_solver("ghost", lambda p: None, requires="assistdlo_no_such_module", install="pip install ghost")
+    qpmod.SOLVERS.register("ghost", lambda p: None, requires="assistdlo_no_such_module", install="pip install ghost")
     try:
         assert "ghost" not in available_solvers()
-        with pytest.raises(BackendUnavailable, match="pip install ghost"):
+        with pytest.raises(BackendUnavailable, match="'assistdlo_no_such_module', which is not installed: pip install ghost"):
             make_solver("ghost")
     finally:
-        qpmod._REGISTRY.pop("ghost")
+        qpmod.SOLVERS.unregister("ghost")
 
 
 def test_osqp_warm_start_reuses_one_setup():

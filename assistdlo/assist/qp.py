@@ -41,17 +41,18 @@ import os
 import sys
 import time
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
 
-from assistdlo.errors import BackendUnavailable, InputError, format_choices
 from assistdlo.params import Params, SACBFParams
+from assistdlo.registry import Registry
 
 __all__ = [
     "QP",
+    "SOLVERS",
     "ExactSolver",
     "OSQPSolver",
     "QPSolver",
@@ -59,7 +60,6 @@ __all__ = [
     "available_solvers",
     "build_cbf_qp",
     "make_solver",
-    "register_solver",
     "solve_exact",
     "solve_exact_batch",
     "solve_exact_floats",
@@ -506,26 +506,18 @@ class OSQPSolver(QPSolver):
 
 
 # --------------------------------------------------------------------------- registry
-_REGISTRY: dict[str, tuple[Callable[[Params | None], QPSolver], str | None, str]] = {}
-
-
-def register_solver(
-    name: str, factory: Callable[[Params | None], QPSolver], requires: str | None = None,
-    install: str = "",
-) -> None:
-    """Register a QP backend; ``requires`` names a module that must import."""
-    _REGISTRY[name] = (factory, requires, install)
+SOLVERS: Registry[QPSolver] = Registry("QP solver")  # factory(params: Params | None) -> QPSolver; add with SOLVERS.register
+SOLVERS.register("exact", ExactSolver)
+SOLVERS.register("osqp", OSQPSolver, requires="osqp", install="pip install osqp")
 
 
 def available_solvers() -> list[str]:
     """Names of the registered solvers whose dependencies import."""
-    import importlib.util
-
-    return [n for n, (_, req, _) in _REGISTRY.items() if req is None or importlib.util.find_spec(req)]
+    return SOLVERS.available()
 
 
 def make_solver(name: str, params: Params | None = None) -> QPSolver:
-    """Instantiate a registered solver.
+    """Instantiate a registered solver (:meth:`assistdlo.registry.Registry.make`).
 
     Raises
     ------
@@ -534,21 +526,7 @@ def make_solver(name: str, params: Params | None = None) -> QPSolver:
     BackendUnavailable
         The backend's package is not installed (the message says how to install it).
     """
-    if name not in _REGISTRY:
-        raise InputError(f"QP solver must be {format_choices(_REGISTRY)}, got {name!r}")
-    factory, requires, install = _REGISTRY[name]
-    if requires is not None:
-        try:
-            __import__(requires)
-        except ImportError as err:
-            raise BackendUnavailable(
-                f"QP solver {name!r} needs the {requires!r} package: {install}"
-            ) from err
-    return factory(params)
-
-
-register_solver("exact", ExactSolver)
-register_solver("osqp", OSQPSolver, requires="osqp", install="pip install osqp")
+    return SOLVERS.make(name, params)
 
 
 def _cube(h: float) -> float:

@@ -1,0 +1,49 @@
+"""The one backend registry (assistdlo.registry) and the QP solvers on it."""
+
+from __future__ import annotations
+
+import pytest
+
+from assistdlo.assist.qp import SOLVERS, ExactSolver, OSQPSolver
+from assistdlo.errors import AssistDLOError, BackendUnavailable, InputError
+from assistdlo.registry import Registry
+
+
+def test_names_available_and_make():
+    reg: Registry[object] = Registry("widget")
+    reg.register("b", lambda x=1: ("b", x))
+    reg.register("a", "fractions:Fraction")  # lazy: resolved at make
+    reg.register("ghost", dict, requires="assistdlo_no_such_module_xyz")
+    assert reg.names() == ["a", "b", "ghost"]
+    assert reg.available() == ["a", "b"]
+    assert "a" in reg and "zzz" not in reg
+    assert reg.make("b", x=3) == ("b", 3)
+    assert reg.make("a", 1, 4) * 4 == 1
+    reg.unregister("b")
+    assert "b" not in reg
+
+
+def test_errors_name_the_choices_and_the_install():
+    reg: Registry[object] = Registry("widget")
+    reg.register("ok", dict)
+    reg.register("ghost", dict, requires="assistdlo_no_such_module_xyz", install="pip install ghost-pkg")
+    reg.register("bare", dict, requires="assistdlo_no_such_module_abc")
+    with pytest.raises(InputError, match=r"widget 'nope' is not registered; choose 'bare', 'ghost' or 'ok'") as e:
+        reg.make("nope")
+    assert isinstance(e.value, ValueError)
+    with pytest.raises(BackendUnavailable, match=r"widget 'ghost' needs the Python package "
+                       r"'assistdlo_no_such_module_xyz', which is not installed: pip install ghost-pkg") as e:
+        reg.make("ghost")
+    assert isinstance(e.value, AssistDLOError) and isinstance(e.value, ImportError)
+    with pytest.raises(BackendUnavailable, match="pip install assistdlo_no_such_module_abc"):
+        reg.make("bare")
+    with pytest.raises(InputError, match="non-empty name"):
+        reg.register("", dict)
+    with pytest.raises(InputError, match=r"widget 'x': factory must be a callable or a 'module:attribute'"):
+        reg.register("x", 42)  # type: ignore[arg-type]
+
+
+def test_qp_solvers_live_in_the_registry():
+    assert SOLVERS.names() == ["exact", "osqp"]
+    assert isinstance(SOLVERS.make("exact", None), ExactSolver)
+    assert isinstance(SOLVERS.make("osqp", None), OSQPSolver)
