@@ -275,8 +275,22 @@ def test_trees_are_built_once_per_rope_state_and_target_funnels_follow_the_rope(
     moved = RopeState(0.02, rope.coarse + np.array([0.01, 0.0, 0.0]), rope.fine)
     b.step_arm(moved, ArmInput(0.02, "left", Pose([0.5, 0.0, 0.05]), Pose([0.5, 0.0, 0.05])), 0.02)
     np.testing.assert_allclose(left.last_barrier.funnel_points_xy[:, 0], xy0[:, 0] + 0.01)
+    assert b.last_barrier() is left.last_barrier  # the left arm's first
     with pytest.raises(InputError, match=r"ArmInput\.arm must be"):
         b.step_arm(rope, ArmInput(0.0, "middle", Pose([0.5, 0.0, 0.05]), Pose([0.5, 0.0, 0.05])), 0.0)
+
+
+def test_last_barrier_is_the_first_engaged_arms():
+    b = BimanualAssist("sa-cbf", PARAMS)
+    assert b.last_barrier() is None  # no engaged step yet
+    rope = _rope()
+    b.step_arm(rope, ArmInput(0.0, "right", Pose([0.5, 0.1, 0.05]), Pose([0.5, 0.1, 0.05])), 0.0)
+    assert b.arms["left"].last_barrier is None
+    assert b.last_barrier() is b.arms["right"].last_barrier is not None
+    b.step_arm(rope, ArmInput(0.01, "left", Pose([0.5, 0.0, 0.05]), Pose([0.5, 0.0, 0.05])), 0.01)
+    assert b.last_barrier() is b.arms["left"].last_barrier is not b.arms["right"].last_barrier
+    b.set_mode("pt")
+    assert b.last_barrier() is None
 
 
 def test_x_r_source_robot_integrates_from_the_measured_pose():

@@ -10,6 +10,7 @@ from __future__ import annotations
 import copy
 import inspect
 
+from assistdlo.assist.barrier import Barrier
 from assistdlo.assist.modes import ALL_MODES, MODES, Mode, _mode_class
 from assistdlo.assist.ropeindex import IndexCache
 from assistdlo.errors import InputError, format_choices
@@ -110,6 +111,19 @@ class BimanualAssist:
         """Reset both arms."""
         for m in self.arms.values():
             m.reset()
+
+    def last_barrier(self) -> Barrier | None:
+        """The barrier of the last engaged SA-CBF step, for display and audits.
+
+        The first arm in sorted order (``'left'`` before ``'right'``) whose mode
+        has one (:attr:`Mode.last_barrier`: SA-CBF and adaptive after an engaged
+        step), else None (every other mode, or no engaged step yet).
+        """
+        for arm in sorted(self.arms):
+            barrier = self.arms[arm].last_barrier
+            if barrier is not None:
+                return barrier
+        return None
 
     def step(self, rope: RopeState | None, inputs: dict[str, ArmInput], t: float) -> dict[str, ArmCommand]:
         """Commands for the arms present in ``inputs`` at time ``t``."""

@@ -35,6 +35,7 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
+from assistdlo.assist.barrier import Barrier
 from assistdlo.assist.intent import IntentEstimator, Target
 from assistdlo.assist.ropeindex import IndexCache
 from assistdlo.assist.rotations import rotate_towards_floats, slerp_floats, yaw_of
@@ -145,6 +146,11 @@ class Mode(ABC):
         self._last_pose = previous._last_pose
         self._last_kind = previous._last_kind
         self._catching_up = True
+
+    @property
+    def last_barrier(self) -> Barrier | None:
+        """The barrier used in the last engaged step (None for modes without one)."""
+        return None
 
     @abstractmethod
     def _compute(self, rope: RopeState | None, inp: ArmInput, t: float) -> _Out:
