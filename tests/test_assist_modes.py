@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from assistdlo.assist.bimanual import BimanualAssist
 from assistdlo.assist.intent import FixedTarget
-from assistdlo.assist.modes import MODES, make_mode
+from assistdlo.assist.modes import ALL_MODES, MODE_CLASSES, MODES, make_mode, mode_class
 from assistdlo.assist.qp import solve_exact
 from assistdlo.assist.rotations import quat_slerp, yaw_quaternion
 from assistdlo.errors import InputError
@@ -38,6 +38,8 @@ def test_make_mode_names_and_errors():
     assert MODES == ("pt", "va", "sa-lb", "sa-cbf")
     for name in MODES:
         assert make_mode(name, "left", PARAMS).name == name
+        assert mode_class(name.upper()) is type(make_mode(name, "left", PARAMS))
+    assert MODE_CLASSES.names() == sorted(ALL_MODES)  # the public registry
     with pytest.raises(InputError, match=r"mode must be 'pt', 'va', 'sa-lb' or 'sa-cbf', got 'magic'"):
         make_mode("magic", "left", PARAMS)
     with pytest.raises(InputError, match=r"arm must be 'left' or 'right', got 'middle'"):

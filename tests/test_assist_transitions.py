@@ -360,7 +360,7 @@ def test_a_non_finite_sa_cbf_command_falls_back_through_the_catch_up(monkeypatch
 
 
 def test_a_non_finite_quaternion_during_a_catch_up_gives_a_finite_command():
-    from assistdlo.assist.modes import LinearBlend, _Out
+    from assistdlo.assist.modes import LinearBlend, ModeOutput
 
     class Broken(LinearBlend):
         calls = 0
@@ -368,8 +368,8 @@ def test_a_non_finite_quaternion_during_a_catch_up_gives_a_finite_command():
         def _compute(self, rope, inp, t):
             Broken.calls += 1
             if Broken.calls == 1:  # an assisted command far from the human: a catch-up follows
-                return _Out([0.6, 0.0, 0.1], [0.0, 0.0, 0.0, 1.0], "assist")
-            return _Out([0.6, 0.0, 0.1], [math.nan] * 4, "assist")
+                return ModeOutput([0.6, 0.0, 0.1], [0.0, 0.0, 0.0, 1.0], "assist")
+            return ModeOutput([0.6, 0.0, 0.1], [math.nan] * 4, "assist")
 
     mode = Broken("left", PARAMS)
     a = mode.step(None, _inp(0.0, [0.5, 0.0, 0.1]), 0.0)

@@ -11,7 +11,7 @@ import copy
 import inspect
 
 from assistdlo.assist.barrier import Barrier
-from assistdlo.assist.modes import ALL_MODES, MODES, Mode, _mode_class
+from assistdlo.assist.modes import ALL_MODES, MODES, Mode, mode_class
 from assistdlo.assist.ropeindex import IndexCache
 from assistdlo.errors import InputError, format_choices
 from assistdlo.params import Params
@@ -69,8 +69,8 @@ class BimanualAssist:
     """
 
     def __init__(self, mode: str, params: Params, *, cache: IndexCache | None = None, **kwargs) -> None:
-        fixed = set().union(*(_keywords(_mode_class(m)) for m in MODES)) - {"cache"}
-        extra = sorted(set().union(*(_keywords(_mode_class(m)) for m in ALL_MODES)) - {"cache"} - fixed)
+        fixed = set().union(*(_keywords(mode_class(m)) for m in MODES)) - {"cache"}
+        extra = sorted(set().union(*(_keywords(mode_class(m)) for m in ALL_MODES)) - {"cache"} - fixed)
         for key in kwargs:
             if key not in fixed and key not in extra:
                 # the fixed modes' arguments first, then those only the adaptive mode takes
@@ -91,7 +91,7 @@ class BimanualAssist:
         ``handover``), so a switch never makes the command jump; targets,
         velocity estimates and solver warm starts start afresh.
         """
-        cls = _mode_class(mode)
+        cls = mode_class(mode)
         accepted = _keywords(cls)
         arms = {
             arm: cls(

@@ -42,9 +42,10 @@ from assistdlo.assist.rotations import rotate_towards_floats, slerp_floats, yaw_
 from assistdlo.assist.safety import WorkspaceBox, checked_pose, rope_usable
 from assistdlo.errors import InputError, format_choices
 from assistdlo.params import Params
+from assistdlo.registry import Registry
 from assistdlo.types import ARMS, ArmCommand, ArmInput, Pose, RopeState
 
-__all__ = ["ALL_MODES", "MODES", "Mode", "make_mode"]
+__all__ = ["ALL_MODES", "MODES", "MODE_CLASSES", "Mode", "ModeOutput", "make_mode", "mode_class"]
 
 # the paper's four fixed modes (the study's conditions), and with them the fifth, adaptive one
 # (:mod:`~assistdlo.assist.adaptive`: VA blended towards SA-CBF by an online authority alpha)
@@ -52,7 +53,7 @@ MODES = ("pt", "va", "sa-lb", "sa-cbf")
 ALL_MODES = (*MODES, "adaptive")
 
 
-class _Out:
+class ModeOutput:
     """What a mode computes before the shared safety rules are applied.
 
     ``position`` (3,) and ``quaternion`` (4,) are arrays or lists of floats;
@@ -153,11 +154,11 @@ class Mode(ABC):
         return None
 
     @abstractmethod
-    def _compute(self, rope: RopeState | None, inp: ArmInput, t: float) -> _Out:
+    def _compute(self, rope: RopeState | None, inp: ArmInput, t: float) -> ModeOutput:
         """The mode's command before clamping and transition limiting."""
 
-    def _pass(self, inp: ArmInput, flags: set[str] | None = None) -> _Out:
-        return _Out(inp.human.position, inp.human.quaternion, "pass", flags=flags or set())
+    def _pass(self, inp: ArmInput, flags: set[str] | None = None) -> ModeOutput:
+        return ModeOutput(inp.human.position, inp.human.quaternion, "pass", flags=flags or set())
 
     def _ghost(self, target: Target | None) -> Pose | None:
         if target is None:
@@ -319,7 +320,7 @@ class LinearBlend(Mode):
         beta = 1.0 - alpha
         x = [alpha * x_h[0] + beta * x_a[0], alpha * x_h[1] + beta * x_a[1], alpha * x_h[2] + beta * x_a[2]]
         q = slerp_floats(target.quaternion.tolist(), inp.human.quaternion.tolist(), alpha)
-        return _Out(
+        return ModeOutput(
             x, q, "assist", target=target, engaged=True,
             diagnostics={"alpha": alpha, "d": d},
         )
@@ -342,19 +343,30 @@ def make_mode(name: str, arm: str, params: Params, **kwargs) -> Mode:
     InputError
         Unknown mode name (the message lists the valid ones).
     """
-    return _mode_class(name)(arm, params, **kwargs)
+    return mode_class(name)(arm, params, **kwargs)
 
 
-def _mode_class(name: str) -> type[Mode]:
-    """The class of mode ``name`` (case-insensitive); InputError listing the valid names."""
-    from assistdlo.assist.adaptive import AdaptiveAssist
-    from assistdlo.assist.sacbf import ControlBarrierAssist
+# the mode registry, name -> mode class (the factory of a Mode). SA-CBF and adaptive build on this
+# module, so they are registered by name ("module:class") and imported at first use
+MODE_CLASSES: Registry[Mode] = Registry("mode")
+MODE_CLASSES.register("pt", PassThrough)
+MODE_CLASSES.register("va", VisualAssist)
+MODE_CLASSES.register("sa-lb", LinearBlend)
+MODE_CLASSES.register("sa-cbf", "assistdlo.assist.sacbf:ControlBarrierAssist")
+MODE_CLASSES.register("adaptive", "assistdlo.assist.adaptive:AdaptiveAssist")
 
-    classes = {"pt": PassThrough, "va": VisualAssist, "sa-lb": LinearBlend, "sa-cbf": ControlBarrierAssist,
-               "adaptive": AdaptiveAssist}
+
+def mode_class(name: str) -> type[Mode]:
+    """The class of mode ``name`` (case-insensitive) from :data:`MODE_CLASSES`.
+
+    Raises
+    ------
+    InputError
+        Unknown mode name (the message lists the valid ones).
+    """
     key = name.lower() if isinstance(name, str) else name
-    if key not in classes:
+    if key not in MODE_CLASSES:
         # the fixed modes first: the paper's conditions, then the adaptive one
         raise InputError(f"mode must be {format_choices(MODES)}, got {name!r} (or 'adaptive', "
                          f"VA blended towards SA-CBF by an online authority)")
-    return classes[key]
+    return MODE_CLASSES.get(key).resolve()  # type: ignore[return-value]

@@ -30,7 +30,7 @@ import numpy as np
 
 from assistdlo.assist.barrier import HeightFieldBarrier
 from assistdlo.assist.intent import IntentEstimator
-from assistdlo.assist.modes import Mode, _Out
+from assistdlo.assist.modes import Mode, ModeOutput
 from assistdlo.assist.qp import QPSolver, make_solver
 from assistdlo.assist.ropeindex import IndexCache
 from assistdlo.assist.rotations import rotate_towards_floats, slerp_floats
@@ -148,7 +148,7 @@ class ControlBarrierAssist(Mode):
         q_prev = last[1] if last is not None else inp.human.quaternion.tolist()
         return x_h, v_h, x_r, q_prev
 
-    def _grasp_step(self, inp, t, x_h, x_r, q_prev) -> _Out:
+    def _grasp_step(self, inp, t, x_h, x_r, q_prev) -> ModeOutput:
         """Gripper closed: the pose at closure blended back to the human's over ``handover_s``."""
         if self._grasp is None:
             self._grasp = (t, x_r, q_prev)
@@ -157,9 +157,9 @@ class ControlBarrierAssist(Mode):
         x = [(1.0 - eta) * x_g[k] + eta * x_h[k] for k in range(3)]
         q = slerp_floats(q_g, inp.human.quaternion.tolist(), eta)
         flags = {"handover"} if eta < 1.0 else set()
-        return _Out(x, q, "grasp", engaged=eta < 1.0, flags=flags, diagnostics={"eta": eta})
+        return ModeOutput(x, q, "grasp", engaged=eta < 1.0, flags=flags, diagnostics={"eta": eta})
 
-    def _approach_step(self, rope, inp, target, x_h, v_h, x_r, q_prev, authority: float) -> _Out:
+    def _approach_step(self, rope, inp, target, x_h, v_h, x_r, q_prev, authority: float) -> ModeOutput:
         """Gripper open with a target: pass-through outside the engagement zone, else the CBF QP.
 
         ``authority`` in [0, 1] scales the engagement radius and the attraction
@@ -207,7 +207,7 @@ class ControlBarrierAssist(Mode):
         flags = {"qp_clamped"} if clamped else set()
         if turned:
             flags.add("turn_limited")
-        return _Out(
+        return ModeOutput(
             x, q, "cbf", target=target, engaged=True, flags=flags, from_last=self._from_last,
             diagnostics={
                 "d": d, "h": h, "alpha": alpha, "mu": mu,
