@@ -5,15 +5,22 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from assistdlo.io.readers import McapReader, RosbagsReader, detect_format, merge_messages, open_log
+from assistdlo.io.readers import (
+    McapReader,
+    Rosbag1Reader,
+    Rosbag2Reader,
+    detect_format,
+    merge_messages,
+    open_log,
+)
 from assistdlo.io.synthetic import write_synthetic_log
 from assistdlo.io.trial import TrialLog
 from assistdlo.io.writers import WRITER_FORMATS
 from assistdlo.params import load_params
 
 EXT = {"bag": ".bag", "mcap": ".mcap", "mcap-ros2": ".mcap", "ros2": "", "ros2-mcap": ""}
-READER = {"bag": RosbagsReader, "mcap": McapReader, "mcap-ros2": McapReader,
-          "ros2": RosbagsReader, "ros2-mcap": RosbagsReader}
+READER = {"bag": Rosbag1Reader, "mcap": McapReader, "mcap-ros2": McapReader,
+          "ros2": Rosbag2Reader, "ros2-mcap": Rosbag2Reader}
 FORMATS = sorted(WRITER_FORMATS)
 
 
@@ -145,7 +152,7 @@ def test_rosbags_type_store_is_reused_and_decodes_as_rosbags_does(tmp_path):
     a = write_synthetic_log(tmp_path / "a.bag", "bag", seconds=0.5, seed=1)
     b = write_synthetic_log(tmp_path / "b.bag", "bag", seconds=0.5, seed=2)
     with open_log(a.path) as ra, open_log(b.path) as rb:
-        assert ra._reader.typestore is rb._reader.typestore
+        assert ra.typestore is rb.typestore
         got = [m.msg for m in rb.messages()]
     with AnyReader([b.path], default_typestore=ros_typestore(1)) as ref:
         want = [ref.deserialize(raw, c.msgtype) for c, _, raw in ref.messages()]

@@ -1,8 +1,11 @@
 """Log readers: one interface over ROS 1 bags, ROS 2 bag folders and MCAP files.
 
 * ROS 1 ``.bag`` and ROS 2 bag folders (sqlite3 or mcap storage) are read with
-  ``rosbags``' :class:`~rosbags.highlevel.AnyReader` (ROS 1 type store with
-  ``tf2_msgs`` registered; ROS 2 Humble store for folders without definitions).
+  ``rosbags``' public ``rosbag1.Reader`` / ``rosbag2.Reader`` (connection
+  filtering) and decoded by a cached ``Typestore`` built from the bag's message
+  definitions (:func:`log_typestore`; ROS 1 Noetic with ``tf2_msgs`` or ROS 2
+  Humble for bags without definitions) through ``deserialize_ros1`` /
+  ``deserialize_cdr``.
 * Plain MCAP files (profiles ``ros1``, ``ros2`` or protobuf, e.g. our own
   Foxglove outputs) are read with ``mcap`` and its decoder plug-ins.
 
@@ -30,7 +33,7 @@ import os
 import stat
 import warnings
 from abc import ABC, abstractmethod
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -38,8 +41,8 @@ from typing import Any
 from assistdlo.errors import AssistDLOError, BagFormatError, format_choices
 from assistdlo.io.typestore import normalise_msgtype, ros_typestore
 
-__all__ = ["READERS", "LogMessage", "LogReader", "McapReader", "RosbagsReader",
-           "detect_format", "merge_messages", "open_log"]
+__all__ = ["READERS", "LogMessage", "LogReader", "McapReader", "Rosbag1Reader", "Rosbag2Reader",
+           "RosbagsReader", "detect_format", "log_typestore", "merge_messages", "open_log"]
 
 _ROSBAG1_MAGIC = b"#ROSBAG V2.0\n"
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -167,94 +170,86 @@ class LogReader(ABC):
 
 
 #: type stores built from the message definitions of the logs opened so far, keyed by
-#: (ROS 2?, default store, every connection's (type, definition format, definition, digest));
-#: parsing the definitions and generating the deserializers costs more than reading the
-#: sample trial, and every log of a study carries the same definitions
+#: (ROS 2?, every connection's (type, definition format, definition, digest)); parsing the
+#: definitions and generating the deserializers costs more than reading the sample trial, and
+#: every log of a study carries the same definitions (least recently built dropped first)
 _TYPESTORES: dict[tuple, Any] = {}
-
-
-def _cached_any_reader() -> type:
-    """``rosbags.highlevel.AnyReader`` whose type store is reused across logs with equal types."""
-    from rosbags.highlevel import AnyReader
-
-    global _CachedAnyReader
-    if _CachedAnyReader is not None:
-        return _CachedAnyReader
-
-    class CachedAnyReader(AnyReader):
-        def _open(self) -> None:
-            for reader in self.readers:
-                self.stack.enter_context(reader)
-            connections = [y for x in self.readers for y in x.connections]
-            key = (self.is2, id(self.default_typestore),
-                   tuple((c.msgtype, c.msgdef.format.name, c.msgdef.data, c.digest)
-                         for c in connections))
-            store = _TYPESTORES.get(key)
-            if store is None:
-                # AnyReader._open builds the store and checks the digests; it also enters the
-                # readers, which are open already: let it enter them into a no-op stack
-                stack, self.stack = self.stack, _Entered()
-                try:
-                    super()._open()
-                finally:
-                    self.stack = stack
-                if len(_TYPESTORES) >= _TYPESTORE_CACHE_SIZE:
-                    _TYPESTORES.pop(next(iter(_TYPESTORES)))
-                _TYPESTORES[key] = self.typestore
-            self.connections = connections
-            self.typestore = _TYPESTORES[key]
-
-    _CachedAnyReader = CachedAnyReader
-    return CachedAnyReader
-
-
-_CachedAnyReader: type | None = None
-
-
-class _Entered:
-    """Stand-in exit stack for context managers that are entered already."""
-
-    @staticmethod
-    def enter_context(cm: Any) -> Any:
-        return cm
 _TYPESTORE_CACHE_SIZE = 16
+_IDL_SEP = "=" * 80 + "\n"
 
 
-def _deserializer(reader: Any, msgtype: str) -> Any:
-    """``raw -> message`` for one connection of an open ``AnyReader``.
+def log_typestore(connections: Sequence[Any], ros2: bool) -> Any:
+    """The :class:`rosbags.typesys.store.Typestore` for a bag's connections, built once per definitions.
 
-    For ROS 1 this calls the type store's generated deserializer directly (what
-    ``Typestore.deserialize_ros1`` does after its per-message lookup); any failure
-    is re-raised by the library's own path, so errors read as before.
+    As rosbags' ``AnyReader`` builds it: the types of the embedded message
+    definitions (``.msg`` text or IDL) registered in an empty store, each
+    connection's digest checked (ROS 1 md5, ROS 2 RIHS01); a bag without
+    definitions uses :func:`~assistdlo.io.typestore.ros_typestore` (Noetic with
+    ``tf2_msgs``, or Humble).
+
+    Raises
+    ------
+    ValueError
+        A digest that does not match its definition (the reader names the file).
     """
-    if reader.is2:
-        return lambda raw: reader.deserialize(raw, msgtype)
-    store = reader.typestore
-    msgdef = store.get_msgdef(msgtype)
-    func, cls = msgdef.deserialize_ros1, msgdef.cls
+    from rosbags.interfaces import MessageDefinitionFormat
+    from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 
-    def decode(raw: Any) -> Any:
-        try:
-            message, pos = func(raw, 0, cls, store)
-        except Exception:
-            message, pos = None, -1
-        if pos != len(raw):
-            return reader.deserialize(raw, msgtype)  # raises the library's error
-        return message
-
-    return decode
+    defined = [c for c in connections if c.msgdef.format != MessageDefinitionFormat.NONE]
+    if not defined:
+        return ros_typestore(2 if ros2 else 1)
+    key = (ros2, tuple((c.msgtype, c.msgdef.format.name, c.msgdef.data, c.digest) for c in defined))
+    store = _TYPESTORES.get(key)
+    if store is not None:
+        return store
+    types: dict[str, Any] = {}
+    digests: dict[str, str] = {}
+    for c in defined:
+        data = c.msgdef.data
+        if c.msgdef.format == MessageDefinitionFormat.MSG:
+            types.update(get_types_from_msg(data, c.msgtype))
+        elif data.startswith(f"{_IDL_SEP}IDL: "):  # several IDL files, one per type
+            for part in data.split(_IDL_SEP)[1:]:
+                types.update(get_types_from_idl(part.split("\n", 1)[1]))
+        else:
+            types.update(get_types_from_idl(data))
+        if c.digest:
+            digests[c.msgtype] = c.digest
+    store = get_typestore(Stores.EMPTY)
+    store.register(types)
+    for msgtype, want in digests.items():
+        have = store.hash_rihs01(msgtype) if ros2 else store.generate_msgdef(msgtype)[1]
+        if have != want:
+            raise ValueError(f"Message type {msgtype!r} hash mismatch {have} != {want}")
+    if len(_TYPESTORES) >= _TYPESTORE_CACHE_SIZE:
+        _TYPESTORES.pop(next(iter(_TYPESTORES)))
+    _TYPESTORES[key] = store
+    return store
 
 
 class RosbagsReader(LogReader):
-    """ROS 1 bags and ROS 2 bag folders through ``rosbags.highlevel.AnyReader``."""
+    """ROS 1 bags and ROS 2 bag folders through rosbags' public ``Reader`` classes.
+
+    ``rosbags.rosbag1.Reader`` or ``rosbags.rosbag2.Reader`` reads the raw
+    messages (connection filtering skips the topics not asked for) and the
+    log's cached :func:`log_typestore` decodes them (``deserialize_ros1`` /
+    ``deserialize_cdr``).
+    """
 
     format_name = "rosbag"
+    #: ROS 2 bag (folder, or a bare rosbag2 ``.mcap``)
+    ros2 = False
 
     def open(self) -> None:
-        ros2 = self.path.is_dir() or self.path.suffix == ".mcap"
-        self._reader = _cached_any_reader()([self.path], default_typestore=ros_typestore(2 if ros2 else 1))
+        if self.ros2:
+            from rosbags.rosbag2 import Reader
+        else:
+            from rosbags.rosbag1 import Reader
+        self._reader = Reader(self.path)
         self._reader.open()
         self._is_open = True
+        #: the rosbags type store that decodes this log's messages
+        self.typestore = log_typestore(self._reader.connections, self.ros2)
 
     def close(self) -> None:
         if getattr(self, "_is_open", False):
@@ -282,16 +277,24 @@ class RosbagsReader(LogReader):
         conns = [c for c in self._reader.connections if topics is None or c.topic in topics]
         if not conns:
             return
-        reader = self._reader
-        # one deserializer per connection, looked up once (rosbags' generated code)
-        decoders = {id(c): _deserializer(reader, c.msgtype) for c in conns}
-        for conn, t_ns, raw in reader.messages(connections=conns):
+        decode = self.typestore.deserialize_cdr if self.ros2 else self.typestore.deserialize_ros1
+        for conn, t_ns, raw in self._reader.messages(connections=conns):
             try:
-                msg = decoders[id(conn)](raw)
+                msg = decode(raw, conn.msgtype)
             except Exception as err:
                 raise _fail(self.path, f"cannot decode {conn.msgtype} on topic {conn.topic!r} at "
                             f"log time {t_ns * 1e-9:.6f} s", err) from err
             yield conn.topic, t_ns, conn.msgtype, msg
+
+
+class Rosbag1Reader(RosbagsReader):
+    """ROS 1 bags through ``rosbags.rosbag1.Reader``."""
+
+
+class Rosbag2Reader(RosbagsReader):
+    """ROS 2 bag folders (sqlite3 or mcap storage) through ``rosbags.rosbag2.Reader``."""
+
+    ros2 = True
 
 
 class McapReader(LogReader):
@@ -425,8 +428,8 @@ def _decoder_factories() -> list[Any]:
 
 #: detected format -> reader class
 READERS: dict[str, type[LogReader]] = {
-    "rosbag1": RosbagsReader,
-    "rosbag2": RosbagsReader,
+    "rosbag1": Rosbag1Reader,
+    "rosbag2": Rosbag2Reader,
     "mcap": McapReader,
 }
 
