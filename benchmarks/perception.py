@@ -48,7 +48,7 @@ cv2.setNumThreads(1)
 from skimage.morphology import skeletonize  # noqa: E402
 
 from assistdlo.params import load_params  # noqa: E402
-from assistdlo.perception.evaluate import evaluate_scene, reference_segmenter  # noqa: E402
+from assistdlo.sim.evaluate import evaluate_scene, reference_segmenter  # noqa: E402
 from assistdlo.perception.instance import mask_confidence  # noqa: E402
 from assistdlo.perception.pipeline import CameraPipeline  # noqa: E402
 from assistdlo.perception.project import backproject, to_world  # noqa: E402

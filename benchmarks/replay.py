@@ -114,7 +114,7 @@ def cli_replay(log: Path, out: Path, *flags: str) -> tuple[float, float]:
 
 
 def sample_blocks(tmp: Path, reps: int, params) -> None:
-    from assistdlo.io.replay import replay_sweep, replay_trial
+    from assistdlo.replay.run import replay_sweep, replay_trial
 
     cache = tmp / "cache"
     one_core = {sorted(os.sched_getaffinity(0))[0]} if hasattr(os, "sched_setaffinity") else None
@@ -166,7 +166,7 @@ def cli_block(tmp: Path, reps: int, seconds: float) -> None:
 
 
 def realistic_block(tmp: Path, reps: int, seconds: float, params) -> None:
-    from assistdlo.io.replay import replay_trial
+    from assistdlo.replay.run import replay_trial
 
     cfg = tmp / "realistic.toml"
     cfg.write_text(REALISTIC)
@@ -192,7 +192,7 @@ def perception_block(reps: int) -> None:
     from perception import bench_resolution
 
     from assistdlo.params import load_params
-    from assistdlo.perception.evaluate import reference_segmenter
+    from assistdlo.sim.evaluate import reference_segmenter
 
     params = load_params()
     segs = {r: reference_segmenter(r, params) for r in ("Blue", "Green", "Red", "Orange")}

@@ -20,7 +20,7 @@ from assistdlo.analysis.schema import TrialLogError, validate_trials
 from assistdlo.cli import main
 from assistdlo.commands.common import check_seed
 from assistdlo.errors import BackendUnavailable, InputError
-from assistdlo.io.batch import find_trials
+from assistdlo.replay.batch import find_trials
 from assistdlo.params import Params
 from tests.conftest import free_port, require_or_skip
 

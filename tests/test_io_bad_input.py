@@ -13,7 +13,7 @@ from assistdlo.cli import main
 from assistdlo.errors import BagFormatError, MissingTopicError
 from assistdlo.io.audit import DataWarning
 from assistdlo.io.messages import MessageFactory
-from assistdlo.io.replay import replay_trial
+from assistdlo.replay.run import replay_trial
 from assistdlo.io.synthetic import write_synthetic_log
 from assistdlo.io.trial import TrialLog
 from assistdlo.io.typestore import ros_typestore

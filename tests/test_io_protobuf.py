@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from assistdlo.io.replay import replay_trial
+from assistdlo.replay.run import replay_trial
 from assistdlo.io.trial import TrialLog
 from assistdlo.params import load_params
 

@@ -10,7 +10,7 @@ import pytest
 
 from assistdlo.cli import main
 from assistdlo.io.readers import open_log
-from assistdlo.io.replay import replay_trial
+from assistdlo.replay.run import replay_trial
 from assistdlo.sim.recorder import record_trial
 
 

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from assistdlo.errors import InputError
-from assistdlo.io.replay import replay_trial
+from assistdlo.replay.run import replay_trial
 from assistdlo.io.trial import TrialLog
 from assistdlo.online.record import format_of
 from assistdlo.online.session import run_sim_session

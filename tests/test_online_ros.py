@@ -89,7 +89,7 @@ json.dump(got, open(sys.argv[1], "w"))
 
 @pytest.mark.slow
 def test_ros_node_commands_match_replay_of_what_it_consumed(ros_master, tmp_path):
-    from assistdlo.io.replay import replay_trial
+    from assistdlo.replay.run import replay_trial
     from assistdlo.params import load_params
     from tests.test_online_record import _replayed_commands
 

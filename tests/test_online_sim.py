@@ -266,7 +266,7 @@ def test_render_process_delivers_the_in_process_quantised_frame(params):
 def test_a_recorded_session_carries_its_trial_into_the_table(params, tmp_path):
     """Metadata on /trial/meta, `start` at the first tick, the operator's judged success."""
     from assistdlo.analysis.trialtable import build_trial_table
-    from assistdlo.io.replay import replay_trial
+    from assistdlo.replay.run import replay_trial
     from assistdlo.online.trial import TrialEvents
 
     trial = TrialEvents({"participant": "P09", "expertise": "expert", "rope": "Blue", "mode": "pt",

@@ -108,7 +108,7 @@ async def _drive(url: str, sent: dict) -> None:
 
 @pytest.mark.slow
 def test_a_person_drives_the_sim_from_foxglove_and_the_session_replays(tmp_path):
-    from assistdlo.io.replay import replay_trial
+    from assistdlo.replay.run import replay_trial
     from assistdlo.io.trial import TrialLog
     from assistdlo.online.session import run_sim_session
     from tests.test_online_record import _replayed_commands

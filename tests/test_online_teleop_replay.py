@@ -14,7 +14,7 @@ OVERRIDES = {"online": {"sim_width_px": 320, "sim_height_px": 180,
 
 
 def test_apply_param_event_rebuilds_the_modes_with_the_new_value():
-    from assistdlo.assist.loop import AssistLoop
+    from assistdlo.loop import AssistLoop
 
     loop = AssistLoop(load_params(), mode="sa-cbf")
     assert apply_param_event(loop, event_text("sa_cbf.sigma_m", 0.03)) is True
@@ -25,7 +25,7 @@ def test_apply_param_event_rebuilds_the_modes_with_the_new_value():
 
 @pytest.mark.slow
 def test_a_mid_run_blend_change_replays_to_the_same_commands(tmp_path):
-    from assistdlo.io.replay import replay_trial
+    from assistdlo.replay.run import replay_trial
     from assistdlo.online.session import run_sim_session
     from tests.test_online_record import _replayed_commands
 

@@ -24,7 +24,7 @@ import pytest
 pytest.importorskip("assistdlo.sim.scene")
 
 from assistdlo.params import load_params
-from assistdlo.perception.evaluate import SceneResult, evaluate_scene, reference_segmenter
+from assistdlo.sim.evaluate import SceneResult, evaluate_scene, reference_segmenter
 
 ROPES = ("Blue", "Green", "Red", "Orange")
 SHAPES = ("straight", "s_curve", "knot")
@@ -104,7 +104,7 @@ def test_perception_is_deterministic() -> None:
 
 
 def test_metrics_hand_computed() -> None:
-    from assistdlo.perception.evaluate import cloud_metrics, trace_metrics
+    from assistdlo.sim.evaluate import cloud_metrics, trace_metrics
 
     x = np.arange(100.0)
     cl = np.column_stack([x, np.zeros(100)])

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from assistdlo.io.perception_cache import (
+from assistdlo.replay.perception_cache import (
     CachedFusion,
     FrameRecord,
     PerceptionRecord,
@@ -166,7 +166,7 @@ def test_an_empty_cache_variable_means_the_default(monkeypatch, bad):
 
 
 def test_a_change_to_the_perception_code_is_a_new_key(monkeypatch):
-    import assistdlo.io.perception_cache as pc
+    import assistdlo.replay.perception_cache as pc
 
     base = cache_key(["a" * 64], PARAMS, TOPICS, None)
     assert base["code_sha256"] == pc.code_sha256() and len(base["code_sha256"]) == 64
@@ -177,7 +177,7 @@ def test_a_change_to_the_perception_code_is_a_new_key(monkeypatch):
 def test_the_least_recently_used_entries_go_beyond_the_size_limit(tmp_path):
     import os
 
-    from assistdlo.io.perception_cache import prune_cache
+    from assistdlo.replay.perception_cache import prune_cache
 
     keys = [cache_key([c * 64], PARAMS, TOPICS, None) for c in "abcd"]
     paths = [save_record(PerceptionRecord(k), tmp_path) for k in keys]

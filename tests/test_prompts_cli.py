@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from assistdlo.cli import main
-from assistdlo.io.replay import replay_trial
+from assistdlo.replay.run import replay_trial
 
 SAMPLES = Path(__file__).resolve().parents[1] / "data" / "samples"
 BAG = SAMPLES / "sample_trial.bag"

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from assistdlo.assist.barrier import HeightFieldBarrier
 from assistdlo.assist.modes import make_mode
-from assistdlo.io.barrier_audit import (
+from assistdlo.replay.barrier_audit import (
     CAUSES,
     BarrierAudit,
     CommandCheck,
@@ -146,8 +146,8 @@ def test_barrier_accounting_on_the_sample_trial_reports_the_fallback_violations(
     # went up to 14 mm below the last barrier uncounted; two QP commands were 3.3 and 1.3 mm below
     from pathlib import Path
 
-    from assistdlo.assist.loop import AssistLoop
-    from assistdlo.io.replay import replay_trial
+    from assistdlo.loop import AssistLoop
+    from assistdlo.replay.run import replay_trial
 
     audit = BarrierAudit(PARAMS)
     step = AssistLoop.on_arm_input

@@ -16,7 +16,7 @@ from assistdlo.errors import InputError
 from assistdlo.files import atomic_path, target_of
 from assistdlo.io.procs import folder_lock, is_temporary, remove_stale_temporaries
 
-# a batch-like parent: a forkserver pool (as assistdlo.io.batch makes it) running long trials
+# a batch-like parent: a forkserver pool (as assistdlo.replay.batch makes it) running long trials
 _PARENT = textwrap.dedent("""
     import multiprocessing as mp, os, sys, time
     from concurrent.futures import ProcessPoolExecutor

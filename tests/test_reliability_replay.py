@@ -21,9 +21,9 @@ import pytest
 from assistdlo.cli import main
 from assistdlo.errors import BagFormatError, InputError
 from assistdlo.io.audit import DataWarning
-from assistdlo.io.batch import batch_names, find_trials, replay_batch
+from assistdlo.replay.batch import batch_names, find_trials, replay_batch
 from assistdlo.io.readers import open_log
-from assistdlo.io.replay import replay_trial
+from assistdlo.replay.run import replay_trial
 from assistdlo.io.synthetic import write_synthetic_log
 from assistdlo.io.writers import open_writer
 from assistdlo.params import load_params
@@ -216,7 +216,7 @@ def test_replaying_a_partial_recording_finds_its_prompts(tmp_path):
     (tmp_path / "S.prompts.json").write_text(json.dumps(prompts))
     for side in ("left", "right"):
         shutil.copy(SAMPLES / f"sample_trial.prompt_{side}.png", tmp_path)
-    from assistdlo.io.replay import default_prompts, trial_name
+    from assistdlo.replay.run import default_prompts, trial_name
 
     assert trial_name(src) == "S" and default_prompts(src) == tmp_path / "S.prompts.json"
     with warnings.catch_warnings():

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from assistdlo.cli import main
-from assistdlo.io.batch import find_trials, replay_batch
+from assistdlo.replay.batch import find_trials, replay_batch
 from assistdlo.io.procs import LOCK_NAME
 from assistdlo.io.synthetic import write_synthetic_log
 from assistdlo.params import load_params

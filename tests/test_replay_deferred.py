@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from assistdlo.io.readers import open_log
-from assistdlo.io.replay import replay_trial
+from assistdlo.replay.run import replay_trial
 from assistdlo.io.synthetic import write_synthetic_log
 
 

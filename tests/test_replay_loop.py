@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from assistdlo.assist.loop import AssistLoop
+from assistdlo.loop import AssistLoop
 from assistdlo.params import load_params
 from assistdlo.perception.segment import ColourModelSegmenter
 from assistdlo.sim.cameras import default_ee_poses, intrinsics, wrist_camera_pose

@@ -11,7 +11,7 @@ import pytest
 from rosbags.highlevel import AnyReader
 
 from assistdlo.io.readers import open_log
-from assistdlo.io.replay import replay_trial
+from assistdlo.replay.run import replay_trial
 from assistdlo.io.typestore import ros_typestore
 from assistdlo.params import load_params
 

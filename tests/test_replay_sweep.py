@@ -12,9 +12,9 @@ import pytest
 from assistdlo.cli import main
 from assistdlo.errors import InputError
 from assistdlo.io import trial as trial_module
-from assistdlo.io.batch import replay_batch, replay_key
-from assistdlo.io.perception_cache import cache_key, content_sha256, load_record
-from assistdlo.io.replay import SWEEP_ALL, parse_modes, replay_sweep, replay_trial
+from assistdlo.replay.batch import replay_batch, replay_key
+from assistdlo.replay.perception_cache import cache_key, content_sha256, load_record
+from assistdlo.replay.run import SWEEP_ALL, parse_modes, replay_sweep, replay_trial
 from assistdlo.io.synthetic import write_synthetic_log
 from assistdlo.io.topics import default_topic_map
 from assistdlo.params import load_params

@@ -23,7 +23,7 @@ from assistdlo.analysis.trialtable import build_trial_table, segment_trials
 from assistdlo.cli import main
 from assistdlo.errors import InputError
 from assistdlo.io.readers import open_log
-from assistdlo.io.replay import replay_trial
+from assistdlo.replay.run import replay_trial
 from assistdlo.io.synthetic import write_synthetic_log
 from assistdlo.io.trial import Manifest
 from assistdlo.params import load_params
@@ -218,7 +218,7 @@ def test_trials_cli_errors(tmp_path, capsys):
 
 
 def test_a_single_replay_can_show_progress(tmp_path, monkeypatch):
-    import assistdlo.io.replay as R
+    import assistdlo.replay.run as R
 
     log = write_synthetic_log(tmp_path / "p.bag", "bag", seconds=0.3, seed=6)
     seen = []

@@ -7,9 +7,24 @@ Modules: :mod:`~assistdlo.assist.intent` (Algorithm 1), :mod:`~assistdlo.assist.
 mode) with :mod:`~assistdlo.assist.arbitration` (its authority alpha) and
 :mod:`~assistdlo.assist.proficiency` (operator proficiency), :mod:`~assistdlo.assist.funnel`
 (funnel-versus-magnet experiment).
+
+The package imports nothing eagerly (the names in ``__all__`` load on first use), so that its section module :mod:`~assistdlo.assist.params`
+(base layer) loads without the controllers.
 """
 
-from assistdlo.assist.bimanual import BimanualAssist
-from assistdlo.assist.modes import ALL_MODES, MODES, Mode, make_mode
+from __future__ import annotations
+
+from importlib import import_module
+from typing import Any
 
 __all__ = ["ALL_MODES", "MODES", "BimanualAssist", "Mode", "make_mode"]
+
+_LAZY = {"BimanualAssist": "assistdlo.assist.bimanual", "ALL_MODES": "assistdlo.assist.modes",
+         "MODES": "assistdlo.assist.modes", "Mode": "assistdlo.assist.modes", "make_mode": "assistdlo.assist.modes"}
+
+
+def __getattr__(name: str) -> Any:
+    """``from assistdlo.assist import BimanualAssist`` loads the controllers on first use."""
+    if name in _LAZY:
+        return getattr(import_module(_LAZY[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -117,7 +117,7 @@ def parse_event(text: str) -> tuple[str, Any] | None:
 
 
 def apply_to_loop(loop: Any, params: Params) -> None:
-    """Give an :class:`~assistdlo.assist.loop.AssistLoop` new parameters: rebuild both arms' modes."""
+    """Give an :class:`~assistdlo.loop.AssistLoop` new parameters: rebuild both arms' modes."""
     loop.params = params
     loop.assist.params = params
     loop.assist.set_mode(loop.assist.mode)
@@ -129,7 +129,7 @@ def apply_param_event(loop: Any, text: str) -> bool:
     ``mode`` is skipped (the mode topic carries it; a counterfactual replay
     keeps its own mode) and so is ``online.scripted_operator`` (the recorded
     human input already is what drove the session). The hook in
-    :func:`assistdlo.io.replay._run`::
+    :func:`assistdlo.replay.run._run`::
 
         elif kind == "trial":
             if apply_param_event(loop, ev.value):

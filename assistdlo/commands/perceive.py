@@ -183,7 +183,7 @@ def _write_outputs(json_path: str, text: str, overlay_path: str | None, overlay_
 def demo(out: Path, params: Params) -> list[str]:
     """Perceive synthetic two-camera scenes; write overlays, a top view vs ground truth and the
     trace stages of a knotted scene under ``out/figures``; return accuracy lines."""
-    from assistdlo.perception.evaluate import (
+    from assistdlo.sim.evaluate import (
         evaluate_scene,
         plot_top_view,
         plot_trace_stages,

@@ -38,7 +38,7 @@ SAMPLE = data_dir() / "samples" / "sample_trial.bag"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from assistdlo.io.replay import REPLAY_MODES
+    from assistdlo.replay.run import REPLAY_MODES
 
     p = sub.add_parser("replay", help="replay logged trials (bag/MCAP) under any mode; "
                        "Foxglove MCAP + JSON summary per trial")
@@ -149,9 +149,9 @@ def _report_manifest(res) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from assistdlo.errors import InputError
-    from assistdlo.io.batch import find_trials, replay_batch, replay_key
+    from assistdlo.replay.batch import find_trials, replay_batch, replay_key
     from assistdlo.io.readers import detect_format
-    from assistdlo.io.replay import output_name, parse_modes, replay_sweep
+    from assistdlo.replay.run import output_name, parse_modes, replay_sweep
     from assistdlo.io.topics import load_topic_map
     from assistdlo.io.trial import Manifest
 
@@ -177,7 +177,7 @@ def run(args: argparse.Namespace) -> int:
                 meta, source = dict(rows[log].values), f"manifest {manifest.path.name} row {rows[log].row}"
             else:
                 print(f"  warning: no manifest row names {log}", file=sys.stderr)
-        from assistdlo.io.batch import content_sha256
+        from assistdlo.replay.batch import content_sha256
 
         sha = content_sha256(log)
         keys = [replay_key(log, m, params, tm, args.prompts, meta, outcome, args.images, sha) for m in modes]
@@ -206,7 +206,7 @@ def run(args: argparse.Namespace) -> int:
 
 def demo(out: Path, params: Params) -> list[str]:
     """Replay the bundled sample trial under SA-CBF into ``out/replay/``."""
-    from assistdlo.io.replay import replay_trial
+    from assistdlo.replay.run import replay_trial
 
     s = replay_trial(SAMPLE, out / "replay", mode="sa-cbf", params=params)
     engaged = ", ".join(f"{a} {v:.2f} s" for a, v in s["time_engaged_s"].items())

@@ -18,11 +18,11 @@ decode, tf, trial
     the TF buffer (Slerp + lerp, chains, :class:`~assistdlo.errors.MissingTransformError`),
     and :class:`~assistdlo.io.trial.TrialLog`, a trial as typed events in log order.
 replay, summary, foxglove_out
-    :func:`~assistdlo.io.replay.replay_trial`: one trial through
-    :class:`~assistdlo.assist.loop.AssistLoop`, to a Foxglove MCAP, a JSON
+    :func:`~assistdlo.replay.run.replay_trial`: one trial through
+    :class:`~assistdlo.loop.AssistLoop`, to a Foxglove MCAP, a JSON
     summary and a timing JSON.
 batch
-    :func:`~assistdlo.io.batch.replay_batch`: many trials on a process pool or
+    :func:`~assistdlo.replay.batch.replay_batch`: many trials on a process pool or
     a Dask cluster, resumable, with ``index.csv``.
 synthetic
     A tiny seeded log with every message kind, for tests.
@@ -32,7 +32,7 @@ Determinism
 For the same logs and parameters, ``<trial>.<mode>.mcap``, ``<trial>.<mode>.summary.json``
 and the batch ``index.csv`` are byte-identical whatever ``--workers`` or
 executor; ``<trial>.<mode>.timing.json`` (wall-clock latencies per stage, real-time
-factor) is the only output that changes between runs. (:func:`~assistdlo.io.replay.replay_trial`
+factor) is the only output that changes between runs. (:func:`~assistdlo.replay.run.replay_trial`
 called from Python names them ``<trial>.*``.)
 
 Replay of the bundled sample, then open the result in Foxglove (File > Open

@@ -1,14 +1,14 @@
 """Where a replay's observations come from: this process, the worker pool, or the perception cache.
 
 :meth:`PerceptionSource.open` picks one for a trial and yields the trial's
-events with each perceived frame's result (:class:`~assistdlo.io.perception_cache.Perceived`):
+events with each perceived frame's result (:class:`~assistdlo.replay.perception_cache.Perceived`):
 
 * **cache hit** (``cache='use'`` and a valid entry): only the non-image topics
   are read; frame events come back from the cache at their recorded places
   among the other events, and the fused states come from it too
-  (:class:`~assistdlo.io.perception_cache.CachedFusion`);
+  (:class:`~assistdlo.replay.perception_cache.CachedFusion`);
 * **workers** (``perception_workers > 1``): frames travel encoded to the warm
-  pool (:mod:`assistdlo.io.perception_pool`);
+  pool (:mod:`assistdlo.replay.perception_pool`);
 * otherwise the frames are decoded and perceived here.
 
 Without a hit and with the cache on, what perception produced is recorded and
@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from assistdlo.errors import AssistDLOError
-from assistdlo.io.perception_cache import (
+from assistdlo.replay.perception_cache import (
     CachedFusion,
     FrameRecord,
     Perceived,
@@ -49,7 +49,7 @@ __all__ = ["PerceptionSource"]
 
 
 class PerceptionSource:
-    """A trial's perception for :func:`~assistdlo.io.replay.replay_sweep` (see the module doc).
+    """A trial's perception for :func:`~assistdlo.replay.run.replay_sweep` (see the module doc).
 
     Attributes
     ----------
@@ -113,7 +113,7 @@ class PerceptionSource:
         if src.recording is not None:
             src.estimator.fusion = RecordingFusion(params)
         if opts.perception_workers > 1:
-            from assistdlo.io.perception_pool import shared_pool
+            from assistdlo.replay.perception_pool import shared_pool
 
             src.pool = shared_pool(opts.perception_workers)
             src.pool.start_trial(params, cameras, segs)
@@ -128,7 +128,7 @@ class PerceptionSource:
             return
         cams = set(self.cameras)
         if self.pool is not None:
-            from assistdlo.io.perception_pool import perceived_events
+            from assistdlo.replay.perception_pool import perceived_events
 
             window = self.params.replay.perception_readahead_frames * self.workers
             stream = perceived_events(log.events(decode=False), self.pool, self.cameras, window,

@@ -1,7 +1,7 @@
 """Perceive once, assist many: what perception produced for a log, cached on disk.
 
 Perception does not depend on the control mode: the rope and the images are
-what was recorded. A replay (:mod:`assistdlo.io.replay`) records, per log,
+what was recorded. A replay (:mod:`assistdlo.replay.run`) records, per log,
 
 * every camera frame event: where it sits among the log's other events (the
   number of non-frame events before it), its log time, camera, stamp and
@@ -128,8 +128,8 @@ def prompts_sha256(prompts: str | Path | None) -> str:
 
 #: the code whose output the cache holds: a change to any of these files (without a version bump,
 #: e.g. in a development checkout) is a new key, never a stale hit
-_CODE = ("perception", "io/decode.py", "io/trial.py", "io/tf.py", "io/readers.py", "io/perception_cache.py",
-         "io/perception_source.py", "io/perception_pool.py", "types.py", "params.py")
+_CODE = ("perception", "io/decode.py", "io/trial.py", "io/tf.py", "io/readers.py", "replay/perception_cache.py",
+         "replay/perception_source.py", "replay/perception_pool.py", "types.py", "params.py")
 
 
 @functools.lru_cache(maxsize=1)

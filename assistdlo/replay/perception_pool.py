@@ -32,7 +32,7 @@ from collections.abc import Iterable, Iterator
 from typing import Any
 
 from assistdlo.errors import InputError
-from assistdlo.io.perception_cache import Perceived
+from assistdlo.replay.perception_cache import Perceived
 from assistdlo.params import Params
 
 __all__ = ["PerceptionPool", "perceived_events", "shared_pool"]

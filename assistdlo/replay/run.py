@@ -29,7 +29,7 @@ Outputs in ``out_dir`` (each written atomically, the summary last), named
   (skipped image messages), ``streams_missing`` (expected depth, camera_info and pose
   streams absent or empty), ``stamps`` (per topic: zero, non-finite, out-of-range and
   non-monotonic header stamps, receive-time fallbacks) and ``barrier``
-  (:mod:`assistdlo.io.barrier_audit`: every command against its step's and the last
+  (:mod:`assistdlo.replay.barrier_audit`: every command against its step's and the last
   valid barrier, per cause); byte-identical;
 * ``<name>.timing.json``: wall-clock latencies per stage; differs run to run.
 """
@@ -50,15 +50,15 @@ from typing import Any
 import numpy as np
 
 from assistdlo.assist.live_params import apply_param_event
-from assistdlo.assist.loop import AssistLoop
+from assistdlo.loop import AssistLoop
 from assistdlo.assist.modes import ALL_MODES, MODES
 from assistdlo.errors import InputError, MissingTopicError, format_choices
 from assistdlo.files import atomic_path
-from assistdlo.io.barrier_audit import BarrierAudit
+from assistdlo.replay.barrier_audit import BarrierAudit
 from assistdlo.io.foxglove_out import ReplayMcapWriter
-from assistdlo.io.perception_cache import Perceived
-from assistdlo.io.perception_source import PerceptionSource
-from assistdlo.io.summary import ReplayStats
+from assistdlo.replay.perception_cache import Perceived
+from assistdlo.replay.perception_source import PerceptionSource
+from assistdlo.replay.summary import ReplayStats
 from assistdlo.io.topics import TopicMap
 from assistdlo.io.trial import OUTCOME_COLUMNS, TrialLog, meta_topic
 from assistdlo.params import Params, load_params
@@ -227,17 +227,17 @@ def replay_trial(paths: str | Path | Sequence[str | Path], out_dir: str | Path, 
     progress : bool
         Show a ``rich`` progress bar (messages read).
     key : dict, optional
-        The batch key of this replay (stored in the summary; see :mod:`assistdlo.io.batch`).
+        The batch key of this replay (stored in the summary; see :mod:`assistdlo.replay.batch`).
     cache : {'off', 'use', 'refresh'}
-        The perception cache (:mod:`assistdlo.io.perception_cache`): 'use' reads a
+        The perception cache (:mod:`assistdlo.replay.perception_cache`): 'use' reads a
         valid entry (else perceives and writes one), 'refresh' perceives and
         rewrites it, 'off' neither. The outputs are byte-identical either way;
         the timing file says whether the cache was used.
     cache_folder : path, optional
-        Default :func:`~assistdlo.io.perception_cache.cache_dir`.
+        Default :func:`~assistdlo.replay.perception_cache.cache_dir`.
     perception_workers : int
         Processes that decode and perceive frames (1: in this process); the
-        outputs are byte-identical (:mod:`assistdlo.io.perception_pool`).
+        outputs are byte-identical (:mod:`assistdlo.replay.perception_pool`).
     verify : bool
         Check the logs' checksums (MCAP chunk CRCs); False is ``--no-verify``.
     strict : bool
@@ -271,7 +271,7 @@ def replay_sweep(paths: str | Path | Sequence[str | Path], out_dir: str | Path, 
                  strict: bool = False, trial: str | None = None) -> list[dict[str, Any]]:
     """Replay one trial under several modes in one pass; returns one summary per mode.
 
-    The log is read and perceived once; one :class:`~assistdlo.assist.loop.AssistLoop`
+    The log is read and perceived once; one :class:`~assistdlo.loop.AssistLoop`
     per mode runs on the same observation stream (one shared rope estimator) and
     writes its own MCAP, summary and timing file, each byte-identical (MCAP and
     summary) to a :func:`replay_trial` of that mode alone. ``modes`` is a list or

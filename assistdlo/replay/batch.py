@@ -11,7 +11,7 @@
   topic map, the prompts (file and images), the trial metadata (manifest row)
   and outcome given, ``--images`` and the package version. A trial is up to
   date only when its summary holds the same key; ``resume=False`` always replays.
-* Outputs are named ``<trial>.<mode>.*`` (:func:`~assistdlo.io.replay.output_name`),
+* Outputs are named ``<trial>.<mode>.*`` (:func:`~assistdlo.replay.run.output_name`),
   so replays under several modes live side by side in one folder.
 * ``index.csv`` (one row per output in the folder, sorted, written atomically)
   holds the main summary fields and the key of every replay there, made now or before.
@@ -19,7 +19,7 @@
   without a row and rows without a log are listed in the result.
 
 Outputs are identical whatever the number of workers or the executor: each
-trial is replayed by the same deterministic :func:`~assistdlo.io.replay.replay_trial`.
+trial is replayed by the same deterministic :func:`~assistdlo.replay.run.replay_trial`.
 On an interrupt (SIGINT) pending trials are cancelled, running ones either
 finish or remove their temporary files, and no index is written.
 """
@@ -40,9 +40,9 @@ from typing import Any
 
 from assistdlo.errors import InputError
 from assistdlo.files import atomic_write_text
-from assistdlo.io.perception_cache import content_sha256, digest, prompts_sha256
+from assistdlo.replay.perception_cache import content_sha256, digest, prompts_sha256
 from assistdlo.io.procs import folder_lock, is_temporary, remove_stale_temporaries, worker_init
-from assistdlo.io.replay import (
+from assistdlo.replay.run import (
     default_prompts,
     output_name,
     output_paths,
@@ -100,7 +100,7 @@ def _is_log(p: Path) -> bool:
 
 
 def batch_names(logs: Sequence[str | Path], roots: Sequence[str | Path] = ()) -> list[str]:
-    """One unique trial name per log: :func:`~assistdlo.io.replay.trial_name` where that is unique,
+    """One unique trial name per log: :func:`~assistdlo.replay.run.trial_name` where that is unique,
     else the log's path relative to its root (the folder given), without suffix, joined by ``__``
     (``logs/a/t.bag`` and ``logs/b/t.bag`` under ``logs`` -> ``a__t``, ``b__t``).
 
@@ -170,10 +170,10 @@ def replay_key(log: str | Path, mode: str, params: Params, topic_map: TopicMap |
                input_sha256: str | None = None) -> dict[str, Any]:
     """Everything that changes a replay's outputs, hashed (``key_sha256`` over the rest).
 
-    ``input_sha256``: the log's :func:`~assistdlo.io.perception_cache.content_sha256`, when known.
+    ``input_sha256``: the log's :func:`~assistdlo.replay.perception_cache.content_sha256`, when known.
     """
     from assistdlo import __version__
-    from assistdlo.io.replay import _params_digest
+    from assistdlo.replay.run import _params_digest
 
     log = Path(log)
     prompt = Path(prompts) if prompts is not None else default_prompts(log)
@@ -220,7 +220,7 @@ def sweep_job(log: str | Path, out_dir: str | Path, modes: Sequence[str], params
               keys: Sequence[dict[str, Any] | None] | None = None, cache: str = "off",
               cache_folder: str | Path | None = None, perception_workers: int = 1,
               verify: bool = True, strict: bool = False, trial: str | None = None) -> list[dict[str, Any]]:
-    """Replay one trial under ``modes`` in one pass (:func:`~assistdlo.io.replay.replay_sweep`).
+    """Replay one trial under ``modes`` in one pass (:func:`~assistdlo.replay.run.replay_sweep`).
 
     ``trial``: its name in the batch (:func:`batch_names`; default :func:`trial_name`).
     Never raises for a bad trial: every mode gets status 'failed' and the one-line error.
@@ -309,7 +309,7 @@ def _write_index(path: Path, rows: list[dict[str, Any]]) -> None:
 
 #: modules the replay imports lazily (open3d alone takes seconds): imported once in the
 #: fork server instead of once per worker
-_PRELOAD = ("assistdlo.io.replay", "assistdlo.io.readers", "open3d", "foxglove", "rosbags.highlevel",
+_PRELOAD = ("assistdlo.replay.run", "assistdlo.io.readers", "open3d", "foxglove", "rosbags.highlevel",
             "mcap.reader", "mcap_ros1.decoder", "mcap_ros2.decoder", "mcap_protobuf.decoder")
 
 
@@ -392,11 +392,11 @@ def replay_batch(trials: Iterable[str | Path], out_dir: str | Path, *,
         Trial metadata per log, matched by :meth:`~assistdlo.io.trial.Manifest.match`
         against the logs' names and their paths relative to ``roots``.
     outcome : dict, optional
-        ``start_s``/``end_s``/``outcome`` for every trial (see :func:`~assistdlo.io.replay.replay_trial`).
+        ``start_s``/``end_s``/``outcome`` for every trial (see :func:`~assistdlo.replay.run.replay_trial`).
     images : bool
         Colour frames in the output MCAPs.
     cache, cache_folder, perception_workers, verify, strict
-        As :func:`~assistdlo.io.replay.replay_trial` (every worker shares the cache folder).
+        As :func:`~assistdlo.replay.run.replay_trial` (every worker shares the cache folder).
 
     The batch holds ``out_dir``'s :func:`~assistdlo.io.procs.folder_lock` while it runs
     and first removes the temporaries a killed batch left there. Trials with the same

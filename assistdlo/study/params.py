@@ -1,0 +1,92 @@
+"""In-silico study parameters (section ``[insilico]``).
+
+Section dataclasses of :mod:`assistdlo.params` (base layer: this module imports only
+:mod:`assistdlo.paramspec`); :func:`assistdlo.params.load_params` builds and checks them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from assistdlo.paramspec import P
+
+__all__ = ["InsilicoParams"]
+
+
+@dataclass(frozen=True)
+class InsilicoParams:
+    """The in-silico user study (:mod:`assistdlo.study`): task, simulated participants, mode assumptions.
+
+    Group skills are means of per-participant log-normal draws (spread
+    ``participant_spread``); the ``visual_*`` factors are the frozen per-mode
+    assumptions (docs/insilico/README.md), applied to every mode that shows
+    the fine rope cloud.
+    """
+
+    success_hold_s: float = P(
+        1.0, "s", "ours", "success: the rope stays crossing-free this long; TCT ends when that state began",
+        ge=0,
+    )
+    crossings_min: int = P(1, "-", "ours", "fewest crossings of a start layout", ge=1)
+    crossings_max: int = P(3, "-", "ours", "most crossings of a start layout", ge=1)
+    memory_tau_s: float = P(
+        0.3, "s", "ours",
+        "plastic memory of the simulated rope: joint rest angles creep to the current ones with this "
+        "time constant (a laid loop stays a loop; a carried strand stays where it was put)",
+        gt=0,
+    )
+    finger_contact: bool = P(True, "-", "ours", "open fingers push the rope (disturbance is physical)")
+    oracle_noise_m: float = P(
+        0.002, "m", "ours", "oracle perception: Gaussian noise (std) on each true rope point per frame",
+        ge=0,
+    )
+    neighbourhood_m: float = P(
+        0.06, "m", "ours",
+        "disturbance: rope points farther than this from the grasp target count as outside it "
+        "(about SA-CBF's funnel width plus a finger)",
+        gt=0,
+    )
+    look_s: float = P(
+        0.5, "s", "ours", "the operator looks at the rope this long before planning each move (plus hesitation)",
+        ge=0,
+    )
+    tail_grasp_fraction: float = P(
+        0.8, "-", "ours", "the operator grasps the over-strand's free tail this far along it from the crossing",
+        gt=0, lt=1,
+    )
+    tail_grasp_max_m: float = P(
+        0.12, "m", "ours", "... but at most this far from the crossing (a long tail is taken near it)", gt=0,
+    )
+    carry_margin_m: float = P(0.05, "m", "ours", "the strand is carried this far past the under-strand", ge=0)
+    carry_max_m: float = P(0.3, "m", "ours", "longest carry of one move", gt=0)
+    participant_spread: float = P(
+        0.3, "-", "ours", "between-participant spread: sigma of the log-normal factor on each group mean",
+        ge=0,
+    )
+    naive_depth_error_m: float = P(
+        -0.015, "m", "ours", "naive mean depth misestimate from the 2D feed (negative: aims too deep)",
+    )
+    expert_depth_error_m: float = P(-0.004, "m", "ours", "expert mean depth misestimate")
+    naive_tremor_m: float = P(0.004, "m", "ours", "naive hand tremor (std)", ge=0)
+    expert_tremor_m: float = P(0.001, "m", "ours", "expert hand tremor (std)", ge=0)
+    naive_hesitation_s: float = P(0.6, "s", "ours", "naive pause before descending and closing", ge=0)
+    expert_hesitation_s: float = P(0.1, "s", "ours", "expert pause before descending and closing", ge=0)
+    naive_speed_m_per_s: float = P(0.10, "m/s", "ours", "naive hand speed", gt=0)
+    expert_speed_m_per_s: float = P(0.16, "m/s", "ours", "expert hand speed", gt=0)
+    naive_grasp_error_m: float = P(
+        0.008, "m", "ours", "naive horizontal aiming error at the grasp point (std per grasp)", ge=0,
+    )
+    expert_grasp_error_m: float = P(0.003, "m", "ours", "expert aiming error (std per grasp)", ge=0)
+    naive_p_under: float = P(0.2, "-", "ours", "naive chance to pick the under-strand", ge=0, le=1)
+    expert_p_under: float = P(0.05, "-", "ours", "expert chance to pick the under-strand", ge=0, le=1)
+    visual_depth_factor: float = P(
+        0.3, "-", "ours",
+        "ASSUMPTION (frozen): a mode that shows the fine rope cloud scales the operator's depth "
+        "misestimate by this (VA's purpose; SA-LB and SA-CBF show it too)",
+        ge=0,
+    )
+    visual_grasp_error_factor: float = P(
+        0.7, "-", "ours",
+        "ASSUMPTION (frozen): a mode that shows the fine rope cloud scales the aiming error by this",
+        ge=0,
+    )
