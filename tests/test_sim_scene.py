@@ -430,7 +430,7 @@ def test_demo_writes_contact_sheets(tmp_path):
     from assistdlo.sim.preview import demo
 
     p = load_params()
-    lines = demo(tmp_path, p)
+    lines = demo(tmp_path, p.sim)
     assert len(lines) == len(SHAPES)
     for shape in SHAPES:
         img = cv2.imread(str(tmp_path / "figures" / f"sim_{shape}.png"))

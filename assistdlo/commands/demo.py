@@ -12,12 +12,12 @@ import time
 from pathlib import Path
 
 from assistdlo.errors import InputError, format_choices
-from assistdlo.params import load_params
+from assistdlo.params import Params, load_params
 
 #: (label, "module:function") in the order the pipeline runs.
 DEMO_STEPS: tuple[tuple[str, str], ...] = (
     ("parameters", "assistdlo.commands.demo:demo_params"),
-    ("synthetic scenes", "assistdlo.sim.preview:demo"),
+    ("synthetic scenes", "assistdlo.commands.demo:demo_scenes"),
     ("perception", "assistdlo.commands.perceive:demo"),
     ("assist funnel", "assistdlo.commands.assist:demo"),
     ("replay", "assistdlo.commands.replay:demo"),
@@ -38,7 +38,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def demo_params(out: Path, params) -> list[str]:
+def demo_params(out: Path, params: Params) -> list[str]:
     """Write the parameter table actually used as JSON."""
     import json
 
@@ -48,6 +48,13 @@ def demo_params(out: Path, params) -> list[str]:
     path = out / "params.json"
     atomic_write_text(path, json.dumps(describe(params), indent=2, default=list) + "\n")
     return [f"{len(describe(params))} parameters -> {path}"]
+
+
+def demo_scenes(out: Path, params: Params) -> list[str]:
+    """Contact sheets of the synthetic scenes (:func:`assistdlo.sim.preview.demo`)."""
+    from assistdlo.sim.preview import demo
+
+    return demo(out, params.sim)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 
 from assistdlo.files import atomic_path
-from assistdlo.params import Params
+from assistdlo.sim.params import SimParams
 from assistdlo.sim.scene import (
     SHAPES,
     View,
@@ -53,9 +53,8 @@ def contact_sheet(views: list[View]) -> np.ndarray:
     return np.concatenate(cols, axis=1)
 
 
-def demo(out: Path, params: Params) -> list[str]:
+def demo(out: Path, sp: SimParams) -> list[str]:
     """Write one contact sheet per shape under ``out/figures/sim_<shape>.png``; return lines."""
-    sp = params.sim
     K = intrinsics(sp.width_px, sp.height_px, sp.hfov_deg)
     lines = []
     for i, shape in enumerate(SHAPES):
