@@ -33,7 +33,7 @@ def run():
     segs = prompted_segmenters(robot.reference_prompts(), params)
     log = []
     runner = Runner(robot, params, "sa-cbf", core=make_core(params, "sa-cbf", segmenters=segs),
-                    on_tick=lambda r, t, cmds: log.append((t, cmds, dict(r._human))))
+                    on_tick=lambda r, t, cmds: log.append((t, cmds, dict(r.session.human))))
     stats = runner.run(2.5, handle_signals=False)
     return params, stats, log
 
@@ -102,7 +102,7 @@ def test_safety_clamp_moves_commands_into_the_box():
 
         runner = Runner(robot, params, "pt", core=make_core(params, "pt"))
         cmd = ArmCommand(0.0, "left", Pose(np.array([2.0, -1.0, -0.3])))
-        safe = runner._safe(cmd, rope_stale=False)
+        safe = runner.session.safe(cmd, rope_stale=False)
         np.testing.assert_allclose(safe.pose.position, [params.workspace.x_max_m,
                                                         params.workspace.y_min_m,
                                                         params.workspace.table_height_m])

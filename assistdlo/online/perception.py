@@ -1,7 +1,9 @@
 """Perception schedulers of the online runner: per camera, off the control thread.
 
-Two implementations of one interface (``submit(frame) -> bool``,
-``finished(now) -> [(Observation, t_available)]``, ``close()``):
+Three implementations of :class:`~assistdlo.online.interface.PerceptionScheduler`
+(``submit(frame, now) -> bool``, ``finished(now) -> [(Observation, t_available)]``,
+``warm_up(frames)``, ``close()``, counters ``dropped`` and ``errors``);
+:func:`make_scheduler` picks one from ``[online]``:
 
 * :class:`ThreadedPerception` (real time): one worker thread per camera runs
   that camera's :class:`~assistdlo.perception.pipeline.CameraPipeline`. A
@@ -27,12 +29,47 @@ from __future__ import annotations
 import queue
 import threading
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+from assistdlo.online.interface import PerceptionScheduler
 from assistdlo.online.priority import lower_priority
 from assistdlo.types import CameraFrame
 
-__all__ = ["ProcessPerception", "SimulatedPerception", "ThreadedPerception"]
+if TYPE_CHECKING:
+    from assistdlo.online.params import OnlineParams
+
+__all__ = ["ProcessPerception", "SimulatedPerception", "ThreadedPerception", "make_scheduler"]
+
+
+def make_scheduler(pipelines: dict[str, Any], clock: Callable[[], float], realtime: bool,
+                   online: OnlineParams) -> PerceptionScheduler:
+    """The scheduler a session uses: simulated time, or real-time threads or processes.
+
+    Parameters
+    ----------
+    pipelines : dict[str, CameraPipeline]
+        One per perceived camera.
+    clock : callable
+        The robot backend's clock (s).
+    realtime : bool
+        Wall-clock session (else deterministic simulated time, ``online.sim_perception_latency_s``).
+    online : OnlineParams
+        ``perception_workers``, ``worker_nice``, ``worker_policy``, ``sim_perception_latency_s``.
+    """
+    if realtime and online.perception_workers == "process":
+        return ProcessPerception(pipelines, clock, online.worker_nice, online.worker_policy)
+    if realtime:
+        return ThreadedPerception(pipelines, clock, online.worker_nice, online.worker_policy)
+    return SimulatedPerception(pipelines, online.sim_perception_latency_s)
+
+
+def _warm_up_in_place(pipelines: dict[str, Any], frames: list[CameraFrame]) -> None:
+    """Perceive each frame once with its camera's pipeline, then reset that pipeline."""
+    for f in frames:
+        pipe = pipelines.get(f.camera)
+        if pipe is not None:
+            pipe.process(f)
+            pipe.reset()
 
 
 class SimulatedPerception:
@@ -53,9 +90,14 @@ class SimulatedPerception:
         self._busy_until: dict[str, float] = dict.fromkeys(pipelines, -float("inf"))
         self._n = 0
         self.dropped = dict.fromkeys(pipelines, 0)
+        self.errors: list[str] = []
 
     def busy(self, camera: str, now: float) -> bool:
         return now < self._busy_until[camera]
+
+    def warm_up(self, frames: list[CameraFrame]) -> None:
+        """Perceive each frame once and reset its pipeline (results unchanged)."""
+        _warm_up_in_place(self.pipelines, frames)
 
     def submit(self, frame: CameraFrame, now: float) -> bool:
         """Process ``frame`` unless its camera is still busy; True when accepted."""
@@ -89,6 +131,9 @@ class ThreadedPerception:
         The backend clock (seconds), read when a result is ready.
     nice : int
         Niceness added to each worker thread (Linux schedules threads separately).
+    policy : str
+        Linux scheduling policy of the workers (:func:`~assistdlo.online.priority.lower_priority`;
+        ``idle`` runs as ``batch`` here, see :meth:`_work`).
     """
 
     def __init__(self, pipelines: dict[str, Any], clock: Callable[[], float], nice: int = 0,
@@ -131,6 +176,10 @@ class ThreadedPerception:
     def busy(self, camera: str, now: float = 0.0) -> bool:
         return not self._idle[camera].is_set()
 
+    def warm_up(self, frames: list[CameraFrame]) -> None:
+        """Perceive each frame once (on the calling thread, before the workers get frames) and reset."""
+        _warm_up_in_place(self.pipelines, frames)
+
     def submit(self, frame: CameraFrame, now: float = 0.0) -> bool:
         """Hand ``frame`` to its camera's worker if idle; never blocks. True when accepted."""
         if self.busy(frame.camera):
@@ -160,7 +209,7 @@ class ThreadedPerception:
 _RESULT_BLOCK_BYTES = 16 * 1024 * 1024
 
 
-def _worker_main(camera: str, params: Any, segmenter: Any, conn: Any,
+def _worker_main(pipe: Any, nice: int, policy: str, conn: Any,
                  result_name: str) -> None:  # pragma: no cover - child
     import pickle
     import signal
@@ -169,10 +218,7 @@ def _worker_main(camera: str, params: Any, segmenter: Any, conn: Any,
     import numpy as np
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the workers
-    lower_priority(int(params.online.worker_nice), params.online.worker_policy)
-    from assistdlo.perception.pipeline import CameraPipeline
-
-    pipe = CameraPipeline(camera, params, segmenter)
+    lower_priority(int(nice), policy)
     shm: Any = None
     result = shared_memory.SharedMemory(name=result_name)
     conn.send("ready")
@@ -215,8 +261,9 @@ def _worker_main(camera: str, params: Any, segmenter: Any, conn: Any,
 class ProcessPerception:
     """Real-time perception in one child process per camera (no GIL shared with control).
 
-    Each worker owns a :class:`~assistdlo.perception.pipeline.CameraPipeline` built
-    with a copy of that camera's segmenter. A frame's pixels are copied into the
+    Each worker owns a copy of that camera's
+    :class:`~assistdlo.perception.pipeline.CameraPipeline` (taken before any frame,
+    so it starts untracked). A frame's pixels are copied into the
     camera's shared-memory block (one frame in flight per camera, so one block)
     and only its metadata goes through the pipe: a 1.6 MB pickle through a pipe
     blocks the sender until the worker has read all but the last 64 kB.
@@ -224,10 +271,17 @@ class ProcessPerception:
     how many bytes), since reading a large pickle from the pipe waited up to
     26 ms for the niced worker to be scheduled. Same acceptance rule as
     :class:`ThreadedPerception`.
+
+    Parameters
+    ----------
+    pipelines, clock, nice, policy
+        As :class:`ThreadedPerception`, per worker process (any policy, ``idle`` included).
+    start_timeout_s : float
+        A worker must report ready within this long (s).
     """
 
-    def __init__(self, pipelines: dict[str, Any], clock: Callable[[], float], params: Any,
-                 start_timeout_s: float = 120.0) -> None:
+    def __init__(self, pipelines: dict[str, Any], clock: Callable[[], float], nice: int = 0,
+                 policy: str = "normal", start_timeout_s: float = 120.0) -> None:
         import multiprocessing as mp
         from multiprocessing import shared_memory
 
@@ -245,7 +299,7 @@ class ProcessPerception:
             parent, child = ctx.Pipe()
             self._result[cam] = shared_memory.SharedMemory(create=True, size=_RESULT_BLOCK_BYTES)
             proc = ctx.Process(target=_worker_main,
-                               args=(cam, params, pipe.segmenter, child, self._result[cam].name),
+                               args=(pipe, int(nice), policy, child, self._result[cam].name),
                                daemon=True, name=f"assistdlo-perception-{cam}")
             proc.start()
             child.close()

@@ -39,7 +39,7 @@ from assistdlo.errors import BackendUnavailable, MissingTransformError
 from assistdlo.io import decode as D
 from assistdlo.io.tf import TFBuffer
 from assistdlo.io.topics import TopicMap, load_topic_map
-from assistdlo.online.interface import HumanInput, RobotInterface, RobotState
+from assistdlo.online.interface import HumanInput, Recorder, RobotInterface, RobotState
 from assistdlo.params import Params
 from assistdlo.types import ARMS, ArmCommand, CameraFrame
 
@@ -324,15 +324,37 @@ class Ros1Robot(RobotInterface):
 
 
 class _Announcer:
-    """Recorder facade that also publishes mode and perception_done on ROS."""
+    """A :class:`~assistdlo.online.interface.Recorder` that also publishes mode and perception_done on ROS.
 
-    def __init__(self, ros: Ros1Robot, recorder: Any) -> None:
+    Every record goes on to ``recorder`` (none: the node only announces).
+    """
+
+    def __init__(self, ros: Ros1Robot, recorder: Recorder | None) -> None:
         self._ros, self.recorder = ros, recorder
 
-    def __getattr__(self, name: str) -> Any:
-        if self.recorder is None:
-            return lambda *a, **k: None
-        return getattr(self.recorder, name)
+    def frame(self, frame: CameraFrame, t_received: float | None = None) -> None:
+        if self.recorder is not None:
+            self.recorder.frame(frame, t_received)
+
+    def robot(self, t: float, state: RobotState) -> None:
+        if self.recorder is not None:
+            self.recorder.robot(t, state)
+
+    def human(self, t: float, inp: HumanInput) -> None:
+        if self.recorder is not None:
+            self.recorder.human(t, inp)
+
+    def command(self, t: float, cmd: ArmCommand) -> None:
+        if self.recorder is not None:
+            self.recorder.command(t, cmd)
+
+    def event(self, t: float, name: str) -> None:
+        if self.recorder is not None:
+            self.recorder.event(t, name)
+
+    def meta(self, t: float, meta: dict[str, Any]) -> None:
+        if self.recorder is not None:
+            self.recorder.meta(t, meta)
 
     def mode(self, t: float, mode: str) -> None:
         self._ros.publish_mode(mode)
@@ -409,7 +431,7 @@ def run_ros_node(params: Params, *, mode: str = "sa-cbf", duration_s: float = 36
     tm = load_topic_map(topics)
     segmenters = None
     if prompts is not None:
-        from assistdlo.io.replay import load_segmenters
+        from assistdlo.replay.run import load_segmenters
 
         segmenters = load_segmenters(prompts, ("left", "right"), params)
     robot: Any = Ros1Robot(params, tm)

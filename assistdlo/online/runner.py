@@ -16,11 +16,15 @@ Each control tick at ``t = k / control_rate_hz`` (simulated or wall time):
    human sample (a zero-order hold of the 90 Hz VR stream, stamped ``t``); a
    sample older than ``control.human_input_timeout_s`` (watchdog) makes the arm
    hold its last safe pose (flag ``input_stale``) and records a ``safety_stop``;
-5. run the assistance for both arms (:class:`~assistdlo.assist.loop.AssistLoop`),
+5. run the assistance for both arms (:class:`~assistdlo.loop.AssistLoop`),
    clamp every command into the workspace above the table (a second, idempotent
    safety layer), flag ``rope_stale`` when the rope state is older than
    ``control.rope_timeout_s`` (the modes then pass the human command through);
 6. send the commands, record them and stream them to the live view.
+
+Each kind of event has its handler on the session's
+:class:`~assistdlo.online.control.ControlSession`; the runner owns the clock,
+the threads and the live-change staging.
 
 Trial events (:mod:`assistdlo.online.trial`): ``/trial/meta`` and ``start`` at
 the first tick (or ``start`` when the operator asks), outcome requests from the
@@ -48,54 +52,35 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator
-from dataclasses import dataclass, field
-from typing import Any
+from collections.abc import Callable, Iterator
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from assistdlo.assist.modes import ALL_MODES
 from assistdlo.assist.safety import WorkspaceBox
 from assistdlo.errors import InputError, format_choices
-from assistdlo.online.interface import HumanInput, RobotInterface
-from assistdlo.online.perception import ProcessPerception, SimulatedPerception, ThreadedPerception
+from assistdlo.online.control import ControlSession, RunStats
+from assistdlo.online.interface import LiveView, PerceptionScheduler, Recorder, RobotInterface
+from assistdlo.online.perception import make_scheduler
 from assistdlo.online.trial import TrialEvents
 from assistdlo.params import Params
-from assistdlo.types import ARMS, ArmCommand, ArmInput, Pose
+from assistdlo.types import ARMS, ArmCommand, CameraFrame
+
+if TYPE_CHECKING:
+    from assistdlo.loop import AssistLoop
 
 __all__ = ["RunStats", "Runner", "check_duration", "make_core"]
 
 
 def make_core(params: Params, mode: str, segmenters: dict | None = None,
-              cameras: tuple[str, ...] = ("left", "right")) -> Any:
+              cameras: tuple[str, ...] = ("left", "right")) -> AssistLoop:
     """The deterministic assistance core: an AssistLoop over a RopeEstimator."""
-    from assistdlo.assist.loop import AssistLoop
+    from assistdlo.loop import AssistLoop
     from assistdlo.perception.pipeline import RopeEstimator
 
     estimator = RopeEstimator(params, cameras=cameras, segmenters=segmenters)
     return AssistLoop(params, mode=mode, estimator=estimator)
-
-
-@dataclass
-class RunStats:
-    """What a session did (for reports, tests and the benchmark)."""
-
-    ticks: int = 0
-    tick_times: list[float] = field(default_factory=list)       # control time of each tick, s
-    wall_starts: list[float] = field(default_factory=list)      # perf_counter at each tick start
-    tick_durations: list[float] = field(default_factory=list)   # wall seconds spent in each tick
-    skipped_ticks: int = 0  # real time: ticks skipped because the loop fell a period behind
-    frames: dict[str, int] = field(default_factory=dict)        # frames received per camera
-    perceived: dict[str, int] = field(default_factory=dict)     # results applied per camera
-    perception_done: list[tuple[str, float, float]] = field(default_factory=list)  # (cam, stamp, t)
-    dropped: dict[str, int] = field(default_factory=dict)
-    min_h: dict[str, float] = field(default_factory=dict)       # smallest barrier value seen (SA-CBF)
-    flags: dict[str, int] = field(default_factory=dict)
-    errors: list[str] = field(default_factory=list)
-    stopped_by: str = ""
-    rt_priority: int = 0  # SCHED_FIFO priority the real-time loop ran at (0: normal scheduling)
-    trial_events: list[tuple[float, str]] = field(default_factory=list)  # (t, start/success/...)
-    notes: list[tuple[float, str]] = field(default_factory=list)  # (t, live change / reset_rope / ...)
 
 
 class Runner:
@@ -112,33 +97,38 @@ class Runner:
     pipelines : dict[str, CameraPipeline], optional
         Perception per camera for the workers (default: the core estimator's
         pipeline objects' configuration, built fresh so workers own them).
-    recorder : SessionRecorder, optional
-    live : LiveServer, optional
+    recorder : Recorder, optional
+        E.g. :class:`~assistdlo.online.record.SessionRecorder`.
+    live : LiveView, optional
+        E.g. :class:`~assistdlo.online.live.LiveServer`.
     on_tick : callable, optional
         ``on_tick(runner, t, commands)`` after each tick (tests, scripted mode switches).
     trial : TrialEvents, optional
         The session's trial events and metadata (default: a trial from the first tick).
+
+    The runner is the session's wiring: it keeps the whole :class:`Params`
+    because a live change (:mod:`assistdlo.assist.live_params`) is validated
+    against, and applied to, all of them.
     """
 
     def __init__(self, robot: RobotInterface, params: Params, mode: str = "sa-cbf", *,
-                 core: Any = None, pipelines: dict | None = None, recorder: Any = None,
-                 live: Any = None, on_tick: Any = None, trial: TrialEvents | None = None) -> None:
+                 core: AssistLoop | None = None, pipelines: dict[str, Any] | None = None,
+                 recorder: Recorder | None = None, live: LiveView | None = None,
+                 on_tick: Callable[[Runner, float, dict[str, ArmCommand]], None] | None = None,
+                 trial: TrialEvents | None = None) -> None:
         self._check_mode(mode)
         self.robot = robot
         self.params = params
-        self.mode = mode
         self.core = core if core is not None else make_core(params, mode)
         if pipelines is None:
-            pipelines = getattr(getattr(self.core, "estimator", None), "pipelines", None)
+            pipelines = self.core.estimator.pipelines
         if not pipelines:
-            raise InputError("Runner needs perception pipelines (pass pipelines= or a core with an estimator)")
+            raise InputError("Runner needs perception pipelines (pass pipelines= or a core with cameras)")
         self.pipelines = pipelines
         self.recorder = recorder
         self.live = live
         self.on_tick = on_tick
         self.trial = trial if trial is not None else TrialEvents()
-        self._fresh: dict[str, bool] = {}  # arm -> its human input was fresh at the last tick
-        self.box = WorkspaceBox(params)
         self.dt = 1.0 / params.control.control_rate_hz
         self._dt_ns = round(1e9 / params.control.control_rate_hz)
         self._pending_mode: str | None = None
@@ -148,17 +138,25 @@ class Runner:
         #: accepted live parameter changes as applied: (tick time s, name, value)
         self.param_changes: list[tuple[float, str, Any]] = []
         self._stop = threading.Event()
-        self._human: dict[str, HumanInput] = {}
-        self._last_cmd: dict[str, ArmCommand] = {}
         self.stats = RunStats()
-        self.last_commands: dict[str, ArmCommand] = {}
-        if robot.realtime and params.online.perception_workers == "process":
-            self.perception: Any = ProcessPerception(pipelines, robot.now, params)
-        elif robot.realtime:
-            self.perception = ThreadedPerception(pipelines, robot.now, params.online.worker_nice,
-                                                 params.online.worker_policy)
-        else:
-            self.perception = SimulatedPerception(pipelines, params.online.sim_perception_latency_s)
+        self.perception: PerceptionScheduler = make_scheduler(pipelines, robot.now, robot.realtime,
+                                                              params.online)
+        #: the tick's state and event handlers
+        self.session = ControlSession(
+            self.core, mode, self.perception, pipelines, WorkspaceBox(params),
+            human_input_timeout_s=params.control.human_input_timeout_s,
+            rope_timeout_s=params.control.rope_timeout_s, trial=self.trial, stats=self.stats,
+            recorder=recorder, live=live)
+
+    @property
+    def mode(self) -> str:
+        """The assistance mode of the last tick (or the initial one)."""
+        return self.session.mode
+
+    @property
+    def last_commands(self) -> dict[str, ArmCommand]:
+        """The commands the last tick sent."""
+        return self.session.last_commands
 
     @staticmethod
     def _check_mode(mode: str) -> None:
@@ -214,23 +212,18 @@ class Runner:
         with self._lock:
             changes, self._pending_params = self._pending_params, []
             notes, self._pending_notes = self._pending_notes, []
-        rec = self.recorder
         for name, value in changes:
             if name == "mode":
                 self._pending_mode = value
             elif name == "online.scripted_operator":
-                setter = getattr(self.robot, "set_scripted", None)
-                if setter is not None:
-                    setter(bool(value))
+                self.robot.set_scripted(bool(value))
             elif name in TUNABLES:
                 self.params, _ = validate(self.params, name, value)
-                if hasattr(self.core, "assist"):
-                    apply_to_loop(self.core, self.params)
+                apply_to_loop(self.core, self.params)
             self.param_changes.append((t, name, value))
             notes.append(event_text(name, value))
-        if rec is not None:
-            for text in notes:
-                rec.event(t - 1e-9, text)  # before the tick's human samples: replay applies it first
+        for text in notes:
+            self.session.on_note(t, text)  # before the tick's human samples: replay applies it first
         self.stats.notes.extend((t, n) for n in notes)
 
     def stop(self, reason: str = "stop()") -> None:
@@ -240,119 +233,35 @@ class Runner:
 
     # ------------------------------------------------------------------ one tick
     def tick(self, t: float) -> dict[str, ArmCommand]:
-        """Run one control step at control time ``t`` (seconds)."""
-        robot, rec, st = self.robot, self.recorder, self.stats
+        """Run one control step at control time ``t`` (seconds): each event to its handler."""
+        robot, session = self.robot, self.session
         robot.advance(t)
-        st.trial_events.extend(self.trial.begin(t, rec))
+        session.begin(t)
         if self._pending_params or self._pending_notes:
             self._apply_live(t)
-        if self._pending_mode is not None and self._pending_mode != self.mode:
-            self.mode = self._pending_mode
-            self.core.set_mode(self.mode)
-            if rec is not None:
-                rec.mode(t, self.mode)
+        if self._pending_mode is not None:
+            session.on_mode(t, self._pending_mode)
         self._pending_mode = None
         for h in robot.poll_inputs():
-            self._human[h.arm] = h
-        for name in getattr(robot, "poll_trial", list)():
-            self.trial.request(name)
+            session.on_human(h)
+        for name in robot.poll_trial():
+            session.on_trial(name)
         for f in robot.poll_frames():
-            st.frames[f.camera] = st.frames.get(f.camera, 0) + 1
-            if f.camera in self.pipelines:
-                if not self.perception.submit(f, t):
-                    st.dropped[f.camera] = st.dropped.get(f.camera, 0) + 1
-                    continue
-            if rec is not None:
-                rec.frame(f, t)
-            if self.live is not None and f.camera == "main":
-                self.live.image(f)
+            session.on_frame(t, f)
         for obs, _t_ready in self.perception.finished(t):
-            self.core.on_observation(obs)
-            st.perceived[obs.camera] = st.perceived.get(obs.camera, 0) + 1
-            st.perception_done.append((obs.camera, obs.stamp, t))
-            if rec is not None:
-                rec.perception_done(t, obs.camera, obs.stamp)
-        inputs: dict[str, ArmInput] = {}
+            session.on_perception(t, obs)
         states = {}
-        tripped = False  # the input watchdog trips (one safety stop, however many arms)
         for arm in ARMS:
-            s = robot.robot_state(arm)
-            states[arm] = s
-            if s is not None and rec is not None:
-                rec.robot(t, s)
-            h = self._human.get(arm)
-            fresh = h is not None and t - h.stamp <= self.params.control.human_input_timeout_s
-            tripped |= bool(self._fresh.get(arm)) and not fresh
-            self._fresh[arm] = fresh
-            if not fresh or s is None:
-                continue  # watchdog: no fresh human input -> hold the last safe pose below
-            # the controller samples the VR stream: the input of this tick is stamped t
-            inputs[arm] = ArmInput(t, arm, h.pose, s.pose, h.gripper)
-            if rec is not None:
-                rec.human(t, h)
-        if tripped:
-            self.trial.request("safety_stop")
-        rope = self.core.rope_state(t)
-        rope_stale = rope is None or rope.is_empty or rope.is_stale(t, self.params.control.rope_timeout_s)
-        commands = self.core.step(inputs, t) if inputs else {}
-        out: dict[str, ArmCommand] = {}
-        for arm in ARMS:
-            cmd = commands.get(arm)
-            if cmd is None:
-                cmd = self._hold(arm, t, states[arm])
-                if cmd is None:
-                    continue
-            cmd = self._safe(cmd, rope_stale)
-            out[arm] = cmd
-            for fl in cmd.flags:
-                st.flags[fl] = st.flags.get(fl, 0) + 1
-            h_val = cmd.diagnostics.get("h") if cmd.diagnostics else None
-            if h_val is not None and np.isfinite(h_val):
-                st.min_h[arm] = min(st.min_h.get(arm, np.inf), float(h_val))
+            states[arm] = robot.robot_state(arm)
+        inputs = session.on_states(t, states)
+        out, rope, rope_stale = session.on_control(t, inputs, states)
         robot.send(out)
-        st.trial_events.extend(self.trial.poll(t, rec))
-        self._last_cmd.update(out)
-        self.last_commands = out
-        if rec is not None:
-            for cmd in out.values():
-                rec.command(t, cmd)
-        if self.live is not None:
-            arms = getattr(getattr(self.core, "assist", None), "arms", {})
-            barrier = next((b for a in sorted(arms)
-                            if (b := getattr(arms[a], "last_barrier", None)) is not None), None)
-            self.live.update(t, rope, out, {a: h.pose for a, h in self._human.items()}, self.mode,
-                             rope_stale, barrier=barrier)
-        st.ticks += 1
-        st.tick_times.append(t)
-        if st.wall_starts:
-            st.tick_durations.append(time.perf_counter() - st.wall_starts[-1])
+        session.on_sent(t, out, rope, rope_stale)
         if self.on_tick is not None:
             self.on_tick(self, t, out)
         return out
 
-    def _hold(self, arm: str, t: float, state: Any) -> ArmCommand | None:
-        """No fresh human input: hold the last command (or the measured pose)."""
-        last = self._last_cmd.get(arm)
-        if last is not None:
-            return ArmCommand(t, arm, last.pose, last.gripper_closed, flags=frozenset({"input_stale"}))
-        if state is not None:
-            return ArmCommand(t, arm, state.pose, state.gripper_closed, flags=frozenset({"input_stale"}))
-        return None
-
-    def _safe(self, cmd: ArmCommand, rope_stale: bool) -> ArmCommand:
-        x, changed = self.box.clamp(np.asarray(cmd.pose.position))
-        flags = set(cmd.flags)
-        if changed:
-            flags.add("clamped")
-        if rope_stale:
-            flags.add("rope_stale")
-        if not changed and flags == set(cmd.flags):
-            return cmd
-        pose = cmd.pose if not changed else Pose(x, cmd.pose.quaternion)
-        return ArmCommand(cmd.stamp, cmd.arm, pose, cmd.gripper_closed, cmd.target, cmd.engaged,
-                          frozenset(flags), cmd.diagnostics)
-
-    def warm_up(self, frames: list | None = None) -> None:
+    def warm_up(self, frames: list[CameraFrame] | None = None) -> None:
         """Pay one-off costs before the clock starts (imports, first open3d and OpenCV calls).
 
         Each frame of ``frames`` is perceived once by its camera's pipeline, which
@@ -361,18 +270,11 @@ class Runner:
         from assistdlo.perception.fusion import voxel_downsample
 
         voxel_downsample(np.zeros((2, 3)), self.params.perception.voxel_coarse_m)
-        if hasattr(self.perception, "warm_up"):
-            self.perception.warm_up(list(frames or []))
-            return
-        for f in frames or []:
-            pipe = self.pipelines.get(f.camera)
-            if pipe is not None:
-                pipe.process(f)
-                pipe.reset()
+        self.perception.warm_up(list(frames or []))
 
     # ------------------------------------------------------------------ the loop
     def run(self, duration_s: float, *, handle_signals: bool = True,
-            warm_up: list | None = None) -> RunStats:
+            warm_up: list[CameraFrame] | None = None) -> RunStats:
         """Run ticks for ``duration_s`` seconds (or until :meth:`stop` / a signal).
 
         ``warm_up`` frames are perceived once (then forgotten, see :meth:`warm_up`)
@@ -447,11 +349,10 @@ class Runner:
                 part.close()
             except Exception as err:
                 errors.append(f"{type(part).__name__}.close(): {err}")
-        self.stats.dropped = dict(getattr(self.perception, "dropped", {}))
-        self.stats.errors.extend(getattr(self.perception, "errors", []))
+        self.stats.dropped = dict(self.perception.dropped)
+        self.stats.errors.extend(self.perception.errors)
         self.stats.errors.extend(errors)
-        self.perception = _Closed()
-        self.robot_closed = True
+        self.perception = self.session.scheduler = _Closed()
 
 
 def check_duration(duration_s: float, name: str = "duration_s") -> float:
@@ -499,11 +400,20 @@ def _fifo_priority(priority: int) -> Iterator[int]:
 
 
 class _Closed:
-    """Stands in for the perception scheduler after :meth:`Runner.close`."""
+    """Stands in for the perception scheduler after :meth:`Runner.close` (accepts nothing)."""
 
     def __init__(self) -> None:
         self.dropped: dict[str, int] = {}
         self.errors: list[str] = []
+
+    def submit(self, frame: CameraFrame, now: float) -> bool:
+        return False
+
+    def finished(self, now: float) -> list:
+        return []
+
+    def warm_up(self, frames: list[CameraFrame]) -> None:
+        pass
 
     def close(self) -> None:
         pass

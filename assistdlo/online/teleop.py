@@ -393,7 +393,7 @@ class TeleopRobot(RobotInterface):
         #: session times of the rope resets done
         self.resets: list[float] = []
 
-    def __getattr__(self, name: str) -> Any:  # sim, reference_prompts, reference_frames, poll_trial ...
+    def __getattr__(self, name: str) -> Any:  # sim, reference_prompts, reference_frames ...
         if name == "inner":
             raise AttributeError(name)
         return getattr(self.inner, name)
@@ -434,6 +434,9 @@ class TeleopRobot(RobotInterface):
         own = self.inner.poll_inputs()
         teleop = self.teleop.samples(getattr(self, "_t", self.inner.now()), self.inner.robot_state)
         return list(own) if self.scripted else teleop
+
+    def poll_trial(self) -> list[str]:
+        return self.inner.poll_trial()
 
     def poll_frames(self):
         return self.inner.poll_frames()
