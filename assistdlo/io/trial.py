@@ -2,7 +2,8 @@
 
 :class:`TrialLog` opens one or several logs of one trial (e.g. a camera bag
 and a robot bag), checks their topics against the :class:`TopicMap`, loads TF,
-camera info and mode messages in a first pass, then yields :class:`Event`
+camera info and mode messages in a first pass (a replay from the perception
+cache gives its :class:`Prepass` instead), then yields :class:`Event`
 objects merged on ``(log time, bag index, sequence)``:
 
 =====================  ============  ==============================================
@@ -59,8 +60,8 @@ from assistdlo.io.topics import TopicMap, default_topic_map
 from assistdlo.params import Params
 from assistdlo.types import CameraFrame, Pose
 
-__all__ = ["META_TOPIC", "EncodedFrame", "EncodedMessage", "Event", "Manifest", "ManifestRow", "TrialLog",
-           "meta_topic"]
+__all__ = ["META_TOPIC", "EncodedFrame", "EncodedMessage", "Event", "Manifest", "ManifestRow", "Prepass",
+           "TrialLog", "meta_topic"]
 
 #: default topic of the trial metadata (a TopicMap without a ``meta`` entry uses it)
 META_TOPIC = "/trial/meta"
@@ -82,6 +83,36 @@ class Event:
     value: Any
 
 
+@dataclass(frozen=True)
+class Prepass:
+    """What :class:`TrialLog`'s first pass found that a replay needs besides TF and camera info.
+
+    The perception cache keeps it (:meth:`to_json`), so a replay from the cache
+    reads no first pass: its frames' poses and intrinsics are cached, and TF is
+    read only if a pose arrives in a frame other than the world frame.
+
+    Attributes
+    ----------
+    modes : tuple of (float, str)
+        ``(log time s, mode)`` of each ``/assistdlo/mode`` message.
+    meta : dict
+        The merged ``/trial/meta`` objects.
+    messages : int
+        Messages the first pass reads (TF, camera info, mode, metadata).
+    """
+
+    modes: tuple[tuple[float, str], ...]
+    meta: dict[str, Any]
+    messages: int
+
+    def to_json(self) -> dict[str, Any]:
+        return {"modes": [list(m) for m in self.modes], "meta": self.meta, "messages": self.messages}
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> Prepass:
+        return cls(tuple((float(t), str(m)) for t, m in d["modes"]), dict(d["meta"]), int(d["messages"]))
+
+
 class TrialLog:
     """Read one trial from one or more log files (see the module docstring).
 
@@ -97,10 +128,15 @@ class TrialLog:
     strict : bool
         A corrupt frame, an unusable stamp or a missing expected stream is an
         error instead of a warning (``--strict``).
+    prepass : Prepass, optional
+        The first pass's findings for these logs (from the perception cache, whose
+        key holds the logs' content hashes): the first pass is not read; TF and
+        camera info are read on first use.
     """
 
     def __init__(self, paths: str | Path | Sequence[str | Path], params: Params,
-                 topic_map: TopicMap | None = None, verify: bool = True, strict: bool = False) -> None:
+                 topic_map: TopicMap | None = None, verify: bool = True, strict: bool = False,
+                 prepass: Prepass | None = None) -> None:
         if isinstance(paths, (str, Path)):
             paths = [paths]
         self.paths = [Path(p) for p in paths]
@@ -114,6 +150,10 @@ class TrialLog:
         self.strict = bool(strict)
         #: corrupt image messages, counted per topic (the summary's ``frames_corrupt``)
         self.corrupt = D.CorruptFrames(self.strict)
+        self._given = prepass
+        self._tf: TFBuffer | None = None
+        self._camera_info: dict[str, list[tuple[float, np.ndarray]]] | None = None
+        self._camera_info_size: dict[str, tuple[int, int]] = {}
 
     # ------------------------------------------------------------------ open / check
     def __enter__(self) -> TrialLog:
@@ -122,7 +162,11 @@ class TrialLog:
                 self.readers.append(self._stack.enter_context(open_log(p, bag_index=i, verify=self.verify)))
             self._check()
             self._audit_streams()
-            self._prepass()
+            if self._given is None:
+                self._first_pass(("tf", "tf_static", "info", "mode", "meta"))
+            else:
+                self.modes, self.meta = list(self._given.modes), dict(self._given.meta)
+                self.messages_read += self._given.messages
         except BaseException:
             self._stack.close()
             raise
@@ -209,36 +253,73 @@ class TrialLog:
         #: header-stamp findings per topic (unusable stamps fall back to the receive time)
         self.stamps = StampAudit(log_range, self.params.replay.stamp_max_offset_s)
 
-    def _prepass(self) -> None:
-        """Load TF, camera info and mode changes (needed before their log time)."""
-        self.tf = TFBuffer(self.params.replay.tf_max_gap_s)
-        self.camera_info: dict[str, list[tuple[float, np.ndarray]]] = {c: [] for c in self.cameras}
-        self.camera_info_size: dict[str, tuple[int, int]] = {}
-        self.modes: list[tuple[float, str]] = []
-        #: the merged /trial/meta objects (str keys)
-        self.meta: dict[str, Any] = {}
-        pre = [t for t, (k, _, _) in self._roles.items()
-               if k in ("tf", "tf_static", "info", "mode", "meta")]
+    def _first_pass(self, kinds: tuple[str, ...], count: bool = True) -> None:
+        """Load ``kinds`` of TF, camera info, mode changes and metadata (needed before their log time).
+
+        ``count``: add the messages to :attr:`messages_read` (not when the counts came with a
+        :class:`Prepass` and TF or camera info are read on first use).
+        """
+        if "tf" in kinds:
+            self._tf = TFBuffer(self.params.replay.tf_max_gap_s)
+        if "info" in kinds:
+            self._camera_info = {c: [] for c in self.cameras}
+            self._camera_info_size = {}
+        if "mode" in kinds:
+            self.modes: list[tuple[float, str]] = []
+            #: the merged /trial/meta objects (str keys)
+            self.meta: dict[str, Any] = {}
+        pre = [t for t, (k, _, _) in self._roles.items() if k in kinds]
+        n = 0
         for m in merge_messages(self.readers, pre):
-            self.messages_read += 1
+            n += 1
             kind, source, _ = self._roles[m.topic]
             if kind in ("tf", "tf_static"):
                 for s in D.decode_tf(m.msg, m.msgtype):
-                    self.tf.add(s, static=kind == "tf_static")
+                    self._tf.add(s, static=kind == "tf_static")
             elif kind == "info":
                 K, w, h, _ = D.decode_camera_info(m.msg, m.msgtype)
                 stamp, _ = D.decode_header(m.msg)
-                self.camera_info[source].append((stamp, K))
-                self.camera_info_size.setdefault(source, (int(w), int(h)))
+                self._camera_info[source].append((stamp, K))
+                self._camera_info_size.setdefault(source, (int(w), int(h)))
             elif kind == "meta":
                 self.meta.update(self._meta(m))
             else:
                 self.modes.append((m.log_time, D.decode_string(m.msg).strip().lower()))
-        for c, infos in self.camera_info.items():
+        if count:
+            self.messages_read += n
+            self._first_pass_messages = n
+        for c, infos in (self._camera_info or {}).items():
             if not infos:
                 raise MissingTopicError(f"{self.name}: camera info topic "
                                         f"{self.tm.cameras[c].info!r} has no messages")
             infos.sort(key=lambda x: x[0])
+
+    @property
+    def tf(self) -> TFBuffer:
+        """Every transform of the logs (read on first use after a :class:`Prepass`)."""
+        if self._tf is None:
+            self._first_pass(("tf", "tf_static"), count=False)
+        return self._tf
+
+    @property
+    def camera_info(self) -> dict[str, list[tuple[float, np.ndarray]]]:
+        """Camera -> ``(stamp, K)`` in stamp order (read on first use after a :class:`Prepass`)."""
+        if self._camera_info is None:
+            self._first_pass(("info",), count=False)
+        return self._camera_info
+
+    @property
+    def camera_info_size(self) -> dict[str, tuple[int, int]]:
+        """Camera -> (width, height) of its first camera_info (read with :attr:`camera_info`)."""
+        if self._camera_info is None:
+            self._first_pass(("info",), count=False)
+        return self._camera_info_size
+
+    def prepass(self) -> Prepass:
+        """The first pass's findings, for the perception cache (see :class:`Prepass`)."""
+        if self._given is not None:
+            return self._given
+        return Prepass(tuple(self.modes), dict(self.meta), self._first_pass_messages)
 
     def _meta(self, m: LogMessage) -> dict[str, Any]:
         text = D.decode_string(m.msg)
