@@ -64,7 +64,7 @@ def test_barrier_stays_hard_under_random_alpha(seed, funnels, alpha0, trace, spe
             h_new = barrier.compute_barrier(x_new)
             assert h_new >= min(h_prev, 0.0) - TOL, (k, alpha, h_prev, h_new)
             if "handover" not in cmd.flags and "clamped" not in cmd.flags and "qp_clamped" not in cmd.flags:
-                h, gx, gy = barrier.evaluate_xyz(*x_r.tolist())
+                h, (gx, gy, _) = barrier.evaluate(x_r.tolist())
                 v = (x_new - x_r) / DT
                 kappa = C.gamma * h + C.beta * h**3
                 assert gx * v[0] + gy * v[1] + v[2] >= -kappa - 1e-9, (k, alpha)

@@ -1,9 +1,10 @@
-"""The scalar hot-path helpers agree with the reference implementations they replace.
+"""The control step's scalar arithmetic agrees with the library calls it stands in for.
 
 The control step avoids numpy and scipy objects on 3-4 element vectors; each
-shortcut here is checked against the library call (scipy ``Rotation``,
-``cKDTree``, the validating ``Pose`` constructor, the QP built by
-``build_cbf_qp``) on random inputs, bit for bit where the arithmetic is the same.
+closed form here is checked against the library (scipy ``Rotation`` and
+``Slerp``, ``cKDTree``, the validating ``Pose`` constructor, OSQP on the QP
+built by ``build_cbf_qp``) on random inputs, bit for bit where the arithmetic
+is the same.
 """
 
 from __future__ import annotations
@@ -16,9 +17,9 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from assistdlo.assist.barrier import HeightFieldBarrier
-from assistdlo.assist.qp import ExactSolver, OSQPSolver, build_cbf_qp, solve_exact
+from assistdlo.assist.qp import QP, ExactSolver, OSQPSolver, build_cbf_qp
 from assistdlo.assist.ropeindex import IndexCache, RopeIndex
-from assistdlo.assist.rotations import quat_slerp, slerp_floats, yaw_quaternion
+from assistdlo.assist.rotations import quat_slerp, yaw_quaternion
 from assistdlo.assist.safety import checked_pose
 from assistdlo.params import load_params
 from assistdlo.types import Pose, RopeState
@@ -36,15 +37,16 @@ def test_closed_form_yaw_quaternion_is_bit_identical_to_scipy():
 
 @settings(max_examples=200, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.floats(0.0, 1.0))
-def test_slerp_floats_matches_quat_slerp(seed, t):
+def test_quat_slerp_is_the_same_on_lists_and_arrays(seed, t):
     rng = np.random.default_rng(seed)
     q0, q1 = rng.normal(size=(2, 4))
     q0 /= np.linalg.norm(q0)
     q1 /= np.linalg.norm(q1)
     a, b = q0.tolist(), q1.tolist()
-    out = slerp_floats(a, b, t)
+    out = quat_slerp(a, b, t)
     assert a == q0.tolist() and b == q1.tolist()  # inputs untouched
-    np.testing.assert_array_equal(np.array(out), quat_slerp(q0, q1, t))
+    assert all(type(v) is float for v in out)
+    assert out == [float(v) for v in quat_slerp(q0, q1, t)]
 
 
 def test_brute_force_nearest_matches_the_kd_trees():
@@ -75,16 +77,17 @@ def test_index_cache_skips_revalidation_but_keeps_the_points():
 
 
 @pytest.mark.parametrize("funnels", ["all", "target"])
-def test_scalar_barrier_matches_the_array_form(funnels):
+def test_barrier_on_lists_and_arrays_and_the_closed_form(funnels):
     rng = np.random.default_rng(7)
     s = np.linspace(0.0, 1.0, 80)
     pts = np.column_stack([0.45 + 0.1 * np.sin(5 * s), -0.4 + 0.8 * s, np.full_like(s, 0.006)])
     b = HeightFieldBarrier(pts, PARAMS, funnels=funnels, target=pts[40])
     xy = b.funnel_points_xy
     for x in rng.uniform([0.3, -0.45, 0.0], [0.6, 0.45, 0.1], size=(300, 3)):
-        h, gx, gy = b.evaluate_xyz(*x.tolist())
+        h, (gx, gy, gz) = b.evaluate(x.tolist())
         h_arr, g_arr = b.evaluate(x)
-        assert h == h_arr and [gx, gy, 1.0] == g_arr.tolist()
+        assert h == h_arr and (gx, gy, gz) == g_arr and gz == 1.0
+        assert b.compute_barrier(x) == h and b.compute_jacobian(x).tolist() == [gx, gy, 1.0]
         # independent value: z - z_b(x, y) - eps with z_b from the closed form over all funnel points
         d2 = ((xy - x[:2]) ** 2).sum(axis=1).min()
         z_b = b.z0 - b.zeta * np.exp(-d2 / (2 * b.sigma**2))
@@ -97,27 +100,29 @@ def test_scalar_barrier_matches_the_array_form(funnels):
     st.floats(-0.05, 0.1),
     st.lists(st.floats(-0.5, 0.5), min_size=3, max_size=3),
 )
-def test_solve_cbf_equals_solving_the_built_qp(grad, h, v_des):
+def test_built_qp_is_the_same_from_lists_and_arrays(grad, h, v_des):
     c = PARAMS.sa_cbf
     kw = {"gamma": c.gamma, "beta": c.beta, "v_max": c.v_max_m_per_s}
-    v, mu, clamped = ExactSolver().solve_cbf(tuple(grad), h, tuple(v_des), **kw)
-    sol = ExactSolver().solve(build_cbf_qp(np.array(grad), h, np.array(v_des), **kw))
-    assert list(v) == sol.v.tolist() and mu == sol.multiplier and clamped == sol.clamped
-    ref_v, ref_mu, _ = solve_exact(np.array(grad), -(c.gamma * h + c.beta * h**3), np.array(v_des), c.v_max_m_per_s)
-    assert list(v) == ref_v.tolist() and mu == ref_mu
+    solver = ExactSolver.from_params(c)
+    sol = solver.solve(build_cbf_qp(tuple(grad), h, tuple(v_des), **kw))
+    ref = solver.solve(build_cbf_qp(np.array(grad), h, np.array(v_des), **kw))
+    assert sol.v == ref.v and sol.multiplier == ref.multiplier and sol.clamped == ref.clamped
+    assert all(type(v) is float for v in sol.v)
+    # b = -kappa(h) = -(gamma h + beta h^3)
+    direct = solver.solve(QP(grad, -(c.gamma * h + c.beta * h**3), v_des, c.v_max_m_per_s))
+    assert direct.v == sol.v and direct.multiplier == sol.multiplier
 
 
-def test_osqp_solve_cbf_uses_the_generic_path():
+def test_osqp_solves_the_same_built_qp():
     c = PARAMS.sa_cbf
     h = 2e-4  # just inside the safe set; v_des pushes down faster than kappa(h): CBF row active
-    v, mu, clamped = OSQPSolver(PARAMS).solve_cbf(
-        (0.2, -0.1, 1.0), h, (0.0, 0.0, -0.1), gamma=c.gamma, beta=c.beta, v_max=c.v_max_m_per_s,
-    )
-    kappa = c.gamma * h + c.beta * h**3
-    ref, ref_mu, _ = solve_exact(np.array([0.2, -0.1, 1.0]), -kappa, np.array([0.0, 0.0, -0.1]), c.v_max_m_per_s)
-    assert ref_mu > 0.0
-    np.testing.assert_allclose(v, ref, atol=1e-6)
-    assert not clamped and mu == pytest.approx(ref_mu, abs=1e-5)
+    qp = build_cbf_qp((0.2, -0.1, 1.0), h, (0.0, 0.0, -0.1), gamma=c.gamma, beta=c.beta, v_max=c.v_max_m_per_s)
+    sol = OSQPSolver.from_params(c).solve(qp)
+    ref = ExactSolver.from_params(c).solve(qp)
+    assert ref.multiplier > 0.0 and ref.active == ("cbf",)
+    np.testing.assert_allclose(sol.v, ref.v, atol=1e-6)
+    assert not sol.clamped and sol.multiplier == pytest.approx(ref.multiplier, abs=1e-5)
+    assert sol.is_optimal(1e-6) and sol.info["status"] == "solved"
 
 
 @settings(max_examples=200, deadline=None)

@@ -6,6 +6,7 @@ import pytest
 
 from assistdlo.assist.qp import SOLVERS, ExactSolver, OSQPSolver
 from assistdlo.errors import AssistDLOError, BackendUnavailable, InputError
+from assistdlo.params import load_params
 from assistdlo.registry import Registry
 
 
@@ -45,5 +46,8 @@ def test_errors_name_the_choices_and_the_install():
 
 def test_qp_solvers_live_in_the_registry():
     assert SOLVERS.names() == ["exact", "osqp"]
-    assert isinstance(SOLVERS.make("exact", None), ExactSolver)
-    assert isinstance(SOLVERS.make("osqp", None), OSQPSolver)
+    c = load_params().sa_cbf
+    exact = SOLVERS.make("exact", c)
+    assert isinstance(exact, ExactSolver) and exact.rel_tol == c.infeasible_rel_tol
+    osqp = SOLVERS.make("osqp", c)
+    assert isinstance(osqp, OSQPSolver) and (osqp.eps, osqp.rel_tol) == (c.osqp_eps, c.infeasible_rel_tol)

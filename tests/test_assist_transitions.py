@@ -23,7 +23,7 @@ from assistdlo.assist.intent import FixedTarget, IntentEstimator
 from assistdlo.assist.modes import MODES, make_mode
 from assistdlo.assist.qp import OSQPSolver
 from assistdlo.assist.ropeindex import IndexCache
-from assistdlo.assist.rotations import quat_angle_floats, rotate_towards_floats, yaw_quaternion
+from assistdlo.assist.rotations import quat_angle, rotate_towards, yaw_quaternion
 from assistdlo.errors import InputError
 from assistdlo.params import load_params
 from assistdlo.types import ArmInput, Pose, RopeState
@@ -69,9 +69,9 @@ def test_rotate_towards_matches_scipy_slerp():
     for _ in range(500):
         a, b = Rotation.random(2, random_state=rng).as_quat()
         angle = _angle(a, b)
-        assert quat_angle_floats(a.tolist(), b.tolist()) == pytest.approx(angle, abs=1e-12)
+        assert quat_angle(a.tolist(), b.tolist()) == pytest.approx(angle, abs=1e-12)
         limit = float(rng.uniform(0.0, 1.2)) * angle
-        q, limited = rotate_towards_floats(a.tolist(), b.tolist(), limit)
+        q, limited = rotate_towards(a.tolist(), b.tolist(), limit)
         if limit < angle:
             ref = Slerp([0.0, 1.0], Rotation.from_quat([a, b]))(limit / angle)
             assert limited and _angle(q, ref.as_quat()) < 1e-9
@@ -254,7 +254,7 @@ def test_objects_passed_to_bimanual_assist_are_per_arm(solver):
     # get its own, or one arm's target lock and OSQP warm start leak into the other's
     params = load_params(overrides={"sa_cbf": {"solver": solver}})
     intent = IntentEstimator(params)
-    s = OSQPSolver(params) if solver == "osqp" else None
+    s = OSQPSolver.from_params(params.sa_cbf) if solver == "osqp" else None
     kwargs = {"intent": intent} | ({"solver": s} if s is not None else {})
     b = BimanualAssist("sa-cbf", params, **kwargs)
     left, right = b.arms["left"], b.arms["right"]
@@ -351,7 +351,7 @@ def test_a_non_finite_sa_cbf_command_falls_back_through_the_catch_up(monkeypatch
     x0 = np.array([0.5, 0.0, 0.106])
     cmds = [mode.step(_rope(k * DT), _inp(k * DT, x0), k * DT) for k in range(5)]
     far = x0 + np.array([0.1, 0.0, 0.0])
-    monkeypatch.setattr(HeightFieldBarrier, "evaluate_xyz", lambda self, *xyz: (math.nan, math.nan, math.nan))
+    monkeypatch.setattr(HeightFieldBarrier, "evaluate", lambda self, x: (math.nan, (math.nan, math.nan, 1.0)))
     cmds += [mode.step(_rope(k * DT), _inp(k * DT, far), k * DT) for k in range(5, 10)]
     assert cmds[5].flags == {"assist_unavailable", "display_fine_cloud", "handover"}
     dx, da = _steps(cmds)

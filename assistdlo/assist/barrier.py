@@ -49,9 +49,10 @@ class Barrier(ABC):
     def compute_jacobian(self, x: np.ndarray) -> np.ndarray:
         """Gradient ``dh/dx``, shape (3,), dimensionless."""
 
-    def evaluate(self, x: np.ndarray) -> tuple[float, np.ndarray]:
-        """``(h(x), dh/dx)`` in one call (subclasses share the work)."""
-        return self.compute_barrier(x), self.compute_jacobian(x)
+    def evaluate(self, x: np.ndarray) -> tuple[float, tuple[float, float, float]]:
+        """``(h(x), dh/dx)`` in one call, the gradient as 3 floats (subclasses share the work)."""
+        g = self.compute_jacobian(x)
+        return self.compute_barrier(x), (float(g[0]), float(g[1]), float(g[2]))
 
 
 class HeightFieldBarrier(Barrier):
@@ -154,25 +155,24 @@ class HeightFieldBarrier(Barrier):
             return np.full(len(xy), self.z0)
         return self.z0 - self.zeta * np.exp(-(d**2) * self._inv_2s2)
 
-    def evaluate(self, x: np.ndarray) -> tuple[float, np.ndarray]:
-        h, gx, gy = self.evaluate_xyz(float(x[0]), float(x[1]), float(x[2]))
-        return h, np.array([gx, gy, 1.0])
+    def evaluate(self, x) -> tuple[float, tuple[float, float, float]]:
+        """``(h(x), dh/dx)`` at ``x`` (ndarray of shape (3,) or a sequence of 3 floats, metres).
 
-    def evaluate_xyz(self, x: float, y: float, z: float) -> tuple[float, float, float]:
-        """``(h, dh/dx, dh/dy)`` at the point ``(x, y, z)`` in metres; ``dh/dz`` is always 1.
-
-        The scalar form of :meth:`evaluate` for the control hot path (no arrays).
+        ``dh/dx = (dh/dx, dh/dy, 1)`` as a tuple of floats: the control step
+        uses it as is, on Python floats (numpy calls on 3-vectors cost more than
+        the maths); :meth:`compute_jacobian` gives it as an array.
         """
-        dx, dy, d2 = self._nearest(x, y)
+        px, py, pz = x
+        dx, dy, d2 = self._nearest(px, py)
         if d2 == math.inf:
-            return z - self.z0 - self.eps, 0.0, 0.0
+            return pz - self.z0 - self.eps, (0.0, 0.0, 1.0)
         e = self.zeta * math.exp(-d2 * self._inv_2s2)
-        h = z - (self.z0 - e) - self.eps
+        h = pz - (self.z0 - e) - self.eps
         g = -e * self._inv_s2
-        return h, g * dx, g * dy
+        return h, (g * dx, g * dy, 1.0)
 
     def compute_barrier(self, x: np.ndarray) -> float:
-        return self.evaluate(np.asarray(x, dtype=np.float64))[0]
+        return self.evaluate(x)[0]
 
     def compute_jacobian(self, x: np.ndarray) -> np.ndarray:
-        return self.evaluate(np.asarray(x, dtype=np.float64))[1]
+        return np.array(self.evaluate(x)[1])

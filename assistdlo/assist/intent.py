@@ -27,6 +27,7 @@ in Python floats, and an unchanged selection returns the same immutable
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -35,6 +36,7 @@ import numpy as np
 from assistdlo.assist.ropeindex import RopeIndex
 from assistdlo.assist.rotations import nearest_equivalent_yaw, yaw_quaternion
 from assistdlo.params import Params
+from assistdlo.types import Pose
 
 __all__ = ["FixedTarget", "IntentEstimator", "Target"]
 
@@ -67,6 +69,11 @@ class Target:
     yaw: float
     quaternion: np.ndarray
     locked: bool = False
+
+    @functools.cached_property
+    def pose(self) -> Pose:
+        """``Pose(position, quaternion)``, the ghost a command shows (built once per target)."""
+        return Pose(self.position, self.quaternion)
 
 
 class IntentEstimator:

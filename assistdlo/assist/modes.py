@@ -38,7 +38,7 @@ import numpy as np
 from assistdlo.assist.barrier import Barrier
 from assistdlo.assist.intent import IntentEstimator, Target
 from assistdlo.assist.ropeindex import IndexCache
-from assistdlo.assist.rotations import rotate_towards_floats, slerp_floats, yaw_of
+from assistdlo.assist.rotations import quat_slerp, rotate_towards, yaw_of
 from assistdlo.assist.safety import WorkspaceBox, checked_pose, rope_usable
 from assistdlo.errors import InputError, format_choices
 from assistdlo.params import Params
@@ -116,21 +116,15 @@ class Mode(ABC):
         self.dt = 1.0 / params.control.control_rate_hz
         self.step_max = params.sa_cbf.v_max_m_per_s * self.dt  # per-axis catch-up step, m
         self.turn_max = params.control.max_angular_speed_rad_s * self.dt  # catch-up rotation per step, rad
-        self._last: tuple[np.ndarray, np.ndarray] | None = None
-        self._last_f: tuple[list[float], list[float]] | None = None  # the same as floats
-        self._last_pose: Pose | None = None
+        self._last: Pose | None = None  # the last command
         self._last_kind: str | None = None
         self._catching_up = False
-        self._target_pose: tuple[int, float, Pose, Target] | None = None  # (index, yaw, ghost, target)
 
     def reset(self) -> None:
         """Forget all per-arm state (previous command, target, velocities)."""
         self._last = None
-        self._last_f = None
-        self._last_pose = None
         self._last_kind = None
         self._catching_up = False
-        self._target_pose = None
         self.intent.reset()
 
     def continue_from(self, previous: Mode) -> None:
@@ -143,8 +137,6 @@ class Mode(ABC):
         if previous._last is None:
             return
         self._last = previous._last
-        self._last_f = previous._last_f
-        self._last_pose = previous._last_pose
         self._last_kind = previous._last_kind
         self._catching_up = True
 
@@ -159,22 +151,6 @@ class Mode(ABC):
 
     def _pass(self, inp: ArmInput, flags: set[str] | None = None) -> ModeOutput:
         return ModeOutput(inp.human.position, inp.human.quaternion, "pass", flags=flags or set())
-
-    def _ghost(self, target: Target | None) -> Pose | None:
-        if target is None:
-            return None
-        memo = self._target_pose
-        if memo is not None:
-            if memo[3] is target:  # intent returns the same immutable Target while unchanged
-                return memo[2]
-            if memo[0] == target.index and memo[1] == target.yaw:
-                p, c = memo[2].position, target.position
-                if p[0] == c[0] and p[1] == c[1] and p[2] == c[2]:
-                    self._target_pose = (memo[0], memo[1], memo[2], target)
-                    return memo[2]
-        pose = Pose(target.position, target.quaternion)
-        self._target_pose = (target.index, target.yaw, pose, target)
-        return pose
 
     def step(self, rope: RopeState | None, inp: ArmInput, t: float) -> ArmCommand:
         """Command for one arm at time ``t`` (seconds).
@@ -191,7 +167,7 @@ class Mode(ABC):
         if self._last is not None and t - inp.stamp > self.params.control.human_input_timeout_s:
             stale = {"input_stale", "display_fine_cloud"} if self.displays_fine_cloud else {"input_stale"}
             return ArmCommand(
-                stamp=t, arm=self.arm, pose=self._last_pose, gripper_closed=inp.gripper_closed,
+                stamp=t, arm=self.arm, pose=self._last, gripper_closed=inp.gripper_closed,
                 flags=frozenset(stale),
             )
         out = self._compute(rope, inp, t)
@@ -210,7 +186,7 @@ class Mode(ABC):
             out.from_last = False
         if self.displays_fine_cloud:
             flags.add("display_fine_cloud")
-        last = self._last_f
+        last = self._last
         if last is not None:
             # any change of the command's kind (and a live mode switch) starts a catch-up. It
             # ends at the first step that needs no limiting, or at a command computed from the
@@ -225,29 +201,27 @@ class Mode(ABC):
                     flags.add("handover")
                 else:
                     self._catching_up = False
-        x, changed = self.box.clamp_floats(x)
+        x, changed = self.box.clamp(x)
         if changed:
             flags.add("clamped")
         pose = checked_pose(x, q)
-        self._last = (pose.position, pose.quaternion)
-        self._last_f = (x, pose.quaternion.tolist())
-        self._last_pose = pose
+        self._last = pose
         self._last_kind = out.kind
         return ArmCommand(
             stamp=t, arm=self.arm, pose=pose, gripper_closed=inp.gripper_closed,
-            target=self._ghost(out.target), engaged=out.engaged, flags=frozenset(flags),
+            target=None if out.target is None else out.target.pose, engaged=out.engaged, flags=frozenset(flags),
             diagnostics=out.diagnostics,
         )
 
     def _catch_up(
-        self, last: tuple[list[float], list[float]], x: list[float], q: list[float], qq: float,
+        self, last: Pose, x: list[float], q: list[float], qq: float,
     ) -> tuple[list[float], list[float], bool]:
         """Move from the last command towards ``(x, q)`` by at most one step's rate limits.
 
         ``qq`` is the squared norm of ``q``. Returns the limited position and
         quaternion, and whether either was cut short.
         """
-        lx, lq = last
+        lx, lq = last.position.tolist(), last.quaternion.tolist()
         s = self.step_max
         g0, g1, g2 = x[0] - lx[0], x[1] - lx[1], x[2] - lx[2]
         limited = False
@@ -257,7 +231,7 @@ class Mode(ABC):
         if qq != 1.0:
             n = math.sqrt(qq)
             q = [q[0] / n, q[1] / n, q[2] / n, q[3] / n]
-        q, turned = rotate_towards_floats(lq, q, self.turn_max)
+        q, turned = rotate_towards(lq, q, self.turn_max)
         return x, q, limited or turned
 
     def _assist_target(self, rope: RopeState | None, inp: ArmInput, t: float) -> Target | None:
@@ -319,7 +293,7 @@ class LinearBlend(Mode):
         alpha = 1.0 / (1.0 + math.exp(-p.c * (d / p.h - p.r)))
         beta = 1.0 - alpha
         x = [alpha * x_h[0] + beta * x_a[0], alpha * x_h[1] + beta * x_a[1], alpha * x_h[2] + beta * x_a[2]]
-        q = slerp_floats(target.quaternion.tolist(), inp.human.quaternion.tolist(), alpha)
+        q = quat_slerp(target.quaternion.tolist(), inp.human.quaternion.tolist(), alpha)
         return ModeOutput(
             x, q, "assist", target=target, engaged=True,
             diagnostics={"alpha": alpha, "d": d},

@@ -6,10 +6,13 @@ The problem (paper: "Control Barrier Function Based Shared Autonomy")::
          s.t.  grad_h . v + kappa(h) >= 0,   kappa(h) = gamma h + beta h^3
                |v|_inf <= v_max
 
-:func:`build_cbf_qp` writes it in the standard form
-``min 1/2 v'Pv + q'v  s.t.  G v <= h,  lb <= v <= ub`` (a :class:`QP`), kept
-apart from the solve so tests can inspect it. Solvers come from a registry
-(:func:`make_solver`): ``"exact"`` (default) and ``"osqp"``.
+:func:`build_cbf_qp` builds the problem (a :class:`QP`: ``a = grad_h``,
+``b = -kappa(h)``, with the standard form ``min 1/2 v'Pv + q'v  s.t.  G v <= h,
+lb <= v <= ub`` as mink's :class:`Objective` and :class:`Constraint`), apart
+from the solve; every backend solves that one problem (``solver.solve(qp)``),
+the control step included, and returns a :class:`Solution` that reports its
+own residuals. Backends come from one registry (:data:`SOLVERS`,
+:func:`make_solver`): ``"exact"`` (default) and ``"osqp"``.
 
 Exact solution. With P = I the minimiser for a multiplier mu >= 0 of the
 halfspace ``a.v >= b`` (a = -G, b = -h) is ``v(mu) = clip(v_des + mu a, lb, ub)``;
@@ -42,314 +45,228 @@ import sys
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Iterator
-from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
 
-from assistdlo.params import Params, SACBFParams
+from assistdlo.params import SACBFParams
 from assistdlo.registry import Registry
 
 __all__ = [
     "QP",
     "SOLVERS",
+    "Constraint",
     "ExactSolver",
     "OSQPSolver",
+    "Objective",
     "QPSolver",
     "Solution",
     "available_solvers",
     "build_cbf_qp",
     "make_solver",
-    "solve_exact",
-    "solve_exact_batch",
-    "solve_exact_floats",
     "suppress_native_stdout",
 ]
 
 
-class QP(NamedTuple):
-    """``min 1/2 v'Pv + q'v`` s.t. ``G v <= h`` and ``lb <= v <= ub``."""
+class Objective(NamedTuple):
+    """``1/2 v' H v + c' v`` (mink's ``Objective``)."""
 
-    P: np.ndarray  # (3, 3)
-    q: np.ndarray  # (3,)
-    G: np.ndarray  # (1, 3)
-    h: np.ndarray  # (1,)
-    lb: np.ndarray  # (3,)
-    ub: np.ndarray  # (3,)
+    H: np.ndarray  # (3, 3)
+    c: np.ndarray  # (3,)
 
 
-REL_TOL = SACBFParams().infeasible_rel_tol  # the default of the functions' rel_tol argument
+class Constraint(NamedTuple):
+    """``G v <= h`` (mink's ``Constraint``)."""
 
-_EYE3 = np.eye(3)
-_EYE3.setflags(write=False)
-_BOXES: dict[float, tuple[np.ndarray, np.ndarray]] = {}
-
-
-def _box(v_max: float) -> tuple[np.ndarray, np.ndarray]:
-    """Read-only (lb, ub) arrays for a speed cap, shared between steps."""
-    box = _BOXES.get(v_max)
-    if box is None:
-        lb, ub = np.full(3, -v_max), np.full(3, v_max)
-        lb.setflags(write=False)
-        ub.setflags(write=False)
-        box = _BOXES[v_max] = (lb, ub)
-    return box
+    G: np.ndarray  # (m, 3)
+    h: np.ndarray  # (m,)
 
 
-def build_cbf_qp(
-    grad_h: np.ndarray, h_value: float, v_des: np.ndarray, *, gamma: float, beta: float, v_max: float
-) -> QP:
-    """Assemble the SA-CBF QP.
+class QP:
+    """The SA-CBF QP: ``min ||v - v_des||^2`` s.t. ``a.v >= b`` and ``|v|_inf <= v_max``.
+
+    Held as the Python floats that define it (what :class:`ExactSolver` works
+    on); the standard form ``min 1/2 v'Pv + q'v  s.t.  G v <= h,  lb <= v <= ub``
+    (P = I, q = -v_des, G = -a, h = -b, lb = -ub = -v_max) is built on request by
+    :attr:`objective`, :attr:`constraint` and :attr:`P` ... :attr:`ub`, for
+    generic solvers (OSQP) and for inspection. Problems are immutable.
 
     Parameters
     ----------
-    grad_h : ndarray, shape (3,)
-        Barrier gradient at the current position.
+    a : sequence of 3 floats
+        Halfspace normal, dimensionless (the barrier gradient ``dh/dx``).
+    b : float
+        Halfspace offset, m/s (``-kappa(h)``).
+    v_des_m_per_s : sequence of 3 floats
+        Desired velocity.
+    v_max_m_per_s : float
+        Per-axis speed cap (> 0).
+    """
+
+    __slots__ = ("a", "b", "v_des_m_per_s", "v_max_m_per_s")
+
+    def __init__(self, a, b: float, v_des_m_per_s, v_max_m_per_s: float) -> None:
+        self.a: tuple[float, float, float] = (float(a[0]), float(a[1]), float(a[2]))
+        self.b = float(b)
+        self.v_des_m_per_s: tuple[float, float, float] = (
+            float(v_des_m_per_s[0]), float(v_des_m_per_s[1]), float(v_des_m_per_s[2]))
+        self.v_max_m_per_s = float(v_max_m_per_s)
+
+    def __repr__(self) -> str:
+        return f"QP(a={self.a}, b={self.b}, v_des_m_per_s={self.v_des_m_per_s}, v_max_m_per_s={self.v_max_m_per_s})"
+
+    @property
+    def objective(self) -> Objective:
+        """``||v - v_des||^2 / 2 + const`` as ``Objective(H = I, c = -v_des)``."""
+        return Objective(np.eye(3), -np.array(self.v_des_m_per_s))
+
+    @property
+    def constraint(self) -> Constraint:
+        """The CBF halfspace as ``Constraint(G = -a (1, 3), h = -b (1,))``."""
+        return Constraint(-np.array([self.a]), np.array([-self.b]))
+
+    @property
+    def P(self) -> np.ndarray:  # (3, 3)
+        return self.objective.H
+
+    @property
+    def q(self) -> np.ndarray:  # (3,)
+        return self.objective.c
+
+    @property
+    def G(self) -> np.ndarray:  # (1, 3)
+        return self.constraint.G
+
+    @property
+    def h(self) -> np.ndarray:  # (1,)
+        return self.constraint.h
+
+    @property
+    def lb(self) -> np.ndarray:  # (3,)
+        return np.full(3, -self.v_max_m_per_s)
+
+    @property
+    def ub(self) -> np.ndarray:  # (3,)
+        return np.full(3, self.v_max_m_per_s)
+
+    def relaxed(self, rel_tol: float) -> QP:
+        """The same problem with ``b = (1 - rel_tol) sup_box a.v`` (the infeasible fallback, module docstring)."""
+        a0, a1, a2 = self.a
+        return QP(self.a, (1.0 - rel_tol) * self.v_max_m_per_s * (abs(a0) + abs(a1) + abs(a2)),
+                  self.v_des_m_per_s, self.v_max_m_per_s)
+
+
+def build_cbf_qp(grad_h, h_value: float, v_des, *, gamma: float, beta: float, v_max: float) -> QP:
+    """Assemble the SA-CBF QP: ``a = grad_h``, ``b = -kappa(h)``, ``kappa(h) = gamma h + beta h^3``.
+
+    Parameters
+    ----------
+    grad_h : sequence of 3 floats (or ndarray, shape (3,))
+        Barrier gradient at the current position, dimensionless.
     h_value : float
         Barrier value, metres.
-    v_des : ndarray, shape (3,)
+    v_des : sequence of 3 floats (or ndarray, shape (3,))
         Desired velocity, m/s.
     gamma, beta : float
         kappa(h) = gamma h + beta h^3 (1/s and 1/(s m^2)).
     v_max : float
         Per-axis speed cap, m/s.
     """
-    kappa = gamma * h_value + beta * _cube(h_value)
-    grad_h = np.asarray(grad_h, dtype=np.float64)
-    lb, ub = _box(float(v_max))
-    return QP(
-        P=_EYE3,
-        q=-np.asarray(v_des, dtype=np.float64),
-        G=-grad_h.reshape(1, 3),
-        h=np.array([kappa]),
-        lb=lb,
-        ub=ub,
-    )
+    return QP(grad_h, -(gamma * h_value + beta * _cube(h_value)), v_des, v_max)
 
 
-@dataclass(frozen=True)
 class Solution:
-    """Result of one QP solve.
+    """Result of one QP solve, able to check itself against its problem (as qpsolvers' ``Solution``).
 
     Attributes
     ----------
-    found : bool
-        A point satisfying every constraint was found (False when infeasible).
-    v : ndarray, shape (3,)
-        The velocity (always finite and inside the box).
+    problem : QP
+        The problem solved.
+    v : tuple of 3 floats
+        The velocity, m/s (always finite and inside the box).
     multiplier : float
         Multiplier mu >= 0 of the CBF halfspace (stationarity
         ``v - v_des - mu a + nu_ub - nu_lb = 0``).
-    duals : ndarray, shape (3,)
-        Net box multipliers ``nu_lb - nu_ub`` per axis.
-    active : tuple of str
-        Active constraints: ``'cbf'``, ``'x+'``, ``'x-'``, ``'y+'``, ...
-    solve_time_s : float
-        Measured with ``time.perf_counter`` (diagnostic only; never fed back).
     clamped : bool
         Infeasible problem: ``v`` is the command closest to ``v_des`` reaching
         ``(1 - rel_tol)`` of the largest safe correction (module docstring).
     solver : str
+    solve_time_s : float
+        Measured with ``time.perf_counter`` (diagnostic only; never fed back).
+    info : dict
+        Backend details (OSQP: ``status``, ``iterations`` or ``fallback``).
     """
 
-    found: bool
-    v: np.ndarray
-    multiplier: float
-    duals: np.ndarray
-    active: tuple[str, ...]
-    solve_time_s: float
-    clamped: bool = False
-    solver: str = ""
-    info: dict = field(default_factory=dict)
+    __slots__ = ("_duals", "clamped", "info", "multiplier", "problem", "solve_time_s", "solver", "v")
 
-    def residuals(self, qp: QP) -> dict[str, float]:
-        """Constraint, box, stationarity and complementarity residuals of ``v`` for ``qp``.
+    def __init__(self, problem: QP, v: tuple[float, float, float], multiplier: float, clamped: bool, *,
+                 solver: str, solve_time_s: float, info: dict | None = None,
+                 duals: np.ndarray | None = None) -> None:
+        self.problem = problem
+        self.v = v
+        self.multiplier = multiplier
+        self.clamped = clamped
+        self.solver = solver
+        self.solve_time_s = solve_time_s
+        self.info = {} if info is None else info
+        self._duals = duals
+
+    @property
+    def found(self) -> bool:
+        """A point satisfying every constraint was found (False when infeasible)."""
+        return not self.clamped
+
+    @property
+    def duals(self) -> np.ndarray:
+        """Net box multipliers ``nu_lb - nu_ub`` per axis, shape (3,)."""
+        if self._duals is not None:
+            return self._duals
+        p = self.problem
+        return np.array(self.v) - np.array(p.v_des_m_per_s) - self.multiplier * np.array(p.a)
+
+    @property
+    def active(self) -> tuple[str, ...]:
+        """Active constraints: ``'cbf'``, ``'x+'``, ``'x-'``, ``'y+'``, ..."""
+        v_max = self.problem.v_max_m_per_s
+        out = ["cbf"] if self.multiplier > 0.0 else []
+        for axis, vi in zip("xyz", self.v, strict=True):
+            if vi >= v_max - 1e-12:
+                out.append(axis + "+")
+            elif vi <= -v_max + 1e-12:
+                out.append(axis + "-")
+        return tuple(out)
+
+    def residuals(self, problem: QP | None = None) -> dict[str, float]:
+        """Constraint, box, stationarity and complementarity residuals of ``v`` (for :attr:`problem` by default).
 
         Stationarity is the part of ``v - v_des - mu a`` that no valid
         (sign-correct) box multiplier can explain; it is 0 at the exact optimum
-        of a feasible problem.
+        of a feasible problem. An infeasible problem's answer is optimal for
+        ``problem.relaxed(rel_tol)``.
         """
-        v = self.v
-        a = -qp.G[0]
-        b = -float(qp.h[0])
-        v_des = -qp.q
-        r = v - v_des - self.multiplier * a
+        p = self.problem if problem is None else problem
+        v = np.array(self.v)
+        a = np.array(p.a)
+        r = v - np.array(p.v_des_m_per_s) - self.multiplier * a
         tol_bound = 1e-12
-        at_ub = v >= qp.ub - tol_bound
-        at_lb = v <= qp.lb + tol_bound
+        at_ub = v >= p.v_max_m_per_s - tol_bound
+        at_lb = v <= -p.v_max_m_per_s + tol_bound
         unexplained = np.where(at_ub, np.maximum(r, 0.0), np.where(at_lb, np.maximum(-r, 0.0), np.abs(r)))
-        slack = float(a @ v - b)
+        slack = float(a @ v - p.b)
         return {
             "constraint": max(0.0, -slack),
-            "box": float(max(0.0, np.max(v - qp.ub), np.max(qp.lb - v))),
+            "box": float(max(0.0, np.max(np.abs(v)) - p.v_max_m_per_s)),
             "stationarity": float(np.max(unexplained)),
             "complementarity": abs(self.multiplier * slack),
         }
 
-
-def _active(v: np.ndarray, lb: float, ub: float, cbf: bool) -> tuple[str, ...]:
-    out = ["cbf"] if cbf else []
-    for axis, vi in zip("xyz", v, strict=True):
-        if vi >= ub - 1e-12:
-            out.append(axis + "+")
-        elif vi <= lb + 1e-12:
-            out.append(axis + "-")
-    return tuple(out)
-
-
-def solve_exact(
-    a: np.ndarray, b: float, v_des: np.ndarray, v_max: float, rel_tol: float = REL_TOL,
-) -> tuple[np.ndarray, float, bool]:
-    """Closed-form minimiser of ``||v - v_des||^2`` s.t. ``a.v >= b``, ``|v|_inf <= v_max``.
-
-    Parameters
-    ----------
-    a : ndarray, shape (3,)
-    b : float
-    v_des : ndarray, shape (3,)
-        m/s.
-    v_max : float
-        m/s.
-    rel_tol : float
-        Infeasible problems are solved with ``b = (1 - rel_tol) v_max ||a||_1``.
-
-    Returns
-    -------
-    v : ndarray, shape (3,)
-    mu : float
-        Multiplier of the halfspace (of the relaxed problem when infeasible).
-    clamped : bool
-        True when infeasible; then ``v`` is the point of the box closest to
-        ``v_des`` with ``a.v >= (1 - rel_tol) max_box a.v``.
-    """
-    v0, v1, v2, mu, clamped = solve_exact_floats(
-        float(a[0]), float(a[1]), float(a[2]), float(b), float(v_des[0]), float(v_des[1]), float(v_des[2]),
-        float(v_max), rel_tol,
-    )
-    return np.array([v0, v1, v2]), mu, clamped
-
-
-def solve_exact_floats(
-    a0: float, a1: float, a2: float, b: float, d0: float, d1: float, d2: float, v_max: float,
-    rel_tol: float = REL_TOL,
-) -> tuple[float, float, float, float, bool]:
-    """:func:`solve_exact` on Python floats (the control hot path: no arrays).
-
-    Returns
-    -------
-    v0, v1, v2, mu, clamped
-    """
-    lo, hi = -v_max, v_max
-    # g(mu) = a . clip(v_des + mu a): inlined below, it is evaluated at most 7 times
-    c0 = lo if d0 < lo else hi if d0 > hi else d0
-    c1 = lo if d1 < lo else hi if d1 > hi else d1
-    c2 = lo if d2 < lo else hi if d2 > hi else d2
-    g0 = a0 * c0 + a1 * c1 + a2 * c2
-    if g0 >= b:
-        return c0, c1, c2, 0.0, False
-    sup = v_max * (abs(a0) + abs(a1) + abs(a2))
-    clamped = sup < b
-    if clamped:  # infeasible: the same problem with the largest reachable right-hand side
-        b = (1.0 - rel_tol) * sup
-        if g0 >= b:
-            return c0, c1, c2, 0.0, True
-    bps = []
-    if a0 != 0.0:
-        for bound in (lo, hi):
-            m = (bound - d0) / a0
-            if 0.0 < m < math.inf:  # a denormal a_i gives m = inf
-                bps.append(m)
-    if a1 != 0.0:
-        for bound in (lo, hi):
-            m = (bound - d1) / a1
-            if 0.0 < m < math.inf:
-                bps.append(m)
-    if a2 != 0.0:
-        for bound in (lo, hi):
-            m = (bound - d2) / a2
-            if 0.0 < m < math.inf:
-                bps.append(m)
-    if not bps:
-        # only denormal components of a are left to move (their breakpoints overflow):
-        # nothing reachable improves a.v, so keep the clipped v_des
-        return c0, c1, c2, 0.0, True
-    bps.sort()
-    m_prev, g_prev = 0.0, g0
-    mu = bps[-1]
-    reached = False
-    for m in bps:
-        x0, x1, x2 = d0 + m * a0, d1 + m * a1, d2 + m * a2
-        gm = (a0 * (lo if x0 < lo else hi if x0 > hi else x0)
-              + a1 * (lo if x1 < lo else hi if x1 > hi else x1)
-              + a2 * (lo if x2 < lo else hi if x2 > hi else x2))
-        if gm >= b:
-            mu = m_prev + (b - g_prev) * (m - m_prev) / (gm - g_prev)
-            reached = True
-            break
-        m_prev, g_prev = m, gm
-    x0, x1, x2 = d0 + mu * a0, d1 + mu * a1, d2 + mu * a2
-    return (
-        lo if x0 < lo else hi if x0 > hi else x0,
-        lo if x1 < lo else hi if x1 > hi else x1,
-        lo if x2 < lo else hi if x2 > hi else x2,
-        mu,
-        clamped or not reached,  # not reached: b = sup lost to rounding, all of a saturated
-    )
-
-
-def solve_exact_batch(
-    a: np.ndarray, b: np.ndarray, v_des: np.ndarray, v_max: float, rel_tol: float = REL_TOL,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`solve_exact` for many instances at once (numpy, no Python loop).
-
-    Parameters
-    ----------
-    a : ndarray, shape (N, 3)
-    b : ndarray, shape (N,)
-    v_des : ndarray, shape (N, 3)
-    v_max : float
-    rel_tol : float
-        As in :func:`solve_exact`.
-
-    Returns
-    -------
-    v : ndarray, shape (N, 3)
-    mu : ndarray, shape (N,)
-    clamped : ndarray, shape (N,), bool
-    """
-    a = np.asarray(a, dtype=np.float64)
-    b = np.asarray(b, dtype=np.float64)
-    d = np.asarray(v_des, dtype=np.float64)
-    n = len(a)
-    sup = v_max * np.abs(a).sum(axis=1)  # (N,)
-    infeasible = sup < b
-    b = np.where(infeasible, (1.0 - rel_tol) * sup, b)  # the relaxed problem where infeasible
-    with np.errstate(divide="ignore", invalid="ignore"):
-        bp = np.concatenate([(-v_max - d) / a, (v_max - d) / a], axis=1)  # (N, 6)
-    bp = np.where(np.isfinite(bp) & (bp > 0.0), bp, np.inf)
-    mus = np.concatenate([np.zeros((n, 1)), np.sort(bp, axis=1)], axis=1)  # (N, 7), inf padded
-    finite = np.isfinite(mus)
-    mus_f = np.where(finite, mus, 0.0)
-    vv = np.clip(d[:, None, :] + mus_f[:, :, None] * a[:, None, :], -v_max, v_max)  # (N, 7, 3)
-    gs = np.einsum("nkj,nj->nk", vv, a)
-    gs = np.where(finite, gs, -np.inf)
-    ok = gs >= b[:, None]
-    feasible = ok.any(axis=1)
-    k = np.argmax(ok, axis=1)  # first breakpoint reaching b
-    rows = np.arange(n)
-    km1 = np.maximum(k - 1, 0)
-    m1, g1 = mus_f[rows, k], gs[rows, k]
-    m0, g0 = mus_f[rows, km1], gs[rows, km1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        mu = np.where(k == 0, 0.0, m0 + (b - g0) * (m1 - m0) / (g1 - g0))
-    last = np.where(finite, mus_f, 0.0).max(axis=1)
-    mu = np.where(feasible, mu, last)  # not reached (rounding, denormal a_i): all of a saturated
-    v = np.clip(d + mu[:, None] * a, -v_max, v_max)
-    return v, mu, infeasible | ~feasible
+    def is_optimal(self, tol: float, problem: QP | None = None) -> bool:
+        """Every residual is at most ``tol`` (for :attr:`problem`, or the relaxed one when clamped)."""
+        return max(self.residuals(problem).values()) <= tol
 
 
 class QPSolver(ABC):
-    """A backend that solves the SA-CBF :class:`QP` (P must be the identity)."""
+    """A backend that solves the SA-CBF :class:`QP`."""
 
     name: str = ""
 
@@ -366,58 +283,87 @@ class QPSolver(ABC):
         other.reset()
         return other
 
-    def solve_cbf(
-        self, grad_h: tuple[float, float, float], h_value: float, v_des: tuple[float, float, float], *,
-        gamma: float, beta: float, v_max: float,
-    ) -> tuple[tuple[float, float, float], float, bool]:
-        """Solve the SA-CBF QP given by :func:`build_cbf_qp`'s arguments.
-
-        Returns
-        -------
-        v : tuple of 3 floats
-            m/s.
-        multiplier : float
-        clamped : bool
-            Infeasible: ``v`` is the largest safe correction.
-        """
-        sol = self.solve(build_cbf_qp(
-            np.array(grad_h), h_value, np.array(v_des), gamma=gamma, beta=beta, v_max=v_max,
-        ))
-        v = sol.v.tolist()
-        return (v[0], v[1], v[2]), sol.multiplier, sol.clamped
-
 
 class ExactSolver(QPSolver):
-    """The closed-form solver (:func:`solve_exact`)."""
+    """The closed-form solver (module docstring), on Python floats: the control hot path.
+
+    Parameters
+    ----------
+    rel_tol : float
+        Infeasible problems are solved with ``b = (1 - rel_tol) v_max ||a||_1``
+        (``sa_cbf.infeasible_rel_tol``).
+    """
 
     name = "exact"
 
-    def __init__(self, params: Params | None = None) -> None:
-        self.rel_tol = params.sa_cbf.infeasible_rel_tol if params is not None else REL_TOL
+    def __init__(self, rel_tol: float) -> None:
+        self.rel_tol = rel_tol
 
-    def solve_cbf(self, grad_h, h_value, v_des, *, gamma, beta, v_max):  # type: ignore[override]
-        # the same numbers as solve(build_cbf_qp(...)): a = grad_h, b = -kappa
-        kappa = gamma * h_value + beta * _cube(h_value)
-        v0, v1, v2, mu, clamped = solve_exact_floats(
-            grad_h[0], grad_h[1], grad_h[2], -kappa, v_des[0], v_des[1], v_des[2], float(v_max),
-            self.rel_tol,
-        )
-        return (v0, v1, v2), mu, clamped
+    @classmethod
+    def from_params(cls, sa_cbf: SACBFParams) -> ExactSolver:
+        """The solver configured by the ``sa_cbf`` section."""
+        return cls(sa_cbf.infeasible_rel_tol)
 
     def solve(self, qp: QP) -> Solution:
         t0 = time.perf_counter()
-        a = -qp.G[0]
-        b = -float(qp.h[0])
-        v_des = -qp.q
-        v_max = float(qp.ub[0])
-        v, mu, clamped = solve_exact(a, b, v_des, v_max, self.rel_tol)
-        dt = time.perf_counter() - t0
-        duals = v - v_des - mu * a  # (3,) = nu_lb - nu_ub
-        return Solution(
-            found=not clamped, v=v, multiplier=mu, duals=duals,
-            active=_active(v, -v_max, v_max, mu > 0.0), solve_time_s=dt, clamped=clamped,
-            solver=self.name,
-        )
+        a0, a1, a2 = qp.a
+        d0, d1, d2 = qp.v_des_m_per_s
+        b = qp.b
+        v_max = qp.v_max_m_per_s
+        lo, hi = -v_max, v_max
+        # g(mu) = a . clip(v_des + mu a): inlined below, it is evaluated at most 7 times
+        c0 = lo if d0 < lo else hi if d0 > hi else d0
+        c1 = lo if d1 < lo else hi if d1 > hi else d1
+        c2 = lo if d2 < lo else hi if d2 > hi else d2
+        g0 = a0 * c0 + a1 * c1 + a2 * c2
+        if g0 >= b:
+            return Solution(qp, (c0, c1, c2), 0.0, False, solver="exact", solve_time_s=time.perf_counter() - t0)
+        sup = v_max * (abs(a0) + abs(a1) + abs(a2))
+        clamped = sup < b
+        if clamped:  # infeasible: the same problem with the largest reachable right-hand side
+            b = (1.0 - self.rel_tol) * sup
+            if g0 >= b:
+                return Solution(qp, (c0, c1, c2), 0.0, True, solver="exact", solve_time_s=time.perf_counter() - t0)
+        bps = []
+        if a0 != 0.0:
+            for bound in (lo, hi):
+                m = (bound - d0) / a0
+                if 0.0 < m < math.inf:  # a denormal a_i gives m = inf
+                    bps.append(m)
+        if a1 != 0.0:
+            for bound in (lo, hi):
+                m = (bound - d1) / a1
+                if 0.0 < m < math.inf:
+                    bps.append(m)
+        if a2 != 0.0:
+            for bound in (lo, hi):
+                m = (bound - d2) / a2
+                if 0.0 < m < math.inf:
+                    bps.append(m)
+        if not bps:
+            # only denormal components of a are left to move (their breakpoints overflow):
+            # nothing reachable improves a.v, so keep the clipped v_des
+            return Solution(qp, (c0, c1, c2), 0.0, True, solver="exact", solve_time_s=time.perf_counter() - t0)
+        bps.sort()
+        m_prev, g_prev = 0.0, g0
+        mu = bps[-1]
+        reached = False
+        for m in bps:
+            x0, x1, x2 = d0 + m * a0, d1 + m * a1, d2 + m * a2
+            gm = (a0 * (lo if x0 < lo else hi if x0 > hi else x0)
+                  + a1 * (lo if x1 < lo else hi if x1 > hi else x1)
+                  + a2 * (lo if x2 < lo else hi if x2 > hi else x2))
+            if gm >= b:
+                mu = m_prev + (b - g_prev) * (m - m_prev) / (gm - g_prev)
+                reached = True
+                break
+            m_prev, g_prev = m, gm
+        x0, x1, x2 = d0 + mu * a0, d1 + mu * a1, d2 + mu * a2
+        v = (lo if x0 < lo else hi if x0 > hi else x0,
+             lo if x1 < lo else hi if x1 > hi else x1,
+             lo if x2 < lo else hi if x2 > hi else x2)
+        # not reached: b = sup lost to rounding, all of a saturated
+        return Solution(qp, v, mu, clamped or not reached, solver="exact", solve_time_s=time.perf_counter() - t0)
 
 
 class OSQPSolver(QPSolver):
@@ -425,90 +371,86 @@ class OSQPSolver(QPSolver):
 
     The constraint matrix ``A = [a'; I]`` keeps a fixed sparsity pattern (built
     from an all-ones first row) so ``update(Ax=...)`` works for any gradient.
-    Tolerances ``eps_abs = eps_rel = params.sa_cbf.osqp_eps`` with polishing:
-    OSQP's defaults violate the CBF constraint by ~1e-3 (shared/NOTES.md).
     If OSQP does not report "solved" (e.g. primal infeasible), the exact
     solver's answer is returned instead (for an infeasible problem, the same
     relaxed-problem fallback as :class:`ExactSolver`), flagged in ``info['fallback']``.
+
+    Parameters
+    ----------
+    eps : float
+        ``eps_abs = eps_rel`` with polishing: OSQP's defaults violate the CBF
+        constraint by ~1e-3 (``docs/`` QP tolerances; ``sa_cbf.osqp_eps``).
+    rel_tol : float
+        As in :class:`ExactSolver` (``sa_cbf.infeasible_rel_tol``).
     """
 
     name = "osqp"
 
-    def __init__(self, params: Params | None = None) -> None:
+    def __init__(self, eps: float, rel_tol: float) -> None:
         import osqp
         import scipy.sparse as sp
 
         self._osqp = osqp
         self._sp = sp
-        self.eps = params.sa_cbf.osqp_eps if params is not None else SACBFParams().osqp_eps
-        self.rel_tol = params.sa_cbf.infeasible_rel_tol if params is not None else REL_TOL
+        self.eps = eps
+        self.rel_tol = rel_tol
+        self._exact = ExactSolver(rel_tol)
         self._model = None
-        self._shape_v_max: float | None = None
         self._inf = 1e30
+
+    @classmethod
+    def from_params(cls, sa_cbf: SACBFParams) -> OSQPSolver:
+        """The solver configured by the ``sa_cbf`` section."""
+        return cls(sa_cbf.osqp_eps, sa_cbf.infeasible_rel_tol)
 
     def reset(self) -> None:
         self._model = None
 
-    def _setup(self, qp: QP) -> None:
+    def _setup(self, q: np.ndarray, ax: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> None:
         sp = self._sp
-        a = -qp.G[0]
         pattern = np.vstack([np.ones((1, 3)), np.eye(3)])  # (4, 3), fixed sparsity
         A = sp.csc_matrix(pattern)
-        A.data[:] = self._ax(a)
-        P = sp.triu(sp.csc_matrix(np.asarray(qp.P, dtype=np.float64)), format="csc")
+        A.data[:] = ax
+        P = sp.triu(sp.csc_matrix(np.eye(3)), format="csc")
         m = self._osqp.OSQP()
         m.setup(
-            P, np.asarray(qp.q, dtype=np.float64), A, self._l(qp), self._u(qp),
+            P, q, A, lower, upper,
             eps_abs=self.eps, eps_rel=self.eps, polishing=True, verbose=False,
             warm_starting=True,
         )
         self._model = m
 
-    @staticmethod
-    def _ax(a: np.ndarray) -> np.ndarray:
-        # CSC data order: column j holds rows (0, j + 1)
-        return np.array([a[0], 1.0, a[1], 1.0, a[2], 1.0])
-
-    def _l(self, qp: QP) -> np.ndarray:
-        return np.concatenate([-qp.h, qp.lb])
-
-    def _u(self, qp: QP) -> np.ndarray:
-        return np.concatenate([[self._inf], qp.ub])
-
     def solve(self, qp: QP) -> Solution:
         t0 = time.perf_counter()
-        a = -qp.G[0]
+        a = qp.a
+        ax = np.array([a[0], 1.0, a[1], 1.0, a[2], 1.0])  # CSC data order: column j holds rows (0, j + 1)
+        q = qp.objective.c
+        lower = np.concatenate([-qp.constraint.h, qp.lb])
+        upper = np.concatenate([[self._inf], qp.ub])
         if self._model is None:
-            self._setup(qp)
+            self._setup(q, ax, lower, upper)
         else:
-            self._model.update(q=np.asarray(qp.q, dtype=np.float64), l=self._l(qp), u=self._u(qp), Ax=self._ax(a))
+            self._model.update(q=q, l=lower, u=upper, Ax=ax)
         res = self._model.solve(raise_error=False)
         dt = time.perf_counter() - t0
-        v_max = float(qp.ub[0])
         status = str(res.info.status)
         x = None if res.x is None else np.asarray(res.x, dtype=np.float64)
         if status != "solved" or x is None or not np.all(np.isfinite(x)):
             # primal infeasible: the relaxed problem's closed-form answer (module docstring)
-            v, mu, clamped = solve_exact(a, -float(qp.h[0]), -qp.q, v_max, self.rel_tol)
-            return Solution(
-                found=not clamped, v=v, multiplier=mu, duals=v + qp.q - mu * a,
-                active=_active(v, -v_max, v_max, mu > 0.0), solve_time_s=time.perf_counter() - t0,
-                clamped=clamped, solver=self.name, info={"status": status, "fallback": True},
-            )
+            sol = self._exact.solve(qp)
+            return Solution(qp, sol.v, sol.multiplier, sol.clamped, solver=self.name,
+                            solve_time_s=time.perf_counter() - t0, info={"status": status, "fallback": True})
         y = np.asarray(res.y, dtype=np.float64)
         mu = max(0.0, -float(y[0]))
-        v = np.clip(x, qp.lb, qp.ub)  # OSQP's box residual is within eps; keep the box exact
-        return Solution(
-            found=True, v=v, multiplier=mu, duals=-y[1:4],
-            active=_active(v, -v_max, v_max, mu > 0.0), solve_time_s=dt, solver=self.name,
-            info={"status": status, "iterations": float(res.info.iter)},
-        )
+        v = np.clip(x, qp.lb, qp.ub).tolist()  # OSQP's box residual is within eps; keep the box exact
+        return Solution(qp, (v[0], v[1], v[2]), mu, False, solver=self.name, solve_time_s=dt,
+                        info={"status": status, "iterations": float(res.info.iter)}, duals=-y[1:4])
 
 
 # --------------------------------------------------------------------------- registry
-SOLVERS: Registry[QPSolver] = Registry("QP solver")  # factory(params: Params | None) -> QPSolver; add with SOLVERS.register
-SOLVERS.register("exact", ExactSolver)
-SOLVERS.register("osqp", OSQPSolver, requires="osqp", install="pip install osqp")
+SOLVERS: Registry[QPSolver] = Registry("QP solver")  # factory(sa_cbf: SACBFParams) -> QPSolver
+SOLVERS.register("exact", ExactSolver.from_params)
+SOLVERS.register("osqp", OSQPSolver.from_params, requires="osqp", install="pip install osqp")
 
 
 def available_solvers() -> list[str]:
@@ -516,8 +458,8 @@ def available_solvers() -> list[str]:
     return SOLVERS.available()
 
 
-def make_solver(name: str, params: Params | None = None) -> QPSolver:
-    """Instantiate a registered solver (:meth:`assistdlo.registry.Registry.make`).
+def make_solver(name: str, sa_cbf: SACBFParams) -> QPSolver:
+    """Instantiate a registered solver configured by the ``sa_cbf`` section.
 
     Raises
     ------
@@ -526,7 +468,7 @@ def make_solver(name: str, params: Params | None = None) -> QPSolver:
     BackendUnavailable
         The backend's package is not installed (the message says how to install it).
     """
-    return SOLVERS.make(name, params)
+    return SOLVERS.make(name, sa_cbf)
 
 
 def _cube(h: float) -> float:

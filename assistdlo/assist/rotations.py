@@ -16,36 +16,31 @@ import math
 import numpy as np
 
 __all__ = [
-    "nearest_equivalent_yaw", "quat_angle_floats", "quat_slerp", "rotate_towards_floats", "slerp_floats",
+    "nearest_equivalent_yaw", "quat_angle", "quat_slerp", "rotate_towards",
     "wrap_angle", "yaw_of", "yaw_quaternion",
 ]
 
 _DOT_LINEAR = 0.9995  # cos of ~1.8 deg: below it, sin(theta) is too small for the slerp ratio
 
 
-def quat_slerp(q0: np.ndarray, q1: np.ndarray, t: float) -> np.ndarray:
+def quat_slerp(q0, q1, t: float) -> list[float]:
     """Spherical linear interpolation along the shorter arc.
 
     Parameters
     ----------
-    q0, q1 : ndarray, shape (4,)
-        Unit quaternions ``(x, y, z, w)``.
+    q0, q1 : sequence of 4 floats (or ndarray, shape (4,))
+        Unit quaternions ``(x, y, z, w)`` (not modified).
     t : float
         Fraction in [0, 1]; 0 gives ``q0``, 1 gives ``q1`` (up to sign).
 
     Returns
     -------
-    ndarray, shape (4,)
+    list of 4 floats
         Unit quaternion with non-negative ``w``.
     """
-    return np.array(slerp_floats([float(v) for v in q0], [float(v) for v in q1], t))
-
-
-def slerp_floats(a: list[float], b: list[float], t: float) -> list[float]:
-    """:func:`quat_slerp` on Python floats: ``a``, ``b`` are ``[x, y, z, w]`` lists (not modified)."""
     # scalar arithmetic: four components are cheaper in floats than in numpy calls
-    a0, a1, a2, a3 = a
-    b0, b1, b2, b3 = b
+    a0, a1, a2, a3 = q0
+    b0, b1, b2, b3 = q1
     dot = a0 * b0 + a1 * b1 + a2 * b2 + a3 * b3
     if dot < 0.0:  # q and -q are the same rotation: take the short way round
         b0, b1, b2, b3 = -b0, -b1, -b2, -b3
@@ -69,7 +64,7 @@ def _blend(a0: float, a1: float, a2: float, a3: float, b0: float, b1: float, b2:
     return [q0 / n, q1 / n, q2 / n, q3 / n]
 
 
-def quat_angle_floats(a: list[float], b: list[float]) -> float:
+def quat_angle(a: list[float], b: list[float]) -> float:
     """Rotation angle (radians, in [0, pi]) between two unit quaternions ``[x, y, z, w]``.
 
     ``2 * 2 atan2(|a - b|, |a + b|)`` with ``b`` sign-aligned to ``a``: unlike
@@ -87,7 +82,7 @@ def quat_angle_floats(a: list[float], b: list[float]) -> float:
     )
 
 
-def rotate_towards_floats(a: list[float], b: list[float], max_angle: float) -> tuple[list[float], bool]:
+def rotate_towards(a: list[float], b: list[float], max_angle: float) -> tuple[list[float], bool]:
     """Turn from ``a`` towards ``b`` (unit quaternions ``[x, y, z, w]``) by at most ``max_angle`` radians.
 
     Returns
@@ -99,7 +94,7 @@ def rotate_towards_floats(a: list[float], b: list[float], max_angle: float) -> t
     limited : bool
         True when the rotation was cut short.
     """
-    angle = quat_angle_floats(a, b)
+    angle = quat_angle(a, b)
     if angle <= max_angle:
         return b, False
     a0, a1, a2, a3 = a

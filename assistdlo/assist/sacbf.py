@@ -31,9 +31,9 @@ import numpy as np
 from assistdlo.assist.barrier import HeightFieldBarrier
 from assistdlo.assist.intent import IntentEstimator
 from assistdlo.assist.modes import Mode, ModeOutput
-from assistdlo.assist.qp import QPSolver, make_solver
+from assistdlo.assist.qp import QPSolver, build_cbf_qp, make_solver
 from assistdlo.assist.ropeindex import IndexCache
-from assistdlo.assist.rotations import rotate_towards_floats, slerp_floats
+from assistdlo.assist.rotations import quat_slerp, rotate_towards
 from assistdlo.params import Params
 
 __all__ = ["ControlBarrierAssist"]
@@ -65,7 +65,7 @@ class ControlBarrierAssist(Mode):
         super().__init__(arm, params, intent=intent, cache=cache)
         c = params.sa_cbf
         self.c = c
-        self.solver = make_solver(solver or c.solver, params) if not isinstance(solver, QPSolver) else solver
+        self.solver = make_solver(solver or c.solver, c) if not isinstance(solver, QPSolver) else solver
         self.funnels = funnels or c.funnels
         self.dt_attract = c.attraction_dt_s if c.attraction_dt_s > 0.0 else self.dt
         # x_cbf = x_r + v* dt from the previous command: rate limited by the QP box itself
@@ -140,12 +140,12 @@ class ControlBarrierAssist(Mode):
         # scalar arithmetic on lists of floats: numpy calls on 3-vectors cost more than the maths
         x_h = inp.human.position.tolist()
         v_h = self._human_velocity(inp.stamp, x_h)
-        last = self._last_f
+        last = self._last
         if last is not None and self.c.x_r_source == "command":
-            x_r = last[0]
+            x_r = last.position.tolist()
         else:
             x_r = inp.robot.position.tolist()
-        q_prev = last[1] if last is not None else inp.human.quaternion.tolist()
+        q_prev = last.quaternion.tolist() if last is not None else inp.human.quaternion.tolist()
         return x_h, v_h, x_r, q_prev
 
     def _grasp_step(self, inp, t, x_h, x_r, q_prev) -> ModeOutput:
@@ -155,7 +155,7 @@ class ControlBarrierAssist(Mode):
         t0, x_g, q_g = self._grasp
         eta = 1.0 if self.c.handover_s <= 0.0 else min(1.0, max(0.0, (t - t0) / self.c.handover_s))
         x = [(1.0 - eta) * x_g[k] + eta * x_h[k] for k in range(3)]
-        q = slerp_floats(q_g, inp.human.quaternion.tolist(), eta)
+        q = quat_slerp(q_g, inp.human.quaternion.tolist(), eta)
         flags = {"handover"} if eta < 1.0 else set()
         return ModeOutput(x, q, "grasp", engaged=eta < 1.0, flags=flags, diagnostics={"eta": eta})
 
@@ -193,17 +193,18 @@ class ControlBarrierAssist(Mode):
             v_des = (v_h[0] + v_target[0], v_h[1] + v_target[1], v_h[2] + v_target[2])
 
         barrier = self._barrier_for(rope, target)
-        h, gx, gy = barrier.evaluate_xyz(x_r[0], x_r[1], x_r[2])
-        v, mu, clamped = self.solver.solve_cbf(
-            (gx, gy, 1.0), h, v_des, gamma=self.c.gamma, beta=self.c.beta, v_max=self.c.v_max_m_per_s,
-        )
+        h, grad_h = barrier.evaluate(x_r)
+        sol = self.solver.solve(build_cbf_qp(
+            grad_h, h, v_des, gamma=self.c.gamma, beta=self.c.beta, v_max=self.c.v_max_m_per_s,
+        ))
+        v, mu, clamped = sol.v, sol.multiplier, sol.clamped
         dt = self.dt
         x = [x_r[0] + v[0] * dt, x_r[1] + v[1] * dt, x_r[2] + v[2] * dt]
 
         alpha = max(0.0, 1.0 - d / eps_e) * self.c.orientation_weight
         # the paper's SLERP towards the grasp orientation, turning at most max_angular_speed * dt
         # per step (10 % of a 90 degree gap would be 16 rad/s)
-        q, turned = rotate_towards_floats(q_prev, slerp_floats(q_prev, memo[2], alpha), self.turn_max)
+        q, turned = rotate_towards(q_prev, quat_slerp(q_prev, memo[2], alpha), self.turn_max)
         flags = {"qp_clamped"} if clamped else set()
         if turned:
             flags.add("turn_limited")

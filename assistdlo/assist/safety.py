@@ -61,25 +61,26 @@ class WorkspaceBox:
         self._lo = tuple(float(v) for v in self.lo)
         self._hi = tuple(float(v) for v in self.hi)
 
-    def clamp(self, x: np.ndarray) -> tuple[np.ndarray, bool]:
-        """Clamp a position (3,) into the box; also replaces non-finite values.
+    def clamp(self, x) -> tuple[list[float], bool]:
+        """Clamp a position into the box; also replaces non-finite values.
+
+        Parameters
+        ----------
+        x : ndarray, shape (3,), or a sequence of 3 floats
+            Metres (not modified).
 
         Returns
         -------
-        x : ndarray, shape (3,)
+        x : list of 3 floats
+            Metres.
         changed : bool
             True when any coordinate was moved (or was NaN/inf: then it is set to
             the box centre on that axis).
         """
-        out, changed = self.clamp_floats([float(x[0]), float(x[1]), float(x[2])])
-        return np.array(out), changed
-
-    def clamp_floats(self, x: list[float]) -> tuple[list[float], bool]:
-        """:meth:`clamp` on a list of three Python floats (returns a new list)."""
         out = [0.0, 0.0, 0.0]
         changed = False
         for k in range(3):
-            v = x[k]
+            v = float(x[k])
             lo, hi = self._lo[k], self._hi[k]
             if not (v == v) or v in (math.inf, -math.inf):
                 v = 0.5 * (lo + hi)
