@@ -25,6 +25,7 @@ from assistdlo.params import load_params
 from assistdlo.types import ArmInput, Pose, RopeState
 
 PARAMS = load_params()
+CONF = {"voxel_coarse_m": PARAMS.perception.voxel_coarse_m, "rope_timeout_s": PARAMS.control.rope_timeout_s}
 A = PARAMS.adaptive
 DT = 1.0 / PARAMS.control.control_rate_hz
 Y = np.arange(-0.15, 0.151, 0.01)
@@ -82,8 +83,8 @@ def test_the_fifth_mode_is_registered():
 
 def test_alpha_one_is_sa_cbf_and_alpha_zero_is_va():
     """The range's ends reproduce the fixed modes exactly: approach, grasp with handover, release."""
-    cbf = _run(make_mode("sa-cbf", "left", PARAMS, intent=FixedTarget(PARAMS, TARGET)), _straight, 5.0, _grasping)
-    one = _run(make_mode("adaptive", "left", _fixed_alpha(1.0), intent=FixedTarget(PARAMS, TARGET)),
+    cbf = _run(make_mode("sa-cbf", "left", PARAMS, intent=FixedTarget(PARAMS.intent, TARGET)), _straight, 5.0, _grasping)
+    one = _run(make_mode("adaptive", "left", _fixed_alpha(1.0), intent=FixedTarget(PARAMS.intent, TARGET)),
                _straight, 5.0, _grasping)
     assert sum(c.engaged for c in cbf) > 100
     for a, b in zip(cbf, one, strict=True):
@@ -94,7 +95,7 @@ def test_alpha_one_is_sa_cbf_and_alpha_zero_is_va():
             d["alpha"] = d.pop("alpha_orientation")
         assert {k: d[k] for k in a.diagnostics} == a.diagnostics
     va = _run(make_mode("va", "left", PARAMS), _straight, 5.0, _grasping)
-    zero = _run(make_mode("adaptive", "left", _fixed_alpha(0.0), intent=FixedTarget(PARAMS, TARGET)),
+    zero = _run(make_mode("adaptive", "left", _fixed_alpha(0.0), intent=FixedTarget(PARAMS.intent, TARGET)),
                 _straight, 5.0, _grasping)
     for a, b in zip(va, zero, strict=True):
         assert _same(a, b) and not b.engaged and b.flags == a.flags == {"display_fine_cloud"}
@@ -102,7 +103,7 @@ def test_alpha_one_is_sa_cbf_and_alpha_zero_is_va():
 
 
 def test_every_command_carries_alpha_and_its_reason():
-    mode = make_mode("adaptive", "left", PARAMS, intent=FixedTarget(PARAMS, TARGET))
+    mode = make_mode("adaptive", "left", PARAMS, intent=FixedTarget(PARAMS.intent, TARGET))
     cmds = _run(mode, _straight, 4.5, _grasping)
     # stale human input: the held command repeats the last alpha
     held = mode.step(_rope(5.0), ArmInput(4.49, "left", Pose(TARGET), Pose(TARGET)), 5.0)
@@ -120,16 +121,16 @@ def test_every_command_carries_alpha_and_its_reason():
 
 def test_perceptual_confidence_by_hand():
     t = 0.05
-    assert perceptual_confidence(None, t, PARAMS) == 0.0
-    assert perceptual_confidence(RopeState.empty(0.0), t, PARAMS) == 0.0
-    assert perceptual_confidence(RopeState(0.0, PTS, PTS), 2.0, PARAMS) == 0.0  # older than rope_timeout_s
-    assert perceptual_confidence(RopeState(0.0, PTS, PTS), t, PARAMS) == 1.0  # 0.31 m seen >= 0.3 m
+    assert perceptual_confidence(None, t, PARAMS.adaptive, **CONF) == 0.0
+    assert perceptual_confidence(RopeState.empty(0.0), t, PARAMS.adaptive, **CONF) == 0.0
+    assert perceptual_confidence(RopeState(0.0, PTS, PTS), 2.0, PARAMS.adaptive, **CONF) == 0.0  # older than rope_timeout_s
+    assert perceptual_confidence(RopeState(0.0, PTS, PTS), t, PARAMS.adaptive, **CONF) == 1.0  # 0.31 m seen >= 0.3 m
     # 15 points seen (0.15 m of 0.3 m), 5 remembered (seen share 15/20): 0.5 * 0.75
     half = RopeState(0.0, PTS[:15], PTS[:15], remembered=PTS[20:25], remembered_age_s=np.ones(5))
-    assert perceptual_confidence(half, t, PARAMS) == pytest.approx(0.5 * 0.75, abs=1e-12)
+    assert perceptual_confidence(half, t, PARAMS.adaptive, **CONF) == pytest.approx(0.5 * 0.75, abs=1e-12)
     # 0.65 s old: fresh until 0.3 s, then linear to 0 at 1 s -> 0.5; an implausible mask halves it
     old = RopeState(0.0, PTS, PTS, implausible_cameras=("left",))
-    assert perceptual_confidence(old, 0.65, PARAMS) == pytest.approx(0.5 * 0.5, abs=1e-12)
+    assert perceptual_confidence(old, 0.65, PARAMS.adaptive, **CONF) == pytest.approx(0.5 * 0.5, abs=1e-12)
 
 
 def _feed(est: ProficiencyEstimator, path, seconds, target=TARGET, closed=lambda t: False, near=lambda t: False):
@@ -139,7 +140,7 @@ def _feed(est: ProficiencyEstimator, path, seconds, target=TARGET, closed=lambda
 
 
 def test_proficiency_components_by_hand():
-    est = ProficiencyEstimator(PARAMS)
+    est = ProficiencyEstimator.from_params(PARAMS)
     assert est.struggle() == A.prior_struggle  # nothing seen yet
     _feed(est, lambda t: START + (TARGET - START) * 0.1 * t, 2.0)  # straight, constant speed
     c = est.components()
@@ -151,7 +152,7 @@ def test_proficiency_components_by_hand():
 
     # moving sideways (perpendicular to the target direction from afar) gains nothing;
     # at 5 mm/s it is also hesitation, all of it
-    est = ProficiencyEstimator(PARAMS)
+    est = ProficiencyEstimator.from_params(PARAMS)
     far = TARGET + np.array([0.0, 0.0, 1.0])
     _feed(est, lambda t: far + np.array([0.005 * t, 0.0, 0.0]), 9.5)
     c = est.components()
@@ -160,7 +161,7 @@ def test_proficiency_components_by_hand():
     assert c["efficiency"] == pytest.approx(1.0, abs=1e-3) and c["hesitation"] == pytest.approx(1.0)
     # a resting (idle) hand never starts an approach, however long it trembles (1 mm at 8 Hz
     # for 20 s: 8 cm of path, never 2 cm from where it rests): no efficiency or hesitation evidence
-    idle = ProficiencyEstimator(PARAMS)
+    idle = ProficiencyEstimator.from_params(PARAMS)
     _feed(idle, lambda t: far + 0.001 * math.sin(2 * math.pi * 8.0 * t), 20.0)
     assert idle.components()["hesitation"] is None and idle.components()["efficiency"] is None
 
@@ -178,7 +179,7 @@ def test_tremor_of_an_8_hz_oscillation():
     band is the difference of the two EMAs (:func:`_ema_gain`); the RMS of a sinusoid is its
     amplitude / sqrt 2.
     """
-    est = ProficiencyEstimator(PARAMS)
+    est = ProficiencyEstimator.from_params(PARAMS)
     amp, w = 0.0005, 2 * math.pi * 8.0
     _feed(est, lambda t: START + np.array([amp * math.sin(w * t), 0.0, 0.0]), 5.0, target=None)
     th = w * DT
@@ -192,7 +193,7 @@ def test_tremor_of_an_8_hz_oscillation():
 
 def test_overshoot_and_failed_grasp_events_and_their_expiry():
     params = PARAMS.replace(adaptive={"window_s": 10.0})  # every event below within one window
-    est = ProficiencyEstimator(params)
+    est = ProficiencyEstimator.from_params(params)
     deep = TARGET - np.array([0.0, 0.0, 2 * A.overshoot_depth_m])
 
     def dips(t):  # two entries below the overshoot depth (0.5-1 s and 1.5-2 s), else 1 cm above
@@ -203,12 +204,12 @@ def test_overshoot_and_failed_grasp_events_and_their_expiry():
     _feed(est, dips, 6.0, closed=lambda t: 2.5 <= t < 3.0 or 3.5 <= t < 5.5)
     c = est.components()
     assert c["overshoot"] == pytest.approx(2 / A.events_ref) and c["failed_grasp"] == pytest.approx(1 / A.events_ref)
-    est2 = ProficiencyEstimator(params)
+    est2 = ProficiencyEstimator.from_params(params)
     # closing 5 cm from the target (> grasp_miss_m) is a failed grasp at once
     _feed(est2, lambda t: TARGET + np.array([0.05, 0.0, 0.0]), 0.5, closed=lambda t: t >= 0.2)
     assert est2.components()["failed_grasp"] == pytest.approx(1 / A.events_ref)
     # ... unless assistance brought the gripper onto the target: the grasp is judged where it closed
-    est3 = ProficiencyEstimator(params)
+    est3 = ProficiencyEstimator.from_params(params)
     for k in range(50):
         t = k * DT
         est3.update(t, (TARGET + np.array([0.05, 0.0, 0.0])).tolist(), t >= 0.2, None if t >= 0.2 else
@@ -228,7 +229,7 @@ def _struggling(t: float) -> np.ndarray:
 
 
 def test_struggling_operator_gets_authority_and_the_rate_limit_holds():
-    cmds = _run(make_mode("adaptive", "left", PARAMS, intent=FixedTarget(PARAMS, TARGET)), _struggling, 8.0)
+    cmds = _run(make_mode("adaptive", "left", PARAMS, intent=FixedTarget(PARAMS.intent, TARGET)), _struggling, 8.0)
     alpha = np.array([c.diagnostics["alpha"] for c in cmds])
     assert alpha[0] == A.alpha_initial
     assert np.max(np.abs(np.diff(alpha))) <= A.rate_per_s * DT + 1e-12
@@ -239,14 +240,14 @@ def test_struggling_operator_gets_authority_and_the_rate_limit_holds():
     def remembered(t):
         return RopeState(t - t % 0.1, sparse, sparse, remembered=PTS[1:28], remembered_age_s=np.ones(27))
 
-    low = _run(make_mode("adaptive", "left", PARAMS, intent=FixedTarget(PARAMS, TARGET)), _struggling, 8.0,
+    low = _run(make_mode("adaptive", "left", PARAMS, intent=FixedTarget(PARAMS.intent, TARGET)), _struggling, 8.0,
                rope=remembered)
     assert max(c.diagnostics["alpha"] for c in low) == 0.0
     assert reason_name(low[-1].diagnostics["alpha_reason"]) == "low_confidence"
 
 
 def test_proficient_operator_stays_visual():
-    cmds = _run(make_mode("adaptive", "left", PARAMS, intent=FixedTarget(PARAMS, TARGET)), _straight, 8.0)
+    cmds = _run(make_mode("adaptive", "left", PARAMS, intent=FixedTarget(PARAMS.intent, TARGET)), _straight, 8.0)
     alpha = [c.diagnostics["alpha"] for c in cmds]
     assert alpha[-1] == 0.0 and reason_name(cmds[-1].diagnostics["alpha_reason"]) == "proficient"
     # the prior (struggle 0.3) allows at most a third of the authority, only in the first seconds
@@ -262,7 +263,7 @@ def test_hysteresis_stops_chattering():
         return RopeState(t - t % 0.1, pts, pts)
 
     def alphas(params):
-        m = make_mode("adaptive", "left", params, intent=FixedTarget(params, TARGET))
+        m = make_mode("adaptive", "left", params, intent=FixedTarget(params.intent, TARGET))
         return np.array([c.diagnostics["alpha"] for c in _run(m, _struggling, 10.0, rope=toggling)])
 
     wide = alphas(PARAMS.replace(adaptive={"hysteresis": 0.3}))
@@ -274,7 +275,7 @@ def test_hysteresis_stops_chattering():
 
 def test_deterministic_reset_and_live_switch():
     def run():
-        m = make_mode("adaptive", "left", PARAMS, intent=FixedTarget(PARAMS, TARGET))
+        m = make_mode("adaptive", "left", PARAMS, intent=FixedTarget(PARAMS.intent, TARGET))
         return m, _run(m, _struggling, 4.0)
 
     m, a = run()
@@ -301,7 +302,7 @@ def test_deterministic_reset_and_live_switch():
 
 def test_bad_authority_settings():
     with pytest.raises(ConfigError, match=r"alpha_min = 0.8 must be at most alpha_max = 0.5"):
-        Arbitrator(PARAMS.replace(adaptive={"alpha_min": 0.8, "alpha_max": 0.5}))
+        Arbitrator.from_params(PARAMS.replace(adaptive={"alpha_min": 0.8, "alpha_max": 0.5}))
     with pytest.raises(ConfigError, match=r"struggle_low = 0.6 must be less than struggle_high = 0.5"):
         load_params(overrides={"adaptive": {"struggle_low": 0.6}})
     with pytest.raises(InputError, match=r"times must be finite and increasing, got \[1.0, 0.5\]"):

@@ -42,9 +42,9 @@ def test_barrier_stays_hard_under_random_alpha(seed, funnels, alpha0, trace, spe
     times = [0.0, *switches]
     alphas = [alpha0, *switches.values()]
     authority = ScheduledAuthority(times, alphas)
-    intent = FixedTarget(PARAMS, target) if funnels == "target" else None
+    intent = FixedTarget(PARAMS.intent, target) if funnels == "target" else None
     mode = make_mode("adaptive", "left", PARAMS, funnels=funnels, intent=intent, authority=authority)
-    barrier = HeightFieldBarrier(pts, PARAMS, funnels=funnels, target=target)
+    barrier = HeightFieldBarrier.from_params(pts, PARAMS, funnels=funnels, target=target)
     x = np.append(target[:2] + rng.uniform(-0.12, 0.12, 2), 0.0)
     x[2] = barrier.surface(x[None, :2])[0] + barrier.eps + rng.uniform(0.0, 0.06)
     x_h, x_r = x.copy(), x.copy()

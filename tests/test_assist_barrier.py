@@ -22,7 +22,7 @@ def _rope(seed: int = 0, n: int = 40) -> np.ndarray:
 def test_value_matches_the_paper_formula():
     params = load_params(overrides={"workspace": {"table_height_m": 0.1}, "sa_cbf": {"z0_above_table_m": 0.01}})
     pts = np.array([[0.5, 0.0, 0.1], [0.6, 0.1, 0.1]])
-    b = HeightFieldBarrier(pts, params)
+    b = HeightFieldBarrier.from_params(pts, params)
     x = np.array([0.51, 0.02, 0.15])
     # nearest xy point (0.5, 0): d^2 = 0.01^2 + 0.02^2 = 5e-4; z0 = 0.1 + 0.01 = 0.11
     # z_b = 0.11 - 0.02 exp(-5e-4 / (2 * 0.02^2)) = 0.11 - 0.02 exp(-0.625)
@@ -37,7 +37,7 @@ def test_value_matches_the_paper_formula():
 def test_gradient_matches_central_differences_inside_voronoi_cells():
     params = load_params()
     pts = _rope()
-    b = HeightFieldBarrier(pts, params)
+    b = HeightFieldBarrier.from_params(pts, params)
     tree = cKDTree(pts[:, :2])
     rng = np.random.default_rng(1)
     step = 1e-6
@@ -56,7 +56,7 @@ def test_gradient_matches_central_differences_inside_voronoi_cells():
 def test_barrier_is_continuous_but_not_differentiable_on_a_voronoi_boundary():
     params = load_params()
     pts = np.array([[0.50, 0.0, 0.006], [0.53, 0.0, 0.006]])
-    b = HeightFieldBarrier(pts, params)
+    b = HeightFieldBarrier.from_params(pts, params)
     mid = np.array([0.515, 0.005, 0.02])  # equidistant from both points in xy
     left, right = mid - np.array([1e-9, 0, 0]), mid + np.array([1e-9, 0, 0])
     assert abs(b.compute_barrier(left) - b.compute_barrier(right)) < 1e-9
@@ -69,13 +69,13 @@ def test_target_funnels_keep_only_the_r_step_neighbourhood():
     params = load_params()
     pts = _rope(n=60)
     target = pts[30]
-    b = HeightFieldBarrier(pts, params, funnels="target", target=target)
+    b = HeightFieldBarrier.from_params(pts, params, funnels="target", target=target)
     near = np.linalg.norm(pts - target, axis=1) <= params.intent.r_step_m
     np.testing.assert_array_equal(np.sort(b.funnel_points_xy, axis=0), np.sort(pts[near, :2], axis=0))
     far_point = pts[np.argmax(np.linalg.norm(pts - target, axis=1))]
     # no funnel over a far rope point: the barrier there is z0 (+ a negligible tail)
     assert b.surface(far_point[None, :2])[0] == pytest.approx(b.z0, abs=1e-9)
-    ball = HeightFieldBarrier(pts, params, funnels="all")
+    ball = HeightFieldBarrier.from_params(pts, params, funnels="all")
     assert ball.surface(far_point[None, :2])[0] == pytest.approx(b.z0 - params.sa_cbf.zeta_m, abs=1e-12)
 
 
@@ -83,7 +83,7 @@ def test_surface_vectorised_equals_pointwise():
     params = load_params()
     pts = _rope()
     for funnels in ("all", "target"):
-        b = HeightFieldBarrier(pts, params, funnels=funnels, target=pts[5])
+        b = HeightFieldBarrier.from_params(pts, params, funnels=funnels, target=pts[5])
         xy = np.random.default_rng(2).uniform([0.2, -0.2], [0.6, 0.2], (50, 2))
         zb = b.surface(xy)
         for (x, y), z in zip(xy, zb, strict=True):
@@ -93,13 +93,13 @@ def test_surface_vectorised_equals_pointwise():
 def test_bad_options_raise_with_the_valid_choices():
     params = load_params()
     with pytest.raises(InputError, match=r"funnels must be 'all' or 'target', got 'some'"):
-        HeightFieldBarrier(_rope(), params, funnels="some")
+        HeightFieldBarrier.from_params(_rope(), params, funnels="some")
     with pytest.raises(InputError, match="funnels='target' needs the target"):
-        HeightFieldBarrier(_rope(), params, funnels="target")
+        HeightFieldBarrier.from_params(_rope(), params, funnels="target")
 
 
 def test_empty_cloud_is_a_flat_barrier():
-    b = HeightFieldBarrier(np.zeros((0, 3)), load_params())
+    b = HeightFieldBarrier.from_params(np.zeros((0, 3)), load_params())
     h, g = b.evaluate(np.array([0.3, 0.0, 0.05]))
     assert h == pytest.approx(0.05 - b.z0 - b.eps)
     np.testing.assert_array_equal(g, [0.0, 0.0, 1.0])

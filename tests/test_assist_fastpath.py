@@ -81,7 +81,7 @@ def test_barrier_on_lists_and_arrays_and_the_closed_form(funnels):
     rng = np.random.default_rng(7)
     s = np.linspace(0.0, 1.0, 80)
     pts = np.column_stack([0.45 + 0.1 * np.sin(5 * s), -0.4 + 0.8 * s, np.full_like(s, 0.006)])
-    b = HeightFieldBarrier(pts, PARAMS, funnels=funnels, target=pts[40])
+    b = HeightFieldBarrier.from_params(pts, PARAMS, funnels=funnels, target=pts[40])
     xy = b.funnel_points_xy
     for x in rng.uniform([0.3, -0.45, 0.0], [0.6, 0.45, 0.1], size=(300, 3)):
         h, (gx, gy, gz) = b.evaluate(x.tolist())

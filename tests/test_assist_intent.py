@@ -22,13 +22,13 @@ def test_global_selection_is_l1_nearest_not_l2():
     params = load_params()
     # from the origin: A = (0.10, 0.10, 0) has L1 0.20 and L2 0.141; B = (0.16, 0, 0) has L1 0.16, L2 0.16
     pts = np.array([[0.10, 0.10, 0.0], [0.16, 0.0, 0.0]])
-    t = IntentEstimator(params).select(pts, np.zeros(3), np.array([1.0, 1.0, 1.0]))
+    t = IntentEstimator(params.intent).select(pts, np.zeros(3), np.array([1.0, 1.0, 1.0]))
     assert t.index == 1
     rng = np.random.default_rng(0)
     for _ in range(50):
         cloud = rng.uniform(-0.3, 0.3, (200, 3))
         x_h = rng.uniform(-0.3, 0.3, 3)
-        t = IntentEstimator(params).select(cloud, x_h, x_h + 1.0)
+        t = IntentEstimator(params.intent).select(cloud, x_h, x_h + 1.0)
         assert t.index == int(np.argmin(np.abs(cloud - x_h).sum(axis=1)))
         np.testing.assert_array_equal(t.position, cloud[t.index])
 
@@ -38,7 +38,7 @@ def test_hysteresis_locks_while_robot_or_human_is_near_and_releases_when_both_le
     strand_a = _line([0.40, -0.15, 0.006], [0, 1, 0])  # x = 0.40
     strand_b = _line([0.47, -0.15, 0.006], [0, 1, 0])  # 7 cm away, beyond r_step = 5 cm
     pts = np.vstack([strand_a, strand_b])
-    est = IntentEstimator(params)
+    est = IntentEstimator(params.intent)
     first = est.select(pts, np.array([0.40, 0.0, 0.05]), np.array([0.40, 0.0, 0.3]))
     assert first.position[0] == pytest.approx(0.40) and not first.locked
     # the human jumps to over strand b; the robot is still at the old target -> locked to strand a
@@ -59,7 +59,7 @@ def test_tangent_yaw_and_quaternion_follow_the_strand():
     for angle_deg in (0.0, 30.0, 75.0, 120.0, -45.0):
         a = math.radians(angle_deg)
         pts = _line([0.3, 0.0, 0.006], [math.cos(a), math.sin(a), 0.0])
-        t = IntentEstimator(params).select(pts, pts[10] + [0, 0, 0.05], np.ones(3), yaw_reference=a)
+        t = IntentEstimator(params.intent).select(pts, pts[10] + [0, 0, 0.05], np.ones(3), yaw_reference=a)
         assert abs(abs(t.tangent @ [math.cos(a), math.sin(a), 0.0]) - 1.0) < 1e-12
         assert t.yaw == pytest.approx(a, abs=1e-9)
         expected = Rotation.from_euler("xyz", (0.0, 0.0, a)).as_quat()
@@ -70,7 +70,7 @@ def test_tangent_yaw_and_quaternion_follow_the_strand():
 
 def test_yaw_never_flips_by_pi():
     params = load_params()
-    est = IntentEstimator(params)
+    est = IntentEstimator(params.intent)
     th = np.linspace(0.0, 2.0 * np.pi, 120, endpoint=False)
     circle = np.column_stack([0.4 + 0.1 * np.cos(th), 0.1 * np.sin(th), np.full_like(th, 0.006)])
     prev = None
@@ -85,7 +85,7 @@ def test_yaw_never_flips_by_pi():
 
 
 def test_empty_cloud_gives_no_target_and_forgets():
-    est = IntentEstimator(load_params())
+    est = IntentEstimator(load_params().intent)
     pts = _line([0.3, 0, 0.006], [1, 0, 0])
     est.select(pts, pts[3], pts[3])
     assert est.previous_position is not None
@@ -96,7 +96,7 @@ def test_empty_cloud_gives_no_target_and_forgets():
 def test_fixed_target_ignores_the_human():
     params = load_params()
     pts = _line([0.3, 0, 0.006], [1, 0, 0])
-    est = FixedTarget(params, pts[20] + [0.001, 0, 0])
+    est = FixedTarget(params.intent, pts[20] + [0.001, 0, 0])
     for x_h in ([0.3, 0.0, 0.1], [0.0, 0.3, 0.2]):
         assert est.select(pts, np.array(x_h), np.array(x_h)).index == 20
 

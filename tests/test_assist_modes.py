@@ -196,7 +196,7 @@ def test_commands_are_clamped_to_the_workspace():
 
 
 def test_post_grasp_handover_ramps_back_to_the_human():
-    mode = make_mode("sa-cbf", "left", PARAMS, intent=FixedTarget(PARAMS, [0.5, 0.0, 0.006]))
+    mode = make_mode("sa-cbf", "left", PARAMS, intent=FixedTarget(PARAMS.intent, [0.5, 0.0, 0.006]))
     rope = _rope()
     x_h = np.array([0.5, 0.0, 0.08])
     t = 0.0

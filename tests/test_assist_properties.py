@@ -70,9 +70,9 @@ def test_forward_invariance_and_speed_cap(seed, funnels, solver, speed):
     pts = _random_rope(rng)
     target = pts[int(rng.integers(len(pts)))]
     # 'target' funnels move with the target; a fixed target keeps the barrier static
-    intent = FixedTarget(PARAMS, target) if funnels == "target" else None
+    intent = FixedTarget(PARAMS.intent, target) if funnels == "target" else None
     mode = make_mode("sa-cbf", "left", PARAMS, funnels=funnels, solver=solver, intent=intent)
-    barrier = HeightFieldBarrier(pts, PARAMS, funnels=funnels, target=target)
+    barrier = HeightFieldBarrier.from_params(pts, PARAMS, funnels=funnels, target=target)
     # start anywhere within 12 cm (xy) of the target point with h >= 0
     x = np.append(target[:2] + rng.uniform(-0.12, 0.12, 2), 0.0)
     x[2] = barrier.surface(x[None, :2])[0] + barrier.eps + rng.uniform(0.0, 0.06)

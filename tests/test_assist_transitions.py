@@ -205,7 +205,7 @@ def test_a_jump_that_used_to_be_7_cm_is_now_rate_limited():
 def test_fine_cloud_display_flag_in_every_phase(name):
     # approach, engaged, gripper closed (post-grasp handover, then free tracking), released,
     # rope lost, stale human input: VA, SA-LB and SA-CBF mark the cloud on every command
-    mode = make_mode(name, "left", PARAMS, **({"intent": FixedTarget(PARAMS, [0.5, 0.0, 0.006])}
+    mode = make_mode(name, "left", PARAMS, **({"intent": FixedTarget(PARAMS.intent, [0.5, 0.0, 0.006])}
                                               if name in ("sa-lb", "sa-cbf") else {}))
     phases: dict[str, list] = {}
     for k in range(260):
@@ -253,7 +253,7 @@ def test_objects_passed_to_bimanual_assist_are_per_arm(solver):
     # one IntentEstimator and one QP solver instance given to BimanualAssist: each arm must
     # get its own, or one arm's target lock and OSQP warm start leak into the other's
     params = load_params(overrides={"sa_cbf": {"solver": solver}})
-    intent = IntentEstimator(params)
+    intent = IntentEstimator(params.intent)
     s = OSQPSolver.from_params(params.sa_cbf) if solver == "osqp" else None
     kwargs = {"intent": intent} | ({"solver": s} if s is not None else {})
     b = BimanualAssist("sa-cbf", params, **kwargs)

@@ -31,10 +31,10 @@ import dataclasses
 
 from assistdlo.assist.arbitration import Arbitrator, ScheduledAuthority
 from assistdlo.assist.intent import IntentEstimator
+from assistdlo.assist.params import AssistConfig
 from assistdlo.assist.qp import QPSolver
 from assistdlo.assist.ropeindex import IndexCache
 from assistdlo.assist.sacbf import ControlBarrierAssist
-from assistdlo.params import Params
 from assistdlo.types import ArmCommand
 
 __all__ = ["AdaptiveAssist"]
@@ -54,12 +54,12 @@ class AdaptiveAssist(ControlBarrierAssist):
     name = "adaptive"
 
     def __init__(
-        self, arm: str, params: Params, *, intent: IntentEstimator | None = None,
+        self, arm: str, params: AssistConfig, *, intent: IntentEstimator | None = None,
         cache: IndexCache | None = None, solver: str | QPSolver | None = None,
         funnels: str | None = None, authority: Arbitrator | ScheduledAuthority | None = None,
     ) -> None:
         super().__init__(arm, params, intent=intent, cache=cache, solver=solver, funnels=funnels)
-        self.authority = authority if authority is not None else Arbitrator(params)
+        self.authority = authority if authority is not None else Arbitrator.from_params(params)
         self._last_diag: dict[str, float] | None = None
 
     def reset(self) -> None:

@@ -29,10 +29,10 @@ import bisect
 import itertools
 import math
 
+from assistdlo.assist.params import AdaptiveParams, AssistConfig
 from assistdlo.assist.proficiency import ProficiencyEstimator
 from assistdlo.assist.safety import rope_usable
 from assistdlo.errors import ConfigError, InputError
-from assistdlo.params import Params
 from assistdlo.types import ArmInput, RopeState
 
 __all__ = ["PHASES", "REASONS", "Arbitrator", "Authority", "ScheduledAuthority", "perceptual_confidence",
@@ -55,24 +55,27 @@ def _ramp(x: float, lo: float, hi: float) -> float:
     return min(1.0, max(0.0, (x - lo) / (hi - lo)))
 
 
-def perceptual_confidence(rope: RopeState | None, t: float, params: Params) -> float:
+def perceptual_confidence(
+    rope: RopeState | None, t: float, adaptive: AdaptiveParams, *, voxel_coarse_m: float, rope_timeout_s: float,
+) -> float:
     """How far the rope state at ``t`` can carry action assistance, in [0, 1].
 
-    The product of: coverage (seen coarse points x ``perception.voxel_coarse_m``
-    over ``adaptive.coverage_ref_m``, at most 1); the seen share of the rope
-    (1 - the rope memory's share of all points); freshness (1 up to
-    ``adaptive.fresh_s`` old, falling linearly to 0 at ``control.rope_timeout_s``);
-    and ``adaptive.implausible_confidence`` while a camera's mask is flagged
+    The product of: coverage (seen coarse points x ``voxel_coarse_m``, the
+    perception's coarse voxel, over ``adaptive.coverage_ref_m``, at most 1); the
+    seen share of the rope (1 - the rope memory's share of all points);
+    freshness (1 up to ``adaptive.fresh_s`` old, falling linearly to 0 at
+    ``rope_timeout_s``, i.e. ``control.rope_timeout_s``); and
+    ``adaptive.implausible_confidence`` while a camera's mask is flagged
     implausible. 0 when the rope is unusable (missing, empty or stale).
     """
-    if not rope_usable(rope, t, params):
+    if not rope_usable(rope, t, rope_timeout_s):
         return 0.0
-    a = params.adaptive
+    a = adaptive
     seen = len(rope.coarse)
-    coverage = min(1.0, seen * params.perception.voxel_coarse_m / a.coverage_ref_m)
+    coverage = min(1.0, seen * voxel_coarse_m / a.coverage_ref_m)
     seen_share = seen / (seen + len(rope.remembered))
     age = t - rope.stamp
-    timeout = params.control.rope_timeout_s
+    timeout = rope_timeout_s
     fresh = 1.0 if age <= a.fresh_s else max(0.0, (timeout - age) / max(timeout - a.fresh_s, 1e-9))
     plausible = a.implausible_confidence if "implausible" in rope.flags else 1.0
     return coverage * seen_share * fresh * plausible
@@ -93,8 +96,13 @@ class Arbitrator:
 
     Parameters
     ----------
-    params : Params
-        Uses ``params.adaptive`` and the perception/control timeouts.
+    adaptive : AdaptiveParams
+        The ``[adaptive]`` section.
+    proficiency : ProficiencyEstimator
+        This arm's operator model.
+    voxel_coarse_m, rope_timeout_s : float
+        For :func:`perceptual_confidence` (``perception.voxel_coarse_m``,
+        ``control.rope_timeout_s``).
 
     Raises
     ------
@@ -102,14 +110,24 @@ class Arbitrator:
         ``adaptive.alpha_min`` above ``adaptive.alpha_max``.
     """
 
-    def __init__(self, params: Params) -> None:
-        a = params.adaptive
+    def __init__(
+        self, adaptive: AdaptiveParams, proficiency: ProficiencyEstimator, *, voxel_coarse_m: float,
+        rope_timeout_s: float,
+    ) -> None:
+        a = adaptive
         if a.alpha_min > a.alpha_max:
             raise ConfigError(f"[adaptive] alpha_min = {a.alpha_min!r} must be at most alpha_max = {a.alpha_max!r}")
-        self.params = params
         self.a = a
-        self.proficiency = ProficiencyEstimator(params)
+        self.voxel_coarse_m = voxel_coarse_m
+        self.rope_timeout_s = rope_timeout_s
+        self.proficiency = proficiency
         self.reset()
+
+    @classmethod
+    def from_params(cls, params: AssistConfig) -> Arbitrator:
+        """The arbitrator of ``params.adaptive`` with its proficiency estimator and the timeouts."""
+        return cls(params.adaptive, ProficiencyEstimator.from_params(params),
+                   voxel_coarse_m=params.perception.voxel_coarse_m, rope_timeout_s=params.control.rope_timeout_s)
 
     def reset(self) -> None:
         """Back to ``alpha_initial`` with an empty proficiency window."""
@@ -129,7 +147,8 @@ class Arbitrator:
         est = self.proficiency
         est.update(inp.stamp, x_h, inp.gripper_closed, x_a, near, inp.robot.position.tolist())
         struggle = est.struggle()
-        confidence = perceptual_confidence(rope, t, self.params)
+        confidence = perceptual_confidence(rope, t, self.a, voxel_coarse_m=self.voxel_coarse_m,
+                                           rope_timeout_s=self.rope_timeout_s)
         by_operator = _ramp(struggle, a.struggle_low, a.struggle_high)
         by_perception = _ramp(confidence, a.confidence_low, a.confidence_high)
         wanted = min(a.alpha_max, max(a.alpha_min, by_operator * by_perception))

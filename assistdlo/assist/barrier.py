@@ -29,9 +29,9 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
+from assistdlo.assist.params import AssistConfig, SACBFParams
 from assistdlo.assist.ropeindex import RopeIndex
 from assistdlo.errors import InputError, format_choices
-from assistdlo.params import Params
 
 __all__ = ["FUNNELS", "Barrier", "HeightFieldBarrier"]
 
@@ -62,12 +62,16 @@ class HeightFieldBarrier(Barrier):
     ----------
     points : ndarray, shape (N, 3)
         Coarse rope points, metres (only x, y are used). Ignored when ``index`` is given.
-    params : Params
-        Uses ``sa_cbf`` (``zeta_m``, ``sigma_m``, ``epsilon_m``, ``z0_above_table_m``,
-        ``funnels``), ``workspace.table_height_m`` and ``intent.r_step_m``.
+    sa_cbf : SACBFParams
+        The ``[sa_cbf]`` section (``zeta_m``, ``sigma_m``, ``epsilon_m``,
+        ``z0_above_table_m``, ``funnels``).
+    table_height_m : float
+        ``workspace.table_height_m``.
+    r_step_m : float
+        ``intent.r_step_m``: the radius of the target's funnels.
     funnels : {'all', 'target'}, optional
-        Overrides ``params.sa_cbf.funnels``. ``'target'`` keeps only the points
-        within ``r_step`` (3-D) of ``target``.
+        Overrides ``sa_cbf.funnels``. ``'target'`` keeps only the points
+        within ``r_step_m`` (3-D) of ``target``.
     target : ndarray, shape (3,), optional
         The selected target; required for ``funnels='target'``.
     index : RopeIndex, optional
@@ -77,17 +81,19 @@ class HeightFieldBarrier(Barrier):
     def __init__(
         self,
         points: np.ndarray | None,
-        params: Params,
+        sa_cbf: SACBFParams,
         *,
+        table_height_m: float,
+        r_step_m: float,
         funnels: str | None = None,
         target: np.ndarray | None = None,
         index: RopeIndex | None = None,
     ) -> None:
-        c = params.sa_cbf
+        c = sa_cbf
         self.zeta = c.zeta_m
         self.sigma = c.sigma_m
         self.eps = c.epsilon_m
-        self.z0 = params.workspace.table_height_m + c.z0_above_table_m
+        self.z0 = table_height_m + c.z0_above_table_m
         self._inv_2s2 = 1.0 / (2.0 * self.sigma * self.sigma)
         self._inv_s2 = 1.0 / (self.sigma * self.sigma)
         self.funnels = c.funnels if funnels is None else funnels
@@ -106,11 +112,17 @@ class HeightFieldBarrier(Barrier):
             else:
                 if target is None:
                     raise InputError("funnels='target' needs the target position, got target=None")
-                keep = index.tree.query_ball_point(np.asarray(target, dtype=np.float64), params.intent.r_step_m)
+                keep = index.tree.query_ball_point(np.asarray(target, dtype=np.float64), r_step_m)
                 # a handful of points: brute force beats building a tree each step
                 self._xy = index.xy[np.sort(np.asarray(keep, dtype=np.intp))]
         self._fx = np.ascontiguousarray(self._xy[:, 0])  # (M,) funnel x, for the brute force
         self._fy = np.ascontiguousarray(self._xy[:, 1])  # (M,)
+
+    @classmethod
+    def from_params(cls, points: np.ndarray | None, params: AssistConfig, **kw) -> HeightFieldBarrier:
+        """The barrier of ``params.sa_cbf`` over ``points`` (``kw``: ``funnels``, ``target``, ``index``)."""
+        return cls(points, params.sa_cbf, table_height_m=params.workspace.table_height_m,
+                   r_step_m=params.intent.r_step_m, **kw)
 
     @property
     def funnel_points_xy(self) -> np.ndarray:

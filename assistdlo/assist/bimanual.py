@@ -12,9 +12,9 @@ import inspect
 
 from assistdlo.assist.barrier import Barrier
 from assistdlo.assist.modes import ALL_MODES, MODES, Mode, mode_class
+from assistdlo.assist.params import AssistConfig
 from assistdlo.assist.ropeindex import IndexCache
 from assistdlo.errors import InputError, format_choices
-from assistdlo.params import Params
 from assistdlo.types import ARMS, ArmCommand, ArmInput, RopeState
 
 __all__ = ["BimanualAssist"]
@@ -30,7 +30,7 @@ def _keywords(cls: type[Mode]) -> set[str]:
 _IMMUTABLE = (str, bytes, int, float, bool, type(None))
 
 
-def _own_copy(value, params: Params):
+def _own_copy(value, params: AssistConfig):
     """A per-arm copy of a mode keyword argument (immutable values are returned as they are).
 
     An object with a ``clone()`` method (a :class:`~assistdlo.assist.qp.QPSolver`)
@@ -50,7 +50,8 @@ class BimanualAssist:
     Parameters
     ----------
     mode : {'pt', 'va', 'sa-lb', 'sa-cbf', 'adaptive'}
-    params : Params
+    params : AssistConfig
+        The assist sections (:class:`~assistdlo.params.Params` is one).
     cache : IndexCache, optional
         The KD-tree cache both arms share (it holds only data derived from the
         rope state, keyed by the state object, so sharing it is safe).
@@ -68,7 +69,7 @@ class BimanualAssist:
         Unknown mode, or a keyword no mode accepts (the message lists the valid ones).
     """
 
-    def __init__(self, mode: str, params: Params, *, cache: IndexCache | None = None, **kwargs) -> None:
+    def __init__(self, mode: str, params: AssistConfig, *, cache: IndexCache | None = None, **kwargs) -> None:
         fixed = set().union(*(_keywords(mode_class(m)) for m in MODES)) - {"cache"}
         extra = sorted(set().union(*(_keywords(mode_class(m)) for m in ALL_MODES)) - {"cache"} - fixed)
         for key in kwargs:

@@ -38,7 +38,7 @@ from scipy.spatial import cKDTree
 from assistdlo.assist.barrier import HeightFieldBarrier
 from assistdlo.assist.intent import FixedTarget
 from assistdlo.assist.modes import make_mode
-from assistdlo.params import Params
+from assistdlo.assist.params import AssistConfig
 from assistdlo.ropes import get_rope
 from assistdlo.types import ArmInput, Pose, RopeState
 
@@ -97,7 +97,7 @@ def _polyline(points: list[np.ndarray], step: float) -> np.ndarray:
     return np.stack([np.interp(si, s, pts[:, k]) for k in range(3)], axis=1)
 
 
-def make_funnel_scene(params: Params, rope: str = "Blue", *, start_height_m: float = _START_HEIGHT,
+def make_funnel_scene(params: AssistConfig, rope: str = "Blue", *, start_height_m: float = _START_HEIGHT,
                       start_distance_m: float | None = None, human_speed_m_per_s: float = _HUMAN_SPEED,
                       strand_gap_m: float = _STRAND_GAP) -> FunnelScene:
     """Build the U-shaped rope, its coarse cloud and the straight human path.
@@ -154,8 +154,8 @@ class FunnelResult:
         )
 
 
-def _simulate(scene: FunnelScene, params: Params, mode: str, funnels: str | None) -> np.ndarray:
-    kwargs = {"intent": FixedTarget(params, scene.target)}
+def _simulate(scene: FunnelScene, params: AssistConfig, mode: str, funnels: str | None) -> np.ndarray:
+    kwargs = {"intent": FixedTarget(params.intent, scene.target)}
     if mode == "sa-cbf":
         kwargs["funnels"] = funnels
     m = make_mode(mode, "left", params, **kwargs)
@@ -172,13 +172,13 @@ def _simulate(scene: FunnelScene, params: Params, mode: str, funnels: str | None
     return np.array(path)
 
 
-def measure(scene: FunnelScene, params: Params, path: np.ndarray, label: str) -> FunnelResult:
+def measure(scene: FunnelScene, params: AssistConfig, path: np.ndarray, label: str) -> FunnelResult:
     """Clearances of a commanded path (T, 3) in ``scene``."""
     far = np.linalg.norm(scene.centreline - scene.target, axis=1) > params.intent.r_step_m
     other = cKDTree(scene.centreline[far])
     strand = cKDTree(scene.centreline[scene.strand])
     r = scene.radius_m
-    barrier = HeightFieldBarrier(scene.coarse, params, funnels="all")
+    barrier = HeightFieldBarrier.from_params(scene.coarse, params, funnels="all")
     d_xy, _ = cKDTree(scene.coarse[:, :2]).query(path[:, :2])
     free = d_xy > FUNNEL_FREE_SIGMAS * params.sa_cbf.sigma_m
     z0 = barrier.z0
@@ -194,7 +194,7 @@ def measure(scene: FunnelScene, params: Params, path: np.ndarray, label: str) ->
     )
 
 
-def run_funnel(params: Params, rope: str = "Blue") -> tuple[FunnelScene, dict[str, FunnelResult]]:
+def run_funnel(params: AssistConfig, rope: str = "Blue") -> tuple[FunnelScene, dict[str, FunnelResult]]:
     """Run SA-LB, SA-CBF ('all') and SA-CBF ('target') on the scripted scene."""
     scene = make_funnel_scene(params, rope)
     runs = {
@@ -239,7 +239,7 @@ class SweepRow:
                                              self.sa_lb, self.sa_cbf_all, self.sa_cbf_target))
 
 
-def sweep_funnel(params: Params, rope: str = "Blue", *, start_heights_m=SWEEP_START_HEIGHTS_M,
+def sweep_funnel(params: AssistConfig, rope: str = "Blue", *, start_heights_m=SWEEP_START_HEIGHTS_M,
                  start_distances_m=SWEEP_START_DISTANCES_M,
                  human_speeds_m_per_s=SWEEP_HUMAN_SPEEDS_M_PER_S) -> list[SweepRow]:
     """How the comparison depends on approach geometry and speed: every combination of the grid.

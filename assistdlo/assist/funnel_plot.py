@@ -23,8 +23,8 @@ import numpy as np
 
 from assistdlo.assist.barrier import HeightFieldBarrier
 from assistdlo.assist.funnel import FunnelResult, FunnelScene
+from assistdlo.assist.params import AssistConfig
 from assistdlo.files import atomic_path
-from assistdlo.params import Params
 
 __all__ = ["save_funnel_figures"]
 
@@ -147,7 +147,7 @@ def _front_view(plt, scene, results, barrier, barrier_target, params):
 
 
 def save_funnel_figures(
-    scene: FunnelScene, results: dict[str, FunnelResult], params: Params, out_dir: Path
+    scene: FunnelScene, results: dict[str, FunnelResult], params: AssistConfig, out_dir: Path
 ) -> list[Path]:
     """Save the top and front views (PNG) of the three paths with the barrier.
 
@@ -156,7 +156,7 @@ def save_funnel_figures(
     scene : FunnelScene
     results : dict[str, FunnelResult]
         Label -> measured path (as from :func:`~assistdlo.assist.funnel.run_funnel`).
-    params : Params
+    params : AssistConfig
     out_dir : Path
         Folder (created if missing).
 
@@ -170,8 +170,8 @@ def save_funnel_figures(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    barrier = HeightFieldBarrier(scene.coarse, params, funnels="all")
-    barrier_target = HeightFieldBarrier(scene.coarse, params, funnels="target", target=scene.target)
+    barrier = HeightFieldBarrier.from_params(scene.coarse, params, funnels="all")
+    barrier_target = HeightFieldBarrier.from_params(scene.coarse, params, funnels="target", target=scene.target)
     figures = {
         "top": _top_view(plt, scene, results, barrier, params),
         "front": _front_view(plt, scene, results, barrier, barrier_target, params),

@@ -33,9 +33,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from assistdlo.assist.params import IntentParams
 from assistdlo.assist.ropeindex import RopeIndex
 from assistdlo.assist.rotations import nearest_equivalent_yaw, yaw_quaternion
-from assistdlo.params import Params
 from assistdlo.types import Pose
 
 __all__ = ["FixedTarget", "IntentEstimator", "Target"]
@@ -81,12 +81,12 @@ class IntentEstimator:
 
     Parameters
     ----------
-    params : Params
-        Uses ``params.intent`` (``r_step_m``, ``eps_robot_m``, ``eps_human_m``, ``pca_k``).
+    intent : IntentParams
+        The ``[intent]`` section (``r_step_m``, ``eps_robot_m``, ``eps_human_m``, ``pca_k``).
     """
 
-    def __init__(self, params: Params) -> None:
-        self.params = params.intent
+    def __init__(self, intent: IntentParams) -> None:
+        self.params = intent
         self._prev_position: np.ndarray | None = None
         self._prev_yaw: float | None = None
         self._quat_memo: tuple[float, np.ndarray] | None = None
@@ -226,13 +226,13 @@ class FixedTarget(IntentEstimator):
 
     Parameters
     ----------
-    params : Params
+    intent : IntentParams
     position : array_like, shape (3,)
         The intended grasp point, metres.
     """
 
-    def __init__(self, params: Params, position: np.ndarray) -> None:
-        super().__init__(params)
+    def __init__(self, intent: IntentParams, position: np.ndarray) -> None:
+        super().__init__(intent)
         self.position = np.asarray(position, dtype=np.float64)
 
     def select(self, points, x_human, x_robot, *, index=None, yaw_reference=None):  # type: ignore[override]

@@ -37,11 +37,11 @@ import numpy as np
 
 from assistdlo.assist.barrier import Barrier
 from assistdlo.assist.intent import IntentEstimator, Target
+from assistdlo.assist.params import AssistConfig
 from assistdlo.assist.ropeindex import IndexCache
 from assistdlo.assist.rotations import quat_slerp, rotate_towards, yaw_of
 from assistdlo.assist.safety import WorkspaceBox, checked_pose, rope_usable
 from assistdlo.errors import InputError, format_choices
-from assistdlo.params import Params
 from assistdlo.registry import Registry
 from assistdlo.types import ARMS, ArmCommand, ArmInput, Pose, RopeState
 
@@ -91,7 +91,8 @@ class Mode(ABC):
     Parameters
     ----------
     arm : {'left', 'right'}
-    params : Params
+    params : AssistConfig
+        The assist sections (:class:`~assistdlo.params.Params` is one).
     intent : IntentEstimator, optional
         Target selection (default: Algorithm 1 with ``params.intent``).
     cache : IndexCache, optional
@@ -103,15 +104,15 @@ class Mode(ABC):
     displays_fine_cloud: bool = False  # every command carries the flag 'display_fine_cloud'
 
     def __init__(
-        self, arm: str, params: Params, *, intent: IntentEstimator | None = None,
+        self, arm: str, params: AssistConfig, *, intent: IntentEstimator | None = None,
         cache: IndexCache | None = None,
     ) -> None:
         if arm not in ARMS:
             raise InputError(f"arm must be {format_choices(ARMS)}, got {arm!r}")
         self.arm = arm
         self.params = params
-        self.box = WorkspaceBox(params)
-        self.intent = intent if intent is not None else IntentEstimator(params)
+        self.box = WorkspaceBox(params.workspace)
+        self.intent = intent if intent is not None else IntentEstimator(params.intent)
         self.cache = cache if cache is not None else IndexCache()
         self.dt = 1.0 / params.control.control_rate_hz
         self.step_max = params.sa_cbf.v_max_m_per_s * self.dt  # per-axis catch-up step, m
@@ -236,7 +237,7 @@ class Mode(ABC):
 
     def _assist_target(self, rope: RopeState | None, inp: ArmInput, t: float) -> Target | None:
         """The intent target, or None when the rope is missing, empty or stale (intent reset)."""
-        if not rope_usable(rope, t, self.params):
+        if not rope_usable(rope, t, self.params.control.rope_timeout_s):
             self.intent.reset()
             return None
         return self._target(rope, inp)
@@ -300,14 +301,15 @@ class LinearBlend(Mode):
         )
 
 
-def make_mode(name: str, arm: str, params: Params, **kwargs) -> Mode:
+def make_mode(name: str, arm: str, params: AssistConfig, **kwargs) -> Mode:
     """Create the mode ``name`` for ``arm``.
 
     Parameters
     ----------
     name : {'pt', 'va', 'sa-lb', 'sa-cbf', 'adaptive'}
     arm : {'left', 'right'}
-    params : Params
+    params : AssistConfig
+        The assist sections (:class:`~assistdlo.params.Params` is one).
     **kwargs
         Passed to the mode (``intent=``, ``cache=``, for SA-CBF and adaptive
         ``solver=``, ``funnels=``, for adaptive ``authority=``).

@@ -8,10 +8,13 @@ Section dataclasses of :mod:`assistdlo.params` (base layer: this module imports 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 from assistdlo.paramspec import P
 
-__all__ = ["AdaptiveParams", "ControlParams", "IntentParams", "SACBFParams", "SALBParams", "Workspace"]
+__all__ = [
+    "AdaptiveParams", "AssistConfig", "ControlParams", "IntentParams", "SACBFParams", "SALBParams", "Workspace",
+]
 
 
 @dataclass(frozen=True)
@@ -306,3 +309,44 @@ class Workspace:
         0.0, "m", "ours", "commands never go below table_height + this",
         ge=0,
     )
+
+
+class PerceptionView(Protocol):
+    """What the assist layer reads of the ``[perception]`` section (the assist layer does not import perception)."""
+
+    @property
+    def voxel_coarse_m(self) -> float: ...  # the coarse cloud's voxel, m (the adaptive mode's coverage)
+
+    @property
+    def rate_hz(self) -> float: ...  # the rope state's rate (the funnel experiment's perception period)
+
+
+class AssistConfig(Protocol):
+    """The sections the assist layer reads, and nothing else.
+
+    What :class:`~assistdlo.assist.bimanual.BimanualAssist` and the modes take
+    (they build their components from these sections; each component takes only
+    its own section or scalars). The aggregate :class:`assistdlo.params.Params`
+    is one, structurally; so is any object with these read-only attributes.
+    """
+
+    @property
+    def intent(self) -> IntentParams: ...
+
+    @property
+    def sa_lb(self) -> SALBParams: ...
+
+    @property
+    def sa_cbf(self) -> SACBFParams: ...
+
+    @property
+    def adaptive(self) -> AdaptiveParams: ...
+
+    @property
+    def control(self) -> ControlParams: ...
+
+    @property
+    def workspace(self) -> Workspace: ...
+
+    @property
+    def perception(self) -> PerceptionView: ...

@@ -40,7 +40,7 @@ from __future__ import annotations
 import math
 from collections import deque
 
-from assistdlo.params import Params
+from assistdlo.assist.params import AdaptiveParams, AssistConfig
 
 __all__ = ["COMPONENTS", "ProficiencyEstimator"]
 
@@ -60,17 +60,25 @@ class ProficiencyEstimator:
 
     Parameters
     ----------
-    params : Params
-        Uses ``params.adaptive`` and ``control.human_input_timeout_s``.
+    adaptive : AdaptiveParams
+        The ``[adaptive]`` section.
+    gap_s : float
+        A gap between samples longer than this (``control.human_input_timeout_s``)
+        restarts the window.
     """
 
-    def __init__(self, params: Params) -> None:
-        a = params.adaptive
+    def __init__(self, adaptive: AdaptiveParams, *, gap_s: float) -> None:
+        a = adaptive
         self.a = a
-        self.gap_s = params.control.human_input_timeout_s
+        self.gap_s = gap_s
         self.weights = (a.weight_efficiency, a.weight_hesitation, a.weight_overshoot,
                         a.weight_failed_grasp, a.weight_tremor)
         self.reset()
+
+    @classmethod
+    def from_params(cls, params: AssistConfig) -> ProficiencyEstimator:
+        """The estimator of ``params.adaptive`` with ``control.human_input_timeout_s`` as the gap."""
+        return cls(params.adaptive, gap_s=params.control.human_input_timeout_s)
 
     def reset(self) -> None:
         """Forget every sample and event."""

@@ -31,10 +31,10 @@ import numpy as np
 from assistdlo.assist.barrier import HeightFieldBarrier
 from assistdlo.assist.intent import IntentEstimator
 from assistdlo.assist.modes import Mode, ModeOutput
+from assistdlo.assist.params import AssistConfig
 from assistdlo.assist.qp import QPSolver, build_cbf_qp, make_solver
 from assistdlo.assist.ropeindex import IndexCache
 from assistdlo.assist.rotations import quat_slerp, rotate_towards
-from assistdlo.params import Params
 
 __all__ = ["ControlBarrierAssist"]
 
@@ -58,7 +58,7 @@ class ControlBarrierAssist(Mode):
     displays_fine_cloud = True  # in every phase: approach, engaged, post-grasp handover, tracking
 
     def __init__(
-        self, arm: str, params: Params, *, intent: IntentEstimator | None = None,
+        self, arm: str, params: AssistConfig, *, intent: IntentEstimator | None = None,
         cache: IndexCache | None = None, solver: str | QPSolver | None = None,
         funnels: str | None = None,
     ) -> None:
@@ -114,12 +114,12 @@ class ControlBarrierAssist(Mode):
             if len(remembered):
                 # rope memory: out-of-view points keep their funnels (barrier only; intent never
                 # targets them, and the seen points' timeout still decides the fallback to PT)
-                self._barrier = HeightFieldBarrier(
+                self._barrier = HeightFieldBarrier.from_params(
                     np.concatenate([rope.coarse, remembered]), self.params, funnels=self.funnels,
                     target=target.position,
                 )
             else:
-                self._barrier = HeightFieldBarrier(
+                self._barrier = HeightFieldBarrier.from_params(
                     None, self.params, funnels=self.funnels, target=target.position, index=index,
                 )
             self._barrier_key = (index, row)

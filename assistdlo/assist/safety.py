@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from assistdlo.params import Params
+from assistdlo.assist.params import Workspace
 from assistdlo.types import Pose, RopeState
 
 __all__ = ["WorkspaceBox", "checked_pose", "rope_usable"]
@@ -52,10 +52,15 @@ class WorkspaceBox:
 
     Bounds: ``x_min..x_max``, ``y_min..y_max`` and
     ``table_height + min_height_above_table .. table_height + z_max`` (metres).
+
+    Parameters
+    ----------
+    workspace : Workspace
+        The ``[workspace]`` section.
     """
 
-    def __init__(self, params: Params) -> None:
-        w = params.workspace
+    def __init__(self, workspace: Workspace) -> None:
+        w = workspace
         self.lo = np.array([w.x_min_m, w.y_min_m, w.table_height_m + w.min_height_above_table_m])
         self.hi = np.array([w.x_max_m, w.y_max_m, w.table_height_m + w.z_max_m])
         self._lo = tuple(float(v) for v in self.lo)
@@ -93,11 +98,11 @@ class WorkspaceBox:
         return out, changed
 
 
-def rope_usable(rope: RopeState | None, t: float, params: Params) -> bool:
-    """True when ``rope`` has points and is not older than ``control.rope_timeout_s`` at ``t``."""
+def rope_usable(rope: RopeState | None, t: float, timeout_s: float) -> bool:
+    """True when ``rope`` has points and is not older than ``timeout_s`` (``control.rope_timeout_s``) at ``t``."""
     return (
         rope is not None
         and not rope.is_empty
         and len(rope.coarse) > 0
-        and not rope.is_stale(t, params.control.rope_timeout_s)
+        and not rope.is_stale(t, timeout_s)
     )
