@@ -9,6 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from assistdlo.params import load_params
+from assistdlo.perception.fusion import RopeFusion
+from assistdlo.perception.traverse import Crossing
 from assistdlo.replay.perception_cache import (
     CachedFusion,
     FrameRecord,
@@ -20,9 +23,6 @@ from assistdlo.replay.perception_cache import (
     load_record,
     save_record,
 )
-from assistdlo.params import load_params
-from assistdlo.perception.fusion import RopeFusion
-from assistdlo.perception.traverse import Crossing
 
 PARAMS = load_params()
 TOPICS = {"cameras": {"left": "/l"}}
@@ -190,3 +190,23 @@ def test_the_least_recently_used_entries_go_beyond_the_size_limit(tmp_path):
     assert removed == [paths[2], paths[3]]  # oldest first; b is kept; a was just read
     assert paths[0].exists() and paths[1].exists()  # just used, and the one kept
     assert sum(p.stat().st_size for p in tmp_path.glob("*.parquet")) <= 2.5 * size
+
+
+def test_poses_converted_in_one_call_equal_each_pose_from_matrix():
+    from scipy.spatial.transform import Rotation
+
+    from assistdlo.replay.perception_cache import _poses
+    from assistdlo.types import Pose
+
+    rng = np.random.default_rng(4)
+    Ts = []
+    for R in Rotation.random(64, random_state=5).as_matrix():
+        T = np.eye(4)
+        T[:3, :3] = R + rng.normal(0.0, 1e-7, (3, 3))  # not exactly orthonormal, as read back
+        T[:3, 3] = rng.normal(size=3)
+        Ts.append(T)
+    for got, T in zip(_poses(Ts), Ts, strict=True):
+        want = Pose.from_matrix(T)
+        assert got.position.tobytes() == want.position.tobytes()
+        assert got.quaternion.tobytes() == want.quaternion.tobytes()
+    assert _poses([]) == []

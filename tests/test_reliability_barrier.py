@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from assistdlo.assist.barrier import HeightFieldBarrier
 from assistdlo.assist.modes import make_mode
+from assistdlo.params import load_params
 from assistdlo.replay.barrier_audit import (
     CAUSES,
     BarrierAudit,
@@ -19,7 +20,6 @@ from assistdlo.replay.barrier_audit import (
     invariance_tolerance,
     summarise,
 )
-from assistdlo.params import load_params
 from assistdlo.types import ArmInput, Pose, RopeState
 
 PARAMS = load_params()
@@ -30,7 +30,7 @@ TABLE = PARAMS.workspace.table_height_m
 def test_tolerance_is_the_stated_invariance_bound():
     # tests/test_assist_properties.py: 2.0e-4 m with the paper's values (and gamma dt <= 1)
     assert PARAMS.sa_cbf.gamma * DT <= 1.0
-    assert 1.9e-4 < invariance_tolerance(PARAMS) < 2.1e-4
+    assert 1.9e-4 < invariance_tolerance(PARAMS.sa_cbf, PARAMS.control.control_rate_hz) < 2.1e-4
 
 
 def test_causes():
@@ -82,7 +82,7 @@ def test_qp_commands_never_below_tolerance_unless_flagged_through_rope_collapses
     rng = np.random.default_rng(seed)
     pts = _rope(rng, 22)
     mode = make_mode("sa-cbf", "left", PARAMS, solver=solver)
-    audit = BarrierAudit(PARAMS)
+    audit = BarrierAudit.from_params(PARAMS)
     target = pts[int(rng.integers(len(pts)))]
     x_h = np.append(target[:2] + rng.uniform(-0.05, 0.05, 2), TABLE + rng.uniform(0.03, 0.08))
     x_r = x_h.copy()
@@ -105,7 +105,7 @@ def test_qp_commands_never_below_tolerance_unless_flagged_through_rope_collapses
         if check.cause == "engaged":
             engaged += 1
             # the invariance: the QP's own unflagged command is never below its own barrier
-            assert check.h_step_m >= -invariance_tolerance(PARAMS), (k, check)
+            assert check.h_step_m >= -invariance_tolerance(PARAMS.sa_cbf, PARAMS.control.control_rate_hz), (k, check)
             own = mode.last_barrier.compute_barrier(cmd.pose.position)
             assert check.h_step_m == own  # measured against the QP's very barrier
         x_r = cmd.pose.position
@@ -120,9 +120,9 @@ def test_collapse_below_the_old_funnel_is_booked_as_qp_clamped_or_rope_lost():
     rng = np.random.default_rng(7)
     pts = _rope(rng, 22)
     mode = make_mode("sa-cbf", "left", PARAMS)
-    audit = BarrierAudit(PARAMS)
+    audit = BarrierAudit.from_params(PARAMS)
     target = pts[11]
-    barrier = HeightFieldBarrier(pts, PARAMS)
+    barrier = HeightFieldBarrier.from_params(pts, PARAMS)
     x = target.copy()
     x[2] = barrier.surface(x[None, :2])[0] + barrier.eps + 1e-4  # at the bottom of the funnel
     x_h = x.copy()
@@ -149,7 +149,7 @@ def test_barrier_accounting_on_the_sample_trial_reports_the_fallback_violations(
     from assistdlo.loop import AssistLoop
     from assistdlo.replay.run import replay_trial
 
-    audit = BarrierAudit(PARAMS)
+    audit = BarrierAudit.from_params(PARAMS)
     step = AssistLoop.on_arm_input
 
     def audited(self, inp):  # the real replay, every command also goes through the audit

@@ -12,12 +12,12 @@ import pytest
 from assistdlo.cli import main
 from assistdlo.errors import InputError
 from assistdlo.io import trial as trial_module
-from assistdlo.replay.batch import replay_batch, replay_key
-from assistdlo.replay.perception_cache import cache_key, content_sha256, load_record
-from assistdlo.replay.run import SWEEP_ALL, parse_modes, replay_sweep, replay_trial
 from assistdlo.io.synthetic import write_synthetic_log
 from assistdlo.io.topics import default_topic_map
 from assistdlo.params import load_params
+from assistdlo.replay.batch import replay_batch, replay_key
+from assistdlo.replay.perception_cache import cache_key, content_sha256, load_record
+from assistdlo.replay.run import SWEEP_ALL, parse_modes, replay_sweep, replay_trial
 
 ROOT = Path(__file__).resolve().parents[1]
 BAG = ROOT / "data" / "samples" / "sample_trial.bag"
@@ -82,6 +82,8 @@ def test_cached_replay_is_byte_identical_and_skips_images(plain, tmp_path, monke
     assert "perception.total" not in t["stages"] and t["perception_workers"] == 0
     assert outputs(tmp_path / "hit", "sample_trial") == plain[:2]
     assert read and not any("image" in topic for topics in read for topic in topics)
+    # ... and no first pass: the entry holds its findings, the frames their poses and intrinsics
+    assert not any(t in ("/tf", "/tf_static") or t.endswith("camera_info") for ts in read for t in ts)
     monkeypatch.undo()
 
     # refresh perceives again and rewrites; a damaged file is a miss, rewritten
@@ -93,6 +95,17 @@ def test_cached_replay_is_byte_identical_and_skips_images(plain, tmp_path, monke
     replay_trial(BAG, tmp_path / "refresh", mode="sa-cbf", cache="refresh", cache_folder=cache)
     assert timing(tmp_path / "refresh", "sample_trial")["perception_cache"]["state"] == "refresh"
     assert outputs(tmp_path / "refresh", "sample_trial") == plain[:2]
+
+
+def test_a_hit_reads_tf_on_first_use_for_poses_in_another_frame(tmp_path):
+    """Human poses in ``base`` (TF world -> base): a hit reads TF when the first such pose comes."""
+    log = write_synthetic_log(tmp_path / "b.bag", "bag", seconds=0.5, seed=2, human_frame="base").path
+    replay_trial(log, tmp_path / "ref", mode="sa-cbf")
+    cache = tmp_path / "cache"
+    for tag in ("miss", "hit"):
+        replay_trial(log, tmp_path / tag, mode="sa-cbf", cache="use", cache_folder=cache)
+        assert timing(tmp_path / tag, "b")["perception_cache"]["state"] == tag
+        assert outputs(tmp_path / tag, "b") == outputs(tmp_path / "ref", "b"), tag
 
 
 def test_a_sweep_equals_one_replay_per_mode(plain, tmp_path):

@@ -40,6 +40,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -124,14 +125,20 @@ class ReplayMcapWriter:
     atomic : bool
         Write to a temporary sibling and rename on success (default). False
         writes ``path`` directly, for callers that manage a temporary path.
+    reason_names : sequence of str
+        The names of a command's ``alpha_reason`` codes (the adaptive mode's
+        ``assistdlo.assist.arbitration.REASONS``; this format adapter knows no
+        modes). Needed only for commands that carry an authority.
     """
 
     _remembered_on = False  # /rope/remembered is written from the first remembered point on
 
-    def __init__(self, path: str | Path, world_frame: str = "world", atomic: bool = True) -> None:
+    def __init__(self, path: str | Path, world_frame: str = "world", atomic: bool = True,
+                 reason_names: Sequence[str] = ()) -> None:
         self.path = Path(path)
         self.atomic = atomic
         self.world_frame = world_frame
+        self.reason_names = tuple(reason_names)
         self._stack = contextlib.ExitStack()
         self._channels: dict[str, object] = {}
         self._sink: _Sink | None = None  # (the live server logs to its context, not to a file)
@@ -237,11 +244,20 @@ class ReplayMcapWriter:
         if "alpha_reason" in cmd.diagnostics:
             self._authority(t_ns, cmd)
 
-    def _authority(self, t_ns: int, cmd: ArmCommand) -> None:
-        from assistdlo.assist.arbitration import reason_name
+    def _reason(self, code: float) -> str:
+        """The name of an ``alpha_reason`` code (its index in :attr:`reason_names`)."""
+        names = self.reason_names
+        i = int(code)
+        if not names:
+            raise InputError(f"{self.path}: a command carries an authority (alpha_reason {code!r}) but the "
+                             "writer was given no reason_names (pass the adaptive mode's REASONS)")
+        if i != code or not 0 <= i < len(names):
+            raise InputError(f"alpha_reason must be an index 0-{len(names) - 1} into {names}, got {code!r}")
+        return names[i]
 
+    def _authority(self, t_ns: int, cmd: ArmCommand) -> None:
         d = cmd.diagnostics
-        doc = {"alpha": float(d["alpha"]), "reason": reason_name(d["alpha_reason"]),
+        doc = {"alpha": float(d["alpha"]), "reason": self._reason(d["alpha_reason"]),
                **{k: float(d[k]) for k in ("alpha_target", "proficiency", "confidence", "phase")
                   if k in d}}
         topic = f"/assist/{cmd.arm}/authority"
@@ -306,13 +322,16 @@ class ReplayMcapWriter:
         self._log("/assist/scene", "SceneUpdate", SceneUpdate(deletions=deletions, entities=entities),
                   t_ns)
 
-    def transforms(self, t_ns: int, transforms: list[tuple[str, str, np.ndarray]]) -> None:
-        """``(parent, child, T_parent_child (4, 4))`` list as ``foxglove.FrameTransforms``."""
+    def transforms(self, t_ns: int, transforms: list[tuple[str, str, np.ndarray | Pose]]) -> None:
+        """``(parent, child, T_parent_child)`` list as ``foxglove.FrameTransforms``.
+
+        ``T_parent_child`` is a (4, 4) transform or its :class:`~assistdlo.types.Pose`.
+        """
         from foxglove.messages import FrameTransform, FrameTransforms, Quaternion, Vector3
 
         out = []
         for parent, child, T in transforms:
-            p = Pose.from_matrix(T)
+            p = T if isinstance(T, Pose) else Pose.from_matrix(T)
             x, y, z = (float(v) for v in p.position)
             qx, qy, qz, qw = (float(v) for v in p.quaternion)
             out.append(FrameTransform(timestamp=_ts(t_ns), parent_frame_id=parent, child_frame_id=child,

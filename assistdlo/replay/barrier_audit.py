@@ -35,30 +35,41 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from assistdlo.assist.barrier import Barrier, HeightFieldBarrier
+from assistdlo.assist.modes import Mode
+from assistdlo.assist.params import AssistConfig, SACBFParams
 from assistdlo.assist.safety import rope_usable
-from assistdlo.params import Params
+from assistdlo.replay.params import ReplayParams
 from assistdlo.types import ArmCommand, RopeState
 
-__all__ = ["CAUSES", "BarrierAudit", "CommandCheck", "cause_of", "invariance_tolerance", "summarise"]
+__all__ = ["CAUSES", "AuditConfig", "BarrierAudit", "CommandCheck", "cause_of", "invariance_tolerance",
+           "summarise"]
 
 #: causes in the order they are tested
 CAUSES = ("qp_clamped", "rope_lost", "handover", "input_stale", "workspace_clamped", "not_engaged",
           "engaged")
 
 
-def invariance_tolerance(params: Params) -> float:
+class AuditConfig(AssistConfig, Protocol):
+    """The sections :meth:`BarrierAudit.from_params` reads (the aggregate ``Params`` is one)."""
+
+    @property
+    def replay(self) -> ReplayParams: ...
+
+
+def invariance_tolerance(sa_cbf: SACBFParams, control_rate_hz: float) -> float:
     """The one-step invariance bound of SA-CBF's QP (metres), from the parameters.
 
-    ``beta H^3 dt + (zeta / (2 sigma^2)) 2 (v_max dt)^2`` with ``H = v_max dt (1 + 2 g_max)``
-    and ``g_max = (zeta / sigma) exp(-1/2)`` (tests/test_assist_properties.py derives it).
+    ``beta H^3 dt + (zeta / (2 sigma^2)) 2 (v_max dt)^2`` with ``H = v_max dt (1 + 2 g_max)``,
+    ``g_max = (zeta / sigma) exp(-1/2)`` and ``dt = 1 / control_rate_hz``
+    (tests/test_assist_properties.py derives it).
     """
-    c = params.sa_cbf
-    dt = 1.0 / params.control.control_rate_hz
+    c = sa_cbf
+    dt = 1.0 / control_rate_hz
     step = c.v_max_m_per_s * dt
     g_max = c.zeta_m / c.sigma_m * math.exp(-0.5)
     h_drop = step * (1.0 + 2.0 * g_max)
@@ -98,13 +109,24 @@ class BarrierAudit:
 
     Parameters
     ----------
-    params : Params
-        Uses ``sa_cbf`` and ``workspace`` (the barrier), ``control`` (rope timeout,
-        rate) and ``replay.engaged_gap_max_s`` (the longest interval one command counts for).
+    sa_cbf : SACBFParams
+        The barrier's parameters.
+    table_height_m, r_step_m : float
+        The barrier's table height and funnel step (``workspace``, ``intent``).
+    rope_timeout_s : float
+        A rope estimate older than this has no barrier (``control.rope_timeout_s``).
+    control_rate_hz : float
+        For the invariance tolerance (``control.control_rate_hz``).
+    engaged_gap_max_s : float
+        The longest interval one command counts for (``replay.engaged_gap_max_s``).
     """
 
-    def __init__(self, params: Params) -> None:
-        self.params = params
+    def __init__(self, sa_cbf: SACBFParams, *, table_height_m: float, r_step_m: float,
+                 rope_timeout_s: float, control_rate_hz: float, engaged_gap_max_s: float) -> None:
+        self.sa_cbf = sa_cbf
+        self.table_height_m, self.r_step_m = float(table_height_m), float(r_step_m)
+        self.rope_timeout_s, self.control_rate_hz = float(rope_timeout_s), float(control_rate_hz)
+        self.engaged_gap_max_s = float(engaged_gap_max_s)
         self.checks: list[CommandCheck] = []
         self._last_valid: dict[str, Barrier] = {}
         self._rope_key: tuple[Any, Any] | None = None
@@ -115,11 +137,20 @@ class BarrierAudit:
         key = (rope.coarse, rope.remembered)
         if self._rope_key is None or self._rope_key[0] is not key[0] or self._rope_key[1] is not key[1]:
             pts = rope.coarse if not len(rope.remembered) else np.concatenate([rope.coarse, rope.remembered])
-            self._rope_barrier = HeightFieldBarrier(pts, self.params, funnels="all")
+            self._rope_barrier = HeightFieldBarrier(pts, self.sa_cbf, table_height_m=self.table_height_m,
+                                                    r_step_m=self.r_step_m, funnels="all")
             self._rope_key = key
         return self._rope_barrier
 
-    def add(self, cmd: ArmCommand, rope: RopeState | None, mode: Any = None) -> CommandCheck:
+    @classmethod
+    def from_params(cls, params: AuditConfig) -> BarrierAudit:
+        """The audit of ``sa_cbf``, ``workspace``, ``intent``, ``control`` and ``replay``."""
+        return cls(params.sa_cbf, table_height_m=params.workspace.table_height_m,
+                   r_step_m=params.intent.r_step_m, rope_timeout_s=params.control.rope_timeout_s,
+                   control_rate_hz=params.control.control_rate_hz,
+                   engaged_gap_max_s=params.replay.engaged_gap_max_s)
+
+    def add(self, cmd: ArmCommand, rope: RopeState | None, mode: Mode | None = None) -> CommandCheck:
         """Check one command sent at ``cmd.stamp`` with the rope estimate of that step.
 
         Parameters
@@ -132,11 +163,11 @@ class BarrierAudit:
             own ``last_barrier`` (the QP's barrier), other steps against the rope's.
         """
         t = float(cmd.stamp)
-        own = getattr(mode, "last_barrier", None)
+        own = None if mode is None else mode.last_barrier
         # the QP ran at this step (its diagnostics carry the multiplier): its own barrier
         if own is not None and "mu" in cmd.diagnostics:
             barrier: Barrier | None = own
-        elif rope_usable(rope, t, self.params):
+        elif rope_usable(rope, t, self.rope_timeout_s):
             barrier = self._barrier_of_rope(rope)
         else:
             barrier = None
@@ -145,7 +176,7 @@ class BarrierAudit:
         last = self._last_valid.get(cmd.arm)
         x = cmd.pose.position
         check = CommandCheck(
-            t, cmd.arm, str(getattr(mode, "name", "")), cause_of(cmd.flags, cmd.engaged, barrier is not None),
+            t, cmd.arm, "" if mode is None else str(mode.name), cause_of(cmd.flags, cmd.engaged, barrier is not None),
             None if barrier is None else float(barrier.compute_barrier(x)),
             None if last is None else float(last.compute_barrier(x)))
         self.checks.append(check)
@@ -153,8 +184,8 @@ class BarrierAudit:
 
     def report(self, tolerance_m: float | None = None) -> dict[str, Any]:
         """:func:`summarise` of the checks so far (tolerance: :func:`invariance_tolerance`)."""
-        tol = invariance_tolerance(self.params) if tolerance_m is None else tolerance_m
-        return summarise(self.checks, tol, self.params.replay.engaged_gap_max_s)
+        tol = invariance_tolerance(self.sa_cbf, self.control_rate_hz) if tolerance_m is None else tolerance_m
+        return summarise(self.checks, tol, self.engaged_gap_max_s)
 
 
 def _durations(checks: list[CommandCheck], max_gap_s: float) -> list[float]:

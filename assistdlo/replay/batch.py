@@ -40,8 +40,11 @@ from typing import Any
 
 from assistdlo.errors import InputError
 from assistdlo.files import atomic_write_text
-from assistdlo.replay.perception_cache import content_sha256, digest, prompts_sha256
 from assistdlo.io.procs import folder_lock, is_temporary, remove_stale_temporaries, worker_init
+from assistdlo.io.topics import TopicMap, default_topic_map
+from assistdlo.io.trial import Manifest, ManifestRow
+from assistdlo.params import Params
+from assistdlo.replay.perception_cache import content_sha256, digest, prompts_sha256
 from assistdlo.replay.run import (
     default_prompts,
     output_name,
@@ -50,9 +53,6 @@ from assistdlo.replay.run import (
     replay_sweep,
     trial_name,
 )
-from assistdlo.io.topics import TopicMap, default_topic_map
-from assistdlo.io.trial import Manifest, ManifestRow
-from assistdlo.params import Params
 
 __all__ = [
     "INDEX_COLUMNS",

@@ -11,6 +11,8 @@ what was recorded. A replay (:mod:`assistdlo.replay.run`) records, per log,
   the (camera, stamp) pairs of the clouds it fused: coarse and fine points,
   sources, crossings and implausible cameras (its flags follow from those);
 * the log's time range and the number of image messages;
+* what the log's first pass found (:class:`~assistdlo.io.trial.Prepass`: mode
+  changes, trial metadata, its message count), so a hit reads no first pass;
 
 in one Parquet file (pyarrow, zstd) named by the SHA-256 of its key
 (:func:`cache_key`: the logs' content hashes, the perception, sim and TF
@@ -50,9 +52,10 @@ from typing import Any
 import numpy as np
 
 from assistdlo.files import atomic_path
+from assistdlo.io.trial import Prepass
 from assistdlo.params import Params
 from assistdlo.perception.fusion import RopeFusion
-from assistdlo.types import RopeState
+from assistdlo.types import Pose, RopeState
 
 __all__ = [
     "CACHE_FORMAT",
@@ -74,7 +77,7 @@ __all__ = [
 ]
 
 #: bumped when the file layout changes (part of the key)
-CACHE_FORMAT = 1
+CACHE_FORMAT = 2
 
 
 def cache_dir() -> Path:
@@ -222,6 +225,8 @@ class FrameRecord:
         The observation's rope points, task frame, metres.
     crossings : tuple of Crossing
     implausible : bool
+    pose_world_camera : Pose, optional
+        ``T_world_camera`` as a pose (:func:`load_record` converts every frame in one call).
     """
 
     after: int
@@ -233,6 +238,7 @@ class FrameRecord:
     points_world: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     crossings: tuple = ()
     implausible: bool = False
+    pose_world_camera: Pose | None = None
 
 
 @dataclass
@@ -247,6 +253,8 @@ class PerceptionRecord:
     image_messages: int = 0
     #: what the image topics' audits found: ``{"stamps": {topic: counts}, "corrupt": {topic: n}}``
     audit: dict[str, Any] = field(default_factory=dict)
+    #: the log's first pass (mode changes, metadata, message count)
+    prepass: Prepass | None = None
 
 
 def _crossings_json(crossings: Sequence[Any]) -> list[list[Any]]:
@@ -385,7 +393,8 @@ def save_record(record: PerceptionRecord, folder: str | Path | None = None) -> P
         ("fine", f64s), ("implausible_cameras", pa.list_(pa.string())),
     ], metadata={"assistdlo": json.dumps({
         "key": record.key, "t_first": record.t_first, "t_last": record.t_last,
-        "image_messages": record.image_messages, "audit": record.audit})})
+        "image_messages": record.image_messages, "audit": record.audit,
+        "prepass": None if record.prepass is None else record.prepass.to_json()})})
     columns = {k: (_float_lists(v) if k in _FLOAT_LISTS else pa.array(v, type=schema.field(k).type))
                for k, v in rows.items()}
     table = pa.Table.from_arrays(list(columns.values()), schema=schema)
@@ -429,6 +438,22 @@ def prune_cache(folder: str | Path | None, max_bytes: float, keep: Path | None =
     return removed
 
 
+def _poses(Ts: list[np.ndarray]) -> list[Pose]:
+    """``Pose.from_matrix`` of each (4, 4) transform, the rotations converted in one scipy call.
+
+    scipy converts a stack matrix by matrix with the same arithmetic, so each pose is
+    bit-identical to its own ``Pose.from_matrix`` (a test checks it); one call instead of
+    one per frame is what a cached replay's camera transforms cost.
+    """
+    if not Ts:
+        return []
+    from scipy.spatial.transform import Rotation
+
+    stack = np.stack(Ts)  # (F, 4, 4)
+    quats = Rotation.from_matrix(stack[:, :3, :3]).as_quat()  # (F, 4) xyzw
+    return [Pose(T[:3, 3], q) for T, q in zip(stack, quats, strict=True)]
+
+
 def load_record(key: dict[str, Any], folder: str | Path | None = None) -> PerceptionRecord | None:
     """The cached record of ``key``, or None (absent, unreadable, or another key)."""
     path = cache_path(key, folder)
@@ -447,17 +472,20 @@ def load_record(key: dict[str, Any], folder: str | Path | None = None) -> Percep
         cols = {k: table.column(k).to_pylist() for k in table.column_names if k not in _FLOAT_LISTS}
         T_rows, points, fines = (_rows_of(table.column(k), w) for k, w in
                                  (("T_world_camera", 4), ("points", 3), ("fine", 3)))
+        prepass = None if meta.get("prepass") is None else Prepass.from_json(meta["prepass"])
     except (OSError, KeyError, ValueError, TypeError, pa.ArrowException):
         return None  # a damaged or foreign file is a miss; the replay rewrites it
     rec = PerceptionRecord(key, t_first=meta["t_first"], t_last=meta["t_last"],
-                           image_messages=int(meta["image_messages"]), audit=dict(meta.get("audit") or {}))
+                           image_messages=int(meta["image_messages"]), audit=dict(meta.get("audit") or {}),
+                           prepass=prepass)
+    poses = _poses([T for T, kind in zip(T_rows, cols["kind"], strict=True) if kind == "frame"])
     for i, kind in enumerate(cols["kind"]):
         pts = points[i]
         if kind == "frame":
             rec.frames.append(FrameRecord(
                 int(cols["after"][i]), cols["t"][i], cols["camera"][i], cols["stamp"][i], T_rows[i],
                 bool(cols["perceived"][i]), pts, _crossings_from(json.loads(cols["crossings"][i])),
-                bool(cols["implausible"][i])))
+                bool(cols["implausible"][i]), poses[len(rec.frames)]))
         else:
             skey = tuple((c, float(s), int(n)) for c, s, n in json.loads(cols["state_key"][i]))
             fine = fines[i]

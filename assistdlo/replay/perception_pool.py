@@ -32,8 +32,8 @@ from collections.abc import Iterable, Iterator
 from typing import Any
 
 from assistdlo.errors import InputError
-from assistdlo.replay.perception_cache import Perceived
 from assistdlo.params import Params
+from assistdlo.replay.perception_cache import Perceived
 
 __all__ = ["PerceptionPool", "perceived_events", "shared_pool"]
 

@@ -1,6 +1,6 @@
 """Where a replay's observations come from: this process, the worker pool, or the perception cache.
 
-:meth:`PerceptionSource.open` picks one for a trial and yields the trial's
+:meth:`PerceptionSource.lookup` picks one for a trial and yields the trial's
 events with each perceived frame's result (:class:`~assistdlo.replay.perception_cache.Perceived`):
 
 * **cache hit** (``cache='use'`` and a valid entry): only the non-image topics
@@ -26,6 +26,12 @@ from typing import Any
 import numpy as np
 
 from assistdlo.errors import AssistDLOError
+from assistdlo.io.readers import detect_format
+from assistdlo.io.topics import default_topic_map
+from assistdlo.io.trial import Event, Prepass, TrialLog
+from assistdlo.params import Params
+from assistdlo.perception.fusion import RopeFusion
+from assistdlo.perception.pipeline import RopeEstimator
 from assistdlo.replay.perception_cache import (
     CachedFusion,
     FrameRecord,
@@ -39,11 +45,7 @@ from assistdlo.replay.perception_cache import (
     prune_cache,
     save_record,
 )
-from assistdlo.io.topics import default_topic_map
-from assistdlo.io.trial import Event, TrialLog
-from assistdlo.params import Params
-from assistdlo.perception.fusion import RopeFusion
-from assistdlo.perception.pipeline import RopeEstimator
+from assistdlo.types import Pose
 
 __all__ = ["PerceptionSource"]
 
@@ -74,13 +76,13 @@ class PerceptionSource:
         return self.estimator.fusion
 
     @classmethod
-    def open(cls, log: TrialLog, paths: list[Path], params: Params, opts: Any, cameras: list[str],
-             segmenters: Callable[[], dict | None]) -> PerceptionSource:
-        """Choose the source for one trial (``opts``: the replay's options).
+    def lookup(cls, paths: list[Path], params: Params, opts: Any) -> PerceptionSource:
+        """Choose the source for one trial before its logs are read (``opts``: the replay's options).
 
-        ``segmenters()`` builds the prompted segmenters (called only when frames are perceived).
+        On a cache hit the source holds the record, and :attr:`prepass` what the
+        log's first pass would find; :meth:`start` then builds the estimator.
         """
-        src = cls(params, None, cameras)
+        src = cls(params, None, [])
         info = src.cache_info
         info["mode"] = opts.cache
         reason = None
@@ -89,6 +91,8 @@ class PerceptionSource:
         elif opts.images:
             reason = "--images writes the colour frames, so they are read and decoded"
         if opts.cache != "off" and reason is None:
+            for p in paths:  # a missing or unreadable log is its reader's error, not the hash's
+                detect_format(p)
             key0 = opts.keys[0] or {}
             shas = ([key0["input_sha256"]] if len(paths) == 1 and key0.get("input_sha256")
                     else [content_sha256(p) for p in paths])
@@ -98,8 +102,6 @@ class PerceptionSource:
             rec = load_record(key, src.folder) if opts.cache == "use" else None
             if rec is not None:
                 src.record = rec
-                src.estimator = RopeEstimator(params, cameras=cameras)  # its pipelines never run
-                src.estimator.fusion = CachedFusion(params, rec.states)
                 info.update(used=True, state="hit")
                 return src
             src.recording = PerceptionRecord(key)
@@ -108,17 +110,31 @@ class PerceptionSource:
             info.update(state="off", reason=reason)
         else:
             info["state"] = "off"
+        return src
+
+    @property
+    def prepass(self) -> Prepass | None:
+        """The log's first-pass findings from a cache hit (give them to the :class:`TrialLog`)."""
+        return None if self.record is None else self.record.prepass
+
+    def start(self, cameras: list[str], segmenters: Callable[[], dict | None], workers: int = 1) -> None:
+        """Build the estimator for ``cameras``; ``segmenters()`` is called only when frames are perceived."""
+        params = self.params
+        self.cameras = cameras
+        if self.record is not None:
+            self.estimator = RopeEstimator(params, cameras=cameras)  # its pipelines never run
+            self.estimator.fusion = CachedFusion(params, self.record.states)
+            return
         segs = segmenters()
-        src.estimator = RopeEstimator(params, cameras=cameras, segmenters=segs)
-        if src.recording is not None:
-            src.estimator.fusion = RecordingFusion(params)
-        if opts.perception_workers > 1:
+        self.estimator = RopeEstimator(params, cameras=cameras, segmenters=segs)
+        if self.recording is not None:
+            self.estimator.fusion = RecordingFusion(params)
+        if workers > 1:
             from assistdlo.replay.perception_pool import shared_pool
 
-            src.pool = shared_pool(opts.perception_workers)
-            src.pool.start_trial(params, cameras, segs)
-            src.workers = opts.perception_workers
-        return src
+            self.pool = shared_pool(workers)
+            self.pool.start_trial(params, cameras, segs)
+            self.workers = workers
 
     # ------------------------------------------------------------------ events
     def events(self, log: TrialLog) -> Iterator[tuple[Event, Perceived | None]]:
@@ -177,6 +193,13 @@ class PerceptionSource:
             raise_if_strict(log.stamps.problems() + ([f"{n} corrupt image message(s)"] if n else []),
                             True, log.name)
 
+    @staticmethod
+    def camera_pose(frame: Any) -> np.ndarray | Pose:
+        """``T_world_camera`` of a frame event's value: the cache's pose, else the (4, 4) matrix."""
+        if isinstance(frame, FrameRecord) and frame.pose_world_camera is not None:
+            return frame.pose_world_camera
+        return frame.T_world_camera
+
     def rgb(self, frame: Any) -> np.ndarray:
         """The colour image of a frame event's value (decoded here for an encoded frame)."""
         rgb = frame.rgb
@@ -206,6 +229,7 @@ class PerceptionSource:
         rec.audit = {"stamps": {t: c for t, c in log.stamps.report().items() if t in images},
                      "corrupt": dict(log.corrupt.by_topic)}
         rec.states = dict(self.fusion.recorded)
+        rec.prepass = log.prepass()
         try:
             path = save_record(rec, self.folder)
             self.cache_info["written"] = True

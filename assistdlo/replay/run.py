@@ -49,19 +49,20 @@ from typing import Any
 
 import numpy as np
 
+from assistdlo.assist.arbitration import REASONS
 from assistdlo.assist.live_params import apply_param_event
-from assistdlo.loop import AssistLoop
 from assistdlo.assist.modes import ALL_MODES, MODES
 from assistdlo.errors import InputError, MissingTopicError, format_choices
 from assistdlo.files import atomic_path
-from assistdlo.replay.barrier_audit import BarrierAudit
 from assistdlo.io.foxglove_out import ReplayMcapWriter
+from assistdlo.io.topics import TopicMap
+from assistdlo.io.trial import OUTCOME_COLUMNS, TrialLog, meta_topic
+from assistdlo.loop import AssistLoop
+from assistdlo.params import Params, load_params
+from assistdlo.replay.barrier_audit import BarrierAudit
 from assistdlo.replay.perception_cache import Perceived
 from assistdlo.replay.perception_source import PerceptionSource
 from assistdlo.replay.summary import ReplayStats
-from assistdlo.io.topics import TopicMap
-from assistdlo.io.trial import OUTCOME_COLUMNS, TrialLog, meta_topic
-from assistdlo.params import Params, load_params
 from assistdlo.types import ArmInput, Pose
 
 __all__ = ["CACHE_MODES", "REPLAY_MODES", "SWEEP_ALL", "TrialOutputs", "barrier_mesh", "load_segmenters",
@@ -442,22 +443,25 @@ def _mode_context(log: TrialLog, mode: str, meta: dict[str, Any], opts: _Options
 
 def _replay(paths: list[Path], tmp_mcaps: list[Path], outs: list[TrialOutputs], names: list[str],
             params: Params, opts: _Options) -> list[tuple[dict[str, Any], dict[str, Any]]]:
-    with TrialLog(paths, params, opts.topic_map, verify=opts.verify, strict=opts.strict) as log, contextlib.ExitStack() as writers:
+    # a cache hit knows what the log's first pass finds: the log then reads no first pass
+    source = PerceptionSource.lookup(paths, params, opts)
+    with TrialLog(paths, params, opts.topic_map, verify=opts.verify, strict=opts.strict,
+                  prepass=source.prepass) as log, contextlib.ExitStack() as writers:
         tm = log.tm
         meta, sources = _trial_meta(log, opts)
         contexts = [_mode_context(log, m, meta, opts) for m in opts.modes]
         cameras = [c for c in log.cameras if c in _WRIST] or list(log.cameras)
         # the prompt model is built only when frames are perceived (not on a cache hit)
-        source = PerceptionSource.open(log, paths, params, opts, cameras,
-                                       lambda: load_segmenters(opts.prompts, cameras, params))
+        source.start(cameras, lambda: load_segmenters(opts.prompts, cameras, params), opts.perception_workers)
         estimator = source.estimator  # one rope estimate for every mode
         runs = []
         for mode, tmp, ctx in zip(opts.modes, tmp_mcaps, contexts, strict=True):
             loop = AssistLoop(params, ctx[0][0][1] if mode == "recorded" else mode, estimator=estimator)
             stats = ReplayStats(params)
             stats.modes = list(log.modes)
-            out = writers.enter_context(ReplayMcapWriter(tmp, tm.world_frame, atomic=False))
-            runs.append(_ModeRun(mode, loop, stats, out, BarrierAudit(params)))
+            out = writers.enter_context(ReplayMcapWriter(tmp, tm.world_frame, atomic=False,
+                                                         reason_names=REASONS))
+            runs.append(_ModeRun(mode, loop, stats, out, BarrierAudit.from_params(params)))
         label = names[0] if len(names) == 1 else f"{trial_name(paths[0])} x {len(names)} modes"
         with _progress(opts.progress, label, log.counts) as advance:
             _run(log, runs, source, params, opts.images, advance)
@@ -591,7 +595,7 @@ def _run(log: TrialLog, runs: list[_ModeRun], source: PerceptionSource, params: 
                 for r in runs:
                     r.stats.frame(src, processed=False)
                 continue
-            T = ev.value.T_world_camera
+            T = source.camera_pose(ev.value)
             for r in runs:
                 r.stats.frame(src, processed=True)
                 r.out.transforms(_ns(ev.stamp), [(tm.world_frame, tm.cameras[src].frame, T)])
