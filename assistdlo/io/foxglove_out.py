@@ -14,6 +14,7 @@ topic                     schema                  content
 ``/assist/<arm>/command`` foxglove.PoseInFrame    commanded end-effector pose
 ``/assist/<arm>/human``   foxglove.PoseInFrame    the operator's input pose
 ``/tf``                   foxglove.FrameTransforms camera poses at each image stamp
+``/camera/<c>/image``     foxglove.CompressedImage the perceived colour frames (``--images``)
 ========================  ======================  ===========================================
 
 The file is written to a temporary sibling and renamed on a clean exit. The
@@ -321,6 +322,11 @@ class ReplayMcapWriter:
                                         id="barrier", triangles=[tri]))
         self._log("/assist/scene", "SceneUpdate", SceneUpdate(deletions=deletions, entities=entities),
                   t_ns)
+
+    def compressed_image(self, t_ns: int, topic: str, frame_id: str, data: bytes, fmt: str = "jpeg") -> None:
+        """An encoded image (``data`` in ``fmt``: ``jpeg``, ``png``) as ``foxglove.CompressedImage``."""
+        msg = _fm().CompressedImage(timestamp=_ts(t_ns), frame_id=frame_id, data=data, format=fmt)
+        self._log(topic, "CompressedImage", msg, t_ns)
 
     def transforms(self, t_ns: int, transforms: list[tuple[str, str, np.ndarray | Pose]]) -> None:
         """``(parent, child, T_parent_child)`` list as ``foxglove.FrameTransforms``.

@@ -43,14 +43,11 @@ import json
 import os
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from assistdlo.assist.arbitration import REASONS
-from assistdlo.assist.live_params import apply_param_event
 from assistdlo.assist.modes import ALL_MODES, MODES
 from assistdlo.errors import InputError, MissingTopicError, format_choices
 from assistdlo.files import atomic_path
@@ -60,10 +57,9 @@ from assistdlo.io.trial import OUTCOME_COLUMNS, TrialLog, meta_topic
 from assistdlo.loop import AssistLoop
 from assistdlo.params import Params, load_params
 from assistdlo.replay.barrier_audit import BarrierAudit
-from assistdlo.replay.perception_cache import Perceived
 from assistdlo.replay.perception_source import PerceptionSource
+from assistdlo.replay.session import ModeRun, ReplaySession, barrier_mesh
 from assistdlo.replay.summary import ReplayStats
-from assistdlo.types import ArmInput, Pose
 
 __all__ = ["CACHE_MODES", "REPLAY_MODES", "SWEEP_ALL", "TrialOutputs", "barrier_mesh", "load_segmenters",
            "output_name", "output_paths", "parse_modes", "replay_sweep", "replay_trial", "trial_name"]
@@ -122,38 +118,6 @@ def default_prompts(path: str | Path) -> Path | None:
     p = Path(path)
     cand = p.parent / f"{trial_name(p)}.prompts.json"
     return cand if cand.exists() else None
-
-
-def barrier_mesh(barrier: Any, points: np.ndarray, params: Params) -> tuple[np.ndarray, np.ndarray]:
-    """Triangle mesh of the barrier surface ``h = 0``, i.e. ``z = z_b(x, y) + eps``.
-
-    Parameters
-    ----------
-    barrier : HeightFieldBarrier
-    points : ndarray, shape (N, 3)
-        Rope points; the grid covers their xy box plus ``replay.barrier_mesh_margin_m``.
-
-    Returns
-    -------
-    vertices : ndarray, shape (V, 3)
-    triangles : ndarray, shape (F, 3) int
-    """
-    rp = params.replay
-    lo = points[:, :2].min(axis=0) - rp.barrier_mesh_margin_m
-    hi = points[:, :2].max(axis=0) + rp.barrier_mesh_margin_m
-    nx, ny = (np.ceil((hi - lo) / rp.barrier_mesh_step_m).astype(int) + 1).tolist()
-    gx, gy = np.meshgrid(np.linspace(lo[0], hi[0], nx), np.linspace(lo[1], hi[1], ny))  # (ny, nx)
-    xy = np.column_stack([gx.ravel(), gy.ravel()])
-    z = barrier.surface(xy) + barrier.eps
-    vertices = np.column_stack([xy, z])
-    idx = np.arange(nx * ny).reshape(ny, nx)
-    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
-    triangles = np.concatenate([np.column_stack([a, b, d]), np.column_stack([a, d, c])])
-    return vertices, triangles
-
-
-def _ns(t: float) -> int:
-    return round(t * 1e9)
 
 
 def _params_digest(params: Params) -> str:
@@ -389,26 +353,6 @@ def _missing_streams(log: TrialLog, mode: str, override: bool) -> list[str]:
     return out
 
 
-@dataclass
-class _ModeRun:
-    """One mode's assistance, statistics and MCAP within a (sweep) replay."""
-
-    mode: str
-    loop: AssistLoop
-    stats: ReplayStats
-    out: ReplayMcapWriter
-    barrier: BarrierAudit
-    commanded: dict[str, Pose] = field(default_factory=dict)
-    targets: dict[str, Pose | None] = field(default_factory=dict)
-    last_scene: float = -np.inf
-    last_mesh: float = -np.inf
-    mesh_version: int = 0
-
-    @property
-    def recorded(self) -> bool:
-        return self.mode == "recorded"
-
-
 def _mode_context(log: TrialLog, mode: str, meta: dict[str, Any], opts: _Options
                   ) -> tuple[list[tuple[float, str]], str | None, bool | None, list[str], Any]:
     """A mode's recorded-mode list, recorded mode, counterfactual flag, warnings and outcome override."""
@@ -461,10 +405,10 @@ def _replay(paths: list[Path], tmp_mcaps: list[Path], outs: list[TrialOutputs], 
             stats.modes = list(log.modes)
             out = writers.enter_context(ReplayMcapWriter(tmp, tm.world_frame, atomic=False,
                                                          reason_names=REASONS))
-            runs.append(_ModeRun(mode, loop, stats, out, BarrierAudit.from_params(params)))
+            runs.append(ModeRun(mode, loop, stats, out, BarrierAudit.from_params(params)))
         label = names[0] if len(names) == 1 else f"{trial_name(paths[0])} x {len(names)} modes"
         with _progress(opts.progress, label, log.counts) as advance:
-            _run(log, runs, source, params, opts.images, advance)
+            ReplaySession(log, runs, source, params.replay, opts.images).run(source.events(log), advance)
         t_first, t_last = source.time_range(log)
         messages_read = source.messages_read(log)
         source.finish(log)
@@ -544,118 +488,3 @@ def _progress(show: bool, name: str, total: int):
                   transient=True) as bar:
         task = bar.add_task(f"replay {name}", total=total if total > 0 else None)
         yield lambda n: bar.update(task, completed=n)
-
-
-def _jpeg(rgb: np.ndarray, quality: int) -> bytes:
-    import cv2
-
-    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR),
-                           [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
-    if not ok:  # pragma: no cover - OpenCV encodes any uint8 RGB image
-        raise InputError("cannot encode a colour frame as JPEG")
-    return buf.tobytes()
-
-
-def _image_message(camera: str, frame_id: str, stamp: float, rgb: np.ndarray, quality: int) -> Any:
-    """A colour frame as ``foxglove.CompressedImage`` (JPEG)."""
-    from foxglove.messages import CompressedImage, Timestamp
-
-    t = _ns(stamp)
-    return CompressedImage(timestamp=Timestamp(t // 1_000_000_000, t % 1_000_000_000),
-                           frame_id=frame_id, data=_jpeg(rgb, quality), format="jpeg")
-
-
-def _run(log: TrialLog, runs: list[_ModeRun], source: PerceptionSource, params: Params,
-         images: bool = False, advance: Any = lambda n: None) -> None:
-    """The event loop of :func:`replay_sweep`: perception once, every mode's assistance (writes the MCAPs)."""
-    tm = log.tm
-    deferred = log.has_perception_done
-    pending: dict[tuple[str, float], Perceived] = {}
-    robot_rec: dict[str, Pose] = {}
-    grip_cmd: dict[str, bool] = {}
-    grip_state: dict[str, bool] = {}
-    has_cmd = {a: tm.arms[a].gripper_cmd in log.topics for a in log.arms}
-    scene_dt = 1.0 / params.replay.scene_rate_hz
-    mesh_dt = 1.0 / params.replay.barrier_mesh_rate_hz
-    fusion = source.fusion
-    cameras = runs[0].loop.cameras
-
-    def observe(obs: Perceived, t: float) -> None:
-        obs.add_to(fusion)  # one fusion for every mode
-        for r in runs:
-            r.loop.observations += 1
-            r.stats.observation(len(obs.points_world), obs.timings_s)
-            r.out.rope(_ns(t), r.loop.rope_state(t))
-
-    for ev, result in source.events(log):
-        advance(log.messages_read)
-        kind, src = ev.kind, ev.source
-        if kind == "frame":
-            if src not in cameras:
-                for r in runs:
-                    r.stats.frame(src, processed=False)
-                continue
-            T = source.camera_pose(ev.value)
-            for r in runs:
-                r.stats.frame(src, processed=True)
-                r.out.transforms(_ns(ev.stamp), [(tm.world_frame, tm.cameras[src].frame, T)])
-            if images:
-                msg = _image_message(src, tm.cameras[src].frame, ev.stamp, source.rgb(ev.value),
-                                     params.replay.images_jpeg_quality)
-                for r in runs:
-                    r.out._log(f"/camera/{src}/image", "CompressedImage", msg, _ns(ev.stamp))
-            obs = result
-            if deferred:
-                pending[(src, round(ev.stamp, 6))] = obs
-            else:
-                observe(obs, ev.stamp)
-        elif kind == "perception_done":
-            obs = pending.pop((src, round(ev.stamp, 6)), None)
-            if obs is not None:
-                observe(obs, ev.t)
-        elif kind == "human":
-            arm = src
-            closed = grip_cmd.get(arm, False) if has_cmd[arm] else grip_state.get(arm, False)
-            for r in runs:
-                robot = robot_rec.get(arm) if r.recorded else r.commanded.get(arm, robot_rec.get(arm))
-                inp = ArmInput(ev.stamp, arm, ev.value, robot if robot is not None else ev.value, closed)
-                t0 = time.perf_counter()
-                cmd = r.loop.on_arm_input(inp)
-                r.stats.timings["assist.step"].append(time.perf_counter() - t0)
-                r.commanded[arm] = cmd.pose
-                r.stats.command(cmd)
-                r.barrier.add(cmd, r.loop.rope_state(ev.stamp), r.loop.assist.arms[arm])
-                r.out.command(_ns(ev.stamp), cmd, ev.value)
-                r.targets[arm] = cmd.target
-                if ev.stamp - r.last_scene >= scene_dt:
-                    _scene(r, ev.stamp, params, mesh_dt)
-        elif kind == "robot":
-            robot_rec[src] = ev.value
-        elif kind in ("gripper_cmd", "gripper_state"):
-            (grip_cmd if kind == "gripper_cmd" else grip_state)[src] = ev.value
-            for r in runs:
-                r.stats.gripper(src, "command" if kind == "gripper_cmd" else "state", ev.t, ev.value)
-        elif kind == "mode":
-            for r in runs:
-                if r.recorded:
-                    r.loop.set_mode(ev.value)
-        elif kind == "trial":
-            for r in runs:
-                # a live parameter change (issue 20) applies from this stamp on; not a trial event
-                if not apply_param_event(r.loop, ev.value):
-                    r.stats.events.append((ev.t, ev.value))
-
-
-def _scene(r: _ModeRun, stamp: float, params: Params, mesh_dt: float) -> None:
-    """The mode's ghosts and, when the rope changed, its barrier surface on ``/assist/scene``."""
-    r.last_scene = stamp
-    mesh = None
-    loop = r.loop
-    barrier = next((b for a in sorted(loop.assist.arms)
-                    if (b := getattr(loop.assist.arms[a], "last_barrier", None)) is not None), None)
-    rope = loop.rope_state(stamp)
-    if (barrier is not None and loop.observations != r.mesh_version
-            and len(rope.coarse) and stamp - r.last_mesh >= mesh_dt):
-        mesh = barrier_mesh(barrier, rope.coarse, params)
-        r.mesh_version, r.last_mesh = loop.observations, stamp
-    r.out.scene(_ns(stamp), dict(r.targets), mesh)
