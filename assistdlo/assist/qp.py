@@ -85,8 +85,8 @@ class Constraint(NamedTuple):
 class QP:
     """The SA-CBF QP: ``min ||v - v_des||^2`` s.t. ``a.v >= b`` and ``|v|_inf <= v_max``.
 
-    Held as the Python floats that define it (what :class:`ExactSolver` works
-    on); the standard form ``min 1/2 v'Pv + q'v  s.t.  G v <= h,  lb <= v <= ub``
+    Held as the numbers that define it (what :class:`ExactSolver` works on,
+    Python floats on the control path); the standard form ``min 1/2 v'Pv + q'v  s.t.  G v <= h,  lb <= v <= ub``
     (P = I, q = -v_des, G = -a, h = -b, lb = -ub = -v_max) is built on request by
     :attr:`objective`, :attr:`constraint` and :attr:`P` ... :attr:`ub`, for
     generic solvers (OSQP) and for inspection. Problems are immutable.
@@ -106,11 +106,12 @@ class QP:
     __slots__ = ("a", "b", "v_des_m_per_s", "v_max_m_per_s")
 
     def __init__(self, a, b: float, v_des_m_per_s, v_max_m_per_s: float) -> None:
-        self.a: tuple[float, float, float] = (float(a[0]), float(a[1]), float(a[2]))
-        self.b = float(b)
-        self.v_des_m_per_s: tuple[float, float, float] = (
-            float(v_des_m_per_s[0]), float(v_des_m_per_s[1]), float(v_des_m_per_s[2]))
-        self.v_max_m_per_s = float(v_max_m_per_s)
+        a0, a1, a2 = a  # a sequence of exactly 3 numbers (an array's become numpy floats: same arithmetic)
+        d0, d1, d2 = v_des_m_per_s
+        self.a: tuple[float, float, float] = (a0, a1, a2)
+        self.b = b
+        self.v_des_m_per_s: tuple[float, float, float] = (d0, d1, d2)
+        self.v_max_m_per_s = v_max_m_per_s
 
     def __repr__(self) -> str:
         return f"QP(a={self.a}, b={self.b}, v_des_m_per_s={self.v_des_m_per_s}, v_max_m_per_s={self.v_max_m_per_s})"
@@ -199,7 +200,7 @@ class Solution:
 
     __slots__ = ("_duals", "clamped", "info", "multiplier", "problem", "solve_time_s", "solver", "v")
 
-    def __init__(self, problem: QP, v: tuple[float, float, float], multiplier: float, clamped: bool, *,
+    def __init__(self, problem: QP, v: tuple[float, float, float], multiplier: float, clamped: bool,
                  solver: str, solve_time_s: float, info: dict | None = None,
                  duals: np.ndarray | None = None) -> None:
         self.problem = problem
@@ -317,13 +318,13 @@ class ExactSolver(QPSolver):
         c2 = lo if d2 < lo else hi if d2 > hi else d2
         g0 = a0 * c0 + a1 * c1 + a2 * c2
         if g0 >= b:
-            return Solution(qp, (c0, c1, c2), 0.0, False, solver="exact", solve_time_s=time.perf_counter() - t0)
+            return Solution(qp, (c0, c1, c2), 0.0, False, "exact", time.perf_counter() - t0)
         sup = v_max * (abs(a0) + abs(a1) + abs(a2))
         clamped = sup < b
         if clamped:  # infeasible: the same problem with the largest reachable right-hand side
             b = (1.0 - self.rel_tol) * sup
             if g0 >= b:
-                return Solution(qp, (c0, c1, c2), 0.0, True, solver="exact", solve_time_s=time.perf_counter() - t0)
+                return Solution(qp, (c0, c1, c2), 0.0, True, "exact", time.perf_counter() - t0)
         bps = []
         if a0 != 0.0:
             for bound in (lo, hi):
@@ -343,7 +344,7 @@ class ExactSolver(QPSolver):
         if not bps:
             # only denormal components of a are left to move (their breakpoints overflow):
             # nothing reachable improves a.v, so keep the clipped v_des
-            return Solution(qp, (c0, c1, c2), 0.0, True, solver="exact", solve_time_s=time.perf_counter() - t0)
+            return Solution(qp, (c0, c1, c2), 0.0, True, "exact", time.perf_counter() - t0)
         bps.sort()
         m_prev, g_prev = 0.0, g0
         mu = bps[-1]
@@ -363,7 +364,7 @@ class ExactSolver(QPSolver):
              lo if x1 < lo else hi if x1 > hi else x1,
              lo if x2 < lo else hi if x2 > hi else x2)
         # not reached: b = sup lost to rounding, all of a saturated
-        return Solution(qp, v, mu, clamped or not reached, solver="exact", solve_time_s=time.perf_counter() - t0)
+        return Solution(qp, v, mu, clamped or not reached, "exact", time.perf_counter() - t0)
 
 
 class OSQPSolver(QPSolver):
@@ -438,12 +439,12 @@ class OSQPSolver(QPSolver):
         if status != "solved" or x is None or not np.all(np.isfinite(x)):
             # primal infeasible: the relaxed problem's closed-form answer (module docstring)
             sol = self._exact.solve(qp)
-            return Solution(qp, sol.v, sol.multiplier, sol.clamped, solver=self.name,
-                            solve_time_s=time.perf_counter() - t0, info={"status": status, "fallback": True})
+            return Solution(qp, sol.v, sol.multiplier, sol.clamped, self.name, time.perf_counter() - t0,
+                            info={"status": status, "fallback": True})
         y = np.asarray(res.y, dtype=np.float64)
         mu = max(0.0, -float(y[0]))
         v = np.clip(x, qp.lb, qp.ub).tolist()  # OSQP's box residual is within eps; keep the box exact
-        return Solution(qp, (v[0], v[1], v[2]), mu, False, solver=self.name, solve_time_s=dt,
+        return Solution(qp, (v[0], v[1], v[2]), mu, False, self.name, dt,
                         info={"status": status, "iterations": float(res.info.iter)}, duals=-y[1:4])
 
 
