@@ -66,7 +66,7 @@ async def _receive_one(url: str, topic: str, timeout_s: float) -> tuple[dict, by
 @pytest.mark.slow
 def test_client_receives_the_fine_rope_cloud_of_a_sim_session():
     params = load_params(overrides={"online": {"sim_width_px": 320, "sim_height_px": 180}})
-    server = LiveServer(params, port=0)
+    server = LiveServer.from_params(params, port=0)
     assert server.host == "127.0.0.1" and server.port > 0
     got: dict = {}
 
@@ -102,8 +102,8 @@ def test_client_receives_the_fine_rope_cloud_of_a_sim_session():
 def test_server_binds_loopback_by_default_and_rejects_bad_ports():
     params = load_params()
     with pytest.raises(InputError, match=r"port must be in 0\.\.65535"):
-        LiveServer(params, port=70000)
-    server = LiveServer(params, port=0)
+        LiveServer.from_params(params, port=70000)
+    server = LiveServer.from_params(params, port=0)
     try:
         assert server.url.startswith("ws://127.0.0.1:")
     finally:
@@ -116,13 +116,13 @@ def test_non_loopback_host_prints_one_warning_line(capfd):
     from assistdlo.online.live import is_loopback
 
     params = load_params()
-    server = LiveServer(params, port=0)
+    server = LiveServer.from_params(params, port=0)
     try:
         assert not server.exposed
     finally:
         server.close()
     assert capfd.readouterr().err == ""
-    server = LiveServer(params, host="0.0.0.0", port=0)
+    server = LiveServer.from_params(params, host="0.0.0.0", port=0)
     try:
         assert server.exposed
     finally:
@@ -139,7 +139,7 @@ def test_a_rope_wholly_out_of_view_still_shows_its_remembered_points():
     from assistdlo.types import RopeState
 
     params = load_params()
-    server = LiveServer(params, port=0)
+    server = LiveServer.from_params(params, port=0)
     remembered = np.array([[0.4, 0.0, 0.01], [0.41, 0.0, 0.01], [0.42, 0.0, 0.01]])
     rope = RopeState(stamp=1.0, coarse=np.zeros((0, 3)), fine=np.zeros((0, 3)),
                      remembered=remembered, remembered_age_s=np.array([0.5, 1.0, 2.0]))

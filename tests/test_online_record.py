@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 
 from assistdlo.errors import InputError
-from assistdlo.replay.run import replay_trial
 from assistdlo.io.trial import TrialLog
 from assistdlo.online.record import format_of
 from assistdlo.online.session import run_sim_session
 from assistdlo.params import load_params
+from assistdlo.replay.run import replay_trial
 
 OVERRIDES = {"online": {"sim_width_px": 320, "sim_height_px": 180,
                         "sim_gripper_start_height_m": 0.25, "operator_speed_m_per_s": 0.15}}

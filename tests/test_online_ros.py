@@ -89,8 +89,8 @@ json.dump(got, open(sys.argv[1], "w"))
 
 @pytest.mark.slow
 def test_ros_node_commands_match_replay_of_what_it_consumed(ros_master, tmp_path):
-    from assistdlo.replay.run import replay_trial
     from assistdlo.params import load_params
+    from assistdlo.replay.run import replay_trial
     from tests.test_online_record import _replayed_commands
 
     start = ros_master.start

@@ -104,7 +104,7 @@ def test_sa_cbf_never_commands_through_the_barrier(sessions, params):
         for cmd in entry["cmds"].values():
             if "h" not in cmd.diagnostics or cmd.target is None or cmd.gripper_closed:
                 continue
-            barrier = HeightFieldBarrier(rope.coarse, params, target=cmd.target.position)
+            barrier = HeightFieldBarrier.from_params(rope.coarse, params, target=cmd.target.position)
             # h of the robot before the step (reported) and of the commanded pose
             h_before = cmd.diagnostics["h"]
             h_cmd = float(barrier.compute_barrier(cmd.pose.position))
@@ -266,8 +266,8 @@ def test_render_process_delivers_the_in_process_quantised_frame(params):
 def test_a_recorded_session_carries_its_trial_into_the_table(params, tmp_path):
     """Metadata on /trial/meta, `start` at the first tick, the operator's judged success."""
     from assistdlo.analysis.trialtable import build_trial_table
-    from assistdlo.replay.run import replay_trial
     from assistdlo.online.trial import TrialEvents
+    from assistdlo.replay.run import replay_trial
 
     trial = TrialEvents({"participant": "P09", "expertise": "expert", "rope": "Blue", "mode": "pt",
                          "trial": 2})

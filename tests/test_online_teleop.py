@@ -49,11 +49,11 @@ def params():
 
 def test_twist_moves_the_driven_hand_at_the_commanded_speed_for_the_timeout(params):
     clock = _Clock()
-    tp = Teleop(params, clock)
+    tp = Teleop.from_params(params, clock)
     before = _run(tp, clock, 0.2)  # silent: hold at the measured pose, 90 Hz, both arms
     assert len(before) == 2 * 19  # stamps 0 .. 0.2 s at 1/90 s
     assert all(np.allclose(s.pose.position, _state(s.arm).pose.position, atol=0) for s in before)
-    tp.twist([0.05, 0.0, 0.0])  # at 0.2 s; holds for teleop_twist_timeout_s (0.25 s)
+    tp.twist([0.05, 0.0, 0.0])  # at 0.2 s; holds for teleop.twist_timeout_s (0.25 s)
     after = _run(tp, clock, 1.0)
     left = [s for s in after if s.arm == "left"]
     moved = left[-1].pose.position - START.position
@@ -70,7 +70,7 @@ def test_twist_moves_the_driven_hand_at_the_commanded_speed_for_the_timeout(para
 
 def test_speeds_clamp_to_v_max_and_goals_outside_the_workspace_are_clamped_and_flagged(params):
     clock = _Clock()
-    tp = Teleop(params, clock)
+    tp = Teleop.from_params(params, clock)
     _run(tp, clock, 0.05)
     tp.twist([5.0, -5.0, float("nan")])  # per axis to v_max = 0.2 m/s; NaN -> 0
     s = _run(tp, clock, 0.15)
@@ -88,31 +88,31 @@ def test_speeds_clamp_to_v_max_and_goals_outside_the_workspace_are_clamped_and_f
 
 def test_joy_sticks_move_and_buttons_toggle_gripper_and_switch_arm(params):
     clock = _Clock()
-    tp = Teleop(params, clock)
+    tp = Teleop.from_params(params, clock)
     _run(tp, clock, 0.05)
-    on = params.online
+    on = params.teleop
     buttons = [0] * 8
-    buttons[on.teleop_joy_button_gripper] = 1
+    buttons[on.joy_button_gripper] = 1
     tp.joy([0.0] * 6, buttons)
     s = _run(tp, clock, 0.1)
     assert s[-1].arm == "right" and s[-2].arm == "left" and s[-2].gripper is True
     tp.joy([0.0] * 6, buttons)  # still held: no second toggle
     assert _run(tp, clock, 0.15)[-2].gripper is True
     arm_press = [0] * 8
-    arm_press[on.teleop_joy_button_arm] = 1
+    arm_press[on.joy_button_arm] = 1
     tp.joy([0.0] * 6, arm_press)
     assert tp.arm == "right"
     axes = [0.0] * 6
-    axes[on.teleop_joy_axis_z] = 1.0  # right stick up: the right hand rises
+    axes[on.joy_axis_z] = 1.0  # right stick up: the right hand rises
     tp.joy(axes, [0] * 8)
     s = _run(tp, clock, 0.3)
     right = [x for x in s if x.arm == "right"]
-    assert right[-1].pose.position[2] > 0.3 + 0.5 * on.teleop_joy_speed_m_per_s * 0.1
+    assert right[-1].pose.position[2] > 0.3 + 0.5 * on.joy_speed_m_per_s * 0.1
 
 
 def test_deadman_and_emergency_stop_stop_the_samples(params):
     clock = _Clock()
-    tp = Teleop(params, clock, deadman=True)
+    tp = Teleop.from_params(params, clock, deadman=True)
     assert _run(tp, clock, 0.3) == []  # no keep-alive: no input counts (the runner's watchdog holds)
     alive = _run(tp, clock, 1.0, feed=lambda t: tp.keep_alive() if round(t * 100) % 5 == 0 else None)
     assert len(alive) >= 2 * 50  # keep-alive at 20 Hz >= 10 Hz: flows from the second one (0.4 s)
@@ -153,7 +153,7 @@ def test_keyboard_keys_over_a_pty_drive_the_hand_and_call_actions(params):
     import time
 
     clock = _Clock()
-    tp = Teleop(params, clock)
+    tp = Teleop.from_params(params, clock)
     calls = []
     master, slave = os.openpty()
     stream = os.fdopen(slave, "rb", buffering=0)
@@ -181,7 +181,7 @@ def test_the_shipped_foxglove_layout_is_the_generated_one(params):
     from assistdlo.online.teleop_layout import GOAL_TOPIC, teleop_layout
 
     shipped = json.loads((Path(__file__).parents[1] / "data/foxglove/teleop-layout.json").read_text())
-    assert shipped == json.loads(teleop_layout(params).to_json())
+    assert shipped == json.loads(teleop_layout(params.teleop.cmd_vel_topic).to_json())
     text = json.dumps(shipped)
     assert '"topic": "/cmd_vel"' in text and GOAL_TOPIC in text and '"serviceName": "mark_success"' in text
 
@@ -191,9 +191,9 @@ def test_goals_and_bad_messages_from_a_client_are_bounded_and_reported(params):
 
     from assistdlo.online.foxglove_input import TeleopServer
 
-    server = TeleopServer(params, port=0)
+    server = TeleopServer.from_params(params, port=0)
     try:
-        tp = Teleop(params, _Clock())
+        tp = Teleop.from_params(params, _Clock())
         server.attach(None, tp)
         server.advertised(1, 5, "/teleop/goal", "geometry_msgs/msg/PointStamped", "json")
         server.message(1, 5, json.dumps({"header": {"frame_id": "world"},
@@ -237,10 +237,10 @@ def test_services_stop_reset_and_switch_mode_at_the_next_tick(params):
     from assistdlo.online.teleop import TeleopRobot
 
     sim = SimRobot(params, cameras=())
-    tp = Teleop(params, sim.now)
+    tp = Teleop.from_params(params, sim.now)
     robot = TeleopRobot(sim, tp)
     runner = Runner(robot, params, "pt", core=make_core(params, "pt"))
-    server = TeleopServer(params, port=0)
+    server = TeleopServer.from_params(params, port=0)
     try:
         server.attach(runner, tp)
         for k in range(5):
@@ -250,7 +250,7 @@ def test_services_stop_reset_and_switch_mode_at_the_next_tick(params):
         sim.sim.data.qpos[robot._rope0["qpos_index"][:3]] += 0.05  # disturb the rope's root
         assert server.call("reset_rope")[0] and server.call("emergency_stop")[0]
         buttons = [0] * 8
-        buttons[params.online.teleop_joy_button_mode] = 1
+        buttons[params.teleop.joy_button_mode] = 1
         tp.joy([0.0] * 6, buttons)  # Y: next mode
         for k in range(5, 30):
             out = runner.tick(k / 100)
@@ -271,14 +271,14 @@ def test_services_stop_reset_and_switch_mode_at_the_next_tick(params):
 
 def test_a_gamepad_at_rest_does_not_cancel_the_teleop_panel(params):
     clock = _Clock()
-    tp = Teleop(params, clock)
+    tp = Teleop.from_params(params, clock)
     _run(tp, clock, 0.05)
     tp.twist([0.1, 0.0, 0.0])
     tp.joy([0.0] * 6, [0] * 8)  # a Joystick panel publishing its idle sticks
     s = _run(tp, clock, 0.2)
     assert s[-2].pose.position[0] > START.position[0] + 0.01
     axes = [0.0] * 6
-    axes[params.online.teleop_joy_axis_y] = -1.0  # stick right: the gamepad drives now
+    axes[params.teleop.joy_axis_y] = -1.0  # stick right: the gamepad drives now
     tp.joy(axes, [0] * 8)
     tp.joy([0.0] * 6, [0] * 8)  # ... and its release stops the hand
     x = tp.hand("left").position.copy()

@@ -108,15 +108,15 @@ async def _drive(url: str, sent: dict) -> None:
 
 @pytest.mark.slow
 def test_a_person_drives_the_sim_from_foxglove_and_the_session_replays(tmp_path):
-    from assistdlo.replay.run import replay_trial
     from assistdlo.io.trial import TrialLog
     from assistdlo.online.session import run_sim_session
+    from assistdlo.replay.run import replay_trial
     from tests.test_online_record import _replayed_commands
 
     params = load_params(overrides={"online": {"sim_width_px": 160, "sim_height_px": 90}})
-    server = TeleopServer(params, port=0)
+    server = TeleopServer.from_params(params, port=0)
     assert server.control and server.host == "127.0.0.1"
-    teleop = Teleop(params, clock=lambda: 0.0)
+    teleop = Teleop.from_params(params, clock=lambda: 0.0)
     ticks: list[tuple[float, float, np.ndarray, bool, str]] = []
     started = threading.Event()
     sent: dict = {}
@@ -161,7 +161,7 @@ def test_a_person_drives_the_sim_from_foxglove_and_the_session_replays(tmp_path)
     assert len(before) > 20 and np.max(np.abs(before - before[0])) == 0.0  # still before the input
     settled = x[(wall > last + 0.4) & (wall < sent["params_at"])]
     moved = settled[-1] - before[0]
-    expected = V_X * (last - first + params.online.teleop_twist_timeout_s)
+    expected = V_X * (last - first + params.teleop.twist_timeout_s)
     print(f"\ncommanded +x {moved[0] * 1000:.2f} mm, expected {expected * 1000:.2f} mm "
           f"({100 * (moved[0] / expected - 1):+.1f} %)")
     assert moved[0] == pytest.approx(expected, rel=0.10) and moved[0] > 0
@@ -218,9 +218,9 @@ def test_a_non_loopback_host_refuses_client_publishing_unless_allowed(capfd):
     from assistdlo.cli import main
 
     params = load_params()
-    server = TeleopServer(params, host="0.0.0.0", port=0)
+    server = TeleopServer.from_params(params, host="0.0.0.0", port=0)
     try:
-        teleop = Teleop(params, clock=lambda: 0.0)
+        teleop = Teleop.from_params(params, clock=lambda: 0.0)
         server.attach(None, teleop)
         caps = asyncio.run(_capabilities(f"ws://127.0.0.1:{server.port}", publish=True))
         assert not server.control
@@ -229,7 +229,7 @@ def test_a_non_loopback_host_refuses_client_publishing_unless_allowed(capfd):
     finally:
         server.close()
     capfd.readouterr()
-    allowed = TeleopServer(params, host="0.0.0.0", port=0, allow_remote_control=True)
+    allowed = TeleopServer.from_params(params, host="0.0.0.0", port=0, allow_remote_control=True)
     try:
         caps = asyncio.run(_capabilities(f"ws://127.0.0.1:{allowed.port}", publish=False))
         assert "clientPublish" in caps
@@ -248,7 +248,7 @@ import websockets
 from assistdlo.online.foxglove_input import TeleopServer
 from assistdlo.params import load_params
 cert, key = sys.argv[1], sys.argv[2]
-server = TeleopServer(load_params(), port=0, tls_cert=open(cert, "rb").read(), tls_key=open(key, "rb").read())
+server = TeleopServer.from_params(load_params(), port=0, tls_cert=open(cert, "rb").read(), tls_key=open(key, "rb").read())
 ctx = ssl.create_default_context(cafile=cert)
 ctx.check_hostname = False
 async def info():

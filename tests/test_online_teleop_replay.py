@@ -25,13 +25,13 @@ def test_apply_param_event_rebuilds_the_modes_with_the_new_value():
 
 @pytest.mark.slow
 def test_a_mid_run_blend_change_replays_to_the_same_commands(tmp_path):
-    from assistdlo.replay.run import replay_trial
     from assistdlo.online.session import run_sim_session
+    from assistdlo.replay.run import replay_trial
     from tests.test_online_record import _replayed_commands
 
     params = load_params(overrides=OVERRIDES)
     path = tmp_path / "live.mcap"
-    teleop = Teleop(params, clock=lambda: 0.0)
+    teleop = Teleop.from_params(params, clock=lambda: 0.0)
 
     def changes(runner, t, _cmds):
         if abs(t - 0.8) < 1e-9:

@@ -30,7 +30,7 @@ print("published", flush=True)
 def test_outcome_topic_becomes_trial_events(ros_master, tmp_path):
     from assistdlo.io.readers import open_log
 
-    (tmp_path / "p.toml").write_text("[online]\nros_wait_for_input_s = 0.0\n")
+    (tmp_path / "p.toml").write_text("[ros]\nwait_for_input_s = 0.0\n")
     start = ros_master.start
     record = tmp_path / "n.bag"
     node = start([sys.executable, "-m", "assistdlo.cli", "online", "--ros", "--duration", "6",

@@ -6,7 +6,7 @@ the controls (foxglove-sdk's public server API: ``Capability.ClientPublish``,
 ``Parameters``, ``Services`` and a ``ServerListener``):
 
 * **client publishing** (JSON encoding): ``geometry_msgs/Twist`` on
-  ``online.teleop_cmd_vel_topic`` (``/cmd_vel``, the Teleop panel's default),
+  ``teleop.cmd_vel_topic`` (``/cmd_vel``, the Teleop panel's default),
   ``sensor_msgs/Joy`` (Joystick panel, any topic), ``geometry_msgs/PoseStamped``
   / ``PointStamped`` (the 3D panel's publish tool, frame ``world``) and any
   message on ``/teleop/keepalive`` (the ``--ros`` dead-man);
@@ -34,13 +34,19 @@ import json
 import math
 import sys
 import threading
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from assistdlo.assist.live_params import current_values
 from assistdlo.errors import ConfigError, InputError
 from assistdlo.online.live import LiveServer, is_loopback
+from assistdlo.online.params import LiveParams
 from assistdlo.online.teleop_actions import ACTIONS, session_action
 from assistdlo.params import Params
+from assistdlo.replay.params import ReplayParams
+from assistdlo.types import ArmCommand, Pose, RopeState
+
+if TYPE_CHECKING:
+    from assistdlo.assist.barrier import HeightFieldBarrier
 
 __all__ = ["KEEPALIVE_TOPIC", "SERVICES", "TeleopServer"]
 
@@ -72,28 +78,28 @@ class TeleopServer(LiveServer):
 
     Parameters
     ----------
-    params : Params
-    host, port
+    live, replay, host, port
         As :class:`~assistdlo.online.live.LiveServer`.
+    cmd_vel_topic : str
+        Twist topic (``teleop.cmd_vel_topic``).
     allow_remote_control : bool
         Enable control on a non-loopback ``host`` (the protocol has no authentication).
     tls_cert, tls_key : bytes, optional
         PEM certificate and key: serve ``wss://``.
-    cmd_vel_topic : str, optional
-        Twist topic (default ``online.teleop_cmd_vel_topic``).
     """
 
-    def __init__(self, params: Params, host: str | None = None, port: int | None = None, *,
+    def __init__(self, live: LiveParams, replay: ReplayParams, cmd_vel_topic: str,
+                 host: str | None = None, port: int | None = None, *,
                  allow_remote_control: bool = False, tls_cert: bytes | None = None,
-                 tls_key: bytes | None = None, cmd_vel_topic: str | None = None) -> None:
+                 tls_key: bytes | None = None) -> None:
         if (tls_cert is None) != (tls_key is None):
             raise InputError("TLS needs both a certificate and a key (--tls-cert and --tls-key)")
         import foxglove
         from foxglove.websocket import Capability
 
-        exposed = not is_loopback(params.online.foxglove_host if host is None else host)
+        exposed = not is_loopback(live.host if host is None else host)
         self.control = not exposed or bool(allow_remote_control)
-        self.cmd_vel_topic = cmd_vel_topic or params.online.teleop_cmd_vel_topic
+        self.cmd_vel_topic = cmd_vel_topic
         self.tls = tls_cert is not None
         self.runner: Any = None
         self.teleop: Any = None
@@ -107,7 +113,7 @@ class TeleopServer(LiveServer):
         options = {"capabilities": caps, "server_listener": _Listener(self), "supported_encodings": ["json"],
                    "services": self._services() if self.control else None,
                    "tls_cert": tls_cert, "tls_key": tls_key}
-        super().__init__(params, host=host, port=port, server_options=options)
+        super().__init__(live, replay, host=host, port=port, server_options=options)
         self._teleop_status = foxglove.Channel("/teleop/status", message_encoding="json", context=self._ctx)
         self._last_teleop_status = -math.inf
         if self.exposed and self.control:
@@ -116,6 +122,13 @@ class TeleopServer(LiveServer):
                   "can drive the robot" + ("" if self.tls else " (and traffic is unencrypted: "
                                            "--tls-cert/--tls-key serve wss://)"),
                   file=sys.stderr, flush=True)
+
+    @classmethod
+    def from_params(cls, params: Params, host: str | None = None, port: int | None = None, *,
+                    cmd_vel_topic: str | None = None, **kwargs: Any) -> TeleopServer:
+        """The server configured by ``[live]``, ``[replay]`` and ``[teleop]`` (``cmd_vel_topic`` overrides it)."""
+        topic = params.teleop.cmd_vel_topic if cmd_vel_topic is None else cmd_vel_topic
+        return cls(params.live, params.replay, topic, host, port, **kwargs)
 
     @property
     def url(self) -> str:
@@ -283,11 +296,12 @@ class TeleopServer(LiveServer):
             self._count("ignored")
 
     # ------------------------------------------------------------------ publishing
-    def update(self, t: float, rope: Any, commands: dict, humans: dict, mode: str, rope_stale: bool,
-               barrier: Any = None) -> None:
+    def update(self, t: float, rope: RopeState | None, commands: dict[str, ArmCommand],
+               humans: dict[str, Pose], mode: str, rope_stale: bool,
+               barrier: HeightFieldBarrier | None = None) -> None:
         super().update(t, rope, commands, humans, mode, rope_stale, barrier=barrier)
         tp = self.teleop
-        if tp is None or t - self._last_teleop_status < 1.0 / self.params.online.live_pose_rate_hz:
+        if tp is None or t - self._last_teleop_status < 1.0 / self.live.pose_rate_hz:
             return
         self._last_teleop_status = t
         grippers = {a: c.gripper_closed for a, c in sorted(commands.items())}

@@ -1,8 +1,8 @@
 """``--input keyboard``: drive the hands from a terminal (no Foxglove, no VR).
 
 Keys (:data:`MOVE_KEYS`, :data:`ACTION_KEYS`; the terminal's key repeat keeps
-a held key moving the hand at ``online.teleop_keyboard_speed_m_per_s``; each
-press moves it for ``online.teleop_twist_timeout_s``, the hand then holds)::
+a held key moving the hand at ``teleop.keyboard_speed_m_per_s``; each
+press moves it for ``teleop.twist_timeout_s``, the hand then holds)::
 
     i / k   hand +x / -x (away from / towards the operator)
     j / l   hand +y / -y (left / right)
@@ -71,7 +71,7 @@ class KeyboardTeleop(TerminalKeys):
         super().__init__(None, stream, poll_s)
         self.teleop = teleop
         self.call = call
-        self.speed = teleop.params.online.teleop_keyboard_speed_m_per_s
+        self.speed = teleop.config.keyboard_speed_m_per_s
         #: keys handled (for tests and the session summary)
         self.keys = 0
 
@@ -80,7 +80,7 @@ class KeyboardTeleop(TerminalKeys):
         tp = self.teleop
         if ch in MOVE_KEYS:
             x, y, z, yaw = MOVE_KEYS[ch]
-            k = self.speed / tp.params.online.teleop_speed_scale
+            k = self.speed / tp.config.speed_scale
             tp.twist([x * k, y * k, z * k], yaw)
         elif ch in ACTION_KEYS:
             action = ACTION_KEYS[ch]

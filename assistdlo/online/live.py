@@ -22,7 +22,7 @@ and ``docs/drive-it-yourself.md``.
 
 Publishing is rate-limited so the 100 Hz control thread only pays for it a
 few times per second: rope clouds when a new perception result arrived, poses
-at ``online.live_pose_rate_hz``, the scene at ``replay.scene_rate_hz`` and the
+at ``live.pose_rate_hz``, the scene at ``replay.scene_rate_hz`` and the
 barrier mesh at ``replay.barrier_mesh_rate_hz``.
 """
 
@@ -31,14 +31,20 @@ from __future__ import annotations
 import ipaddress
 import json
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from assistdlo.assist.arbitration import REASONS
 from assistdlo.errors import BackendUnavailable, InputError
 from assistdlo.io.foxglove_out import ReplayMcapWriter, _ts
+from assistdlo.online.params import LiveParams
 from assistdlo.params import Params
+from assistdlo.replay.params import ReplayParams
 from assistdlo.types import ArmCommand, CameraFrame, Pose, RopeState
+
+if TYPE_CHECKING:
+    from assistdlo.assist.barrier import HeightFieldBarrier
 
 __all__ = ["LiveServer", "is_loopback"]
 
@@ -63,27 +69,31 @@ class LiveServer(ReplayMcapWriter):
 
     Parameters
     ----------
-    params : Params
+    live : LiveParams
+        Bind address, port and pose rate (``[live]``).
+    replay : ReplayParams
+        Scene and barrier-mesh rates and the mesh grid (``[replay]``, as replay's MCAP).
     host : str, optional
-        Bind address (default ``params.online.foxglove_host``, loopback).
+        Bind address (default ``live.host``, loopback).
     port : int, optional
-        TCP port (default ``params.online.foxglove_port``; 0 picks a free one).
+        TCP port (default ``live.port``; 0 picks a free one).
     world_frame : str
     server_options : dict, optional
         Further ``foxglove.start_server`` keywords (capabilities, a server
         listener, services, TLS): :class:`~assistdlo.online.foxglove_input.TeleopServer`.
     """
 
-    def __init__(self, params: Params, host: str | None = None, port: int | None = None,
-                 world_frame: str = "world", server_options: dict[str, Any] | None = None) -> None:
-        super().__init__("/dev/null", world_frame)
+    def __init__(self, live: LiveParams, replay: ReplayParams, host: str | None = None,
+                 port: int | None = None, world_frame: str = "world",
+                 server_options: dict[str, Any] | None = None) -> None:
+        super().__init__("/dev/null", world_frame, reason_names=REASONS)
         try:
             import foxglove
         except ImportError as err:  # pragma: no cover - a dependency
             raise BackendUnavailable("the live view needs foxglove-sdk: pip install foxglove-sdk") from err
-        self.params = params
-        host = params.online.foxglove_host if host is None else host
-        port = params.online.foxglove_port if port is None else int(port)
+        self.live, self.replay = live, replay
+        host = live.host if host is None else host
+        port = live.port if port is None else int(port)
         if not 0 <= port <= 65535:
             raise InputError(f"port must be in 0..65535, got {port}")
         self._ctx = foxglove.Context()
@@ -105,6 +115,12 @@ class LiveServer(ReplayMcapWriter):
         self._last_remembered = -np.inf
         self._last_pose = self._last_scene = self._last_mesh = -np.inf
         self._mesh_version: Any = None
+
+    @classmethod
+    def from_params(cls, params: Params, host: str | None = None, port: int | None = None,
+                    **kwargs: Any) -> LiveServer:
+        """The live view configured by ``[live]`` and ``[replay]``."""
+        return cls(params.live, params.replay, host, port, **kwargs)
 
     @property
     def url(self) -> str:
@@ -131,17 +147,18 @@ class LiveServer(ReplayMcapWriter):
         self.transforms(t_ns, [(self.world_frame, frame_id, frame.T_world_camera)])
 
     def update(self, t: float, rope: RopeState | None, commands: dict[str, ArmCommand],
-               humans: dict[str, Pose], mode: str, rope_stale: bool, barrier: Any = None) -> None:
+               humans: dict[str, Pose], mode: str, rope_stale: bool,
+               barrier: HeightFieldBarrier | None = None) -> None:
         """Publish what changed at control time ``t`` (called every tick)."""
         t_ns = _ns(t)
         fresh = rope is not None and not rope.is_empty and rope.stamp != self._last_rope_stamp
         # a rope wholly out of view still shows what memory keeps of it (/rope/remembered)
         held = (rope is not None and rope.is_empty and len(rope.remembered) > 0
-                and t - self._last_remembered >= 1.0 / self.params.online.live_pose_rate_hz)
+                and t - self._last_remembered >= 1.0 / self.live.pose_rate_hz)
         if fresh or held:
             self._last_rope_stamp, self._last_remembered = rope.stamp, t
             self.rope(t_ns, rope)
-        if t - self._last_pose >= 1.0 / self.params.online.live_pose_rate_hz:
+        if t - self._last_pose >= 1.0 / self.live.pose_rate_hz:
             self._last_pose = t
             for arm in sorted(commands):
                 cmd = commands[arm]
@@ -150,15 +167,15 @@ class LiveServer(ReplayMcapWriter):
             age = None if rope is None or rope.is_empty else round(float(rope.age(t)), 3)
             self._status.log(json.dumps({"t": t, "mode": mode, "rope_stale": bool(rope_stale),
                                          "rope_age_s": age, "flags": flags}).encode(), log_time=t_ns)
-        if t - self._last_scene >= 1.0 / self.params.replay.scene_rate_hz:
+        if t - self._last_scene >= 1.0 / self.replay.scene_rate_hz:
             self._last_scene = t
             mesh = None
             if (barrier is not None and rope is not None and len(rope.coarse)
-                    and t - self._last_mesh >= 1.0 / self.params.replay.barrier_mesh_rate_hz
+                    and t - self._last_mesh >= 1.0 / self.replay.barrier_mesh_rate_hz
                     and rope.stamp != self._mesh_version):
                 from assistdlo.replay.run import barrier_mesh
 
-                mesh = barrier_mesh(barrier, rope.coarse, self.params)
+                mesh = barrier_mesh(barrier, rope.coarse, self.replay)
                 self._last_mesh, self._mesh_version = t, rope.stamp
             if mesh is not None or barrier is None:
                 self.scene(t_ns, {a: c.target for a, c in commands.items()}, mesh)

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 from assistdlo.paramspec import P
 
-__all__ = ["OnlineParams"]
+__all__ = ["MOVED", "LiveParams", "OnlineParams", "RecordingParams", "RosParams", "TeleopParams"]
 
 
 @dataclass(frozen=True)
@@ -275,3 +275,139 @@ class OnlineParams:
     teleop_keyboard_speed_m_per_s: float = P(
         0.05, "m/s", "ours", "--input keyboard: hand speed while a movement key repeats", gt=0,
     )
+
+
+@dataclass(frozen=True)
+class LiveParams:
+    """The Foxglove live view of a running session (``assistdlo online --live``)."""
+
+    host: str = P("127.0.0.1", "-", "ours", "bind address of the live Foxglove server")
+    port: int = P(8765, "-", "ours", "port of the live Foxglove server (Foxglove's default)", ge=0, le=65535)
+    pose_rate_hz: float = P(
+        30.0, "Hz", "ours", "live Foxglove view: commanded/human poses and status per second",
+        gt=0,
+    )
+
+
+@dataclass(frozen=True)
+class RecordingParams:
+    """Session recording (bag or MCAP with the replay topic map)."""
+
+    session_dir: str = P(
+        "sessions", "-", "ours",
+        "`assistdlo online` records every session here (relative to the working directory) "
+        "unless --record names a file or --no-record is given, so no session is lost",
+    )
+    session_format: str = P(
+        "mcap", "-", "ours", "log format of those automatic recordings (the replay topic map)",
+        choices=("mcap", "bag"),
+    )
+    flush_s: float = P(
+        0.5, "s", "ours",
+        "an MCAP recording ends a chunk and hands it to the OS at least this often, so a killed "
+        "session loses at most this much (plus the queue); 5 Hz of small chunks costs little",
+        gt=0, le=60,
+    )
+
+
+@dataclass(frozen=True)
+class RosParams:
+    """The ROS 1 robot backend (``assistdlo online --ros``)."""
+
+    frame_wait_s: float = P(
+        0.5, "s", "ours",
+        "ROS node: a colour image waits this long for its depth partner and camera transform",
+        ge=0,
+    )
+    wait_for_input_s: float = P(
+        10.0, "s", "ours", "ROS node: wait this long for the first human input before starting",
+        ge=0,
+    )
+    master_timeout_s: float = P(
+        3.0, "s", "ours",
+        "ROS node: the master at ROS_MASTER_URI must answer within this long, or the node stops "
+        "with an error instead of rospy waiting for it forever (a loopback master answers in ms)",
+        gt=0,
+    )
+
+
+@dataclass(frozen=True)
+class TeleopParams:
+    """A person's input: Foxglove Teleop/Joystick/3D panels, gamepad, keyboard."""
+
+    cmd_vel_topic: str = P(
+        "/cmd_vel", "-", "ours", "Foxglove teleop: geometry_msgs/Twist topic (the Teleop panel's default)",
+    )
+    speed_scale: float = P(
+        1.0, "-", "ours",
+        "Foxglove teleop: hand velocity = scale x Twist linear (m/s); every axis is then clamped to "
+        "sa_cbf.v_max_m_per_s",
+        gt=0,
+    )
+    twist_timeout_s: float = P(
+        0.25, "s", "ours",
+        "Foxglove teleop: a Twist moves the hand until the next one or this long after it arrived "
+        "(a silent input holds the hand; set the Teleop panel's publish rate above 1 / this)",
+        gt=0,
+    )
+    joy_speed_m_per_s: float = P(
+        0.1, "m/s", "ours", "Foxglove teleop: hand speed per axis at full gamepad stick deflection", gt=0,
+    )
+    yaw_rate_rad_s: float = P(
+        0.5, "rad/s", "ours", "Foxglove teleop: hand yaw rate at full stick / Twist angular.z = 1", gt=0,
+    )
+    hover_m: float = P(
+        0.05, "m", "ours",
+        "Foxglove teleop: a PoseStamped/PointStamped from the 3D panel moves the hand this far above "
+        "the point (at v_max)",
+        ge=0,
+    )
+    joy_axis_x: int = P(1, "-", "ours", "sensor_msgs/Joy axis of hand +x (left stick up, ROS joy sign)", ge=0)
+    joy_axis_y: int = P(0, "-", "ours", "Joy axis of hand +y (left stick left)", ge=0)
+    joy_axis_z: int = P(3, "-", "ours", "Joy axis of hand +z (right stick up)", ge=0)
+    joy_axis_yaw: int = P(2, "-", "ours", "Joy axis of hand yaw (right stick left = +yaw)", ge=0)
+    joy_button_gripper: int = P(0, "-", "ours", "Joy button toggling the gripper (A)", ge=0)
+    joy_button_arm: int = P(1, "-", "ours", "Joy button switching the driven arm (B)", ge=0)
+    joy_button_mode: int = P(3, "-", "ours", "Joy button cycling the assistance mode (Y)", ge=0)
+    joy_button_deadman: int = P(
+        4, "-", "ours", "Joy button held as the dead-man switch with --ros (LB)", ge=0,
+    )
+    deadman_rate_hz: float = P(
+        10.0, "Hz", "ours",
+        "with --ros, Foxglove input counts only while a held dead-man button or a keep-alive "
+        "(/teleop/keepalive) arrives at least this often; otherwise the arms hold",
+        gt=0,
+    )
+    keyboard_speed_m_per_s: float = P(
+        0.05, "m/s", "ours", "--input keyboard: hand speed while a movement key repeats", gt=0,
+    )
+
+
+#: fields that left ``[online]``: ``{("online", old name): (section, new name)}``
+MOVED: dict[tuple[str, str], tuple[str, str]] = {
+    ("online", "foxglove_host"): ("live", "host"),
+    ("online", "foxglove_port"): ("live", "port"),
+    ("online", "live_pose_rate_hz"): ("live", "pose_rate_hz"),
+    ("online", "session_dir"): ("recording", "session_dir"),
+    ("online", "session_format"): ("recording", "session_format"),
+    ("online", "record_flush_s"): ("recording", "flush_s"),
+    ("online", "ros_frame_wait_s"): ("ros", "frame_wait_s"),
+    ("online", "ros_wait_for_input_s"): ("ros", "wait_for_input_s"),
+    ("online", "ros_master_timeout_s"): ("ros", "master_timeout_s"),
+    ("online", "teleop_cmd_vel_topic"): ("teleop", "cmd_vel_topic"),
+    ("online", "teleop_speed_scale"): ("teleop", "speed_scale"),
+    ("online", "teleop_twist_timeout_s"): ("teleop", "twist_timeout_s"),
+    ("online", "teleop_joy_speed_m_per_s"): ("teleop", "joy_speed_m_per_s"),
+    ("online", "teleop_yaw_rate_rad_s"): ("teleop", "yaw_rate_rad_s"),
+    ("online", "teleop_hover_m"): ("teleop", "hover_m"),
+    ("online", "teleop_joy_axis_x"): ("teleop", "joy_axis_x"),
+    ("online", "teleop_joy_axis_y"): ("teleop", "joy_axis_y"),
+    ("online", "teleop_joy_axis_z"): ("teleop", "joy_axis_z"),
+    ("online", "teleop_joy_axis_yaw"): ("teleop", "joy_axis_yaw"),
+    ("online", "teleop_joy_button_gripper"): ("teleop", "joy_button_gripper"),
+    ("online", "teleop_joy_button_arm"): ("teleop", "joy_button_arm"),
+    ("online", "teleop_joy_button_mode"): ("teleop", "joy_button_mode"),
+    ("online", "teleop_joy_button_deadman"): ("teleop", "joy_button_deadman"),
+    ("online", "teleop_deadman_rate_hz"): ("teleop", "deadman_rate_hz"),
+    ("online", "teleop_keyboard_speed_m_per_s"): ("teleop", "keyboard_speed_m_per_s"),
+}

@@ -27,7 +27,7 @@ Messages are serialised on a background thread. Kill safety (MCAP, the
 default session format; docs/reliability.md): the log is written under the
 final name plus ``.partial`` (:func:`partial_path`), the prompts are written
 when the session starts, and the thread ends a chunk and hands it to the OS at
-least every ``online.record_flush_s`` (0.5 s). A SIGKILLed session therefore
+least every ``recording.flush_s`` (0.5 s). A SIGKILLed session therefore
 leaves ``S.mcap.partial`` with every message up to the last flush, which
 ``assistdlo recover S.mcap.partial --out S.mcap`` (or replay itself) reads.
 :meth:`close` finishes the file (summary, indexes), fsyncs it and renames it
@@ -57,6 +57,7 @@ from assistdlo.io.messages import MessageFactory, to_ns
 from assistdlo.io.topics import TopicMap, default_topic_map
 from assistdlo.io.writers import McapRosWriter, open_writer, ros_version_of
 from assistdlo.online.interface import HumanInput, RobotState
+from assistdlo.online.params import RecordingParams
 from assistdlo.types import ArmCommand, CameraFrame
 
 __all__ = ["PARTIAL_SUFFIX", "SessionRecorder", "final_path", "format_of", "partial_path",
@@ -161,18 +162,16 @@ class SessionRecorder:
         leaves nothing behind.
     flush_s : float, optional
         MCAP: end a chunk and hand it to the OS at least this often (s; default
-        ``online.record_flush_s``); what a SIGKILL can lose at most, plus the queue.
+        ``recording.flush_s``); what a SIGKILL can lose at most, plus the queue.
     """
 
     def __init__(self, path: str | Path, topic_map: TopicMap | None = None,
                  depth_scale_m: float = 0.001,
                  prompts: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
                  flush_s: float | None = None) -> None:
-        from assistdlo.params import OnlineParams
-
         self.path = final_path(path)
         self.fmt = format_of(self.path)
-        self.flush_s = float(OnlineParams().record_flush_s if flush_s is None else flush_s)
+        self.flush_s = float(RecordingParams().flush_s if flush_s is None else flush_s)
         if not self.flush_s > 0:
             raise InputError(f"flush_s must be a number of seconds > 0, got {flush_s!r}")
         self.tm = topic_map or default_topic_map()

@@ -40,6 +40,7 @@ from assistdlo.io import decode as D
 from assistdlo.io.tf import TFBuffer
 from assistdlo.io.topics import TopicMap, load_topic_map
 from assistdlo.online.interface import HumanInput, Recorder, RobotInterface, RobotState
+from assistdlo.online.params import RosParams
 from assistdlo.params import Params
 from assistdlo.types import ARMS, ArmCommand, CameraFrame
 
@@ -81,7 +82,7 @@ def check_master(timeout_s: float, uri: str | None = None) -> str:
     Parameters
     ----------
     timeout_s : float
-        Seconds (``params.online.ros_master_timeout_s``).
+        Seconds (``ros.master_timeout_s``).
     uri : str, optional
         Default: ``ROS_MASTER_URI`` as rospy reads it (``__master:=`` argument,
         environment, then ``http://localhost:11311/``).
@@ -112,7 +113,12 @@ class Ros1Robot(RobotInterface):
 
     Parameters
     ----------
-    params : Params
+    ros : RosParams
+        Master timeout and how long a colour image waits for its depth partner (``[ros]``).
+    tf_max_gap_s : float
+        Camera poses interpolate between TF samples at most this far apart (``replay.tf_max_gap_s``).
+    depth_scale_m : float
+        Metres per count of a ``16UC1`` depth image (``sim.depth_scale_m``).
     topic_map : TopicMap, optional
     node_name : str
     cameras : tuple[str, ...]
@@ -122,8 +128,8 @@ class Ros1Robot(RobotInterface):
     name = "ros1"
     realtime = True
 
-    def __init__(self, params: Params, topic_map: TopicMap | None = None,
-                 node_name: str = "assistdlo_online",
+    def __init__(self, ros: RosParams, tf_max_gap_s: float, depth_scale_m: float,
+                 topic_map: TopicMap | None = None, node_name: str = "assistdlo_online",
                  cameras: tuple[str, ...] = ("left", "right", "main")) -> None:
         rospy = _rospy()
         from geometry_msgs.msg import PoseStamped
@@ -132,15 +138,16 @@ class Ros1Robot(RobotInterface):
         from tf2_msgs.msg import TFMessage
 
         self.rospy = rospy
-        self.params = params
+        self.ros = ros
+        self.depth_scale_m = float(depth_scale_m)
         self.tm = topic_map or load_topic_map()
-        check_master(params.online.ros_master_timeout_s)
+        check_master(ros.master_timeout_s)
         rospy.init_node(node_name, anonymous=False, disable_signals=True)
         # session clock: ROS time minus a whole-second epoch, so stamps stay exact
         # to the nanosecond in float seconds (epoch-scale floats resolve only ~0.2 us)
         self.epoch_s = int(rospy.get_time())
         self._lock = threading.Lock()
-        self._tf = TFBuffer(params.replay.tf_max_gap_s)
+        self._tf = TFBuffer(tf_max_gap_s)
         self._K: dict[str, Any] = {}
         self._parts: dict[tuple[str, int], dict[str, Any]] = {}
         self._frames: list[CameraFrame] = []
@@ -179,6 +186,11 @@ class Ros1Robot(RobotInterface):
         self._msgs = {"PoseStamped": PoseStamped, "Bool": Bool, "String": String, "Header": Header}
         self.perception_cameras = tuple(c for c in ("left", "right") if c in self.cameras)
 
+    @classmethod
+    def from_params(cls, params: Params, topic_map: TopicMap | None = None, **kwargs: Any) -> Ros1Robot:
+        """The robot configured by ``[ros]``, ``replay.tf_max_gap_s`` and ``sim.depth_scale_m``."""
+        return cls(params.ros, params.replay.tf_max_gap_s, params.sim.depth_scale_m, topic_map, **kwargs)
+
     # ------------------------------------------------------------------ callbacks (rospy threads)
     def _rel(self, stamp: Any) -> float:
         """Session time (s) of a ROS time: (secs - epoch) + nsecs * 1e-9, as replay decodes it."""
@@ -214,7 +226,7 @@ class Ros1Robot(RobotInterface):
         if role == "rgb":
             value = D.decode_color(msg, msgtype, where)
         else:
-            value = D.decode_depth(msg, msgtype, where, self.params.sim.depth_scale_m)
+            value = D.decode_depth(msg, msgtype, where, self.depth_scale_m)
         ns = msg.header.stamp.to_nsec()
         with self._lock:
             slot = self._parts.setdefault((cam, ns), {"stamp": stamp, "frame_id": frame_id})
@@ -277,14 +289,14 @@ class Ros1Robot(RobotInterface):
                 cam, _ = key
                 slot = self._parts[key]
                 if "rgb" not in slot or "depth" not in slot or cam not in self._K:
-                    if now - slot["stamp"] > self.params.online.ros_frame_wait_s:
+                    if now - slot["stamp"] > self.ros.frame_wait_s:
                         del self._parts[key]  # its partner never came
                     continue
                 frame_id = slot["frame_id"] or self.tm.cameras[cam].frame
                 try:
                     T = self._tf.lookup(self.tm.world_frame, frame_id, slot["stamp"])
                 except MissingTransformError:
-                    if now - slot["stamp"] > self.params.online.ros_frame_wait_s:
+                    if now - slot["stamp"] > self.ros.frame_wait_s:
                         del self._parts[key]
                     continue
                 del self._parts[key]
@@ -371,7 +383,7 @@ class _Announcer:
             self.recorder.close()
 
 
-def _reference_frames(prompts: str | Path | None, params: Params) -> list[CameraFrame]:
+def _reference_frames(prompts: str | Path | None) -> list[CameraFrame]:
     """Frames of the prompts' reference images (flat 0.5 m depth) to warm perception up."""
     import json
 
@@ -434,7 +446,7 @@ def run_ros_node(params: Params, *, mode: str = "sa-cbf", duration_s: float = 36
         from assistdlo.replay.run import load_segmenters
 
         segmenters = load_segmenters(prompts, ("left", "right"), params)
-    robot: Any = Ros1Robot(params, tm)
+    robot: Any = Ros1Robot.from_params(params, tm)
     if teleop is not None:
         from assistdlo.online.teleop import TeleopRobot
 
@@ -450,7 +462,7 @@ def run_ros_node(params: Params, *, mode: str = "sa-cbf", duration_s: float = 36
                                        flush_s=params.online.record_flush_s)
         runner = Runner(robot, params, mode, core=core, recorder=_Announcer(robot, recorder),
                         live=live, on_tick=on_tick, trial=trial)
-        runner.warm_up(_reference_frames(prompts, params))  # before waiting: inputs flow then
+        runner.warm_up(_reference_frames(prompts))  # before waiting: inputs flow then
         print(f"assistdlo ROS node: epoch {robot.epoch_s} s; waiting for input", flush=True)
         wait = params.online.ros_wait_for_input_s if wait_for_input_s is None else wait_for_input_s
         deadline = time.monotonic() + wait

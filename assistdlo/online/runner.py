@@ -143,7 +143,7 @@ class Runner:
                                                               params.online)
         #: the tick's state and event handlers
         self.session = ControlSession(
-            self.core, mode, self.perception, pipelines, WorkspaceBox(params),
+            self.core, mode, self.perception, pipelines, WorkspaceBox(params.workspace),
             human_input_timeout_s=params.control.human_input_timeout_s,
             rope_timeout_s=params.control.rope_timeout_s, trial=self.trial, stats=self.stats,
             recorder=recorder, live=live)

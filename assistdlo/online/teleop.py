@@ -4,15 +4,15 @@
 frame) and a gripper state. Any thread feeds it:
 
 * :meth:`Teleop.twist` (``geometry_msgs/Twist`` from Foxglove's Teleop panel,
-  the keyboard): linear velocity in m/s times ``online.teleop_speed_scale``,
+  the keyboard): linear velocity in m/s times ``teleop.speed_scale``,
   each axis clamped to ``sa_cbf.v_max_m_per_s``, angular.z as yaw rate
   (clamped to ``control.max_angular_speed_rad_s``); it moves the hand until
-  the next command or ``online.teleop_twist_timeout_s`` after it arrived;
+  the next command or ``teleop.twist_timeout_s`` after it arrived;
 * :meth:`Teleop.joy` (``sensor_msgs/Joy`` from a gamepad): sticks as
-  velocities (``online.teleop_joy_speed_m_per_s`` at full deflection), button
+  velocities (``teleop.joy_speed_m_per_s`` at full deflection), button
   edges toggle the gripper, switch the driven arm and cycle the mode;
 * :meth:`Teleop.goal` (``PoseStamped``/``PointStamped`` from the 3D panel):
-  the hand moves at ``v_max`` to ``online.teleop_hover_m`` above the point;
+  the hand moves at ``v_max`` to ``teleop.hover_m`` above the point;
   a point outside the workspace is clamped into it and flagged.
 
 :meth:`Teleop.samples` turns that state into :class:`~assistdlo.online.interface.HumanInput`
@@ -24,7 +24,7 @@ hand (samples keep coming at the same pose). Samples stop, so the runner's
 * the emergency stop is latched (:meth:`Teleop.emergency_stop`, released only
   by :meth:`Teleop.release`), or
 * ``deadman=True`` (a real robot, ``--ros``) and neither a held dead-man
-  button nor a keep-alive arrived within ``1 / online.teleop_deadman_rate_hz``.
+  button nor a keep-alive arrived within ``1 / teleop.deadman_rate_hz``.
 
 :class:`TeleopRobot` wraps any :class:`~assistdlo.online.interface.RobotInterface`
 (the simulator, the ROS node): its human input becomes the teleop stream, the
@@ -45,6 +45,7 @@ from scipy.spatial.transform import Rotation
 from assistdlo.assist.safety import WorkspaceBox
 from assistdlo.errors import InputError, format_choices
 from assistdlo.online.interface import HumanInput, RobotInterface
+from assistdlo.online.params import TeleopParams
 from assistdlo.params import Params
 from assistdlo.types import ARMS, Pose
 
@@ -67,7 +68,16 @@ class Teleop:
 
     Parameters
     ----------
-    params : Params
+    config : TeleopParams
+        Speeds, timeouts and the gamepad mapping (``[teleop]``).
+    box : WorkspaceBox
+        Goals are clamped into it.
+    v_max_m_per_s : float
+        Every axis of the hand velocity is clamped to this (``sa_cbf.v_max_m_per_s``).
+    yaw_max_rad_s : float
+        The hand yaw rate is clamped to this (``control.max_angular_speed_rad_s``).
+    vr_rate_hz : float
+        Rate of the sample stream (``control.vr_rate_hz``, the VR controllers' rate).
     clock : callable
         ``clock()`` -> the session time (s) stamped on every command received
         (the robot's :meth:`~assistdlo.online.interface.RobotInterface.now`).
@@ -79,19 +89,20 @@ class Teleop:
         The arm driven first (``left``).
     """
 
-    def __init__(self, params: Params, clock: Callable[[], float], *, deadman: bool = False,
+    def __init__(self, config: TeleopParams, box: WorkspaceBox, v_max_m_per_s: float, yaw_max_rad_s: float,
+                 vr_rate_hz: float, clock: Callable[[], float], *, deadman: bool = False,
                  on_mode: Callable[[], None] | None = None, arm: str = "left") -> None:
         if arm not in ARMS:
             raise InputError(f"arm must be {format_choices(ARMS)}, got {arm!r}")
-        self.params = params
+        self.config = config
         self.clock = clock
         self.deadman = bool(deadman)
         self.on_mode = on_mode
         self.arm = arm
-        on = params.online
-        self.v_max = params.sa_cbf.v_max_m_per_s
-        self.yaw_max = params.control.max_angular_speed_rad_s
-        self.box = WorkspaceBox(params)
+        self.v_max = float(v_max_m_per_s)
+        self.yaw_max = float(yaw_max_rad_s)
+        self.vr_rate_hz = float(vr_rate_hz)
+        self.box = box
         self._lock = threading.Lock()
         self._hands: dict[str, _Hand] = {}
         self._vel = np.zeros(3)      # m/s, world, of the driven arm
@@ -105,12 +116,18 @@ class Teleop:
         self._estop = False
         self._pending_gripper: bool | None = None  # a gripper press before the hands were seeded
         self._k = 0
-        self._timeout = on.teleop_twist_timeout_s
-        self._deadman_s = 1.0 / on.teleop_deadman_rate_hz
+        self._timeout = config.twist_timeout_s
+        self._deadman_s = 1.0 / config.deadman_rate_hz
         #: counters: twists, joys, goals, goals_clamped, refused (bad messages), estops
         self.counts: dict[str, int] = {}
         #: the last command received: (session time, kind)
         self.last_input: tuple[float, str] | None = None
+
+    @classmethod
+    def from_params(cls, params: Params, clock: Callable[[], float], **kwargs: Any) -> Teleop:
+        """A teleop configured by ``[teleop]``, ``sa_cbf.v_max_m_per_s``, ``control`` and ``[workspace]``."""
+        return cls(params.teleop, WorkspaceBox(params.workspace), params.sa_cbf.v_max_m_per_s,
+                   params.control.max_angular_speed_rad_s, params.control.vr_rate_hz, clock, **kwargs)
 
     # ------------------------------------------------------------------ feeding (any thread)
     def _count(self, key: str) -> None:
@@ -130,15 +147,15 @@ class Teleop:
     def twist(self, linear: Sequence[float], angular_z: float = 0.0) -> None:
         """A velocity command: ``linear`` (3,) m/s in the world frame, yaw rate in rad/s (before scaling)."""
         now = self.clock()
-        scale = self.params.online.teleop_speed_scale
+        scale = self.config.speed_scale
         with self._lock:
             self._count("twists")
             self._set_velocity(now, scale * np.asarray(linear, dtype=float)[:3],
-                               self.params.online.teleop_yaw_rate_rad_s * float(angular_z), "twist")
+                               self.config.yaw_rate_rad_s * float(angular_z), "twist")
 
     def joy(self, axes: Sequence[float], buttons: Sequence[int]) -> None:
         """A gamepad sample (``sensor_msgs/Joy``): sticks -> velocity, button presses -> actions."""
-        on = self.params.online
+        on = self.config
         now = self.clock()
 
         def axis(i: int) -> float:
@@ -146,39 +163,39 @@ class Teleop:
 
         buttons = tuple(int(b) for b in buttons)
         pressed = {i for i, b in enumerate(buttons) if b and not (i < len(self._buttons) and self._buttons[i])}
-        v = on.teleop_joy_speed_m_per_s * np.array([axis(on.teleop_joy_axis_x), axis(on.teleop_joy_axis_y),
-                                                    axis(on.teleop_joy_axis_z)])
+        v = on.joy_speed_m_per_s * np.array([axis(on.joy_axis_x), axis(on.joy_axis_y),
+                                                    axis(on.joy_axis_z)])
         mode = False
         with self._lock:
             self._count("joys")
             self._buttons = buttons
-            held = on.teleop_joy_button_deadman < len(buttons) and buttons[on.teleop_joy_button_deadman]
+            held = on.joy_button_deadman < len(buttons) and buttons[on.joy_button_deadman]
             if held:
                 self._alive(now)
             else:
                 self._alive_gap = math.inf
-            yaw = on.teleop_yaw_rate_rad_s * axis(on.teleop_joy_axis_yaw)
+            yaw = on.yaw_rate_rad_s * axis(on.joy_axis_yaw)
             # sticks at rest do not cancel another source's motion (a Teleop panel next to a gamepad)
             if np.any(v != 0.0) or yaw != 0.0 or self._vel_source == "joy":
                 self._set_velocity(now, v, yaw, "joy")
-            if on.teleop_joy_button_gripper in pressed:
+            if on.joy_button_gripper in pressed:
                 hand = self._hands.get(self.arm)
                 if hand is not None:
                     hand.gripper = not hand.gripper
                 else:
                     self._pending_gripper = not self._pending_gripper
-            if on.teleop_joy_button_arm in pressed:
+            if on.joy_button_arm in pressed:
                 self._switch_arm_locked()
-            mode = on.teleop_joy_button_mode in pressed
+            mode = on.joy_button_mode in pressed
         if mode and self.on_mode is not None:
             self.on_mode()
 
     def goal(self, point: Sequence[float]) -> bool:
-        """Move the driven hand to ``online.teleop_hover_m`` above ``point`` (world m); True when clamped."""
+        """Move the driven hand to ``teleop.hover_m`` above ``point`` (world m); True when clamped."""
         p = np.asarray(point, dtype=float)[:3]
         if p.shape != (3,) or not np.all(np.isfinite(p)):
             raise InputError(f"a goal point must be 3 finite coordinates (m), got {point!r}")
-        target = p + np.array([0.0, 0.0, self.params.online.teleop_hover_m])
+        target = p + np.array([0.0, 0.0, self.config.hover_m])
         clamped, changed = self.box.clamp(target)
         now = self.clock()
         with self._lock:
@@ -226,7 +243,7 @@ class Teleop:
             return self.arm
 
     def keep_alive(self) -> None:
-        """A dead-man keep-alive (``--ros``: must arrive at ``online.teleop_deadman_rate_hz`` or faster)."""
+        """A dead-man keep-alive (``--ros``: must arrive at ``teleop.deadman_rate_hz`` or faster)."""
         now = self.clock()
         with self._lock:
             self._alive(now)
@@ -292,7 +309,7 @@ class Teleop:
         ``robot_state(arm)`` gives the measured :class:`~assistdlo.online.interface.RobotState`
         that seeds a hand the first time (and after :meth:`reseed` / :meth:`release`).
         """
-        rate = self.params.control.vr_rate_hz
+        rate = self.vr_rate_hz
         out: list[HumanInput] = []
         t_ns = round(t * 1e9)
         with self._lock:
