@@ -110,7 +110,7 @@ def run_sim_session(params: Params, *, mode: str = "sa-cbf", duration_s: float =
     if teleop is not None and teleop is not False:
         from assistdlo.online.teleop import Teleop, TeleopRobot
 
-        teleop = Teleop(params, robot.now) if teleop is True else teleop
+        teleop = Teleop.from_params(params, robot.now) if teleop is True else teleop
         teleop.clock = robot.now
         robot = TeleopRobot(robot, teleop, scripted=scripted)
     recorder = None
