@@ -85,8 +85,8 @@ class Constraint(NamedTuple):
 class QP:
     """The SA-CBF QP: ``min ||v - v_des||^2`` s.t. ``a.v >= b`` and ``|v|_inf <= v_max``.
 
-    Held as the numbers that define it (what :class:`ExactSolver` works on,
-    Python floats on the control path); the standard form ``min 1/2 v'Pv + q'v  s.t.  G v <= h,  lb <= v <= ub``
+    Held as the Python floats that define it (what :class:`ExactSolver` works
+    on; an array argument is converted with ``tolist``); the standard form ``min 1/2 v'Pv + q'v  s.t.  G v <= h,  lb <= v <= ub``
     (P = I, q = -v_des, G = -a, h = -b, lb = -ub = -v_max) is built on request by
     :attr:`objective`, :attr:`constraint` and :attr:`P` ... :attr:`ub`, for
     generic solvers (OSQP) and for inspection. Problems are immutable.
@@ -106,12 +106,13 @@ class QP:
     __slots__ = ("a", "b", "v_des_m_per_s", "v_max_m_per_s")
 
     def __init__(self, a, b: float, v_des_m_per_s, v_max_m_per_s: float) -> None:
-        a0, a1, a2 = a  # a sequence of exactly 3 numbers (an array's become numpy floats: same arithmetic)
-        d0, d1, d2 = v_des_m_per_s
+        # exactly 3 numbers each; arrays become Python floats (numpy scalars would warn on an overflow to inf)
+        a0, a1, a2 = a.tolist() if isinstance(a, np.ndarray) else a
+        d0, d1, d2 = v_des_m_per_s.tolist() if isinstance(v_des_m_per_s, np.ndarray) else v_des_m_per_s
         self.a: tuple[float, float, float] = (a0, a1, a2)
-        self.b = b
+        self.b = float(b)
         self.v_des_m_per_s: tuple[float, float, float] = (d0, d1, d2)
-        self.v_max_m_per_s = v_max_m_per_s
+        self.v_max_m_per_s = float(v_max_m_per_s)
 
     def __repr__(self) -> str:
         return f"QP(a={self.a}, b={self.b}, v_des_m_per_s={self.v_des_m_per_s}, v_max_m_per_s={self.v_max_m_per_s})"
