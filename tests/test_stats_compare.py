@@ -12,9 +12,9 @@ from assistdlo.analysis import pipeline
 from assistdlo.analysis.cli import main
 from assistdlo.analysis.compare import compare_tests, published_test_specs
 from assistdlo.analysis.contrasts import CONTRAST_COLUMNS
+from assistdlo.analysis.params import AnalysisParams, StudyParams
 from assistdlo.analysis.pipeline import BUNDLED_TRIALS
 from assistdlo.analysis.published import load_published
-from assistdlo.params import Params
 
 PUB = load_published()
 
@@ -33,7 +33,8 @@ def test_opposite_direction_is_not_the_same_conclusion():
                       _contrast("tct", "all", "", "mode", "VA", "PT", -20.0, 0.001),
                       _contrast("tct", "expert", "", "mode", "SA-LB", "PT", -29.5, 0.009),
                       _contrast("success", "all", "Blue", "mode", "SA-CBF", "PT", -0.4, 0.02)])
-    t = compare_tests(c, Params(), PUB).set_index("quantity")
+    t = compare_tests(c, PUB, alpha=StudyParams().alpha,
+                      small_sample=AnalysisParams().small_sample).set_index("quantity")
     assert not t.loc["INT VA vs PT (all)", "same_conclusion"]
     assert t.loc["INT VA vs PT (all)", "note"] == "significant in the opposite direction"
     assert t.loc["TCT VA vs PT (all)", "same_conclusion"]

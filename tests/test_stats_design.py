@@ -214,12 +214,12 @@ def test_subgroups_matching_no_group_are_named(tmp_path):
         load_design(tmp_path / "e.toml")
 
 
-def test_apply_design_to_params(tmp_path):
-    from assistdlo.analysis.design import apply_design_to_params
-    from assistdlo.params import load_params
+def test_apply_design(tmp_path):
+    from assistdlo.analysis.design import apply_design
+    from assistdlo.analysis.params import StudyParams
 
     (tmp_path / "d.toml").write_text('conditions = ["manual", "SA-CBF"]\ntime_limit_s = 100\n')
-    p = apply_design_to_params(load_params(), tmp_path / "d.toml")
-    assert p.study.time_limit_s == 100.0 and list(p.study.modes[:2]) == ["manual", "SA-CBF"]
-    assert "PT" in p.study.modes and list(p.study.modes).count("SA-CBF") == 1
-    assert apply_design_to_params(load_params(), None).study.time_limit_s == 180.0
+    s = apply_design(StudyParams(), tmp_path / "d.toml")
+    assert s.time_limit_s == 100.0 and s.modes[:2] == ("manual", "SA-CBF")
+    assert "PT" in s.modes and s.modes.count("SA-CBF") == 1 and s.ropes == StudyParams().ropes
+    assert apply_design(StudyParams(), None) == StudyParams()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -22,13 +24,13 @@ from assistdlo.analysis.models import (
     separation_reasons,
     stars,
 )
+from assistdlo.analysis.params import AnalysisParams, StudyParams
 from assistdlo.analysis.pipeline import load_study
 from assistdlo.analysis.report import to_booktabs
 from assistdlo.analysis.study import merge_survey
 from assistdlo.errors import InputError
-from assistdlo.params import Params
 
-P = Params()
+STUDY, ANALYSIS = StudyParams(), AnalysisParams()
 
 
 @pytest.fixture(scope="module")
@@ -95,10 +97,10 @@ def test_separated_cell_uses_firth(trials):
     """Naive users on Orange with SA-CBF are 12/12: a mode-only GEE would separate."""
     cell = trials[(trials["rope"] == "Orange") & (trials["expertise"] == "naive")]
     assert separation_reasons(cell, ("mode",)) == ["mode 'SA-CBF': 12/12 successes"]
-    fit = fit_success(cell, P, factors=("mode",), subgroup="naive", cell="Orange")
+    fit = fit_success(cell, STUDY, ANALYSIS, factors=("mode",), subgroup="naive", cell="Orange")
     assert fit.kind == "Firth" and "separation" in fit.notes[0]
-    assert np.all(np.isfinite(fit.beta)) and np.max(np.abs(fit.beta)) < P.analysis.separation_abs_coef
-    c = pairwise(fit, "mode", P)
+    assert np.all(np.isfinite(fit.beta)) and np.max(np.abs(fit.beta)) < ANALYSIS.separation_abs_coef
+    c = pairwise(fit, "mode", ANALYSIS)
     assert len(c) == 6 and set(c["method"]) == {"Firth penalised LRT"}
     assert c["p_unc"].between(0, 1).all()
 
@@ -106,18 +108,18 @@ def test_separated_cell_uses_firth(trials):
 def test_whole_mode_at_100_percent_detected(trials):
     d = trials.copy()
     d.loc[d["mode"] == "SA-CBF", "success"] = True
-    fit = fit_success(d, P)
+    fit = fit_success(d, STUDY, ANALYSIS)
     assert fit.kind == "Firth" and "mode 'SA-CBF': 88/88 successes" in fit.notes[0]
 
 
 def test_huge_coefficient_triggers_firth(trials):
     """No 0/100 % margin, but a coefficient beyond the threshold still counts as separation."""
-    fit = fit_success(trials, P.replace(analysis={"separation_abs_coef": 0.5}))
+    fit = fit_success(trials, STUDY, replace(ANALYSIS, separation_abs_coef=0.5))
     assert fit.kind == "Firth" and "beyond +/-0.5" in fit.notes[0]
 
 
 def test_gee_design_matches_formula_api(trials):
-    ours = fit_success(trials, P)
+    ours = fit_success(trials, STUDY, ANALYSIS)
     assert ours.kind == "GEE"
     d = trials.assign(y=trials["success"].astype(float))
     ref = smf.gee("y ~ C(mode, Treatment('PT')) + C(rope, Treatment('Green'))", groups="participant",
@@ -133,8 +135,8 @@ def test_gee_design_matches_formula_api(trials):
 
 
 def test_pairwise_contrast_by_hand(trials):
-    fit = fit_lmm(trials[trials["success"]], "completion_time_s", P, metric="tct")
-    c = pairwise(fit, "mode", P).set_index(["A", "B"])
+    fit = fit_lmm(trials[trials["success"]], "completion_time_s", STUDY, ANALYSIS, metric="tct")
+    c = pairwise(fit, "mode", ANALYSIS).set_index(["A", "B"])
     i, j = fit.names.index("mode[SA-CBF]"), fit.names.index("mode[VA]")
     V = fit.covs["model"]
     est = fit.beta[i] - fit.beta[j]
@@ -149,14 +151,14 @@ def test_lmm_keeps_best_optimum_and_reports_boundary():
     """No participant effect at all: the variance sits on the boundary, which must be reported."""
     rng = np.random.default_rng(0)
     rows = [{"participant": f"P{p}", "mode": m, "rope": r, "y": float(rng.normal())}
-            for p in range(8) for m in P.study.modes for r in P.study.ropes]
+            for p in range(8) for m in STUDY.modes for r in STUDY.ropes]
     d = pd.DataFrame(rows)
     d["y"] -= d.groupby("participant")["y"].transform("mean")   # exactly zero between-participant spread
-    fit = fit_lmm(d, "y", P, metric="y")
+    fit = fit_lmm(d, "y", STUDY, ANALYSIS, metric="y")
     assert any("boundary" in n for n in fit.notes)
     ols = sm.OLS(d["y"].to_numpy(), np.column_stack([np.ones(len(d))] + [
-        (d["mode"] == m).to_numpy(float) for m in P.study.modes[1:]] + [
-        (d["rope"] == r).to_numpy(float) for r in P.study.ropes[1:]])).fit()
+        (d["mode"] == m).to_numpy(float) for m in STUDY.modes[1:]] + [
+        (d["rope"] == r).to_numpy(float) for r in STUDY.ropes[1:]])).fit()
     np.testing.assert_allclose(fit.beta, ols.params, atol=1e-6)
 
 
@@ -172,11 +174,11 @@ def test_holm_invariants(p):
 def test_failed_optimizer_is_reported_and_fallback_used():
     """lbfgs hits a singular matrix on this item; the fallback optimizers take over, visibly."""
     merged = merge_survey(*load_study())
-    p = P.replace(analysis={"lmm_optimizers": ["lbfgs"]})
-    fit = fit_lmm(merged, "CTRL", p)
-    ref = fit_lmm(merged, "CTRL", P)
+    a = replace(ANALYSIS, lmm_optimizers=("lbfgs",))
+    fit = fit_lmm(merged, "CTRL", STUDY, a)
+    ref = fit_lmm(merged, "CTRL", STUDY, ANALYSIS)
     assert any("lbfgs" in n and "(failed)" in n for n in fit.notes)
-    assert fit.extra["optimizer"] in P.analysis.lmm_fallback_optimizers
+    assert fit.extra["optimizer"] in ANALYSIS.lmm_fallback_optimizers
     assert fit.extra["reml_llf"] == pytest.approx(ref.extra["reml_llf"], abs=1e-4)
 
 
@@ -191,7 +193,8 @@ def test_firth_contrasts_carry_fisher_exact(trials):
     # 4 failures, 12 per row, P(X = k successes in row SA-CBF) = C(12,k) C(12,20-k) / C(24,20);
     # tables at least as extreme as k=12 are k=12 and k=8: 2 * 495/10626 = 0.0931659...
     cell = trials[(trials["rope"] == "Orange") & (trials["expertise"] == "naive")]
-    c = pairwise(fit_success(cell, P, factors=("mode",)), "mode", P).set_index(["A", "B"])
+    c = pairwise(fit_success(cell, STUDY, ANALYSIS, factors=("mode",)), "mode",
+                 ANALYSIS).set_index(["A", "B"])
     assert c.loc[("SA-CBF", "PT"), "p_exact"] == pytest.approx(2 * 495 / 10626, rel=1e-9)
     assert c.loc[("VA", "PT"), "p_exact"] == pytest.approx(1.0)
 
@@ -207,22 +210,22 @@ def _fake_fit(cov: np.ndarray, kind: str = "GEE") -> ModelFit:
 def test_zero_standard_error_is_not_estimable():
     """Issue 11: est / se_r with se_r == 0 raised ZeroDivisionError; now p = NaN with a note."""
     cov = np.diag([0.1, 0.0, 0.1, 0.1])
-    out = pairwise(_fake_fit(cov), "mode", P)
+    out = pairwise(_fake_fit(cov), "mode", ANALYSIS)
     assert np.isnan(out["p_unc"].iloc[0]) and np.isnan(out["p_robust"].iloc[0])
     assert "standard error is 0" in out["note"].iloc[0] and out["stars"].iloc[0] == ""
     cov[1, 1] = np.nan
-    assert "not finite" in pairwise(_fake_fit(cov), "mode", P)["note"].iloc[0]
+    assert "not finite" in pairwise(_fake_fit(cov), "mode", ANALYSIS)["note"].iloc[0]
 
 
 def test_interaction_with_singular_covariance_is_not_estimable():
     from assistdlo.analysis.contrasts import interaction_test
 
-    ok = interaction_test(_fake_fit(np.eye(4) * 0.04), "mode:expertise", P)
+    ok = interaction_test(_fake_fit(np.eye(4) * 0.04), "mode:expertise", ANALYSIS)
     # one coefficient 0.8 with variance 0.04: Wald chi-square 0.8^2 / 0.04 = 16 on 1 df,
     # F = 16 on (1, 10 - 1) df
     assert ok["chisq"] == pytest.approx(16.0) and ok["df"] == 1 and ok["df_denom"] == 9
     assert ok["p"] == pytest.approx(chi2.sf(16.0, 1)) and ok["F"] == pytest.approx(16.0)
-    bad = interaction_test(_fake_fit(np.diag([0.1, 0.1, 0.1, 0.0])), "mode:expertise", P)
+    bad = interaction_test(_fake_fit(np.diag([0.1, 0.1, 0.1, 0.0])), "mode:expertise", ANALYSIS)
     assert np.isnan(bad["chisq"]) and "singular covariance" in bad["note"]
 
 
@@ -246,7 +249,7 @@ def test_bias_reduced_gee_covariance_by_hand():
                     rows.append({"participant": f"p{i}", "expertise": "g", "mode": m, "rope": r,
                                  "success": bool(rng.random() < 1 / (1 + np.exp(-eta)))})
     df = pd.DataFrame(rows)
-    fit = fit_success(df, P)
+    fit = fit_success(df, STUDY, ANALYSIS)
     assert fit.kind == "GEE" and fit.names == ["Intercept", "mode[b]", "rope[y]"]
     X = np.column_stack([np.ones(len(df)), df["mode"].eq("b"), df["rope"].eq("y")]).astype(float)
     y, g = df["success"].to_numpy(float), df["participant"].to_numpy()

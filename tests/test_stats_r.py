@@ -24,12 +24,13 @@ import pandas as pd
 import pytest
 
 from assistdlo.analysis.models import fit_lmm, fit_success
+from assistdlo.analysis.params import AnalysisParams, StudyParams
 from assistdlo.analysis.pipeline import BUNDLED_SURVEY, BUNDLED_TRIALS, load_study
 from assistdlo.analysis.schema import SURVEY_ITEMS
 from assistdlo.analysis.study import merge_survey
-from assistdlo.params import Params
 
 pytestmark = [pytest.mark.r, pytest.mark.slow]
+STUDY, ANALYSIS = StudyParams(), AnalysisParams()
 
 R_SCRIPT = r"""
 args <- commandArgs(trailingOnly = TRUE)
@@ -117,7 +118,7 @@ def study():
 def test_gee_matches_geepack(r_fits, study, subgroup):
     trials, _ = study
     d = trials if subgroup == "all" else trials[trials["expertise"] == subgroup]
-    fit = fit_success(d, Params(), subgroup=subgroup)
+    fit = fit_success(d, STUDY, ANALYSIS, subgroup=subgroup)
     assert fit.kind == "GEE"
     _compare(fit, r_fits, f"gee_{subgroup}", "robust")
 
@@ -126,11 +127,11 @@ def test_gee_matches_geepack(r_fits, study, subgroup):
 def test_tct_lmm_matches_lmer(r_fits, study, subgroup):
     trials, _ = study
     d = trials if subgroup == "all" else trials[trials["expertise"] == subgroup]
-    fit = fit_lmm(d[d["success"]], "completion_time_s", Params(), subgroup=subgroup)
+    fit = fit_lmm(d[d["success"]], "completion_time_s", STUDY, ANALYSIS, subgroup=subgroup)
     _compare(fit, r_fits, f"lmm_tct_{subgroup}", "model")
 
 
 def test_questionnaire_lmms_match_lmer(r_fits, study):
     merged = merge_survey(*study)
     for item in SURVEY_ITEMS:
-        _compare(fit_lmm(merged, item, Params()), r_fits, f"lmm_{item}_all", "model")
+        _compare(fit_lmm(merged, item, STUDY, ANALYSIS), r_fits, f"lmm_{item}_all", "model")

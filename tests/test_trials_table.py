@@ -19,14 +19,14 @@ from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
+from assistdlo.analysis.params import StudyParams
 from assistdlo.analysis.trialtable import build_trial_table, segment_trials
 from assistdlo.cli import main
 from assistdlo.errors import InputError
 from assistdlo.io.readers import open_log
-from assistdlo.replay.run import replay_trial
 from assistdlo.io.synthetic import write_synthetic_log
 from assistdlo.io.trial import Manifest
-from assistdlo.params import load_params
+from assistdlo.replay.run import replay_trial
 
 SAMPLE = Path(__file__).resolve().parents[1] / "data" / "samples" / "sample_trial.bag"
 RULES = {"time_limit_s": 180.0, "safety_stops_for_failure": 3}
@@ -153,7 +153,7 @@ def test_a_log_without_events_gets_its_outcome_from_the_flags(tmp_path, capsys):
     assert s["outcome"] == "success" and s["completion_time_s"] == pytest.approx(0.7, abs=1e-9)
     assert s["outcome_source"] == "command line" and s["counterfactual"] is False
     tt = build_trial_table([("n", json.loads((tmp_path / "none" / "lab.recorded.summary.json")
-                                             .read_text())), ("g", s)], load_params())
+                                             .read_text())), ("g", s)], StudyParams())
     assert len(tt.table) == 1 and tt.table.at[0, "completion_time_s"] == pytest.approx(0.7)
     assert tt.table.at[0, "mode"] == "SA-CBF" and tt.table.at[0, "outcome_source"] == "command line"
     assert "no 'start' in the trial events" in tt.excluded.at[0, "reason"]
@@ -188,7 +188,7 @@ def test_meta_topic_and_manifest_merge(tmp_path):
     assert s["meta_sources"] == {"participant": "manifest x.csv row 1", "expertise": "topic /trial/meta",
                                  "mode": "topic /trial/meta", "trial": "topic /trial/meta",
                                  "rope": "topic /trial/meta"}
-    row = build_trial_table([("s", s)], load_params()).table.iloc[0]
+    row = build_trial_table([("s", s)], StudyParams()).table.iloc[0]
     assert (row["participant"], row["mode"], row["recorded_mode"], row["order"]) == ("P2", "VA", "PT", 3)
 
 
@@ -196,13 +196,13 @@ def test_summaries_with_trial_columns_pass_through():
     """Hand-made summaries that already hold a trial's columns (as schema.trials_from_summaries reads)."""
     flat = {"participant_id": "P3", "expertise": "expert", "mode": "sa-lb", "rope": "red",
             "trial_index": 2, "completion_time_s": 31.5, "safety_stop_count": 0, "outcome": "success"}
-    t = build_trial_table([("f.json", flat)], load_params()).table
+    t = build_trial_table([("f.json", flat)], StudyParams()).table
     assert t.loc[0, ["participant", "mode", "rope", "order", "completion_time_s", "success"]].tolist() == \
         ["P3", "SA-LB", "Red", 2, 31.5, True]
     # the log's length is never taken for a completion time (the bug of issue 12)
     flat = {**flat, "duration_s": 40.0}
     del flat["completion_time_s"]
-    t = build_trial_table([("g.json", flat)], load_params()).table
+    t = build_trial_table([("g.json", flat)], StudyParams()).table
     assert "completion_time_s" not in t.columns or t["completion_time_s"].isna().all()
 
 
@@ -297,7 +297,7 @@ def test_recorded_mode_falls_back_to_the_trial_condition(tmp_path, capsys):
     s = json.loads((tmp_path / "o" / "lab.recorded.summary.json").read_text())
     assert s["recorded_mode"] == "sa-cbf" and s["counterfactual"] is False
     assert s["qp_corrections"] >= 0 and s["meta"]["mode"] == "Sa-Cbf"
-    row = build_trial_table([("s", s)], load_params()).table.iloc[0]
+    row = build_trial_table([("s", s)], StudyParams()).table.iloc[0]
     assert (row["mode"], row["recorded_mode"]) == ("SA-CBF", "SA-CBF")
 
 
@@ -312,7 +312,7 @@ def test_stats_from_summaries_lists_the_excluded_trials(tmp_path, capsys):
     (runs / "a.sa-cbf.summary.json").write_text(json.dumps(no_start))
     left_out: list[dict] = []
     with pytest.raises(InputError, match=r"no usable trial \(1 excluded; .*no 'start'"):
-        trials_from_summaries([runs], load_params(), excluded=left_out)
+        trials_from_summaries([runs], StudyParams(), excluded=left_out)
     assert [r["summary"] for r in left_out] == [str(runs / "a.sa-cbf.summary.json")]
     assert stats_main(["--summaries", str(runs), "--out", str(tmp_path / "rep")]) == 2
     err = capsys.readouterr().err
@@ -339,16 +339,16 @@ def test_logs_with_one_file_name_in_two_folders_are_two_trials(tmp_path, capsys)
     a = _summary(_OK, sha="a" * 64, participant="P1")
     b = _summary(_OK, sha="b" * 64, participant="P2")
     tt = build_trial_table([("siteA/t1.recorded.summary.json", a), ("siteB/t1.recorded.summary.json", b)],
-                           load_params())
+                           StudyParams())
     assert tt.table["participant"].tolist() == ["P1", "P2"] and tt.excluded.empty
     # the same recording replayed twice (same content hash) is one trial, wherever its summaries are
     tt = build_trial_table([("x/t1.recorded.summary.json", a), ("y/t1.recorded.summary.json", a)],
-                           load_params())
+                           StudyParams())
     assert len(tt.table) == 1 and "already in the table from x/t1" in tt.excluded.at[0, "reason"]
     # hand-made summaries without a content hash: the summary's folder tells them apart
     for s in (a, b):
         del s["replay_key"]
-    tt = build_trial_table([("p01/t1.s.json", a), ("p02/t1.s.json", b)], load_params())
+    tt = build_trial_table([("p01/t1.s.json", a), ("p02/t1.s.json", b)], StudyParams())
     assert tt.table["participant"].tolist() == ["P1", "P2"]
     # through the CLI, as the reviewer ran it: runs/p01 runs/p02
     for d, s in (("p01", a), ("p02", b)):
@@ -365,7 +365,7 @@ def test_a_counterfactual_replay_never_replaces_the_real_row():
     va = _summary(_OK, mode="va", recorded="va", cond="VA")
     pt = {**va, "mode": "pt", "counterfactual": True}
     rec = {**va, "mode": "recorded"}
-    P = load_params()
+    P = StudyParams()
     one = build_trial_table([("r/t1.pt.summary.json", pt), ("r/t1.va.summary.json", va)], P).table
     assert one[["replay_mode", "counterfactual"]].values.tolist() == [["VA", False]]
     both = build_trial_table([("r/t1.pt.summary.json", pt), ("r/t1.va.summary.json", va)], P,
@@ -419,7 +419,7 @@ def test_malformed_trial_events_are_one_error_naming_the_file(tmp_path, capsys, 
     s = {"mode": "pt", "recorded_mode": "pt", "inputs": ["x.bag"], "trial_events": events,
          "meta": {"participant": "P1", "rope": "Blue"}}
     with pytest.raises(InputError, match=match):
-        build_trial_table([("runs/x.pt.summary.json", s)], load_params())
+        build_trial_table([("runs/x.pt.summary.json", s)], StudyParams())
     (tmp_path / "x.pt.summary.json").write_text(json.dumps(s))  # NaN as JSON's NaN
     assert main(["trials", str(tmp_path), "--out", str(tmp_path / "t.csv")]) == 2
     err = capsys.readouterr().err
@@ -433,7 +433,7 @@ def test_event_times_must_be_finite():
 
 
 def test_a_success_at_its_start_or_an_override_past_the_log_is_excluded():
-    P = load_params()
+    P = StudyParams()
     # --start 0 --end 0 --outcome success: a TCT of 0 s would poison the statistics
     s = _summary([], start=100.0, end=101.0)
     del s["trial_events"]
@@ -457,7 +457,7 @@ def test_a_condition_that_contradicts_the_recorded_mode_is_flagged(tmp_path, cap
     sham = _summary(_OK, recorded="pt", cond="SA-CBF", sha="1" * 64, log="a.bag")
     same = _summary(_OK, recorded="sa-cbf", cond="Sa-Cbf", sha="2" * 64, log="b.bag")
     unknown = _summary(_OK, recorded=None, cond="SA-CBF", sha="3" * 64, log="c.bag")
-    t = build_trial_table([("a.json", sham), ("b.json", same), ("c.json", unknown)], load_params()).table
+    t = build_trial_table([("a.json", sham), ("b.json", same), ("c.json", unknown)], StudyParams()).table
     assert t[["log", "mode", "condition_mismatch"]].values.tolist() == [
         ["a.bag", "SA-CBF", True], ["b.bag", "SA-CBF", False], ["c.bag", "SA-CBF", False]]
     assert t["recorded_mode"].tolist()[:2] == ["PT", "SA-CBF"] and pd.isna(t.at[2, "recorded_mode"])
@@ -520,7 +520,7 @@ def test_hand_made_trial_rows_in_two_folders_are_two_trials():
     flat = {"participant": "P1", "mode": "PT", "rope": "Blue", "success": True,
             "completion_time_s": 12.5, "inputs": ["t1.bag"]}
     tt = build_trial_table([("a/t1.json", flat), ("b/t1.json", {**flat, "participant": "P2"})],
-                           load_params())
+                           StudyParams())
     assert tt.table["participant"].tolist() == ["P1", "P2"] and tt.excluded.empty
     # without order, trial or start time the order is the rows' rank within the participant
     assert tt.table["order"].tolist() == [1, 1]

@@ -1,4 +1,8 @@
-"""The report's content as :class:`~assistdlo.analysis.report.Block` s (Markdown and HTML share it)."""
+"""The report's content as :class:`~assistdlo.analysis.report.Block` s (Markdown and HTML share it).
+
+The blocks read the ``[study]`` section (``alpha``, the time limit) and the ``[analysis]``
+section (what the methods say, which p the tables use), passed as those sections.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +10,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from assistdlo.analysis.params import AnalysisParams, StudyParams
 from assistdlo.analysis.report import Block
 from assistdlo.analysis.study import StudyAnalysis
 from assistdlo.analysis.views import (
@@ -17,14 +22,14 @@ from assistdlo.analysis.views import (
     survival_view,
     tct_view,
 )
-from assistdlo.params import Params
 
 __all__ = ["methods_items", "report_blocks"]
 
 
-def methods_items(a: StudyAnalysis, params: Params) -> tuple[str, ...]:
-    an = params.analysis
-    limit = a.design.time_limit_s or params.study.time_limit_s
+def methods_items(a: StudyAnalysis, study: StudyParams, analysis: AnalysisParams) -> tuple[str, ...]:
+    """The Methods list: the models, inference and intervals as ``analysis`` sets them."""
+    an = analysis
+    limit = a.design.time_limit_s or study.time_limit_s
     small = ("p-values behind the stars and the 95 % CIs use Student's t (contrasts) or F (joint "
              "tests) on (participants - 1) degrees of freedom (small-sample correction, "
              "analysis.small_sample); the asymptotic z / chi-square p-values are shown beside them"
@@ -69,13 +74,14 @@ def _table(df: pd.DataFrame, caption: str) -> Block:
     return Block("table", caption, table=df) if len(df) else Block("p", f"{caption}: none.")
 
 
-def report_blocks(a: StudyAnalysis, params: Params, source: str, figures: list[Path],
+def report_blocks(a: StudyAnalysis, study: StudyParams, analysis: AnalysisParams, source: str,
+                  figures: list[Path],
                   pub: dict | None = None, desc: pd.DataFrame | None = None,
                   tests: pd.DataFrame | None = None, disc: pd.DataFrame | None = None) -> list[Block]:
     """Every block of the report; the paper's sections only when ``pub`` is given."""
-    T, c, alpha = a.tables, a.tables["contrasts"], params.study.alpha
+    T, c, alpha = a.tables, a.tables["contrasts"], study.alpha
     b = [Block("h1", "Study analysis"), Block("p", source), Block("h2", "Methods"),
-         Block("ul", items=methods_items(a, params))]
+         Block("ul", items=methods_items(a, study, analysis))]
     if a.design.notes:
         b.append(Block("ul", items=tuple(f"Design: {n}" for n in a.design.notes)))
     b += [Block("h2", "Success rate"), Block("table", table=success_view(T, pub)),
@@ -93,14 +99,14 @@ def report_blocks(a: StudyAnalysis, params: Params, source: str, figures: list[P
                 "hazard ratio > 1 means faster completion."),
           _table(survival_view(T["time_to_event"]), "Cox model, clustered robust errors")]
     b += [Block("h2", "Objects"), Block("table", table=object_view(T, pub))]
-    cells = c[(c["cell"] != "") & (c["p_holm_small" if params.analysis.small_sample else "p_holm"] < alpha)]
+    cells = c[(c["cell"] != "") & (c["p_holm_small" if analysis.small_sample else "p_holm"] < alpha)]
     b.append(_table(contrast_view(cells), "Object x condition cells: contrasts with Holm p < alpha "
                     "(all cells: tables/contrasts.csv)"))
     if "subjective_by_mode" in T:
         b += [Block("h2", "Questionnaire (all participants)" + (": ours (published)" if pub else "")),
               Block("table", table=subjective_view(T, a.design, pub))]
         items = [i.name for i in a.design.items]
-        col = "p_holm_small" if params.analysis.small_sample else "p_holm"
+        col = "p_holm_small" if analysis.small_sample else "p_holm"
         sig = c[c["metric"].isin(items) & (c[col] < alpha)]
         b.append(_table(contrast_view(sig), "Questionnaire contrasts with Holm p < alpha "
                         "(all: tables/contrasts.csv)"))

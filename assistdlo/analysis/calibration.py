@@ -25,8 +25,8 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from assistdlo.analysis.elastica_table import ElasticaTable, elastica_table
+from assistdlo.analysis.params import ElasticaParams
 from assistdlo.errors import InputError, SolverError
-from assistdlo.params import ElasticaParams
 
 __all__ = [
     "Calibration",

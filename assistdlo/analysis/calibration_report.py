@@ -17,8 +17,8 @@ import numpy as np
 
 from assistdlo.analysis.calibration import free_length_for_ratio, k_from_ratio, predict
 from assistdlo.analysis.elastica_table import ElasticaTable, elastica_table
+from assistdlo.analysis.params import ElasticaParams
 from assistdlo.files import atomic_path
-from assistdlo.params import ElasticaParams
 from assistdlo.ropes import Rope, load_ropes
 
 __all__ = ["Curve", "format_worked_example", "plot_calibration", "worked_example"]

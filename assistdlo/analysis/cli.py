@@ -57,7 +57,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``assistdlo-stats``; returns the exit status."""
     args = build_parser().parse_args(argv)
     try:
-        from assistdlo.analysis.design import apply_design_to_params, load_design
+        from assistdlo.analysis.design import apply_design, load_design
         from assistdlo.analysis.pipeline import run_report
         from assistdlo.analysis.schema import trials_from_summaries
 
@@ -70,7 +70,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.summaries:
             left_out: list[dict] = []
             # the design's time limit and level names count failures and match names
-            trials = trials_from_summaries(args.summaries, apply_design_to_params(params, design),
+            trials = trials_from_summaries(args.summaries, apply_design(params.study, design),
                                            excluded=left_out)
             for row in left_out:
                 print(f"assistdlo-stats: warning: excluded {row['summary']} (trial "
@@ -79,8 +79,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             print("assistdlo-stats: error: --survey needs --trials or --summaries (the bundled "
                   "data has its own questionnaire table)", file=sys.stderr)
             return 2
-        res = run_report(args.out, trials=trials, survey=args.survey, params=params,
-                         design=design, compare_paper=args.compare_paper)
+        res = run_report(args.out, trials=trials, survey=args.survey, study=params.study,
+                         analysis=params.analysis, design=design, compare_paper=args.compare_paper)
     except AssistDLOError as err:
         print(f"assistdlo-stats: error: {' / '.join(str(err).splitlines())}", file=sys.stderr)
         return 2
@@ -106,7 +106,7 @@ def demo(out: Path, params: Params) -> list[str]:
     """``assistdlo demo`` step: the full default report on the bundled data into ``out/stats``."""
     from assistdlo.analysis.pipeline import run_report
 
-    res = run_report(out / "stats", params=params)
+    res = run_report(out / "stats", study=params.study, analysis=params.analysis)
     return _summary_lines(res, out / "stats")
 
 

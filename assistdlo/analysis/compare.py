@@ -10,7 +10,7 @@ Two tidy tables:
   a contrast (including "not significant" ones such as the expert completion times).
   A published "<0.001" or "p < 0.01" counts as significant; "not significant" as not.
   ``same_conclusion``: our Holm p (small-sample when ``analysis.small_sample``) is
-  below ``params.study.alpha`` exactly when the paper's is, *and* a significant
+  below ``study.alpha`` exactly when the paper's is, *and* a significant
   directed claim has our estimate's sign.
 
 Model p-values are not expected to match: the bundled data is a reconstruction
@@ -24,7 +24,6 @@ import pandas as pd
 
 from assistdlo.analysis.published import KEPT_INCONSISTENT, load_published
 from assistdlo.analysis.reconstruct import check_targets
-from assistdlo.params import Params
 
 __all__ = ["compare_descriptives", "compare_tests", "published_test_specs"]
 
@@ -126,11 +125,23 @@ def _agrees(direction: str, sig_pub: bool, sig_ours: bool, est: float) -> tuple[
     return True, ""
 
 
-def compare_tests(contrasts: pd.DataFrame, params: Params, pub: dict | None = None) -> pd.DataFrame:
-    """Published claims next to our contrasts (see module doc): significance and direction."""
+def compare_tests(contrasts: pd.DataFrame, pub: dict | None = None, *, alpha: float,
+                  small_sample: bool) -> pd.DataFrame:
+    """Published claims next to our contrasts (see module doc): significance and direction.
+
+    Parameters
+    ----------
+    contrasts : DataFrame
+        :data:`~assistdlo.analysis.contrasts.CONTRAST_COLUMNS` rows.
+    pub : dict, optional
+        The published numbers (default :func:`~assistdlo.analysis.published.load_published`).
+    alpha : float
+        Significance level of a Holm p (``study.alpha``).
+    small_sample : bool
+        Use the small-sample Holm p where there is one (``analysis.small_sample``).
+    """
     pub = pub or load_published()
-    alpha = params.study.alpha
-    use_small = params.analysis.small_sample and "p_holm_small" in contrasts.columns
+    use_small = small_sample and "p_holm_small" in contrasts.columns
     rows = []
     for q, metric, sg, cell, factor, l1, l2, p_pub, direction in published_test_specs(pub):
         c = contrasts

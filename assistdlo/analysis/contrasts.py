@@ -1,16 +1,17 @@
 """Post-hoc tests of fitted models: pairwise level contrasts with effect sizes, and the
 condition x group interaction test.
 
-Inference (``params.analysis.small_sample``, default on):
+Inference (``analysis.small_sample`` of :class:`~assistdlo.analysis.params.AnalysisParams`,
+default on; both tests take that section):
 
 - asymptotic: Wald z against the normal (``p_unc``, Holm ``p_holm``); GEE with the
-  covariance named by ``params.analysis.gee_stars_cov``, LMM with lme4's REML covariance;
+  covariance named by ``analysis.gee_stars_cov``, LMM with lme4's REML covariance;
 - small sample: the same Wald statistic against Student's t on ``clusters - 1`` df
   (``p_small``, Holm ``p_holm_small``); the stars and the 95 % CIs use it. With the
   bias-reduced (Mancl-DeRouen) GEE covariance this is the correction recommended for
   few clusters (Mancl & DeRouen 2001; Li & Redden 2015). Firth fits use penalised
   likelihood-ratio tests (no clustering), the same p in both columns.
-- a family fitted on fewer participants than ``params.analysis.min_clusters_for_stars``
+- a family fitted on fewer participants than ``analysis.min_clusters_for_stars``
   gets no stars, only a note.
 
 A contrast whose standard error is zero or not finite is not estimable: its p-values
@@ -31,8 +32,8 @@ from scipy import stats
 
 from assistdlo.analysis.firth import firth_logit, firth_lrt
 from assistdlo.analysis.models import ModelFit, _sqrt, holm, stars
+from assistdlo.analysis.params import AnalysisParams
 from assistdlo.errors import InputError, SolverError
-from assistdlo.params import Params
 
 __all__ = ["CONTRAST_COLUMNS", "INTERACTION_COLUMNS", "interaction_test", "pairwise"]
 
@@ -90,15 +91,15 @@ def _bad_se(se: float) -> str:
     return ""
 
 
-def pairwise(fit: ModelFit, factor: str, params: Params) -> pd.DataFrame:
+def pairwise(fit: ModelFit, factor: str, analysis: AnalysisParams) -> pd.DataFrame:
     """All pairwise level contrasts of ``factor`` (A minus B, A the later level), Holm within them."""
-    a_par = params.analysis
+    a_par = analysis
     levels = fit.levels.get(factor, [])
     names = fit.names
     idx = {n: i for i, n in enumerate(names)}
     cov = fit.covs[fit.stars_cov]
     dfree = max(fit.n_groups - 1, 1)
-    level = params.analysis.ci_level
+    level = a_par.ci_level
     q = (stats.t.ppf(0.5 + level / 2, dfree) if a_par.small_sample and fit.kind != "Firth"
          else stats.norm.ppf(0.5 + level / 2))
     rows = []
@@ -154,7 +155,7 @@ def pairwise(fit: ModelFit, factor: str, params: Params) -> pd.DataFrame:
                    "analysis.min_clusters_for_stars): no stars")
             out["note"] = [f"{n}; {few}" if n else few for n in out["note"]]
         else:
-            out["stars"] = [stars(p, params) for p in basis]
+            out["stars"] = [stars(p, a_par) for p in basis]
     return out
 
 
@@ -167,7 +168,7 @@ def _wald(beta: np.ndarray, V: np.ndarray) -> tuple[float, str]:
     return float(beta @ np.linalg.solve(V, beta)), ""
 
 
-def interaction_test(fit: ModelFit, term: str, params: Params) -> dict:
+def interaction_test(fit: ModelFit, term: str, analysis: AnalysisParams) -> dict:
     """Joint Wald test that every coefficient of interaction ``term`` (e.g. ``"mode:expertise"``) is 0.
 
     Asymptotic: chi-square on q df (GEE robust sandwich as geepack's ``anova``; LMM REML
@@ -190,17 +191,17 @@ def interaction_test(fit: ModelFit, term: str, params: Params) -> dict:
     if fit.kind == "Firth":
         T = np.delete(np.eye(len(fit.names)), cols, axis=1)
         try:
-            full = firth_logit(fit.X, fit.y, max_iter=params.analysis.firth_max_iter,
-                               tol=params.analysis.firth_tol)
-            stat, p = firth_lrt(fit.X, fit.y, T, full=full, max_iter=params.analysis.firth_max_iter,
-                                tol=params.analysis.firth_tol)
+            full = firth_logit(fit.X, fit.y, max_iter=analysis.firth_max_iter,
+                               tol=analysis.firth_tol)
+            stat, p = firth_lrt(fit.X, fit.y, T, full=full, max_iter=analysis.firth_max_iter,
+                                tol=analysis.firth_tol)
         except (SolverError, InputError, np.linalg.LinAlgError) as err:
             row["note"] = f"not estimable: Firth fit failed ({err})"
             return row
         row.update(chisq=stat, p=p, cov="penalised LRT", note="separation: Firth penalised "
                    "likelihood-ratio test (observations independent); no small-sample F")
         return row
-    asym, small = ("robust", params.analysis.gee_stars_cov) if fit.kind == "GEE" else ("model", "model")
+    asym, small = ("robust", analysis.gee_stars_cov) if fit.kind == "GEE" else ("model", "model")
     W, why = _wald(bsub, fit.covs[asym][np.ix_(cols, cols)])
     W2, why2 = _wald(bsub, fit.covs[small][np.ix_(cols, cols)])
     row.update(cov=asym, cov_small_sample=small)

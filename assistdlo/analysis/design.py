@@ -29,11 +29,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from assistdlo.analysis.params import StudyParams
 from assistdlo.errors import ConfigError, format_choices
 from assistdlo.files import read_toml
-from assistdlo.params import Params
 
-__all__ = ["FACTOR_COLUMNS", "Item", "StudyDesign", "apply_design_to_params", "infer_design",
+__all__ = ["FACTOR_COLUMNS", "Item", "StudyDesign", "apply_design", "infer_design",
            "load_design", "paper_design", "paper_design_path"]
 
 #: Trial-table column of each design factor.
@@ -162,31 +162,33 @@ def load_design(path: str | Path) -> StudyDesign:
     return StudyDesign(**kw)
 
 
-def apply_design_to_params(params: Params, design: StudyDesign | str | Path | None) -> Params:
-    """``params`` with the study design's conditions, objects and time limit.
+def apply_design(study: StudyParams, design: StudyDesign | str | Path | None) -> StudyParams:
+    """The ``[study]`` section with the study design's conditions, objects and time limit.
 
     What turns replay summaries into the trial table (``assistdlo trials``,
     ``assistdlo-stats --summaries``) reads ``study.modes``/``study.ropes`` (names
     matched case-insensitively) and ``study.time_limit_s`` (failures, timeouts):
     the design's names come first (then the built-in mode names, so a replay mode
     such as ``sa-cbf`` still maps onto ``SA-CBF``) and its ``time_limit_s``
-    replaces the parameter's.
+    replaces the parameter's. (A design file's values are checked when it is read.)
 
     Parameters
     ----------
-    design : StudyDesign, path of a design TOML file, or None (``params`` unchanged)
+    study : StudyParams
+        The section to start from.
+    design : StudyDesign, path of a design TOML file, or None (``study`` unchanged)
     """
     if design is None:
-        return params
+        return study
     d = design if isinstance(design, StudyDesign) else load_design(design)
-    study: dict[str, object] = {}
+    changes: dict[str, object] = {}
     if d.conditions:
-        study["modes"] = list(dict.fromkeys([*d.conditions, *params.study.modes]))
+        changes["modes"] = tuple(dict.fromkeys([*d.conditions, *study.modes]))
     if d.objects:
-        study["ropes"] = list(dict.fromkeys([*d.objects, *params.study.ropes]))
+        changes["ropes"] = tuple(dict.fromkeys([*d.objects, *study.ropes]))
     if d.time_limit_s is not None:
-        study["time_limit_s"] = float(d.time_limit_s)
-    return params.replace(study=study) if study else params
+        changes["time_limit_s"] = float(d.time_limit_s)
+    return replace(study, **changes) if changes else study
 
 
 def paper_design_path() -> Path:

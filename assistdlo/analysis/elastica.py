@@ -35,8 +35,8 @@ import numpy as np
 from scipy.integrate import solve_bvp, solve_ivp
 from scipy.optimize import brentq
 
+from assistdlo.analysis.params import ElasticaParams
 from assistdlo.errors import InputError, SolverError
-from assistdlo.params import ElasticaParams
 
 __all__ = ["TABLE_VERSION", "ElasticaSolution", "shoot_elastica", "solve_elastica"]
 

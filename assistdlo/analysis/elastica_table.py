@@ -1,7 +1,7 @@
 """Lookup table of the heavy elastica over a log-spaced K grid, cached.
 
 :func:`elastica_table` solves :mod:`assistdlo.analysis.elastica` over the grid
-of :class:`~assistdlo.params.ElasticaParams` (``k_min``, ``k_max``,
+of :class:`~assistdlo.analysis.params.ElasticaParams` (``k_min``, ``k_max``,
 ``k_count``) by continuation in K, and keeps the result in memory
 (``functools.lru_cache`` keyed by the parameters) and on disk (an ``.npz``
 whose name holds a hash of the grid, solver settings and code version, under
@@ -27,9 +27,9 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 
 from assistdlo.analysis.elastica import TABLE_VERSION, ElasticaSolution, _continue, solve_elastica
+from assistdlo.analysis.params import ElasticaParams
 from assistdlo.errors import InputError, SolverError
 from assistdlo.files import atomic_path
-from assistdlo.params import ElasticaParams
 
 __all__ = [
     "ElasticaTable",

@@ -25,7 +25,6 @@ import pandas as pd
 
 from assistdlo.analysis.design import StudyDesign
 from assistdlo.files import atomic_path
-from assistdlo.params import Params
 
 __all__ = ["FORMATS", "write_figures"]
 
@@ -81,7 +80,7 @@ def _panels(design: StudyDesign) -> tuple[str, ...]:
     return sg[1:] if len(sg) > 1 else sg
 
 
-def _success(t: pd.DataFrame, design: StudyDesign, params: Params, out: Path, marker: str) -> list[Path]:
+def _success(t: pd.DataFrame, design: StudyDesign, ci_level: float, out: Path, marker: str) -> list[Path]:
     panels = _panels(design)
     fig, axes = plt.subplots(1, len(panels), figsize=(4.5 * len(panels), 3.8), sharey=True,
                              layout="constrained", squeeze=False)
@@ -93,12 +92,12 @@ def _success(t: pd.DataFrame, design: StudyDesign, params: Params, out: Path, ma
               _colours(design.conditions), "success rate (%)",
               f"{g} ({int(d['n_participants'].max()) if d['n_participants'].notna().any() else 0} participants)")
         ax.set_ylim(0, 105)
-    fig.suptitle(f"Success rate by condition: bars = observed rate, {params.analysis.ci_level:.0%} cluster "
+    fig.suptitle(f"Success rate by condition: bars = observed rate, {ci_level:.0%} cluster "
                  "bootstrap intervals; model: GEE (binomial, clusters = participants)", fontsize=9)
     return _save(fig, out, "success_by_mode", marker)
 
 
-def _tct(t: pd.DataFrame, key: str, levels: tuple[str, ...], design: StudyDesign, params: Params,
+def _tct(t: pd.DataFrame, key: str, levels: tuple[str, ...], design: StudyDesign, ci_level: float,
          out: Path, marker: str) -> list[Path]:
     panels = _panels(design)
     fig, axes = plt.subplots(1, len(panels), figsize=(4.5 * len(panels), 3.8), sharey=True,
@@ -110,7 +109,7 @@ def _tct(t: pd.DataFrame, key: str, levels: tuple[str, ...], design: StudyDesign
               d["cluster_ci_high"].to_numpy(float), ns, _colours(levels, named=key == "rope"),
               "completion time (s)", g)
     what = "condition" if key == "mode" else "object"
-    fig.suptitle(f"Completion time of successful trials by {what}: mean, {params.analysis.ci_level:.0%} "
+    fig.suptitle(f"Completion time of successful trials by {what}: mean, {ci_level:.0%} "
                  "cluster bootstrap intervals; model: LMM (random intercept per participant)", fontsize=9)
     return _save(fig, out, f"tct_by_{key}", marker)
 
@@ -181,13 +180,17 @@ def _object_items(merged: pd.DataFrame, design: StudyDesign, out: Path, marker: 
 
 
 def write_figures(tables: dict[str, pd.DataFrame], merged: pd.DataFrame | None, out: Path,
-                  params: Params, design: StudyDesign, marker: str = "") -> list[Path]:
-    """Write every figure of the module doc into ``out`` (3 formats each); returns the paths."""
+                  ci_level: float, design: StudyDesign, marker: str = "") -> list[Path]:
+    """Write every figure of the module doc into ``out`` (3 formats each); returns the paths.
+
+    ``ci_level`` (``analysis.ci_level``) is the level of the tables' bootstrap intervals, named
+    in the titles.
+    """
     out.mkdir(parents=True, exist_ok=True)
-    paths = _success(tables["success_by_mode"], design, params, out, marker)
-    paths += _tct(tables["tct_by_mode"], "mode", design.conditions, design, params, out, marker)
+    paths = _success(tables["success_by_mode"], design, ci_level, out, marker)
+    paths += _tct(tables["tct_by_mode"], "mode", design.conditions, design, ci_level, out, marker)
     if len(design.objects) > 1:
-        paths += _tct(tables["tct_by_rope"], "rope", design.objects, design, params, out, marker)
+        paths += _tct(tables["tct_by_rope"], "rope", design.objects, design, ci_level, out, marker)
     if merged is not None and design.items:
         for g in _panels(design):
             paths += _subjective(merged, g, design, out, marker)

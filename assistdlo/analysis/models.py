@@ -2,15 +2,15 @@
 
 - Success: GEE, binomial family, logit link, exchangeable working correlation,
   clusters = participant, fixed effects mode (+ rope). Both the robust sandwich and
-  the Mancl-DeRouen bias-reduced covariance are kept; ``params.analysis.gee_stars_cov``
+  the Mancl-DeRouen bias-reduced covariance are kept; ``analysis.gee_stars_cov``
   says which one the p-values behind the stars use.
 - Separation (a mode or rope level at 0 % or 100 %, or a fitted coefficient that is
-  NaN or beyond ``params.analysis.separation_abs_coef``): the GEE is replaced by
+  NaN or beyond ``analysis.separation_abs_coef``): the GEE is replaced by
   Firth's penalised logistic regression with penalised likelihood-ratio tests
   (:mod:`assistdlo.analysis.firth`), which stays finite; the fit records why.
 - Completion time (successful trials) and each questionnaire item: ``MixedLM`` with
   a random intercept per participant, REML, fitted with every optimizer in
-  ``params.analysis.lmm_optimizers``; the highest REML log-likelihood among the
+  ``analysis.lmm_optimizers``; the highest REML log-likelihood among the
   converged fits is kept. Convergence and boundary warnings are recorded on the fit
   (``warnings``, ``notes``) and shown in the report.
 
@@ -19,6 +19,11 @@ design's order present as reference (paper: PT, Green); columns are named
 ``Intercept``, ``mode[VA]``, ``rope[Blue]``, ``mode[VA]:expertise[expert]``, ...
 Contrasts and interaction tests are in :mod:`assistdlo.analysis.contrasts`. A model
 that cannot be estimated raises :class:`NotEstimable` with the reason.
+
+Each fit takes the two parameter sections it reads: ``study``
+(:class:`~assistdlo.analysis.params.StudyParams`: ``modes`` and ``ropes``, the level
+order when ``order`` does not give one) and ``analysis``
+(:class:`~assistdlo.analysis.params.AnalysisParams`: the model settings).
 """
 
 from __future__ import annotations
@@ -33,8 +38,8 @@ import statsmodels.api as sm
 from statsmodels.stats.multitest import multipletests
 
 from assistdlo.analysis.firth import firth_logit
+from assistdlo.analysis.params import AnalysisParams, StudyParams
 from assistdlo.errors import InputError, SolverError
-from assistdlo.params import Params
 
 __all__ = [
     "ModelFit",
@@ -103,9 +108,9 @@ def _sqrt(v: np.ndarray | float) -> np.ndarray:
     return np.sqrt(np.where(v >= 0, v, np.nan))
 
 
-def stars(p: float, params: Params | None = None) -> str:
-    """'***', '**', '*' or '' for p below ``params.analysis.star_3/2/1`` (0.001/0.01/0.05)."""
-    a = (params or Params()).analysis
+def stars(p: float, analysis: AnalysisParams | None = None) -> str:
+    """'***', '**', '*' or '' for p below ``analysis.star_3/2/1`` (default 0.001/0.01/0.05)."""
+    a = analysis or AnalysisParams()
     if not np.isfinite(p):
         return ""
     return "***" if p < a.star_3 else "**" if p < a.star_2 else "*" if p < a.star_1 else ""
@@ -127,15 +132,16 @@ def holm(p: np.ndarray | list[float]) -> np.ndarray:
     return out
 
 
-def design(df: pd.DataFrame, factors: tuple[str, ...], params: Params,
+def design(df: pd.DataFrame, factors: tuple[str, ...], study: StudyParams,
            order: dict[str, tuple[str, ...]] | None = None) -> tuple[pd.DataFrame, dict]:
     """Treatment-coded fixed-effect design (n, p) and the levels present per factor.
 
     ``factors`` are column names, or ``"a:b"`` for the interaction of two of them
     (columns ``a[x]:b[y]`` for every non-reference pair). Level order: ``order``
-    (a study design), else ``params.study`` for mode/rope, else order of appearance.
+    (a study design), else ``study.modes`` / ``study.ropes`` for mode/rope, else order
+    of appearance.
     """
-    base = {"mode": params.study.modes, "rope": params.study.ropes}
+    base = {"mode": study.modes, "rope": study.ropes}
     cols: dict[str, np.ndarray] = {"Intercept": np.ones(len(df))}
     levels: dict[str, list[str]] = {}
 
@@ -184,7 +190,8 @@ def _record(ws: list[warnings.WarningMessage]) -> list[str]:
     return seen
 
 
-def fit_success(df: pd.DataFrame, params: Params, factors: tuple[str, ...] = ("mode", "rope"),
+def fit_success(df: pd.DataFrame, study: StudyParams, analysis: AnalysisParams,
+                factors: tuple[str, ...] = ("mode", "rope"),
                 subgroup: str = "all", cell: str = "",
                 order: dict[str, tuple[str, ...]] | None = None) -> ModelFit:
     """Fit success ~ factors by GEE, or by Firth logistic regression when the data separate.
@@ -197,12 +204,12 @@ def fit_success(df: pd.DataFrame, params: Params, factors: tuple[str, ...] = ("m
     if df["participant"].nunique() < 2:
         raise NotEstimable(f"{df['participant'].nunique()} participant(s): GEE needs at least 2 "
                            "clusters")
-    X, levels = design(df, factors, params, order)
+    X, levels = design(df, factors, study, order)
     _full_rank(X)
     y = df["success"].to_numpy(dtype=float)
     groups = df["participant"].to_numpy()
     reasons = separation_reasons(df, factors)
-    a = params.analysis
+    a = analysis
     common = dict(metric="success", subgroup=subgroup, cell=cell, names=list(X.columns),
                   n_obs=len(df), n_groups=len(set(groups)), levels=levels)
     if not reasons:
@@ -250,7 +257,8 @@ def fit_success(df: pd.DataFrame, params: Params, factors: tuple[str, ...] = ("m
     return fit
 
 
-def fit_lmm(df: pd.DataFrame, ycol: str, params: Params, factors: tuple[str, ...] = ("mode", "rope"),
+def fit_lmm(df: pd.DataFrame, ycol: str, study: StudyParams, analysis: AnalysisParams,
+            factors: tuple[str, ...] = ("mode", "rope"),
             subgroup: str = "all", cell: str = "", metric: str | None = None,
             order: dict[str, tuple[str, ...]] | None = None) -> ModelFit:
     """Fit ``ycol ~ factors + (1 | participant)`` by REML with several optimizers, keep the best.
@@ -264,7 +272,7 @@ def fit_lmm(df: pd.DataFrame, ycol: str, params: Params, factors: tuple[str, ...
     d = df[np.isfinite(df[ycol].to_numpy(dtype=float))]
     if len(d) == 0:
         raise NotEstimable(f"no values of {ycol!r}")
-    X, levels = design(d, factors, params, order)
+    X, levels = design(d, factors, study, order)
     y = d[ycol].to_numpy(dtype=float)
     groups = d["participant"].to_numpy()
     if len(d) <= X.shape[1] + 1 or len(set(groups)) < 2:
@@ -273,7 +281,7 @@ def fit_lmm(df: pd.DataFrame, ycol: str, params: Params, factors: tuple[str, ...
     _full_rank(X)
     if np.ptp(y) == 0:
         raise NotEstimable(f"every value of {ycol!r} is {y[0]:g}: no variance to model")
-    a = params.analysis
+    a = analysis
     tries: list[tuple[str, object, str, list[str]]] = []
 
     def attempt(methods: tuple[str, ...]) -> None:
@@ -313,7 +321,7 @@ def fit_lmm(df: pd.DataFrame, ycol: str, params: Params, factors: tuple[str, ...
                      residual_sd=float(np.sqrt(res.scale)),
                      total_sd=float(np.sqrt(max(var_re, 0) + res.scale)))
     if not conv:
-        fit.notes.append(f"no optimizer converged ({', '.join(params.analysis.lmm_optimizers)}); "
+        fit.notes.append(f"no optimizer converged ({', '.join(a.lmm_optimizers)}); "
                          f"kept {method} with the highest REML llf {res.llf:.4f}")
     if var_re <= 1e-6 * res.scale:
         fit.notes.append("participant variance on the boundary (~0): the random intercept "

@@ -4,6 +4,9 @@
 folder is checked for writability before any fitting; everything is written into a
 temporary sibling folder that replaces ``out`` whole at the end (a failed run leaves
 no partial report, and an earlier report stays intact until the new one is complete).
+
+Both take the ``[study]`` and ``[analysis]`` sections (``study=``, ``analysis=``; default:
+the paper's values); ``assistdlo-stats`` passes those of the loaded parameters.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from assistdlo.analysis.blocks import report_blocks
 from assistdlo.analysis.compare import compare_descriptives, compare_tests
 from assistdlo.analysis.design import StudyDesign, load_design, paper_design
 from assistdlo.analysis.figures import write_figures
+from assistdlo.analysis.params import AnalysisParams, StudyParams
 from assistdlo.analysis.published import STUDY_DIR, load_published
 from assistdlo.analysis.report import fmt_p, render_html, render_markdown, write_tables
 from assistdlo.analysis.schema import read_table, validate_survey, validate_trials
@@ -28,7 +32,6 @@ from assistdlo.analysis.study import StudyAnalysis, analyse, merge_survey
 from assistdlo.analysis.texout import write_latex
 from assistdlo.errors import InputError
 from assistdlo.files import atomic_write_text, disk_error
-from assistdlo.params import Params
 
 __all__ = ["BUNDLED_SURVEY", "BUNDLED_TRIALS", "ReportResult", "load_study", "run_report"]
 
@@ -56,17 +59,17 @@ def _design(design: StudyDesign | str | Path | None, bundled: bool) -> StudyDesi
 
 
 def load_study(trials: str | Path | pd.DataFrame | None = None, survey: str | Path | pd.DataFrame | None = None,
-               params: Params | None = None, design: StudyDesign | str | Path | None = None
+               *, study: StudyParams | None = None, design: StudyDesign | str | Path | None = None
                ) -> tuple[pd.DataFrame, pd.DataFrame | None]:
     """Read and validate the trial (and questionnaire) tables; ``None`` trials = the bundled data
-    (with the paper's design file unless ``design`` is given)."""
-    params = params or Params()
+    (with the paper's design file unless ``design`` is given). ``study``: the time limit and
+    safety stops that bound valid trials (:func:`~assistdlo.analysis.schema.validate_trials`)."""
     bundled = trials is None
     if bundled:
         trials, survey = BUNDLED_TRIALS, BUNDLED_SURVEY if survey is None else survey
     d = _design(design, bundled)
     src_t = "trials" if isinstance(trials, pd.DataFrame) else str(trials)
-    t = validate_trials(trials if isinstance(trials, pd.DataFrame) else read_table(trials), params, src_t, d)
+    t = validate_trials(trials if isinstance(trials, pd.DataFrame) else read_table(trials), study, src_t, d)
     if survey is None:
         return t, None
     src_s = "survey" if isinstance(survey, pd.DataFrame) else str(survey)
@@ -136,8 +139,8 @@ def _interaction_json(t: pd.DataFrame) -> dict:
 
 
 def run_report(out: str | Path = "reports", trials: str | Path | pd.DataFrame | None = None,
-               survey: str | Path | pd.DataFrame | None = None, params: Params | None = None,
-               design: StudyDesign | str | Path | None = None,
+               survey: str | Path | pd.DataFrame | None = None, *, study: StudyParams | None = None,
+               analysis: AnalysisParams | None = None, design: StudyDesign | str | Path | None = None,
                compare_paper: bool | None = None) -> ReportResult:
     """Validate, analyse and write the full report into ``out`` (see :mod:`assistdlo.analysis.report`).
 
@@ -151,39 +154,42 @@ def run_report(out: str | Path = "reports", trials: str | Path | pd.DataFrame | 
         cannot be written (checked before fitting).
     """
     t0 = time.perf_counter()
-    params = params or Params()
+    study = study or StudyParams()
+    analysis = analysis or AnalysisParams()
     out = Path(out)
     out = out.resolve() if out.name in ("", ".", "..") else out
     bundled = trials is None
     compare = bundled if compare_paper is None else compare_paper
     d = _design(design, bundled)
-    tr, sv = load_study(trials, survey, params, d)
+    tr, sv = load_study(trials, survey, study=study, design=d)
     pub = load_published() if compare else None
     if pub is not None:
         _check_comparable(tr, pub)
     tmp = _prepare_out(out)
     try:
-        a = analyse(tr, sv, params, d)
+        a = analyse(tr, sv, study=study, analysis=analysis, design=d)
         desc = tests = disc = None
         tables = dict(a.tables)
         if pub is not None:
             desc = compare_descriptives(tr, sv, a.tables, pub)
-            tests = compare_tests(a.tables["contrasts"], params, pub)
+            tests = compare_tests(a.tables["contrasts"], pub, alpha=study.alpha,
+                                  small_sample=analysis.small_sample)
             disc = _discrepancies(desc, tests)
             tables.update(published_descriptives=desc, published_tests=tests, discrepancies=disc)
         merged = merge_survey(tr, sv) if sv is not None else None
         source = _source(tr, sv, bundled, a)
-        figs = write_figures(a.tables, merged, tmp / "figures", params, a.design,
+        figs = write_figures(a.tables, merged, tmp / "figures", analysis.ci_level, a.design,
                              marker="reconstructed data" if bundled else "")
-        blocks = report_blocks(a, params, source, [p.relative_to(tmp) for p in figs if p.suffix == ".png"],
+        blocks = report_blocks(a, study, analysis, source,
+                               [p.relative_to(tmp) for p in figs if p.suffix == ".png"],
                                pub, desc, tests, disc)
         atomic_write_text(tmp / "report.md", render_markdown(blocks))
         atomic_write_text(tmp / "report.html", render_html(blocks, "Study analysis"))
         rel = [p.relative_to(tmp) for p in figs] + [Path("report.md"), Path("report.html")]
-        rel += [p.relative_to(tmp) for p in write_latex(a, params, source, pub, tmp)]
+        rel += [p.relative_to(tmp) for p in write_latex(a, analysis, source, pub, tmp)]
         meta = {"source": source, "n_participants": int(tr["participant"].nunique()), "n_trials": len(tr),
-                "design": a.design.source, "gee_stars_cov": params.analysis.gee_stars_cov,
-                "small_sample": params.analysis.small_sample, "failures": a.failures}
+                "design": a.design.source, "gee_stars_cov": analysis.gee_stars_cov,
+                "small_sample": analysis.small_sample, "failures": a.failures}
         if compare:
             meta["compared_with_paper"] = True
         rel += [p.relative_to(tmp) for p in write_tables(

@@ -30,10 +30,10 @@ import numpy as np
 import pandas as pd
 from scipy.optimize import Bounds, LinearConstraint, NonlinearConstraint, milp, minimize
 
+from assistdlo.analysis.params import AnalysisParams, StudyParams
 from assistdlo.analysis.published import Target, load_published, success_targets, tct_targets
 from assistdlo.analysis.schema import SURVEY_ITEMS, TLX_ITEMS
 from assistdlo.errors import SolverError
-from assistdlo.params import Params
 
 _FEAS_TOL = 1e-6  # constraint violation accepted from SLSQP, far below the rounding margins
 _POLISH_ACTIVE_TOL = 1e-5  # a constraint this close to its bound at SLSQP's point is active
@@ -142,10 +142,10 @@ def _select(df: pd.DataFrame, where: tuple[tuple[str, str], ...]) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- success
-def _design(params: Params, rng: np.random.Generator, pub: dict) -> pd.DataFrame:
+def _design(study: StudyParams, rng: np.random.Generator, pub: dict) -> pd.DataFrame:
     n_naive = pub["design"]["participants"]["naive"]
     n_expert = pub["design"]["participants"]["expert"]
-    modes, ropes = params.study.modes, params.study.ropes
+    modes, ropes = study.modes, study.ropes
     rows = []
     for i in range(n_naive + n_expert):
         pid = f"P{i + 1:02d}"
@@ -160,9 +160,9 @@ def _design(params: Params, rng: np.random.Generator, pub: dict) -> pd.DataFrame
     return pd.DataFrame(rows)
 
 
-def _solve_success(df: pd.DataFrame, params: Params, lm: LatentModel, rng: np.random.Generator,
+def _solve_success(df: pd.DataFrame, study: StudyParams, lm: LatentModel, rng: np.random.Generator,
                    pub: dict) -> np.ndarray:
-    modes, ropes = list(params.study.modes), list(params.study.ropes)
+    modes, ropes = list(study.modes), list(study.ropes)
     pids = df["participant"].unique()
     ability = dict(zip(pids, rng.normal(0.0, lm.ability_sd, len(pids)), strict=True))
     w = (df["participant"].map(ability).to_numpy()
@@ -197,9 +197,9 @@ def _solve_success(df: pd.DataFrame, params: Params, lm: LatentModel, rng: np.ra
 
 
 # ----------------------------------------------------------------------------- times
-def _solve_times(ok: pd.DataFrame, params: Params, lm: LatentModel, rng: np.random.Generator,
+def _solve_times(ok: pd.DataFrame, study: StudyParams, lm: LatentModel, rng: np.random.Generator,
                  pub: dict) -> np.ndarray:
-    modes, ropes = list(params.study.modes), list(params.study.ropes)
+    modes, ropes = list(study.modes), list(study.ropes)
     pids = ok["participant"].unique()
     pe = dict(zip(pids, rng.normal(0.0, lm.time_participant_sd_s, len(pids)), strict=True))
     t0 = (lm.time_base_s + ok["participant"].map(pe).to_numpy()
@@ -362,9 +362,9 @@ def _polish_kkt(x: np.ndarray, target: np.ndarray, A: np.ndarray, a_lo: np.ndarr
 
 
 # ----------------------------------------------------------------------------- answers
-def _solve_answers(trials: pd.DataFrame, params: Params, lm: LatentModel, rng: np.random.Generator,
+def _solve_answers(trials: pd.DataFrame, study: StudyParams, lm: LatentModel, rng: np.random.Generator,
                    pub: dict) -> pd.DataFrame:
-    modes, ropes = list(params.study.modes), list(params.study.ropes)
+    modes, ropes = list(study.modes), list(study.ropes)
     sub = pub["subjective_means_all"]
     und_expert = pub["subjective_tests"]["UND_expert_means"]
     expert = (trials["expertise"] == "expert").to_numpy()
@@ -405,16 +405,17 @@ def _solve_answers(trials: pd.DataFrame, params: Params, lm: LatentModel, rng: n
 
 
 # ----------------------------------------------------------------------------- public
-def build_study(params: Params | None = None, seed: int | None = None,
+def build_study(study: StudyParams | None = None, seed: int | None = None,
                 latent: LatentModel | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Build the reconstructed ``(trials, survey)`` tables (352 rows each).
 
     Parameters
     ----------
-    params : Params, optional
+    study : StudyParams, optional
         Study design (modes, ropes, time limit, safety stops); defaults.
     seed : int, optional
-        Seed of the latent model (default ``params.analysis.reconstruction_seed``).
+        Seed of the latent model (default ``AnalysisParams.reconstruction_seed``,
+        ``[analysis] reconstruction_seed``).
     latent : LatentModel, optional
         Shape of the latent model.
 
@@ -423,19 +424,19 @@ def build_study(params: Params | None = None, seed: int | None = None,
     SolverError
         No table meets the published targets (should not happen with the defaults).
     """
-    params = params or Params()
+    study = study or StudyParams()
     lm = latent or LatentModel()
-    seed = params.analysis.reconstruction_seed if seed is None else seed
+    seed = AnalysisParams().reconstruction_seed if seed is None else seed
     rng = np.random.default_rng(seed)
     pub = load_published()
-    modes = list(params.study.modes)
-    df = _design(params, rng, pub)
-    df["success"] = _solve_success(df, params, lm, rng, pub)
+    modes = list(study.modes)
+    df = _design(study, rng, pub)
+    df["success"] = _solve_success(df, study, lm, rng, pub)
     ok = df[df["success"]].reset_index(drop=True)
-    times = _solve_times(ok, params, lm, rng, pub)
+    times = _solve_times(ok, study, lm, rng, pub)
     df["completion_time_s"] = np.nan
     df.loc[df["success"], "completion_time_s"] = times
-    limit, k_fail = params.study.time_limit_s, params.study.safety_stops_for_failure
+    limit, k_fail = study.time_limit_s, study.safety_stops_for_failure
     stops = np.zeros(len(df), dtype=int)
     reason = np.array(["none"] * len(df), dtype=object)
     for i in np.flatnonzero(~df["success"].to_numpy()):
@@ -452,7 +453,7 @@ def build_study(params: Params | None = None, seed: int | None = None,
     df["safety_stops"] = stops
     df["failure_reason"] = reason
     df = df.sort_values(["participant", "order"]).reset_index(drop=True)
-    survey = _solve_answers(df, params, lm, rng, pub)
+    survey = _solve_answers(df, study, lm, rng, pub)
     return df, survey
 
 

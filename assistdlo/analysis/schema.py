@@ -48,8 +48,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from assistdlo.analysis.params import StudyParams
 from assistdlo.errors import InputError, format_choices
-from assistdlo.params import Params
 
 __all__ = [
     "EXPERTISE",
@@ -193,7 +193,7 @@ def _design_levels(design, column: str) -> tuple[str, ...] | None:
     return lv or None
 
 
-def validate_trials(df: pd.DataFrame, params: Params | None = None,
+def validate_trials(df: pd.DataFrame, study: StudyParams | None = None,
                     source: str = "trials", design=None) -> pd.DataFrame:
     """Check a trial table against the schema and return a normalised copy.
 
@@ -203,6 +203,12 @@ def validate_trials(df: pd.DataFrame, params: Params | None = None,
     allowed. ``order`` (default: row order within the participant), ``safety_stops``
     (default 0) and ``expertise`` (default: one group) are optional; other columns
     (``trial``, ``log``, ``failure_reason`` ...) are passed through.
+
+    Parameters
+    ----------
+    study : StudyParams, optional
+        ``time_limit_s`` (the longest valid completion time, s; a design's own limit wins)
+        and ``safety_stops_for_failure`` (default: the paper's).
 
     Returns
     -------
@@ -215,11 +221,11 @@ def validate_trials(df: pd.DataFrame, params: Params | None = None,
     TrialLogError
         Naming the row and column of every problem found.
     """
-    params = params or Params()
-    limit = params.study.time_limit_s
+    study = study or StudyParams()
+    limit = study.time_limit_s
     if design is not None and design.time_limit_s is not None:
         limit = design.time_limit_s
-    k_fail = params.study.safety_stops_for_failure
+    k_fail = study.safety_stops_for_failure
     missing_cols = [c for c in REQUIRED_TRIAL_COLUMNS if c not in df.columns]
     if missing_cols:
         raise TrialLogError(source, [(None, c, f"required column missing; the table has "
@@ -407,7 +413,7 @@ def validate_survey(df: pd.DataFrame, trials: pd.DataFrame | None = None,
     return out
 
 
-def trials_from_summaries(paths: Iterable[str | Path], params: Params | None = None, *,
+def trials_from_summaries(paths: Iterable[str | Path], study: StudyParams | None = None, *,
                           excluded: list[dict] | None = None) -> pd.DataFrame:
     """Build and validate a trial table from replay summaries (files or replay output folders).
 
@@ -417,6 +423,9 @@ def trials_from_summaries(paths: Iterable[str | Path], params: Params | None = N
 
     Parameters
     ----------
+    study : StudyParams, optional
+        Time limit, safety stops and level names (:func:`~assistdlo.analysis.design.apply_design`
+        puts a design's into it); default: the paper's.
     excluded : list, optional
         Receives one dict per trial left out (``log``, ``summary``, ``trial``, ``reason``).
 
@@ -427,8 +436,8 @@ def trials_from_summaries(paths: Iterable[str | Path], params: Params | None = N
     """
     from assistdlo.analysis.trialtable import table_from_summary_files
 
-    params = params or Params()
-    tt = table_from_summary_files(list(paths), params)
+    study = study or StudyParams()
+    tt = table_from_summary_files(list(paths), study)
     if excluded is not None:
         excluded.extend(tt.excluded.to_dict("records"))
     if tt.table.empty and tt.excluded.empty:
@@ -440,4 +449,4 @@ def trials_from_summaries(paths: Iterable[str | Path], params: Params | None = N
     missing = [c for c in TRIAL_COLUMNS if c not in tt.table.columns]
     if missing:
         raise TrialLogError("replay summaries", [(None, c, "no summary has this key") for c in missing])
-    return validate_trials(tt.table, params, source="replay summaries")
+    return validate_trials(tt.table, study, source="replay summaries")

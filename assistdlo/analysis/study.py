@@ -19,6 +19,11 @@ DataFrames with fixed column names:
 - ``time_to_event``: :data:`~assistdlo.analysis.survival.SURVIVAL_COLUMNS`
 - ``models``: one row per model (fitted or not estimable) with its diagnostics
 - ``coefficients``: every fixed-effect coefficient with its standard errors
+
+Parameters come as the two sections the analysis reads: ``study``
+(:class:`~assistdlo.analysis.params.StudyParams`: time limit, default level order) and
+``analysis`` (:class:`~assistdlo.analysis.params.AnalysisParams`: models, intervals,
+bootstrap).
 """
 
 from __future__ import annotations
@@ -38,9 +43,9 @@ from assistdlo.analysis.contrasts import (
 )
 from assistdlo.analysis.design import StudyDesign, infer_design
 from assistdlo.analysis.models import ModelFit, fit_lmm, fit_success
+from assistdlo.analysis.params import AnalysisParams, StudyParams
 from assistdlo.analysis.survival import SURVIVAL_COLUMNS, fit_time_to_event
 from assistdlo.errors import AssistDLOError
-from assistdlo.params import Params
 
 __all__ = ["StudyAnalysis", "analyse", "merge_survey"]
 
@@ -85,8 +90,8 @@ def _bootstrap(num: np.ndarray, den: np.ndarray, rng: np.random.Generator, reps:
 
 
 def _success_rows(df: pd.DataFrame, keys: list[str], subgroups: tuple[str, ...],
-                  params: Params) -> pd.DataFrame:
-    a = params.analysis
+                  analysis: AnalysisParams) -> pd.DataFrame:
+    a = analysis
     rng = np.random.default_rng(a.bootstrap_seed)
     rows = []
     for sg in subgroups:
@@ -115,8 +120,9 @@ def _describe(x: pd.Series) -> dict[str, float]:
 
 
 def _stat_rows(df: pd.DataFrame, keys: list[str], col: str, subgroups: tuple[str, ...],
-               params: Params | None = None) -> pd.DataFrame:
-    rng = np.random.default_rng(params.analysis.bootstrap_seed) if params else None
+               analysis: AnalysisParams | None = None) -> pd.DataFrame:
+    """Descriptives per subgroup and key; with ``analysis`` also the cluster-bootstrap interval."""
+    rng = np.random.default_rng(analysis.bootstrap_seed) if analysis else None
     rows = []
     for sg in subgroups:
         d = _subset(df, sg)
@@ -128,7 +134,7 @@ def _stat_rows(df: pd.DataFrame, keys: list[str], col: str, subgroups: tuple[str
                 row["n_participants"] = len(per)
                 row["cluster_ci_low"], row["cluster_ci_high"] = _bootstrap(
                     per["sum"].to_numpy(float), per["count"].to_numpy(float), rng,
-                    params.analysis.bootstrap_reps, params.analysis.ci_level)
+                    analysis.bootstrap_reps, analysis.ci_level)
             rows.append(row)
     cols = ["subgroup", *keys, "n", "mean", "sd", "median"]
     if rng is not None:
@@ -149,18 +155,18 @@ def _ordered(df: pd.DataFrame, design: StudyDesign) -> pd.DataFrame:
     return df.loc[order.sort_values(keys, kind="stable").index].reset_index(drop=True)
 
 
-def descriptives(trials: pd.DataFrame, merged: pd.DataFrame | None, params: Params,
+def descriptives(trials: pd.DataFrame, merged: pd.DataFrame | None, analysis: AnalysisParams,
                  design: StudyDesign) -> dict[str, pd.DataFrame]:
-    """The descriptive tables of the module doc."""
+    """The descriptive tables of the module doc (intervals: ``analysis.ci_level``, bootstrap)."""
     sgs = design.analysed_subgroups()
     ok = trials[trials["success"]]
     out = {
-        "success_by_mode": _success_rows(trials, ["mode"], sgs, params),
-        "success_by_rope": _success_rows(trials, ["rope"], sgs, params),
-        "success_cells": _success_rows(trials, ["rope", "mode"], sgs, params),
-        "tct_by_mode": _stat_rows(ok, ["mode"], "completion_time_s", sgs, params),
-        "tct_by_rope": _stat_rows(ok, ["rope"], "completion_time_s", sgs, params),
-        "tct_cells": _stat_rows(ok, ["rope", "mode"], "completion_time_s", sgs, params),
+        "success_by_mode": _success_rows(trials, ["mode"], sgs, analysis),
+        "success_by_rope": _success_rows(trials, ["rope"], sgs, analysis),
+        "success_cells": _success_rows(trials, ["rope", "mode"], sgs, analysis),
+        "tct_by_mode": _stat_rows(ok, ["mode"], "completion_time_s", sgs, analysis),
+        "tct_by_rope": _stat_rows(ok, ["rope"], "completion_time_s", sgs, analysis),
+        "tct_cells": _stat_rows(ok, ["rope", "mode"], "completion_time_s", sgs, analysis),
     }
     if merged is not None and design.items:
         names = [i.name for i in design.items]
@@ -174,44 +180,47 @@ def descriptives(trials: pd.DataFrame, merged: pd.DataFrame | None, params: Para
     return {k: _ordered(v, design) for k, v in out.items()}
 
 
-def _families(trials: pd.DataFrame, merged: pd.DataFrame | None, params: Params, design: StudyDesign):
+def _families(trials: pd.DataFrame, merged: pd.DataFrame | None, study: StudyParams,
+              analysis: AnalysisParams, design: StudyDesign):
     """Yield (metric, subgroup, cell, terms, thunk fitting one model, factors to contrast)."""
     order = design.order()
     ok = trials[trials["success"]]
     main = ("mode", "rope")
     items = list(design.items) if merged is not None else []
+    s, a = study, analysis
     for sg in design.analysed_subgroups():
         yield ("success", sg, "", main, lambda sg=sg: fit_success(
-            _subset(trials, sg), params, subgroup=sg, order=order), main)
+            _subset(trials, sg), s, a, subgroup=sg, order=order), main)
         yield ("tct", sg, "", main, lambda sg=sg: fit_lmm(
-            _subset(ok, sg), "completion_time_s", params, subgroup=sg, metric="tct", order=order), main)
+            _subset(ok, sg), "completion_time_s", s, a, subgroup=sg, metric="tct", order=order), main)
         for item in items:
             yield (item.name, sg, "", main, lambda sg=sg, item=item: fit_lmm(
-                _subset(merged, sg), item.name, params, subgroup=sg, order=order),
+                _subset(merged, sg), item.name, s, a, subgroup=sg, order=order),
                 main if item.by_object else ("mode",))
     if len(design.objects) > 1:
         for rope in design.objects:
             for sg in design.analysed_subgroups():
                 cell_t = _subset(trials[trials["rope"] == rope], sg)
                 yield ("success", sg, rope, ("mode",), lambda c=cell_t, sg=sg, rope=rope: fit_success(
-                    c, params, factors=("mode",), subgroup=sg, cell=rope, order=order), ("mode",))
+                    c, s, a, factors=("mode",), subgroup=sg, cell=rope, order=order), ("mode",))
                 yield ("tct", sg, rope, ("mode",), lambda c=cell_t, sg=sg, rope=rope: fit_lmm(
-                    c[c["success"]], "completion_time_s", params, factors=("mode",), subgroup=sg,
+                    c[c["success"]], "completion_time_s", s, a, factors=("mode",), subgroup=sg,
                     cell=rope, metric="tct", order=order), ("mode",))
 
 
-def _interaction_families(trials: pd.DataFrame, merged: pd.DataFrame | None, params: Params,
-                          design: StudyDesign):
+def _interaction_families(trials: pd.DataFrame, merged: pd.DataFrame | None, study: StudyParams,
+                          analysis: AnalysisParams, design: StudyDesign):
     """Condition x group models over all participants: (metric, thunk)."""
     if len(design.groups) < 2 or len(design.conditions) < 2:
         return
     order = design.order()
     f = ("mode", "expertise", INTERACTION, "rope")
-    yield "success", lambda: fit_success(trials, params, factors=f, order=order, cell="")
-    yield "tct", lambda: fit_lmm(trials[trials["success"]], "completion_time_s", params, factors=f,
+    s, a = study, analysis
+    yield "success", lambda: fit_success(trials, s, a, factors=f, order=order, cell="")
+    yield "tct", lambda: fit_lmm(trials[trials["success"]], "completion_time_s", s, a, factors=f,
                                  metric="tct", order=order)
     for item in (design.items if merged is not None else ()):
-        yield item.name, lambda item=item: fit_lmm(merged, item.name, params, factors=f, order=order)
+        yield item.name, lambda item=item: fit_lmm(merged, item.name, s, a, factors=f, order=order)
 
 
 def _terms(terms: tuple[str, ...]) -> str:
@@ -252,20 +261,29 @@ def _fit_recorded(thunk) -> tuple[ModelFit | None, Exception | None]:
     return fit, None
 
 
-def analyse(trials: pd.DataFrame, survey: pd.DataFrame | None = None,
-            params: Params | None = None, design: StudyDesign | None = None) -> StudyAnalysis:
+def analyse(trials: pd.DataFrame, survey: pd.DataFrame | None = None, *,
+            study: StudyParams | None = None, analysis: AnalysisParams | None = None,
+            design: StudyDesign | None = None) -> StudyAnalysis:
     """Run every descriptive table, model and post-hoc family on validated tables.
 
     A model that cannot be estimated is a ``not estimable`` row of the ``models``
     table (with why) and a line of ``failures``; the other families still run.
+
+    Parameters
+    ----------
+    study, analysis : StudyParams, AnalysisParams, optional
+        The ``[study]`` and ``[analysis]`` sections (default: the paper's values).
+    design : StudyDesign, optional
+        Level order, items, subgroups, time limit (default: from the data).
     """
-    params = params or Params()
-    design = infer_design(trials, survey, design, params.study.time_limit_s)
+    study = study or StudyParams()
+    analysis = analysis or AnalysisParams()
+    design = infer_design(trials, survey, design, study.time_limit_s)
     merged = merge_survey(trials, survey) if survey is not None else None
-    tables = descriptives(trials, merged, params, design)
+    tables = descriptives(trials, merged, analysis, design)
     fits: list[ModelFit] = []
     rows, contrasts, inter, failures = [], [], [], []
-    for metric, sg, cell, terms, thunk, factors in _families(trials, merged, params, design):
+    for metric, sg, cell, terms, thunk, factors in _families(trials, merged, study, analysis, design):
         fit, err = _fit_recorded(thunk)
         if fit is None:
             failures.append(f"{metric} {sg} {cell}".strip() + f": not estimable ({err})")
@@ -273,10 +291,10 @@ def analyse(trials: pd.DataFrame, survey: pd.DataFrame | None = None,
             continue
         for factor in factors:
             if len(fit.levels.get(factor, [])) > 1:
-                contrasts.append(pairwise(fit, factor, params))
+                contrasts.append(pairwise(fit, factor, analysis))
         fits.append(fit)
         rows.append(_model_row(fit, terms))
-    for metric, thunk in _interaction_families(trials, merged, params, design):
+    for metric, thunk in _interaction_families(trials, merged, study, analysis, design):
         terms = ("mode", "expertise", INTERACTION, "rope")
         fit, err = _fit_recorded(thunk)
         if fit is None:
@@ -288,12 +306,12 @@ def analyse(trials: pd.DataFrame, survey: pd.DataFrame | None = None,
             continue
         fits.append(fit)
         rows.append(_model_row(fit, terms))
-        inter.append(interaction_test(fit, INTERACTION, params))
+        inter.append(interaction_test(fit, INTERACTION, analysis))
     tte = []
     for sg in design.analysed_subgroups():
         try:
             tte.append(fit_time_to_event(_subset(trials, sg), design.time_limit_s
-                                         or params.study.time_limit_s, params, sg, design.order()))
+                                         or study.time_limit_s, study, analysis, sg, design.order()))
         except _FIT_ERRORS as err:
             failures.append(f"time to event {sg}: not estimable ({err})")
     tables["contrasts"] = (pd.concat(contrasts, ignore_index=True) if contrasts

@@ -22,7 +22,7 @@ from scipy import stats
 from statsmodels.duration.hazard_regression import PHReg
 
 from assistdlo.analysis.models import NotEstimable, design, holm, stars
-from assistdlo.params import Params
+from assistdlo.analysis.params import AnalysisParams, StudyParams
 
 __all__ = ["SURVIVAL_COLUMNS", "fit_time_to_event"]
 
@@ -31,9 +31,13 @@ SURVIVAL_COLUMNS = ["subgroup", "factor", "A", "B", "log_hr", "se", "hazard_rati
                     "n_events", "n_clusters", "note"]
 
 
-def fit_time_to_event(trials: pd.DataFrame, time_limit_s: float, params: Params,
-                      subgroup: str = "all", order: dict | None = None) -> pd.DataFrame:
+def fit_time_to_event(trials: pd.DataFrame, time_limit_s: float, study: StudyParams,
+                      analysis: AnalysisParams, subgroup: str = "all",
+                      order: dict | None = None) -> pd.DataFrame:
     """Pairwise hazard ratios of the condition (and object) levels, Holm within each factor.
+
+    ``time_limit_s`` (s) censors the failures; ``study`` gives the default level order
+    (:func:`~assistdlo.analysis.models.design`), ``analysis`` the inference settings.
 
     Raises
     ------
@@ -50,7 +54,7 @@ def fit_time_to_event(trials: pd.DataFrame, time_limit_s: float, params: Params,
     factors = tuple(f for f in ("mode", "rope") if d[f].nunique() > 1)
     if not factors:
         raise NotEstimable("one condition and one object: nothing to compare")
-    X, levels = design(d, factors, params, order)
+    X, levels = design(d, factors, study, order)
     Xn = X.drop(columns="Intercept").to_numpy()
     if np.linalg.matrix_rank(Xn) < Xn.shape[1]:
         raise NotEstimable("rank-deficient design")
@@ -66,9 +70,9 @@ def fit_time_to_event(trials: pd.DataFrame, time_limit_s: float, params: Params,
     names = list(X.columns[1:])
     idx = {n: i for i, n in enumerate(names)}
     n_cl = d["participant"].nunique()
-    small = params.analysis.small_sample
-    zq = (stats.t.ppf(0.5 + params.analysis.ci_level / 2, n_cl - 1) if small
-          else stats.norm.ppf(0.5 + params.analysis.ci_level / 2))
+    small = analysis.small_sample
+    zq = (stats.t.ppf(0.5 + analysis.ci_level / 2, n_cl - 1) if small
+          else stats.norm.ppf(0.5 + analysis.ci_level / 2))
     out = []
     for f in factors:
         rows = []
@@ -81,7 +85,7 @@ def fit_time_to_event(trials: pd.DataFrame, time_limit_s: float, params: Params,
             est = float(c @ beta)
             var = float(c @ cov @ c)
             se = float(np.sqrt(var)) if np.isfinite(var) and var > 0 else np.nan
-            ok = np.isfinite(se) and np.isfinite(est) and abs(est) < params.analysis.separation_abs_coef
+            ok = np.isfinite(se) and np.isfinite(est) and abs(est) < analysis.separation_abs_coef
             z = est / se if ok else np.nan
             note = "" if ok else "not estimable: no finite standard error or a level with no (or only) events"
             rows.append([subgroup, f, a_lev, b_lev, est, se, np.exp(est) if ok else np.nan,
@@ -92,8 +96,8 @@ def fit_time_to_event(trials: pd.DataFrame, time_limit_s: float, params: Params,
         fam = pd.DataFrame(rows, columns=SURVIVAL_COLUMNS)
         fam["p_holm"] = holm(fam["p_unc"].to_numpy())
         fam["p_holm_small"] = holm(fam["p_small"].to_numpy())
-        fam["stars"] = [stars(p, params) for p in fam["p_holm_small" if small else "p_holm"]]
-        if n_cl < params.analysis.min_clusters_for_stars:
+        fam["stars"] = [stars(p, analysis) for p in fam["p_holm_small" if small else "p_holm"]]
+        if n_cl < analysis.min_clusters_for_stars:
             fam["stars"] = ""
         out.append(fam)
     return pd.concat(out, ignore_index=True)

@@ -9,10 +9,10 @@ import numpy as np
 import pandas as pd
 
 from assistdlo.analysis.latex import to_booktabs
+from assistdlo.analysis.params import AnalysisParams
 from assistdlo.analysis.study import StudyAnalysis
 from assistdlo.analysis.views import DASH, contrast_view, interaction_view, survival_view
 from assistdlo.files import atomic_write_text
-from assistdlo.params import Params
 
 __all__ = ["write_latex"]
 
@@ -32,19 +32,23 @@ def _by_condition(t: pd.DataFrame, a: StudyAnalysis, fmt) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _notes(a: StudyAnalysis, params: Params, source: str, model: str) -> str:
+def _notes(a: StudyAnalysis, analysis: AnalysisParams, source: str, model: str) -> str:
     corr = ("Holm within each family; p from Student's t on (participants " + "\u2212" + " 1) df"
-            if params.analysis.small_sample else "Holm within each family; asymptotic Wald tests")
+            if analysis.small_sample else "Holm within each family; asymptotic Wald tests")
     return f"{model}. {corr}. {source}"
 
 
-def write_latex(a: StudyAnalysis, params: Params, source: str, pub: dict | None, out: Path) -> list[Path]:
-    """Write every table; returns the paths (under ``out/latex``)."""
+def write_latex(a: StudyAnalysis, analysis: AnalysisParams, source: str, pub: dict | None,
+                out: Path) -> list[Path]:
+    """Write every table; returns the paths (under ``out/latex``).
+
+    ``analysis`` (the ``[analysis]`` section) names the covariance and the tests in the notes.
+    """
     T, c = a.tables, a.tables["contrasts"]
     sbm = T["success_by_mode"]
     n_part = int(sbm.loc[sbm["subgroup"] == "all", "n_participants"].max()) if len(sbm) else 0
     gee = (f"GEE (binomial, logit, exchangeable, clusters = participants, {n_part} participants), "
-           f"{params.analysis.gee_stars_cov.replace('_', '-')} covariance")
+           f"{analysis.gee_stars_cov.replace('_', '-')} covariance")
     lmm = "Linear mixed model, random intercept per participant, REML"
     succ = _by_condition(T["success_by_mode"], a, lambda r: f"{r['rate_pct']:.2f} ({r['successes']}/{r['trials']})")
     if pub is not None:
@@ -57,26 +61,26 @@ def write_latex(a: StudyAnalysis, params: Params, source: str, pub: dict | None,
                                   for m in tct["Condition"]]
     sub_cols = list(a.design.analysed_subgroups())
     views: dict[str, tuple] = {
-        "success_rate": (succ, "Success rate (%) by condition", _notes(a, params, source, gee),
+        "success_rate": (succ, "Success rate (%) by condition", _notes(a, analysis, source, gee),
                          dict.fromkeys(sub_cols, "max")),
         "completion_time": (tct, "Task completion time of successful trials (s), mean ± SD",
-                            _notes(a, params, source, lmm), dict.fromkeys(sub_cols, "min")),
+                            _notes(a, analysis, source, lmm), dict.fromkeys(sub_cols, "min")),
     }
     main = c[(c["cell"] == "") & c["metric"].isin(["success", "tct"])]
     if len(main):
         v = contrast_view(main, with_cell=False).drop(columns=["note"])
         views["contrasts"] = (v, f"Pairwise contrasts (A {DASH} B) of success (log odds) and completion "
-                              "time (s)", _notes(a, params, source, f"{gee}; {lmm}"), None)
+                              "time (s)", _notes(a, analysis, source, f"{gee}; {lmm}"), None)
     if len(T["interactions"]):
         views["interactions"] = (interaction_view(T["interactions"]).drop(columns=["note"]),
                                  "Condition x group interaction: joint Wald tests",
-                                 _notes(a, params, source, "chi-square: GEE robust / LMM REML covariance; "
+                                 _notes(a, analysis, source, "chi-square: GEE robust / LMM REML covariance; "
                                         "F: small-sample on (participants " + "\u2212" + " 1) denominator df"),
                                  None)
     if len(T["time_to_event"]):
         views["time_to_event"] = (survival_view(T["time_to_event"]).drop(columns=["note"]),
                                   "Completion as time to event: Cox hazard ratios (failures censored)",
-                                  _notes(a, params, source, "Cox model (Efron ties), robust errors "
+                                  _notes(a, analysis, source, "Cox model (Efron ties), robust errors "
                                          "clustered by participant; hazard ratio > 1: faster"), None)
     if "subjective_by_mode" in T:
         t = T["subjective_by_mode"]
@@ -92,7 +96,7 @@ def write_latex(a: StudyAnalysis, params: Params, source: str, pub: dict | None,
             if it.lower_is_better is not None:
                 bold[it.name] = "min" if it.lower_is_better else "max"
         views["questionnaire"] = (pd.DataFrame(rows), "Questionnaire means by condition (all participants)",
-                                  _notes(a, params, source, lmm), bold)
+                                  _notes(a, analysis, source, lmm), bold)
     paths = []
     for name, (df, cap, notes, bold) in views.items():
         p = out / "latex" / f"{name}.tex"

@@ -54,6 +54,7 @@ from typing import Any
 
 import pandas as pd
 
+from assistdlo.analysis.params import StudyParams
 from assistdlo.errors import InputError
 
 __all__ = [
@@ -211,14 +212,13 @@ def _missing(v: Any) -> bool:
     return v is None or (isinstance(v, float) and v != v) or (isinstance(v, str) and not v.strip())
 
 
-def _limits(params: Any) -> tuple[float, int]:
-    st = params.study
-    return float(st.time_limit_s), int(st.safety_stops_for_failure)
+def _limits(study: StudyParams) -> tuple[float, int]:
+    return float(study.time_limit_s), int(study.safety_stops_for_failure)
 
 
-def _trials_of(name: str, summary: dict[str, Any], params: Any) -> tuple[list[dict[str, Any]], str]:
+def _trials_of(name: str, summary: dict[str, Any], study: StudyParams) -> tuple[list[dict[str, Any]], str]:
     """The trials of one summary and where their outcome came from."""
-    limit, k_fail = _limits(params)
+    limit, k_fail = _limits(study)
     given = summary.get("outcome_override")
     if given:  # --start/--end/--outcome or manifest columns, seconds from the log's start
         if not isinstance(given, dict) or "start_s" not in given:
@@ -265,9 +265,9 @@ def _flat_row(summary: dict[str, Any]) -> dict[str, Any] | None:
     return row if "success" in row else None
 
 
-def _rows_of(name: str, summary: dict[str, Any], params: Any, allow_cf: bool
+def _rows_of(name: str, summary: dict[str, Any], study: StudyParams, allow_cf: bool
              ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
-    modes, ropes = params.study.modes, params.study.ropes
+    modes, ropes = study.modes, study.ropes
     trial = summary.get("trial")
     log = (summary.get("inputs") or [trial if isinstance(trial, str) and trial else name])[0]
     replay_mode = summary.get("mode")
@@ -295,7 +295,7 @@ def _rows_of(name: str, summary: dict[str, Any], params: Any, allow_cf: bool
     condition = meta.get("mode")
     if _missing(condition):
         condition = recorded
-    trials, source = _trials_of(name, summary, params)
+    trials, source = _trials_of(name, summary, study)
     if not trials:
         return [], [{**base, "trial": None, "reason": "no 'start' in the trial events (give "
                                                       "--start/--end/--outcome or manifest columns)"}]
@@ -362,7 +362,7 @@ def _rank(df: pd.DataFrame) -> pd.DataFrame:
     return df
 
 
-def build_trial_table(summaries: Iterable[tuple[str, dict[str, Any]]], params: Any, *,
+def build_trial_table(summaries: Iterable[tuple[str, dict[str, Any]]], study: StudyParams, *,
                       allow_counterfactual: bool = False) -> TrialTable:
     """The trial table from ``(name, summary dict)`` pairs (columns: module docstring).
 
@@ -370,15 +370,16 @@ def build_trial_table(summaries: Iterable[tuple[str, dict[str, Any]]], params: A
     ----------
     summaries : iterable of (str, dict)
         Summary name (e.g. its file) and content, as ``assistdlo replay`` writes it.
-    params : Params
-        ``study.time_limit_s``, ``study.safety_stops_for_failure``, ``study.modes``, ``study.ropes``.
+    study : StudyParams
+        The ``[study]`` section: ``time_limit_s``, ``safety_stops_for_failure``, ``modes``,
+        ``ropes`` (:func:`~assistdlo.analysis.design.apply_design` puts a design's into it).
     allow_counterfactual : bool
         Keep replays under a mode other than the recorded one.
     """
     rows: list[dict[str, Any]] = []
     excluded: list[dict[str, Any]] = []
     for name, s in summaries:
-        r, x = _rows_of(name, s, params, allow_counterfactual)
+        r, x = _rows_of(name, s, study, allow_counterfactual)
         rows += r
         excluded += x
     # one row per recorded trial (rules: module docstring): real replays before counterfactual
@@ -447,8 +448,8 @@ def read_summaries(paths: Iterable[str | Path]) -> list[tuple[str, dict[str, Any
     return out
 
 
-def table_from_summary_files(paths: Iterable[str | Path], params: Any, *,
+def table_from_summary_files(paths: Iterable[str | Path], study: StudyParams, *,
                              allow_counterfactual: bool = False) -> TrialTable:
     """:func:`build_trial_table` over summary files (or folders of them)."""
-    return build_trial_table(read_summaries(summary_files(paths)), params,
+    return build_trial_table(read_summaries(summary_files(paths)), study,
                              allow_counterfactual=allow_counterfactual)

@@ -69,7 +69,7 @@ def _failed_replays(folders: list[Path]) -> list[dict]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from assistdlo.analysis.design import apply_design_to_params
+    from assistdlo.analysis.design import apply_design
     from assistdlo.analysis.trialtable import (
         TABLE_COLUMNS,
         build_trial_table,
@@ -81,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
     if out.suffix.lower() not in _WRITERS:
         raise InputError(f"--out {str(out)!r}: unknown table format {out.suffix!r}; valid are "
                          f"{format_choices(sorted(_WRITERS))}")
-    params = apply_design_to_params(load_params(args.params), args.design)
+    study = apply_design(load_params(args.params).study, args.design)
     folders = [Path(p) for p in args.inputs]
     for f in folders:
         if not f.exists():
@@ -91,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
     if not files and not failed:
         raise InputError(f"no *.summary.json in {', '.join(map(str, folders))}: run `assistdlo "
                          "replay LOGS --out DIR` first")
-    tt = build_trial_table(read_summaries(files), params,
+    tt = build_trial_table(read_summaries(files), study,
                            allow_counterfactual=args.allow_counterfactual)
     excluded = pd.concat([tt.excluded, pd.DataFrame(failed, columns=tt.excluded.columns)],
                          ignore_index=True) if failed else tt.excluded
