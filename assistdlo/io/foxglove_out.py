@@ -239,8 +239,9 @@ class ReplayMcapWriter:
         ``proficiency``, ``confidence``, ``phase``), to plot in Foxglove.
         """
         PoseInFrame = _fm().PoseInFrame
+        ts, frame = _ts(t_ns), self.world_frame  # one stamp for both (the messages copy it)
         for name, pose in (("command", cmd.pose), ("human", human)):
-            msg = PoseInFrame(timestamp=_ts(t_ns), frame_id=self.world_frame, pose=_pose(pose))
+            msg = PoseInFrame(timestamp=ts, frame_id=frame, pose=_pose(pose))
             self._log(f"/assist/{cmd.arm}/{name}", "PoseInFrame", msg, t_ns)
         if "alpha_reason" in cmd.diagnostics:
             self._authority(t_ns, cmd)
@@ -314,9 +315,9 @@ class ReplayMcapWriter:
             r, g, b, a = _BARRIER_RGBA
             tri = TriangleListPrimitive(
                 pose=_pose(Pose.identity()),
-                points=[Point3(x=float(v[0]), y=float(v[1]), z=float(v[2])) for v in vertices],
+                points=[Point3(x=x, y=y, z=z) for x, y, z in np.asarray(vertices, dtype=np.float64).tolist()],
                 color=Color(r=r, g=g, b=b, a=a),
-                indices=[int(i) for i in np.asarray(triangles).ravel()],
+                indices=np.asarray(triangles).ravel().tolist(),
             )
             entities.append(SceneEntity(timestamp=_ts(t_ns), frame_id=self.world_frame,
                                         id="barrier", triangles=[tri]))

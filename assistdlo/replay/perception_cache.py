@@ -279,22 +279,24 @@ class _KeyedFusion(RopeFusion):
     def __init__(self, params: Params) -> None:
         super().__init__(params)
         self._n: dict[str, int] = {}
+        self._named: tuple[tuple[str, float, int], ...] = ()  # every held cloud's name, camera order
 
     def add(self, camera: str, stamp: float, points_world: np.ndarray, **kw: Any) -> None:
         held = self._clouds.get(camera)
         super().add(camera, stamp, points_world, **kw)
         if self._clouds.get(camera) is not held:  # stored (an older cloud is ignored)
             self._n[camera] = self._n.get(camera, 0) + 1
+            self._named = tuple((c, float(v[0]), self._n[c]) for c, v in sorted(self._clouds.items()))
 
     def _key(self, now: float) -> tuple:
         """The name of ``state(now)``'s clouds (the same selection as :meth:`RopeFusion.state`)."""
-        timeout = self.pp.point_cloud_timeout_s
-        return tuple((c, float(v[0]), self._n[c]) for c, v in sorted(self._clouds.items())
-                     if float(now) - v[0] <= timeout)
+        timeout, now = self.pp.point_cloud_timeout_s, float(now)
+        return tuple(name for name in self._named if now - name[1] <= timeout)
 
     def reset(self) -> None:
         super().reset()
         self._n.clear()
+        self._named = ()
 
 
 class RecordingFusion(_KeyedFusion):
