@@ -162,3 +162,23 @@ def test_a_rope_wholly_out_of_view_still_shows_its_remembered_points():
         server.close()
     cloud = _message_class(channel["schemaName"], channel["schema"]).FromString(payload)
     assert len(cloud.data) == 3 * cloud.point_stride
+
+
+def test_the_live_view_meshes_the_barrier_of_each_new_rope_state():
+    # the SA-CBF barrier surface goes out at replay.barrier_mesh_rate_hz, once per rope state
+    from assistdlo.assist.barrier import HeightFieldBarrier
+    from assistdlo.types import RopeState
+
+    params = load_params()
+    server = LiveServer.from_params(params, port=0)
+    pts = np.column_stack([np.linspace(0.3, 0.6, 20), np.zeros(20), np.full(20, 0.0064)])  # (20, 3) m
+    barrier = HeightFieldBarrier.from_params(pts, params)
+    try:
+        for t, stamp in ((1.0, 0.95), (1.5, 0.95), (2.0, 1.9)):
+            server.update(t, RopeState(stamp=stamp, coarse=pts, fine=pts), {}, {}, "sa-cbf",
+                          rope_stale=False, barrier=barrier)
+            if t == 1.0:
+                assert (server._last_mesh, server._mesh_version) == (1.0, 0.95)
+        assert (server._last_mesh, server._mesh_version) == (2.0, 1.9)  # 1.5 s: same rope, no new mesh
+    finally:
+        server.close()

@@ -47,6 +47,8 @@ from assistdlo.types import ArmCommand, Pose, RopeState
 
 if TYPE_CHECKING:
     from assistdlo.assist.barrier import HeightFieldBarrier
+    from assistdlo.online.runner import Runner
+    from assistdlo.online.teleop import Teleop
 
 __all__ = ["KEEPALIVE_TOPIC", "SERVICES", "TeleopServer"]
 
@@ -101,8 +103,8 @@ class TeleopServer(LiveServer):
         self.control = not exposed or bool(allow_remote_control)
         self.cmd_vel_topic = cmd_vel_topic
         self.tls = tls_cert is not None
-        self.runner: Any = None
-        self.teleop: Any = None
+        self.runner: Runner | None = None
+        self.teleop: Teleop | None = None
         self._channels_in: dict[tuple[int, int], tuple[str, str, str]] = {}
         self._lock = threading.Lock()
         #: messages handled per kind and refused (bad or unsupported), for reports and tests
@@ -135,7 +137,7 @@ class TeleopServer(LiveServer):
         return f"{'wss' if self.tls else 'ws'}://{self.host}:{self.port}"
 
     # ------------------------------------------------------------------ binding
-    def attach(self, runner: Any, teleop: Any) -> None:
+    def attach(self, runner: Runner, teleop: Teleop | None) -> None:
         """Bind to the session (its :class:`~assistdlo.online.runner.Runner` and Teleop)."""
         self.runner, self.teleop = runner, teleop
         if teleop is not None and teleop.on_mode is None:
@@ -166,7 +168,7 @@ class TeleopServer(LiveServer):
         if r is None:
             return {}
         params, mode, pending = r.upcoming()
-        scripted = pending.get("online.scripted_operator", getattr(r.robot, "scripted", True))
+        scripted = pending.get("online.scripted_operator", r.robot.scripted)
         return current_values(params, mode, scripted)
 
     def set_parameter(self, name: str, value: Any) -> bool:

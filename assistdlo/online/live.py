@@ -173,7 +173,7 @@ class LiveServer(ReplayMcapWriter):
             if (barrier is not None and rope is not None and len(rope.coarse)
                     and t - self._last_mesh >= 1.0 / self.replay.barrier_mesh_rate_hz
                     and rope.stamp != self._mesh_version):
-                from assistdlo.replay.run import barrier_mesh
+                from assistdlo.replay.session import barrier_mesh
 
                 mesh = barrier_mesh(barrier, rope.coarse, self.replay)
                 self._last_mesh, self._mesh_version = t, rope.stamp

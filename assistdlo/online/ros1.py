@@ -33,16 +33,21 @@ import threading
 import xmlrpc.client
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from assistdlo.errors import BackendUnavailable, MissingTransformError
 from assistdlo.io import decode as D
 from assistdlo.io.tf import TFBuffer
 from assistdlo.io.topics import TopicMap, load_topic_map
-from assistdlo.online.interface import HumanInput, Recorder, RobotInterface, RobotState
+from assistdlo.online.interface import HumanInput, LiveView, Recorder, RobotInterface, RobotState
 from assistdlo.online.params import RosParams
 from assistdlo.params import Params
 from assistdlo.types import ARMS, ArmCommand, CameraFrame
+
+if TYPE_CHECKING:
+    from assistdlo.online.control import RunStats
+    from assistdlo.online.teleop import Teleop
+    from assistdlo.online.trial import TrialEvents
 
 __all__ = ["OUTCOME_TOPIC", "Ros1Robot", "check_master", "run_ros_node"]
 
@@ -410,10 +415,11 @@ def _reference_frames(prompts: str | Path | None) -> list[CameraFrame]:
 
 
 def run_ros_node(params: Params, *, mode: str = "sa-cbf", duration_s: float = 3600.0,
-                 record: str | Path | None = None, live: Any = None, topics: str | Path | None = None,
+                 record: str | Path | None = None, live: LiveView | None = None,
+                 topics: str | Path | None = None,
                  prompts: str | Path | None = None, on_tick: Callable | None = None,
-                 wait_for_input_s: float | None = None, trial: Any = None, teleop: Any = None,
-                 on_start: Callable | None = None) -> Any:
+                 wait_for_input_s: float | None = None, trial: TrialEvents | None = None,
+                 teleop: Teleop | None = None, on_start: Callable | None = None) -> RunStats:
     """Run the assistance node until ``duration_s`` passes or SIGINT/SIGTERM.
 
     Parameters

@@ -12,14 +12,18 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+from assistdlo.online.interface import LiveView
 from assistdlo.online.record import SessionRecorder
 from assistdlo.online.runner import Runner, RunStats
 from assistdlo.online.simrobot import SimRobot
 from assistdlo.online.trial import LiftJudge, TrialEvents
 from assistdlo.params import Params
 from assistdlo.types import ArmCommand
+
+if TYPE_CHECKING:
+    from assistdlo.online.teleop import Teleop
 
 __all__ = ["SessionResult", "prompted_segmenters", "run_sim_session"]
 
@@ -54,15 +58,16 @@ class SessionResult:
     prompts: Path | None = None
     grasped: dict[str, int | None] = field(default_factory=dict)  # segment welded at the end
     rope_lift_m: dict[str, float] = field(default_factory=dict)   # grasped segment's rise
-    runner: Any = None
+    runner: Runner | None = None
 
 
 def run_sim_session(params: Params, *, mode: str = "sa-cbf", duration_s: float = 5.0,
                     record: str | Path | None = None, rope: str = "Blue", operator: str = "expert",
-                    seed: int = 0, realtime: bool = False, live: Any = None,
+                    seed: int = 0, realtime: bool = False, live: LiveView | None = None,
                     cameras: tuple[str, ...] = ("left", "right", "main"),
                     on_tick: Callable | None = None, handle_signals: bool = True,
-                    trial: TrialEvents | None = None, teleop: Any = None, scripted: bool | None = None,
+                    trial: TrialEvents | None = None, teleop: Teleop | bool | None = None,
+                    scripted: bool | None = None,
                     on_start: Callable | None = None) -> SessionResult:
     """Run the closed loop against the MuJoCo simulator.
 
@@ -144,7 +149,7 @@ def run_sim_session(params: Params, *, mode: str = "sa-cbf", duration_s: float =
                     lift = float(robot.sim.rope_centres()[seg, 2] - rest_z[seg])
                     lifts[arm] = lift
                     result.rope_lift_m[arm] = max(result.rope_lift_m.get(arm, 0.0), lift)
-            if runner.trial.open and getattr(runner.robot, "scripted", True):
+            if runner.trial.open and runner.robot.scripted:
                 since = judge.update(t, lifts)
                 if since is not None:
                     runner.trial.request("success", stamp=since)

@@ -11,10 +11,14 @@ not know), each at the next control tick.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING
 
 from assistdlo.assist.modes import MODES
 from assistdlo.errors import ConfigError, InputError
+
+if TYPE_CHECKING:
+    from assistdlo.online.runner import Runner
+    from assistdlo.online.teleop import Teleop
 
 __all__ = ["ACTIONS", "next_mode", "session_action"]
 
@@ -30,14 +34,14 @@ ACTIONS = {
 _TRIAL = {"start_trial": "start", "mark_success": "success", "mark_failure": "failure"}
 
 
-def next_mode(runner: Any) -> str:
+def next_mode(runner: Runner) -> str:
     """Request the mode after the current one (in ``MODES`` order); returns it."""
     current = runner.upcoming()[1]
     mode = MODES[(MODES.index(current) + 1) % len(MODES)] if current in MODES else MODES[0]
     return runner.set_param("mode", mode)
 
 
-def session_action(runner: Any, teleop: Any, name: str) -> tuple[bool, str]:
+def session_action(runner: Runner | None, teleop: Teleop | None, name: str) -> tuple[bool, str]:
     """Run action ``name`` (:data:`ACTIONS`, or ``mode``) on a running session: ``(done, message)``."""
     if runner is None:
         return False, "the session has not started"
@@ -48,12 +52,15 @@ def session_action(runner: Any, teleop: Any, name: str) -> tuple[bool, str]:
         if name == "mode":
             return True, f"mode {next_mode(runner)} from the next control tick"
         if name == "reset_rope":
-            reset = getattr(runner.robot, "request_reset_rope", None)
-            if reset is None:
+            from assistdlo.online.teleop import TeleopRobot
+
+            if not isinstance(runner.robot, TeleopRobot):
                 raise InputError("reset_rope needs the simulator with teleop input")
-            reset()
+            runner.robot.request_reset_rope()
             runner.note("reset_rope")
             return True, "rope reset at the next control tick"
+        if name in ("emergency_stop", "release_emergency_stop") and teleop is None:
+            raise InputError(f"{name} needs teleop input (--input foxglove or keyboard)")
         if name == "emergency_stop":
             teleop.emergency_stop()
             runner.note("emergency_stop")

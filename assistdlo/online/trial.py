@@ -23,9 +23,12 @@ from __future__ import annotations
 import contextlib
 import sys
 import threading
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from assistdlo.errors import InputError, format_choices
+
+if TYPE_CHECKING:
+    from assistdlo.online.interface import Recorder
 
 __all__ = ["EVENTS", "KEYS", "HeldJudge", "LiftJudge", "TerminalKeys", "TrialEvents"]
 
@@ -67,7 +70,7 @@ class TrialEvents:
         with self._lock:
             self._pending.append((name, stamp))
 
-    def begin(self, t: float, recorder: Any) -> list[tuple[float, str]]:
+    def begin(self, t: float, recorder: Recorder | None) -> list[tuple[float, str]]:
         """The session's first tick: metadata, and ``start`` unless the operator starts trials.
 
         Returns the events recorded (none after the first call).
@@ -79,7 +82,7 @@ class TrialEvents:
             recorder.meta(t, self.meta)
         return [self._emit(t, "start", recorder)] if self.start_on == "session" else []
 
-    def poll(self, t: float, recorder: Any) -> list[tuple[float, str]]:
+    def poll(self, t: float, recorder: Recorder | None) -> list[tuple[float, str]]:
         """Apply the pending requests at tick ``t``; returns the events recorded."""
         with self._lock:
             pending, self._pending = self._pending, []
@@ -92,7 +95,7 @@ class TrialEvents:
             out.append(self._emit(when, name, recorder))
         return out
 
-    def _emit(self, t: float, name: str, recorder: Any) -> tuple[float, str]:
+    def _emit(self, t: float, name: str, recorder: Recorder | None) -> tuple[float, str]:
         if name == "start":
             self.open = True
         elif name in ("success", "failure"):
