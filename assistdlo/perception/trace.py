@@ -231,10 +231,21 @@ def _argmax_finite(dist: np.ndarray) -> np.ndarray:
 
 
 def _walk(pred: np.ndarray, source: int, target: int) -> list[int]:
+    """Node indices from ``source`` to ``target`` along Dijkstra's predecessor row ``pred`` (n,)."""
+    prev = pred.tolist()  # one conversion; indexing a list per step is cheaper than numpy scalars
     path = [target]
     while path[-1] != source:
-        path.append(int(pred[path[-1]]))
+        path.append(prev[path[-1]])
     return path[::-1]
+
+
+def _median(x: np.ndarray) -> float:
+    """``np.median`` of a non-empty finite 1-D array, to the bit (mean of the two middle values for even n)."""
+    h = len(x) // 2
+    if len(x) % 2:
+        return float(np.partition(x, h)[h])
+    part = np.partition(x, (h - 1, h))
+    return float((part[h - 1] + part[h]) / 2.0)
 
 
 def _peel(alive: np.ndarray, G: csr_matrix, prot: np.ndarray) -> np.ndarray:
@@ -329,13 +340,14 @@ def _symmetric(n: int, edges: np.ndarray, lengths: np.ndarray) -> csr_matrix:
     w2 = np.concatenate([w, w])
     i2 = np.concatenate([edges[:, 0], edges[:, 1]])
     j2 = np.concatenate([edges[:, 1], edges[:, 0]])
-    order = np.lexsort((j2, i2))
-    i_s, j_s = i2[order], j2[order]
-    if len(order) > 1 and ((i_s[1:] == i_s[:-1]) & (j_s[1:] == j_s[:-1])).any():
+    key = i2 * n + j2  # row-major entry key: one stable sort orders rows, then columns (= lexsort)
+    order = np.argsort(key, kind="stable")
+    key_s = key[order]
+    if len(order) > 1 and (key_s[1:] == key_s[:-1]).any():
         return coo_matrix((w2, (i2, j2)), shape=(n, n)).tocsr()
     indptr = np.zeros(n + 1, dtype=np.int32)
-    np.cumsum(np.bincount(i_s, minlength=n), out=indptr[1:])
-    return csr_matrix((w2[order], j_s.astype(np.int32), indptr), shape=(n, n))
+    np.cumsum(np.bincount(i2, minlength=n), out=indptr[1:])
+    return csr_matrix((w2[order], j2[order].astype(np.int32), indptr), shape=(n, n))
 
 
 def extract_trace(mask: np.ndarray, params: Params | PerceptionParams | None = None) -> Trace:
@@ -420,7 +432,7 @@ def trace_graph(
             radius, _ = cKDTree(contour).query(nodes[main])  # inscribed radius along the main path
         else:
             radius = radius_px[main]
-        min_branch = max(min_branch, pp.min_branch_widths * 2.0 * float(np.median(radius)))
+        min_branch = max(min_branch, pp.min_branch_widths * 2.0 * _median(radius))
     alive = prune_graph(n, edges, protected, lengths, min_branch, G)
     traced = np.zeros(n, dtype=bool)
     for _, p in comps:
@@ -435,67 +447,74 @@ def trace_graph(
     new_id[order] = np.arange(len(order))
     keep_e = alive[edges[:, 0]] & alive[edges[:, 1]]
     e = new_id[edges[keep_e]]
-    paths = [new_id[np.asarray(p)] for _, p in comps]
-    return _resample(nodes[order], e, paths, pp.node_spacing_px, contour)
+    return _resample(nodes[order], e, [len(p) for _, p in comps], pp.node_spacing_px, contour)
 
 
 def _resample(
-    nodes: np.ndarray, edges: np.ndarray, paths: list[np.ndarray], spacing: float, contour: np.ndarray
+    nodes: np.ndarray, edges: np.ndarray, path_lens: list[int], spacing: float, contour: np.ndarray
 ) -> Trace:
-    """Insert nodes on edges longer than ``spacing`` and splice them into the paths (vectorised)."""
+    """Insert nodes on edges longer than ``spacing`` and splice them into the paths (vectorised).
+
+    The paths are consecutive runs of ``nodes``: path k is the next ``path_lens[k]`` nodes, in
+    walking order, and each step between two of them is one of ``edges``; the other nodes follow.
+    The output lists every path with the nodes inserted on its steps (in walking order), then the
+    other nodes, then the nodes inserted on the other edges (in edge order).
+    """
+    ends = np.cumsum(path_lens).tolist()
+    paths = [np.arange(e - ln, e) for e, ln in zip(ends, path_lens, strict=True)]
     if spacing <= 0 or len(edges) == 0:
         return Trace(nodes, edges, paths[0], tuple(paths), contour)
-    n = len(nodes)
+    n, n_edges, n_path = len(nodes), len(edges), ends[-1]
     ei, ej = edges[:, 0], edges[:, 1]
-    a, b = nodes[ei], nodes[ej]
-    length = np.linalg.norm(b - a, axis=1)
+    a = nodes[ei]
+    d = nodes[ej] - a  # (E, 2)
+    length = np.linalg.norm(d, axis=1)
     extra = np.maximum(np.ceil(length / spacing - 1e-9).astype(np.int64) - 1, 0)  # new nodes per edge
-    if extra.sum() == 0:
+    n_new = int(extra.sum())
+    if n_new == 0:
         return Trace(nodes, edges, paths[0], tuple(paths), contour)
     start = np.cumsum(extra) - extra
-    base = n + start  # id of the first inserted node of each edge
-    edge_of = np.repeat(np.arange(len(edges)), extra)
-    k = np.arange(extra.sum()) - start[edge_of]
+    edge_of = np.repeat(np.arange(n_edges), extra)
+    k = np.arange(n_new) - start[edge_of]  # 0..extra-1 within each edge, from ei towards ej
     t = (k + 1.0) / (extra[edge_of] + 1.0)
-    all_nodes = np.concatenate([nodes, a[edge_of] + t[:, None] * (b - a)[edge_of]])
-
-    def chain(e: np.ndarray, q: np.ndarray) -> np.ndarray:
-        """Node at position q (0 = edge start, extra+1 = edge end) of the chain of edge e."""
-        return np.where(q == 0, ei[e], np.where(q == extra[e] + 1, ej[e], base[e] + q - 1))
-
-    cnt = extra + 1
-    eo = np.repeat(np.arange(len(edges)), cnt)
-    q = np.arange(cnt.sum()) - (np.cumsum(cnt) - cnt)[eo]
-    all_edges = np.column_stack([chain(eo, q), chain(eo, q + 1)])
-    key = ei * n + ej
-    sort = np.argsort(key)
-    new_paths = []
-    for p in paths:
-        if len(p) < 2:
-            new_paths.append(p)
-            continue
-        u, v = p[:-1], p[1:]
-        fwd_key, rev_key = u * n + v, v * n + u
-        pos = np.clip(np.searchsorted(key[sort], fwd_key), 0, len(key) - 1)
-        fwd = key[sort][pos] == fwd_key
-        pos_r = np.clip(np.searchsorted(key[sort], rev_key), 0, len(key) - 1)
-        e = np.where(fwd, sort[pos], sort[pos_r])
-        m = extra[e] + 1  # nodes emitted per step: the step's start node and the inserted ones
-        step = np.repeat(np.arange(len(e)), m)
-        r = np.arange(m.sum()) - (np.cumsum(m) - m)[step]  # 0..extra within each step
-        es = e[step]
-        qq = np.where(fwd[step], r, extra[es] + 1 - r)
-        new_paths.append(np.concatenate([chain(es, qq), p[-1:]]))
-    order = np.concatenate(new_paths)
-    seen = np.zeros(len(all_nodes), dtype=bool)
-    seen[order] = True
-    order = np.concatenate([order, np.flatnonzero(~seen)])
-    remap = np.empty(len(all_nodes), dtype=np.int64)
-    remap[order] = np.arange(len(order))
-    return Trace(
-        all_nodes[order],
-        remap[all_edges],
-        remap[new_paths[0]],
-        tuple(remap[p] for p in new_paths),
-        contour,
+    new_px = a[edge_of] + t[:, None] * d[edge_of]  # (n_new, 2)
+    # the step leaving path node i is the edge between i and i + 1 (first such edge if repeated)
+    lo = np.minimum(ei, ej)
+    cand = np.flatnonzero((np.abs(ei - ej) == 1) & (lo < n_path - 1))[::-1]
+    step_edge = np.full(n_path, -1, dtype=np.int64)
+    step_edge[lo[cand]] = cand
+    step_edge[np.asarray(ends) - 1] = -1  # a path's last node starts no step
+    on_step = step_edge >= 0
+    steps = step_edge[on_step]
+    emitted = np.ones(n_path, dtype=np.int64)  # output nodes per path node: itself + its step's new nodes
+    emitted[on_step] += extra[steps]
+    pos = np.cumsum(emitted) - emitted  # output position of each path node
+    tail = n_path + int(extra[steps].sum())  # first position after the paths
+    pos_orig = np.concatenate([pos, np.arange(tail, tail + n - n_path)])
+    is_step = np.zeros(n_edges, dtype=bool)
+    is_step[steps] = True
+    fwd = ei < ej
+    other = np.where(is_step, 0, extra)
+    base = np.where(  # output position of each edge's k = 0 node; a reversed step counts down
+        is_step,
+        pos[np.minimum(lo, n_path - 1)] + np.where(fwd, 1, extra),
+        tail + n - n_path + np.cumsum(other) - other,
     )
+    pos_new = base[edge_of] + np.where((is_step & ~fwd)[edge_of], -k, k)
+    out = np.empty((n + n_new, 2))
+    out[pos_orig] = nodes
+    out[pos_new] = new_px
+    # each edge becomes the chain ei, its new nodes, ej: consecutive pairs of one flat sequence
+    size = extra + 2
+    off = np.cumsum(size) - size
+    seq = np.empty(n_new + 2 * n_edges, dtype=np.int64)
+    seq[off] = pos_orig[ei]
+    seq[off + size - 1] = pos_orig[ej]
+    seq[off[edge_of] + 1 + k] = pos_new
+    link = np.ones(len(seq) - 1, dtype=bool)
+    link[off[1:] - 1] = False  # no pair across two chains
+    out_edges = np.column_stack([seq[:-1][link], seq[1:][link]])
+    first = pos[np.asarray(ends) - np.asarray(path_lens)].tolist()
+    last = pos[np.asarray(ends) - 1].tolist()
+    out_paths = tuple(np.arange(f, la + 1) for f, la in zip(first, last, strict=True))
+    return Trace(out, out_edges, out_paths[0], out_paths, contour)
