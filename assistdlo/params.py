@@ -46,7 +46,14 @@ from assistdlo.assist.params import (
     Workspace,
 )
 from assistdlo.errors import ConfigError, format_choices
-from assistdlo.online.params import OnlineParams
+from assistdlo.online.params import MOVED as _MOVED
+from assistdlo.online.params import (
+    LiveParams,
+    OnlineParams,
+    RecordingParams,
+    RosParams,
+    TeleopParams,
+)
 from assistdlo.paramspec import P, check_range, valid_range
 from assistdlo.perception.params import PerceptionParams
 from assistdlo.replay.params import ReplayParams
@@ -65,15 +72,19 @@ __all__ = [
     "ElasticaParams",
     "InsilicoParams",
     "IntentParams",
+    "LiveParams",
     "OnlineParams",
     "P",
     "Params",
     "PerceptionParams",
+    "RecordingParams",
     "ReplayParams",
+    "RosParams",
     "SACBFParams",
     "SALBParams",
     "SimParams",
     "StudyParams",
+    "TeleopParams",
     "Workspace",
     "describe",
     "load_params",
@@ -98,6 +109,10 @@ class Params:
     elastica: ElasticaParams = field(default_factory=ElasticaParams)
     replay: ReplayParams = field(default_factory=ReplayParams)
     online: OnlineParams = field(default_factory=OnlineParams)
+    live: LiveParams = field(default_factory=LiveParams)
+    recording: RecordingParams = field(default_factory=RecordingParams)
+    ros: RosParams = field(default_factory=RosParams)
+    teleop: TeleopParams = field(default_factory=TeleopParams)
     analysis: AnalysisParams = field(default_factory=AnalysisParams)
 
     def replace(self, **sections: Any) -> Params:
@@ -222,6 +237,8 @@ def _apply(base: Params, overrides: dict[str, Any], origin: str) -> Params:
         changes = {}
         for key, value in sec_value.items():
             if key not in valid:
+                if (moved := _MOVED.get((sec_name, key))) is not None:
+                    raise ConfigError(f"{origin}: [{sec_name}] {key} has moved to [{moved[0]}] {moved[1]}")
                 raise ConfigError(
                     f"{origin}: unknown field {key!r} in [{sec_name}]; valid fields are "
                     f"{format_choices(valid)}"

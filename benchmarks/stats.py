@@ -39,9 +39,9 @@ def main() -> int:
     full, base = [], []
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(args.repeats):
-            full.append(_timed(lambda i=i: run_report(Path(tmp) / f"r{i}", params=params)))
-            trials, survey = load_study(params=params)
-            base.append(_timed(lambda t=trials, s=survey: analyse(t, s, base_params)))
+            full.append(_timed(lambda i=i: run_report(Path(tmp) / f"r{i}", study=params.study, analysis=params.analysis)))
+            trials, survey = load_study(study=params.study)
+            base.append(_timed(lambda t=trials, s=survey: analyse(t, s, study=base_params.study, analysis=base_params.analysis)))
     fw, fc = statistics.median(w for w, _ in full), statistics.median(c for _, c in full)
     bw, bc = statistics.median(w for w, _ in base), statistics.median(c for _, c in base)
     print(f"full default report (bundled data), {args.repeats} runs: median wall {fw:.2f} s, "

@@ -21,7 +21,6 @@ from assistdlo.cli import main
 from assistdlo.commands.common import check_seed
 from assistdlo.errors import BackendUnavailable, InputError
 from assistdlo.replay.batch import find_trials
-from assistdlo.params import Params
 from tests.conftest import free_port, require_or_skip
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -172,7 +171,7 @@ def test_validate_trials_empty_frame():
     import pandas as pd
 
     with pytest.raises(TrialLogError, match=r"^my\.csv: has no trials: the table has its columns but zero rows"):
-        validate_trials(pd.DataFrame(columns=HEADER.strip().split(",")), Params(), "my.csv")
+        validate_trials(pd.DataFrame(columns=HEADER.strip().split(",")), source="my.csv")
 
 
 # --------------------------------------------------------------------------- replay

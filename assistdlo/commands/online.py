@@ -67,7 +67,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     rec = p.add_mutually_exclusive_group()
     rec.add_argument("--record", metavar="FILE",
                      help="record the session into FILE (.bag or .mcap); default: a new "
-                          "online.session_dir/<backend>-<UTC time>.<online.session_format>")
+                          "recording.session_dir/<backend>-<UTC time>.<recording.session_format>")
     rec.add_argument("--no-record", action="store_true", help="do not record the session")
     p.add_argument("--foxglove", action="store_true", help="serve the live view over WebSocket")
     p.add_argument("--host", default=None, help="Foxglove bind address (default 127.0.0.1)")
@@ -81,7 +81,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     i.add_argument("--cmd-vel-topic", metavar="TOPIC", default=None,
                    help="Twist topic of --input foxglove (default online.teleop_cmd_vel_topic, /cmd_vel)")
     i.add_argument("--speed-scale", type=float, default=None, metavar="K",
-                   help="hand velocity = K x Twist linear (default online.teleop_speed_scale, 1.0)")
+                   help="hand velocity = K x Twist linear (default teleop.speed_scale, 1.0)")
     i.add_argument("--allow-remote-control", action="store_true",
                    help="allow Foxglove control on a --host other than loopback (no authentication!)")
     i.add_argument("--tls-cert", metavar="PEM", help="serve wss:// with this certificate (and --tls-key)")
@@ -143,14 +143,14 @@ def summary_lines(stats) -> list[str]:
 
 
 def session_path(params: Params, backend: str) -> Path:
-    """A new recording path ``online.session_dir/<backend>-<UTC time>[-k].<online.session_format>``."""
+    """A new recording path ``recording.session_dir/<backend>-<UTC time>[-k].<recording.session_format>``."""
     import datetime
 
     from assistdlo.online.record import prompts_path
 
-    folder = Path(params.online.session_dir)
+    folder = Path(params.recording.session_dir)
     stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
-    ext = params.online.session_format
+    ext = params.recording.session_format
     path, k = folder / f"{backend}-{stamp}.{ext}", 1
     while path.exists() or prompts_path(path).exists():
         path, k = folder / f"{backend}-{stamp}-{k}.{ext}", k + 1
@@ -170,7 +170,7 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(f"--rt-priority must be 0 (off) to 99, got {args.rt_priority}")
         params = params.replace(online={"control_rt_priority": args.rt_priority})
     if args.speed_scale is not None:
-        params = params.replace(online={"teleop_speed_scale": args.speed_scale})
+        params = params.replace(teleop={"speed_scale": args.speed_scale})
     record = None if args.no_record else (args.record or session_path(params, "ros" if args.ros else "sim"))
     live = _live_server(args, params)
     from assistdlo.online.trial import TerminalKeys, TrialEvents
@@ -185,7 +185,7 @@ def run(args: argparse.Namespace) -> int:
     if teleop_on:
         from assistdlo.online.teleop import Teleop
 
-        teleop = Teleop(params, clock=lambda: 0.0)  # the session gives it the robot's clock
+        teleop = Teleop.from_params(params, lambda: 0.0)  # the session gives it the robot's clock
     if args.input == "keyboard":
         from assistdlo.online.keyboard import HELP, KeyboardTeleop
         from assistdlo.online.teleop_actions import session_action
@@ -262,10 +262,10 @@ def _live_server(args: argparse.Namespace, params: Params):
             return None
         from assistdlo.online.live import LiveServer
 
-        live = LiveServer(params, host=args.host, port=args.port)
+        live = LiveServer.from_params(params, host=args.host, port=args.port)
         print(f"Foxglove live view: open {live.url} in Foxglove (Open connection)", flush=True)
         return live
-    host = params.online.foxglove_host if args.host is None else args.host
+    host = params.live.host if args.host is None else args.host
     if not is_loopback(host) and not args.allow_remote_control:
         raise InputError(f"--input foxglove on --host {host!r} (not loopback) needs --allow-remote-control: "
                          "the Foxglove WebSocket protocol has no authentication, anyone who can reach "
@@ -281,8 +281,9 @@ def _live_server(args: argparse.Namespace, params: Params):
             raise InputError(f"{flag} {path!r} cannot be read: {err.strerror or err}") from err
     from assistdlo.online.foxglove_input import TeleopServer
 
-    live = TeleopServer(params, host=host, port=args.port, allow_remote_control=args.allow_remote_control,
-                        tls_cert=pem[0], tls_key=pem[1], cmd_vel_topic=args.cmd_vel_topic)
+    live = TeleopServer.from_params(params, host=host, port=args.port,
+                                    allow_remote_control=args.allow_remote_control,
+                                    tls_cert=pem[0], tls_key=pem[1], cmd_vel_topic=args.cmd_vel_topic)
     print(f"Foxglove teleop: open {live.url} in Foxglove (Open connection), import the layout "
           "data/foxglove/teleop-layout.json; the Teleop panel drives the left hand on "
           f"{live.cmd_vel_topic}", flush=True)
