@@ -48,7 +48,6 @@ cv2.setNumThreads(1)
 from skimage.morphology import skeletonize  # noqa: E402
 
 from assistdlo.params import load_params  # noqa: E402
-from assistdlo.sim.evaluate import evaluate_scene, reference_segmenter  # noqa: E402
 from assistdlo.perception.instance import mask_confidence  # noqa: E402
 from assistdlo.perception.pipeline import CameraPipeline  # noqa: E402
 from assistdlo.perception.project import backproject, to_world  # noqa: E402
@@ -56,6 +55,7 @@ from assistdlo.perception.skeleton import skeleton_trace  # noqa: E402
 from assistdlo.perception.trace import extract_trace  # noqa: E402
 from assistdlo.perception.traverse import traverse  # noqa: E402
 from assistdlo.sim import scene as sim  # noqa: E402
+from assistdlo.sim.evaluate import evaluate_scene, reference_segmenter  # noqa: E402
 
 ROPES = ("Blue", "Green", "Red", "Orange")
 SHAPES = ("straight", "s_curve", "knot")

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from assistdlo.assist.modes import ALL_MODES
+from assistdlo.params import load_params
 from assistdlo.replay.run import REPLAY_MODES, replay_trial
 from assistdlo.replay.summary import ReplayStats
-from assistdlo.params import load_params
 from assistdlo.types import ArmCommand, Pose
 from tests.test_replay_sample import BAG
 

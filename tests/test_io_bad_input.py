@@ -13,12 +13,12 @@ from assistdlo.cli import main
 from assistdlo.errors import BagFormatError, MissingTopicError
 from assistdlo.io.audit import DataWarning
 from assistdlo.io.messages import MessageFactory
-from assistdlo.replay.run import replay_trial
 from assistdlo.io.synthetic import write_synthetic_log
 from assistdlo.io.trial import TrialLog
 from assistdlo.io.typestore import ros_typestore
 from assistdlo.io.writers import open_writer
 from assistdlo.params import load_params
+from assistdlo.replay.run import replay_trial
 
 SAMPLES = Path(__file__).resolve().parents[1] / "data" / "samples"
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from assistdlo.replay.run import replay_trial
 from assistdlo.io.trial import TrialLog
 from assistdlo.params import load_params
+from assistdlo.replay.run import replay_trial
 
 
 def _write(path, rgb, depth_mm, K):

@@ -21,12 +21,12 @@ import pytest
 from assistdlo.cli import main
 from assistdlo.errors import BagFormatError, InputError
 from assistdlo.io.audit import DataWarning
-from assistdlo.replay.batch import batch_names, find_trials, replay_batch
 from assistdlo.io.readers import open_log
-from assistdlo.replay.run import replay_trial
 from assistdlo.io.synthetic import write_synthetic_log
 from assistdlo.io.writers import open_writer
 from assistdlo.params import load_params
+from assistdlo.replay.batch import batch_names, find_trials, replay_batch
+from assistdlo.replay.run import replay_trial
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLES = ROOT / "data" / "samples"

@@ -14,10 +14,10 @@ from pathlib import Path
 import pytest
 
 from assistdlo.cli import main
-from assistdlo.replay.batch import find_trials, replay_batch
 from assistdlo.io.procs import LOCK_NAME
 from assistdlo.io.synthetic import write_synthetic_log
 from assistdlo.params import load_params
+from assistdlo.replay.batch import find_trials, replay_batch
 
 ROOT = Path(__file__).resolve().parents[1]
 

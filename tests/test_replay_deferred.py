@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from assistdlo.io.readers import open_log
-from assistdlo.replay.run import replay_trial
 from assistdlo.io.synthetic import write_synthetic_log
+from assistdlo.replay.run import replay_trial
 
 
 def test_rope_updates_at_perception_done_log_times(tmp_path):

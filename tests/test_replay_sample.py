@@ -11,9 +11,9 @@ import pytest
 from rosbags.highlevel import AnyReader
 
 from assistdlo.io.readers import open_log
-from assistdlo.replay.run import replay_trial
 from assistdlo.io.typestore import ros_typestore
 from assistdlo.params import load_params
+from assistdlo.replay.run import replay_trial
 
 SAMPLES = Path(__file__).resolve().parents[1] / "data" / "samples"
 BAG = SAMPLES / "sample_trial.bag"

@@ -149,11 +149,11 @@ def _report_manifest(res) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from assistdlo.errors import InputError
-    from assistdlo.replay.batch import find_trials, replay_batch, replay_key
     from assistdlo.io.readers import detect_format
-    from assistdlo.replay.run import output_name, parse_modes, replay_sweep
     from assistdlo.io.topics import load_topic_map
     from assistdlo.io.trial import Manifest
+    from assistdlo.replay.batch import find_trials, replay_batch, replay_key
+    from assistdlo.replay.run import output_name, parse_modes, replay_sweep
 
     params = load_params(args.params)
     tm = load_topic_map(args.topics)
