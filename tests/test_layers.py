@@ -173,3 +173,62 @@ def test_the_checker_catches_an_upward_import(tmp_path: Path, source: str, expec
     planted.write_text(source, encoding="utf-8")
     found = violations([("assistdlo.assist.planted", planted)])
     assert any(expected in v for v in found), found
+
+
+# The top-level wiring that may take the whole aggregate (docs/architecture.md, "Each component
+# takes its own numbers"): entry points, the loop, and the set-up of replay, online and study
+# sessions (the online runner drives the loop and applies live changes to the aggregate; the sample
+# recorder is the `sim record` session). Everywhere else only `from_params` class methods, the
+# wiring helpers beside each component, take it.
+WIRING = {
+    "assistdlo/params.py", "assistdlo/cli.py", "assistdlo/loop.py",
+    "assistdlo/replay/run.py", "assistdlo/replay/batch.py",
+    "assistdlo/online/session.py", "assistdlo/online/runner.py", "assistdlo/sim/recorder.py",
+    "assistdlo/study/trial.py", "assistdlo/study/simulate.py",
+    "assistdlo/analysis/cli.py",
+}
+
+
+def _names_params(node: ast.AST | None) -> bool:
+    """Whether an annotation mentions the aggregate ``Params`` (not ``PerceptionParams`` etc.)."""
+    if node is None:
+        return False
+    if isinstance(node, ast.Constant) and isinstance(node.value, str):  # a quoted annotation
+        return bool(re.search(r"(?<![\w.])(?:params\.)?Params\b", node.value))
+    return any((isinstance(n, ast.Name) and n.id == "Params") or (isinstance(n, ast.Attribute) and n.attr == "Params")
+               for n in ast.walk(node))
+
+
+def whole_params_annotations(path: Path) -> list[int]:
+    """Lines of ``path`` whose argument, return or variable annotation is the whole ``Params``."""
+    lines = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), str(path))):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            if node.name == "from_params":
+                continue
+            args = [*node.args.posonlyargs, *node.args.args, *node.args.kwonlyargs,
+                    *(a for a in (node.args.vararg, node.args.kwarg) if a)]
+            lines += [a.lineno for a in args if _names_params(a.annotation)]
+            if _names_params(node.returns):
+                lines.append(node.lineno)
+        elif isinstance(node, ast.AnnAssign) and _names_params(node.annotation):
+            lines.append(node.lineno)
+    return sorted(lines)
+
+
+def test_only_the_wiring_takes_the_whole_params() -> None:
+    bad = []
+    for path in SOURCES:
+        rel = path.relative_to(ROOT).as_posix()
+        if rel in WIRING or rel.startswith("assistdlo/commands/"):
+            continue
+        bad += [f"{rel}:{line}" for line in whole_params_annotations(path)]
+    assert not bad, ("components take their section or scalars, not the whole Params "
+                     f"({len(bad)} annotations):\n" + "\n".join(bad))
+
+
+def test_the_annotation_check_sees_params(tmp_path: Path) -> None:
+    planted = tmp_path / "planted.py"
+    planted.write_text("def f(p: 'Params', q: PerceptionParams) -> params.Params:\n    x: Params\n"
+                       "def from_params(cls, params: Params):\n    pass\n")
+    assert whole_params_annotations(planted) == [1, 1, 2]
