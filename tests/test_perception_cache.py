@@ -79,7 +79,7 @@ def _fused(rng: np.random.Generator, fusion: RopeFusion) -> list:
 
 
 def test_cached_fusion_gives_the_recorded_states_exactly(tmp_path):
-    rec = RecordingFusion(PARAMS)
+    rec = RecordingFusion(PARAMS.perception)
     expected = _fused(np.random.default_rng(0), rec)
     key = cache_key(["c" * 64], PARAMS, TOPICS, None)
     record = PerceptionRecord(key, states=rec.recorded, t_first=1.0, t_last=2.0, image_messages=7)
@@ -91,7 +91,7 @@ def test_cached_fusion_gives_the_recorded_states_exactly(tmp_path):
     f = back.frames[0]
     assert (f.after, f.t, f.camera, f.stamp, f.perceived, f.implausible) == (3, 1.5, "left", 1.25, True, True)
     assert f.crossings == record.frames[0].crossings and f.points_world.tobytes() == np.ones((2, 3)).tobytes()
-    cached = CachedFusion(PARAMS, back.states)
+    cached = CachedFusion(PARAMS.perception, back.states)
     got = _fused(np.random.default_rng(0), cached)
     assert cached.misses == 0
     assert len(got) == len(expected)
@@ -104,7 +104,7 @@ def test_cached_fusion_gives_the_recorded_states_exactly(tmp_path):
 
 def test_a_state_the_cache_lacks_is_fused_for_real():
     plain = _fused(np.random.default_rng(1), RopeFusion(PARAMS))
-    empty = CachedFusion(PARAMS, {})
+    empty = CachedFusion(PARAMS.perception, {})
     got = _fused(np.random.default_rng(1), empty)
     assert empty.misses > 0
     assert [s.coarse.tobytes() for s in got] == [s.coarse.tobytes() for s in plain]
@@ -126,7 +126,7 @@ def test_damaged_or_foreign_files_are_misses_not_errors(tmp_path):
 def test_concurrent_writers_and_readers_see_whole_files(tmp_path):
     """Writers of one key race (batch workers); a reader only ever sees a complete file or none."""
     key = cache_key(["f" * 64], PARAMS, TOPICS, None)
-    rec = RecordingFusion(PARAMS)
+    rec = RecordingFusion(PARAMS.perception)
     _fused(np.random.default_rng(2), rec)
     record = PerceptionRecord(key, states=rec.recorded)
     seen, errors = [], []

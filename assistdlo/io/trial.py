@@ -47,7 +47,7 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import SimpleNamespace
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -57,10 +57,11 @@ from assistdlo.io.audit import StampAudit, StreamIssue, audit_streams, raise_if_
 from assistdlo.io.readers import LogMessage, LogReader, merge_messages, open_log
 from assistdlo.io.tf import TFBuffer
 from assistdlo.io.topics import TopicMap, default_topic_map
-from assistdlo.params import Params
+from assistdlo.replay.params import ReplayParams
+from assistdlo.sim.params import SimParams
 from assistdlo.types import CameraFrame, Pose
 
-__all__ = ["META_TOPIC", "EncodedFrame", "EncodedMessage", "Event", "Manifest", "ManifestRow", "Prepass",
+__all__ = ["META_TOPIC", "EncodedFrame", "EncodedMessage", "Event", "LogConfig", "Manifest", "ManifestRow", "Prepass",
            "TrialLog", "meta_topic"]
 
 #: default topic of the trial metadata (a TopicMap without a ``meta`` entry uses it)
@@ -113,6 +114,16 @@ class Prepass:
         return cls(tuple((float(t), str(m)) for t, m in d["modes"]), dict(d["meta"]), int(d["messages"]))
 
 
+class LogConfig(Protocol):
+    """The sections :class:`TrialLog` reads (the aggregate ``Params`` is one)."""
+
+    @property
+    def replay(self) -> ReplayParams: ...
+
+    @property
+    def sim(self) -> SimParams: ...
+
+
 class TrialLog:
     """Read one trial from one or more log files (see the module docstring).
 
@@ -120,8 +131,9 @@ class TrialLog:
     ----------
     paths : path or sequence of paths
         The trial's logs; merged deterministically in the given order.
-    params : Params
-        ``params.replay.tf_max_gap_s`` and ``params.sim.depth_scale_m`` are used.
+    params : LogConfig
+        ``replay.tf_max_gap_s``, ``replay.stamp_max_offset_s`` and ``sim.depth_scale_m``
+        are used (the aggregate ``Params`` has them).
     topic_map : TopicMap, optional
     verify : bool
         Check the logs' checksums (MCAP chunk CRCs; ``--no-verify`` turns it off).
@@ -134,7 +146,7 @@ class TrialLog:
         camera info are read on first use.
     """
 
-    def __init__(self, paths: str | Path | Sequence[str | Path], params: Params,
+    def __init__(self, paths: str | Path | Sequence[str | Path], params: LogConfig,
                  topic_map: TopicMap | None = None, verify: bool = True, strict: bool = False,
                  prepass: Prepass | None = None) -> None:
         if isinstance(paths, (str, Path)):

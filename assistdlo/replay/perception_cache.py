@@ -45,20 +45,23 @@ import json
 import os
 import sys
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from assistdlo.files import atomic_path
 from assistdlo.io.trial import Prepass
-from assistdlo.params import Params
 from assistdlo.perception.fusion import RopeFusion
+from assistdlo.perception.params import PerceptionParams
+from assistdlo.replay.params import ReplayParams
+from assistdlo.sim.params import SimParams
 from assistdlo.types import Pose, RopeState
 
 __all__ = [
     "CACHE_FORMAT",
+    "CacheConfig",
     "CachedFusion",
     "FrameRecord",
     "Perceived",
@@ -149,7 +152,25 @@ def code_sha256() -> str:
     return h.hexdigest()
 
 
-def cache_key(inputs_sha256: Sequence[str], params: Params, topics: dict[str, Any],
+class CacheConfig(Protocol):
+    """The sections perception's output depends on (the aggregate ``Params`` is one)."""
+
+    @property
+    def perception(self) -> PerceptionParams: ...
+
+    @property
+    def sim(self) -> SimParams: ...
+
+    @property
+    def replay(self) -> ReplayParams: ...
+
+
+def _plain(section: Any) -> dict[str, Any]:
+    """A section's fields as a dict (tuples as lists, as ``Params.to_dict``)."""
+    return {f.name: list(v) if isinstance(v := getattr(section, f.name), tuple) else v for f in fields(section)}
+
+
+def cache_key(inputs_sha256: Sequence[str], params: CacheConfig, topics: dict[str, Any],
               prompts: str | Path | None) -> dict[str, Any]:
     """Everything perception's output depends on; ``key_sha256`` hashes the rest.
 
@@ -162,12 +183,11 @@ def cache_key(inputs_sha256: Sequence[str], params: Params, topics: dict[str, An
     """
     from assistdlo import __version__
 
-    d = params.to_dict()
     key = {
         "format": CACHE_FORMAT,
         "inputs_sha256": list(inputs_sha256),
-        "perception_sha256": digest({"perception": d["perception"], "sim": d["sim"],
-                                     "tf_max_gap_s": d["replay"]["tf_max_gap_s"]}),
+        "perception_sha256": digest({"perception": _plain(params.perception), "sim": _plain(params.sim),
+                                     "tf_max_gap_s": params.replay.tf_max_gap_s}),
         "topics_sha256": digest(topics),
         "prompts_sha256": prompts_sha256(prompts),
         "version": __version__,
@@ -276,8 +296,8 @@ class _KeyedFusion(RopeFusion):
     the same stamp never share a name.
     """
 
-    def __init__(self, params: Params) -> None:
-        super().__init__(params)
+    def __init__(self, perception: PerceptionParams) -> None:
+        super().__init__(perception)
         self._n: dict[str, int] = {}
         self._named: tuple[tuple[str, float, int], ...] = ()  # every held cloud's name, camera order
 
@@ -302,8 +322,8 @@ class _KeyedFusion(RopeFusion):
 class RecordingFusion(_KeyedFusion):
     """Fusion that keeps every fused state it computed, by its clouds' name."""
 
-    def __init__(self, params: Params) -> None:
-        super().__init__(params)
+    def __init__(self, perception: PerceptionParams) -> None:
+        super().__init__(perception)
         self.recorded: dict[tuple, RopeState] = {}
 
     def state(self, now: float) -> RopeState:
@@ -326,8 +346,8 @@ class CachedFusion(_KeyedFusion):
         States that had to be fused (0 on a complete cache).
     """
 
-    def __init__(self, params: Params, states: dict[tuple, RopeState]) -> None:
-        super().__init__(params)
+    def __init__(self, perception: PerceptionParams, states: dict[tuple, RopeState]) -> None:
+        super().__init__(perception)
         self._states = states
         self.misses = 0
 

@@ -32,7 +32,6 @@ from collections.abc import Iterable, Iterator
 from typing import Any
 
 from assistdlo.errors import InputError
-from assistdlo.params import Params
 from assistdlo.replay.perception_cache import Perceived
 
 __all__ = ["PerceptionPool", "perceived_events", "shared_pool"]
@@ -42,24 +41,21 @@ _PRELOAD = ("assistdlo.perception.pipeline", "assistdlo.io.trial", "assistdlo.io
 
 
 def _worker(inbox: Any, outbox: Any) -> None:
-    """A worker's loop: ``('trial', params, {camera: segmenter})``, ``('frame', EncodedFrame)``, ``None``."""
+    """A worker's loop: ``('trial', n, {camera: pipeline}, depth_scale_m)``, ``('frame', EncodedFrame)``, ``None``."""
     import cv2
 
     from assistdlo.io.procs import set_parent_death_signal
-    from assistdlo.perception.pipeline import CameraPipeline
 
     set_parent_death_signal()
     cv2.setNumThreads(1)  # the pool is the parallelism: one OpenCV thread per worker, no oversubscription
-    pipes: dict[str, CameraPipeline] = {}
+    pipes: dict[str, Any] = {}  # camera -> CameraPipeline
     depth_scale, trial = 0.001, 0
     while True:
         msg = inbox.recv()
         if msg is None:
             return
         if msg[0] == "trial":
-            trial, params, segs = msg[1], msg[2], msg[3]
-            depth_scale = params.sim.depth_scale_m
-            pipes = {c: CameraPipeline(c, params, s) for c, s in segs.items()}
+            trial, pipes, depth_scale = msg[1], msg[2], msg[3]
             continue
         try:
             frame = msg[1]
@@ -109,14 +105,19 @@ class PerceptionPool:
                 q.put((None, EOFError("a perception worker exited")))
                 return
 
-    def start_trial(self, params: Params, cameras: Iterable[str], segmenters: dict | None) -> None:
-        """Give each worker fresh pipelines for its cameras (a new trial)."""
-        cams = list(cameras)
+    def start_trial(self, pipelines: dict[str, Any], depth_scale_m: float) -> None:
+        """Give each worker a copy of its cameras' fresh pipelines (a new trial).
+
+        ``pipelines``: camera -> fresh :class:`~assistdlo.perception.pipeline.CameraPipeline`
+        (pickled to the worker, so it tracks from its first frame as in this process);
+        ``depth_scale_m`` decodes 16-bit depth (``sim.depth_scale_m``).
+        """
+        cams = list(pipelines)
         self._trial += 1  # results of an earlier, interrupted trial are dropped by result()
         self._of = {c: i % self.workers for i, c in enumerate(cams)}
         for w in range(self.workers):
-            mine = {c: (segmenters or {}).get(c) for c in cams if self._of[c] == w}
-            self._inbox[w].send(("trial", self._trial, params, mine))
+            mine = {c: pipelines[c] for c in cams if self._of[c] == w}
+            self._inbox[w].send(("trial", self._trial, mine, float(depth_scale_m)))
 
     def submit(self, frame: Any) -> None:
         """Send an :class:`~assistdlo.io.trial.EncodedFrame` to its camera's worker."""

@@ -29,10 +29,10 @@ from assistdlo.errors import AssistDLOError
 from assistdlo.io.readers import detect_format
 from assistdlo.io.topics import default_topic_map
 from assistdlo.io.trial import Event, Prepass, TrialLog
-from assistdlo.params import Params
 from assistdlo.perception.fusion import RopeFusion
 from assistdlo.perception.pipeline import RopeEstimator
 from assistdlo.replay.perception_cache import (
+    CacheConfig,
     CachedFusion,
     FrameRecord,
     Perceived,
@@ -53,6 +53,12 @@ __all__ = ["PerceptionSource"]
 class PerceptionSource:
     """A trial's perception for :func:`~assistdlo.replay.run.replay_sweep` (see the module doc).
 
+    Parameters
+    ----------
+    params : CacheConfig
+        The ``perception``, ``sim`` and ``replay`` sections (the aggregate ``Params`` is one;
+        the estimator's pipelines are built from it).
+
     Attributes
     ----------
     estimator : RopeEstimator
@@ -60,7 +66,7 @@ class PerceptionSource:
         recording or plain.
     """
 
-    def __init__(self, params: Params, estimator: RopeEstimator | None, cameras: list[str]) -> None:
+    def __init__(self, params: CacheConfig, estimator: RopeEstimator | None, cameras: list[str]) -> None:
         self.params = params
         self.estimator = estimator
         self.cameras = cameras
@@ -76,7 +82,7 @@ class PerceptionSource:
         return self.estimator.fusion
 
     @classmethod
-    def lookup(cls, paths: list[Path], params: Params, opts: Any) -> PerceptionSource:
+    def lookup(cls, paths: list[Path], params: CacheConfig, opts: Any) -> PerceptionSource:
         """Choose the source for one trial before its logs are read (``opts``: the replay's options).
 
         On a cache hit the source holds the record, and :attr:`prepass` what the
@@ -123,17 +129,17 @@ class PerceptionSource:
         self.cameras = cameras
         if self.record is not None:
             self.estimator = RopeEstimator(params, cameras=cameras)  # its pipelines never run
-            self.estimator.fusion = CachedFusion(params, self.record.states)
+            self.estimator.fusion = CachedFusion(params.perception, self.record.states)
             return
         segs = segmenters()
         self.estimator = RopeEstimator(params, cameras=cameras, segmenters=segs)
         if self.recording is not None:
-            self.estimator.fusion = RecordingFusion(params)
+            self.estimator.fusion = RecordingFusion(params.perception)
         if workers > 1:
             from assistdlo.replay.perception_pool import shared_pool
 
             self.pool = shared_pool(workers)
-            self.pool.start_trial(params, cameras, segs)
+            self.pool.start_trial(self.estimator.pipelines, params.sim.depth_scale_m)
             self.workers = workers
 
     # ------------------------------------------------------------------ events

@@ -10,18 +10,29 @@ from __future__ import annotations
 
 import math
 from collections import Counter, defaultdict
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
-from assistdlo.params import Params
+from assistdlo.analysis.params import StudyParams
+from assistdlo.replay.params import ReplayParams
 from assistdlo.types import ArmCommand
 
-__all__ = ["ReplayStats", "trial_outcome"]
+__all__ = ["ReplayStats", "StatsConfig", "trial_outcome"]
 
 
 
-def trial_outcome(events: list[tuple[float, str]], params: Params,
+class StatsConfig(Protocol):
+    """The sections :class:`ReplayStats` reads (the aggregate ``Params`` is one)."""
+
+    @property
+    def replay(self) -> ReplayParams: ...
+
+    @property
+    def study(self) -> StudyParams: ...
+
+
+def trial_outcome(events: list[tuple[float, str]], study: StudyParams,
                   log_end_s: float | None = None) -> dict[str, Any]:
     """Outcome of the first trial of ``/trial/events`` ``(log time s, name)``.
 
@@ -33,7 +44,7 @@ def trial_outcome(events: list[tuple[float, str]], params: Params,
     """
     from assistdlo.analysis.trialtable import segment_trials
 
-    st = params.study
+    st = study
     trials = segment_trials(events, time_limit_s=st.time_limit_s,
                             safety_stops_for_failure=st.safety_stops_for_failure, log_end_s=log_end_s)
     if not trials:
@@ -69,7 +80,7 @@ def _stats_ms(samples: list[float]) -> dict[str, float]:
 class ReplayStats:
     """Accumulate a replay's counts, engagement, barrier values and events."""
 
-    def __init__(self, params: Params) -> None:
+    def __init__(self, params: StatsConfig) -> None:
         self.params = params
         self.frames: Counter[str] = Counter()
         self.frames_skipped: Counter[str] = Counter()
@@ -187,7 +198,7 @@ class ReplayStats:
             "log_start_s": _round(t0), "log_end_s": _round(t1),
             **({"outcome_override": override} if override else {}),
             **{k: (_round(v) if isinstance(v, float) else v)
-               for k, v in trial_outcome(events, self.params, t1).items()},
+               for k, v in trial_outcome(events, self.params.study, t1).items()},
             "outputs": outputs,
         }
 
