@@ -283,7 +283,7 @@ def test_a_recorded_session_carries_its_trial_into_the_table(params, tmp_path):
     assert s["meta"] == {"participant": "P09", "expertise": "expert", "rope": "Blue", "mode": "pt",
                          "trial": 2}
     assert set(s["meta_sources"].values()) == {"topic /trial/meta"} and s["counterfactual"] is False
-    row = build_trial_table([("s", s)], params).table.iloc[0]
+    row = build_trial_table([("s", s)], params.study).table.iloc[0]
     assert (row["participant"], row["mode"], row["rope"], row["trial"]) == ("P09", "PT", "Blue", 2)
     assert row["completion_time_s"] == pytest.approx(t1, abs=1e-9) and row["success"]
 
