@@ -105,10 +105,10 @@ def bench_resolution(width: int, height: int, params, segs, n_scenes: int, repea
         "traverse + confidence": [], "per-camera full": [], "per-camera w/o new": [],
         "per-camera instance": [],
     }
-    inst_params = replace(params, perception=replace(params.perception, instance_tracking=True))
+    inst_pp = replace(params.perception, instance_tracking=True)
     nodes_v = nodes_s = 0
     for rope, frame in fr:
-        pipe = CameraPipeline(frame.camera, params, copy.deepcopy(segs[rope]))
+        pipe = CameraPipeline(frame.camera, params.perception, copy.deepcopy(segs[rope]))
 
         def mask(pipe=pipe, frame=frame):
             pipe.segmenter.reset()
@@ -138,7 +138,7 @@ def bench_resolution(width: int, height: int, params, segs, n_scenes: int, repea
         )
         res["per-camera full"] += timed(full, repeats)
         res["per-camera w/o new"] += timed(before, repeats)
-        inst = CameraPipeline(frame.camera, inst_params, copy.deepcopy(segs[rope]))
+        inst = CameraPipeline(frame.camera, inst_pp, copy.deepcopy(segs[rope]))
         inst.process(frame)  # the first frame re-detects; then each frame tracks the previous mask
         res["per-camera instance"] += timed(lambda inst=inst, frame=frame: inst.process(frame), repeats)
         nodes_v += len(extract_trace(M, params.perception).nodes_px)

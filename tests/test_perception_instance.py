@@ -116,7 +116,7 @@ def test_camera_pipeline_tracks_the_prompted_cable_among_same_coloured_ones() ->
     from assistdlo.perception.segment import ColourModelSegmenter
     from assistdlo.types import CameraFrame
 
-    params = load_params(overrides={"perception": {"instance_tracking": True}})
+    params = load_params(overrides={"perception": {"instance_tracking": True}}).perception
     red = (200, 60, 60)
     K = np.array([[400.0, 0, 240], [0, 400.0, 180], [0, 0, 1]])
     seg = None
@@ -136,7 +136,7 @@ def test_camera_pipeline_tracks_the_prompted_cable_among_same_coloured_ones() ->
         assert _near(b[40:-40], nodes) < 0.2, k
         assert len(obs.points_world) > 100 and not obs.implausible
     # without instance tracking the colour mask swallows both cables
-    plain = CameraPipeline("left", load_params(), seg)
+    plain = CameraPipeline("left", PP, seg)
     obs = plain.process(CameraFrame(0.0, "left", rgb, None, K, np.eye(4)))
     assert _near(b[40:-40], obs.trace.nodes_px) > 0.8
 
@@ -187,7 +187,7 @@ def test_tracking_works_on_the_region_of_interest_only(monkeypatch) -> None:
     from assistdlo.perception.segment import ColourModelSegmenter
     from assistdlo.types import CameraFrame
 
-    params = load_params(overrides={"perception": {"instance_tracking": True}})
+    params = load_params(overrides={"perception": {"instance_tracking": True}}).perception
     K = np.array([[400.0, 0, 240], [0, 400.0, 180], [0, 0, 1]])
     a = np.column_stack([np.linspace(40, 300, 400), 120 + 20 * np.sin(np.linspace(0, 3, 400))])
     far = np.column_stack([np.linspace(60, 420, 400), np.full(400, 300.0)])  # same colour, far away
@@ -201,7 +201,7 @@ def test_tracking_works_on_the_region_of_interest_only(monkeypatch) -> None:
     real = instance.extract_trace
     monkeypatch.setattr(instance, "extract_trace", lambda m, pp: shapes.append(m.shape) or real(m, pp))
     second = pipe.process(CameraFrame(0.1, "left", rgb, frame.depth_m, K, np.eye(4)))
-    (h, w), d = shapes[0], params.perception.tracking_dilate_px
+    (h, w), d = shapes[0], params.tracking_dilate_px
     assert len(shapes) == 1 and h * w < 0.5 * rgb.shape[0] * rgb.shape[1]
     assert h <= np.ptp(a[:, 1]) + 2 * d + 12 and w <= np.ptp(a[:, 0]) + 2 * d + 12
     assert _near(second.trace.nodes_px, a) >= 0.97 and _near(a[5:-5], second.trace.nodes_px) >= 0.95

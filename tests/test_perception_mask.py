@@ -180,7 +180,7 @@ def test_sam2_raises_backend_unavailable_with_install_hint(tmp_path) -> None:
         params = load_params(overrides={"perception": {"segmenter": "sam2", "sam2_checkpoint": ckpt}})
         with pytest.raises(BackendUnavailable, match=r"assistdlo\[sam2\].*perception\.sam2_checkpoint|"
                            r"perception\.sam2_checkpoint.*assistdlo\[sam2\]"):
-            CameraPipeline("left", params)
+            CameraPipeline("left", params.perception)
     if "sam2" not in available_segmenters():
         with pytest.raises(BackendUnavailable, match="pip install 'assistdlo\\[sam2\\]'"):
             make_segmenter("sam2")

@@ -11,7 +11,7 @@ from assistdlo.perception.fusion import RopeFusion
 from assistdlo.perception.memory import CameraView
 from assistdlo.types import RopeState
 
-MEM = load_params(overrides={"perception": {"memory_max_age_s": 5.0}})
+MEM = load_params(overrides={"perception": {"memory_max_age_s": 5.0}}).perception
 
 
 def _rope(x0: float, x1: float, n: int = 60) -> np.ndarray:
@@ -69,7 +69,7 @@ def test_the_1s_timeout_still_applies_to_seen_points() -> None:
 
 
 def test_memory_is_off_by_default_as_in_the_paper() -> None:
-    f = RopeFusion(load_params())
+    f = RopeFusion(load_params().perception)
     f.add("left", 0.0, _rope(-0.3, 0.3), _view(0.0))
     f.add("left", 2.0, _rope(0.05, 0.3), _view(0.17))
     s = f.state(2.0)
@@ -77,7 +77,7 @@ def test_memory_is_off_by_default_as_in_the_paper() -> None:
 
 
 def test_implausible_cloud_is_not_fused_and_flagged() -> None:
-    f = RopeFusion(load_params())
+    f = RopeFusion(load_params().perception)
     f.add("left", 0.0, _rope(-0.3, 0.3), implausible=True, crossings=("x",))
     s = f.state(0.0)
     assert s.is_empty and "implausible" in s.flags and s.implausible_cameras == ("left",)

@@ -129,7 +129,7 @@ def line(x0: float, n: int = 100, y: float = 0.0) -> np.ndarray:
 
 
 def test_fusion_timeout_union_and_sources() -> None:
-    f = RopeFusion(PARAMS)
+    f = RopeFusion(PP)
     f.add("left", 0.0, line(0.0))
     f.add("right", 0.5, line(0.2))
     both = f.state(0.9)
@@ -142,7 +142,7 @@ def test_fusion_timeout_union_and_sources() -> None:
 
 
 def test_fusion_all_stale_and_never_fed() -> None:
-    f = RopeFusion(PARAMS)
+    f = RopeFusion(PP)
     none = f.state(3.0)
     assert none.flags == {"empty"} and none.stamp == 3.0
     f.add("left", 0.0, line(0.0))
@@ -151,7 +151,7 @@ def test_fusion_all_stale_and_never_fed() -> None:
 
 
 def test_fusion_ignores_older_cloud_and_accepts_empty() -> None:
-    f = RopeFusion(PARAMS)
+    f = RopeFusion(PP)
     f.add("left", 1.0, line(0.0))
     f.add("left", 0.5, line(0.5))  # arrives late: ignored
     assert f.state(1.0).coarse[:, 0].max() < 0.11
@@ -174,7 +174,7 @@ def test_voxel_downsample_counts_and_determinism() -> None:
 
 
 def test_fusion_bad_input() -> None:
-    f = RopeFusion(PARAMS)
+    f = RopeFusion(PP)
     with pytest.raises(InputError, match=r"points_world must have shape \(N, 3\)"):
         f.add("left", 0.0, np.zeros((4, 2)))
     with pytest.raises(InputError, match="stamp must be finite"):
@@ -204,7 +204,7 @@ def rope_frame(camera: str = "left", stamp: float = 0.0, rope: bool = True) -> t
 
 def test_camera_pipeline_on_a_synthetic_frame() -> None:
     frame, cl = rope_frame()
-    pipe = CameraPipeline("left", PARAMS)  # unprompted colour segmenter: M = B(I)
+    pipe = CameraPipeline("left", PP)  # unprompted colour segmenter: M = B(I)
     obs = pipe.process(frame)
     assert isinstance(obs, Observation)
     assert obs.points_world.shape[1] == 3 and len(obs.points_world) == len(obs.nodes_px) > 200
@@ -224,7 +224,7 @@ def test_prompted_pipeline_and_estimator_fuse_two_cameras() -> None:
     fl, cl = rope_frame("left", 0.0)
     fr, _ = rope_frame("right", 0.1)
     seg = ColourModelSegmenter.from_rgb(fl.rgb, cl[::100], params=PP)
-    est = RopeEstimator(PARAMS, segmenters={"left": seg})
+    est = RopeEstimator(PP, segmenters={"left": seg})
     ol = est.process(fl)
     orr = est.process(fr)
     assert not ol.is_empty and not orr.is_empty
@@ -236,7 +236,7 @@ def test_prompted_pipeline_and_estimator_fuse_two_cameras() -> None:
 
 def test_all_background_frame_gives_empty_state_not_error() -> None:
     frame, _ = rope_frame(rope=False)
-    est = RopeEstimator(PARAMS)
+    est = RopeEstimator(PP)
     obs = est.process(frame)
     assert obs.is_empty and obs.trace is not None and obs.trace.is_empty
     assert not obs.mask.any()
@@ -246,19 +246,19 @@ def test_all_background_frame_gives_empty_state_not_error() -> None:
 def test_frame_without_depth_gives_trace_but_no_points() -> None:
     frame, _ = rope_frame()
     nodepth = CameraFrame(0.0, "left", frame.rgb, None, K, np.eye(4))
-    obs = CameraPipeline("left", PARAMS).process(nodepth)
+    obs = CameraPipeline("left", PP).process(nodepth)
     assert obs.is_empty and obs.trace is not None and not obs.trace.is_empty
 
 
 def test_pipeline_camera_mismatch_and_unknown_camera() -> None:
     frame, _ = rope_frame("right")
     with pytest.raises(InputError, match="this pipeline is for 'left'"):
-        CameraPipeline("left", PARAMS).process(frame)
+        CameraPipeline("left", PP).process(frame)
     main, _ = rope_frame("main")
     with pytest.raises(InputError, match="'main' is not one of 'left' or 'right'"):
-        RopeEstimator(PARAMS).process(main)
+        RopeEstimator(PP).process(main)
     with pytest.raises(InputError, match="segmenters names camera"):
-        RopeEstimator(PARAMS, segmenters={"top": ColourModelSegmenter(PP)})
+        RopeEstimator(PP, segmenters={"top": ColourModelSegmenter(PP)})
 
 
 @settings(max_examples=20, deadline=None)

@@ -25,9 +25,8 @@ from __future__ import annotations
 import numpy as np
 
 from assistdlo.errors import InputError
-from assistdlo.params import Params, PerceptionParams
 from assistdlo.perception.memory import CameraView, RopeMemory
-from assistdlo.perception.segment import perception_params
+from assistdlo.perception.params import PerceptionParams, or_defaults
 from assistdlo.sysdeps import open3d
 from assistdlo.types import RopeState, as_points
 
@@ -49,8 +48,8 @@ def voxel_downsample(points: np.ndarray, voxel_m: float) -> np.ndarray:
 class RopeFusion:
     """Union of the cameras' latest clouds, with timeout and dual-resolution voxels."""
 
-    def __init__(self, params: Params | PerceptionParams | None = None) -> None:
-        self.pp = perception_params(params)
+    def __init__(self, params: PerceptionParams | None = None) -> None:
+        self.pp = or_defaults(params)
         self._clouds: dict[str, tuple[float, np.ndarray]] = {}
         self._extra: dict[str, tuple[tuple, bool]] = {}  # camera -> (crossings, implausible)
         self._cache: tuple[tuple, RopeState] | None = None

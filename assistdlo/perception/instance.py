@@ -43,9 +43,9 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from assistdlo.errors import InputError
-from assistdlo.params import Params, PerceptionParams
 from assistdlo.perception.mask import check_mask, clean_mask
-from assistdlo.perception.segment import ColourModelSegmenter, check_rgb, perception_params
+from assistdlo.perception.params import PerceptionParams, or_defaults
+from assistdlo.perception.segment import ColourModelSegmenter, check_rgb
 from assistdlo.perception.trace import Trace, contour_samples, extract_trace
 from assistdlo.perception.traverse import Traversal, traverse
 
@@ -88,7 +88,7 @@ def _otsu(values: np.ndarray) -> tuple[float, float]:
 
 
 def foreground_mask(
-    rgb: np.ndarray, params: Params | PerceptionParams | None = None, prompts_xy: np.ndarray | None = None,
+    rgb: np.ndarray, params: PerceptionParams | None = None, prompts_xy: np.ndarray | None = None,
     rope_px: np.ndarray | None = None,
 ) -> np.ndarray:
     """Every cable-like pixel: Otsu's best split of HSV saturation or value (see module doc).
@@ -106,7 +106,7 @@ def foreground_mask(
     -------
     ndarray, shape (H, W), bool
     """
-    pp = perception_params(params)
+    pp = or_defaults(params)
     rgb = check_rgb(rgb)
     hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
     k = int(pp.hsv_blur_px) | 1
@@ -175,7 +175,7 @@ class Confidence:
 
 def mask_confidence(
     mask: np.ndarray, length_px: float, width_px: float,
-    params: Params | PerceptionParams | None = None, prompts_xy: np.ndarray | None = None,
+    params: PerceptionParams | None = None, prompts_xy: np.ndarray | None = None,
     region: np.ndarray | None = None,
 ) -> Confidence:
     """Area against the tube ``length_px x width_px`` and prompts covered (see module doc).
@@ -185,7 +185,7 @@ def mask_confidence(
     ``length_px`` the length of every strand in them); prompts are always
     checked against ``mask``.
     """
-    pp = perception_params(params)
+    pp = or_defaults(params)
     m = check_mask(mask)
     judged = m if region is None else check_mask(region, "region")
     what = "mask" if region is None else "the prompted foreground"
@@ -243,7 +243,7 @@ class InstanceResult:
         sel = set(self.selected)
         return [c for c in self.scene.crossings if c.paths[0] in sel or c.paths[1] in sel]
 
-    def confidence(self, params: Params | PerceptionParams | None = None,
+    def confidence(self, params: PerceptionParams | None = None,
                    prompts_xy: np.ndarray | None = None) -> Confidence:
         """:func:`mask_confidence` of the region (area, share, tube ratio) and the mask (prompts)."""
         return mask_confidence(self.mask, self.region_length_px, self.scene.width_px, params, prompts_xy,
@@ -364,7 +364,7 @@ def _region(F: np.ndarray, seeds: np.ndarray, scene: Traversal) -> tuple[np.ndar
 def segment_instance(
     rgb: np.ndarray,
     prompts_xy: np.ndarray | None,
-    params: Params | PerceptionParams | None = None,
+    params: PerceptionParams | None = None,
     segmenter: ColourModelSegmenter | None = None,
     depth_m: np.ndarray | None = None,
     prior: np.ndarray | None = None,
@@ -378,7 +378,7 @@ def segment_instance(
     :func:`select_strands`) and ``rope_px`` (H, W) bool the previous mask
     itself, which tells the foreground's rope side (:func:`foreground_mask`).
     """
-    pp = perception_params(params)
+    pp = or_defaults(params)
     rgb = check_rgb(rgb)
     prompts = None if prompts_xy is None else np.asarray(prompts_xy, dtype=np.float64).reshape(-1, 2)
     if segmenter is None:
@@ -397,7 +397,7 @@ def segment_instance(
     return InstanceResult(mask, scene.select(keep), scene, tuple(keep), F, region, length)
 
 
-def instance_trace(res: InstanceResult, params: Params | PerceptionParams | None = None) -> Trace:
+def instance_trace(res: InstanceResult, params: PerceptionParams | None = None) -> Trace:
     """The selected strands as a :class:`Trace` (contour samples of the instance mask)."""
-    pp = perception_params(params)
+    pp = or_defaults(params)
     return traversal_trace(res.traversal, contour_samples(res.mask, pp.contour_step_px))

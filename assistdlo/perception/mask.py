@@ -30,8 +30,8 @@ import cv2
 import numpy as np
 
 from assistdlo.errors import InputError
-from assistdlo.params import Params, PerceptionParams
-from assistdlo.perception.segment import check_rgb, perception_params
+from assistdlo.perception.params import PerceptionParams, or_defaults
+from assistdlo.perception.segment import check_rgb
 
 __all__ = ["check_mask", "clean_mask", "hsv_otsu_mask", "refine_mask"]
 
@@ -56,7 +56,7 @@ def check_mask(mask: object, name: str = "mask") -> np.ndarray:
 
 def hsv_otsu_mask(
     rgb: np.ndarray,
-    params: Params | PerceptionParams | None = None,
+    params: PerceptionParams | None = None,
     rope_hsv: np.ndarray | None = None,
 ) -> np.ndarray:
     """``B(I)``: Otsu threshold of the HSV saturation channel.
@@ -64,7 +64,7 @@ def hsv_otsu_mask(
     Parameters
     ----------
     rgb : ndarray, shape (H, W, 3), uint8
-    params : Params or PerceptionParams, optional
+    params : PerceptionParams, optional
     rope_hsv : array_like, shape (3,), optional
         The prompted rope's OpenCV HSV (``ColourModelSegmenter.rope_hsv``). An
         unsaturated rope (S <= ``otsu_min_saturation``: a white, grey or black
@@ -75,7 +75,7 @@ def hsv_otsu_mask(
     -------
     ndarray, shape (H, W), bool
     """
-    pp = perception_params(params)
+    pp = or_defaults(params)
     rgb = check_rgb(rgb)
     hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
     k = int(pp.hsv_blur_px)
@@ -102,7 +102,7 @@ def refine_mask(S: np.ndarray, B: np.ndarray) -> np.ndarray:
     return s & b
 
 
-def clean_mask(mask: np.ndarray, params: Params | PerceptionParams | None = None) -> np.ndarray:
+def clean_mask(mask: np.ndarray, params: PerceptionParams | None = None) -> np.ndarray:
     """Drop small and blob-shaped components and fill small holes.
 
     Parameters
@@ -113,7 +113,7 @@ def clean_mask(mask: np.ndarray, params: Params | PerceptionParams | None = None
     -------
     ndarray, shape (H, W), bool
     """
-    pp = perception_params(params)
+    pp = or_defaults(params)
     m = check_mask(mask).astype(np.uint8)
     if pp.min_hole_px > 0:
         # holes are the child contours of a two-level hierarchy; fill the small ones

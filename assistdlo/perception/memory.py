@@ -27,8 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from assistdlo.params import Params, PerceptionParams
-from assistdlo.perception.segment import perception_params
+from assistdlo.perception.params import PerceptionParams, or_defaults
 
 __all__ = ["CameraView", "RopeMemory"]
 
@@ -58,8 +57,8 @@ class CameraView:
 class RopeMemory:
     """Coarse voxels of the rope with their last-seen stamps (see the module doc)."""
 
-    def __init__(self, params: Params | PerceptionParams | None = None) -> None:
-        self.pp = perception_params(params)
+    def __init__(self, params: PerceptionParams | None = None) -> None:
+        self.pp = or_defaults(params)
         self.voxel = float(self.pp.voxel_coarse_m)
         self._keys = np.zeros((0, 3), dtype=np.int64)   # (V, 3) voxel indices, sorted
         self._pts = np.zeros((0, 3))                     # (V, 3) centroid of the last sighting

@@ -6,11 +6,13 @@ Section dataclasses of :mod:`assistdlo.params` (base layer: this module imports 
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
+from assistdlo.errors import InputError
 from assistdlo.paramspec import P
 
-__all__ = ["PerceptionParams"]
+__all__ = ["PerceptionParams", "or_defaults"]
 
 
 @dataclass(frozen=True)
@@ -304,3 +306,25 @@ class PerceptionParams:
         "", "-", "ours",
         "path of a SAM 2 checkpoint (.pt) for segmenter = 'sam2' (empty: none given)",
     )
+
+
+def or_defaults(pp: PerceptionParams | None) -> PerceptionParams:
+    """``pp``, or the paper's defaults (built now, not at import) when ``pp`` is None.
+
+    Perception components take this section, never the whole aggregate. Passing
+    the aggregate (anything with a ``perception`` section) still works while
+    callers move over, with a :class:`DeprecationWarning` that names the fix;
+    anything else is an :class:`~assistdlo.errors.InputError`.
+    """
+    if pp is None:
+        return PerceptionParams()
+    if isinstance(pp, PerceptionParams):
+        return pp
+    section = getattr(pp, "perception", None)
+    if isinstance(section, PerceptionParams):
+        warnings.warn(
+            "perception components take the perception section: pass params.perception, "
+            f"not the whole {type(pp).__name__}", DeprecationWarning, stacklevel=3,
+        )
+        return section
+    raise InputError(f"perception parameters must be a PerceptionParams, got {type(pp).__name__}")

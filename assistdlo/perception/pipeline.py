@@ -29,7 +29,6 @@ import cv2
 import numpy as np
 
 from assistdlo.errors import InputError, format_choices
-from assistdlo.params import Params, load_params
 from assistdlo.perception.fusion import RopeFusion
 from assistdlo.perception.instance import (
     Confidence,
@@ -39,6 +38,7 @@ from assistdlo.perception.instance import (
 )
 from assistdlo.perception.mask import clean_mask, hsv_otsu_mask, refine_mask
 from assistdlo.perception.memory import CameraView
+from assistdlo.perception.params import PerceptionParams, or_defaults
 from assistdlo.perception.project import backproject, to_world
 from assistdlo.perception.segment import Segmenter, segmenter_from_params
 from assistdlo.perception.trace import Trace, extract_trace
@@ -97,12 +97,22 @@ class Observation:
 
 
 class CameraPipeline:
-    """Mask, trace and back-project the frames of one camera."""
+    """Mask, trace and back-project the frames of one camera.
 
-    def __init__(self, camera: str, params: Params | None = None, segmenter: Segmenter | None = None) -> None:
+    Parameters
+    ----------
+    camera : str
+    params : PerceptionParams, optional
+        The perception section (default: the paper's values).
+    segmenter : Segmenter, optional
+        Default: :func:`~assistdlo.perception.segment.segmenter_from_params` of ``params``.
+    """
+
+    def __init__(
+        self, camera: str, params: PerceptionParams | None = None, segmenter: Segmenter | None = None
+    ) -> None:
         self.camera = camera
-        self.params = load_params() if params is None else params
-        pp = self.params.perception
+        self.pp = pp = or_defaults(params)
         if segmenter is None:
             segmenter = segmenter_from_params(pp)
         self.segmenter = segmenter
@@ -118,7 +128,7 @@ class CameraPipeline:
 
     def mask(self, rgb: np.ndarray) -> np.ndarray:
         """The refined, cleaned rope mask ``M`` (H, W) bool of one image."""
-        pp = self.params.perception
+        pp = self.pp
         B = hsv_otsu_mask(rgb, pp, getattr(self.segmenter, "rope_hsv", None))
         S = self.segmenter.segment(rgb)
         return clean_mask(refine_mask(S, B), pp)
@@ -129,7 +139,7 @@ class CameraPipeline:
             raise InputError(f"frame must be a CameraFrame, got {type(frame).__name__}")
         if frame.camera != self.camera:
             raise InputError(f"frame.camera is {frame.camera!r}, but this pipeline is for {self.camera!r}")
-        pp = self.params.perception
+        pp = self.pp
         if pp.instance_tracking:
             return self._process_instance(frame)
         t0 = time.perf_counter()
@@ -158,7 +168,7 @@ class CameraPipeline:
         strands must lie on the previous mask dilated by as much anyway). A
         lost cable is looked for on the whole frame.
         """
-        pp = self.params.perception
+        pp = self.pp
         t0 = time.perf_counter()
         h, w = frame.rgb.shape[:2]
         prompts, self._prompts_next = self._prompts_next, None
@@ -193,7 +203,7 @@ class CameraPipeline:
                                  {"mask": t1 - t0, "trace": 0.0, "traverse": 0.0, "project": t2 - t1})
 
     def _observation(self, frame, M, trace, tv, conf, pts_w, nodes, timings) -> Observation:
-        pp = self.params.perception
+        pp = self.pp
         view = None  # only rope memory needs it (and it is pickled across perception processes)
         if pp.memory_max_age_s > 0 and frame.depth_m is not None:
             view = CameraView(frame.K, frame.T_world_camera, frame.depth_m, M)
@@ -210,11 +220,11 @@ class RopeEstimator:
 
     def __init__(
         self,
-        params: Params | None = None,
+        params: PerceptionParams | None = None,
         cameras: Iterable[str] = ("left", "right"),
         segmenters: dict[str, Segmenter] | None = None,
     ) -> None:
-        self.params = load_params() if params is None else params
+        self.pp = or_defaults(params)
         segs = dict(segmenters or {})
         self.cameras = tuple(cameras)
         unknown = sorted(set(segs) - set(self.cameras))
@@ -222,8 +232,8 @@ class RopeEstimator:
             raise InputError(
                 f"segmenters names camera(s) {unknown}; valid: {format_choices(self.cameras)}"
             )
-        self.pipelines = {c: CameraPipeline(c, self.params, segs.get(c)) for c in self.cameras}
-        self.fusion = RopeFusion(self.params)
+        self.pipelines = {c: CameraPipeline(c, self.pp, segs.get(c)) for c in self.cameras}
+        self.fusion = RopeFusion(self.pp)
 
     def process(self, frame: CameraFrame) -> Observation:
         """Perceive ``frame`` with its camera's pipeline and feed the result to fusion."""

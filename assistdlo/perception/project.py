@@ -18,9 +18,8 @@ from __future__ import annotations
 import numpy as np
 
 from assistdlo.errors import InputError
-from assistdlo.params import Params, PerceptionParams
 from assistdlo.perception.mask import check_mask
-from assistdlo.perception.segment import perception_params
+from assistdlo.perception.params import PerceptionParams, or_defaults
 
 __all__ = ["backproject", "check_intrinsics", "depth_at", "to_world"]
 
@@ -68,11 +67,11 @@ def _check_depth(depth_m: object) -> np.ndarray:
 def depth_at(
     nodes_px: np.ndarray,
     depth_m: np.ndarray,
-    params: Params | PerceptionParams | None = None,
+    params: PerceptionParams | None = None,
     mask: np.ndarray | None = None,
 ) -> np.ndarray:
     """Median valid depth in a window around each node, metres; NaN where none, shape (K,)."""
-    pp = perception_params(params)
+    pp = or_defaults(params)
     nodes = _check_nodes(nodes_px)
     depth = _check_depth(depth_m)
     h, w = depth.shape
@@ -103,7 +102,7 @@ def backproject(
     nodes_px: np.ndarray,
     depth_m: np.ndarray,
     K: np.ndarray,
-    params: Params | PerceptionParams | None = None,
+    params: PerceptionParams | None = None,
     *,
     mask: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -117,7 +116,7 @@ def backproject(
         Depth along the optical axis, metres; NaN or 0 where invalid.
     K : ndarray, shape (3, 3)
         Intrinsics.
-    params : Params or PerceptionParams, optional
+    params : PerceptionParams, optional
     mask : ndarray, shape (H, W), bool, optional
         Only depths of these pixels are used (the rope mask).
 
@@ -127,7 +126,7 @@ def backproject(
         Metres, optical frame (x right, y down, z forward); rows of invalid nodes are 0.
     valid : ndarray, shape (K,), bool
     """
-    pp = perception_params(params)
+    pp = or_defaults(params)
     fx, fy, cx, cy = check_intrinsics(K)
     nodes = _check_nodes(nodes_px)
     z = depth_at(nodes, depth_m, pp, mask)

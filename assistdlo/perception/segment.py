@@ -24,12 +24,12 @@ images and then tracks. Here the same interface carries two backends:
     naming the ``pip install 'assistdlo[sam2]'`` extra and the checkpoint
     parameter while the package or the checkpoint file is absent.
 
-Add a backend with :func:`register_segmenter` (qpsolvers-style).
+Backends live in the shared registry :data:`SEGMENTERS` (:class:`assistdlo.registry.Registry`,
+as the QP solvers do); add one with :func:`register_segmenter` (qpsolvers-style).
 """
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from abc import ABC, abstractmethod
 from collections.abc import Callable
@@ -40,33 +40,23 @@ from typing import NamedTuple
 import cv2
 import numpy as np
 
-from assistdlo.errors import BackendUnavailable, InputError, format_choices
-from assistdlo.params import Params, PerceptionParams
+from assistdlo.errors import InputError
+from assistdlo.perception.params import PerceptionParams, or_defaults
+from assistdlo.registry import Registry
 
 __all__ = [
+    "SEGMENTERS",
     "ColourModelSegmenter",
     "PromptEntry",
     "Segmenter",
     "available_segmenters",
     "check_rgb",
     "make_segmenter",
-    "perception_params",
     "read_prompt_file",
     "register_segmenter",
     "registered_segmenters",
     "segmenter_from_params",
 ]
-
-
-def perception_params(params: Params | PerceptionParams | None) -> PerceptionParams:
-    """The perception section of ``params`` (a full :class:`Params` or the section itself)."""
-    if params is None:
-        return PerceptionParams()
-    if isinstance(params, PerceptionParams):
-        return params
-    if isinstance(params, Params):
-        return params.perception
-    raise InputError(f"params must be Params or PerceptionParams, got {type(params).__name__}")
 
 
 def check_rgb(rgb: object, name: str = "rgb") -> np.ndarray:
@@ -220,8 +210,8 @@ class ColourModelSegmenter(Segmenter):
 
     name = "colour"
 
-    def __init__(self, params: Params | PerceptionParams | None = None) -> None:
-        self.pp = perception_params(params)
+    def __init__(self, params: PerceptionParams | None = None) -> None:
+        self.pp = or_defaults(params)
         if self.pp.colour_bins not in (4, 8, 16, 32):
             raise InputError(f"perception.colour_bins must be 4, 8, 16 or 32, got {self.pp.colour_bins}")
         self._bits = int(self.pp.colour_bins).bit_length() - 1
@@ -239,7 +229,7 @@ class ColourModelSegmenter(Segmenter):
         rgb: np.ndarray,
         points_xy: np.ndarray,
         labels: np.ndarray | None = None,
-        params: Params | PerceptionParams | None = None,
+        params: PerceptionParams | None = None,
     ) -> ColourModelSegmenter:
         """A segmenter prompted with ``points_xy`` (P, 2) on the reference image ``rgb``."""
         seg = cls(params)
@@ -250,7 +240,7 @@ class ColourModelSegmenter(Segmenter):
     def from_colour(
         cls,
         colour_rgb: tuple[int, int, int],
-        params: Params | PerceptionParams | None = None,
+        params: PerceptionParams | None = None,
         shading: tuple[float, float] = (0.4, 1.0),
     ) -> ColourModelSegmenter:
         """A segmenter for a rope of known dominant colour (e.g. ``Rope.colour_rgb``), no image.
@@ -275,7 +265,7 @@ class ColourModelSegmenter(Segmenter):
 
     @classmethod
     def from_prompt_file(
-        cls, path: str | Path, params: Params | PerceptionParams | None = None
+        cls, path: str | Path, params: PerceptionParams | None = None
     ) -> ColourModelSegmenter:
         """Build from ``{"points": [[u, v], ...], "labels": [1, ...], "image": "ref.png"}``.
 
@@ -395,45 +385,40 @@ class ColourModelSegmenter(Segmenter):
 
 
 # --------------------------------------------------------------------------- registry
-@dataclass(frozen=True)
-class _Entry:
-    factory: Callable[..., Segmenter]
-    requires: str | None
-    hint: str
-
-
-_REGISTRY: dict[str, _Entry] = {}
+# the shared backend registry (assistdlo.registry); factory(**kw) -> Segmenter
+SEGMENTERS: Registry[Segmenter] = Registry("segmenter")
+SEGMENTERS.register("colour", ColourModelSegmenter)
+SEGMENTERS.register(
+    "sam2",
+    "assistdlo.perception.sam2_backend:Sam2Segmenter",  # imported when made
+    requires="sam2",
+    install=(
+        "pip install 'assistdlo[sam2]' (the sam2 package), and give a checkpoint (e.g. "
+        "sam2.1_hiera_tiny.pt) as perception.sam2_checkpoint = PATH in a --params TOML or "
+        "make_segmenter('sam2', checkpoint=PATH)"
+    ),
+)
 
 
 def register_segmenter(
-    name: str, factory: Callable[..., Segmenter], requires: str | None = None, hint: str = ""
+    name: str, factory: Callable[..., Segmenter] | str, requires: str | None = None, install: str = ""
 ) -> None:
-    """Register ``factory(**kw) -> Segmenter`` under ``name``.
+    """Register ``factory(**kw) -> Segmenter`` (or ``"module:attribute"``) under ``name`` in :data:`SEGMENTERS`.
 
-    ``requires`` is an importable module the backend needs; ``hint`` says how to install it.
+    ``requires`` is an importable module the backend needs; ``install`` says how to
+    install it (default ``pip install <requires>``).
     """
-    if not name or not callable(factory):
-        raise InputError(f"register_segmenter needs a name and a callable factory, got {name!r}")
-    _REGISTRY[name] = _Entry(factory, requires, hint or f"pip install {requires}")
+    SEGMENTERS.register(name, factory, requires=requires, install=install)
 
 
 def registered_segmenters() -> list[str]:
-    """Every registered backend name, usable or not."""
-    return sorted(_REGISTRY)
-
-
-def _importable(module: str | None) -> bool:
-    if module is None:
-        return True
-    try:
-        return importlib.util.find_spec(module) is not None
-    except (ImportError, ValueError):
-        return False
+    """Every registered backend name, usable or not, sorted."""
+    return SEGMENTERS.names()
 
 
 def available_segmenters() -> list[str]:
-    """Registered backends whose required package is importable (``"colour"`` always)."""
-    return [n for n in registered_segmenters() if _importable(_REGISTRY[n].requires)]
+    """Registered backends whose required package is importable (``"colour"`` always), sorted."""
+    return SEGMENTERS.available()
 
 
 def make_segmenter(name: str, **kw: object) -> Segmenter:
@@ -446,36 +431,7 @@ def make_segmenter(name: str, **kw: object) -> Segmenter:
     BackendUnavailable
         The backend's package is not installed (the message says how to install it).
     """
-    entry = _REGISTRY.get(name)
-    if entry is None:
-        raise InputError(
-            f"segmenter {name!r} is not registered; choose {format_choices(registered_segmenters())}"
-        )
-    if not _importable(entry.requires):
-        raise BackendUnavailable(
-            f"segmenter {name!r} needs the Python package {entry.requires!r}, which is not "
-            f"installed: {entry.hint}"
-        )
-    return entry.factory(**kw)
-
-
-def _make_sam2(**kw: object) -> Segmenter:
-    from assistdlo.perception.sam2_backend import Sam2Segmenter
-
-    return Sam2Segmenter(**kw)  # type: ignore[arg-type]
-
-
-register_segmenter("colour", ColourModelSegmenter)
-register_segmenter(
-    "sam2",
-    _make_sam2,
-    requires="sam2",
-    hint=(
-        "pip install 'assistdlo[sam2]' (the sam2 package), and give a checkpoint (e.g. "
-        "sam2.1_hiera_tiny.pt) as perception.sam2_checkpoint = PATH in a --params TOML or "
-        "make_segmenter('sam2', checkpoint=PATH)"
-    ),
-)
+    return SEGMENTERS.make(name, **kw)
 
 
 def segmenter_from_params(pp: PerceptionParams) -> Segmenter:

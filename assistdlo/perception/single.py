@@ -27,7 +27,6 @@ import cv2
 import numpy as np
 
 from assistdlo.errors import InputError
-from assistdlo.params import Params, PerceptionParams
 from assistdlo.perception.instance import (
     Confidence,
     foreground_mask,
@@ -37,8 +36,9 @@ from assistdlo.perception.instance import (
     traversal_trace,
 )
 from assistdlo.perception.mask import check_mask, clean_mask
+from assistdlo.perception.params import PerceptionParams, or_defaults
 from assistdlo.perception.project import backproject, check_intrinsics
-from assistdlo.perception.segment import _check_points, check_rgb, perception_params
+from assistdlo.perception.segment import _check_points, check_rgb
 from assistdlo.perception.trace import Trace, extract_trace
 from assistdlo.perception.traverse import Crossing, traverse
 
@@ -102,7 +102,7 @@ class ImageResult:
 
 def perceive_image(
     rgb: np.ndarray,
-    params: Params | PerceptionParams | None = None,
+    params: PerceptionParams | None = None,
     *,
     mask: np.ndarray | None = None,
     prompts_xy: np.ndarray | None = None,
@@ -110,7 +110,7 @@ def perceive_image(
     K: np.ndarray | None = None,
 ) -> ImageResult:
     """Mask (unless ``mask`` is given), trace through crossings, and back-project (with ``depth_m`` and ``K``)."""
-    pp = perception_params(params)
+    pp = or_defaults(params)
     rgb = check_rgb(rgb)
     notes: list[str] = []
     if depth_m is not None:

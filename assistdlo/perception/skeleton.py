@@ -11,9 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from assistdlo.params import Params, PerceptionParams
 from assistdlo.perception.mask import check_mask
-from assistdlo.perception.segment import perception_params
+from assistdlo.perception.params import PerceptionParams, or_defaults
 from assistdlo.perception.trace import Trace, contour_samples, trace_graph
 
 __all__ = ["skeleton_graph", "skeleton_trace"]
@@ -45,9 +44,9 @@ def skeleton_graph(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return nodes, np.concatenate(pairs).astype(np.int64), np.concatenate(lens)
 
 
-def skeleton_trace(mask: np.ndarray, params: Params | PerceptionParams | None = None) -> Trace:
+def skeleton_trace(mask: np.ndarray, params: PerceptionParams | None = None) -> Trace:
     """The same trace with ``skeletonize`` in place of Voronoi (benchmark baseline)."""
-    pp = perception_params(params)
+    pp = or_defaults(params)
     m = check_mask(mask)
     nodes, edges, lengths = skeleton_graph(m)
     contour = contour_samples(m, pp.contour_step_px) if pp.min_branch_widths > 0 else np.zeros((0, 2))

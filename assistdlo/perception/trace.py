@@ -42,9 +42,8 @@ from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import QhullError, Voronoi, cKDTree
 
-from assistdlo.params import Params, PerceptionParams
 from assistdlo.perception.mask import check_mask
-from assistdlo.perception.segment import perception_params
+from assistdlo.perception.params import PerceptionParams, or_defaults
 
 __all__ = [
     "MedialGraph", "Trace", "contour_samples", "extract_trace", "medial_graph", "prune_graph", "trace_graph",
@@ -350,12 +349,12 @@ def _symmetric(n: int, edges: np.ndarray, lengths: np.ndarray) -> csr_matrix:
     return csr_matrix((w2[order], j2[order].astype(np.int32), indptr), shape=(n, n))
 
 
-def extract_trace(mask: np.ndarray, params: Params | PerceptionParams | None = None) -> Trace:
+def extract_trace(mask: np.ndarray, params: PerceptionParams | None = None) -> Trace:
     """Trace the rope in ``mask`` (H, W) bool.
 
     Returns an empty :class:`Trace` for an empty or all-background mask.
     """
-    pp = perception_params(params)
+    pp = or_defaults(params)
     m = check_mask(mask)
     if pp.mask_erode_px > 0:
         k = 2 * int(pp.mask_erode_px) + 1

@@ -45,8 +45,7 @@ from dataclasses import dataclass
 import networkx as nx
 import numpy as np
 
-from assistdlo.params import Params, PerceptionParams
-from assistdlo.perception.segment import perception_params
+from assistdlo.perception.params import PerceptionParams, or_defaults
 from assistdlo.perception.trace import Trace
 
 __all__ = ["Crossing", "Traversal", "crossing_over", "traverse"]
@@ -204,7 +203,7 @@ def _line(a: np.ndarray, b: np.ndarray, spacing: float) -> np.ndarray:
 
 
 def traverse(
-    trace: Trace, params: Params | PerceptionParams | None = None, width_px: float | None = None,
+    trace: Trace, params: PerceptionParams | None = None, width_px: float | None = None,
     depth_m: np.ndarray | None = None,
 ) -> Traversal:
     """Ordered strands and crossings of ``trace``'s pruned graph.
@@ -218,7 +217,7 @@ def traverse(
     depth_m : ndarray, shape (H, W), optional
         Aligned depth (NaN or 0 invalid) to decide which strand is over at each crossing.
     """
-    pp = perception_params(params)
+    pp = or_defaults(params)
     if trace.is_empty or len(trace.edges) == 0:
         return Traversal.empty()
     nodes = trace.nodes_px
@@ -402,7 +401,7 @@ def _radii(trace: Trace) -> np.ndarray:
 
 def crossing_over(
     c: Crossing, paths: tuple[np.ndarray, ...], depth_m: np.ndarray, width: float,
-    params: Params | PerceptionParams | None = None,
+    params: PerceptionParams | None = None,
 ) -> Crossing:
     """``c`` with ``over`` set from the depth of each pass just beside the crossing.
 
@@ -413,7 +412,7 @@ def crossing_over(
     camera) is over. Undecided (None) when either pass has no valid depth
     there or the two agree within ``crossing_over_min_m``.
     """
-    pp = perception_params(params)
+    pp = or_defaults(params)
     h, w = depth_m.shape
     meds = []
     for p, i in zip(c.paths, c.positions, strict=True):
