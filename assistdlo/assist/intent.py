@@ -36,6 +36,7 @@ import numpy as np
 from assistdlo.assist.params import IntentParams
 from assistdlo.assist.ropeindex import RopeIndex
 from assistdlo.assist.rotations import nearest_equivalent_yaw, yaw_quaternion
+from assistdlo.assist.safety import checked_pose
 from assistdlo.types import Pose
 
 __all__ = ["FixedTarget", "IntentEstimator", "Target"]
@@ -72,8 +73,13 @@ class Target:
 
     @functools.cached_property
     def pose(self) -> Pose:
-        """``Pose(position, quaternion)``, the ghost a command shows (built once per target)."""
-        return Pose(self.position, self.quaternion)
+        """``Pose(position, quaternion)``, the ghost a command shows (built once per target).
+
+        A rope point and a yaw quaternion are finite and the quaternion is a unit
+        one, so :func:`~assistdlo.assist.safety.checked_pose` builds it without
+        validating again.
+        """
+        return checked_pose(self.position.tolist(), self.quaternion.tolist())
 
 
 class IntentEstimator:

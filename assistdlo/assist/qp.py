@@ -174,7 +174,9 @@ def build_cbf_qp(grad_h, h_value: float, v_des, *, gamma: float, beta: float, v_
     v_max : float
         Per-axis speed cap, m/s.
     """
-    return QP(grad_h, -(gamma * h_value + beta * _cube(h_value)), v_des, v_max)
+    h = float(h_value)
+    h3 = h**3 if abs(h) < 1e100 else math.copysign(math.inf, h)  # +-inf, not OverflowError, for an absurd h
+    return QP(grad_h, -(gamma * h + beta * h3), v_des, v_max)
 
 
 class Solution:
@@ -193,8 +195,10 @@ class Solution:
         Infeasible problem: ``v`` is the command closest to ``v_des`` reaching
         ``(1 - rel_tol)`` of the largest safe correction (module docstring).
     solver : str
-    solve_time_s : float
-        Measured with ``time.perf_counter`` (diagnostic only; never fed back).
+    solve_time_s : float or None
+        Measured with ``time.perf_counter`` (diagnostic only; never fed back);
+        None for :class:`ExactSolver`, which is not timed (a closed form of at
+        most 7 evaluations: well under a microsecond, less than the timing).
     info : dict
         Backend details (OSQP: ``status``, ``iterations`` or ``fallback``).
     """
@@ -202,7 +206,7 @@ class Solution:
     __slots__ = ("_duals", "clamped", "info", "multiplier", "problem", "solve_time_s", "solver", "v")
 
     def __init__(self, problem: QP, v: tuple[float, float, float], multiplier: float, clamped: bool,
-                 solver: str, solve_time_s: float, info: dict | None = None,
+                 solver: str, solve_time_s: float | None, info: dict | None = None,
                  duals: np.ndarray | None = None) -> None:
         self.problem = problem
         self.v = v
@@ -307,7 +311,6 @@ class ExactSolver(QPSolver):
         return cls(sa_cbf.infeasible_rel_tol)
 
     def solve(self, qp: QP) -> Solution:
-        t0 = time.perf_counter()
         a0, a1, a2 = qp.a
         d0, d1, d2 = qp.v_des_m_per_s
         b = qp.b
@@ -319,13 +322,13 @@ class ExactSolver(QPSolver):
         c2 = lo if d2 < lo else hi if d2 > hi else d2
         g0 = a0 * c0 + a1 * c1 + a2 * c2
         if g0 >= b:
-            return Solution(qp, (c0, c1, c2), 0.0, False, "exact", time.perf_counter() - t0)
+            return Solution(qp, (c0, c1, c2), 0.0, False, "exact", None)
         sup = v_max * (abs(a0) + abs(a1) + abs(a2))
         clamped = sup < b
         if clamped:  # infeasible: the same problem with the largest reachable right-hand side
             b = (1.0 - self.rel_tol) * sup
             if g0 >= b:
-                return Solution(qp, (c0, c1, c2), 0.0, True, "exact", time.perf_counter() - t0)
+                return Solution(qp, (c0, c1, c2), 0.0, True, "exact", None)
         bps = []
         if a0 != 0.0:
             for bound in (lo, hi):
@@ -345,7 +348,7 @@ class ExactSolver(QPSolver):
         if not bps:
             # only denormal components of a are left to move (their breakpoints overflow):
             # nothing reachable improves a.v, so keep the clipped v_des
-            return Solution(qp, (c0, c1, c2), 0.0, True, "exact", time.perf_counter() - t0)
+            return Solution(qp, (c0, c1, c2), 0.0, True, "exact", None)
         bps.sort()
         m_prev, g_prev = 0.0, g0
         mu = bps[-1]
@@ -365,7 +368,7 @@ class ExactSolver(QPSolver):
              lo if x1 < lo else hi if x1 > hi else x1,
              lo if x2 < lo else hi if x2 > hi else x2)
         # not reached: b = sup lost to rounding, all of a saturated
-        return Solution(qp, v, mu, clamped or not reached, "exact", time.perf_counter() - t0)
+        return Solution(qp, v, mu, clamped or not reached, "exact", None)
 
 
 class OSQPSolver(QPSolver):
@@ -380,8 +383,12 @@ class OSQPSolver(QPSolver):
     Parameters
     ----------
     eps : float
-        ``eps_abs = eps_rel`` with polishing: OSQP's defaults violate the CBF
-        constraint by ~1e-3 (``docs/`` QP tolerances; ``sa_cbf.osqp_eps``).
+        ``eps_abs = eps_rel``, with polishing (``sa_cbf.osqp_eps``). Why tight:
+        OSQP 1.1.3 with its default tolerances (1e-3) violated the CBF
+        constraint by up to 1.1e-3 m/s and differed from the exact solution by
+        up to 1e-2 m/s; with ``eps <= 1e-6`` and polishing it agreed to 7e-7 at
+        about 40 us per warm-started solve (measured on this project's machine;
+        ``tests/test_assist_qp.py`` checks the agreement on 10 000 instances).
     rel_tol : float
         As in :class:`ExactSolver` (``sa_cbf.infeasible_rel_tol``).
     """
@@ -471,12 +478,6 @@ def make_solver(name: str, sa_cbf: SACBFParams) -> QPSolver:
         The backend's package is not installed (the message says how to install it).
     """
     return SOLVERS.make(name, sa_cbf)
-
-
-def _cube(h: float) -> float:
-    """``h**3``, but +-inf instead of OverflowError for absurd |h| (an absurd robot height)."""
-    h = float(h)
-    return h**3 if abs(h) < 1e100 else math.copysign(math.inf, h)
 
 
 @contextlib.contextmanager

@@ -82,10 +82,11 @@ class WorkspaceBox:
             True when any coordinate was moved (or was NaN/inf: then it is set to
             the box centre on that axis).
         """
+        xs = x.tolist() if isinstance(x, np.ndarray) else x
         out = [0.0, 0.0, 0.0]
         changed = False
         for k in range(3):
-            v = float(x[k])
+            v = xs[k]
             lo, hi = self._lo[k], self._hi[k]
             if not (v == v) or v in (math.inf, -math.inf):
                 v = 0.5 * (lo + hi)
