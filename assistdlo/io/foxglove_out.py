@@ -142,6 +142,7 @@ class ReplayMcapWriter:
         self.reason_names = tuple(reason_names)
         self._stack = contextlib.ExitStack()
         self._channels: dict[str, object] = {}
+        self._arm_channels: dict[str, tuple[Any, Any]] = {}
         self._sink: _Sink | None = None  # (the live server logs to its context, not to a file)
         self.messages_written = 0
 
@@ -183,6 +184,14 @@ class ReplayMcapWriter:
 
             self._channels[topic] = getattr(channels, f"{kind}Channel")(topic, context=self._ctx)
         return self._channels[topic]
+
+    def _pose_channels(self, arm: str) -> tuple[Any, Any]:
+        """The ``/assist/<arm>/command`` and ``/assist/<arm>/human`` channels (made on first use)."""
+        pair = self._arm_channels.get(arm)
+        if pair is None:
+            pair = self._arm_channels[arm] = tuple(self._channel(f"/assist/{arm}/{name}", "PoseInFrame")
+                                                   for name in ("command", "human"))
+        return pair
 
     def _log(self, topic: str, kind: str, msg: object, t_ns: int) -> None:
         self._write(self._channel(topic, kind), msg, t_ns)
@@ -240,9 +249,8 @@ class ReplayMcapWriter:
         """
         PoseInFrame = _fm().PoseInFrame
         ts, frame = _ts(t_ns), self.world_frame  # one stamp for both (the messages copy it)
-        for name, pose in (("command", cmd.pose), ("human", human)):
-            msg = PoseInFrame(timestamp=ts, frame_id=frame, pose=_pose(pose))
-            self._log(f"/assist/{cmd.arm}/{name}", "PoseInFrame", msg, t_ns)
+        for channel, pose in zip(self._pose_channels(cmd.arm), (cmd.pose, human), strict=True):
+            self._write(channel, PoseInFrame(timestamp=ts, frame_id=frame, pose=_pose(pose)), t_ns)
         if "alpha_reason" in cmd.diagnostics:
             self._authority(t_ns, cmd)
 

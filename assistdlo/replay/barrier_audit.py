@@ -175,10 +175,11 @@ class BarrierAudit:
             self._last_valid[cmd.arm] = barrier
         last = self._last_valid.get(cmd.arm)
         x = cmd.pose.position
+        h_step = None if barrier is None else float(barrier.compute_barrier(x))
+        h_last = h_step if last is barrier else None if last is None else float(last.compute_barrier(x))
         check = CommandCheck(
             t, cmd.arm, "" if mode is None else str(mode.name), cause_of(cmd.flags, cmd.engaged, barrier is not None),
-            None if barrier is None else float(barrier.compute_barrier(x)),
-            None if last is None else float(last.compute_barrier(x)))
+            h_step, h_last)
         self.checks.append(check)
         return check
 
