@@ -34,11 +34,11 @@ from __future__ import annotations
 
 import json
 import math
-from typing import Any
+from typing import Any, Protocol, Self, TypeVar
 
 from assistdlo.assist.modes import MODES
+from assistdlo.assist.params import AssistConfig
 from assistdlo.errors import ConfigError, format_choices
-from assistdlo.params import Params
 
 __all__ = ["EVENT_PREFIX", "LIVE", "TUNABLES", "apply_param_event", "apply_to_loop", "current_values",
            "event_text", "parse_event", "validate"]
@@ -61,7 +61,21 @@ LIVE: tuple[str, ...] = ("mode", *TUNABLES, "online.scripted_operator")
 EVENT_PREFIX = "param "
 
 
-def validate(params: Params, name: str, value: Any) -> tuple[Params, Any]:
+class Tunable(AssistConfig, Protocol):
+    """Parameters a live change applies to: the assist sections and a checked ``replace``.
+
+    ``replace(**{section: {field: value}})`` returns a copy with that field
+    changed, checked against its declared range (``ConfigError``), as
+    :meth:`assistdlo.params.Params.replace` does.
+    """
+
+    def replace(self, **sections: Any) -> Self: ...
+
+
+T = TypeVar("T", bound=Tunable)
+
+
+def validate(params: T, name: str, value: Any) -> tuple[T, Any]:
     """Check one live change; returns ``(new params, value as stored)``.
 
     ``mode`` and ``online.scripted_operator`` leave ``params`` unchanged (the
@@ -89,7 +103,7 @@ def validate(params: Params, name: str, value: Any) -> tuple[Params, Any]:
     return new, getattr(getattr(new, section), fld)
 
 
-def current_values(params: Params, mode: str, scripted: bool) -> dict[str, Any]:
+def current_values(params: AssistConfig, mode: str, scripted: bool) -> dict[str, Any]:
     """Every live parameter's current value (for the Foxglove parameter list)."""
     out: dict[str, Any] = {"mode": mode}
     for name, (section, fld) in TUNABLES.items():
@@ -116,7 +130,7 @@ def parse_event(text: str) -> tuple[str, Any] | None:
     return str(data["name"]), data["value"]
 
 
-def apply_to_loop(loop: Any, params: Params) -> None:
+def apply_to_loop(loop: Any, params: Tunable) -> None:
     """Give an :class:`~assistdlo.loop.AssistLoop` new parameters: rebuild both arms' modes."""
     loop.params = params
     loop.assist.params = params
