@@ -55,7 +55,7 @@ class AssistLoop:
                  segmenters: dict[str, Segmenter] | None = None) -> None:
         self.params = params
         self.estimator = estimator if estimator is not None else RopeEstimator(
-            params, cameras=tuple(cameras), segmenters=segmenters)
+            params.perception, cameras=tuple(cameras), segmenters=segmenters)
         self.assist = BimanualAssist(mode, params)
         self.observations = 0
 

@@ -88,8 +88,8 @@ def test_prompts_off_their_mask_are_an_error():
     mask = np.zeros((120, 160), bool)
     mask[58:63, 20:140] = True  # a straight rope 120 px long, 5 px wide
     P = load_params()
-    assert check_mask(mask, np.array([[30.0, 60.0], [100.0, 61.0]]), P) == []
-    assert check_mask(mask, np.array([[30.0, 60.0], [100.0, 10.0]]), P) == ["1 of 2 prompt(s) outside the mask"]
+    assert check_mask(mask, np.array([[30.0, 60.0], [100.0, 61.0]]), P.perception) == []
+    assert check_mask(mask, np.array([[30.0, 60.0], [100.0, 10.0]]), P.perception) == ["1 of 2 prompt(s) outside the mask"]
     with pytest.raises(InputError, match=r"none of the 2 --point pixels lies on the rope mask .*"
                        r"2 of 2 prompt\(s\) outside the mask\): put the points on the rope"):
         check_mask(mask, np.array([[5.0, 5.0], [150.0, 100.0]]), P)

@@ -131,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
         fx, fy, cx, cy = vals
         K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
     prompts = np.array([_floats(p, 2, "--prompt") for p in args.prompt]) if args.prompt else None
-    res = perceive_image(rgb, params, mask=mask, prompts_xy=prompts, depth_m=depth_m, K=K)
+    res = perceive_image(rgb, params.perception, mask=mask, prompts_xy=prompts, depth_m=depth_m, K=K)
     doc = {"image": str(args.image), **res.to_json()}
     over = None
     if args.overlay:
@@ -206,6 +206,6 @@ def demo(out: Path, params: Params) -> list[str]:
         if shape == "knot":
             stages = fig_dir / "perception_trace_stages.png"
             left = res.observations["left"]
-            plot_trace_stages(res.left_rgb, left.mask, params, stages)
+            plot_trace_stages(res.left_rgb, left.mask, params.perception, stages)
             lines.append(f"  trace stages -> {stages}")
     return lines

@@ -42,6 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from assistdlo.errors import InputError, format_choices
+from assistdlo.perception.params import PerceptionParams
 
 
 def _point(text: str) -> tuple[float, float]:
@@ -130,7 +131,7 @@ def _overlay(rgb: np.ndarray, mask: np.ndarray | None, points: np.ndarray) -> np
     return bgr
 
 
-def check_mask(mask: np.ndarray, pts: np.ndarray, params) -> list[str]:
+def check_mask(mask: np.ndarray, pts: np.ndarray, pp: PerceptionParams) -> list[str]:
     """Why the prompts' mask is implausible (``[]`` when it is not): the perception check.
 
     Raises
@@ -142,11 +143,11 @@ def check_mask(mask: np.ndarray, pts: np.ndarray, params) -> list[str]:
     from assistdlo.perception.trace import extract_trace
     from assistdlo.perception.traverse import traverse
 
-    trace = extract_trace(mask, params)
-    tv = traverse(trace, params)
+    trace = extract_trace(mask, pp)
+    tv = traverse(trace, pp)
     length = (sum(tv.length_px(i) for i in range(len(tv.paths))) if tv.paths
               else trace.path_length_px())
-    conf = mask_confidence(mask, length, tv.width_px or 1.0, params, pts)
+    conf = mask_confidence(mask, length, tv.width_px or 1.0, pp, pts)
     if conf.mask_px == 0 or conf.prompts_covered == 0.0:
         raise InputError(f"none of the {len(pts)} --point pixels lies on the rope mask their colour "
                          f"model gives ({conf.mask_px} pixels; " + "; ".join(conf.reasons)
@@ -182,8 +183,8 @@ def run(args: argparse.Namespace) -> int:
     if len(pts):
         from assistdlo.perception.segment import ColourModelSegmenter
 
-        mask = ColourModelSegmenter.from_rgb(rgb, pts, params=params).segment(rgb)
-        implausible = check_mask(mask, pts, params)
+        mask = ColourModelSegmenter.from_rgb(rgb, pts, params=params.perception).segment(rgb)
+        implausible = check_mask(mask, pts, params.perception)
         entries.append({"camera": args.camera, "image": image, "points": np.round(pts, 2).tolist()})
         entries.sort(key=lambda e: str(e.get("camera")))
         files.append((out, (json.dumps(entries, indent=1) + "\n").encode()))

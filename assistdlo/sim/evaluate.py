@@ -15,8 +15,10 @@ Distances to a polyline are computed against the polyline resampled at a
 tenth of its spacing, which bounds the discretisation error to 5% of the
 sample spacing (< 0.1 px, < 0.1 mm here).
 
-The scenes come from :mod:`assistdlo.sim.scene` (imported lazily: the
-pipeline itself never needs the simulator). The colour segmenter is prompted
+The scenes come from :mod:`assistdlo.sim.scene` (this module lives in ``sim`` because
+it needs the simulator; the pipeline itself never does). The functions read the
+``[sim]`` and ``[perception]`` sections (:class:`SceneConfig`; the aggregate
+:class:`~assistdlo.params.Params` is one). The colour segmenter is prompted
 like the paper's labelled reference images: on a *different* seeded scene of
 the same rope (seed 1000), at ``n_prompts`` points evenly spaced along its
 visible centreline.
@@ -27,17 +29,22 @@ from __future__ import annotations
 import copy
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from assistdlo.params import Params, load_params
+from assistdlo.params import load_params
+from assistdlo.perception.params import PerceptionParams
 from assistdlo.perception.pipeline import Observation, RopeEstimator
 from assistdlo.perception.segment import ColourModelSegmenter
 from assistdlo.perception.single import draw_overlay
+from assistdlo.sim import scene as scenes
+from assistdlo.sim.params import SimParams
 from assistdlo.types import RopeState
 
 __all__ = [
+    "SceneConfig",
     "SceneResult",
     "cloud_metrics",
     "densify",
@@ -95,20 +102,28 @@ def prompt_points(centreline_px: np.ndarray, visible: np.ndarray, n: int = 6) ->
     return centreline_px[pick]
 
 
+class SceneConfig(Protocol):
+    """The sections a synthetic-scene evaluation reads (:class:`~assistdlo.params.Params` is one)."""
+
+    @property
+    def sim(self) -> SimParams: ...
+
+    @property
+    def perception(self) -> PerceptionParams: ...
+
+
 def reference_segmenter(
-    rope: str, params: Params, seed: int = 1000, n_prompts: int = 6
+    rope: str, params: SceneConfig, seed: int = 1000, n_prompts: int = 6
 ) -> ColourModelSegmenter:
     """A colour segmenter prompted on a reference scene of ``rope`` (an s-curve, ``seed``), left view.
 
     The reference seed differs from the evaluated scenes' seeds, as the paper's
     labelled reference images differ from the trial frames.
     """
-    from assistdlo.sim import scene as sim
-
-    ref = sim.make_scene(rope, "s_curve", seed=seed, params=params.sim)
-    K = sim.intrinsics(params.sim.width_px, params.sim.height_px, params.sim.hfov_deg)
-    T = sim.wrist_camera_pose(sim.default_ee_poses(ref, params.sim)["left"], params.sim)
-    view = sim.render(ref, T, K, width=params.sim.width_px, height=params.sim.height_px,
+    ref = scenes.make_scene(rope, "s_curve", seed=seed, params=params.sim)
+    K = scenes.intrinsics(params.sim.width_px, params.sim.height_px, params.sim.hfov_deg)
+    T = scenes.wrist_camera_pose(scenes.default_ee_poses(ref, params.sim)["left"], params.sim)
+    view = scenes.render(ref, T, K, width=params.sim.width_px, height=params.sim.height_px,
                       camera="left", seed=seed, params=params.sim)
     pts = prompt_points(view.centreline_px, view.centreline_visible, n_prompts)
     return ColourModelSegmenter.from_rgb(view.frame.rgb, pts, params=params.perception)
@@ -144,22 +159,20 @@ class SceneResult:
 
 
 def evaluate_scene(
-    rope: str, shape: str, seed: int = 0, params: Params | None = None,
+    rope: str, shape: str, seed: int = 0, params: SceneConfig | None = None,
     segmenter: ColourModelSegmenter | None = None, tol_px: float = 3.0, tol_m: float = 0.01,
 ) -> SceneResult:
     """Render both wrist views of a seeded scene, run the estimator and score it."""
-    from assistdlo.sim import scene as sim
-
     params = load_params() if params is None else params
     sp = params.sim
-    sc = sim.make_scene(rope, shape, seed=seed, params=sp)
-    K = sim.intrinsics(sp.width_px, sp.height_px, sp.hfov_deg)
-    ee = sim.default_ee_poses(sc, sp)
+    sc = scenes.make_scene(rope, shape, seed=seed, params=sp)
+    K = scenes.intrinsics(sp.width_px, sp.height_px, sp.hfov_deg)
+    ee = scenes.default_ee_poses(sc, sp)
     seg = reference_segmenter(rope, params) if segmenter is None else segmenter
-    est = RopeEstimator(params, ("left", "right"), {c: copy.deepcopy(seg) for c in ("left", "right")})
+    est = RopeEstimator(params.perception, ("left", "right"), {c: copy.deepcopy(seg) for c in ("left", "right")})
     res = SceneResult(rope, shape, seed, centreline=sc.centreline)
     for i, cam in enumerate(("left", "right")):
-        view = sim.render(sc, sim.wrist_camera_pose(ee[cam], sp), K, width=sp.width_px,
+        view = scenes.render(sc, scenes.wrist_camera_pose(ee[cam], sp), K, width=sp.width_px,
                           height=sp.height_px, stamp=0.0, camera=cam, seed=seed * 10 + i, params=sp)
         obs = est.process(view.frame)
         res.observations[cam] = obs
@@ -208,7 +221,7 @@ def plot_top_view(res: SceneResult, path: str | Path) -> None:
     plt.close(fig)
 
 
-def plot_trace_stages(rgb: np.ndarray, mask: np.ndarray, params: Params, path: str | Path) -> None:
+def plot_trace_stages(rgb: np.ndarray, mask: np.ndarray, pp: PerceptionParams, path: str | Path) -> None:
     """The trace extraction in four panels, as the paper's pipeline figure.
 
     (a) image, (b) mask M with the sparse contour samples, (c) the Voronoi
@@ -224,7 +237,7 @@ def plot_trace_stages(rgb: np.ndarray, mask: np.ndarray, params: Params, path: s
     from assistdlo.files import atomic_path
     from assistdlo.perception.trace import extract_trace
 
-    tr = extract_trace(mask, params.perception)
+    tr = extract_trace(mask, pp)
     c = tr.contour_px
     fig, axes = plt.subplots(2, 2, figsize=(10, 6.2), dpi=110)
     titles = ("(a) image", "(b) mask M and contour samples", "(c) Voronoi diagram of the samples",
