@@ -10,14 +10,23 @@ header so the wall numbers can be interpreted. The rope state is refreshed every
 steps (perception at 10 Hz, control at 100 Hz), so the KD-trees are rebuilt at
 that rate, as online; a second SA-CBF line rebuilds them every step (worst case).
 
-Run: ``.venv/bin/python benchmarks/assist.py [--steps N]``
+Run: ``.venv/bin/python benchmarks/assist.py [--steps N]``. Before/after:
+``--ab TREE [--rounds R]`` alternates this benchmark with TREE's own copy (run
+by TREE's ``.venv/bin/python``, e.g. a checkout of the previous commit), R rounds
+each in a fresh process, and prints per configuration the median over rounds
+of the wall and CPU medians, and the ratio this tree / TREE.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import re
+import statistics
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -71,10 +80,40 @@ def run(mode: str, steps: int, solver: str | None = None, refresh: int = 10) -> 
     return times[steps // 10:], cpu[steps // 10:]  # drop warm-up
 
 
+_LINE = re.compile(r"^ +(?P<label>\S.*?) +median +(?P<wall>[\d.]+) +cpu +(?P<cpu>[\d.]+)", re.MULTILINE)
+
+
+def ab(tree: Path, rounds: int, steps: int) -> int:
+    """Alternate TREE's benchmark and this one, ``rounds`` times; print medians and ratios."""
+    runs = {"A": (tree, tree / ".venv" / "bin" / "python"), "B": (Path(__file__).resolve().parents[1],
+                                                                  Path(sys.executable))}
+    got: dict[str, dict[str, list[tuple[float, float]]]] = {"A": {}, "B": {}}
+    for _ in range(rounds):
+        for key, (root, python) in runs.items():
+            out = subprocess.run([str(python), "benchmarks/assist.py", "--steps", str(steps)], cwd=root,
+                                 capture_output=True, text=True, check=True).stdout
+            for m in _LINE.finditer(out):
+                got[key].setdefault(m["label"], []).append((float(m["wall"]), float(m["cpu"])))
+    print(f"A/B, {rounds} alternating rounds of {steps} steps; A = {tree}, B = this tree; "
+          f"median over rounds of each round's median (us)")
+    for label, a in got["A"].items():
+        b = got["B"].get(label, [])
+        if not b:
+            continue
+        (wa, ca), (wb, cb) = ([statistics.median(v) for v in zip(*r, strict=True)] for r in (a, b))
+        print(f"  {label:<36} wall A {wa:8.1f}  B {wb:8.1f}  B/A {wb / wa:5.3f}   "
+              f"cpu A {ca:8.1f}  B {cb:8.1f}  B/A {cb / ca:5.3f}")
+    return 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=3000, help="control steps per configuration")
+    ap.add_argument("--ab", type=Path, metavar="TREE", help="A/B against TREE's copy of this benchmark")
+    ap.add_argument("--rounds", type=int, default=5, help="A/B rounds (with --ab)")
     args = ap.parse_args()
+    if args.ab is not None:
+        return ab(args.ab, args.rounds, args.steps)
     configs = [
         ("PT (baseline)", "pt", None, 10),
         ("SA-LB", "sa-lb", None, 10),
