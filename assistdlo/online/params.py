@@ -1,4 +1,18 @@
-"""Online runner parameters (section ``[online]``).
+"""Parameters of the online layer, one section per component that reads it.
+
+* ``[online]`` (:class:`OnlineParams`): the runner's real-time loop and perception workers
+  (:mod:`assistdlo.online.runner`, :mod:`assistdlo.online.perception`), and the simulated robot
+  backend with its scripted operator (:mod:`assistdlo.online.simrobot`, :mod:`assistdlo.online.sim`,
+  :mod:`assistdlo.online.operator`);
+* ``[live]`` (:class:`LiveParams`): the Foxglove live view (:mod:`assistdlo.online.live`);
+* ``[recording]`` (:class:`RecordingParams`): session recording (:mod:`assistdlo.online.record`,
+  ``assistdlo online``'s automatic recordings);
+* ``[ros]`` (:class:`RosParams`): the ROS 1 backend (:mod:`assistdlo.online.ros1`);
+* ``[teleop]`` (:class:`TeleopParams`): a person's Foxglove, gamepad or keyboard input
+  (:mod:`assistdlo.online.teleop`, :mod:`assistdlo.online.foxglove_input`).
+
+Fields that left ``[online]`` are listed in :data:`MOVED`: a parameter file that still sets
+one there gets one :class:`~assistdlo.errors.ConfigError` naming the new place.
 
 Section dataclasses of :mod:`assistdlo.params` (base layer: this module imports only
 :mod:`assistdlo.paramspec`); :func:`assistdlo.params.load_params` builds and checks them.
@@ -15,89 +29,15 @@ __all__ = ["MOVED", "LiveParams", "OnlineParams", "RecordingParams", "RosParams"
 
 @dataclass(frozen=True)
 class OnlineParams:
-    """The live runner and its Foxglove server."""
+    """The runner's real-time loop and perception workers; the simulated robot and its scripted operator."""
 
-    foxglove_host: str = P("127.0.0.1", "-", "ours", "bind address of the live Foxglove server")
-    foxglove_port: int = P(8765, "-", "ours", "port of the live Foxglove server (Foxglove's default)", ge=0, le=65535)
-    session_dir: str = P(
-        "sessions", "-", "ours",
-        "`assistdlo online` records every session here (relative to the working directory) "
-        "unless --record names a file or --no-record is given, so no session is lost",
-    )
-    session_format: str = P(
-        "mcap", "-", "ours", "log format of those automatic recordings (the replay topic map)",
-        choices=("mcap", "bag"),
-    )
-    record_flush_s: float = P(
-        0.5, "s", "ours",
-        "an MCAP recording ends a chunk and hands it to the OS at least this often, so a killed "
-        "session loses at most this much (plus the queue); 5 Hz of small chunks costs little",
-        gt=0, le=60,
-    )
-    camera_rate_hz: float = P(
-        10.0, "Hz", "ours",
-        "frame rate of each simulated camera: perception's rate (10 Hz), so no frame is rendered "
-        "only to be dropped",
-        gt=0,
-    )
-    ros_frame_wait_s: float = P(
-        0.5, "s", "ours",
-        "ROS node: a colour image waits this long for its depth partner and camera transform",
-        ge=0,
-    )
-    ros_wait_for_input_s: float = P(
-        10.0, "s", "ours", "ROS node: wait this long for the first human input before starting",
-        ge=0,
-    )
-    ros_master_timeout_s: float = P(
-        3.0, "s", "ours",
-        "ROS node: the master at ROS_MASTER_URI must answer within this long, or the node stops "
-        "with an error instead of rospy waiting for it forever (a loopback master answers in ms)",
-        gt=0,
-    )
+    # -- the runner: real-time loop and perception workers
     perception_workers: str = P(
         "process", "-", "ours",
         "real-time perception runs in one child process per camera ('process': no GIL shared with "
         "control, frames through shared memory; measured here: 962/1000 ticks and p99 period error "
         "17 ms) or worker thread ('thread': the control thread waits for the GIL, 266/400 ticks)",
         choices=("process", "thread"),
-    )
-    live_pose_rate_hz: float = P(
-        30.0, "Hz", "ours", "live Foxglove view: commanded/human poses and status per second",
-        gt=0,
-    )
-    gil_switch_interval_s: float = P(
-        0.0001, "s", "ours",
-        "Python thread switch interval while the real-time loop runs: each time the control thread "
-        "gets the GIL back it waits up to this long for a perception thread (Python's default "
-        "5 ms; 0.1 ms cut the tick-work p99 from 78 to 25 ms here against 0.5 ms)",
-        gt=0,
-    )
-    sim_perception_latency_s: float = P(
-        0.05, "s", "ours",
-        "simulated-time mode: a frame's perception result is applied this long after its stamp "
-        "(about half the measured CPU pipeline time)",
-        ge=0,
-    )
-    sim_width_px: int = P(640, "px", "ours", "simulator render width (tests use 320)", ge=1)
-    sim_height_px: int = P(360, "px", "ours", "simulator render height (tests use 180)", ge=1)
-    main_camera_rate_hz: float = P(
-        2.0, "Hz", "ours",
-        "frame rate of the simulated main camera in real time: it only feeds the live view (not "
-        "perceived), so its renders are kept off the wrist cameras' CPU budget",
-        gt=0,
-    )
-    sim_render_samples: int = P(
-        0, "-", "ours",
-        "multisample anti-aliasing samples of the offscreen renderer: MuJoCo's default 4 cost "
-        "52 ms of CPU per 640x360 RGB-D frame with osmesa here, 0 costs 20 ms",
-        ge=0,
-    )
-    spin_s: float = P(
-        0.001, "s", "ours",
-        "real-time loop: sleep until this long before each tick's deadline, then busy-wait on "
-        "perf_counter (an OS sleep wakes up to ~1 ms late on a loaded machine)",
-        ge=0,
     )
     worker_nice: int = P(
         5, "-", "ours",
@@ -123,6 +63,46 @@ class OnlineParams:
         "SCHED_FIFO priority (1-99) of the real-time control thread, as robot controllers run; "
         "0 keeps normal scheduling. Needs CAP_SYS_NICE or `ulimit -r`; refused -> normal",
         ge=0, le=99,
+    )
+    gil_switch_interval_s: float = P(
+        0.0001, "s", "ours",
+        "Python thread switch interval while the real-time loop runs: each time the control thread "
+        "gets the GIL back it waits up to this long for a perception thread (Python's default "
+        "5 ms; 0.1 ms cut the tick-work p99 from 78 to 25 ms here against 0.5 ms)",
+        gt=0,
+    )
+    spin_s: float = P(
+        0.001, "s", "ours",
+        "real-time loop: sleep until this long before each tick's deadline, then busy-wait on "
+        "perf_counter (an OS sleep wakes up to ~1 ms late on a loaded machine)",
+        ge=0,
+    )
+    sim_perception_latency_s: float = P(
+        0.05, "s", "ours",
+        "simulated-time mode: a frame's perception result is applied this long after its stamp "
+        "(about half the measured CPU pipeline time)",
+        ge=0,
+    )
+    # -- the simulated robot backend (MuJoCo workcell and cameras)
+    camera_rate_hz: float = P(
+        10.0, "Hz", "ours",
+        "frame rate of each simulated camera: perception's rate (10 Hz), so no frame is rendered "
+        "only to be dropped",
+        gt=0,
+    )
+    sim_width_px: int = P(640, "px", "ours", "simulator render width (tests use 320)", ge=1)
+    sim_height_px: int = P(360, "px", "ours", "simulator render height (tests use 180)", ge=1)
+    main_camera_rate_hz: float = P(
+        2.0, "Hz", "ours",
+        "frame rate of the simulated main camera in real time: it only feeds the live view (not "
+        "perceived), so its renders are kept off the wrist cameras' CPU budget",
+        gt=0,
+    )
+    sim_render_samples: int = P(
+        0, "-", "ours",
+        "multisample anti-aliasing samples of the offscreen renderer: MuJoCo's default 4 cost "
+        "52 ms of CPU per 640x360 RGB-D frame with osmesa here, 0 costs 20 ms",
+        ge=0,
     )
     sim_fovy_deg: float = P(
         56.0, "deg", "ours", "vertical field of view of the simulated cameras: 87 deg horizontal at 16:9",
@@ -188,6 +168,7 @@ class OnlineParams:
         "distance of the TCP (about half the finger opening)",
         gt=0,
     )
+    # -- its scripted operator and the operator's judgement of success
     operator_speed_m_per_s: float = P(
         0.12, "m/s", "ours", "scripted operator's hand speed between waypoints (calm VR motion)",
         gt=0,
@@ -228,52 +209,6 @@ class OnlineParams:
         1.0, "s", "ours",
         "... for this long; the success is stamped when the lift began (a judgement after the fact)",
         ge=0,
-    )
-    teleop_cmd_vel_topic: str = P(
-        "/cmd_vel", "-", "ours", "Foxglove teleop: geometry_msgs/Twist topic (the Teleop panel's default)",
-    )
-    teleop_speed_scale: float = P(
-        1.0, "-", "ours",
-        "Foxglove teleop: hand velocity = scale x Twist linear (m/s); every axis is then clamped to "
-        "sa_cbf.v_max_m_per_s",
-        gt=0,
-    )
-    teleop_twist_timeout_s: float = P(
-        0.25, "s", "ours",
-        "Foxglove teleop: a Twist moves the hand until the next one or this long after it arrived "
-        "(a silent input holds the hand; set the Teleop panel's publish rate above 1 / this)",
-        gt=0,
-    )
-    teleop_joy_speed_m_per_s: float = P(
-        0.1, "m/s", "ours", "Foxglove teleop: hand speed per axis at full gamepad stick deflection", gt=0,
-    )
-    teleop_yaw_rate_rad_s: float = P(
-        0.5, "rad/s", "ours", "Foxglove teleop: hand yaw rate at full stick / Twist angular.z = 1", gt=0,
-    )
-    teleop_hover_m: float = P(
-        0.05, "m", "ours",
-        "Foxglove teleop: a PoseStamped/PointStamped from the 3D panel moves the hand this far above "
-        "the point (at v_max)",
-        ge=0,
-    )
-    teleop_joy_axis_x: int = P(1, "-", "ours", "sensor_msgs/Joy axis of hand +x (left stick up, ROS joy sign)", ge=0)
-    teleop_joy_axis_y: int = P(0, "-", "ours", "Joy axis of hand +y (left stick left)", ge=0)
-    teleop_joy_axis_z: int = P(3, "-", "ours", "Joy axis of hand +z (right stick up)", ge=0)
-    teleop_joy_axis_yaw: int = P(2, "-", "ours", "Joy axis of hand yaw (right stick left = +yaw)", ge=0)
-    teleop_joy_button_gripper: int = P(0, "-", "ours", "Joy button toggling the gripper (A)", ge=0)
-    teleop_joy_button_arm: int = P(1, "-", "ours", "Joy button switching the driven arm (B)", ge=0)
-    teleop_joy_button_mode: int = P(3, "-", "ours", "Joy button cycling the assistance mode (Y)", ge=0)
-    teleop_joy_button_deadman: int = P(
-        4, "-", "ours", "Joy button held as the dead-man switch with --ros (LB)", ge=0,
-    )
-    teleop_deadman_rate_hz: float = P(
-        10.0, "Hz", "ours",
-        "with --ros, Foxglove input counts only while a held dead-man button or a keep-alive "
-        "(/teleop/keepalive) arrives at least this often; otherwise the arms hold",
-        gt=0,
-    )
-    teleop_keyboard_speed_m_per_s: float = P(
-        0.05, "m/s", "ours", "--input keyboard: hand speed while a movement key repeats", gt=0,
     )
 
 

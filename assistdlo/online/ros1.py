@@ -465,12 +465,12 @@ def run_ros_node(params: Params, *, mode: str = "sa-cbf", duration_s: float = 36
         if record is not None:
             recorder = SessionRecorder(record, tm, params.sim.depth_scale_m,
                                        prompts=read_prompts(prompts) if prompts is not None else None,
-                                       flush_s=params.online.record_flush_s)
+                                       flush_s=params.recording.flush_s)
         runner = Runner(robot, params, mode, core=core, recorder=_Announcer(robot, recorder),
                         live=live, on_tick=on_tick, trial=trial)
         runner.warm_up(_reference_frames(prompts))  # before waiting: inputs flow then
         print(f"assistdlo ROS node: epoch {robot.epoch_s} s; waiting for input", flush=True)
-        wait = params.online.ros_wait_for_input_s if wait_for_input_s is None else wait_for_input_s
+        wait = params.ros.wait_for_input_s if wait_for_input_s is None else wait_for_input_s
         deadline = time.monotonic() + wait
         while teleop is None and time.monotonic() < deadline and not robot._inputs:
             time.sleep(0.01)

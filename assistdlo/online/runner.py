@@ -79,7 +79,7 @@ def make_core(params: Params, mode: str, segmenters: dict | None = None,
     from assistdlo.loop import AssistLoop
     from assistdlo.perception.pipeline import RopeEstimator
 
-    estimator = RopeEstimator(params, cameras=cameras, segmenters=segmenters)
+    estimator = RopeEstimator(params.perception, cameras=cameras, segmenters=segmenters)
     return AssistLoop(params, mode=mode, estimator=estimator)
 
 

@@ -40,7 +40,7 @@ def prompted_segmenters(prompts: dict[str, tuple], params: Params,
 
     out = {}
     for cam in cameras:
-        seg = ColourModelSegmenter(params)
+        seg = ColourModelSegmenter(params.perception)
         for ref in sorted(prompts):
             rgb, pts = prompts[ref]
             seg.prompt(rgb, pts)
@@ -133,7 +133,7 @@ def run_sim_session(params: Params, *, mode: str = "sa-cbf", duration_s: float =
         if record is not None:
             # the prompts are written by close(), after the log is in place
             recorder = SessionRecorder(record, depth_scale_m=params.sim.depth_scale_m, prompts=prompts,
-                                       flush_s=params.online.record_flush_s)
+                                       flush_s=params.recording.flush_s)
             result.prompts = recorder.prompts_path
             result.record = Path(record)
         rest_z = robot.sim.rope_centres()[:, 2].copy()  # (n,) rope at rest
