@@ -103,7 +103,7 @@ def test_cached_fusion_gives_the_recorded_states_exactly(tmp_path):
 
 
 def test_a_state_the_cache_lacks_is_fused_for_real():
-    plain = _fused(np.random.default_rng(1), RopeFusion(PARAMS))
+    plain = _fused(np.random.default_rng(1), RopeFusion(PARAMS.perception))
     empty = CachedFusion(PARAMS.perception, {})
     got = _fused(np.random.default_rng(1), empty)
     assert empty.misses > 0

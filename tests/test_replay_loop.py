@@ -32,7 +32,7 @@ def _loop(world, mode="sa-cbf"):
     for a, v in views.items():
         px = v.centreline_px[v.centreline_visible]
         px = px[(px[:, 0] >= 0) & (px[:, 0] <= W - 1) & (px[:, 1] >= 0) & (px[:, 1] <= H - 1)][::5]
-        segs[a] = ColourModelSegmenter.from_rgb(v.frame.rgb, px, params=params)
+        segs[a] = ColourModelSegmenter.from_rgb(v.frame.rgb, px, params=params.perception)
     return AssistLoop(params, mode, segmenters=segs)
 
 

@@ -56,8 +56,7 @@ class PerceptionSource:
     Parameters
     ----------
     params : CacheConfig
-        The ``perception``, ``sim`` and ``replay`` sections (the aggregate ``Params`` is one;
-        the estimator's pipelines are built from it).
+        The ``perception``, ``sim`` and ``replay`` sections (the aggregate ``Params`` is one).
 
     Attributes
     ----------
@@ -128,11 +127,11 @@ class PerceptionSource:
         params = self.params
         self.cameras = cameras
         if self.record is not None:
-            self.estimator = RopeEstimator(params, cameras=cameras)  # its pipelines never run
+            self.estimator = RopeEstimator(params.perception, cameras=cameras)  # its pipelines never run
             self.estimator.fusion = CachedFusion(params.perception, self.record.states)
             return
         segs = segmenters()
-        self.estimator = RopeEstimator(params, cameras=cameras, segmenters=segs)
+        self.estimator = RopeEstimator(params.perception, cameras=cameras, segmenters=segs)
         if self.recording is not None:
             self.estimator.fusion = RecordingFusion(params.perception)
         if workers > 1:

@@ -109,7 +109,7 @@ def load_segmenters(prompts: str | Path | None, cameras: Sequence[str], params: 
     from assistdlo.perception.segment import ColourModelSegmenter
 
     # one file, one model: build it once, and give each camera its own copy (tracking state)
-    seg = ColourModelSegmenter.from_prompt_file(prompts, params)
+    seg = ColourModelSegmenter.from_prompt_file(prompts, params.perception)
     return {c: copy.deepcopy(seg) for c in cameras}
 
 
