@@ -81,8 +81,8 @@ class ModeOutput:
 
 
 def _floats(v) -> list[float]:
-    """A list of Python floats from an array or a sequence."""
-    return v.tolist() if isinstance(v, np.ndarray) else [float(c) for c in v]
+    """Python floats from an array (``tolist``); a mode's list or tuple of floats as it is (never modified)."""
+    return v.tolist() if isinstance(v, np.ndarray) else v
 
 
 class Mode(ABC):
