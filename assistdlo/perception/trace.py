@@ -117,12 +117,17 @@ def contour_samples(mask: np.ndarray, step_px: int) -> np.ndarray:
 
 
 def _inside(mask: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """Whether points (N, 2) (u, v) round to a pixel of ``mask``; False outside the image."""
+    """Whether points (N, 2) (u, v) round to a pixel of ``mask``, shape (N + 1,).
+
+    False outside the image. The extra last entry is False, so that index -1
+    (Qhull's vertex at infinity) reads as outside.
+    """
     h, w = mask.shape
-    u = np.rint(pts[:, 0]).astype(np.int64)
-    v = np.rint(pts[:, 1]).astype(np.int64)
-    ok = (u >= 0) & (u < w) & (v >= 0) & (v < h)
-    ok[ok] = mask.ravel()[v[ok] * w + u[ok]]
+    uv = np.rint(pts).astype(np.int64)  # (N, 2); a negative index wraps to a huge unsigned one
+    in_image = uv.view(np.uint64) < np.array([w, h], dtype=np.uint64)
+    idx = np.flatnonzero(in_image[:, 0] & in_image[:, 1])
+    ok = np.zeros(len(pts) + 1, dtype=bool)
+    ok[idx] = mask.ravel()[uv[idx, 1] * w + uv[idx, 0]]
     return ok
 
 
@@ -156,17 +161,13 @@ def _vertex_radius(vor: Voronoi, ridges: np.ndarray, vin: np.ndarray) -> np.ndar
     (at most a few) ridge points equals a k-d tree query over all samples, to
     the bit (the same ``sqrt(du**2 + dv**2)``), without building the tree.
     """
-    pts = vor.points
-    site = vor.ridge_points  # (R, 2), the two input points each ridge separates
-    v = np.concatenate([ridges[:, 0], ridges[:, 0], ridges[:, 1], ridges[:, 1]])
-    s = np.concatenate([site[:, 0], site[:, 1], site[:, 0], site[:, 1]])
-    keep = v >= 0
-    keep[keep] = vin[v[keep]]
+    v = np.repeat(ridges, 2, axis=1).ravel()  # each ridge's two vertices, each with ...
+    s = np.tile(vor.ridge_points, 2).ravel()  # ... each of the two input points it separates
+    keep = vin[v]  # vin (V + 1,): index -1 (the vertex at infinity) reads False
     v, s = v[keep], s[keep]
-    du = vor.vertices[v, 0] - pts[s, 0]
-    dv = vor.vertices[v, 1] - pts[s, 1]
+    d = vor.vertices[v] - vor.points[s]  # (K, 2)
     radius = np.full(len(vor.vertices), np.inf)
-    np.minimum.at(radius, v, np.sqrt(du * du + dv * dv))
+    np.minimum.at(radius, v, np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]))
     return radius
 
 
@@ -183,10 +184,9 @@ def medial_graph(mask: np.ndarray, contour_px: np.ndarray, edge_samples: int) ->
         return _empty_graph()  # degenerate (collinear) samples: a one-pixel line has no medial axis
     verts = vor.vertices  # (V, 2)
     all_ridges = _ridges(vor)
-    vin = _inside(mask, verts)
-    ok = (all_ridges >= 0).all(axis=1)
-    ridges = all_ridges[ok]
-    ridges = ridges[vin[ridges[:, 0]] & vin[ridges[:, 1]]]
+    vin = _inside(mask, verts)  # (V + 1,): False for index -1, the vertex at infinity
+    ends_in = vin[all_ridges]  # (R, 2)
+    ridges = all_ridges[ends_in[:, 0] & ends_in[:, 1]]
     if len(ridges) == 0:
         return _empty_graph()
     a, b = verts[ridges[:, 0]], verts[ridges[:, 1]]
@@ -203,10 +203,11 @@ def medial_graph(mask: np.ndarray, contour_px: np.ndarray, edge_samples: int) ->
     bad = np.zeros(len(ridges), dtype=bool)
     bad[edge_of[~sample_in]] = True
     ridges, length = ridges[~bad], length[~bad]
-    used = np.zeros(len(verts), dtype=bool)  # np.unique(ridges, return_inverse=True) without the sort
+    used = np.zeros(len(verts) + 1, dtype=bool)  # np.unique(ridges, return_inverse=True) without the sort
     used[ridges.ravel()] = True
-    new_id = np.cumsum(used) - 1
     radius = _vertex_radius(vor, all_ridges, used)
+    used = used[:-1]
+    new_id = np.cumsum(used) - 1
     return MedialGraph(verts[used], new_id[ridges], length, radius[used])
 
 
