@@ -24,6 +24,7 @@ handler                event
 from __future__ import annotations
 
 import time
+from collections.abc import Container
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -84,7 +85,7 @@ class ControlSession:
         The assistance mode at the start.
     scheduler : PerceptionScheduler
         Perceives the frames of ``perceived`` cameras off the control loop.
-    perceived : collection of str
+    perceived : container of str
         Cameras whose frames go to perception (the pipelines' cameras).
     box : WorkspaceBox
         Every command is clamped into it (the second safety layer).
@@ -100,7 +101,7 @@ class ControlSession:
     """
 
     def __init__(self, core: AssistLoop, mode: str, scheduler: PerceptionScheduler,
-                 perceived: set[str] | dict[str, object], box: WorkspaceBox, *,
+                 perceived: Container[str], box: WorkspaceBox, *,
                  human_input_timeout_s: float, rope_timeout_s: float, trial: TrialEvents,
                  stats: RunStats, recorder: Recorder | None = None, live: LiveView | None = None) -> None:
         self.core = core

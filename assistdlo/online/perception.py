@@ -37,11 +37,12 @@ from assistdlo.types import CameraFrame
 
 if TYPE_CHECKING:
     from assistdlo.online.params import OnlineParams
+    from assistdlo.perception.pipeline import CameraPipeline
 
 __all__ = ["ProcessPerception", "SimulatedPerception", "ThreadedPerception", "make_scheduler"]
 
 
-def make_scheduler(pipelines: dict[str, Any], clock: Callable[[], float], realtime: bool,
+def make_scheduler(pipelines: dict[str, CameraPipeline], clock: Callable[[], float], realtime: bool,
                    online: OnlineParams) -> PerceptionScheduler:
     """The scheduler a session uses: simulated time, or real-time threads or processes.
 
@@ -63,7 +64,7 @@ def make_scheduler(pipelines: dict[str, Any], clock: Callable[[], float], realti
     return SimulatedPerception(pipelines, online.sim_perception_latency_s)
 
 
-def _warm_up_in_place(pipelines: dict[str, Any], frames: list[CameraFrame]) -> None:
+def _warm_up_in_place(pipelines: dict[str, CameraPipeline], frames: list[CameraFrame]) -> None:
     """Perceive each frame once with its camera's pipeline, then reset that pipeline."""
     for f in frames:
         pipe = pipelines.get(f.camera)
@@ -83,7 +84,7 @@ class SimulatedPerception:
         Result availability = frame stamp + latency.
     """
 
-    def __init__(self, pipelines: dict[str, Any], latency_s: float) -> None:
+    def __init__(self, pipelines: dict[str, CameraPipeline], latency_s: float) -> None:
         self.pipelines = pipelines
         self.latency_s = float(latency_s)
         self._pending: list[tuple[float, int, Any]] = []
@@ -136,7 +137,7 @@ class ThreadedPerception:
         ``idle`` runs as ``batch`` here, see :meth:`_work`).
     """
 
-    def __init__(self, pipelines: dict[str, Any], clock: Callable[[], float], nice: int = 0,
+    def __init__(self, pipelines: dict[str, CameraPipeline], clock: Callable[[], float], nice: int = 0,
                  policy: str = "normal") -> None:
         self.pipelines = pipelines
         self.clock = clock
@@ -280,7 +281,7 @@ class ProcessPerception:
         A worker must report ready within this long (s).
     """
 
-    def __init__(self, pipelines: dict[str, Any], clock: Callable[[], float], nice: int = 0,
+    def __init__(self, pipelines: dict[str, CameraPipeline], clock: Callable[[], float], nice: int = 0,
                  policy: str = "normal", start_timeout_s: float = 120.0) -> None:
         import multiprocessing as mp
         from multiprocessing import shared_memory

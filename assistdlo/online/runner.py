@@ -69,6 +69,7 @@ from assistdlo.types import ARMS, ArmCommand, CameraFrame
 
 if TYPE_CHECKING:
     from assistdlo.loop import AssistLoop
+    from assistdlo.perception.pipeline import CameraPipeline
 
 __all__ = ["RunStats", "Runner", "check_duration", "make_core"]
 
@@ -112,7 +113,7 @@ class Runner:
     """
 
     def __init__(self, robot: RobotInterface, params: Params, mode: str = "sa-cbf", *,
-                 core: AssistLoop | None = None, pipelines: dict[str, Any] | None = None,
+                 core: AssistLoop | None = None, pipelines: dict[str, CameraPipeline] | None = None,
                  recorder: Recorder | None = None, live: LiveView | None = None,
                  on_tick: Callable[[Runner, float, dict[str, ArmCommand]], None] | None = None,
                  trial: TrialEvents | None = None) -> None:
