@@ -248,28 +248,63 @@ def _median(x: np.ndarray) -> float:
     return float((part[h - 1] + part[h]) / 2.0)
 
 
-def _peel(alive: np.ndarray, G: csr_matrix, prot: np.ndarray) -> np.ndarray:
+class _Peeled(NamedTuple):
+    """What :func:`_peel` removed: the forest hanging off the core."""
+
+    core: np.ndarray  # (n,) bool, the surviving nodes
+    removed: list[int]  # removed nodes, in removal order
+    parent: list[int]  # per node: its last live neighbour when removed (-1: none, or never removed)
+    weight: list[float]  # per node: the weight of the edge to that parent
+
+
+def _peel(alive: np.ndarray, G: csr_matrix, prot: np.ndarray) -> _Peeled:
     """Remove unprotected nodes of degree <= 1 until none is left (a queue over the CSR graph).
 
     The surviving set does not depend on the removal order, so this equals
-    peeling leaf layers one by one; it costs one step per removed node.
+    peeling leaf layers one by one; it costs one step per removed node. The
+    removed nodes form trees, each joined to the core by at most one edge
+    (two would close a cycle, which peeling never removes), so every removed
+    node's path to the core is unique: it runs through the parents recorded here.
     """
-    indptr, indices = G.indptr.tolist(), G.indices.tolist()
+    indptr, indices, data = G.indptr.tolist(), G.indices.tolist(), G.data.tolist()
     keep = alive.tolist()
     prot_l = prot.tolist()
-    deg = np.diff(G.indptr).tolist()
-    stack = np.flatnonzero(alive & (np.diff(G.indptr) <= 1) & ~prot).tolist()
+    row_len = np.diff(G.indptr)
+    deg = row_len.tolist()
+    parent = [-1] * len(keep)
+    weight = [0.0] * len(keep)
+    removed = []
+    stack = np.flatnonzero(alive & (row_len <= 1) & ~prot).tolist()
     while stack:
         i = stack.pop()
         if not keep[i]:
             continue
         keep[i] = False
-        for j in indices[indptr[i] : indptr[i + 1]]:
-            if keep[j]:
+        removed.append(i)
+        for pos in range(indptr[i], indptr[i + 1]):
+            j = indices[pos]
+            if keep[j]:  # at most one: i had degree <= 1
+                parent[i], weight[i] = j, data[pos]
                 deg[j] -= 1
                 if deg[j] <= 1 and not prot_l[j]:
                     stack.append(j)
-    return np.array(keep, dtype=bool)
+    return _Peeled(np.array(keep, dtype=bool), removed, parent, weight)
+
+
+def _core_distance(peeled: _Peeled) -> tuple[np.ndarray, list[int]]:
+    """Geodesic distance (n,) of every node to the core (0 on it, inf where unreachable) and predecessors.
+
+    Walks the peeled forest from the core outwards (reverse removal order), so
+    each distance is summed in the same order as a multi-source Dijkstra from the
+    core would (the path is unique), to the bit.
+    """
+    dist = np.where(peeled.core, 0.0, np.inf).tolist()
+    parent, weight = peeled.parent, peeled.weight
+    for i in reversed(peeled.removed):
+        p = parent[i]
+        if p >= 0:
+            dist[i] = dist[p] + weight[i]
+    return np.array(dist), parent
 
 
 def prune_graph(
@@ -308,12 +343,11 @@ def prune_graph(
     prot[list(protected)] = True
     if G is None:
         G = _symmetric(n_nodes, edges, lengths)
-    core = _peel(alive, G, prot)
+    peeled = _peel(alive, G, prot)
+    core = peeled.core
     if min_branch <= 0 or not core.any() or np.array_equal(core, alive):
         return core
-    dist, pred, _ = dijkstra(  # G holds both directions: directed=True skips a transpose
-        G, directed=True, indices=np.flatnonzero(core), min_only=True, return_predecessors=True
-    )
+    dist, pred = _core_distance(peeled)
     degree = np.bincount(e0, minlength=n_nodes) + np.bincount(e1, minlength=n_nodes)
     leaves = np.flatnonzero(alive & ~core & (degree == 1) & np.isfinite(dist))
     keep = core.copy()
@@ -323,7 +357,7 @@ def prune_graph(
         chain, cur = [], leaf
         while not keep[cur]:
             chain.append(cur)
-            cur = int(pred[cur])
+            cur = pred[cur]
         if dist[leaf] - dist[cur] >= min_branch:
             keep[chain] = True
     return keep
