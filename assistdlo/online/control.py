@@ -5,9 +5,9 @@ live-change staging; each tick it polls the robot and hands every event to the
 :class:`ControlSession` handler of its kind, in this order (the order of the
 recording, which replay parity relies on):
 
-=====================  ================================================================
-handler                event
-=====================  ================================================================
+=====================================  ================================================================
+handler                                event
+=====================================  ================================================================
 :meth:`~ControlSession.begin`          the first tick: trial metadata and ``start``
 :meth:`~ControlSession.on_note`        a live change or note (``/trial/events``, 1 ns before the tick)
 :meth:`~ControlSession.on_mode`        a requested mode switch (``/assistdlo/mode``)
@@ -18,7 +18,7 @@ handler                event
 :meth:`~ControlSession.on_states`      the arms' measured states: watchdog, this tick's inputs
 :meth:`~ControlSession.on_control`     assistance, hold, safety clamp: the commands to send
 :meth:`~ControlSession.on_sent`        the sent commands: trial requests, recording, live view, stats
-=====================  ================================================================
+=====================================  ================================================================
 """
 
 from __future__ import annotations
