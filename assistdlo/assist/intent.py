@@ -27,9 +27,8 @@ in Python floats, and an unchanged selection returns the same immutable
 
 from __future__ import annotations
 
-import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -62,6 +61,8 @@ class Target:
         q_a = Euler (0, 0, yaw) as ``(x, y, z, w)``.
     locked : bool
         True when the hysteresis restricted the choice to the previous neighbourhood.
+    pose : Pose
+        ``Pose(position, quaternion)``, the ghost a command shows (built with the target).
     """
 
     index: int
@@ -70,16 +71,12 @@ class Target:
     yaw: float
     quaternion: np.ndarray
     locked: bool = False
+    pose: Pose = field(init=False, repr=False, compare=False)  # the ghost a command shows
 
-    @functools.cached_property
-    def pose(self) -> Pose:
-        """``Pose(position, quaternion)``, the ghost a command shows (built once per target).
-
-        A rope point and a yaw quaternion are finite and the quaternion is a unit
-        one, so :func:`~assistdlo.assist.safety.checked_pose` builds it without
-        validating again.
-        """
-        return checked_pose(self.position.tolist(), self.quaternion.tolist())
+    def __post_init__(self) -> None:
+        # ``Pose(position, quaternion)``: a rope point and a yaw quaternion are finite and the
+        # quaternion is a unit one, so checked_pose builds it without validating again
+        object.__setattr__(self, "pose", checked_pose(self.position.tolist(), self.quaternion.tolist()))
 
 
 class IntentEstimator:
