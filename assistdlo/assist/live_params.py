@@ -143,11 +143,11 @@ def apply_param_event(loop: Any, text: str) -> bool:
     ``mode`` is skipped (the mode topic carries it; a counterfactual replay
     keeps its own mode) and so is ``online.scripted_operator`` (the recorded
     human input already is what drove the session). The hook in
-    :func:`assistdlo.replay.run._run`::
+    :meth:`assistdlo.replay.session.ReplaySession.on_trial`::
 
-        elif kind == "trial":
-            if apply_param_event(loop, ev.value):
-                continue
+        for r in self.runs:
+            if not apply_param_event(r.loop, ev.value):
+                r.stats.events.append((ev.t, ev.value))
     """
     parsed = parse_event(text)
     if parsed is None:
