@@ -409,6 +409,7 @@ class TeleopRobot(RobotInterface):
         self._rope0 = rope_snapshot(sim) if sim is not None and hasattr(sim, "model") else None
         #: session times of the rope resets done
         self.resets: list[float] = []
+        self._t: float | None = None  # the last tick's time (None before the first)
 
     def __getattr__(self, name: str) -> Any:  # sim, reference_prompts, reference_frames ...
         if name == "inner":
@@ -449,7 +450,8 @@ class TeleopRobot(RobotInterface):
 
     def poll_inputs(self) -> list[HumanInput]:
         own = self.inner.poll_inputs()
-        teleop = self.teleop.samples(getattr(self, "_t", self.inner.now()), self.inner.robot_state)
+        t = self.inner.now() if self._t is None else self._t
+        teleop = self.teleop.samples(t, self.inner.robot_state)
         return list(own) if self.scripted else teleop
 
     def poll_trial(self) -> list[str]:
