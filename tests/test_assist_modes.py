@@ -312,3 +312,23 @@ def test_x_r_source_robot_integrates_from_the_measured_pose():
     v_des = (np.array([0.5, 0.0, 0.006]) - robot) / DT  # the human is still: v_h = 0
     v = solve_exact(grad, -(100.0 * h + 20.0 * h**3), v_des, V_MAX)
     np.testing.assert_allclose(cmd.pose.position, robot + v * DT, atol=1e-15)
+
+
+def test_the_modes_read_only_the_assist_sections():
+    # AssistConfig: an object with just the sections the assist layer reads drives every mode to the
+    # same commands as the whole Params (nothing else of the aggregate is used)
+    from types import SimpleNamespace
+
+    p = PARAMS
+    config = SimpleNamespace(intent=p.intent, sa_lb=p.sa_lb, sa_cbf=p.sa_cbf, adaptive=p.adaptive,
+                             control=p.control, workspace=p.workspace,
+                             perception=SimpleNamespace(voxel_coarse_m=p.perception.voxel_coarse_m,
+                                                        rate_hz=p.perception.rate_hz))
+    rope = _rope()
+    for name in (*MODES, "adaptive"):
+        cmds = []
+        for params in (p, config):
+            b = BimanualAssist(name, params)
+            cmds.append([b.step_arm(rope, _inp(k * DT, [0.5, 0.02 * k, 0.05]), k * DT).pose.position.tolist()
+                         for k in range(5)])
+        assert cmds[0] == cmds[1], name

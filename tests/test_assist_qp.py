@@ -310,3 +310,21 @@ def test_absurd_barrier_value_gives_a_command_not_an_overflow():
     v, clamped = sol.v, sol.clamped
     assert np.all(np.isfinite(v)) and not clamped
     np.testing.assert_allclose(v, [0.2, -0.1, 0.0], atol=1e-12)
+
+
+def test_a_solution_checks_its_own_residuals():
+    qp = build_cbf_qp((0.0, 0.0, 1.0), 0.0, (0.1, 0.0, -0.3), gamma=100.0, beta=20.0, v_max=V_MAX)
+    sol = ExactSolver(TOL).solve(qp)  # v* = (0.1, 0, 0), mu = 0.3: the CBF row active
+    np.testing.assert_allclose(sol.v, [0.1, 0.0, 0.0], rtol=0, atol=1e-15)
+    assert sol.multiplier == pytest.approx(0.3, abs=1e-15)
+    assert sol.problem is qp and sol.is_optimal(1e-12) and sol.active == ("cbf",)
+    # the same numbers with a wrong multiplier, or a point violating the halfspace, fail the check
+    wrong_mu = qp_solution(qp, (0.1, 0.0, 0.0), 0.2)
+    assert wrong_mu.residuals()["stationarity"] == pytest.approx(0.1, abs=1e-15) and not wrong_mu.is_optimal(1e-9)
+    below = qp_solution(qp, (0.1, 0.0, -0.01), 0.3)
+    assert below.residuals()["constraint"] == pytest.approx(0.01, abs=1e-15) and not below.is_optimal(1e-9)
+
+
+def qp_solution(qp, v, mu):
+    """A hand-made :class:`Solution` of ``qp`` (to check that the residuals notice a wrong answer)."""
+    return qpmod.Solution(qp, v, mu, False, "hand", None)
