@@ -49,7 +49,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from assistdlo.params import SACBFParams
+from assistdlo.assist.params import SACBFParams
 from assistdlo.registry import Registry
 
 __all__ = [
