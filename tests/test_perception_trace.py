@@ -266,3 +266,79 @@ def test_repeated_edges_and_self_loops_are_summed_like_scipy() -> None:
         np.testing.assert_array_equal(g.indptr, ref.indptr)
         np.testing.assert_array_equal(g.indices, ref.indices)
         np.testing.assert_array_equal(g.data, ref.data)
+
+
+def _random_masks(n: int, seed: int = 0) -> list[np.ndarray]:
+    """Seeded thick random polylines (open and closed, 1-3 strands, widths 2-24 px)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        m = np.zeros((H, W), np.uint8)
+        for _ in range(rng.integers(1, 4)):
+            pts = np.cumsum(rng.normal(0, 30, (rng.integers(3, 12), 2)), axis=0) + np.array([W / 2, H / 2])
+            cv2.polylines(m, [pts.astype(np.int32)], bool(rng.integers(0, 2)), 255, int(rng.integers(2, 25)))
+        out.append(m > 0)
+    return out
+
+
+def test_qhull_options_give_scipys_default_voronoi_to_the_bit() -> None:
+    """Q5 (no final outer-plane check) leaves the Voronoi vertices and ridges of contour samples unchanged."""
+    from scipy.spatial import Voronoi
+
+    from assistdlo.perception.trace import QHULL_OPTIONS
+
+    checked = 0
+    for m in [*_random_masks(30), draw(figure_eight(), 12, closed=True)]:
+        for step in (2, 3, 4):
+            c = contour_samples(m, step)
+            if len(c) < 4:
+                continue
+            ref, ours = Voronoi(c), Voronoi(c, qhull_options=QHULL_OPTIONS)
+            assert ours.vertices.tobytes() == ref.vertices.tobytes()
+            assert ours.ridge_points.tobytes() == ref.ridge_points.tobytes()
+            assert ours.ridge_vertices == ref.ridge_vertices
+            checked += 1
+    assert checked >= 80
+
+
+def test_core_distance_equals_multi_source_dijkstra_to_the_bit() -> None:
+    """The peeled forest's distances and predecessors are what Dijkstra from the core gives."""
+    from scipy.sparse.csgraph import dijkstra
+
+    from assistdlo.perception.trace import _core_distance, _peel, _symmetric, medial_graph
+
+    for m in _random_masks(12, seed=1):
+        g = medial_graph(m, contour_samples(m, PP.contour_step_px), PP.edge_samples)
+        n = len(g.nodes_px)
+        G = _symmetric(n, g.edges, g.lengths_px)
+        alive = np.zeros(n, bool)
+        alive[g.edges.ravel()] = True
+        prot = np.zeros(n, bool)
+        prot[np.flatnonzero(alive)[:: max(1, n // 3)]] = True  # a few protected nodes keep a core
+        peeled = _peel(alive, G, prot)
+        dist, pred = _core_distance(peeled)
+        ref, ref_pred = dijkstra(G, directed=True, indices=np.flatnonzero(peeled.core), min_only=True,
+                                 return_predecessors=True)[:2]
+        assert dist.tobytes() == ref.tobytes()
+        off = np.isfinite(ref) & ~peeled.core
+        np.testing.assert_array_equal(np.asarray(pred)[off], ref_pred[off])
+
+
+def test_resampled_paths_walk_the_unresampled_paths() -> None:
+    """Resampling inserts nodes on the path edges only, in walking order, at most node_spacing_px apart."""
+    sparse = replace(PP, node_spacing_px=0.0)
+    for m in [*_random_masks(10, seed=2), draw(figure_eight(), 12, closed=True)]:
+        a, b = extract_trace(m, sparse), extract_trace(m, PP)
+        assert len(a.paths) == len(b.paths)
+        for pa, pb in zip(a.paths, b.paths, strict=True):
+            xa, xb = a.nodes_px[pa], b.nodes_px[pb]
+            assert np.linalg.norm(np.diff(xb, axis=0), axis=1).max() <= PP.node_spacing_px + 1e-9
+            # the original path nodes appear in order, and every inserted node lies on the step it splits
+            at = [int(np.flatnonzero((xb == x).all(axis=1))[0]) for x in xa]
+            assert at == sorted(at) and at[0] == 0 and at[-1] == len(xb) - 1
+            for k in range(len(at) - 1):
+                seg = xb[at[k] : at[k + 1] + 1]
+                d = xa[k + 1] - xa[k]
+                cross = (seg[:, 0] - xa[k, 0]) * d[1] - (seg[:, 1] - xa[k, 1]) * d[0]
+                assert np.abs(cross).max() <= 1e-6 * max(1.0, float(d @ d))
+        assert len(b.edges) >= len(a.edges) and len(b.nodes_px) >= len(a.nodes_px)

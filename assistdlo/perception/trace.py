@@ -5,7 +5,8 @@ Steps (paper, "DLO Trace Extraction"):
 1. Sparse contour samples ``C``: every ``contour_step_px``-th point of every
    contour of ``M`` (outer boundaries and the boundaries of holes, i.e. loops),
    from ``cv2.findContours``.
-2. ``scipy.spatial.Voronoi(C)``. A vertex is kept when it lies inside ``M``;
+2. ``scipy.spatial.Voronoi(C)`` (Qhull options: scipy's default ``Qbb Qc Qz``
+   plus ``Q5``, see :data:`QHULL_OPTIONS`). A vertex is kept when it lies inside ``M``;
    an edge when both endpoints and its interior samples lie inside ``M``.
    Interior samples: at least ``edge_samples`` per edge and at least one per
    pixel of edge length, so a long edge cannot jump a gap between two strands.
@@ -46,10 +47,19 @@ from assistdlo.perception.mask import check_mask
 from assistdlo.perception.params import PerceptionParams, or_defaults
 
 __all__ = [
+    "QHULL_OPTIONS",
     "MedialGraph", "Trace", "contour_samples", "extract_trace", "medial_graph", "prune_graph", "trace_graph",
     "voronoi_graph",
 ]
 
+
+# scipy's default Voronoi options (Qbb: scale the lifted coordinate, Qc: keep coplanar points,
+# Qz: a point at infinity for cocircular input) plus Q5: skip Qhull's final outer-plane check
+# (qh_check_maxout), which only updates its precision bookkeeping (the maximum outer plane and the
+# coplanar sets), not the Delaunay facets the Voronoi vertices and ridges come from. About 10 % of
+# the Qhull time; identical vertices and ridges, to the bit, on 1560 contour sets (synthetic, sim and
+# real-photo masks, contour steps 2-4) and in the test suite (docs/perception.md, "Trace speed").
+QHULL_OPTIONS = "Qbb Qc Qz Q5"
 
 def _empty_int(shape: tuple[int, ...]) -> np.ndarray:
     return np.zeros(shape, dtype=np.int64)
@@ -179,7 +189,7 @@ def medial_graph(mask: np.ndarray, contour_px: np.ndarray, edge_samples: int) ->
     if len(contour_px) < 4:
         return _empty_graph()
     try:
-        vor = Voronoi(contour_px)
+        vor = Voronoi(contour_px, qhull_options=QHULL_OPTIONS)
     except (QhullError, ValueError):
         return _empty_graph()  # degenerate (collinear) samples: a one-pixel line has no medial axis
     verts = vor.vertices  # (V, 2)
