@@ -25,6 +25,13 @@ Blocks and targets (2-core machine):
    perception workers >= 3x real time, cached >= 20x;
 5. per-camera perception at 640x360 <= 10 ms median and the Voronoi trace
    <= 2.5 ms (CPU medians, from ``benchmarks/perception.py``).
+
+``--ab TREE`` is the before/after check of issue 17 instead: the sample trial's
+uncached SA-CBF replay, cached SA-CBF replay and 4-mode sweep, timed in
+``TREE`` (another checkout with its own ``.venv``, e.g. the code before a
+change) and in this checkout alternately, ``--rounds`` times, each in a fresh
+process pinned to one core; it prints the medians over the rounds and the
+ratio this / TREE (target: at most 1.10, no regression beyond 10 %).
 """
 
 from __future__ import annotations
@@ -186,6 +193,64 @@ def realistic_block(tmp: Path, reps: int, seconds: float, params) -> None:
     target("realistic: cached (wall)", seconds / hit[0], 20, "x rt", True)
 
 
+def _replay_functions(tree: Path):
+    """``(replay_trial, replay_sweep)`` of a checkout (the module moved from io to replay)."""
+    sys.path.insert(0, str(tree))
+    try:
+        from assistdlo.replay.run import replay_sweep, replay_trial
+    except ImportError:  # a checkout from before the replay package
+        from assistdlo.io.replay import replay_sweep, replay_trial
+    return replay_trial, replay_sweep
+
+
+def measure_tree(tree: Path, reps: int) -> dict[str, list[float]]:
+    """Median (wall s, CPU s) of the sample's uncached, cached and swept replays, in this process."""
+    replay_trial, replay_sweep = _replay_functions(tree)
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    sample = tree / "data" / "samples" / "sample_trial.bag"
+    tmp = Path(tempfile.mkdtemp(prefix="assistdlo_ab_"))
+    try:
+        cache = tmp / "cache"
+        replay_trial(sample, tmp / "warm", mode="sa-cbf")
+        replay_trial(sample, tmp / "fill", mode="sa-cbf", cache="refresh", cache_folder=cache)
+        runs = {
+            "uncached sa-cbf": lambda: replay_trial(sample, tmp / "u", mode="sa-cbf"),
+            "cached sa-cbf": lambda: replay_trial(sample, tmp / "c", mode="sa-cbf", cache="use",
+                                                  cache_folder=cache),
+            "4-mode sweep": lambda: replay_sweep(sample, tmp / "s", modes="pt,va,sa-lb,sa-cbf"),
+        }
+        return {name: list(median_run(fn, reps)) for name, fn in runs.items()}
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def ab_block(base: Path, rounds: int, reps: int) -> None:
+    """``base`` against this checkout, alternating fresh processes (see the module docstring)."""
+    base = base.resolve()
+    trees = {"base": base, "this": ROOT}
+    got: dict[str, list[dict[str, list[float]]]] = {"base": [], "this": []}
+    print(f"A/B: base {base} ({base / '.venv/bin/python'}) against this {ROOT}, {rounds} rounds x "
+          f"{reps} reps, one core, alternating  {load()}")
+    for i in range(rounds):
+        for tag in (("base", "this") if i % 2 == 0 else ("this", "base")):
+            tree = trees[tag]
+            py = tree / ".venv" / "bin" / "python"
+            out = subprocess.run([str(py if py.exists() else sys.executable), str(Path(__file__).resolve()),
+                                  "--measure", str(tree), "--reps", str(reps)], check=True,
+                                 capture_output=True, text=True, cwd=tree).stdout
+            got[tag].append(json.loads(out.strip().splitlines()[-1]))
+            row = "  ".join(f"{k} {v[0]:.3f}/{v[1]:.3f}" for k, v in got[tag][-1].items())
+            print(f"  round {i + 1} {tag:<4}  wall/cpu s: {row}  {load()}")
+    print(f"  medians over {rounds} rounds (wall s, cpu s) and ratio this / base:")
+    for name in got["base"][0]:
+        med = {t: [statistics.median(r[name][j] for r in got[t]) for j in (0, 1)] for t in got}
+        ratio = [med["this"][j] / med["base"][j] for j in (0, 1)]
+        print(f"  {name:<16} base {med['base'][0]:.3f} / {med['base'][1]:.3f}   this {med['this'][0]:.3f} / "
+              f"{med['this'][1]:.3f}   ratio wall {ratio[0]:.3f}  cpu {ratio[1]:.3f}")
+        target(f"A/B {name}: this / base (cpu)", ratio[1], 1.10, "x", False)
+
+
 def perception_block(reps: int) -> None:
     sys.path.insert(0, str(ROOT / "benchmarks"))
     import numpy as np
@@ -211,7 +276,18 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="short generated bags (4 s, 6 s), to try the script")
     ap.add_argument("--blocks", default="sample,cli,realistic,perception",
                     help="comma-separated blocks to run (default: all): sample, cli, realistic, perception")
+    ap.add_argument("--ab", type=Path, metavar="TREE",
+                    help="instead: A/B of the sample's replays against another checkout (its own .venv)")
+    ap.add_argument("--rounds", type=int, default=5, help="A/B rounds (default 5)")
+    ap.add_argument("--measure", type=Path, metavar="TREE", help=argparse.SUPPRESS)  # one A/B process
     args = ap.parse_args()
+    if args.measure is not None:
+        print(json.dumps(measure_tree(args.measure.resolve(), args.reps)))
+        return
+    if args.ab is not None:
+        ab_block(args.ab, args.rounds, args.reps)
+        print_targets()
+        return
     from assistdlo.params import load_params
 
     params = load_params()
@@ -230,6 +306,10 @@ def main() -> None:
             perception_block(3 if args.quick else 5)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+    print_targets()
+
+
+def print_targets() -> None:
     print(f"\ntargets ({load()}):")
     for name, value, goal, ok in ROWS:
         print(f"  {'PASS' if ok else 'MISS'}  {name:<56} {value:>10}  (target {goal})")
