@@ -51,3 +51,16 @@ def test_qp_solvers_live_in_the_registry():
     assert isinstance(exact, ExactSolver) and exact.rel_tol == c.infeasible_rel_tol
     osqp = SOLVERS.make("osqp", c)
     assert isinstance(osqp, OSQPSolver) and (osqp.eps, osqp.rel_tol) == (c.osqp_eps, c.infeasible_rel_tol)
+
+
+def test_a_named_factory_is_imported_only_when_made():
+    import subprocess
+    import sys
+
+    # a fresh interpreter: registering "module:attribute" imports nothing, making it does
+    code = ("import sys\nfrom assistdlo.registry import Registry\nr = Registry('widget')\n"
+            "r.register('w', 'wave:open')\nassert 'wave' not in sys.modules\n"
+            "assert r.available() == ['w'] and 'wave' not in sys.modules\n"
+            "import io\nw = r.make('w', io.BytesIO(), 'wb')\nassert 'wave' in sys.modules\nprint(type(w).__name__)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "Wave_write"
