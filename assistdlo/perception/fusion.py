@@ -53,7 +53,7 @@ class RopeFusion:
         self._clouds: dict[str, tuple[float, np.ndarray]] = {}
         self._extra: dict[str, tuple[tuple, bool]] = {}  # camera -> (crossings, implausible)
         self._cache: tuple[tuple, RopeState] | None = None
-        self.memory = RopeMemory(self.pp)
+        self.memory = RopeMemory.from_params(self.pp)
         self._version = 0
 
     def add(

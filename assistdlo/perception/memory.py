@@ -57,22 +57,44 @@ class CameraView:
 class RopeMemory:
     """Coarse voxels of the rope with their last-seen stamps (see the module doc)."""
 
-    def __init__(self, params: PerceptionParams | None = None) -> None:
-        self.pp = or_defaults(params)
-        self.voxel = float(self.pp.voxel_coarse_m)
+    def __init__(self, voxel_m: float, max_age_s: float, clear_m: float, timeout_s: float) -> None:
+        """
+        Parameters
+        ----------
+        voxel_m : float
+            Edge of the voxel grid, metres (``perception.voxel_coarse_m``).
+        max_age_s : float
+            A voxel not seen for longer is forgotten; 0 turns memory off (``perception.memory_max_age_s``).
+        clear_m : float
+            A camera whose depth lies this far beyond a voxel sees that place empty, metres
+            (``perception.memory_clear_m``).
+        timeout_s : float
+            Voxels seen within this time are the fusion's, not memory's (``perception.point_cloud_timeout_s``).
+        """
+        self.voxel = float(voxel_m)
+        self.max_age_s = float(max_age_s)
+        self.clear_m = float(clear_m)
+        self.timeout_s = float(timeout_s)
+        self.reset()
+
+    @classmethod
+    def from_params(cls, params: PerceptionParams | None = None) -> RopeMemory:
+        """The memory configured by the perception section (default: the paper's values)."""
+        pp = or_defaults(params)
+        return cls(pp.voxel_coarse_m, pp.memory_max_age_s, pp.memory_clear_m, pp.point_cloud_timeout_s)
+
+    def reset(self) -> None:
+        """Forget every voxel."""
         self._keys = np.zeros((0, 3), dtype=np.int64)   # (V, 3) voxel indices, sorted
         self._pts = np.zeros((0, 3))                     # (V, 3) centroid of the last sighting
         self._stamp = np.zeros(0)                        # (V,) seconds, last seen
 
     @property
     def enabled(self) -> bool:
-        return self.pp.memory_max_age_s > 0.0
+        return self.max_age_s > 0.0
 
     def __len__(self) -> int:
         return len(self._keys)
-
-    def reset(self) -> None:
-        self.__init__(self.pp)
 
     def update(self, stamp: float, points_world: np.ndarray, view: CameraView | None = None) -> None:
         """Refresh with one camera's cloud (K, 3) at ``stamp``; clear what ``view`` shows empty."""
@@ -119,7 +141,7 @@ class RopeMemory:
         if not inside.any():
             return out
         d = view.depth_m[vi[inside], ui[inside]].astype(np.float64)
-        empty = np.isfinite(d) & (d > 0) & (d > z[inside] + self.pp.memory_clear_m)
+        empty = np.isfinite(d) & (d > 0) & (d > z[inside] + self.clear_m)
         if view.mask is not None:
             empty &= ~view.mask[vi[inside], ui[inside]]
         out[inside] = empty
@@ -133,10 +155,10 @@ class RopeMemory:
         if not self.enabled or not len(self._keys):
             return np.zeros((0, 3)), np.zeros(0)
         age = float(now) - self._stamp
-        alive = age <= self.pp.memory_max_age_s
+        alive = age <= self.max_age_s
         self._keys, self._pts, self._stamp = self._keys[alive], self._pts[alive], self._stamp[alive]
         age = age[alive]
-        cand = age > self.pp.point_cloud_timeout_s
+        cand = age > self.timeout_s
         if len(seen) and cand.any():
             d, _ = cKDTree(seen).query(self._pts[cand])
             idx = np.flatnonzero(cand)
