@@ -31,25 +31,18 @@ from __future__ import annotations
 
 import threading
 import xmlrpc.client
-from collections.abc import Callable
-from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from assistdlo.errors import BackendUnavailable, MissingTransformError
 from assistdlo.io import decode as D
 from assistdlo.io.tf import TFBuffer
 from assistdlo.io.topics import TopicMap, load_topic_map
-from assistdlo.online.interface import HumanInput, LiveView, Recorder, RobotInterface, RobotState
+from assistdlo.online.interface import HumanInput, Recorder, RobotInterface, RobotState
 from assistdlo.online.params import RosParams
 from assistdlo.params import Params
 from assistdlo.types import ARMS, ArmCommand, CameraFrame
 
-if TYPE_CHECKING:
-    from assistdlo.online.control import RunStats
-    from assistdlo.online.teleop import Teleop
-    from assistdlo.online.trial import TrialEvents
-
-__all__ = ["OUTCOME_TOPIC", "Ros1Robot", "check_master", "run_ros_node"]
+__all__ = ["OUTCOME_TOPIC", "Ros1Robot", "RosAnnouncer", "check_master"]
 
 #: the operator's trial events (a TopicMap without an ``outcome`` entry uses it)
 OUTCOME_TOPIC = "/trial/outcome"
@@ -280,6 +273,11 @@ class Ros1Robot(RobotInterface):
         t = self.rospy.Time.now()
         return (int(t.secs) - self.epoch_s) + int(t.nsecs) * 1e-9
 
+    def has_input(self) -> bool:
+        """Whether a human input sample arrived that :meth:`poll_inputs` has not taken yet."""
+        with self._lock:
+            return bool(self._inputs)
+
     def poll_inputs(self) -> list[HumanInput]:
         with self._lock:
             out, self._inputs = self._inputs, []
@@ -340,7 +338,7 @@ class Ros1Robot(RobotInterface):
         self._subs = []
 
 
-class _Announcer:
+class RosAnnouncer:
     """A :class:`~assistdlo.online.interface.Recorder` that also publishes mode and perception_done on ROS.
 
     Every record goes on to ``recorder`` (none: the node only announces).
@@ -386,99 +384,3 @@ class _Announcer:
     def close(self) -> None:
         if self.recorder is not None:
             self.recorder.close()
-
-
-def _reference_frames(prompts: str | Path | None) -> list[CameraFrame]:
-    """Frames of the prompts' reference images (flat 0.5 m depth) to warm perception up."""
-    import json
-
-    import cv2
-    import numpy as np
-
-    if prompts is None:
-        return []
-    src = Path(prompts)
-    entries = json.loads(src.read_text())
-    out = []
-    for e in entries if isinstance(entries, list) else [entries]:
-        bgr = cv2.imread(str(src.parent / e["image"]), cv2.IMREAD_COLOR)
-        if bgr is None:
-            continue
-        h, w = bgr.shape[:2]
-        f = 0.5 * w
-        K = np.array([[f, 0.0, 0.5 * (w - 1)], [0.0, f, 0.5 * (h - 1)], [0.0, 0.0, 1.0]])
-        depth = np.full((h, w), 0.5, dtype=np.float32)
-        for cam in ("left", "right"):
-            out.append(CameraFrame(0.0, cam, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), depth, K, np.eye(4)))
-        break
-    return out
-
-
-def run_ros_node(params: Params, *, mode: str = "sa-cbf", duration_s: float = 3600.0,
-                 record: str | Path | None = None, live: LiveView | None = None,
-                 topics: str | Path | None = None,
-                 prompts: str | Path | None = None, on_tick: Callable | None = None,
-                 wait_for_input_s: float | None = None, trial: TrialEvents | None = None,
-                 teleop: Teleop | None = None, on_start: Callable | None = None) -> RunStats:
-    """Run the assistance node until ``duration_s`` passes or SIGINT/SIGTERM.
-
-    Parameters
-    ----------
-    prompts : path, optional
-        Colour-segmenter prompts JSON (as replay's ``--prompts``); saved beside
-        the recording as ``<stem>.prompts.json`` once the log is in place, so
-        replay picks it up.
-    wait_for_input_s : float, optional
-        Wait up to this long for the first human input before the clock starts.
-    trial : TrialEvents, optional
-        Trial metadata and events (:mod:`assistdlo.online.trial`).
-    teleop : Teleop, optional
-        A person drives from Foxglove or the keyboard instead of the VR
-        controllers (:class:`~assistdlo.online.teleop.TeleopRobot`); on a real
-        robot the dead-man applies (``teleop.deadman`` is set).
-    on_start : callable, optional
-        ``on_start(runner)`` before the first tick.
-    """
-    import time
-
-    from assistdlo.online.record import SessionRecorder, read_prompts
-    from assistdlo.online.runner import Runner, check_duration, make_core
-
-    check_duration(duration_s)
-
-    tm = load_topic_map(topics)
-    segmenters = None
-    if prompts is not None:
-        from assistdlo.replay.run import load_segmenters
-
-        segmenters = load_segmenters(prompts, ("left", "right"), params)
-    robot: Any = Ros1Robot.from_params(params, tm)
-    if teleop is not None:
-        from assistdlo.online.teleop import TeleopRobot
-
-        teleop.deadman = True
-        teleop.clock = robot.now
-        robot = TeleopRobot(robot, teleop, scripted=False)
-    recorder = None
-    try:
-        core = make_core(params, mode, segmenters=segmenters)
-        if record is not None:
-            recorder = SessionRecorder(record, tm, params.sim.depth_scale_m,
-                                       prompts=read_prompts(prompts) if prompts is not None else None,
-                                       flush_s=params.recording.flush_s)
-        runner = Runner(robot, params, mode, core=core, recorder=_Announcer(robot, recorder),
-                        live=live, on_tick=on_tick, trial=trial)
-        runner.warm_up(_reference_frames(prompts))  # before waiting: inputs flow then
-        print(f"assistdlo ROS node: epoch {robot.epoch_s} s; waiting for input", flush=True)
-        wait = params.ros.wait_for_input_s if wait_for_input_s is None else wait_for_input_s
-        deadline = time.monotonic() + wait
-        while teleop is None and time.monotonic() < deadline and not robot._inputs:
-            time.sleep(0.01)
-        if on_start is not None:
-            on_start(runner)
-    except BaseException as err:  # a failed start-up records nothing (no empty log, no prompts)
-        robot.close()
-        if recorder is not None:
-            recorder.abort(err)
-        raise
-    return runner.run(duration_s)

@@ -1,4 +1,5 @@
-"""One simulated online session, assembled: simulator, operator, perception, assistance, recording.
+"""Online sessions assembled: robot backend (the MuJoCo simulator or a ROS 1 node), perception,
+assistance, recording (:func:`run_sim_session`, :func:`run_ros_node`).
 
 >>> from assistdlo.params import load_params
 >>> p = load_params(overrides={"online": {"sim_width_px": 160, "sim_height_px": 90}})
@@ -14,18 +15,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from assistdlo.online.interface import LiveView
+from assistdlo.online.interface import LiveView, RobotInterface
 from assistdlo.online.record import SessionRecorder
-from assistdlo.online.runner import Runner, RunStats
+from assistdlo.online.runner import Runner, RunStats, check_duration, make_core
 from assistdlo.online.simrobot import SimRobot
 from assistdlo.online.trial import LiftJudge, TrialEvents
 from assistdlo.params import Params
-from assistdlo.types import ArmCommand
+from assistdlo.types import ArmCommand, CameraFrame
 
 if TYPE_CHECKING:
     from assistdlo.online.teleop import Teleop
 
-__all__ = ["SessionResult", "prompted_segmenters", "run_sim_session"]
+__all__ = ["SessionResult", "prompted_segmenters", "run_ros_node", "run_sim_session"]
 
 
 def prompted_segmenters(prompts: dict[str, tuple], params: Params,
@@ -105,8 +106,6 @@ def run_sim_session(params: Params, *, mode: str = "sa-cbf", duration_s: float =
         ``on_start(runner)`` once the runner is built, before the first tick
         (the Foxglove input server binds to it there).
     """
-    from assistdlo.online.runner import check_duration
-
     check_duration(duration_s)
     robot: Any = SimRobot(params, rope=rope, operator=operator, seed=seed, realtime=realtime,
                           cameras=cameras)
@@ -127,8 +126,6 @@ def run_sim_session(params: Params, *, mode: str = "sa-cbf", duration_s: float =
     try:
         prompts = robot.reference_prompts(("left", "right"))
         segmenters = prompted_segmenters(prompts, params)
-        from assistdlo.online.runner import make_core
-
         core = make_core(params, mode, segmenters=segmenters)
         if record is not None:
             # the prompts are written by close(), after the log is in place
@@ -173,3 +170,104 @@ def run_sim_session(params: Params, *, mode: str = "sa-cbf", duration_s: float =
     warm = [robot.reference_frames[c] for c in sorted(robot.reference_frames)] if realtime else None
     result.stats = runner.run(duration_s, handle_signals=handle_signals, warm_up=warm)  # closes all
     return result
+
+
+def _reference_frames(prompts: str | Path | None) -> list[CameraFrame]:
+    """Frames of the prompts' reference images (flat 0.5 m depth) to warm perception up."""
+    import json
+
+    import cv2
+    import numpy as np
+
+    if prompts is None:
+        return []
+    src = Path(prompts)
+    entries = json.loads(src.read_text())
+    out = []
+    for e in entries if isinstance(entries, list) else [entries]:
+        bgr = cv2.imread(str(src.parent / e["image"]), cv2.IMREAD_COLOR)
+        if bgr is None:
+            continue
+        h, w = bgr.shape[:2]
+        f = 0.5 * w
+        K = np.array([[f, 0.0, 0.5 * (w - 1)], [0.0, f, 0.5 * (h - 1)], [0.0, 0.0, 1.0]])
+        depth = np.full((h, w), 0.5, dtype=np.float32)
+        for cam in ("left", "right"):
+            out.append(CameraFrame(0.0, cam, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), depth, K, np.eye(4)))
+        break
+    return out
+
+
+def run_ros_node(params: Params, *, mode: str = "sa-cbf", duration_s: float = 3600.0,
+                 record: str | Path | None = None, live: LiveView | None = None,
+                 topics: str | Path | None = None,
+                 prompts: str | Path | None = None, on_tick: Callable | None = None,
+                 wait_for_input_s: float | None = None, trial: TrialEvents | None = None,
+                 teleop: Teleop | None = None, on_start: Callable | None = None) -> RunStats:
+    """Run the ROS 1 assistance node until ``duration_s`` passes or SIGINT/SIGTERM.
+
+    The robot is a :class:`~assistdlo.online.ros1.Ros1Robot` on the topic map
+    ``topics`` (default ``data/topics.toml``); its recorder also announces the
+    mode and perception results on ROS (:class:`~assistdlo.online.ros1.RosAnnouncer`).
+
+    Parameters
+    ----------
+    prompts : path, optional
+        Colour-segmenter prompts JSON (as replay's ``--prompts``); saved beside
+        the recording as ``<stem>.prompts.json`` once the log is in place, so
+        replay picks it up.
+    wait_for_input_s : float, optional
+        Wait up to this long for the first human input before the clock starts.
+    trial : TrialEvents, optional
+        Trial metadata and events (:mod:`assistdlo.online.trial`).
+    teleop : Teleop, optional
+        A person drives from Foxglove or the keyboard instead of the VR
+        controllers (:class:`~assistdlo.online.teleop.TeleopRobot`); on a real
+        robot the dead-man applies (``teleop.deadman`` is set).
+    on_start : callable, optional
+        ``on_start(runner)`` before the first tick.
+    """
+    import time
+
+    from assistdlo.io.topics import load_topic_map
+    from assistdlo.online.record import read_prompts
+    from assistdlo.online.ros1 import Ros1Robot, RosAnnouncer
+
+    check_duration(duration_s)
+    tm = load_topic_map(topics)
+    segmenters = None
+    if prompts is not None:
+        from assistdlo.replay.run import load_segmenters
+
+        segmenters = load_segmenters(prompts, ("left", "right"), params)
+    ros = Ros1Robot.from_params(params, tm)
+    robot: RobotInterface = ros
+    if teleop is not None:
+        from assistdlo.online.teleop import TeleopRobot
+
+        teleop.deadman = True
+        teleop.clock = robot.now
+        robot = TeleopRobot(ros, teleop, scripted=False)
+    recorder = None
+    try:
+        core = make_core(params, mode, segmenters=segmenters)
+        if record is not None:
+            recorder = SessionRecorder(record, tm, params.sim.depth_scale_m,
+                                       prompts=read_prompts(prompts) if prompts is not None else None,
+                                       flush_s=params.recording.flush_s)
+        runner = Runner(robot, params, mode, core=core, recorder=RosAnnouncer(ros, recorder),
+                        live=live, on_tick=on_tick, trial=trial)
+        runner.warm_up(_reference_frames(prompts))  # before waiting: inputs flow then
+        print(f"assistdlo ROS node: epoch {ros.epoch_s} s; waiting for input", flush=True)
+        wait = params.ros.wait_for_input_s if wait_for_input_s is None else wait_for_input_s
+        deadline = time.monotonic() + wait
+        while teleop is None and time.monotonic() < deadline and not ros.has_input():
+            time.sleep(0.01)
+        if on_start is not None:
+            on_start(runner)
+    except BaseException as err:  # a failed start-up records nothing (no empty log, no prompts)
+        robot.close()
+        if recorder is not None:
+            recorder.abort(err)
+        raise
+    return runner.run(duration_s)
