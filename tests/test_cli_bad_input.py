@@ -75,7 +75,7 @@ def test_online_duration_must_be_finite_and_positive(capsys, tmp_path, monkeypat
 
 def test_online_unwritable_session_folder_is_one_line(capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    (tmp_path / "p.toml").write_text('[online]\nsession_dir = "/proc/nope"\nsim_width_px = 160\n'
+    (tmp_path / "p.toml").write_text('[recording]\nsession_dir = "/proc/nope"\n[online]\nsim_width_px = 160\n'
                                      "sim_height_px = 90\n")
     one_line_error(capsys, ["online", "--sim", "--clock", "sim", "--duration", "0.3", "--params", "p.toml"],
                    "cannot create its folder '/proc/nope'")

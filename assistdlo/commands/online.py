@@ -212,7 +212,7 @@ def run(args: argparse.Namespace) -> int:
         if keys is not None:
             keys.start()
         if args.ros:
-            from assistdlo.online.ros1 import run_ros_node
+            from assistdlo.online.session import run_ros_node
 
             stats = run_ros_node(params, mode=args.mode, duration_s=args.duration, record=record,
                                  live=live, topics=args.topics, prompts=args.prompts,
