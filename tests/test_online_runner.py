@@ -195,3 +195,77 @@ def test_terminal_keys_request_trial_events():
     assert tr.poll(1.0, None) == [(1.0, "start"), (1.0, "success")]
     with open(os.devnull) as null:
         assert not TerminalKeys(tr, stream=null).active  # not a terminal: no keys
+
+
+class _CallLog:
+    """A Recorder that keeps the calls in order: (method, log time s, what) per call."""
+
+    def __init__(self):
+        self.calls = []
+
+    def frame(self, frame, t_received=None):
+        self.calls.append(("frame", t_received, frame.camera))
+
+    def robot(self, t, state):
+        self.calls.append(("robot", t, state.arm))
+
+    def human(self, t, inp):
+        self.calls.append(("human", t, inp.arm))
+
+    def command(self, t, cmd):
+        self.calls.append(("command", t, cmd.arm))
+
+    def perception_done(self, t, camera, frame_stamp):
+        self.calls.append(("perception_done", t, camera))
+
+    def mode(self, t, mode):
+        self.calls.append(("mode", t, mode))
+
+    def event(self, t, name):
+        self.calls.append(("event", t, name))
+
+    def meta(self, t, meta):
+        self.calls.append(("meta", t, tuple(sorted(meta))))
+
+    def close(self):
+        self.calls.append(("close", None, None))
+
+
+def test_a_tick_hands_its_events_to_the_recorder_in_the_order_replay_reads_them():
+    # replay parity rests on this order (online/control.py): notes and the mode switch first, then the
+    # frames, the applied perception results, per arm the robot state and the human input, the trial
+    # requests, the commands
+    from assistdlo.online.trial import TrialEvents
+
+    params = load_params(overrides=OVERRIDES)
+    robot = SimRobot(params, cameras=("left", "right"), seed=1)
+    rec = _CallLog()
+    runner = Runner(robot, params, "pt", core=make_core(params, "pt"), recorder=rec,
+                    trial=TrialEvents({"rope": "Blue"}))
+
+    def script(r, t, _cmds):
+        if abs(t - 0.2) < 1e-9:
+            r.note("reset_rope")
+            r.set_mode("va")
+            r.trial.request("failure")
+
+    runner.on_tick = script
+    runner.run(0.4, handle_signals=False)
+    calls = rec.calls
+    assert calls[:3] == [("mode", 0.0, "pt"), ("meta", 0.0, ("rope",)), ("event", 0.0, "start")]
+    assert calls[-1] == ("close", None, None)
+    tick = [c for c in calls if c[1] is not None and abs(c[1] - 0.21) < 2e-9]  # the tick after the requests
+    kinds = [c[0] for c in tick]
+    assert tick[:2] == [("event", pytest.approx(0.21 - 1e-9), "reset_rope"), ("mode", 0.21, "va")]
+    arms = [(c[0], c[2]) for c in tick if c[0] in ("robot", "human")]
+    assert arms == [("robot", "left"), ("human", "left"), ("robot", "right"), ("human", "right")]
+    assert kinds[-3:] == ["event", "command", "command"] and tick[-3][2] == "failure"
+    # every tick: notes (1 ns early), mode, frames, results, states and inputs, trial events, commands
+    rank = {"mode": 1, "frame": 2, "perception_done": 3, "robot": 4, "human": 4, "command": 6}
+    ticks: dict[float, list[int]] = {}
+    for kind, t, _ in calls[3:-1]:
+        tick_t = round(t, 6)
+        ticks.setdefault(tick_t, []).append((0 if t < tick_t else 5) if kind == "event" else rank[kind])
+    assert len(ticks) == 40 and {2, 3} <= {r for rs in ticks.values() for r in rs}  # frames and results seen
+    for tick_t, ranks in ticks.items():
+        assert ranks == sorted(ranks), (tick_t, ranks)
