@@ -24,7 +24,9 @@ by the prompted colour model ── instance mask (``instance``, ``single``).
 Modules: ``segment`` (Segmenter registry, colour model), ``sam2_backend``
 (optional), ``mask``, ``trace``, ``traverse``, ``instance``, ``skeleton`` (the
 scikit-image baseline), ``project``, ``fusion``, ``memory``, ``pipeline``,
-``single`` (one image, used by ``assistdlo perceive``), ``evaluate`` (accuracy
-against synthetic ground truth; imports :mod:`assistdlo.sim` lazily) and
-``evaluate_real`` (accuracy on labelled real photos). Design notes: ``docs/perception.md``.
+``single`` (one image, used by ``assistdlo perceive``) and ``evaluate_real``
+(accuracy on labelled real photos); accuracy against synthetic ground truth needs
+the simulator and lives in :mod:`assistdlo.sim.evaluate`. ``params`` holds the
+section :class:`~assistdlo.perception.params.PerceptionParams`: every component
+takes it (or its scalars), never the whole aggregate. Design notes: ``docs/perception.md``.
 """

@@ -1,7 +1,9 @@
 """The benchmark baseline: scikit-image skeletonisation with the identical graph stage.
 
 Every public DLO tracker we know skeletonises the mask with scikit-image
-(``shared/NOTES.md``); :func:`skeleton_trace` puts that skeleton through the
+(TrackDLO with the ``zha`` method, FASTDLO and DLOFTBs with ``lee``; mBEST with
+its own copy of it; none uses Voronoi): docs/perception.md, "Skeleton choice".
+:func:`skeleton_trace` puts that skeleton through the
 same endpoints / pruning / ordering as the Voronoi trace
 (:func:`~assistdlo.perception.trace.trace_graph`), so
 ``benchmarks/perception.py`` compares the two medial-axis steps alone.

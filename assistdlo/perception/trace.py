@@ -171,8 +171,9 @@ def _vertex_radius(vor: Voronoi, ridges: np.ndarray, vin: np.ndarray) -> np.ndar
     (at most a few) ridge points equals a k-d tree query over all samples, to
     the bit (the same ``sqrt(du**2 + dv**2)``), without building the tree.
     """
-    v = np.repeat(ridges, 2, axis=1).ravel()  # each ridge's two vertices, each with ...
-    s = np.tile(vor.ridge_points, 2).ravel()  # ... each of the two input points it separates
+    rv, site = ridges.ravel(), vor.ridge_points  # (2R,) and (R, 2)
+    v = np.concatenate([rv, rv])  # each ridge's two vertices, each with both input points it separates
+    s = np.concatenate([site.ravel(), site[:, ::-1].ravel()])
     keep = vin[v]  # vin (V + 1,): index -1 (the vertex at infinity) reads False
     v, s = v[keep], s[keep]
     d = vor.vertices[v] - vor.points[s]  # (K, 2)
@@ -478,15 +479,14 @@ def trace_graph(
             radius = radius_px[main]
         min_branch = max(min_branch, pp.min_branch_widths * 2.0 * _median(radius))
     alive = prune_graph(n, edges, protected, lengths, min_branch, G)
-    traced = np.zeros(n, dtype=bool)
-    for _, p in comps:
-        traced[comp[p[0]] == comp] = True
-    alive &= traced
+    traced = np.zeros(n_comp, dtype=bool)
+    traced[[comp[p[0]] for _, p in comps]] = True
+    alive &= traced[comp]
     # order: path nodes first (in order), then the remaining survivors (loops)
-    order: list[int] = [i for _, p in comps for i in p]
     on_path = np.zeros(n, dtype=bool)
-    on_path[order] = True
-    order += np.flatnonzero(alive & ~on_path).tolist()
+    path_nodes = np.fromiter(chain.from_iterable(p for _, p in comps), dtype=np.int64)
+    on_path[path_nodes] = True
+    order = np.concatenate([path_nodes, np.flatnonzero(alive & ~on_path)])
     new_id = np.full(n, -1, dtype=np.int64)
     new_id[order] = np.arange(len(order))
     keep_e = alive[edges[:, 0]] & alive[edges[:, 1]]
