@@ -422,15 +422,9 @@ def available_segmenters() -> list[str]:
 
 
 def make_segmenter(name: str, **kw: object) -> Segmenter:
-    """Instantiate the segmenter ``name`` with keyword arguments ``kw``.
-
-    Raises
-    ------
-    InputError
-        ``name`` is not registered (the message lists the registered names).
-    BackendUnavailable
-        The backend's package is not installed (the message says how to install it).
-    """
+    """Instantiate the segmenter ``name`` with keyword arguments ``kw`` (:meth:`Registry.make
+    <assistdlo.registry.Registry.make>`: an unknown name is an InputError listing the registered
+    ones, a missing package a BackendUnavailable saying how to install it)."""
     return SEGMENTERS.make(name, **kw)
 
 
