@@ -150,6 +150,12 @@ def _ridges(vor: Voronoi) -> np.ndarray:
     return flat.reshape(-1, 2)
 
 
+def _row_norm(d: np.ndarray) -> np.ndarray:
+    """Row lengths (N,) of ``d`` (N, 2): ``np.linalg.norm(d, axis=1)`` to the bit, without its overhead."""
+    sq = d * d
+    return np.sqrt(sq[:, 0] + sq[:, 1])
+
+
 class MedialGraph(NamedTuple):
     """The Voronoi medial-axis graph of one mask (:func:`medial_graph`)."""
 
@@ -200,17 +206,17 @@ def medial_graph(mask: np.ndarray, contour_px: np.ndarray, edge_samples: int) ->
     ridges = all_ridges[ends_in[:, 0] & ends_in[:, 1]]
     if len(ridges) == 0:
         return _empty_graph()
-    a, b = verts[ridges[:, 0]], verts[ridges[:, 1]]
-    length = np.linalg.norm(b - a, axis=1)
+    a = verts[ridges[:, 0]]
+    d = verts[ridges[:, 1]] - a  # (R, 2)
+    length = _row_norm(d)
     n = np.maximum(int(edge_samples), np.ceil(length).astype(np.int64))  # samples per edge
     edge_of = np.repeat(np.arange(len(ridges)), n)
-    start = np.cumsum(n) - n
-    k = np.arange(n.sum()) - np.repeat(start, n)  # 0..n-1 within each edge
-    t = (k + 1.0) / (np.repeat(n, n) + 1.0)
-    pts = a[edge_of] + t[:, None] * (b - a)[edge_of]
+    k = np.arange(len(edge_of)) - (np.cumsum(n) - n)[edge_of]  # 0..n-1 within each edge
+    t = (k + 1.0) / (n[edge_of] + 1.0)
+    px = np.rint(a[edge_of] + t[:, None] * d[edge_of]).astype(np.int64)  # (S, 2) sample pixels
     # both ends of every edge are inside the image, so its samples are too: a flat lookup, no bounds
     w = mask.shape[1]
-    sample_in = mask.ravel()[np.rint(pts[:, 1]).astype(np.int64) * w + np.rint(pts[:, 0]).astype(np.int64)]
+    sample_in = mask.ravel()[px[:, 1] * w + px[:, 0]]
     bad = np.zeros(len(ridges), dtype=bool)
     bad[edge_of[~sample_in]] = True
     ridges, length = ridges[~bad], length[~bad]
@@ -512,7 +518,7 @@ def _resample(
     ei, ej = edges[:, 0], edges[:, 1]
     a = nodes[ei]
     d = nodes[ej] - a  # (E, 2)
-    length = np.linalg.norm(d, axis=1)
+    length = _row_norm(d)
     extra = np.maximum(np.ceil(length / spacing - 1e-9).astype(np.int64) - 1, 0)  # new nodes per edge
     n_new = int(extra.sum())
     if n_new == 0:
