@@ -22,7 +22,7 @@ SECTIONS = {"online": OnlineParams, "live": LiveParams, "recording": RecordingPa
             "teleop": TeleopParams}
 
 # What each moved field was in [online] before the split (default, unit, source, valid range): the
-# split must keep them (assistdlo/online/params.py at 48140a7).
+# split must keep them (OnlineParams in assistdlo/params.py at 48140a7, before the split).
 BEFORE = {
     "foxglove_host": ("127.0.0.1", "-", "ours", {}),
     "foxglove_port": (8765, "-", "ours", {"ge": 0, "le": 65535}),
