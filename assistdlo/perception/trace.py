@@ -389,8 +389,8 @@ def _symmetric(n: int, edges: np.ndarray, lengths: np.ndarray) -> csr_matrix:
     """
     w = np.maximum(lengths, 1e-9)
     w2 = np.concatenate([w, w])
-    i2 = np.concatenate([edges[:, 0], edges[:, 1]])
-    j2 = np.concatenate([edges[:, 1], edges[:, 0]])
+    ij = np.concatenate([edges, edges[:, ::-1]])  # (2E, 2): both directions
+    i2, j2 = ij[:, 0], ij[:, 1]
     key = i2 * n + j2  # row-major entry key: one stable sort orders rows, then columns (= lexsort)
     order = np.argsort(key, kind="stable")
     key_s = key[order]
@@ -443,8 +443,9 @@ def trace_graph(
     # G is symmetric: its strong components are the undirected ones, without scipy's transpose
     n_comp, comp = connected_components(G, directed=True, connection="strong")
     comp_nodes = np.bincount(comp, minlength=n_comp)
-    comp_edges = np.bincount(comp[edges[:, 0]], minlength=n_comp)
-    comp_len = np.bincount(comp[edges[:, 0]], weights=lengths, minlength=n_comp)
+    edge_comp = comp[edges[:, 0]]
+    comp_edges = np.bincount(edge_comp, minlength=n_comp)
+    comp_len = np.bincount(edge_comp, weights=lengths, minlength=n_comp)
     first = np.full(n_comp, -1, dtype=np.int64)
     first[comp[::-1]] = np.arange(n)[::-1]  # lowest node index of each component
     comps: list[tuple[float, list[int]]] = []
