@@ -44,7 +44,7 @@ from assistdlo.types import ARMS, ArmCommand, CameraFrame
 
 __all__ = ["OUTCOME_TOPIC", "Ros1Robot", "RosAnnouncer", "check_master"]
 
-#: the operator's trial events (a TopicMap without an ``outcome`` entry uses it)
+#: the operator's trial events (the topic map has no entry for them)
 OUTCOME_TOPIC = "/trial/outcome"
 
 
@@ -174,8 +174,7 @@ class Ros1Robot(RobotInterface):
             self._subs.append(sub(at.gripper_cmd, Bool, self._on_button, arm, queue_size=10))
             self._subs.append(sub(at.robot_pose, PoseStamped, self._on_robot, arm, queue_size=10))
             self._subs.append(sub(at.gripper_state, Bool, self._on_gripper, arm, queue_size=10))
-        self._subs.append(sub(getattr(self.tm, "outcome", OUTCOME_TOPIC), String, self._on_outcome,
-                              queue_size=10))
+        self._subs.append(sub(OUTCOME_TOPIC, String, self._on_outcome, queue_size=10))
         pub = rospy.Publisher
         self._pub_cmd = {a: pub(self.tm.arms[a].command, PoseStamped, queue_size=100) for a in ARMS}
         self._pub_grip = {a: pub(f"/assistdlo/{a}/gripper_command", Bool, queue_size=100) for a in ARMS}
