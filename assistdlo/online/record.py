@@ -206,7 +206,8 @@ class SessionRecorder:
 
     # ------------------------------------------------------------------ plumbing
     def _drain(self) -> None:
-        flush = getattr(self._writer, "flush", None)
+        writer = self._writer
+        flush = writer.flush if isinstance(writer, McapRosWriter) else None  # bags are written at close
         last_flush = time.monotonic()
         dirty = False
         while True:
