@@ -405,8 +405,10 @@ class TeleopRobot(RobotInterface):
         self.realtime = robot.realtime
         self.perception_cameras = robot.perception_cameras
         self._reset = threading.Event()
-        sim = getattr(robot, "sim", None)
-        self._rope0 = rope_snapshot(sim) if sim is not None and hasattr(sim, "model") else None
+        from assistdlo.online.simrobot import SimRobot
+
+        # only the simulator has a rope to put back (a snapshot of its start)
+        self._rope0 = rope_snapshot(robot.sim) if isinstance(robot, SimRobot) else None
         #: session times of the rope resets done
         self.resets: list[float] = []
         self._t: float | None = None  # the last tick's time (None before the first)
