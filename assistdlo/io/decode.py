@@ -298,7 +298,9 @@ def _quat(q: Any) -> np.ndarray:
 def decode_pose_stamped(msg: Any, msgtype: str) -> tuple[float, str, Pose]:
     """(stamp seconds, frame_id, Pose) of a PoseStamped or foxglove PoseInFrame."""
     stamp, frame = decode_header(msg)
-    return stamp, frame, Pose(_vec(msg.pose.position), _quat(msg.pose.orientation))
+    p, q = msg.pose.position, msg.pose.orientation
+    # Pose makes its own float64 copies (and checks them): hand it the fields, not arrays
+    return stamp, frame, Pose((p.x, p.y, p.z), (q.x, q.y, q.z, q.w))
 
 
 def decode_bool(msg: Any) -> bool:

@@ -80,6 +80,20 @@ def _pose(p: Pose):
                    orientation=fm.Quaternion(x=qx, y=qy, z=qz, w=qw))
 
 
+@functools.cache
+def _origin():
+    """The identity ``foxglove.Pose`` (made once; a message copies what it is given)."""
+    return _pose(Pose.identity())
+
+
+@functools.cache
+def _xyz_fields() -> list:
+    """The ``x y z`` float32 fields of a rope ``PointCloud`` (made once)."""
+    fm = _fm()
+    f32 = fm.PackedElementFieldNumericType.Float32
+    return [fm.PackedElementField(name=n, offset=4 * i, type=f32) for i, n in enumerate("xyz")]
+
+
 class _Sink:
     """The file the SDK writes to; remembers the first ``OSError`` (the SDK only logs it)."""
 
@@ -206,13 +220,11 @@ class ReplayMcapWriter:
     # ------------------------------------------------------------------ content
     def rope(self, t_ns: int, state: RopeState) -> None:
         """Fine and coarse rope clouds as ``foxglove.PointCloud``, and the remembered points apart."""
-        from foxglove.messages import PackedElementField, PackedElementFieldNumericType, PointCloud
-
-        f32 = PackedElementFieldNumericType.Float32
-        fields = [PackedElementField(name=n, offset=4 * i, type=f32) for i, n in enumerate("xyz")]
+        PointCloud = _fm().PointCloud
+        fields, origin, ts = _xyz_fields(), _origin(), _ts(t_ns)  # the messages copy them
         for name, pts in (("fine", state.fine), ("coarse", state.coarse)):
             data = np.ascontiguousarray(pts, dtype="<f4").tobytes()  # (N, 3) float32
-            msg = PointCloud(timestamp=_ts(t_ns), frame_id=self.world_frame, pose=_pose(Pose.identity()),
+            msg = PointCloud(timestamp=ts, frame_id=self.world_frame, pose=origin,
                              point_stride=12, fields=fields, data=data)
             self._log(f"/rope/{name}", "PointCloud", msg, t_ns)
         if len(state.remembered) or self._remembered_on:
@@ -237,7 +249,7 @@ class ReplayMcapWriter:
             alpha = 1.0 - (1.0 - _REMEMBERED_ALPHA_MIN) * (age - age.min()) / span
             rec["rgba"][:, :3] = _REMEMBERED_RGB
             rec["rgba"][:, 3] = np.rint(255 * alpha).astype(np.uint8)
-        return PointCloud(timestamp=_ts(t_ns), frame_id=self.world_frame, pose=_pose(Pose.identity()),
+        return PointCloud(timestamp=_ts(t_ns), frame_id=self.world_frame, pose=_origin(),
                           point_stride=rec.itemsize, fields=fields, data=rec.tobytes())
 
     def command(self, t_ns: int, cmd: ArmCommand, human: Pose) -> None:
@@ -322,7 +334,7 @@ class ReplayMcapWriter:
             vertices, triangles = mesh
             r, g, b, a = _BARRIER_RGBA
             tri = TriangleListPrimitive(
-                pose=_pose(Pose.identity()),
+                pose=_origin(),
                 points=[Point3(x=x, y=y, z=z) for x, y, z in np.asarray(vertices, dtype=np.float64).tolist()],
                 color=Color(r=r, g=g, b=b, a=a),
                 indices=np.asarray(triangles).ravel().tolist(),

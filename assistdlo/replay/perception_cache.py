@@ -487,7 +487,7 @@ def load_record(key: dict[str, Any], folder: str | Path | None = None) -> Percep
     import pyarrow.parquet as pq
 
     try:
-        table = pq.read_table(path)
+        table = pq.read_table(path, use_threads=False)  # a small file: threads cost more than they give
         meta = json.loads(table.schema.metadata[b"assistdlo"])
         if meta.get("key") != key:
             return None
