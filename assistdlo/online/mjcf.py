@@ -33,7 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from assistdlo.params import Params
+from assistdlo.assist.params import Workspace
+from assistdlo.online.params import OnlineParams
 from assistdlo.ropes import Rope, get_rope
 from assistdlo.types import ARMS
 
@@ -76,14 +77,13 @@ class SceneSpec:
     table_height_m: float
 
 
-def scene_spec(params: Params, rope: str | Rope = "Blue") -> SceneSpec:
+def scene_spec(on: OnlineParams, workspace: Workspace, rope: str | Rope = "Blue") -> SceneSpec:
     """Lay out the scene: rope straight along world y, centred at ``sim_rope_centre_xy``."""
     r = get_rope(rope) if isinstance(rope, str) else rope
-    on = params.online
     length = float(on.sim_rope_length_m)
     n = int(on.sim_rope_segments)
     seg = length / n
-    table = params.workspace.table_height_m
+    table = workspace.table_height_m
     cx, cy = on.sim_rope_centre_x_m, on.sim_rope_centre_y_m
     direction = np.array([0.0, 1.0, 0.0])
     start = np.array([cx, cy, table + r.radius_m]) - 0.5 * length * direction
@@ -121,8 +121,7 @@ def _xyaxes_looking(pos: np.ndarray, target: np.ndarray) -> str:
     return _f(np.concatenate([x, y]))
 
 
-def _rope_xml(spec: SceneSpec, params: Params, finger_contact: bool = False) -> str:
-    on = params.online
+def _rope_xml(spec: SceneSpec, on: OnlineParams, finger_contact: bool = False) -> str:
     r = spec.rope
     rgba = _f(np.append(np.asarray(r.colour_rgb, dtype=float) / 255.0, 1.0))
     seg = spec.segment_m
@@ -153,8 +152,7 @@ def _rope_xml(spec: SceneSpec, params: Params, finger_contact: bool = False) -> 
     return "\n".join(lines)
 
 
-def _gripper_xml(arm: str, spec: SceneSpec, params: Params, finger_contact: bool = False) -> str:
-    on = params.online
+def _gripper_xml(arm: str, spec: SceneSpec, on: OnlineParams, finger_contact: bool = False) -> str:
     pos = spec.gripper_start[arm]
     half_open = 0.5 * on.sim_gripper_open_m
     cam_z = on.sim_wrist_camera_height_m
@@ -182,28 +180,28 @@ def _gripper_xml(arm: str, spec: SceneSpec, params: Params, finger_contact: bool
     </body>"""
 
 
-def build_mjcf(params: Params, rope: str | Rope = "Blue",
+def build_mjcf(on: OnlineParams, ws: Workspace, rope: str | Rope = "Blue",
                finger_contact: bool = False) -> tuple[str, SceneSpec]:
     """The scene as an MJCF string, and its :class:`SceneSpec`.
 
     Parameters
     ----------
-    params : Params
-        ``online.sim_*`` and ``workspace`` fields shape the scene.
+    on : OnlineParams
+        Its ``sim_*`` fields shape the rope, grippers and cameras.
+    ws : Workspace
+        The table height and the table's extent.
     rope : str or Rope
         A rope of ``data/ropes.toml`` (name) or a :class:`Rope`.
     finger_contact : bool
         The fingers collide with the rope (never with the table).
     """
-    spec = scene_spec(params, rope)
-    on = params.online
-    ws = params.workspace
+    spec = scene_spec(on, ws, rope)
     table = spec.table_height_m
     tx = 0.5 * (ws.x_min_m + ws.x_max_m)
     ty = 0.5 * (ws.y_min_m + ws.y_max_m)
     sx = 0.5 * (ws.x_max_m - ws.x_min_m)
     sy = 0.5 * (ws.y_max_m - ws.y_min_m)
-    grippers = "\n".join(_gripper_xml(arm, spec, params, finger_contact) for arm in ARMS)
+    grippers = "\n".join(_gripper_xml(arm, spec, on, finger_contact) for arm in ARMS)
     actuators = "\n".join(
         f'    <position name="{arm}_{s}" joint="{arm}_slide_{s}" kp="50" ctrlrange="0 {0.5 * on.sim_gripper_open_m:.9g}"/>'
         for arm in ARMS
@@ -238,7 +236,7 @@ def build_mjcf(params: Params, rope: str | Rope = "Blue",
     <camera name="main" pos="{_f(spec.main_camera_pos)}"
             xyaxes="{_xyaxes_looking(spec.main_camera_pos, spec.main_camera_target)}"
             fovy="{on.sim_fovy_deg:.9g}"/>
-{_rope_xml(spec, params, finger_contact)}
+{_rope_xml(spec, on, finger_contact)}
 {grippers}
   </worldbody>
   <actuator>
