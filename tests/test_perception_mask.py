@@ -277,3 +277,15 @@ def test_cable_touching_a_same_coloured_box_keeps_its_elongated_remainder() -> N
     assert not clean_mask(box, PP).any()
     apart = perceive_image(_cable_and_box(touching=False), PP, prompts_xy=prompts)
     assert apart.trace.path_length_px() > 260 and not apart.implausible
+
+
+def test_components_take_the_perception_section_only() -> None:
+    """None gives the paper's defaults; the whole Params or another type is one clear error."""
+    from assistdlo.perception.params import PerceptionParams, or_defaults
+
+    assert or_defaults(None) == PerceptionParams()
+    assert or_defaults(PP) is PP
+    with pytest.raises(InputError, match=r"pass params\.perception, not the whole Params"):
+        ColourModelSegmenter(load_params())
+    with pytest.raises(InputError, match="must be a PerceptionParams, got dict"):
+        or_defaults({"colour_bins": 16})

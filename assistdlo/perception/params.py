@@ -6,7 +6,6 @@ Section dataclasses of :mod:`assistdlo.params` (base layer: this module imports 
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 from assistdlo.errors import InputError
@@ -311,20 +310,17 @@ class PerceptionParams:
 def or_defaults(pp: PerceptionParams | None) -> PerceptionParams:
     """``pp``, or the paper's defaults (built now, not at import) when ``pp`` is None.
 
-    Perception components take this section, never the whole aggregate. Passing
-    the aggregate (anything with a ``perception`` section) still works while
-    callers move over, with a :class:`DeprecationWarning` that names the fix;
-    anything else is an :class:`~assistdlo.errors.InputError`.
+    Perception components take this section, never the whole aggregate: passing
+    the aggregate (anything with a ``perception`` section) is an
+    :class:`~assistdlo.errors.InputError` that names the fix, as is any other type.
     """
     if pp is None:
         return PerceptionParams()
     if isinstance(pp, PerceptionParams):
         return pp
-    section = getattr(pp, "perception", None)
-    if isinstance(section, PerceptionParams):
-        warnings.warn(
-            "perception components take the perception section: pass params.perception, "
-            f"not the whole {type(pp).__name__}", DeprecationWarning, stacklevel=3,
+    if isinstance(getattr(pp, "perception", None), PerceptionParams):
+        raise InputError(
+            f"perception components take the perception section: pass params.perception, not the whole "
+            f"{type(pp).__name__}"
         )
-        return section
     raise InputError(f"perception parameters must be a PerceptionParams, got {type(pp).__name__}")
