@@ -61,6 +61,7 @@ __all__ = [
 # real-photo masks, contour steps 2-4) and in the test suite (docs/perception.md, "Trace speed").
 QHULL_OPTIONS = "Qbb Qc Qz Q5"
 
+
 def _empty_int(shape: tuple[int, ...]) -> np.ndarray:
     return np.zeros(shape, dtype=np.int64)
 
@@ -171,6 +172,9 @@ def _empty_graph() -> MedialGraph:
 
 def _vertex_radius(vor: Voronoi, ridges: np.ndarray, vin: np.ndarray) -> np.ndarray:
     """Distance of every Voronoi vertex to its nearest input point, shape (V,) (inf where not ``vin``).
+
+    ``vin`` (V + 1,) bool marks the vertices wanted; its last entry, read for index -1
+    (the vertex at infinity), is False.
 
     A Voronoi vertex is the centre of an empty circle through the input points
     of its ridges, so the nearest sample is one of them: the minimum over the
