@@ -101,6 +101,6 @@ def test_dask_runs_the_same_trials_as_this_process(tmp_path):
         there = simulate(design, tmp_path / "dask", dask=cluster.scheduler_address)
     assert here["failed"] == there["failed"] == 0 and there["ran"] == 1
     a, b = read_manifest(tmp_path / "here" / "manifest.csv"), read_manifest(tmp_path / "dask" / "manifest.csv")
-    drop = ("wall_s",)
+    drop = ("wall_s", "cpu_s")
     assert [{k: v for k, v in r.items() if k not in drop} for r in a] == \
         [{k: v for k, v in r.items() if k not in drop} for r in b]

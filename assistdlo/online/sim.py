@@ -68,19 +68,27 @@ class MujocoSim:
         Open fingers collide with the rope (see the module notes).
     memory_tau_s : float, optional
         Plastic memory time constant (s); None: elastic rope (fixed rest shape).
+    grasp_on_axis : bool
+        Closing grasps the rope when the TCP is within ``online.sim_grasp_radius_m`` of a
+        capsule's *axis* (anywhere along it, as fingers close on a rope), not only of its
+        centre (the default, which misses between centres on long capsules).
     """
 
     def __init__(self, params: Params, rope: str = "Blue", shape: str = "s_curve",
                  render: bool = True, *, finger_contact: bool = False,
-                 memory_tau_s: float | None = None) -> None:
+                 memory_tau_s: float | None = None, grasp_on_axis: bool = False) -> None:
         if mujoco is None:  # pragma: no cover
             raise BackendUnavailable("the simulator needs MuJoCo: pip install mujoco") from _IMPORT_ERROR
         if shape not in SHAPES:
             raise InputError(f"shape must be {format_choices(SHAPES)}, got {shape!r}")
         self.params = params
-        self.xml, self.spec = build_mjcf(params, rope, finger_contact=finger_contact)
+        self.xml, self.spec = build_mjcf(params.online, params.workspace, rope, finger_contact=finger_contact)
         self.memory_tau_s = memory_tau_s
+        self._grasp_on_axis = bool(grasp_on_axis)
         spec: SceneSpec = self.spec
+        # fingers that push the rope cannot press it through the table: the TCP stops a rope
+        # diameter above it (a real gripper stops on what it touches, it does not squash it)
+        self._tcp_floor_m = spec.table_height_m + 2.0 * spec.rope.radius_m if finger_contact else None
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)
         m = self.model
@@ -226,6 +234,8 @@ class MujocoSim:
         """Move ``arm``'s gripper to ``pose`` and open/close it (grasping on closing)."""
         k = self._mocap[arm]
         self.data.mocap_pos[k] = pose.position
+        if self._tcp_floor_m is not None and pose.position[2] < self._tcp_floor_m:
+            self.data.mocap_pos[k, 2] = self._tcp_floor_m  # the fingertips stop on the rope
         q = pose.quaternion
         self.data.mocap_quat[k] = (q[3], q[0], q[1], q[2])
         if gripper_closed and not self._closed[arm]:
@@ -236,8 +246,10 @@ class MujocoSim:
     def _close(self, arm: str) -> None:
         mujoco.mj_kinematics(self.model, self.data)
         tcp = self.data.mocap_pos[self._mocap[arm]]
-        centres = self.data.site_xpos[self._site]  # (n, 3)
-        dist = np.linalg.norm(centres - tcp, axis=1)
+        if self._grasp_on_axis:
+            dist = self._axis_distance(tcp)
+        else:
+            dist = np.linalg.norm(self.data.site_xpos[self._site] - tcp, axis=1)  # to the centres (n,)
         i = int(np.argmin(dist))
         half = 0.5 * self.params.online.sim_gripper_open_m
         travel = half - 0.5 * self.params.online.sim_finger_gap_m
@@ -261,6 +273,13 @@ class MujocoSim:
         for s in ("a", "b"):
             self.data.ctrl[self._act[(arm, s)]] = max(travel, 0.0)
         self._closed[arm] = True
+
+    def _axis_distance(self, point: np.ndarray) -> np.ndarray:
+        """Distance (m) from ``point`` (3,) to each capsule's axis segment (n,)."""
+        pts = self.rope_polyline()  # (n + 1, 3)
+        a, d = pts[:-1], np.diff(pts, axis=0)
+        u = np.clip(np.einsum("ij,ij->i", point - a, d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-18), 0, 1)
+        return np.linalg.norm(a + u[:, None] * d - point, axis=1)
 
     def _open(self, arm: str) -> None:
         i = self._grasped[arm]

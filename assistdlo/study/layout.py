@@ -60,6 +60,35 @@ def _trochoid(k: int, rng: np.random.Generator, n: int = 2000) -> np.ndarray:
     return np.vstack([head, loops, end])
 
 
+def _loose(k: int, rng: np.random.Generator) -> np.ndarray:
+    """A loose overhand-like curve with ``k`` crossings (arbitrary scale).
+
+    One round loop (a one-loop trochoid: crossing 1) whose end tail, for ``k`` >= 2, turns
+    back in a U and runs across the loop: it ends inside it (crossing 2) or leaves it on the
+    far side (crossings 2 and 3), as a half-tied overhand knot lies on a table.
+    """
+    a, b = 1.0, rng.uniform(3.0, 4.5)
+    t = np.linspace(-np.pi, np.pi, 400)  # one prolate-trochoid loop: it crosses itself once
+    loop = np.stack([a * t - b * np.sin(t), -b * np.cos(t)], axis=1)
+    head = loop[0] - np.linspace(1.0, 0.0, 40)[:-1, None] * np.array([rng.uniform(0.5, 1.2) * b, 0.0])
+    tail = loop[-1] + np.linspace(0.0, 1.0, 40)[1:, None] * np.array([rng.uniform(0.3, 0.8) * b, 0.0])
+    xy = np.vstack([head, loop, tail])
+    if k < 2:
+        return xy
+    d = xy[-1] - xy[-2]
+    d = d / np.linalg.norm(d)
+    nrm = np.array([-d[1], d[0]])
+    centre = xy[len(xy) // 2]
+    if np.dot(centre - xy[-1], nrm) < 0:
+        nrm = -nrm  # turn towards the loop
+    rho = rng.uniform(0.3, 0.5) * b
+    phi = np.linspace(0.0, np.pi, 40)[1:]
+    turn = xy[-1] + rho * (np.sin(phi)[:, None] * d + (1.0 - np.cos(phi))[:, None] * nrm)
+    reach = rng.uniform(1.0, 2.5) * b if k == 2 else rng.uniform(3.5, 5.0) * b
+    back = turn[-1] - np.linspace(0.0, 1.0, 60)[1:, None] * reach * d
+    return np.vstack([xy, turn, back])
+
+
 def layout_points(n_segments: int, length_m: float, radius_m: float, centre_xy: np.ndarray,
                   seed: int, k: int, half_extent_m: float = 0.3) -> np.ndarray:
     """Joint positions (n_segments + 1, 3) of a start layout with ``k`` crossings.
@@ -83,7 +112,7 @@ def layout_points(n_segments: int, length_m: float, radius_m: float, centre_xy: 
     """
     rng = np.random.default_rng(seed)
     for _attempt in range(50):
-        xy = _trochoid(k, rng)
+        xy = _loose(k, rng)
         s = arc_length(xy)
         xy = xy * (length_m / s[-1])
         seg = length_m / n_segments

@@ -37,8 +37,8 @@ import numpy as np
 
 from assistdlo.online.operator import HumanSample, Tremor, min_jerk
 from assistdlo.params import Params
-from assistdlo.sim.centreline import arc_length
 from assistdlo.study.layout import crossings
+from assistdlo.study.planner import plan_move
 from assistdlo.study.skill import Skill
 from assistdlo.types import ARMS, Pose
 
@@ -106,6 +106,7 @@ class UntangleOperator:
         self._t = 0.0
         self.phase = "look"
         self.moves = 0
+        self.misses = 0
         #: the current grasp aim (3,) during approach..close of a move, else None
         self.aim: np.ndarray | None = None
         self.move_id = 0
@@ -148,30 +149,31 @@ class UntangleOperator:
         if len(cr) == 0:
             self._new_look(t)
             return
-        s = arc_length(pts)
-        seg_mid = 0.5 * (s[1:] + s[:-1])
-
-        def tail(k: int, m: int) -> tuple[float, int]:  # (length, direction along the rope)
-            return (s[-1] - seg_mid[k], 1) if k > m else (seg_mid[k], -1)
-
-        over, under = min(cr, key=lambda c: tail(int(c[0]), int(c[1]))[0])
-        k, m = (int(under), int(over)) if self._rng.random() < self.skill.p_under else (int(over), int(under))
-        length, sign = tail(k, m)
-        ins, on = self.params.insilico, self.params.online
-        sg = seg_mid[k] + sign * min(ins.tail_grasp_fraction * length, ins.tail_grasp_max_m)
-        g = np.array([np.interp(sg, s, pts[:, i]) for i in range(3)])
-        aim = g.copy()
-        aim[:2] += self._rng.normal(0.0, self.skill.grasp_error_m, 2)
-        # carry across the other strand's local line, to its far side
-        q = 0.5 * (pts[m] + pts[m + 1])
-        u = pts[min(m + 2, len(pts) - 1), :2] - pts[max(m - 1, 0), :2]  # the other strand's tangent
-        u = u / max(np.linalg.norm(u), 1e-12)
-        nrm = np.array([-u[1], u[0]])
-        side = float(np.dot(g[:2] - q[:2], nrm))
-        dist = min(2.0 * abs(side) + ins.carry_margin_m, ins.carry_max_m)  # to its mirror image
-        target = aim.copy()
-        target[:2] += -np.sign(side or 1.0) * nrm * dist
         ws = self.params.workspace
+        strands = [(int(u) if self._rng.random() < self.skill.p_under else int(o), ci)
+                   for ci, (o, u) in enumerate(cr)]
+        ins, edge = self.params.insilico, self.params.insilico.plan_edge_m
+        move = plan_move(pts[:, :2], strands, (ws.x_min_m + edge, ws.x_max_m - edge,
+                                               ws.y_min_m + edge, ws.y_max_m - edge),
+                         reach_m=ins.plan_reach_m, carry_lengths_m=tuple(np.linspace(ins.plan_carry_min_m, ins.plan_carry_max_m,
+                                                          ins.plan_carry_steps)),
+                         n_directions=ins.plan_directions, effort_per_m=ins.plan_effort_per_m,
+                         drag_per_m=ins.plan_drag_per_m, hold_m=ins.plan_hold_m,
+                         centre_per_m=ins.plan_centre_per_m)
+        k, carry = move.joint, move.carry_m
+        lo = np.array([ws.x_min_m + edge, ws.y_min_m + edge])
+        hi = np.array([ws.x_max_m - edge, ws.y_max_m - edge])
+        past = np.maximum(lo - pts[:, :2], 0.0) + np.maximum(pts[:, :2] - hi, 0.0)  # (N, 2) beyond the safe box
+        if past.max() > 0.0:  # the rope is near the table's edge: first pull it back towards the middle
+            k = int(np.argmax(past.sum(axis=1)))
+            inward = 0.5 * (lo + hi) - pts[k, :2]
+            carry = inward / max(np.linalg.norm(inward), 1e-9) * min(float(np.linalg.norm(inward)),
+                                                                      ins.plan_carry_max_m)
+        on = self.params.online
+        aim = pts[k].copy()
+        aim[:2] += self._rng.normal(0.0, self.skill.grasp_error_m, 2)
+        target = aim.copy()
+        target[:2] += carry
         target[0] = np.clip(target[0], ws.x_min_m + 0.05, ws.x_max_m - 0.05)
         target[1] = np.clip(target[1], ws.y_min_m + 0.05, ws.y_max_m - 0.05)
         table = ws.table_height_m
@@ -230,8 +232,20 @@ class UntangleOperator:
             self._last_finished = leg.phase
             if leg.phase == "close":
                 self.aim = None  # the grasp happened: the disturbance window is over
+            if leg.phase == "lift" and not self._holding(robot):
+                self.misses += 1  # the rope did not come up: open, back off, look again
+                self._legs = [Leg("release", self.hand[self.active].copy(), False, _CLOSE_HOLD_S),
+                              Leg("retreat", self.hand[self.active] + np.array([0.0, 0.0, 0.03]), False)]
             self._leg_t0 = t if leg.wait_near else min(self._leg_t0 + dur, t)
             self._leg_from = self.hand[self.active].copy()
+
+    def _holding(self, robot: Pose | None) -> bool:
+        """Whether the rope came up with the gripper: it sees the rope within reach of the TCP."""
+        tcp = self.hand[self.active] if robot is None else robot.position
+        pts, _ = self.see()
+        a, d = pts[:-1], np.diff(pts, axis=0)
+        u = np.clip(np.einsum("ij,ij->i", tcp - a, d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-18), 0, 1)
+        return float(np.min(np.linalg.norm(a + u[:, None] * d - tcp, axis=1))) < self.params.insilico.hold_check_m
 
     def sample(self, arm: str, robot: Pose | None = None) -> HumanSample:
         """The next 90 Hz sample of ``arm``; ``robot``: that arm's TCP pose now."""

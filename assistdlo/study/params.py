@@ -57,6 +57,52 @@ class InsilicoParams:
     tail_grasp_max_m: float = P(
         0.12, "m", "ours", "... but at most this far from the crossing (a long tail is taken near it)", gt=0,
     )
+    hold_check_m: float = P(
+        0.03, "m", "ours",
+        "after lifting, the operator checks the grasp: the rope must be within this of the TCP, or it "
+        "opens, backs off and plans again (a miss seen in the VR view)", gt=0,
+    )
+    plan_reach_m: float = P(
+        0.25, "m", "ours", "planner: grasp candidates lie within this arc length of a crossing, on either side",
+        gt=0,
+    )
+    plan_carry_min_m: float = P(0.05, "m", "ours", "planner: shortest candidate carry", gt=0)
+    plan_carry_max_m: float = P(
+        0.3, "m", "ours", "planner: longest candidate carry (one arm's comfortable reach on the table)", gt=0,
+    )
+    plan_carry_steps: int = P(7, "-", "ours", "planner: candidate carry lengths, evenly spaced min..max", ge=1)
+    plan_directions: int = P(16, "-", "ours", "planner: candidate carry directions (evenly spaced)", ge=1)
+    plan_effort_per_m: float = P(
+        0.5, "1/m", "ours", "planner: score per metre of carry (of two equal moves the shorter wins)", ge=0,
+    )
+    plan_drag_per_m: float = P(
+        0.3, "1/m", "ours",
+        "planner: score per metre of predicted displacement of the rest of the rope (moves that drag "
+        "the rope along move the tangle, they do not undo it)", ge=0,
+    )
+    plan_hold_m: float = P(
+        0.02, "m", "ours",
+        "planner: a move may not pull the rope beyond the crossing by more than this (tension through a "
+        "crossing tightens a loop; a strand is laid over, not pulled through)", ge=0,
+    )
+    plan_edge_m: float = P(
+        0.12, "m", "ours", "planner: the predicted rope stays this far inside the table's edges", ge=0,
+    )
+    plan_centre_per_m: float = P(
+        1.0, "1/m", "ours",
+        "planner: score per metre of the predicted rope centre off the table centre (a rope dragged "
+        "towards an edge fell off the table: the 'implausible' trials of the first report)", ge=0,
+    )
+    dropped_below_m: float = P(
+        0.05, "m", "ours",
+        "a rope point this far below the table top fell off the table: the trial fails at once (it "
+        "is not crossing-free by being on the floor)", gt=0,
+    )
+    judge_rate_hz: float = P(
+        10.0, "Hz", "ours",
+        "the success judge counts the simulator's crossings at this rate (each count costs ~0.7 ms; "
+        "10 Hz: TCT resolution 0.1 s, the camera's), and at the end", gt=0,
+    )
     carry_margin_m: float = P(0.05, "m", "ours", "the strand is carried this far past the under-strand", ge=0)
     carry_max_m: float = P(0.3, "m", "ours", "longest carry of one move", gt=0)
     participant_spread: float = P(

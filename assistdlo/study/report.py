@@ -18,6 +18,7 @@ and the direction of each effect beside the paper's human study
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +27,7 @@ import pandas as pd
 
 from assistdlo.errors import InputError
 from assistdlo.files import atomic_write_text
+from assistdlo.study.compare import against_best_fixed
 from assistdlo.study.design import StudyDesign, load_design
 
 __all__ = ["directions", "make_report", "summary_tables"]
@@ -81,11 +83,49 @@ def _stats_design_toml(design: StudyDesign) -> str:
     ]) + "\n"
 
 
-def _cli(argv: list[str], entry: str) -> int:
-    if entry == "assistdlo":
-        from assistdlo.cli import main
-    else:
-        from assistdlo.analysis.cli import main
+def _replay(runs: Path, manifest: Path, out: Path, params_file: Path, workers: int) -> tuple[int, int]:
+    """Step 1, as ``assistdlo replay RUNS --mode recorded --manifest M`` runs it: (exit code, trials)."""
+    from assistdlo.io.trial import Manifest
+    from assistdlo.params import load_params
+    from assistdlo.replay.batch import find_trials, replay_batch
+    from assistdlo.replay.run import parse_modes
+
+    params = load_params(params_file)
+    trials = find_trials([str(runs)], exclude=out)
+    res = replay_batch(trials, out, mode=parse_modes("recorded"), params=params, workers=workers,
+                       resume=True, progress=False, manifest=Manifest.read(manifest), roots=[str(runs)],
+                       cache="use", perception_workers=params.replay.perception_workers)
+    for name, err in res.failed:
+        print(f"  replay FAILED {name}: {err}")
+    return (0 if res.ok else 1), len(trials)
+
+
+def _trial_table(replay: Path, out_csv: Path, params_file: Path) -> int:
+    """Step 2, as ``assistdlo trials REPLAY --out trials.csv --params P`` builds it (exit code)."""
+    from assistdlo.analysis.design import apply_design
+    from assistdlo.analysis.trialtable import (
+        TABLE_COLUMNS,
+        build_trial_table,
+        read_summaries,
+        summary_files,
+    )
+    from assistdlo.params import load_params
+
+    files = summary_files([replay])
+    if not files:
+        return 1
+    tt = build_trial_table(read_summaries(files), apply_design(load_params(params_file).study, None))
+    table = tt.table if len(tt.table) else pd.DataFrame(columns=list(TABLE_COLUMNS))
+    atomic_write_text(out_csv, table.to_csv(index=False, lineterminator="\n"))
+    atomic_write_text(out_csv.with_name(f"{out_csv.stem}.excluded.csv"),
+                      tt.excluded.to_csv(index=False, lineterminator="\n"))
+    return 0 if len(tt.table) else 1
+
+
+def _stats(argv: list[str]) -> int:
+    """Step 3: ``assistdlo-stats`` (the analysis package's entry point) with ``argv``."""
+    from assistdlo.analysis.cli import main
+
     return int(main(argv) or 0)
 
 
@@ -250,19 +290,17 @@ def make_report(runs: str | Path, out_dir: str | Path, *, design_path: str | Pat
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "params.toml", _params_toml(design))
     atomic_write_text(out / "stats_design.toml", _stats_design_toml(design))
-    p = str(out / "params.toml")
-    steps = [
-        (["replay", str(runs), "--mode", "recorded", "--manifest", str(manifest), "--out", str(out / "replay"),
-          "--params", p, "--workers", str(workers)], "assistdlo"),
-        (["trials", str(out / "replay"), "--out", str(out / "trials.csv"), "--params", p], "assistdlo"),
-        (["--trials", str(out / "trials.csv"), "--design", str(out / "stats_design.toml"), "--out",
-          str(out / "stats"), "--params", p, "--no-compare-paper"], "assistdlo-stats"),
-    ]
-    codes = []
-    for argv, entry in steps:
-        codes.append(_cli(argv, entry))
-        if entry == "assistdlo" and argv[0] == "trials" and codes[-1] != 0:
-            raise InputError(f"`assistdlo trials` found no usable trial (exit {codes[-1]})")
+    p = out / "params.toml"
+    t0 = time.perf_counter()
+    code, n_logs = _replay(runs, manifest, out / "replay", p, workers)
+    codes = [code]
+    t1 = time.perf_counter()
+    codes.append(_trial_table(out / "replay", out / "trials.csv", p))
+    if codes[-1] != 0:
+        raise InputError(f"no usable trial in {str(out / 'replay')!r} (exit {codes[-1]})")
+    codes.append(_stats(["--trials", str(out / "trials.csv"), "--design", str(out / "stats_design.toml"),
+                         "--out", str(out / "stats"), "--params", str(p), "--no-compare-paper"]))
+    timing = {"replay_s": t1 - t0, "table_and_stats_s": time.perf_counter() - t1, "logs": n_logs}
     trials = pd.read_csv(out / "trials.csv")
     modes = _conditions(design)
     table = summary_tables(trials)
@@ -280,9 +318,59 @@ def make_report(runs: str | Path, out_dir: str | Path, *, design_path: str | Pat
     figs = _figures(trials, out, modes)
     man = pd.DataFrame(rows)
     wall = pd.to_numeric(man.get("wall_s"), errors="coerce")
-    md = _markdown(design, trials, table, dist, dirs, figs, codes, wall, extra_md)
+    cpu = pd.to_numeric(man.get("cpu_s"), errors="coerce") if "cpu_s" in man else pd.Series(dtype=float)
+    sim = pd.to_numeric(man.get("sim_s"), errors="coerce")
+    fixed = [m for m in modes if m in design.params().study.modes]
+    extra_sections = [_cost_md(wall, cpu, sim, timing)]
+    for cand in (m for m in modes if m not in fixed):
+        cmp_table, verdict = against_best_fixed(trials, fixed, cand)
+        atomic_write_text(out / f"{cand}_vs_fixed.csv", cmp_table.to_csv(index=False))
+        extra_sections.append(_candidate_md(cand, fixed, cmp_table, verdict))
+    md = _markdown(design, trials, table, dist, dirs, figs, codes, wall, "\n\n".join([*extra_sections, extra_md]))
     atomic_write_text(out / "report.md", md)
     return {"table": table, "directions": dirs, "disturbance": dist, "exit_codes": codes}
+
+
+def _cost_md(wall: pd.Series, cpu: pd.Series, sim: pd.Series, timing: dict) -> str:
+    lines = ["## Cost", ""]
+    lines.append(f"- Simulation: {len(sim)} trials, {np.nansum(sim):.0f} simulated s; worker wall time "
+                 f"{np.nansum(wall):.0f} s (sum over trials; a shared machine inflates it)"
+                 + (f", worker CPU time {np.nansum(cpu):.0f} s ({np.nansum(cpu) / max(np.nansum(sim), 1e-9):.2f} "
+                    f"CPU s per simulated s; {np.nansum(cpu) / 2 / 60:.1f} min on an idle 2-core machine)"
+                    if cpu.notna().any() else "") + ".")
+    lines.append(f"- Report: replay of {timing['logs']} logs (`--mode recorded`, perception cache 'use') "
+                 f"{timing['replay_s']:.0f} s wall; trial table and statistics {timing['table_and_stats_s']:.0f} s.")
+    return "\n".join(lines)
+
+
+def _candidate_md(cand: str, fixed: list[str], table: pd.DataFrame, verdict: dict) -> str:
+    pooled = verdict["pooled"]
+    pool = pd.DataFrame([{"mode": m, "trials": c["trials"], "success_rate": c["success_rate"],
+                          "tct_mean_s": c["tct_mean_s"], "disturbance_median_m": c["disturbance_median_m"]}
+                         for m, c in pooled.items()])
+    sf = verdict["shortfall"]
+    goal1 = ("met" if verdict["both_groups_as_good"] else
+             f"not met (worst group: success {sf.get('worst_group_diff', float('nan')):+.3f} against its best "
+             f"fixed mode, 95% CI upper end {sf.get('worst_group_ci_high', float('nan')):+.3f})")
+    goal2 = ("met" if verdict["beats_every_fixed_pooled"] else
+             f"not met ({sf.get('pooled_diff', float('nan')):+.3f} success rate against "
+             f"{sf.get('best_pooled_fixed', '?')}, the best fixed mode pooled)")
+    return "\n".join([
+        f"## {cand} against the best fixed mode (issue 19)",
+        "",
+        f"Per group and rope, the best of {', '.join(fixed)} (highest success rate; ties: lower TCT) beside "
+        f"{cand}; `diff` = {cand} - best, with its 95% Newcombe interval (`{cand}_vs_fixed.csv`). Nothing in the "
+        f"frozen assumptions is tuned for {cand}: it gets the family assumption of a mode that shows the fine cloud.",
+        "",
+        _md_table(table),
+        "",
+        "Pooled over groups and ropes:",
+        "",
+        _md_table(pool),
+        "",
+        f"- Goal 1 (for both groups at least as good as the best fixed mode within the CI): **{goal1}**.",
+        f"- Goal 2 (better than every fixed mode averaged over groups and ropes): **{goal2}**.",
+    ])
 
 
 def _markdown(design: StudyDesign, trials: pd.DataFrame, table: pd.DataFrame, dist: pd.DataFrame,

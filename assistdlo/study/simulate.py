@@ -38,7 +38,7 @@ __all__ = ["MANIFEST_COLUMNS", "read_manifest", "simulate"]
 MANIFEST_COLUMNS = ("log", "participant", "expertise", "rope", "mode", "trial", "order", "repeat",
                     "perception", "layout_seed", "operator_seed", "crossings", "crossings_start",
                     "crossings_end", "success_sim", "tct_sim_s", "safety_stops_sim", "moves", "grasps",
-                    "disturbance_max_m", "disturbance_mean_m", "sim_s", "wall_s", "status", "error",
+                    "disturbance_max_m", "disturbance_mean_m", "dropped", "sim_s", "wall_s", "cpu_s", "status", "error",
                     "spec_digest")
 
 

@@ -84,8 +84,10 @@ class TrialResult:
     disturbance_max_m: float
     disturbance_mean_m: float
     grasps: int
+    dropped: bool
     sim_s: float
     wall_s: float
+    cpu_s: float = 0.0  # this process's CPU time for the trial (wall time on a shared machine says little)
     events: list[tuple[float, str]] = field(default_factory=list)
     commands: list[Any] = field(default_factory=list)  # only with keep_commands
 
@@ -94,8 +96,8 @@ class TrialResult:
                 "crossings_start": self.crossings_start, "crossings_end": self.crossings_end,
                 "safety_stops_sim": self.safety_stops, "moves": self.moves,
                 "disturbance_max_m": round(self.disturbance_max_m, 6),
-                "disturbance_mean_m": round(self.disturbance_mean_m, 6), "grasps": self.grasps,
-                "sim_s": round(self.sim_s, 3), "wall_s": round(self.wall_s, 3)}
+                "disturbance_mean_m": round(self.disturbance_mean_m, 6), "grasps": self.grasps, "dropped": self.dropped,
+                "sim_s": round(self.sim_s, 3), "wall_s": round(self.wall_s, 3), "cpu_s": round(self.cpu_s, 3)}
 
 
 def _build(spec: dict, params: Params) -> tuple[Any, Any, Any]:
@@ -109,7 +111,8 @@ def _build(spec: dict, params: Params) -> tuple[Any, Any, Any]:
     ins = params.insilico
     oracle = spec["perception"] == "oracle"
     sim = MujocoSim(params, spec["rope"], "straight", render=not oracle,
-                    finger_contact=ins.finger_contact, memory_tau_s=ins.memory_tau_s)
+                    finger_contact=ins.finger_contact, memory_tau_s=ins.memory_tau_s,
+                    grasp_on_axis=True)
     sp = sim.spec
     centre = np.array([params.online.sim_rope_centre_x_m, params.online.sim_rope_centre_y_m])
     pts = layout_points(sp.n_segments, sp.length_m, sim.rope_radius_m(), centre,
@@ -145,7 +148,7 @@ def run_trial(spec: dict, out_dir: str | Path, *, keep_commands: bool = False) -
     from assistdlo.online.trial import TrialEvents
     from assistdlo.study.layout import count_crossings
 
-    wall0 = time.perf_counter()
+    wall0, cpu0 = time.perf_counter(), time.process_time()
     params = load_params(overrides=spec.get("overrides") or {})
     limit = float(spec["time_limit_s"])
     sim, op, source = _build(spec, params)
@@ -160,7 +163,9 @@ def run_trial(spec: dict, out_dir: str | Path, *, keep_commands: bool = False) -
     dist = Disturbance(params.insilico.neighbourhood_m)
     out = Path(out_dir)
     commands: list = []
-    state = {"crossings": c0, "t": 0.0}
+    state = {"crossings": c0, "t": 0.0, "tick": 0, "dropped": False}
+    table = params.workspace.table_height_m
+    judge_every = max(1, round(params.control.control_rate_hz / params.insilico.judge_rate_hz))
     recorder = None
     try:
         prompts = robot.reference_prompts(("left", "right"))
@@ -172,13 +177,21 @@ def run_trial(spec: dict, out_dir: str | Path, *, keep_commands: bool = False) -
             if keep_commands:
                 commands.extend(cmds[a] for a in sorted(cmds))
             rope = sim.rope_polyline()
-            n = count_crossings(rope, r)
-            state["crossings"], state["t"] = n, t
             dist.update(op.move_id, op.aim, rope)
+            state["t"] = t
             tr = runner.trial
             if not tr.open:
                 if tr.events and tr.events[-1][1] in ("success", "failure"):
                     runner.stop("trial over")
+                return
+            state["tick"] += 1
+            if (state["tick"] - 1) % judge_every and t < limit - 1e-9:
+                return  # the judge counts crossings at insilico.judge_rate_hz (the end state: below)
+            n = count_crossings(rope, r)
+            state["crossings"] = n  # the count the judge decided on: the trial's end state
+            if float(rope[:, 2].min()) < table - params.insilico.dropped_below_m:
+                state["dropped"] = True  # the rope fell off the table: the trial fails, as a person's would
+                tr.request("failure")
                 return
             since = judge.update(t, n == 0)
             if since is not None:
@@ -204,5 +217,5 @@ def run_trial(spec: dict, out_dir: str | Path, *, keep_commands: bool = False) -
         safety_stops=sum(n == "safety_stop" for _, n in events), moves=op.moves,
         disturbance_max_m=max(dist.per_grasp, default=0.0),
         disturbance_mean_m=float(np.mean(dist.per_grasp)) if dist.per_grasp else 0.0,
-        grasps=len(dist.per_grasp), sim_s=stats.ticks / params.control.control_rate_hz,
-        wall_s=time.perf_counter() - wall0, events=events, commands=commands)
+        grasps=len(dist.per_grasp), dropped=state["dropped"], sim_s=stats.ticks / params.control.control_rate_hz,
+        wall_s=time.perf_counter() - wall0, cpu_s=time.process_time() - cpu0, events=events, commands=commands)
