@@ -107,16 +107,16 @@ def run_sim_session(params: Params, *, mode: str = "sa-cbf", duration_s: float =
         (the Foxglove input server binds to it there).
     """
     check_duration(duration_s)
-    robot: Any = SimRobot(params, rope=rope, operator=operator, seed=seed, realtime=realtime,
-                          cameras=cameras)
+    sim = SimRobot(params, rope=rope, operator=operator, seed=seed, realtime=realtime, cameras=cameras)
+    robot: RobotInterface = sim
     if scripted is None:
         scripted = teleop is None or teleop is False
     if teleop is not None and teleop is not False:
         from assistdlo.online.teleop import Teleop, TeleopRobot
 
-        teleop = Teleop.from_params(params, robot.now) if teleop is True else teleop
-        teleop.clock = robot.now
-        robot = TeleopRobot(robot, teleop, scripted=scripted)
+        teleop = Teleop.from_params(params, sim.now) if teleop is True else teleop
+        teleop.clock = sim.now
+        robot = TeleopRobot(sim, teleop, scripted=scripted)
     recorder = None
     result = SessionResult(RunStats())
     if trial is None:
@@ -124,7 +124,7 @@ def run_sim_session(params: Params, *, mode: str = "sa-cbf", duration_s: float =
                              "input": None if scripted else "teleop"})
     judge = LiftJudge(params.online.judge_lift_m, params.online.judge_hold_s)
     try:
-        prompts = robot.reference_prompts(("left", "right"))
+        prompts = sim.reference_prompts(("left", "right"))
         segmenters = prompted_segmenters(prompts, params)
         core = make_core(params, mode, segmenters=segmenters)
         if record is not None:
@@ -133,17 +133,17 @@ def run_sim_session(params: Params, *, mode: str = "sa-cbf", duration_s: float =
                                        flush_s=params.recording.flush_s)
             result.prompts = recorder.prompts_path
             result.record = Path(record)
-        rest_z = robot.sim.rope_centres()[:, 2].copy()  # (n,) rope at rest
+        rest_z = sim.sim.rope_centres()[:, 2].copy()  # (n,) rope at rest
 
         def tick_hook(runner: Runner, t: float, out: dict) -> None:
             result.commands.extend(out[a] for a in sorted(out))
             lifts: dict[str, float | None] = {}
             for arm in out:
-                seg = robot.sim.grasped_segment(arm)
+                seg = sim.sim.grasped_segment(arm)
                 lifts[arm] = None
                 if seg is not None:
                     result.grasped[arm] = seg
-                    lift = float(robot.sim.rope_centres()[seg, 2] - rest_z[seg])
+                    lift = float(sim.sim.rope_centres()[seg, 2] - rest_z[seg])
                     lifts[arm] = lift
                     result.rope_lift_m[arm] = max(result.rope_lift_m.get(arm, 0.0), lift)
             if runner.trial.open and runner.robot.scripted:
@@ -167,7 +167,7 @@ def run_sim_session(params: Params, *, mode: str = "sa-cbf", duration_s: float =
         except BaseException:
             runner.close()
             raise
-    warm = [robot.reference_frames[c] for c in sorted(robot.reference_frames)] if realtime else None
+    warm = [sim.reference_frames[c] for c in sorted(sim.reference_frames)] if realtime else None
     result.stats = runner.run(duration_s, handle_signals=handle_signals, warm_up=warm)  # closes all
     return result
 

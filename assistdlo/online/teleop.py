@@ -408,15 +408,11 @@ class TeleopRobot(RobotInterface):
         from assistdlo.online.simrobot import SimRobot
 
         # only the simulator has a rope to put back (a snapshot of its start)
-        self._rope0 = rope_snapshot(robot.sim) if isinstance(robot, SimRobot) else None
+        self._sim = robot.sim if isinstance(robot, SimRobot) else None
+        self._rope0 = rope_snapshot(self._sim) if self._sim is not None else None
         #: session times of the rope resets done
         self.resets: list[float] = []
         self._t: float | None = None  # the last tick's time (None before the first)
-
-    def __getattr__(self, name: str) -> Any:  # sim, reference_prompts, reference_frames ...
-        if name == "inner":
-            raise AttributeError(name)
-        return getattr(self.inner, name)
 
     @property
     def can_reset_rope(self) -> bool:
@@ -439,7 +435,7 @@ class TeleopRobot(RobotInterface):
         if self._reset.is_set():
             self._reset.clear()
             self.teleop.open_grippers()
-            reset_sim_rope(self.inner.sim, self._rope0)
+            reset_sim_rope(self._sim, self._rope0)
             self.resets.append(t)
         self.inner.advance(t)
         self._t = t
