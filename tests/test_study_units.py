@@ -93,26 +93,26 @@ def test_a_missing_design_file_is_an_input_error(tmp_path):
 
 def test_skills_are_seeded_and_groups_differ():
     p = load_params()
-    a = draw_skill("naive", p, np.random.default_rng(1))
-    assert a == draw_skill("naive", p, np.random.default_rng(1))
-    naive = [draw_skill("naive", p, np.random.default_rng(s)) for s in range(200)]
-    expert = [draw_skill("expert", p, np.random.default_rng(s)) for s in range(200)]
+    a = draw_skill("naive", p.insilico, np.random.default_rng(1))
+    assert a == draw_skill("naive", p.insilico, np.random.default_rng(1))
+    naive = [draw_skill("naive", p.insilico, np.random.default_rng(s)) for s in range(200)]
+    expert = [draw_skill("expert", p.insilico, np.random.default_rng(s)) for s in range(200)]
     for k in ("tremor_m", "hesitation_s", "grasp_error_m", "p_under"):
         assert np.median([getattr(s, k) for s in naive]) > np.median([getattr(s, k) for s in expert])
     assert np.median([s.speed_m_per_s for s in expert]) > np.median([s.speed_m_per_s for s in naive])
     with pytest.raises(InputError, match="expertise"):
-        draw_skill("novice", p, np.random.default_rng(0))
+        draw_skill("novice", p.insilico, np.random.default_rng(0))
 
 
 def test_mode_families_come_from_the_modes_and_apply_the_frozen_factors():
     p = load_params(overrides={"insilico": {"visual_depth_factor": 0.5, "visual_grasp_error_factor": 0.25}})
     assert mode_family("pt", p) == "own"
     assert {mode_family(m, p) for m in ("va", "sa-lb", "sa-cbf")} == {"visual"}
-    s = draw_skill("naive", p, np.random.default_rng(0))
-    v = skill_in_mode(s, "visual", p)
+    s = draw_skill("naive", p.insilico, np.random.default_rng(0))
+    v = skill_in_mode(s, "visual", p.insilico)
     assert v.depth_error_m == pytest.approx(0.5 * s.depth_error_m)
     assert v.grasp_error_m == pytest.approx(0.25 * s.grasp_error_m)
-    assert v.tremor_m == s.tremor_m and skill_in_mode(s, "own", p) == s
+    assert v.tremor_m == s.tremor_m and skill_in_mode(s, "own", p.insilico) == s
 
 
 def test_crossing_judge_stamps_the_start_of_a_held_state():
@@ -145,7 +145,7 @@ def test_oracle_frame_sees_the_table_at_its_depth_and_the_rope_in_its_colour():
     p = load_params(overrides={"online": {"sim_width_px": 160, "sim_height_px": 90},
                                "insilico": {"oracle_noise_m": 0.0}})
     sim = MujocoSim(p, "Green", "straight", render=False)
-    f = OracleCamera(sim, p)("left", 0.25)
+    f = OracleCamera.from_params(sim, p)("left", 0.25)
     assert f.rgb.shape == (90, 160, 3) and f.depth_m.shape == (90, 160) and f.stamp == 0.25
     rope = np.all(f.rgb == np.array(sim.spec.rope.colour_rgb, dtype=np.uint8), axis=-1)
     assert 20 < rope.sum() < 0.5 * rope.size

@@ -173,7 +173,7 @@ def trial_specs(design: StudyDesign) -> list[dict[str, Any]]:
     ins = params.insilico
     specs = []
     for pi, (pid, group) in enumerate(participants(design)):
-        skill = draw_skill(group, params, np.random.default_rng(_seed(design.seed, "skill", pid))).as_dict()
+        skill = draw_skill(group, ins, np.random.default_rng(_seed(design.seed, "skill", pid))).as_dict()
         nm = len(design.modes)
         mode_order = _williams(nm, pi) if design.order == "latin" else list(range(nm))
         order = 0

@@ -35,9 +35,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from assistdlo.assist.params import Workspace
 from assistdlo.online.operator import HumanSample, Tremor, min_jerk
+from assistdlo.online.params import OnlineParams
 from assistdlo.params import Params
 from assistdlo.study.layout import crossings
+from assistdlo.study.params import InsilicoParams
 from assistdlo.study.planner import plan_move
 from assistdlo.study.skill import Skill
 from assistdlo.types import ARMS, Pose
@@ -76,22 +79,30 @@ class UntangleOperator:
 
     Parameters
     ----------
-    params : Params
     skill : Skill
         The participant's skill under this trial's mode.
     see : callable
         ``see() -> (polyline (N, 3), radius_m)``: the rope as the operator sees it now.
     starts : dict[str, ndarray (3,)]
         Each arm's start hand position.
+    insilico : InsilicoParams
+        Look time, grasp check and the planner's settings.
+    online : OnlineParams
+        ``operator_hover_m``, ``operator_lift_m``, ``operator_reach_tol_m``, ``operator_settle_timeout_s``.
+    workspace : Workspace
+        The table (height and edges).
+    vr_rate_hz : float
+        Sample rate of the hands (``control.vr_rate_hz``).
     seed : int
     """
 
-    def __init__(self, params: Params, skill: Skill, see: Callable[[], tuple[np.ndarray, float]],
-                 starts: dict[str, np.ndarray], seed: int = 0) -> None:
-        self.params = params
+    def __init__(self, skill: Skill, see: Callable[[], tuple[np.ndarray, float]], starts: dict[str, np.ndarray],
+                 *, insilico: InsilicoParams, online: OnlineParams, workspace: Workspace, vr_rate_hz: float,
+                 seed: int = 0) -> None:
+        self.ins, self.online, self.ws = insilico, online, workspace
         self.skill = skill
         self.see = see
-        self.rate_hz = params.control.vr_rate_hz
+        self.rate_hz = float(vr_rate_hz)
         self._rng = np.random.default_rng(seed)
         self._k = dict.fromkeys(ARMS, 0)
         self._tremor = {a: Tremor(skill.tremor_m, self.rate_hz, np.random.default_rng(self._rng.integers(2**31)))
@@ -114,6 +125,13 @@ class UntangleOperator:
         self._quat = {a: np.array([0.0, 0.0, 0.0, 1.0]) for a in ARMS}
         self._new_look(0.0)
 
+    @classmethod
+    def from_params(cls, params: Params, skill: Skill, see: Callable[[], tuple[np.ndarray, float]],
+                    starts: dict[str, np.ndarray], seed: int = 0) -> UntangleOperator:
+        """The operator of a study trial's parameters."""
+        return cls(skill, see, starts, insilico=params.insilico, online=params.online, workspace=params.workspace,
+                   vr_rate_hz=params.control.vr_rate_hz, seed=seed)
+
     def views(self) -> dict[str, _ArmView]:
         """Per-arm objects for :class:`~assistdlo.online.simrobot.SimRobot` (``operators=``)."""
         return {a: _ArmView(self, a) for a in ARMS}
@@ -132,7 +150,7 @@ class UntangleOperator:
     def _new_look(self, t: float) -> None:
         hold = self.hand[self.active].copy()
         self._legs = [Leg("look", hold, self.grip[self.active],
-                          self.params.insilico.look_s + self.skill.hesitation_s * self._jitter())]
+                          self.ins.look_s + self.skill.hesitation_s * self._jitter())]
         self._start_leg(t)
 
     def _start_leg(self, t: float) -> None:
@@ -149,10 +167,10 @@ class UntangleOperator:
         if len(cr) == 0:
             self._new_look(t)
             return
-        ws = self.params.workspace
+        ws = self.ws
         strands = [(int(u) if self._rng.random() < self.skill.p_under else int(o), ci)
                    for ci, (o, u) in enumerate(cr)]
-        ins, edge = self.params.insilico, self.params.insilico.plan_edge_m
+        ins, edge = self.ins, self.ins.plan_edge_m
         move = plan_move(pts[:, :2], strands, (ws.x_min_m + edge, ws.x_max_m - edge,
                                                ws.y_min_m + edge, ws.y_max_m - edge),
                          reach_m=ins.plan_reach_m, carry_lengths_m=tuple(np.linspace(ins.plan_carry_min_m, ins.plan_carry_max_m,
@@ -169,7 +187,7 @@ class UntangleOperator:
             inward = 0.5 * (lo + hi) - pts[k, :2]
             carry = inward / max(np.linalg.norm(inward), 1e-9) * min(float(np.linalg.norm(inward)),
                                                                       ins.plan_carry_max_m)
-        on = self.params.online
+        on = self.online
         aim = pts[k].copy()
         aim[:2] += self._rng.normal(0.0, self.skill.grasp_error_m, 2)
         target = aim.copy()
@@ -220,7 +238,7 @@ class UntangleOperator:
             dur = leg.duration if leg.duration is not None else self._dur(self._leg_from, leg.goal)
             done = t - self._leg_t0 >= dur
             if leg.wait_near and robot is not None and not done:
-                done = bool(np.linalg.norm(robot.position - leg.goal) < self.params.online.operator_reach_tol_m)
+                done = bool(np.linalg.norm(robot.position - leg.goal) < self.online.operator_reach_tol_m)
             self.phase = leg.phase
             self.grip[self.active] = leg.grip
             if not done:
@@ -245,7 +263,7 @@ class UntangleOperator:
         pts, _ = self.see()
         a, d = pts[:-1], np.diff(pts, axis=0)
         u = np.clip(np.einsum("ij,ij->i", tcp - a, d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-18), 0, 1)
-        return float(np.min(np.linalg.norm(a + u[:, None] * d - tcp, axis=1))) < self.params.insilico.hold_check_m
+        return float(np.min(np.linalg.norm(a + u[:, None] * d - tcp, axis=1))) < self.ins.hold_check_m
 
     def sample(self, arm: str, robot: Pose | None = None) -> HumanSample:
         """The next 90 Hz sample of ``arm``; ``robot``: that arm's TCP pose now."""

@@ -49,18 +49,20 @@ class OracleCamera:
     Parameters
     ----------
     sim : MujocoSim
-    params : Params
-        ``online.sim_width_px/height_px``, ``insilico.oracle_noise_m``.
+    width_px, height_px : int
+        Frame size (``online.sim_width_px/height_px``).
+    noise_m : float
+        Per-point Gaussian noise (``insilico.oracle_noise_m``).
     seed : int
     """
 
-    def __init__(self, sim: MujocoSim, params: Params, seed: int = 0) -> None:
+    def __init__(self, sim: MujocoSim, width_px: int, height_px: int, noise_m: float, seed: int = 0) -> None:
         import mujoco
 
         self._mj = mujoco
         self.sim = sim
-        self.width, self.height = int(params.online.sim_width_px), int(params.online.sim_height_px)
-        self.noise_m = float(params.insilico.oracle_noise_m)
+        self.width, self.height = int(width_px), int(height_px)
+        self.noise_m = float(noise_m)
         self._rng = np.random.default_rng(seed)
         m = sim.model
         self._cid = {ours: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, theirs)
@@ -70,6 +72,12 @@ class OracleCamera:
         self.radius_m = sim.rope_radius_m()
         self.rope_rgb = tuple(int(v) for v in sim.spec.rope.colour_rgb)
         self.table_z = float(sim.spec.table_height_m)
+
+    @classmethod
+    def from_params(cls, sim: MujocoSim, params: Params, seed: int = 0) -> OracleCamera:
+        """The oracle of a study trial's parameters."""
+        return cls(sim, params.online.sim_width_px, params.online.sim_height_px, params.insilico.oracle_noise_m,
+                   seed)
 
     def __call__(self, camera: str, stamp: float) -> CameraFrame:
         mj, sim = self._mj, self.sim

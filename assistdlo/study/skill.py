@@ -27,6 +27,7 @@ import numpy as np
 
 from assistdlo.errors import InputError, format_choices
 from assistdlo.params import Params
+from assistdlo.study.params import InsilicoParams
 
 __all__ = ["GROUPS", "SKILLS", "Skill", "draw_skill", "mode_family", "skill_in_mode"]
 
@@ -49,11 +50,10 @@ class Skill:
         return {k: float(v) for k, v in asdict(self).items()}
 
 
-def draw_skill(group: str, params: Params, rng: np.random.Generator) -> Skill:
-    """One participant of ``group`` (``naive``/``expert``), drawn from ``rng``."""
+def draw_skill(group: str, ins: InsilicoParams, rng: np.random.Generator) -> Skill:
+    """One participant of ``group`` (``naive``/``expert``), drawn from ``rng`` (section ``insilico``)."""
     if group not in GROUPS:
         raise InputError(f"expertise group must be {format_choices(GROUPS)}, got {group!r}")
-    ins = params.insilico
     f = np.exp(rng.normal(0.0, ins.participant_spread, len(SKILLS)))  # one factor per skill
     vals = {k: float(getattr(ins, f"{group}_{k}")) * float(fk) for k, fk in zip(SKILLS, f, strict=True)}
     vals["p_under"] = min(vals["p_under"], 0.5)
@@ -61,18 +61,20 @@ def draw_skill(group: str, params: Params, rng: np.random.Generator) -> Skill:
 
 
 def mode_family(mode: str, params: Params) -> str:
-    """``'visual'`` when mode ``mode`` shows the fine rope cloud, else ``'own'``."""
+    """``'visual'`` when mode ``mode`` shows the fine rope cloud, else ``'own'``.
+
+    Takes the whole ``Params``: it builds the mode (:func:`~assistdlo.assist.modes.make_mode`) and asks it.
+    """
     from assistdlo.assist.modes import make_mode
 
     return "visual" if make_mode(mode, "left", params).displays_fine_cloud else "own"
 
 
-def skill_in_mode(skill: Skill, family: str, params: Params) -> Skill:
-    """The skill the operator has under a mode of ``family`` (the frozen assumptions)."""
+def skill_in_mode(skill: Skill, family: str, ins: InsilicoParams) -> Skill:
+    """The skill the operator has under a mode of ``family`` (the frozen assumptions of ``insilico``)."""
     if family == "own":
         return skill
     if family != "visual":
         raise InputError(f"mode family must be 'own' or 'visual', got {family!r}")
-    ins = params.insilico
     return replace(skill, depth_error_m=skill.depth_error_m * ins.visual_depth_factor,
                    grasp_error_m=skill.grasp_error_m * ins.visual_grasp_error_factor)

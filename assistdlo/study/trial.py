@@ -120,11 +120,11 @@ def _build(spec: dict, params: Params) -> tuple[Any, Any, Any]:
     pts[:, 2] += sp.table_height_m
     sim.set_layout(pts)
     sim.settle(1.0)
-    skill = skill_in_mode(Skill(**spec["skill"]), mode_family(spec["mode"], params), params)
+    skill = skill_in_mode(Skill(**spec["skill"]), mode_family(spec["mode"], params), ins)
     r = sim.rope_radius_m()
-    op = UntangleOperator(params, skill, lambda: (sim.rope_polyline(), r),
+    op = UntangleOperator.from_params(params, skill, lambda: (sim.rope_polyline(), r),
                           {a: sim.ee_pose(a).position for a in ("left", "right")}, seed=int(spec["operator_seed"]))
-    source = OracleCamera(sim, params, seed=int(spec["operator_seed"]) + 1) if oracle else None
+    source = OracleCamera.from_params(sim, params, seed=int(spec["operator_seed"]) + 1) if oracle else None
     return sim, op, source
 
 
