@@ -1,4 +1,4 @@
-"""The in-silico participant: a planning operator that untangles the rope, one crossing at a time.
+"""The in-silico participant: a planning operator that untangles the rope, one move at a time.
 
 It extends the scripted grasp-and-pull operator (:mod:`assistdlo.online.operator`:
 minimum-jerk legs, OU tremor, 90 Hz samples, waiting for the gripper to arrive)
@@ -7,21 +7,20 @@ with a plan made from what it sees. Each *move*:
 1. ``look``: look at the rope (``insilico.look_s`` plus a hesitation) and plan;
    with no crossing left it keeps looking (the trial ends once the rope has stayed
    crossing-free long enough);
-2. pick a crossing (the one whose over-strand has the shortest free tail) and its
-   over-strand (the under-strand with chance ``p_under``); the strand's *tail* is
-   its side of the crossing that runs to a rope end without meeting the crossing
-   again; the grasp point lies ``insilico.tail_grasp_fraction`` along the tail
-   (at most ``insilico.tail_grasp_max_m`` from the crossing), plus the aiming error (Gaussian, ``grasp_error_m`` per axis);
+2. plan (:func:`~assistdlo.study.planner.plan_move`): per crossing the strand it
+   takes to be on top (the under-strand with chance ``p_under``); the move (a
+   grasp joint and a horizontal carry) whose follow-the-leader prediction has the
+   fewest crossings, short and dragging little; a rope near the table's edge
+   (``insilico.plan_edge_m``) is first pulled back towards the middle; the aim is
+   the grasp joint plus the aiming error (Gaussian, ``grasp_error_m`` per axis);
 3. ``approach`` the point at ``online.operator_hover_m``, ``hesitate``, ``descend``
    to the seen rope height plus the depth misestimate, ``settle`` (until the TCP
    is within ``online.operator_reach_tol_m`` of the aim or
    ``online.operator_settle_timeout_s``), ``close``;
-4. ``lift`` by ``online.operator_lift_m``, ``carry`` the strand across the other
-   strand: perpendicular to the other strand's local line, to the grasp point's
-   mirror image across it plus ``insilico.carry_margin_m`` (at most
-   ``insilico.carry_max_m``, inside the workspace), so the tail swings over the
-   other strand about the crossing (undoing the curl), ``lower`` it, ``release``
-   and ``retreat`` upwards; then look again (a check: the move may have failed,
+4. ``lift`` by ``online.operator_lift_m`` and check the grasp: the rope must be
+   within ``insilico.hold_check_m`` of the TCP, else ``release``, back off and look
+   again (a miss); ``carry`` by the planned carry, ``lower``, ``release`` and
+   ``retreat`` upwards; then look again (a check: the move may have failed,
    another crossing may remain).
 
 The arm nearer the grasp point (by its start y) moves; the other holds its start

@@ -50,13 +50,6 @@ class InsilicoParams:
         0.5, "s", "ours", "the operator looks at the rope this long before planning each move (plus hesitation)",
         ge=0,
     )
-    tail_grasp_fraction: float = P(
-        0.8, "-", "ours", "the operator grasps the over-strand's free tail this far along it from the crossing",
-        gt=0, lt=1,
-    )
-    tail_grasp_max_m: float = P(
-        0.12, "m", "ours", "... but at most this far from the crossing (a long tail is taken near it)", gt=0,
-    )
     hold_check_m: float = P(
         0.03, "m", "ours",
         "after lifting, the operator checks the grasp: the rope must be within this of the TCP, or it "
@@ -103,8 +96,6 @@ class InsilicoParams:
         "the success judge counts the simulator's crossings at this rate (each count costs ~0.7 ms; "
         "10 Hz: TCT resolution 0.1 s, the camera's), and at the end", gt=0,
     )
-    carry_margin_m: float = P(0.05, "m", "ours", "the strand is carried this far past the under-strand", ge=0)
-    carry_max_m: float = P(0.3, "m", "ours", "longest carry of one move", gt=0)
     participant_spread: float = P(
         0.3, "-", "ours", "between-participant spread: sigma of the log-normal factor on each group mean",
         ge=0,
