@@ -1,11 +1,16 @@
 """Logged trials: ROS 1 / ROS 2 bag and MCAP readers, topic map, Foxglove MCAP writer.
 
+Format adapters only: this package imports the base layer (types, parameter
+sections, errors, files) and nothing of perception, assistance or replay
+(docs/architecture.md); the replay itself is :mod:`assistdlo.replay`.
+
 Modules
 -------
 readers
     :func:`~assistdlo.io.readers.open_log` picks a reader by the file's magic
     bytes: ROS 1 ``.bag`` and ROS 2 bag folders (sqlite3 or mcap storage) via
-    ``rosbags``' AnyReader, plain ``.mcap`` (ros1, ros2 or protobuf profile)
+    ``rosbags``' public ``Reader`` classes and a cached ``Typestore``, plain
+    ``.mcap`` (ros1, ros2 or protobuf profile)
     via ``mcap`` and its decoders; :func:`~assistdlo.io.readers.merge_messages`
     merges logs on ``(log time, bag index, sequence)``.
 writers
@@ -17,13 +22,13 @@ decode, tf, trial
     Messages -> AssistDLO types (REP 118 image encodings, CameraInfo ``K``/``k``),
     the TF buffer (Slerp + lerp, chains, :class:`~assistdlo.errors.MissingTransformError`),
     and :class:`~assistdlo.io.trial.TrialLog`, a trial as typed events in log order.
-replay, summary, foxglove_out
-    :func:`~assistdlo.replay.run.replay_trial`: one trial through
-    :class:`~assistdlo.loop.AssistLoop`, to a Foxglove MCAP, a JSON
-    summary and a timing JSON.
-batch
-    :func:`~assistdlo.replay.batch.replay_batch`: many trials on a process pool or
-    a Dask cluster, resumable, with ``index.csv``.
+foxglove_out
+    :class:`~assistdlo.io.foxglove_out.ReplayMcapWriter`, the Foxglove MCAP that
+    :func:`~assistdlo.replay.run.replay_trial` writes (with its JSON summary and
+    timing JSON; :func:`~assistdlo.replay.batch.replay_batch` runs many trials).
+audit, procs
+    Stream and stamp audits of a log; worker-process helpers (parent-death signal,
+    folder locks, stale temporaries).
 synthetic
     A tiny seeded log with every message kind, for tests.
 
