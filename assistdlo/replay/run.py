@@ -1,6 +1,7 @@
 """Replay one logged trial through perception and assistance, deterministically.
 
-Messages are fed in log-time order (:class:`~assistdlo.io.trial.TrialLog`):
+Messages are fed in log-time order (:class:`~assistdlo.io.trial.TrialLog`) to
+:class:`~assistdlo.replay.session.ReplaySession`, one handler per event kind:
 
 * each wrist-camera frame goes through perception. If the log has
   ``/assistdlo/perception_done`` (recorded online), the result is applied at
