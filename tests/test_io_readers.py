@@ -174,3 +174,26 @@ def _same(g, w) -> bool:
     if isinstance(g, list | tuple):
         return len(g) == len(w) and all(_same(x, y) for x, y in zip(g, w, strict=True))
     return g == w
+
+
+def test_a_prepass_replaces_the_first_pass(log):
+    """Given the first pass's findings (as the perception cache keeps them), a TrialLog reads no
+    first pass and yields the same events and message count; TF loads when a frame needs it."""
+    import json
+
+    from assistdlo.io.trial import Prepass
+
+    params = load_params()
+    with TrialLog(log.path, params) as full:
+        found = full.prepass()
+        want = [(e.kind, e.source, e.t, e.stamp) for e in full.events()]
+        want_n, want_T = full.messages_read, full.tf.lookup("world", "base", 100.2)
+    assert found.messages > 0
+    back = Prepass.from_json(json.loads(json.dumps(found.to_json())))
+    assert back == found
+    with TrialLog(log.path, params, prepass=back) as fast:
+        assert fast.messages_read == found.messages and fast._tf is None  # nothing read yet
+        assert (fast.modes, fast.meta) == (list(found.modes), found.meta)
+        got = [(e.kind, e.source, e.t, e.stamp) for e in fast.events()]
+        np.testing.assert_array_equal(fast.tf.lookup("world", "base", 100.2), want_T)
+        assert (got, fast.messages_read) == (want, want_n)
