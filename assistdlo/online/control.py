@@ -131,6 +131,7 @@ class ControlSession:
         """A live change or note, recorded 1 ns before tick ``t`` (replay applies it first)."""
         if self.recorder is not None:
             self.recorder.event(t - 1e-9, text)
+        self.stats.notes.append((t, text))
 
     def on_mode(self, t: float, mode: str) -> None:
         """Switch the assistance to ``mode`` at tick ``t`` (recorded when it changes)."""

@@ -225,7 +225,6 @@ class Runner:
             notes.append(event_text(name, value))
         for text in notes:
             self.session.on_note(t, text)  # before the tick's human samples: replay applies it first
-        self.stats.notes.extend((t, n) for n in notes)
 
     def stop(self, reason: str = "stop()") -> None:
         """End the loop after the current tick (thread- and signal-safe)."""
@@ -251,9 +250,7 @@ class Runner:
             session.on_frame(t, f)
         for obs, _t_ready in self.perception.finished(t):
             session.on_perception(t, obs)
-        states = {}
-        for arm in ARMS:
-            states[arm] = robot.robot_state(arm)
+        states = {arm: robot.robot_state(arm) for arm in ARMS}
         inputs = session.on_states(t, states)
         out, rope, rope_stale = session.on_control(t, inputs, states)
         robot.send(out)
