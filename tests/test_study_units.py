@@ -106,8 +106,10 @@ def test_skills_are_seeded_and_groups_differ():
 
 def test_mode_families_come_from_the_modes_and_apply_the_frozen_factors():
     p = load_params(overrides={"insilico": {"visual_depth_factor": 0.5, "visual_grasp_error_factor": 0.25}})
-    assert mode_family("pt", p) == "own"
-    assert {mode_family(m, p) for m in ("va", "sa-lb", "sa-cbf")} == {"visual"}
+    from assistdlo.assist.modes import make_mode
+
+    assert mode_family(make_mode("pt", "left", p)) == "own"
+    assert {mode_family(make_mode(m, "left", p)) for m in ("va", "sa-lb", "sa-cbf", "adaptive")} == {"visual"}
     s = draw_skill("naive", p.insilico, np.random.default_rng(0))
     v = skill_in_mode(s, "visual", p.insilico)
     assert v.depth_error_m == pytest.approx(0.5 * s.depth_error_m)

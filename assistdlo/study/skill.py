@@ -25,8 +25,8 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
+from assistdlo.assist.modes import Mode
 from assistdlo.errors import InputError, format_choices
-from assistdlo.params import Params
 from assistdlo.study.params import InsilicoParams
 
 __all__ = ["GROUPS", "SKILLS", "Skill", "draw_skill", "mode_family", "skill_in_mode"]
@@ -60,14 +60,10 @@ def draw_skill(group: str, ins: InsilicoParams, rng: np.random.Generator) -> Ski
     return Skill(**vals)
 
 
-def mode_family(mode: str, params: Params) -> str:
-    """``'visual'`` when mode ``mode`` shows the fine rope cloud, else ``'own'``.
-
-    Takes the whole ``Params``: it builds the mode (:func:`~assistdlo.assist.modes.make_mode`) and asks it.
-    """
-    from assistdlo.assist.modes import make_mode
-
-    return "visual" if make_mode(mode, "left", params).displays_fine_cloud else "own"
+def mode_family(mode: Mode) -> str:
+    """``'visual'`` when ``mode`` (a mode object, :func:`~assistdlo.assist.modes.make_mode`) shows the
+    fine rope cloud, else ``'own'``: the family is read from the mode, never from its name."""
+    return "visual" if mode.displays_fine_cloud else "own"
 
 
 def skill_in_mode(skill: Skill, family: str, ins: InsilicoParams) -> Skill:

@@ -102,6 +102,7 @@ class TrialResult:
 
 def _build(spec: dict, params: Params) -> tuple[Any, Any, Any]:
     """Simulator with the start layout, the operator and the frame source of one trial."""
+    from assistdlo.assist.modes import make_mode
     from assistdlo.online.sim import MujocoSim
     from assistdlo.study.layout import layout_points
     from assistdlo.study.operator import UntangleOperator
@@ -120,7 +121,7 @@ def _build(spec: dict, params: Params) -> tuple[Any, Any, Any]:
     pts[:, 2] += sp.table_height_m
     sim.set_layout(pts)
     sim.settle(1.0)
-    skill = skill_in_mode(Skill(**spec["skill"]), mode_family(spec["mode"], params), ins)
+    skill = skill_in_mode(Skill(**spec["skill"]), mode_family(make_mode(spec["mode"], "left", params)), ins)
     r = sim.rope_radius_m()
     op = UntangleOperator.from_params(params, skill, lambda: (sim.rope_polyline(), r),
                           {a: sim.ee_pose(a).position for a in ("left", "right")}, seed=int(spec["operator_seed"]))
