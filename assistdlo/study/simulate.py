@@ -5,7 +5,9 @@
 * ``out/manifest.csv``: one row per trial (the columns ``assistdlo replay
   --manifest`` reads: ``log, participant, expertise, rope, mode, trial, order``,
   then the simulator's own columns: ``perception``, seeds, ``crossings_start/end``,
-  ``success_sim``, ``tct_sim_s``, disturbance, ``wall_s``, ``status``, ``error``,
+  ``success_sim``, ``tct_sim_s``, disturbance, ``dropped`` (the rope fell off the
+  table: a failure), ``sim_s``, ``wall_s`` and ``cpu_s`` (the worker's CPU time for
+  the trial: on a shared machine wall time says little), ``status``, ``error``,
   ``spec_digest``), rewritten atomically after every trial;
 * ``out/design.toml``: the design file the runs came from.
 
