@@ -14,7 +14,10 @@ fingers close on the rope's radius (or fully when nothing was caught).
 
 For the in-silico study (:mod:`assistdlo.study`): ``finger_contact`` lets the
 open fingers push the rope (a holding gripper's fingers stop colliding, the
-weld holds the rope); :meth:`MujocoSim.set_layout` lays the rope along any
+weld holds the rope) and stops the TCP a rope diameter above the table (a real
+gripper stops on what it touches; a mocap gripper driven into the table would
+squash the rope through it); ``grasp_on_axis`` grasps a capsule anywhere along
+its axis; :meth:`MujocoSim.set_layout` lays the rope along any
 polyline, and ``memory_tau_s`` gives it plastic memory: the rest angles of its
 joints creep towards the current ones with that time constant, so a rope laid
 in a loop, or carried somewhere and released, stays where it was put instead
