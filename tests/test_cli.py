@@ -53,7 +53,7 @@ def test_broken_pipe_is_quiet():
 
 def test_online_records_every_session_unless_told_not_to(tmp_path, monkeypatch, capsys):
     """`assistdlo online` without --record still records (nothing is lost), into
-    online.session_dir; --no-record records nothing."""
+    recording.session_dir; --no-record records nothing."""
     from assistdlo.io.readers import open_log
 
     monkeypatch.chdir(tmp_path)

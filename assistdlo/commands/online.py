@@ -79,7 +79,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "with --ros), Foxglove client publishing (serves the live view too), or this "
                         "terminal's keys")
     i.add_argument("--cmd-vel-topic", metavar="TOPIC", default=None,
-                   help="Twist topic of --input foxglove (default online.teleop_cmd_vel_topic, /cmd_vel)")
+                   help="Twist topic of --input foxglove (default teleop.cmd_vel_topic, /cmd_vel)")
     i.add_argument("--speed-scale", type=float, default=None, metavar="K",
                    help="hand velocity = K x Twist linear (default teleop.speed_scale, 1.0)")
     i.add_argument("--allow-remote-control", action="store_true",
