@@ -178,13 +178,14 @@ def test_the_checker_catches_an_upward_import(tmp_path: Path, source: str, expec
 # The top-level wiring that may take the whole aggregate (docs/architecture.md, "Each component
 # takes its own numbers"): entry points, the loop, and the set-up of replay, online and study
 # sessions (the online runner drives the loop and applies live changes to the aggregate; the sample
-# recorder is the `sim record` session). Everywhere else only `from_params` class methods, the
-# wiring helpers beside each component, take it.
+# recorder is the `sim record` session; a study design builds the Params of its trials).
+# Everywhere else only `from_params` class methods, the wiring helpers beside each component,
+# take it.
 WIRING = {
     "assistdlo/params.py", "assistdlo/cli.py", "assistdlo/loop.py",
     "assistdlo/replay/run.py", "assistdlo/replay/batch.py",
     "assistdlo/online/session.py", "assistdlo/online/runner.py", "assistdlo/sim/recorder.py",
-    "assistdlo/study/trial.py", "assistdlo/study/simulate.py",
+    "assistdlo/study/trial.py", "assistdlo/study/simulate.py", "assistdlo/study/design.py",
     "assistdlo/analysis/cli.py",
 }
 

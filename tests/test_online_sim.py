@@ -201,7 +201,7 @@ def test_scripted_operator_is_seeded_at_90_hz_and_profiles_differ(params):
     runs = {}
     for name, seed in (("expert", 1), ("expert", 1), ("naive", 1)):
         op = ScriptedOperator("left", start, g, np.array([0, 1.0, 0]), np.array([-1.0, 0, 0]),
-                              params, profile(name, params), seed=seed)
+                              params.online, params.control.vr_rate_hz, profile(name, params.online), seed=seed)
         samples = [op.sample(None) for _ in range(900)]
         runs.setdefault(name, []).append(samples)
     a, b = runs["expert"]
@@ -221,7 +221,7 @@ def test_bad_arguments_raise_input_errors(params):
     from assistdlo.errors import InputError
 
     with pytest.raises(InputError, match="operator profile must be"):
-        profile("pro", params)
+        profile("pro", params.online)
     with pytest.raises(InputError, match="shape must be"):
         MujocoSim(params, shape="knot", render=False)
     with pytest.raises(InputError, match="mode must be"):

@@ -31,7 +31,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from assistdlo.errors import InputError, format_choices
-from assistdlo.params import Params
+from assistdlo.online.params import OnlineParams
 from assistdlo.types import Pose
 
 __all__ = ["PROFILES", "HumanSample", "OperatorProfile", "ScriptedOperator", "Tremor", "min_jerk", "profile"]
@@ -49,9 +49,8 @@ class OperatorProfile:
     depth_error_m: float    # added to the aimed grasp height, metres (negative: too deep)
 
 
-def profile(name: str, params: Params) -> OperatorProfile:
-    """The ``expert`` or ``naive`` profile from ``params.online``."""
-    on = params.online
+def profile(name: str, on: OnlineParams) -> OperatorProfile:
+    """The ``expert`` or ``naive`` profile from the ``[online]`` ``operator_*`` fields."""
     if name == "expert":
         return OperatorProfile("expert", on.operator_expert_noise_m, 0.0, 0.0)
     if name == "naive":
@@ -122,18 +121,21 @@ class ScriptedOperator:
         Rope direction at the grasp point; the fingers open across it.
     pull_dir : ndarray, shape (3,)
         Horizontal direction of the pull after lifting.
-    params : Params
+    on : OnlineParams
+        The ``operator_*`` fields (hover and lift heights, reach tolerance).
+    rate_hz : float
+        The VR stream's rate (Hz), ``control.vr_rate_hz``.
     prof : OperatorProfile
     seed : int
     """
 
     def __init__(self, arm: str, start: np.ndarray, grasp_point: np.ndarray, rope_tangent: np.ndarray,
-                 pull_dir: np.ndarray, params: Params, prof: OperatorProfile, seed: int = 0) -> None:
+                 pull_dir: np.ndarray, on: OnlineParams, rate_hz: float, prof: OperatorProfile,
+                 seed: int = 0) -> None:
         self.arm = arm
-        self.params = params
         self.profile = prof
-        on = params.online
-        self.rate_hz = params.control.vr_rate_hz
+        self.reach_tol_m = float(on.operator_reach_tol_m)
+        self.rate_hz = float(rate_hz)
         self._rng = np.random.default_rng(seed)
         self._tremor_process = Tremor(prof.noise_m, self.rate_hz, self._rng)
         self._k = 0
@@ -186,9 +188,9 @@ class ScriptedOperator:
         # settle: wait for the robot to reach the rope (or time out), then hesitate
         if self._settle_until is None:
             near = robot is not None and (
-                np.linalg.norm(robot.position - self._low) < self.params.online.operator_reach_tol_m
+                np.linalg.norm(robot.position - self._low) < self.reach_tol_m
                 or np.linalg.norm(robot.position - self.grasp_point)
-                < self.params.online.operator_reach_tol_m)
+                < self.reach_tol_m)
             if near or t >= t0 + self._settle_timeout:
                 self._settle_until = t + self.profile.hesitation_s * (self._jitter() if
                                                                      self.profile.hesitation_s else 0)

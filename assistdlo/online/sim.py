@@ -27,6 +27,7 @@ of springing back straight (a rope that was coiled keeps its set).
 from __future__ import annotations
 
 import os
+from typing import Protocol
 
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
@@ -34,10 +35,12 @@ os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from assistdlo.assist.params import Workspace
 from assistdlo.errors import BackendUnavailable, InputError, format_choices
 from assistdlo.online.mjcf import SceneSpec, build_mjcf
+from assistdlo.online.params import OnlineParams
 from assistdlo.online.render import CameraRenderer
-from assistdlo.params import Params
+from assistdlo.sim.params import SimParams
 from assistdlo.types import ARMS, CameraFrame, Pose
 
 try:
@@ -54,12 +57,26 @@ CAMERA_NAMES = {"left": "left_wrist", "right": "right_wrist", "main": "main"}
 SHAPES = ("straight", "s_curve")
 
 
+class SimConfig(Protocol):
+    """The sections the simulator reads (:class:`~assistdlo.params.Params` is one)."""
+
+    @property
+    def online(self) -> OnlineParams: ...  # the rope, grippers, cameras (``sim_*``)
+
+    @property
+    def workspace(self) -> Workspace: ...  # the table
+
+    @property
+    def sim(self) -> SimParams: ...  # the depth quantisation of rendered frames
+
+
 class MujocoSim:
     """The simulated workcell.
 
     Parameters
     ----------
-    params : Params
+    params : SimConfig
+        The ``[online]``, ``[workspace]`` and ``[sim]`` sections.
     rope : str
         Rope name in ``data/ropes.toml``.
     shape : {'straight', 's_curve'}
@@ -77,7 +94,7 @@ class MujocoSim:
         centre (the default, which misses between centres on long capsules).
     """
 
-    def __init__(self, params: Params, rope: str = "Blue", shape: str = "s_curve",
+    def __init__(self, params: SimConfig, rope: str = "Blue", shape: str = "s_curve",
                  render: bool = True, *, finger_contact: bool = False,
                  memory_tau_s: float | None = None, grasp_on_axis: bool = False) -> None:
         if mujoco is None:  # pragma: no cover

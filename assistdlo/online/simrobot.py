@@ -27,15 +27,16 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from typing import Protocol
 
 import numpy as np
 
+from assistdlo.assist.params import ControlParams
 from assistdlo.errors import InputError
 from assistdlo.online.interface import HumanInput, RobotInterface, RobotState
 from assistdlo.online.operator import ScriptedOperator, profile
 from assistdlo.online.render import RenderProcess, quantise_frame
-from assistdlo.online.sim import CAMERA_NAMES, MujocoSim
-from assistdlo.params import Params
+from assistdlo.online.sim import CAMERA_NAMES, MujocoSim, SimConfig
 from assistdlo.types import ARMS, ArmCommand, CameraFrame
 
 __all__ = ["SimRobot", "quantise_frame"]
@@ -44,12 +45,20 @@ __all__ = ["SimRobot", "quantise_frame"]
 _MAX_PENDING_RENDERS = 2
 
 
+class SimRobotConfig(SimConfig, Protocol):
+    """The sections the simulated robot reads: the simulator's and ``[control]`` (the VR rate)."""
+
+    @property
+    def control(self) -> ControlParams: ...
+
+
 class SimRobot(RobotInterface):
     """Simulated bimanual robot with a scripted VR operator.
 
     Parameters
     ----------
-    params : Params
+    params : SimRobotConfig
+        The ``[online]``, ``[workspace]``, ``[sim]`` and ``[control]`` sections.
     rope : str
     operator : {'expert', 'naive'}
     seed : int
@@ -71,7 +80,7 @@ class SimRobot(RobotInterface):
 
     name = "sim"
 
-    def __init__(self, params: Params, rope: str = "Blue", operator: str = "expert", seed: int = 0,
+    def __init__(self, params: SimRobotConfig, rope: str = "Blue", operator: str = "expert", seed: int = 0,
                  realtime: bool = False, shape: str = "s_curve",
                  cameras: tuple[str, ...] = ("left", "right", "main"), *, sim: MujocoSim | None = None,
                  operators: dict | None = None, frame_source: Callable | None = None) -> None:
@@ -94,7 +103,7 @@ class SimRobot(RobotInterface):
         centres = self.sim.rope_centres()
         self.operators: dict = dict(operators or {})
         rng = np.random.default_rng(seed)
-        prof = profile(operator, params) if not self.operators else None
+        prof = profile(operator, params.online) if not self.operators else None
         for arm in ARMS if not self.operators else ():
             start = self.sim.ee_pose(arm).position
             i = int(np.argmin(np.linalg.norm(centres[:, :2] - start[:2], axis=1)))
@@ -102,7 +111,7 @@ class SimRobot(RobotInterface):
             tangent = centres[i + 1] - centres[i - 1]
             pull = np.array([-1.0, 0.0, 0.0])  # both hands lift and pull towards the operator
             self.operators[arm] = ScriptedOperator(
-                arm, start, centres[i], tangent, pull, params, prof,
+                arm, start, centres[i], tangent, pull, params.online, params.control.vr_rate_hz, prof,
                 seed=int(rng.integers(2**31)))
         self.grasp_segment = {
             arm: int(np.argmin(np.linalg.norm(centres - op.grasp_point, axis=1)))
