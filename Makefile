@@ -24,7 +24,7 @@ LOCK_FLAGS := --extra test --universal --python-version 3.10 --generate-hashes \
 export MUJOCO_GL ?= osmesa
 export PYOPENGL_PLATFORM ?= osmesa
 
-.PHONY: demo test test-latest lint bench sysdeps sysdeps-auto lock lock-upgrade clean install insilico
+.PHONY: demo test test-latest lint bench sysdeps sysdeps-auto lock lock-upgrade clean install insilico insilico-sensitivity
 
 install: $(STAMP)
 
@@ -74,7 +74,15 @@ insilico: $(STAMP)
 	mkdir -p docs/insilico
 	cp $(INSILICO_OUT)/report/report.md $(INSILICO_OUT)/report/trials.csv $(INSILICO_OUT)/report/tables.csv \
 	   $(INSILICO_OUT)/report/directions.csv $(INSILICO_OUT)/report/disturbance.csv \
-	   $(INSILICO_OUT)/report/fig_*.png docs/insilico/
+	   $(INSILICO_OUT)/report/adaptive_vs_fixed.csv $(INSILICO_OUT)/report/fig_*.png docs/insilico/
+
+# Each frozen per-mode assumption halved and doubled (docs/insilico/sensitivity.*).
+INSILICO_SENSITIVITY ?= data/insilico/sensitivity.toml
+insilico-sensitivity: $(STAMP)
+	MUJOCO_GL=osmesa PYOPENGL_PLATFORM=osmesa $(PY) -m assistdlo.study.sensitivity --design $(INSILICO_SENSITIVITY) \
+	   --out $(INSILICO_OUT)/sensitivity --workers 2
+	mkdir -p docs/insilico
+	cp $(INSILICO_OUT)/sensitivity/sensitivity.csv $(INSILICO_OUT)/sensitivity/sensitivity.md docs/insilico/
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check assistdlo tests benchmarks scripts
