@@ -92,6 +92,6 @@ def test_prompts_off_their_mask_are_an_error():
     assert check_mask(mask, np.array([[30.0, 60.0], [100.0, 10.0]]), P.perception) == ["1 of 2 prompt(s) outside the mask"]
     with pytest.raises(InputError, match=r"none of the 2 --point pixels lies on the rope mask .*"
                        r"2 of 2 prompt\(s\) outside the mask\): put the points on the rope"):
-        check_mask(mask, np.array([[5.0, 5.0], [150.0, 100.0]]), P)
+        check_mask(mask, np.array([[5.0, 5.0], [150.0, 100.0]]), P.perception)
     with pytest.raises(InputError, match=r"none of the 1 --point pixels .*\(0 pixels; empty mask"):
-        check_mask(np.zeros((50, 50), bool), np.array([[5.0, 5.0]]), P)
+        check_mask(np.zeros((50, 50), bool), np.array([[5.0, 5.0]]), P.perception)
