@@ -132,6 +132,12 @@ def test_cli_batch_exit_code(trials, tmp_path, capsys):
     assert main(["replay", *ok, "--out", str(tmp_path), "--mode", "pt"]) == 0
 
 
+def _default_sigint() -> None:
+    """SIGINT as a terminal's Ctrl-C finds it: a test runner started in the background (``&``)
+    inherits SIGINT *ignored*, and Python then installs no KeyboardInterrupt handler."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start_batch_until_first_trial(tmp_path: Path, n: int, workers: int, *args: str
                                   ) -> tuple[subprocess.Popen, Path]:
     """``assistdlo replay`` of ``n`` synthetic 1.5 s trials in a new session, once a first trial is done."""
@@ -143,7 +149,8 @@ def start_batch_until_first_trial(tmp_path: Path, n: int, workers: int, *args: s
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.Popen([sys.executable, "-m", "assistdlo.cli", "replay", str(src), "--out", str(out),
                              "--workers", str(workers), *args], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
+                            preexec_fn=_default_sigint)
     deadline = time.time() + 120
     while time.time() < deadline and not list(out.glob("*.summary.json")):
         time.sleep(0.02)
