@@ -12,20 +12,15 @@ from hypothesis import strategies as st
 from assistdlo.assist.bimanual import BimanualAssist
 from assistdlo.assist.intent import FixedTarget
 from assistdlo.assist.modes import ALL_MODES, MODE_CLASSES, MODES, make_mode, mode_class
-from assistdlo.assist.qp import QP, ExactSolver
 from assistdlo.assist.rotations import quat_slerp, yaw_quaternion
 from assistdlo.errors import InputError
 from assistdlo.params import load_params
 from assistdlo.types import ArmInput, Pose, RopeState
+from tests.test_assist_qp import solve_exact
 
 PARAMS = load_params()
 DT = 1.0 / PARAMS.control.control_rate_hz
 V_MAX = PARAMS.sa_cbf.v_max_m_per_s
-
-
-def solve_exact(a, b, v_des, v_max):
-    """The exact QP solution ``v`` (ndarray (3,)) of ``min |v - v_des|`` s.t. ``a.v >= b``, ``|v|_inf <= v_max``."""
-    return np.array(ExactSolver(PARAMS.sa_cbf.infeasible_rel_tol).solve(QP(a, b, v_des, v_max)).v)
 
 
 def _rope(t: float = 0.0) -> RopeState:
@@ -98,7 +93,7 @@ def test_sa_cbf_hand_computed_step_with_breakaway():
     barrier = mode.last_barrier
     h, grad = barrier.evaluate(x_r)
     kappa = 100.0 * h + 20.0 * h**3
-    v = solve_exact(grad, -kappa, v_des, V_MAX)
+    v, _, _ = solve_exact(grad, -kappa, v_des, V_MAX)
     np.testing.assert_allclose(c1.pose.position, x_r + v * DT, atol=1e-15)
     assert c1.diagnostics["breakaway"] == 1.0
     # moving towards the target: no breakaway, v_des = v_h + v_target
@@ -310,7 +305,7 @@ def test_x_r_source_robot_integrates_from_the_measured_pose():
     assert float(np.max(np.abs(cmd.pose.position - robot))) <= V_MAX * DT + 1e-15
     h, grad = mode.last_barrier.evaluate(robot)
     v_des = (np.array([0.5, 0.0, 0.006]) - robot) / DT  # the human is still: v_h = 0
-    v = solve_exact(grad, -(100.0 * h + 20.0 * h**3), v_des, V_MAX)
+    v, _, _ = solve_exact(grad, -(100.0 * h + 20.0 * h**3), v_des, V_MAX)
     np.testing.assert_allclose(cmd.pose.position, robot + v * DT, atol=1e-15)
 
 

@@ -17,10 +17,11 @@ from __future__ import annotations
 from importlib import import_module
 from typing import Any
 
-__all__ = ["ALL_MODES", "MODES", "BimanualAssist", "Mode", "make_mode"]
-
+#: name -> the module that defines it (loaded on first access)
 _LAZY = {"BimanualAssist": "assistdlo.assist.bimanual", "ALL_MODES": "assistdlo.assist.modes",
          "MODES": "assistdlo.assist.modes", "Mode": "assistdlo.assist.modes", "make_mode": "assistdlo.assist.modes"}
+
+__all__ = sorted(_LAZY)
 
 
 def __getattr__(name: str) -> Any:
