@@ -130,6 +130,9 @@ class MujocoSim:
         self._finger_contype = {arm: int(m.geom_contype[self._fingers[arm][0]]) for arm in ARMS}
         self._ball_adr = np.array([m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"rope_j{i}")]
                                    for i in range(1, spec.n_segments)], dtype=int)
+        self._ball_qidx = self._ball_adr[:, None] + np.arange(4)  # (n-1, 4) qpos indices of the quaternions
+        self._body_ids = np.array([self._body[i] for i in range(spec.n_segments)])  # (n,)
+        self._tip_local = np.array([0.0, spec.segment_m, 0.0])  # far tip in the last segment's frame
         self._restore_fingers: set[str] = set()
         self._closed = dict.fromkeys(ARMS, False)
         self._grasped: dict[str, int | None] = dict.fromkeys(ARMS, None)
@@ -202,7 +205,7 @@ class MujocoSim:
 
     def _creep(self, a: float) -> None:
         """Move the ball joints' rest quaternions a fraction ``a`` towards the current ones."""
-        idx = self._ball_adr[:, None] + np.arange(4)  # (n-1, 4)
+        idx = self._ball_qidx  # (n-1, 4)
         rest = self.model.qpos_spring[idx]
         cur = self.data.qpos[idx]
         cur = np.where((np.sum(rest * cur, axis=1) < 0)[:, None], -cur, cur)  # same hemisphere
@@ -243,11 +246,11 @@ class MujocoSim:
 
     def rope_polyline(self) -> np.ndarray:
         """Ground-truth joint positions and the far tip (n_segments + 1, 3), world metres."""
-        n = self.spec.n_segments
-        bodies = [self._body[i] for i in range(n)]
-        pts = self.data.xpos[bodies]
-        tip = pts[-1] + self.data.xmat[bodies[-1]].reshape(3, 3) @ np.array([0.0, self.spec.segment_m, 0.0])
-        return np.vstack([pts, tip])
+        ids = self._body_ids
+        out = np.empty((len(ids) + 1, 3))
+        out[:-1] = self.data.xpos[ids]
+        out[-1] = out[-2] + self.data.xmat[ids[-1]].reshape(3, 3) @ self._tip_local
+        return out
 
     # ------------------------------------------------------------------ robot
     def set_command(self, arm: str, pose: Pose, gripper_closed: bool) -> None:
