@@ -137,3 +137,63 @@ def test_checked_pose_equals_the_validating_constructor(x, q):
     assert fast.position.tolist() == ref.position.tolist()
     assert fast.quaternion.tolist() == ref.quaternion.tolist()
     assert not fast.position.flags.writeable and not fast.quaternion.flags.writeable
+
+
+def _tree_tangent(pts: np.ndarray, i: int, k: int) -> np.ndarray:
+    """The PCA tangent as it was computed with the k-d tree (the reference)."""
+    _, nn = cKDTree(pts).query(pts[i], k=k)
+    local = pts[nn]
+    return np.linalg.eigh((local - local.sum(axis=0) / k).T @ (local - local.sum(axis=0) / k))[1][:, -1]
+
+
+def _dyadic_rope(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Points on a 1/64 m grid with duplicates: exact ties of distances everywhere (the tree's fallback)."""
+    pts = rng.integers(0, 20, size=(n, 3)) / 64.0
+    return np.concatenate([pts, pts[: n // 4]])
+
+
+@pytest.mark.parametrize("ties", [False, True])
+def test_brute_force_knn_and_ball_are_the_trees_rows(ties):
+    rng = np.random.default_rng(11)
+    on_sphere = 0
+    for _ in range(40):
+        pts = _dyadic_rope(rng, 60) if ties else rng.uniform([0.2, -0.4, 0.0], [0.7, 0.4, 0.02], size=(120, 3))
+        index, tree = RopeIndex(pts), cKDTree(pts)
+        for i in rng.integers(0, len(pts), 10).tolist():
+            for k in (2, 8, len(pts)):
+                rows = index.knn(i, k)
+                _, ref = tree.query(pts[i], k=k)
+                np.testing.assert_array_equal(rows, ref)
+            np.testing.assert_array_equal(index.tangent(i, 8), _tree_tangent(pts, i, 8))
+            centre = pts[i] + (0.0 if ties else rng.normal(0.0, 0.01, 3))
+            for r in (0.05, 3 / 64):  # 3/64: grid points can lie exactly on the sphere
+                got, want = index.ball(centre, r), tree.query_ball_point(centre, r)
+                assert sorted(got) == sorted(want)
+                d2 = ((pts - centre) ** 2).sum(axis=1)
+                if (d2 == r * r).any():
+                    assert got == want  # a point on the sphere: the tree answers, in its own order
+                    on_sphere += 1
+        assert ties or "tree" not in index.__dict__  # random points: the brute forces never built it
+    assert on_sphere > 0 if ties else on_sphere == 0
+
+
+def test_intent_breaks_l1_ties_in_the_trees_order():
+    """Two ball points at the same L1 distance from the human: the first in the tree's order wins (as before)."""
+    from assistdlo.assist.intent import IntentEstimator
+
+    intent_params = PARAMS.intent
+    x = 0.25 + np.arange(40) / 64.0 / 4  # 1/256 m apart: every distance below is exact in binary
+    pts = np.column_stack([x, np.zeros_like(x), np.full_like(x, 1 / 128)])
+    rng = np.random.default_rng(2)
+    pts = pts[rng.permutation(len(pts))]  # rows not in the tree's order
+    for k in range(5, 35):
+        a = int(np.flatnonzero(pts[:, 0] == x[k])[0])  # the row of the k-th point along the rope
+        est = IntentEstimator(intent_params)
+        index = RopeIndex(pts)
+        first = est.select(pts, pts[a], pts[a], index=index)
+        human = (pts[a] + np.array([1 / 512, 0.0, 0.0]))  # halfway between two neighbours: an L1 tie
+        got = est.select(pts, human, pts[a], index=index)
+        members = cKDTree(pts).query_ball_point(first.position, intent_params.r_step_m)
+        l1 = [float(np.abs(pts[m] - human).sum()) for m in members]
+        assert l1.count(min(l1)) == 2  # the tie is real
+        assert got.index == members[int(np.argmin(l1))] and got.locked

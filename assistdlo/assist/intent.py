@@ -8,8 +8,9 @@ Algorithm 1 of the paper, per arm:
    query on a few hundred points);
 2. hysteresis: while the robot (within ``eps_robot``) or the human input (within
    ``eps_human``) is still near the previous target, the selection is restricted
-   to the previous target's ``r_step`` neighbourhood (``cKDTree.query_ball_point``),
-   again by L1 distance to the human; a global reselection happens only once
+   to the previous target's ``r_step`` neighbourhood (:meth:`RopeIndex.ball`, the
+   rows of ``cKDTree.query_ball_point``), again by L1 distance to the human, the
+   first in the tree's order winning a tie; a global reselection happens only once
    both have left;
 3. the tangent is the principal axis (PCA) of the target's k nearest points; the
    yaw is its direction on the table plane and the orientation is the Euler
@@ -93,8 +94,8 @@ class IntentEstimator:
         self._prev_position: np.ndarray | None = None
         self._prev_yaw: float | None = None
         self._quat_memo: tuple[float, np.ndarray] | None = None
-        # (index, row, [(member row, x, y, z), ...])
-        self._ball: tuple[RopeIndex, int, list[tuple[int, float, float, float]]] | None = None
+        # (index, row, [(member row, x, y, z), ...], in the tree's order?)
+        self._ball: tuple[RopeIndex, int, list[tuple[int, float, float, float]], bool] | None = None
         self._prev_row: tuple[RopeIndex, int] | None = None  # where the previous target came from
         self._target_memo: tuple[RopeIndex, Target, list[float]] | None = None  # reused while unchanged
         self._prev_floats: list[float] = []  # _prev_position as floats
@@ -124,23 +125,51 @@ class IntentEstimator:
         """True when the next :meth:`select` would use its ``yaw_reference`` (no previous yaw)."""
         return self._prev_yaw is None
 
-    def _neighbourhood(self, index: RopeIndex, centre: np.ndarray) -> list[tuple[int, float, float, float]]:
-        """``(row, x, y, z)`` of the points within r_step of ``centre``, in the tree's order.
+    def _neighbourhood(self, index: RopeIndex, centre: np.ndarray, tree_order: bool = False,
+                       ) -> tuple[list[tuple[int, float, float, float]], bool]:
+        """``(row, x, y, z)`` of the points within r_step of ``centre``, and whether in the tree's order.
 
-        Cached while the index and the previous target's row are unchanged; a
-        few dozen rows at most, so the L1 search over them runs in Python floats.
+        :meth:`RopeIndex.ball`'s rows (ascending, or the tree's order near the
+        sphere), or with ``tree_order`` those of ``cKDTree.query_ball_point``
+        in its order, which decides a tie of the L1 search. Cached while the
+        index and the previous target's row are unchanged; a few dozen rows at
+        most, so the L1 search over them runs in Python floats.
         """
         ball = self._ball
         row = self._prev_row
         same = row is not None and row[0] is index
-        if same and ball is not None and ball[0] is index and ball[1] == row[1]:
-            return ball[2]
-        members = index.tree.query_ball_point(centre, self.params.r_step_m)
+        if same and ball is not None and ball[0] is index and ball[1] == row[1] and (ball[3] or not tree_order):
+            return ball[2], ball[3]
+        if tree_order:
+            members, in_tree_order = index.tree.query_ball_point(centre, self.params.r_step_m), True
+        else:
+            # ascending rows (or the tree's near the sphere: a tie is then searched again, to the same row)
+            members, in_tree_order = index.ball(centre, self.params.r_step_m), False
         rows = index.points[np.asarray(members, dtype=np.intp)].tolist() if len(members) else []
         ball_rows = [(int(m), r[0], r[1], r[2]) for m, r in zip(members, rows, strict=True)]
         if same:
-            self._ball = (index, row[1], ball_rows)
-        return ball_rows
+            self._ball = (index, row[1], ball_rows, in_tree_order)
+        return ball_rows, in_tree_order
+
+    def _nearest_in_ball(self, index: RopeIndex, centre: np.ndarray, hx: float, hy: float, hz: float) -> int:
+        """Row of the r_step ball's point nearest to the human in L1 (-1 for an empty ball).
+
+        The first minimum in the tree's order wins, as ``argmin`` over
+        ``query_ball_point``'s rows: a tie found in another order is searched
+        again in the tree's.
+        """
+        rows, in_tree_order = self._neighbourhood(index, centre)
+        while True:
+            best, i, tied = math.inf, -1, False
+            for m, px, py, pz in rows:
+                l1 = abs(px - hx) + abs(py - hy) + abs(pz - hz)
+                if l1 < best:  # strict: the first minimum wins, as argmin
+                    best, i, tied = l1, m, False
+                elif l1 == best:
+                    tied = True
+            if not tied or in_tree_order:
+                return i
+            rows, in_tree_order = self._neighbourhood(index, centre, tree_order=True)
 
     def select(
         self,
@@ -189,11 +218,7 @@ class IntentEstimator:
             ) < p.eps_robot_m
             human_near = math.dist(x_h, prev_f) < p.eps_human_m
             if robot_near or human_near:
-                best = math.inf
-                for m, px, py, pz in self._neighbourhood(index, prev):
-                    l1 = abs(px - hx) + abs(py - hy) + abs(pz - hz)
-                    if l1 < best:  # strict: the first minimum wins, as argmin
-                        best, i = l1, m
+                i = self._nearest_in_ball(index, prev, hx, hy, hz)
                 locked = i >= 0
         if i < 0:
             i = index.nearest_l1(hx, hy, hz)

@@ -13,7 +13,11 @@ nearest point per arm and step: on a few hundred points a vectorised brute force
 over the coordinate columns (:meth:`RopeIndex.nearest_xy`,
 :meth:`RopeIndex.nearest_l1`) costs a few microseconds, several times less than
 a single ``cKDTree.query`` call (whose per-call overhead dominates at this size).
-Only the PCA tangents and the r_step balls (cached per target) use the trees.
+The PCA tangent's k nearest points (:meth:`RopeIndex.knn`) and the r_step balls
+(:meth:`RopeIndex.ball`) are brute forces too, so a new rope state usually
+builds no tree at all. They return exactly the tree's rows: where two squared
+distances (or one and the radius) are within ``_TIE_RTOL`` of each other, the
+order could depend on how each side rounds, and the tree answers instead.
 """
 
 from __future__ import annotations
@@ -26,6 +30,11 @@ from scipy.spatial import cKDTree
 from assistdlo.types import RopeState, as_points
 
 __all__ = ["IndexCache", "RopeIndex"]
+
+# Squared distances (or a squared distance and r^2) this close, relative, count as a tie: the
+# k-d tree then answers, so the brute forces return exactly its rows whatever the rounding of
+# each side (a distance rounds differently by an ulp or so, 1e-16 relative, at most)
+_TIE_RTOL = 1e-9
 
 
 class RopeIndex:
@@ -82,6 +91,50 @@ class RopeIndex:
         dx += dy
         return int(dx.argmin())
 
+    def _d2(self, x: float, y: float, z: float) -> np.ndarray:
+        """(N,) squared Euclidean distances of the points to ``(x, y, z)`` (a fresh array)."""
+        dx = self._px - x
+        dy = self._py - y
+        dz = self._pz - z
+        dx *= dx
+        dy *= dy
+        dz *= dz
+        dx += dy
+        dx += dz
+        return dx
+
+    def knn(self, index: int, k: int) -> np.ndarray:
+        """Rows of the ``k`` points nearest to point ``index``, nearest first (``k <= N``).
+
+        The rows ``cKDTree.query(points[index], k)`` returns, by a brute force
+        (a stable sort of the squared distances); with a near tie among the
+        ``k + 1`` smallest (a duplicate point, a symmetric neighbour) the tree
+        answers, since its order of tied points is its own.
+        """
+        x, y, z = self.points[index].tolist()
+        d2 = self._d2(x, y, z)
+        order = np.argsort(d2, kind="stable")
+        s = d2[order[:k + 1]]  # the k + 1 smallest, ascending (all N when k = N)
+        if (s[1:] - s[:-1] <= _TIE_RTOL * s[1:]).any():
+            _, nn = self.tree.query(self.points[index], k=k)
+            return nn
+        return order[:k]
+
+    def ball(self, centre: np.ndarray, r: float) -> list[int]:
+        """Rows within ``r`` (Euclidean, metres) of ``centre`` (3,): those of ``cKDTree.query_ball_point``.
+
+        In ascending row order from the brute force, or in the tree's own order
+        when a point lies within rounding of the sphere (squared distance within
+        ``_TIE_RTOL`` of ``r**2``), where the two could disagree. The order
+        matters only to ties of a later search over the rows.
+        """
+        x, y, z = centre.tolist()
+        d2 = self._d2(x, y, z)
+        r2 = r * r
+        if (np.abs(d2 - r2) <= _TIE_RTOL * r2).any():
+            return self.tree.query_ball_point(centre, r)
+        return np.flatnonzero(d2 <= r2).tolist()
+
     def nearest_l1(self, x: float, y: float, z: float) -> int:
         """Row of the point nearest to ``(x, y, z)`` in the L1 (Manhattan) metric."""
         d = np.abs(self._px - x)
@@ -106,8 +159,7 @@ class RopeIndex:
         if k < 2:
             t = np.array([1.0, 0.0, 0.0])
         else:
-            _, nn = self.tree.query(self.points[index], k=k)
-            local = self.points[nn]  # (k, 3)
+            local = self.points[self.knn(index, k)]  # (k, 3), nearest first
             centred = local - local.sum(axis=0) / k  # bit-identical to local.mean(axis=0), cheaper
             _, vecs = np.linalg.eigh(centred.T @ centred)  # ascending eigenvalues
             t = vecs[:, -1]

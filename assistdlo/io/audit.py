@@ -119,7 +119,9 @@ class StampAudit:
         by more than ``max_offset_s`` are unusable; a usable stamp earlier than
         the topic's previous one is kept and counted as ``non_monotonic``.
         """
-        c = self._counts.setdefault(topic, dict.fromkeys(_COUNTERS, 0))
+        c = self._counts.get(topic)
+        if c is None:  # (not setdefault: its default would be built for every message)
+            c = self._counts[topic] = dict.fromkeys(_COUNTERS, 0)
         c["messages"] += 1
         lo, hi = self.log_range_s if self.log_range_s is not None else (log_time_s, log_time_s)
         bad = None

@@ -86,6 +86,91 @@ def _origin():
     return _pose(Pose.identity())
 
 
+def _varint(n: int) -> bytes:
+    """``n >= 0`` as a protobuf base-128 varint."""
+    out = bytearray()
+    while n > 0x7F:
+        out.append((n & 0x7F) | 0x80)
+        n >>= 7
+    out.append(n)
+    return bytes(out)
+
+
+def _length_delimited(tag: int, payload: bytes) -> bytes:
+    """One protobuf field of wire type 2 (``tag`` is its key byte): key, varint length, payload."""
+    return bytes((tag,)) + _varint(len(payload)) + payload
+
+
+# protobuf keys (field number << 3 | wire type) of the foxglove.SceneUpdate fields written in bytes
+# here (foxglove/SceneUpdate.proto and its imports; tests/test_io_scene_bytes.py checks them
+# against the SDK's own encoding)
+_KEY_ENTITY = 0x12  # SceneUpdate.entities = 2, length-delimited
+_KEY_TRIANGLES = 0x62  # SceneEntity.triangles = 12, length-delimited
+_KEY_POINTS = 0x12  # TriangleListPrimitive.points = 2, length-delimited (one per vertex)
+_KEY_INDICES = 0x2A  # TriangleListPrimitive.indices = 5, packed fixed32
+_POINT3_KEYS = (0x09, 0x11, 0x19)  # Point3.x, .y, .z = 1, 2, 3, fixed64 (double)
+_POINT3_ROW = 2 + 3 * 9  # bytes of one vertex at most: key, length, 3 x (key + 8-byte double)
+
+
+def _point3_list(vertices: np.ndarray) -> bytes:
+    """``TriangleListPrimitive.points`` in protobuf wire format, every vertex at once.
+
+    Byte for byte what the SDK writes for ``[Point3(x=x, y=y, z=z) ...]``: each
+    vertex is one length-delimited ``Point3`` whose zero coordinates (0.0 and
+    -0.0, proto3 defaults) are left out. The SDK would build one Python
+    ``Point3`` per vertex (about 0.5 us each, 1,750 per barrier mesh).
+
+    Parameters
+    ----------
+    vertices : ndarray, shape (V, 3)
+        Metres, float64.
+    """
+    v = np.ascontiguousarray(vertices, dtype="<f8").reshape(-1, 3)
+    present = v != 0.0  # (V, 3): proto3 leaves out a field at its default
+    rows = np.zeros((len(v), _POINT3_ROW), dtype=np.uint8)
+    keep = np.zeros((len(v), _POINT3_ROW), dtype=bool)
+    rows[:, 0] = _KEY_POINTS
+    rows[:, 1] = 9 * present.sum(axis=1)  # the Point3's length (at most 27: a one-byte varint)
+    keep[:, :2] = True
+    raw = v.view(np.uint8).reshape(-1, 3, 8)  # (V, 3, 8) little-endian doubles
+    for j, key in enumerate(_POINT3_KEYS):
+        at = 2 + 9 * j
+        rows[:, at] = key
+        rows[:, at + 1:at + 9] = raw[:, j]
+        keep[:, at:at + 9] = present[:, j:j + 1]
+    return rows[keep].tobytes()  # row-major: the vertices in order, each without its zero fields
+
+
+def _barrier_entity(stamp, frame_id: str, vertices: np.ndarray, triangles: np.ndarray) -> bytes:
+    """The barrier's ``SceneEntity`` as one ``SceneUpdate.entities`` field, in protobuf bytes.
+
+    The SDK encodes every part (the entity's stamp, frame and id; the
+    primitive's pose and colour) except the vertex list (:func:`_point3_list`)
+    and the packed ``fixed32`` indices, which go from numpy straight to bytes.
+    Fields are in field-number order, as the SDK writes them.
+    """
+    fm = _fm()
+    r, g, b, a = _BARRIER_RGBA
+    indices = np.ascontiguousarray(triangles, dtype="<u4").ravel().tobytes()
+    primitive = b"".join((
+        fm.TriangleListPrimitive(pose=_origin()).encode(),  # field 1
+        _point3_list(vertices),  # field 2
+        fm.TriangleListPrimitive(color=fm.Color(r=r, g=g, b=b, a=a)).encode(),  # field 3
+        _length_delimited(_KEY_INDICES, indices) if indices else b"",  # field 5
+    ))
+    entity = fm.SceneEntity(timestamp=stamp, frame_id=frame_id, id="barrier").encode()  # fields 1-3
+    return _length_delimited(_KEY_ENTITY, entity + _length_delimited(_KEY_TRIANGLES, primitive))
+
+
+@functools.cache
+def _scene_schema():
+    """The ``foxglove.SceneUpdate`` schema, for a channel that logs encoded scenes."""
+    import foxglove
+
+    schema = _fm().SceneUpdate.get_schema()
+    return foxglove.Schema(name=schema.name, encoding=schema.encoding, data=schema.data)
+
+
 @functools.cache
 def _xyz_fields() -> list:
     """The ``x y z`` float32 fields of a rope ``PointCloud`` (made once)."""
@@ -207,7 +292,23 @@ class ReplayMcapWriter:
                                                    for name in ("command", "human"))
         return pair
 
+    def _scene_channel(self, topic: str):
+        """A ``foxglove.SceneUpdate`` channel that logs encoded scenes (protobuf bytes; made on first use).
+
+        The same schema and records as the SDK's ``SceneUpdateChannel``, so the file's bytes are too.
+        """
+        channel = self._channels.get(topic)
+        if channel is None:
+            import foxglove
+
+            channel = self._channels[topic] = foxglove.Channel(
+                topic, schema=_scene_schema(), message_encoding="protobuf", context=self._ctx)
+        return channel
+
     def _log(self, topic: str, kind: str, msg: object, t_ns: int) -> None:
+        if kind == "SceneUpdate":  # scenes are logged encoded (:meth:`scene` appends the barrier in bytes)
+            self._write(self._scene_channel(topic), msg.encode(), t_ns)
+            return
         self._write(self._channel(topic, kind), msg, t_ns)
 
     def _write(self, channel: Any, msg: object, t_ns: int) -> None:
@@ -302,15 +403,25 @@ class ReplayMcapWriter:
         clear_mesh : bool
             Remove the barrier surface.
         """
+        self._write(self._scene_channel("/assist/scene"), self.scene_bytes(t_ns, targets, mesh, clear_mesh), t_ns)
+
+    def scene_bytes(self, t_ns: int, targets: dict[str, Pose | None],
+                    mesh: tuple[np.ndarray, np.ndarray] | None = None, clear_mesh: bool = False) -> bytes:
+        """The ``foxglove.SceneUpdate`` that :meth:`scene` logs, encoded (protobuf bytes).
+
+        The SDK encodes the ghosts and deletions; the barrier entity, the last of
+        the entities, is appended in bytes as the repeated field's next element
+        (:func:`_barrier_entity`): the SDK's own encoding of the whole message,
+        byte for byte (``tests/test_io_scene_bytes.py``), without a Python object
+        per vertex.
+        """
         from foxglove.messages import (
             Color,
             CubePrimitive,
-            Point3,
             SceneEntity,
             SceneEntityDeletion,
             SceneEntityDeletionType,
             SceneUpdate,
-            TriangleListPrimitive,
             Vector3,
         )
 
@@ -330,19 +441,10 @@ class ReplayMcapWriter:
         if clear_mesh:
             deletions.append(SceneEntityDeletion(timestamp=_ts(t_ns), id="barrier",
                                                  type=SceneEntityDeletionType.MatchingId))
-        elif mesh is not None:
-            vertices, triangles = mesh
-            r, g, b, a = _BARRIER_RGBA
-            tri = TriangleListPrimitive(
-                pose=_origin(),
-                points=[Point3(x=x, y=y, z=z) for x, y, z in np.asarray(vertices, dtype=np.float64).tolist()],
-                color=Color(r=r, g=g, b=b, a=a),
-                indices=np.asarray(triangles).ravel().tolist(),
-            )
-            entities.append(SceneEntity(timestamp=_ts(t_ns), frame_id=self.world_frame,
-                                        id="barrier", triangles=[tri]))
-        self._log("/assist/scene", "SceneUpdate", SceneUpdate(deletions=deletions, entities=entities),
-                  t_ns)
+        data = SceneUpdate(deletions=deletions, entities=entities).encode()
+        if mesh is not None and not clear_mesh:
+            data += _barrier_entity(_ts(t_ns), self.world_frame, *mesh)
+        return data
 
     def compressed_image(self, t_ns: int, topic: str, frame_id: str, data: bytes, fmt: str = "jpeg") -> None:
         """An encoded image (``data`` in ``fmt``: ``jpeg``, ``png``) as ``foxglove.CompressedImage``."""
@@ -359,8 +461,8 @@ class ReplayMcapWriter:
         out = []
         for parent, child, T in transforms:
             p = T if isinstance(T, Pose) else Pose.from_matrix(T)
-            x, y, z = (float(v) for v in p.position)
-            qx, qy, qz, qw = (float(v) for v in p.quaternion)
+            x, y, z = p.position.tolist()  # Python floats, as float(v) per element
+            qx, qy, qz, qw = p.quaternion.tolist()
             out.append(FrameTransform(timestamp=_ts(t_ns), parent_frame_id=parent, child_frame_id=child,
                                       translation=Vector3(x=x, y=y, z=z),
                                       rotation=Quaternion(x=qx, y=qy, z=qz, w=qw)))

@@ -175,8 +175,8 @@ class BarrierAudit:
             self._last_valid[cmd.arm] = barrier
         last = self._last_valid.get(cmd.arm)
         x = cmd.pose.position
-        h_step = None if barrier is None else float(barrier.compute_barrier(x))
-        h_last = h_step if last is barrier else None if last is None else float(last.compute_barrier(x))
+        h_step = None if barrier is None else _h(barrier, x)
+        h_last = h_step if last is barrier else None if last is None else _h(last, x)
         check = CommandCheck(
             t, cmd.arm, "" if mode is None else str(mode.name), cause_of(cmd.flags, cmd.engaged, barrier is not None),
             h_step, h_last)
@@ -187,6 +187,13 @@ class BarrierAudit:
         """:func:`summarise` of the checks so far (tolerance: :func:`invariance_tolerance`)."""
         tol = invariance_tolerance(self.sa_cbf, self.control_rate_hz) if tolerance_m is None else tolerance_m
         return summarise(self.checks, tol, self.engaged_gap_max_s)
+
+
+def _h(barrier: Barrier, x: np.ndarray) -> float:
+    """``h(x)`` as a float; a height-field barrier evaluates Python floats (the same value, no numpy scalars)."""
+    if isinstance(barrier, HeightFieldBarrier):
+        return float(barrier.evaluate(x.tolist())[0])
+    return float(barrier.compute_barrier(x))
 
 
 def _durations(checks: list[CommandCheck], max_gap_s: float) -> list[float]:

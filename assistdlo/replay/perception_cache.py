@@ -350,15 +350,26 @@ class CachedFusion(_KeyedFusion):
         super().__init__(perception)
         self._states = states
         self.misses = 0
+        # (now, the held clouds' names, the cached state): a replay asks for one step's state up
+        # to four times (the step, its audit, the scene, the observation), all at one time
+        self._last: tuple[float, tuple, RopeState] | None = None
 
     def state(self, now: float) -> RopeState:
+        last = self._last
+        if last is not None and last[0] == now and last[1] is self._named:
+            return last[2]
         key = self._key(now)
         if key:
             st = self._states.get(key)
             if st is not None:
+                self._last = (now, self._named, st)
                 return st
             self.misses += 1
         return super().state(now)
+
+    def reset(self) -> None:
+        super().reset()
+        self._last = None
 
 
 # ---------------------------------------------------------------------- Parquet

@@ -182,8 +182,10 @@ class PerceptionSource:
                        if f.perceived else None)
                 yield Event(f.t, "frame", f.camera, f.stamp, f), obs
 
+        n_frames = len(frames)
         for ev in log.events(images=False):
-            yield from due()
+            if i < n_frames and frames[i].after == n_other:  # (most events have no frame before them)
+                yield from due()
             n_other += 1
             yield ev, None
         yield from due()
