@@ -152,3 +152,41 @@ def test_over_under_thresholds_are_parameters() -> None:
     far = load_params(overrides={"perception": {"crossing_over_from_widths": 50.0,
                                                 "crossing_over_to_widths": 60.0}}).perception
     assert traverse(tr, far, depth_m=depth).crossings[0].over is None
+
+
+def test_port_matching_is_networkx_max_weight_matching() -> None:
+    """The shortcuts (disjoint pairs, a clear enumerated best) give networkx's matching, ties included."""
+    import networkx as nx
+
+    from assistdlo.perception.traverse import _matching
+
+    rng = np.random.default_rng(3)
+    for _ in range(3000):
+        n = int(rng.integers(2, 8))
+        pairs = [(i, j, float(rng.choice([rng.uniform(0.0, 1.3), 0.25, 0.5, 1.0])))  # exact ties too
+                 for i in range(n) for j in range(i + 1, n) if rng.random() < 0.5]
+        if not pairs:
+            continue
+        M = nx.Graph()
+        for i, j, w in pairs:
+            M.add_edge(i, j, weight=w)
+        ref = sorted(tuple(sorted(e)) for e in nx.max_weight_matching(M, maxcardinality=True))
+        assert _matching(pairs) == ref, pairs
+
+
+def test_a_closed_loop_is_opened_at_its_lowest_node_like_networkx_find_cycle() -> None:
+    """A pure cycle runs from its lowest node towards that node's first neighbour in edge order."""
+    import networkx as nx
+
+    from assistdlo.perception.traverse import _adjacency, _segments
+
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        k = int(rng.integers(3, 12))
+        ids = rng.permutation(40)[:k]
+        cyc = [(int(ids[i]), int(ids[(i + 1) % k])) for i in range(k)]
+        edges = np.array([cyc[i][:: int(rng.choice([-1, 1]))] for i in rng.permutation(k)])
+        G = nx.Graph()
+        G.add_edges_from(edges.tolist())
+        ref = [e[0] for e in nx.find_cycle(G, int(ids.min()))]
+        assert _segments(_adjacency(edges, 40)) == [[*ref, ref[0]]]

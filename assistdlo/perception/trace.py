@@ -136,7 +136,7 @@ def _inside(mask: np.ndarray, pts: np.ndarray) -> np.ndarray:
     h, w = mask.shape
     uv = np.rint(pts).astype(np.int64)  # (N, 2); a negative index wraps to a huge unsigned one
     in_image = uv.view(np.uint64) < np.array([w, h], dtype=np.uint64)
-    idx = np.flatnonzero(in_image[:, 0] & in_image[:, 1])
+    idx = (in_image[:, 0] & in_image[:, 1]).nonzero()[0]
     ok = np.zeros(len(pts) + 1, dtype=bool)
     ok[idx] = mask.ravel()[uv[idx, 1] * w + uv[idx, 0]]
     return ok
@@ -170,8 +170,8 @@ def _empty_graph() -> MedialGraph:
     return MedialGraph(np.zeros((0, 2)), _empty_int((0, 2)), np.zeros(0), np.zeros(0))
 
 
-def _vertex_radius(vor: Voronoi, ridges: np.ndarray, vin: np.ndarray) -> np.ndarray:
-    """Distance of every Voronoi vertex to its nearest input point, shape (V,) (inf where not ``vin``).
+def _vertex_radius_sq(vor: Voronoi, ridges: np.ndarray, vin: np.ndarray) -> np.ndarray:
+    """Squared distance of every Voronoi vertex to its nearest input point, shape (V,) (inf where not ``vin``).
 
     ``vin`` (V + 1,) bool marks the vertices wanted; its last entry, read for index -1
     (the vertex at infinity), is False.
@@ -179,17 +179,23 @@ def _vertex_radius(vor: Voronoi, ridges: np.ndarray, vin: np.ndarray) -> np.ndar
     A Voronoi vertex is the centre of an empty circle through the input points
     of its ridges, so the nearest sample is one of them: the minimum over the
     (at most a few) ridge points equals a k-d tree query over all samples, to
-    the bit (the same ``sqrt(du**2 + dv**2)``), without building the tree.
+    the bit once rooted (the same ``du**2 + dv**2``), without building the tree.
+    ``sqrt`` is correctly rounded and monotonic, so the root of the minimum is
+    the minimum of the roots: the caller draws it once per vertex it keeps.
     """
-    rv, site = ridges.ravel(), vor.ridge_points  # (2R,) and (R, 2)
-    v = np.concatenate([rv, rv])  # each ridge's two vertices, each with both input points it separates
-    s = np.concatenate([site.ravel(), site[:, ::-1].ravel()])
+    v = ridges[:, _RIDGE_END].ravel()  # (4R,): each ridge's two vertices, each with both input points it separates
+    s = vor.ridge_points[:, _RIDGE_SITE].ravel()
     keep = vin[v]  # vin (V + 1,): index -1 (the vertex at infinity) reads False
-    v, s = v[keep], s[keep]
-    d = vor.vertices[v] - vor.points[s]  # (K, 2)
-    radius = np.full(len(vor.vertices), np.inf)
-    np.minimum.at(radius, v, np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]))
-    return radius
+    v = v[keep]
+    d = vor.vertices[v] - vor.points[s[keep]]  # (K, 2)
+    sq = np.full(len(vor.vertices), np.inf)
+    np.minimum.at(sq, v, d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
+    return sq
+
+
+# column picks that list a ridge's (vertex, input point) pairs: (end 0, site 0), (0, 1), (1, 0), (1, 1)
+_RIDGE_END = np.array([0, 0, 1, 1])
+_RIDGE_SITE = np.array([0, 1, 0, 1])
 
 
 def medial_graph(mask: np.ndarray, contour_px: np.ndarray, edge_samples: int) -> MedialGraph:
@@ -213,23 +219,22 @@ def medial_graph(mask: np.ndarray, contour_px: np.ndarray, edge_samples: int) ->
     a = verts[ridges[:, 0]]
     d = verts[ridges[:, 1]] - a  # (R, 2)
     length = _row_norm(d)
-    n = np.maximum(int(edge_samples), np.ceil(length).astype(np.int64))  # samples per edge
-    edge_of = np.repeat(np.arange(len(ridges)), n)
-    k = np.arange(len(edge_of)) - (np.cumsum(n) - n)[edge_of]  # 0..n-1 within each edge
-    t = (k + 1.0) / (n[edge_of] + 1.0)
-    px = np.rint(a[edge_of] + t[:, None] * d[edge_of]).astype(np.int64)  # (S, 2) sample pixels
+    # samples per edge (>= 1: a zero-length edge's one sample is its inside end)
+    n = np.maximum(max(int(edge_samples), 1), np.ceil(length).astype(np.int64))
+    start = n.cumsum() - n
+    k1 = np.arange(1, int(start[-1] + n[-1]) + 1) - np.repeat(start, n)  # 1..n within each edge
+    t = k1 / np.repeat(n + 1.0, n)  # (S,), = (k + 1.0) / (n + 1.0)
+    px = np.rint(np.repeat(a, n, axis=0) + t[:, None] * np.repeat(d, n, axis=0)).astype(np.int64)  # (S, 2)
     # both ends of every edge are inside the image, so its samples are too: a flat lookup, no bounds
-    w = mask.shape[1]
-    sample_in = mask.ravel()[px[:, 1] * w + px[:, 0]]
-    bad = np.zeros(len(ridges), dtype=bool)
-    bad[edge_of[~sample_in]] = True
-    ridges, length = ridges[~bad], length[~bad]
+    sample_in = mask.ravel()[px[:, 1] * mask.shape[1] + px[:, 0]]
+    good = np.logical_and.reduceat(sample_in, start)  # (R,): every sample of the edge inside
+    ridges, length = ridges[good], length[good]
     used = np.zeros(len(verts) + 1, dtype=bool)  # np.unique(ridges, return_inverse=True) without the sort
     used[ridges.ravel()] = True
-    radius = _vertex_radius(vor, all_ridges, used)
+    radius_sq = _vertex_radius_sq(vor, all_ridges, used)
     used = used[:-1]
-    new_id = np.cumsum(used) - 1
-    return MedialGraph(verts[used], new_id[ridges], length, radius[used])
+    new_id = used.cumsum() - 1
+    return MedialGraph(verts[used], new_id[ridges], length, np.sqrt(radius_sq[used]))
 
 
 def voronoi_graph(
@@ -290,12 +295,12 @@ def _peel(alive: np.ndarray, G: csr_matrix, prot: np.ndarray) -> _Peeled:
     indptr, indices, data = G.indptr.tolist(), G.indices.tolist(), G.data.tolist()
     keep = alive.tolist()
     prot_l = prot.tolist()
-    row_len = np.diff(G.indptr)
+    row_len = G.indptr[1:] - G.indptr[:-1]
     deg = row_len.tolist()
     parent = [-1] * len(keep)
     weight = [0.0] * len(keep)
     removed = []
-    stack = np.flatnonzero(alive & (row_len <= 1) & ~prot).tolist()
+    stack = (alive & (row_len <= 1) & ~prot).nonzero()[0].tolist()
     while stack:
         i = stack.pop()
         if not keep[i]:
@@ -366,13 +371,14 @@ def prune_graph(
         G = _symmetric(n_nodes, edges, lengths)
     peeled = _peel(alive, G, prot)
     core = peeled.core
-    if min_branch <= 0 or not core.any() or np.array_equal(core, alive):
+    n_core = np.count_nonzero(core)
+    if min_branch <= 0 or n_core == 0 or n_core == np.count_nonzero(alive):  # core is a subset of alive
         return core
     dist, pred = _core_distance(peeled)
     degree = np.bincount(e0, minlength=n_nodes) + np.bincount(e1, minlength=n_nodes)
-    leaves = np.flatnonzero(alive & ~core & (degree == 1) & np.isfinite(dist))
+    leaves = (alive & ~core & (degree == 1) & np.isfinite(dist)).nonzero()[0]
     keep = core.copy()
-    for leaf in leaves[np.argsort(-dist[leaves], kind="stable")].tolist():
+    for leaf in leaves[(-dist[leaves]).argsort(kind="stable")].tolist():
         if dist[leaf] < min_branch:
             break  # sorted: no later leaf is far enough from the core either
         chain, cur = [], leaf
@@ -396,7 +402,7 @@ def _symmetric(n: int, edges: np.ndarray, lengths: np.ndarray) -> csr_matrix:
     ij = np.concatenate([edges, edges[:, ::-1]])  # (2E, 2): both directions
     i2, j2 = ij[:, 0], ij[:, 1]
     key = i2 * n + j2  # row-major entry key: one stable sort orders rows, then columns (= lexsort)
-    order = np.argsort(key, kind="stable")
+    order = key.argsort(kind="stable")
     key_s = key[order]
     if len(order) > 1 and (key_s[1:] == key_s[:-1]).any():
         return coo_matrix((w2, (i2, j2)), shape=(n, n)).tocsr()
@@ -453,7 +459,7 @@ def trace_graph(
     first = np.full(n_comp, -1, dtype=np.int64)
     first[comp[::-1]] = np.arange(n)[::-1]  # lowest node index of each component
     comps: list[tuple[float, list[int]]] = []
-    cand = np.flatnonzero((comp_nodes >= 2) & (comp_len >= pp.min_trace_px))
+    cand = ((comp_nodes >= 2) & (comp_len >= pp.min_trace_px)).nonzero()[0]
     if len(cand):
         # double sweep, all components at once (one Dijkstra call per sweep); G is symmetric,
         # so directed=True gives the undirected distances without scipy's extra transpose
@@ -497,7 +503,7 @@ def trace_graph(
     on_path = np.zeros(n, dtype=bool)
     path_nodes = np.fromiter(chain.from_iterable(p for _, p in comps), dtype=np.int64)
     on_path[path_nodes] = True
-    order = np.concatenate([path_nodes, np.flatnonzero(alive & ~on_path)])
+    order = np.concatenate([path_nodes, (alive & ~on_path).nonzero()[0]])
     new_id = np.full(n, -1, dtype=np.int64)
     new_id[order] = np.arange(len(order))
     keep_e = alive[edges[:, 0]] & alive[edges[:, 1]]
@@ -528,14 +534,14 @@ def _resample(
     n_new = int(extra.sum())
     if n_new == 0:
         return Trace(nodes, edges, paths[0], tuple(paths), contour)
-    start = np.cumsum(extra) - extra
+    start = extra.cumsum() - extra
     edge_of = np.repeat(np.arange(n_edges), extra)
     k = np.arange(n_new) - start[edge_of]  # 0..extra-1 within each edge, from ei towards ej
     t = (k + 1.0) / (extra[edge_of] + 1.0)
     new_px = a[edge_of] + t[:, None] * d[edge_of]  # (n_new, 2)
     # the step leaving path node i is the edge between i and i + 1 (first such edge if repeated)
     lo = np.minimum(ei, ej)
-    cand = np.flatnonzero((np.abs(ei - ej) == 1) & (lo < n_path - 1))[::-1]
+    cand = ((np.abs(ei - ej) == 1) & (lo < n_path - 1)).nonzero()[0][::-1]
     step_edge = np.full(n_path, -1, dtype=np.int64)
     step_edge[lo[cand]] = cand
     step_edge[np.asarray(ends) - 1] = -1  # a path's last node starts no step
@@ -543,7 +549,7 @@ def _resample(
     steps = step_edge[on_step]
     emitted = np.ones(n_path, dtype=np.int64)  # output nodes per path node: itself + its step's new nodes
     emitted[on_step] += extra[steps]
-    pos = np.cumsum(emitted) - emitted  # output position of each path node
+    pos = emitted.cumsum() - emitted  # output position of each path node
     tail = n_path + int(extra[steps].sum())  # first position after the paths
     pos_orig = np.concatenate([pos, np.arange(tail, tail + n - n_path)])
     is_step = np.zeros(n_edges, dtype=bool)
@@ -553,7 +559,7 @@ def _resample(
     base = np.where(  # output position of each edge's k = 0 node; a reversed step counts down
         is_step,
         pos[np.minimum(lo, n_path - 1)] + np.where(fwd, 1, extra),
-        tail + n - n_path + np.cumsum(other) - other,
+        tail + n - n_path + other.cumsum() - other,
     )
     pos_new = base[edge_of] + np.where((is_step & ~fwd)[edge_of], -k, k)
     out = np.empty((n + n_new, 2))
@@ -561,14 +567,16 @@ def _resample(
     out[pos_new] = new_px
     # each edge becomes the chain ei, its new nodes, ej: consecutive pairs of one flat sequence
     size = extra + 2
-    off = np.cumsum(size) - size
+    off = size.cumsum() - size
     seq = np.empty(n_new + 2 * n_edges, dtype=np.int64)
     seq[off] = pos_orig[ei]
     seq[off + size - 1] = pos_orig[ej]
     seq[off[edge_of] + 1 + k] = pos_new
     link = np.ones(len(seq) - 1, dtype=bool)
     link[off[1:] - 1] = False  # no pair across two chains
-    out_edges = np.column_stack([seq[:-1][link], seq[1:][link]])
+    out_edges = np.empty((int(np.count_nonzero(link)), 2), dtype=np.int64)
+    out_edges[:, 0] = seq[:-1][link]
+    out_edges[:, 1] = seq[1:][link]
     first = pos[np.asarray(ends) - np.asarray(path_lens)].tolist()
     last = pos[np.asarray(ends) - 1].tolist()
     out_paths = tuple(np.arange(f, la + 1) for f, la in zip(first, last, strict=True))

@@ -5,8 +5,9 @@ itself or another rope is a graph with junctions; its endpoint-to-endpoint
 geodesic skips every loop. :func:`traverse` turns the graph into one ordered
 centreline per strand that goes *through* each crossing:
 
-1. The graph (``networkx``) is cut into *segments*: maximal chains whose inner
-   nodes have degree 2, between junctions (degree >= 3) and ends (degree 1).
+1. The graph (sorted neighbour lists built with numpy) is cut into *segments*:
+   maximal chains whose inner nodes have degree 2, between junctions (degree >= 3)
+   and ends (degree 1).
 2. Junctions joined by a segment shorter than ``crossing_merge_widths`` rope
    widths are one *cluster* (an X crossing gives two degree-3 Voronoi nodes a
    short segment apart). A shallow crossing puts them farther apart: two
@@ -20,8 +21,8 @@ centreline per strand that goes *through* each crossing:
    segment, past the junction's distortion (the width is twice the median
    inscribed radius, the Voronoi node's distance to the contour, there).
    Ports are paired by minimal bending: a maximum-weight matching
-   (``networkx.max_weight_matching``) with weight ``max_bend - bend`` for each
-   pair whose bending angle ``bend = angle(d_i, -d_j)`` is below
+   (``networkx.max_weight_matching``, not called where the answer is certain)
+   with weight ``max_bend - bend`` for each pair whose bending angle ``bend = angle(d_i, -d_j)`` is below
    ``crossing_max_bend_deg`` and whose widths differ by less than the factor
    ``crossing_width_ratio_max`` (width continuity: a thin cable touching a
    thick one does not continue as it). A T (a strand ending on another)
@@ -39,14 +40,16 @@ Everything is deterministic: nodes, segments and ports are visited in index orde
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import networkx as nx
 import numpy as np
 
 from assistdlo.perception.params import PerceptionParams, or_defaults
-from assistdlo.perception.trace import Trace
+from assistdlo.perception.trace import Trace, _median
 
 __all__ = ["Crossing", "Traversal", "crossing_over", "traverse"]
 
@@ -135,35 +138,83 @@ class Traversal:
         return tuple(c for c in self.crossings if path in c.paths)
 
 
-def _segments(G: nx.Graph) -> list[list[int]]:
-    """Maximal chains between nodes of degree != 2 (and pure cycles, opened at their lowest node)."""
-    deg = dict(G.degree())
+class _Adjacency(NamedTuple):
+    """The simple undirected graph of a trace's edges (self-loops and repeats dropped), as Python lists."""
+
+    indptr: list[int]  # (N + 1,): node v's neighbours are cols[indptr[v]:indptr[v + 1]], ascending
+    cols: list[int]
+    deg: np.ndarray  # (N,) int, the number of distinct neighbours
+    first_nb: np.ndarray  # (N,) int, each node's first neighbour in edge order (-1: none)
+
+
+def _adjacency(edges: np.ndarray, n: int) -> _Adjacency:
+    """Neighbour lists of the graph of ``edges`` (E, 2) on ``n`` nodes."""
+    e = edges[edges[:, 0] != edges[:, 1]]
+    ij = np.stack([e, e[:, ::-1]], axis=1).reshape(-1, 2)  # (2E', 2): both directions, edge by edge
+    key = ij[:, 0] * n + ij[:, 1]
+    uniq = np.unique(key)  # sorted: by node, then by neighbour
+    deg = np.bincount(uniq // n, minlength=n)
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(deg, out=indptr[1:])
+    first_nb = np.full(n, -1, dtype=np.int64)
+    first_nb[ij[::-1, 0]] = ij[::-1, 1]  # the last write wins: the earliest edge of each node
+    return _Adjacency(indptr.tolist(), (uniq % n).tolist(), deg, first_nb)
+
+
+def _segments(adj: _Adjacency) -> list[list[int]]:
+    """Maximal chains between nodes of degree != 2 (and pure cycles, opened at their lowest node).
+
+    Chains start at every node of degree 1 or >= 3, in ascending order, along each of its
+    edges in ascending neighbour order that no earlier chain took. A pure cycle (a component
+    whose nodes all have degree 2) starts at its lowest node towards that node's first
+    neighbour in edge order, the direction ``networkx.find_cycle`` takes.
+    """
+    indptr, cols = adj.indptr, adj.cols
+    deg = adj.deg.tolist()
     segs: list[list[int]] = []
-    seen_edges: set[tuple[int, int]] = set()
-    for s in sorted(n for n, d in deg.items() if d != 2):
-        for nb in sorted(G.neighbors(s)):
-            if (min(s, nb), max(s, nb)) in seen_edges:
+    # the chains' first and last edges: the only walked edges that touch a node of degree != 2,
+    # so the only ones a later chain start can meet
+    taken: set[tuple[int, int]] = set()
+    for s in ((adj.deg != 2) & (adj.deg > 0)).nonzero()[0].tolist():
+        for nb in cols[indptr[s]:indptr[s + 1]]:
+            if (min(s, nb), max(s, nb)) in taken:
                 continue
             chain, prev, cur = [s], s, nb
-            seen_edges.add((min(s, nb), max(s, nb)))
             while deg[cur] == 2 and cur != s:
                 chain.append(cur)
-                a, b = G.neighbors(cur)
-                nxt = b if a == prev else a
-                seen_edges.add((min(cur, nxt), max(cur, nxt)))
-                prev, cur = cur, nxt
+                a = cols[indptr[cur]]
+                prev, cur = cur, (cols[indptr[cur] + 1] if a == prev else a)
+            taken.add((min(s, nb), max(s, nb)))
+            taken.add((min(prev, cur), max(prev, cur)))
             chain.append(cur)
             segs.append(chain)
-    for comp in sorted((sorted(c) for c in nx.connected_components(G)), key=lambda c: c[0]):
-        if all(deg[n] == 2 for n in comp) and len(comp) >= 3:  # a closed loop without junctions
-            cyc = [e[0] for e in nx.find_cycle(G, comp[0])]
-            segs.append([*cyc, cyc[0]])
+    on_chain = np.zeros(len(deg), dtype=bool)
+    if segs:
+        on_chain[np.fromiter(itertools.chain.from_iterable(segs), dtype=np.int64)] = True
+    for c0 in ((adj.deg == 2) & ~on_chain).nonzero()[0].tolist():  # pure cycles, by lowest node
+        if on_chain[c0]:
+            continue
+        cyc, prev, cur = [c0], c0, int(adj.first_nb[c0])
+        while cur != c0:
+            cyc.append(cur)
+            a = cols[indptr[cur]]
+            prev, cur = cur, (cols[indptr[cur] + 1] if a == prev else a)
+        on_chain[cyc] = True
+        segs.append([*cyc, c0])
     return segs
 
 
 def _seg_len(xy: np.ndarray) -> np.ndarray:
-    """Cumulative arc length (K,) of a polyline (K, 2)."""
-    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
+    """Cumulative arc length (K,) of a polyline (K, 2).
+
+    ``concatenate([0], cumsum(norm(diff(xy), axis=1)))`` to the bit, in fewer calls.
+    """
+    out = np.zeros(len(xy))
+    if len(xy) > 1:
+        d = xy[1:] - xy[:-1]
+        sq = d * d
+        np.cumsum(np.sqrt(sq[:, 0] + sq[:, 1]), out=out[1:])
+    return out
 
 
 def _port_window(s: np.ndarray, width: float, pp: PerceptionParams) -> tuple[float, float]:
@@ -173,19 +224,18 @@ def _port_window(s: np.ndarray, width: float, pp: PerceptionParams) -> tuple[flo
             min(pp.crossing_dir_widths * width, total))
 
 
-def _port_width(radius: np.ndarray, s: np.ndarray, width: float, pp: PerceptionParams) -> float:
+def _port_width(radius: np.ndarray, s: np.ndarray, window: tuple[float, float]) -> float:
     """Twice the median inscribed radius (K,) of a segment's nodes in its port window, pixels."""
-    d1, d2 = _port_window(s, width, pp)
+    d1, d2 = window
     r = radius[(s >= d1) & (s <= d2)]
-    return 2.0 * float(np.median(r if len(r) else radius))
+    return 2.0 * _median(r if len(r) else radius)
 
 
-def _port_direction(xy: np.ndarray, s: np.ndarray, width: float, pp: PerceptionParams) -> np.ndarray:
+def _port_direction(xy: np.ndarray, s: np.ndarray, window: tuple[float, float]) -> np.ndarray:
     """Unit direction (2,) in which a segment (K, 2), starting at its port, leaves the cluster."""
-    d1, d2 = _port_window(s, width, pp)
-    p1 = np.array([np.interp(d1, s, xy[:, 0]), np.interp(d1, s, xy[:, 1])])
-    p2 = np.array([np.interp(d2, s, xy[:, 0]), np.interp(d2, s, xy[:, 1])])
-    d = p2 - p1
+    u = np.interp(window, s, xy[:, 0])  # (2,): at d1 and d2
+    v = np.interp(window, s, xy[:, 1])
+    d = np.array([u[1] - u[0], v[1] - v[0]])
     n = float(np.hypot(d[0], d[1]))
     if n < 1e-9:
         d = xy[-1] - xy[0]
@@ -223,23 +273,22 @@ def traverse(
     nodes = trace.nodes_px
     radius = _radii(trace)  # (N,) inscribed radius of each node, pixels
     if width_px is None:
-        width_px = 2.0 * float(np.median(radius)) if len(radius) else 1.0
+        width_px = 2.0 * _median(radius) if len(radius) else 1.0
     width = max(float(width_px), 1.0)
-    G = nx.Graph()
-    G.add_edges_from(map(tuple, trace.edges.tolist()))
-    G.remove_edges_from(nx.selfloop_edges(G))
-    deg = dict(G.degree())
-    segs = _segments(G)
+    adj = _adjacency(trace.edges, len(nodes))
+    deg = adj.deg.tolist()
+    segs = _segments(adj)
     # ----- clusters of junctions joined by short segments (union-find through networkx)
     merge = pp.crossing_merge_widths * width
     J = nx.Graph()
-    J.add_nodes_from(n for n, d in deg.items() if d >= 3)
-    lens = [float(_seg_len(nodes[sg])[-1]) for sg in segs]
+    J.add_nodes_from((adj.deg >= 3).nonzero()[0].tolist())
+    # lengths only of the segments between two junctions: the only ones the merges look at
+    lens = [float(_seg_len(nodes[sg])[-1]) if sg[0] != sg[-1] and deg[sg[0]] >= 3 and deg[sg[-1]] >= 3
+            else math.inf for sg in segs]
     internal = [False] * len(segs)
     for k, sg in enumerate(segs):
-        a, b = sg[0], sg[-1]
-        if a != b and deg[a] >= 3 and deg[b] >= 3 and lens[k] < merge:
-            J.add_edge(a, b)
+        if lens[k] < merge:
+            J.add_edge(sg[0], sg[-1])
             internal[k] = True
     cluster_of, members = _clusters(J)
     # a shallow crossing: two 3-port clusters farther apart; join odd clusters a short segment apart
@@ -253,7 +302,9 @@ def traverse(
     joined = False
     for k in sorted(range(len(segs)), key=lambda k: lens[k]):
         a, b = segs[k][0], segs[k][-1]
-        if internal[k] or lens[k] >= merge_odd or a not in cluster_of or b not in cluster_of:
+        if lens[k] >= merge_odd:
+            break  # sorted: no later segment is shorter
+        if internal[k]:
             continue
         ca, cb = cluster_of[a], cluster_of[b]
         if ca != cb and n_ports[ca] % 2 == 1 and n_ports[cb] % 2 == 1:
@@ -265,7 +316,7 @@ def traverse(
         cluster_of, members = _clusters(J)
     centre = [nodes[m].mean(axis=0) for m in members]
     # a strand end just short of a cluster (a dark seam at the crossing cut the mask) joins it
-    ends = [n for n, d in deg.items() if d == 1]
+    ends = (adj.deg == 1).nonzero()[0].tolist()
     if ends and cluster_of:
         from scipy.spatial import cKDTree
 
@@ -283,23 +334,23 @@ def traverse(
             if node in cluster_of:
                 ports[cluster_of[node]].append((k, end))
     # the strand graph: (segment, end) nodes; a segment joins its two ends, a pairing two ports
-    S = nx.Graph()
-    for k in range(len(segs)):
-        if not internal[k]:
-            S.add_edge((k, 0), (k, 1), kind="segment")
     max_bend = math.radians(pp.crossing_max_bend_deg)
     passes: dict[int, list[tuple[tuple[int, int], tuple[int, int]]]] = {}
+    partner: dict[tuple[int, int], tuple[int, int]] = {}  # port -> the port it is paired with
+    seg_xy: dict[int, np.ndarray] = {}
     for ci, pl in ports.items():
         if len(pl) < 2:
             continue
         dirs, widths = [], []
         for k, end in pl:
-            sg = segs[k] if end == 0 else segs[k][::-1]
-            xy = nodes[sg]
-            s = _seg_len(xy)
-            dirs.append(_port_direction(xy, s, width, pp))
-            widths.append(max(_port_width(radius[sg], s, width, pp), 1.0))
-        M = nx.Graph()
+            if k not in seg_xy:
+                seg_xy[k] = nodes[segs[k]]
+            xy, r = (seg_xy[k], radius[segs[k]]) if end == 0 else (seg_xy[k][::-1], radius[segs[k][::-1]])
+            s_len = _seg_len(xy)
+            window = _port_window(s_len, width, pp)
+            dirs.append(_port_direction(xy, s_len, window))
+            widths.append(max(_port_width(r, s_len, window), 1.0))
+        pairs = []
         for i in range(len(pl)):
             for j in range(i + 1, len(pl)):
                 if pl[i][0] == pl[j][0]:
@@ -307,36 +358,22 @@ def traverse(
                 bend = math.acos(max(-1.0, min(1.0, -float(dirs[i] @ dirs[j]))))
                 ratio = max(widths[i], widths[j]) / min(widths[i], widths[j])
                 if bend < max_bend and ratio < pp.crossing_width_ratio_max:
-                    M.add_edge(i, j, weight=max_bend - bend)
-        for i, j in sorted(tuple(sorted(e)) for e in nx.max_weight_matching(M, maxcardinality=True)):
-            S.add_edge(pl[i], pl[j], kind="pass", cluster=ci)
+                    pairs.append((i, j, max_bend - bend))
+        for i, j in _matching(pairs):
+            partner[pl[i]], partner[pl[j]] = pl[j], pl[i]
             passes.setdefault(ci, []).append((pl[i], pl[j]))
-    # ----- chains: each component of S is a path or a cycle of alternating segment/pass edges
+    # ----- chains: each component of the strand graph is a path or a cycle of alternating segment/pass edges
     spacing = pp.node_spacing_px
     chains: list[tuple[np.ndarray, dict[tuple[int, int], int]]] = []
-    for comp in sorted((sorted(c) for c in nx.connected_components(S)), key=lambda c: c[0]):
-        sub = S.subgraph(comp)
-        ends = [n for n in comp if sub.degree(n) == 1]
-        start = ends[0] if ends else comp[0]
-        order = [start]
-        prev = None
-        # a cycle: leave the start along its segment edge so the walk alternates
-        cur = start
-        while True:
-            nbrs = [n for n in sorted(sub.neighbors(cur)) if n != prev]
-            if not ends and prev is None:
-                nbrs = [(cur[0], 1 - cur[1])]
-            if not nbrs or (nbrs[0] == start):
-                break
-            prev, cur = cur, nbrs[0]
-            order.append(cur)
+    for order in _strand_walks([k for k in range(len(segs)) if not internal[k]], partner):
         pts: list[np.ndarray] = []
         at_pass: dict[tuple[int, int], int] = {}
         n_pts = 0
         for a, b in zip(order[::2], order[1::2], strict=False):
             k = a[0]
-            sg = segs[k] if a[1] == 0 else segs[k][::-1]
-            xy = nodes[sg]
+            if k not in seg_xy:
+                seg_xy[k] = nodes[segs[k]]
+            xy = seg_xy[k] if a[1] == 0 else seg_xy[k][::-1]
             if pts:
                 gap = _line(pts[-1][-1], xy[0], spacing)
                 at_pass[a] = n_pts + len(gap) // 2  # the index where this pass crosses its cluster
@@ -383,6 +420,103 @@ def _clusters(J: nx.Graph) -> tuple[dict[int, int], list[list[int]]]:
     return cluster_of, members
 
 
+# A cluster with at most this many candidate pairs has its matchings enumerated (a few dozen at
+# most for the 3-6 ports of a crossing); a larger one goes to networkx directly.
+_ENUMERATE_MAX_PAIRS = 12
+# The enumerated best matching is used only when it beats every other matching of most pairs by
+# this much (radians of summed bending): far above the rounding of networkx's floating-point
+# blossom algorithm, which can only then return the same matching. A nearer tie goes to networkx.
+_UNIQUE_BEST_MARGIN_RAD = 1e-9
+
+
+def _matching(pairs: list[tuple[int, int, float]]) -> list[tuple[int, int]]:
+    """The pairs ``(i, j)`` (i < j, sorted) of a maximum-weight matching among those of most pairs.
+
+    This is ``networkx.max_weight_matching(maxcardinality=True)`` of the pairs ``(i, j, weight)``
+    (ascending), which is only called when the answer is not already certain: when no two pairs
+    share a port, every pair is in the one matching of most pairs; a small cluster whose
+    matchings, enumerated, have one clear best gives that one.
+    """
+    used = [p for i, j, _ in pairs for p in (i, j)]
+    if len(set(used)) == len(used):
+        return [(i, j) for i, j, _ in pairs]
+    if len(pairs) <= _ENUMERATE_MAX_PAIRS:
+        best = _clear_best_matching(pairs)
+        if best is not None:
+            return best
+    M = nx.Graph()
+    for i, j, w in pairs:
+        M.add_edge(i, j, weight=w)
+    return sorted(tuple(sorted(e)) for e in nx.max_weight_matching(M, maxcardinality=True))
+
+
+def _clear_best_matching(pairs: list[tuple[int, int, float]]) -> list[tuple[int, int]] | None:
+    """The matching of most pairs with the largest weight, or None when another one comes within
+    :data:`_UNIQUE_BEST_MARGIN_RAD` of it (every matching enumerated, each once)."""
+    found: list[tuple[int, float, list[int]]] = []  # (pairs in it, weight, pair indices)
+
+    def grow(first: int, taken: int, weight: float, chosen: list[int]) -> None:
+        found.append((len(chosen), weight, chosen))
+        for e in range(first, len(pairs)):
+            i, j, w = pairs[e]
+            if not (taken >> i) & 1 and not (taken >> j) & 1:
+                grow(e + 1, taken | (1 << i) | (1 << j), weight + w, [*chosen, e])
+
+    grow(0, 0, 0.0, [])
+    most = max(f[0] for f in found)
+    ranked = sorted((f for f in found if f[0] == most), key=lambda f: -f[1])
+    if len(ranked) > 1 and ranked[0][1] - ranked[1][1] <= _UNIQUE_BEST_MARGIN_RAD:
+        return None
+    return sorted((pairs[e][0], pairs[e][1]) for e in ranked[0][2])
+
+
+def _strand_walks(
+    kept: list[int], partner: dict[tuple[int, int], tuple[int, int]]
+) -> list[list[tuple[int, int]]]:
+    """The node order of each component of the strand graph, components by lowest node.
+
+    Its nodes are the ends ``(k, 0)``, ``(k, 1)`` of the segments ``kept`` (ascending);
+    each segment joins its two ends and ``partner`` pairs ports. A component is a path
+    or a cycle whose edges alternate: a path is walked from its lower end, a cycle
+    from its lowest node along that node's segment.
+    """
+    seen: set[tuple[int, int]] = set()
+    walks = []
+    for node in ((k, e) for k in kept for e in (0, 1)):
+        if node in seen:
+            continue  # ascending: the first unseen node is its component's lowest
+        walk = _walk_from(node, partner)
+        if walk[-1] != node and node in partner:  # a path through node: prepend the part behind it
+            back = _walk_from(node, partner, via_pass=True)
+            walk = back[::-1][:-1] + walk
+            if walk[-1] < walk[0]:
+                walk = walk[::-1]
+        elif walk[-1] == node and len(walk) > 1:  # a cycle: back at the start
+            walk = walk[:-1]
+        seen.update(walk)
+        walks.append(walk)
+    return walks
+
+
+def _walk_from(
+    start: tuple[int, int], partner: dict[tuple[int, int], tuple[int, int]], via_pass: bool = False
+) -> list[tuple[int, int]]:
+    """Nodes from ``start``, alternating segment and pass edges (the first ``via_pass`` or along the
+    segment), to a node without the next edge; a cycle ends with ``start`` again."""
+    walk, cur, pass_next = [start], start, via_pass
+    while True:
+        if pass_next:
+            if cur not in partner:
+                return walk
+            cur = partner[cur]
+        else:
+            cur = (cur[0], 1 - cur[1])
+        walk.append(cur)
+        if cur == start:
+            return walk
+        pass_next = not pass_next
+
+
 def _pass_position(pair: tuple[tuple[int, int], tuple[int, int]], where: dict) -> tuple[int, int]:
     """(path, index) of a pass between two ports: the midpoint of the gap the walk filled there."""
     (pa, ia), (_, ib) = where[pair[0]], where[pair[1]]
@@ -424,7 +558,7 @@ def crossing_over(
         ok = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
         d = depth_m[uv[ok, 1], uv[ok, 0]].astype(np.float64)
         d = d[np.isfinite(d) & (d > 0)]
-        meds.append(float(np.median(d)) if len(d) else math.nan)
+        meds.append(_median(d) if len(d) else math.nan)
     if not all(map(math.isfinite, meds)) or abs(meds[0] - meds[1]) < pp.crossing_over_min_m:
         return c
     return Crossing(c.pixel_uv, c.paths, c.positions, 0 if meds[0] < meds[1] else 1)
