@@ -9,7 +9,7 @@ import pytest
 from assistdlo.sim.centreline import find_crossings_2d
 from assistdlo.study.compare import against_best_fixed, sensitivity_table
 from assistdlo.study.layout import layout_points
-from assistdlo.study.planner import count_crossings_batch, drag, plan_move
+from assistdlo.study.planner import count_crossings_batch, drag, drag_many, plan_move
 
 R = 0.006
 BOUNDS = (-0.08, 0.88, -0.48, 0.48)
@@ -38,6 +38,74 @@ def test_drag_moves_the_grasped_joint_and_never_stretches_the_rope():
     assert np.all(np.linalg.norm(np.diff(pred, axis=1), axis=2) <= seg + 1e-12)
     # a short carry leaves the slack far end where it lay
     np.testing.assert_array_equal(drag(xy, 10, np.array([[0.005, 0.0]]))[0, 30:], xy[30:])
+
+
+def _all_pairs_reference(xy):
+    """The crossing test on every non-neighbouring pair (the planner's definition), (C,)."""
+    n = xy.shape[1] - 1
+    i, j = np.triu_indices(n, k=2)
+    p, r = xy[:, i], xy[:, i + 1] - xy[:, i]
+    q, w = xy[:, j], xy[:, j + 1] - xy[:, j]
+    den = r[..., 0] * w[..., 1] - r[..., 1] * w[..., 0]
+    qp = q - p
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ta = (qp[..., 0] * w[..., 1] - qp[..., 1] * w[..., 0]) / den
+        tb = (qp[..., 0] * r[..., 1] - qp[..., 1] * r[..., 0]) / den
+    return ((np.abs(den) > 1e-15) & (ta >= 0) & (ta < 1) & (tb >= 0) & (tb < 1)).sum(axis=1)
+
+
+def _random_ropes(rng, n_ropes, n_points, seg_m, wiggle):
+    ang = np.cumsum(rng.normal(0.0, wiggle, (n_ropes, n_points - 1)), axis=1)
+    steps = seg_m * rng.uniform(0.5, 1.0, (n_ropes, n_points - 1, 1)) * np.stack([np.cos(ang), np.sin(ang)], -1)
+    return np.concatenate([np.zeros((n_ropes, 1, 2)), np.cumsum(steps, axis=1)], axis=1) + rng.normal(0, 1, 2)
+
+
+def test_broad_phase_crossing_count_equals_the_all_pairs_test_exactly():
+    # the broad phase (midpoint distances) must drop only pairs the exact test rejects: equal counts,
+    # for tangled random walks, grid-snapped ones (collinear overlaps, crossings through vertices,
+    # touching segments), long segments (the bound gives up: every pair is tested) and NaN points
+    rng = np.random.default_rng(14)
+    checked = 0
+    for case in range(120):
+        seg_m = 10 ** rng.uniform(-3, 0.5)
+        xy = _random_ropes(rng, int(rng.integers(1, 300)), int(rng.integers(2, 50)), seg_m, rng.uniform(0.2, 2.5))
+        if case % 4 == 0:
+            xy = np.round(xy / seg_m * 2) * seg_m / 2
+        if case % 10 == 0:
+            xy[0, len(xy[0]) // 2, 0] = np.nan
+        got, want = count_crossings_batch(xy), _all_pairs_reference(xy)
+        assert got.dtype == want.dtype and got.shape == want.shape
+        np.testing.assert_array_equal(got, want)
+        checked += int(want.sum())
+    assert checked > 1000  # the ropes are tangled: the test compares real crossings, not zeros
+
+
+def _drag_reference(xy, joint, carry):
+    """Follow-the-leader, one joint after the other (the planner's definition), (C, N, 2)."""
+    seg = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+    out = np.broadcast_to(xy, (len(carry), *xy.shape)).copy()
+    out[:, joint] = xy[joint] + carry
+    for step, rng in ((1, range(joint + 1, len(xy))), (-1, range(joint - 1, -1, -1))):
+        for i in rng:
+            prev = out[:, i - step]
+            v = xy[i] - prev
+            d = np.linalg.norm(v, axis=1)
+            rest = seg[i - 1] if step == 1 else seg[i]
+            taut = d > rest
+            out[taut, i] = prev[taut] + v[taut] * (rest / d[taut])[:, None]
+    return out
+
+
+def test_drag_many_is_the_joint_by_joint_drag_to_the_bit():
+    xy = _layout(2, 3)[:, :2]
+    carries = np.random.default_rng(3).normal(0.0, 0.15, (25, 2))
+    carries[0] = 0.0
+    joints = np.array([0, 1, 7, 18, 35, 36])
+    many = drag_many(xy, joints, carries)
+    assert many.shape == (len(joints), 25, 37, 2)
+    for a, joint in enumerate(joints):
+        assert many[a].tobytes() == _drag_reference(xy, int(joint), carries).tobytes()
+        assert drag(xy, int(joint), carries).tobytes() == many[a].tobytes()
 
 
 def test_the_plan_for_a_single_loop_removes_its_crossing_without_pulling_through_it():

@@ -137,7 +137,28 @@ def test_disturbance_counts_only_points_outside_the_neighbourhood():
     moved[0, 1] += 0.02    # outside: counted
     d.update(1, aim, moved)
     d.update(1, None, moved)
+    d.update(1, None, None)  # between approaches the rope is not read
     assert d.per_grasp == [pytest.approx(0.02)]
+    with pytest.raises(ValueError, match="rope is needed"):
+        d.update(2, aim, None)
+
+
+def test_opencv_fills_the_same_disc_pixels_in_a_colour_and_a_depth_image():
+    # the oracle draws each disc once, into a float32 depth canvas, and colours the rgb frame where
+    # the canvas was drawn: that holds because the filled-disc rasteriser picks pixels by geometry
+    # alone (sub-pixel centres and radii, discs cut by the image border, tiny and huge radii)
+    import cv2
+
+    rng = np.random.default_rng(7)
+    h, w, shift = 45, 80, 4
+    for _ in range(300):
+        rgb = np.zeros((h, w, 3), np.uint8)
+        depth = np.full((h, w), -np.inf, np.float32)
+        centre = tuple(int(c) for c in rng.integers(-40 << shift, 120 << shift, 2))
+        radius = int(rng.integers(1 << shift, 60 << shift)) if rng.random() < 0.5 else int(rng.integers(0, 4 << shift))
+        cv2.circle(rgb, centre, radius, (10, 20, 30), -1, cv2.LINE_8, shift)
+        cv2.circle(depth, centre, radius, 0.5, -1, cv2.LINE_8, shift)
+        np.testing.assert_array_equal(rgb.any(axis=2), depth != -np.inf)
 
 
 def test_oracle_frame_sees_the_table_at_its_depth_and_the_rope_in_its_colour():

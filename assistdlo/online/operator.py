@@ -97,13 +97,13 @@ class Tremor:
         self.std_m = float(std_m)
         dt = 1.0 / rate_hz
         self._a = float(np.exp(-dt / tau_s))
+        self._b = self.std_m * np.sqrt(1 - self._a * self._a)  # innovation scale: stationary std = std_m
         self._rng = rng
         self.value = np.zeros(3)
 
     def sample(self) -> np.ndarray:
         """The next offset (3,), metres."""
-        a = self._a
-        self.value = a * self.value + self.std_m * np.sqrt(1 - a * a) * self._rng.standard_normal(3)
+        self.value = self._a * self.value + self._b * self._rng.standard_normal(3)
         return self.value
 
 

@@ -122,6 +122,7 @@ class UntangleOperator:
         self.move_id = 0
         self._last_finished = ""
         self._quat = {a: np.array([0.0, 0.0, 0.0, 1.0]) for a in ARMS}
+        self._dur_key: tuple[Leg, np.ndarray, float] | None = None  # (leg, its start, its duration)
         self._new_look(0.0)
 
     @classmethod
@@ -234,7 +235,7 @@ class UntangleOperator:
                 else:
                     self._new_look(t)
             leg = self._legs[0]
-            dur = leg.duration if leg.duration is not None else self._dur(self._leg_from, leg.goal)
+            dur = self._leg_duration(leg)
             done = t - self._leg_t0 >= dur
             if leg.wait_near and robot is not None and not done:
                 done = bool(np.linalg.norm(robot.position - leg.goal) < self.online.operator_reach_tol_m)
@@ -255,6 +256,15 @@ class UntangleOperator:
                               Leg("retreat", self.hand[self.active] + np.array([0.0, 0.0, 0.03]), False)]
             self._leg_t0 = t if leg.wait_near else min(self._leg_t0 + dur, t)
             self._leg_from = self.hand[self.active].copy()
+
+    def _leg_duration(self, leg: Leg) -> float:
+        """``leg``'s duration (s) from where it started (computed once per leg, not per sample)."""
+        if leg.duration is not None:
+            return leg.duration
+        key = self._dur_key
+        if key is None or key[0] is not leg or key[1] is not self._leg_from:  # a leg begins: new start
+            self._dur_key = (leg, self._leg_from, self._dur(self._leg_from, leg.goal))
+        return self._dur_key[2]
 
     def _holding(self, robot: Pose | None) -> bool:
         """Whether the rope came up with the gripper: it sees the rope within reach of the TCP."""

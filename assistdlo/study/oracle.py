@@ -31,6 +31,7 @@ __all__ = ["OracleCamera"]
 
 _TABLE_RGB = (135, 110, 80)  # the MJCF table's mean wood colour
 _SHIFT = 4                    # cv2 sub-pixel bits for disc centres and radii
+_NOT_DRAWN = -np.inf          # the depth canvas where no disc landed (a disc's depth is finite)
 
 
 @lru_cache(maxsize=4)
@@ -72,6 +73,12 @@ class OracleCamera:
         self.radius_m = sim.rope_radius_m()
         self.rope_rgb = tuple(int(v) for v in sim.spec.rope.colour_rgb)
         self.table_z = float(sim.spec.table_height_m)
+        self._table_rgb = np.empty((self.height, self.width, 3), dtype=np.uint8)
+        self._table_rgb[...] = _TABLE_RGB
+        self._black_rgb = np.zeros_like(self._table_rgb)
+        self._rope_rgb_image = np.empty_like(self._table_rgb)
+        self._rope_rgb_image[...] = self.rope_rgb
+        self._canvas = np.empty((self.height, self.width), dtype=np.float32)  # the discs' depths, per frame
 
     @classmethod
     def from_params(cls, sim: MujocoSim, params: Params, seed: int = 0) -> OracleCamera:
@@ -91,9 +98,8 @@ class OracleCamera:
         with np.errstate(divide="ignore", invalid="ignore"):
             depth = ((self.table_z - C[2]) / dz).astype(np.float32)
         depth[~(depth > 0)] = np.nan
-        rgb = np.empty((self.height, self.width, 3), dtype=np.uint8)
-        rgb[...] = _TABLE_RGB
-        rgb[np.isnan(depth)] = 0
+        rgb = self._table_rgb.copy()
+        rgb = cv2.copyTo(self._black_rgb, np.isnan(depth).view(np.uint8), rgb)  # no table there: black
         pts = resample_polyline(sim.rope_polyline(), 0.5 * self.radius_m)
         pts = pts + self._rng.normal(0.0, self.noise_m, pts.shape)
         pc = (pts - C) @ R  # (N, 3) camera frame
@@ -110,7 +116,16 @@ class OracleCamera:
         cu, cv_ = (np.rint(uv[idx] * scale).astype(np.int64)).T.tolist()
         rr = np.maximum(np.rint(rad[idx] * scale), scale).astype(np.int64).tolist()
         surface = (z[idx] - self.radius_m).tolist()
+        # Each disc is drawn once, into a depth canvas: OpenCV's filled-disc rasteriser picks the
+        # same pixels for an image of any type, so the pixels a disc lands on in the canvas are
+        # those it would paint in the rgb frame (the rope's colour) and in the depth image (its
+        # surface depth, the nearest disc's last). _NOT_DRAWN is no depth a disc can have.
+        canvas = self._canvas
+        canvas.fill(_NOT_DRAWN)
         for u, v, r, zs in zip(cu, cv_, rr, surface, strict=True):
-            cv2.circle(rgb, (u, v), r, self.rope_rgb, -1, cv2.LINE_8, _SHIFT)
-            cv2.circle(depth, (u, v), r, zs, -1, cv2.LINE_8, _SHIFT)
+            cv2.circle(canvas, (u, v), r, zs, -1, cv2.LINE_8, _SHIFT)
+        rope = canvas != _NOT_DRAWN
+        np.copyto(depth, canvas, where=rope)
+        # OpenCV's masked copy: the same bytes as numpy's rgb[rope] = colour, in a fiftieth of the time
+        rgb = cv2.copyTo(self._rope_rgb_image, rope.view(np.uint8), rgb)
         return CameraFrame(float(stamp), camera, rgb, depth, K, T)

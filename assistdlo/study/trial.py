@@ -46,28 +46,33 @@ class Disturbance:
         self.r = float(neighbourhood_m)
         self.per_grasp: list[float] = []
         self._move = 0
-        self._ref: np.ndarray | None = None
-        self._mask: np.ndarray | None = None
+        self._open = False
+        self._far: np.ndarray | None = None      # (M,) indices of the points outside the neighbourhood
+        self._far_ref: np.ndarray | None = None  # (M, 3) where they lay when the move began
         self._max = 0.0
 
-    def update(self, move_id: int, aim: np.ndarray | None, rope: np.ndarray) -> None:
-        if aim is not None and move_id != self._move:
-            self._close()
-            self._move = move_id
-            self._ref = rope.copy()
-            self._mask = np.linalg.norm(rope[:, :2] - aim[:2], axis=1) > self.r
-            self._max = 0.0
+    def update(self, move_id: int, aim: np.ndarray | None, rope: np.ndarray | None) -> None:
+        """One tick; ``rope`` (N, 3) m is needed only during an approach (``aim`` not None)."""
         if aim is None:
             self._close()
             return
-        if self._ref is not None and self._mask is not None and self._mask.any():
-            d = np.linalg.norm(rope[self._mask] - self._ref[self._mask], axis=1)
+        if rope is None:
+            raise ValueError("Disturbance.update: the rope is needed while an approach is on (aim given)")
+        if move_id != self._move:
+            self._close()
+            self._move = move_id
+            self._open = True
+            self._far = np.flatnonzero(np.linalg.norm(rope[:, :2] - aim[:2], axis=1) > self.r)
+            self._far_ref = rope[self._far]
+            self._max = 0.0
+        if self._open and len(self._far):
+            d = np.linalg.norm(rope[self._far] - self._far_ref, axis=1)
             self._max = max(self._max, float(d.max()))
 
     def _close(self) -> None:
-        if self._ref is not None:
+        if self._open:
             self.per_grasp.append(self._max)
-        self._ref, self._mask = None, None
+        self._open = False
 
 
 @dataclass
@@ -177,8 +182,9 @@ def run_trial(spec: dict, out_dir: str | Path, *, keep_commands: bool = False) -
         def hook(runner: Any, t: float, cmds: dict) -> None:
             if keep_commands:
                 commands.extend(cmds[a] for a in sorted(cmds))
-            rope = sim.rope_polyline()
-            dist.update(op.move_id, op.aim, rope)
+            aim = op.aim
+            rope = sim.rope_polyline() if aim is not None else None  # the rope is read when it is needed
+            dist.update(op.move_id, aim, rope)
             state["t"] = t
             tr = runner.trial
             if not tr.open:
@@ -188,6 +194,8 @@ def run_trial(spec: dict, out_dir: str | Path, *, keep_commands: bool = False) -
             state["tick"] += 1
             if (state["tick"] - 1) % judge_every and t < limit - 1e-9:
                 return  # the judge counts crossings at insilico.judge_rate_hz (the end state: below)
+            if rope is None:
+                rope = sim.rope_polyline()
             n = count_crossings(rope, r)
             state["crossings"] = n  # the count the judge decided on: the trial's end state
             if float(rope[:, 2].min()) < table - params.insilico.dropped_below_m:
