@@ -203,24 +203,28 @@ class ProficiencyEstimator:
         """Share of the window covered by samples, in [0, 1]."""
         return min(1.0, max(0.0, self._sums[0]) / self.a.window_s)
 
-    def components(self) -> dict[str, float | None]:
-        """Each signal's score in [0, 1] over the window (None: no evidence yet)."""
+    def _scores(self) -> tuple[float | None, ...]:
+        """The :data:`COMPONENTS`' scores in their order (see :meth:`components`)."""
         a = self.a
         covered, path, _, approach, hesitation, tremor = (max(0.0, v) for v in self._sums)
         progress = self._sums[2]  # may be negative: moving away from the target
         ref = float(a.events_ref)
-        return {
-            "efficiency": 1.0 - min(1.0, max(0.0, progress / path)) if path >= a.min_path_m else None,
-            "hesitation": min(1.0, hesitation / approach) if approach > 0.0 else None,
-            "overshoot": min(1.0, len(self._overshoots) / ref),
-            "failed_grasp": min(1.0, len(self._failed) / ref),
-            "tremor": min(1.0, math.sqrt(tremor / covered) / a.tremor_ref_m_per_s) if covered > 0.0 else None,
-        }
+        return (
+            1.0 - min(1.0, max(0.0, progress / path)) if path >= a.min_path_m else None,
+            min(1.0, hesitation / approach) if approach > 0.0 else None,
+            min(1.0, len(self._overshoots) / ref),
+            min(1.0, len(self._failed) / ref),
+            min(1.0, math.sqrt(tremor / covered) / a.tremor_ref_m_per_s) if covered > 0.0 else None,
+        )
+
+    def components(self) -> dict[str, float | None]:
+        """Each signal's score in [0, 1] over the window (None: no evidence yet)."""
+        return dict(zip(COMPONENTS, self._scores(), strict=True))
 
     def struggle(self) -> float:
         """The struggle score in [0, 1]: the weighted mean of the components, prior-blended while filling."""
         num = den = 0.0
-        for w, value in zip(self.weights, self.components().values(), strict=True):
+        for w, value in zip(self.weights, self._scores(), strict=True):  # (no dict per control step)
             if value is not None:
                 num += w * value
                 den += w

@@ -23,10 +23,6 @@ _IMAGE_ENCODINGS = {"rgb8": (np.uint8, 3), "bgr8": (np.uint8, 3), "16UC1": (np.u
                     "32FC1": (np.float32, 1), "mono8": (np.uint8, 1)}
 
 
-def _split_ns(t_ns: int) -> tuple[int, int]:
-    return int(t_ns // 1_000_000_000), int(t_ns % 1_000_000_000)
-
-
 def to_ns(t_s: float) -> int:
     """Float seconds -> integer nanoseconds (rounded)."""
     return round(t_s * 1e9)
@@ -47,18 +43,22 @@ class MessageFactory:
         self.store = ros_typestore(ros_version)
         self.T = self.store.types
         self._seq = 0
+        # the classes of the messages a recorder builds at the control rate (looked up once)
+        T = self.T
+        self._Time, self._Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
+        self._Point, self._Quaternion = T["geometry_msgs/msg/Point"], T["geometry_msgs/msg/Quaternion"]
+        self._Pose, self._PoseStamped = T["geometry_msgs/msg/Pose"], T["geometry_msgs/msg/PoseStamped"]
 
     # ---------------------------------------------------------------- primitives
     def time(self, t_s: float) -> Any:
-        sec, nsec = _split_ns(to_ns(t_s))
-        return self.T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec)
+        sec, nsec = divmod(to_ns(t_s), 1_000_000_000)
+        return self._Time(sec=sec, nanosec=nsec)
 
     def header(self, t_s: float, frame_id: str) -> Any:
-        Header = self.T["std_msgs/msg/Header"]
         if self.ros_version == 1:
             self._seq += 1
-            return Header(seq=self._seq, stamp=self.time(t_s), frame_id=frame_id)
-        return Header(stamp=self.time(t_s), frame_id=frame_id)
+            return self._Header(seq=self._seq, stamp=self.time(t_s), frame_id=frame_id)
+        return self._Header(stamp=self.time(t_s), frame_id=frame_id)
 
     def _field(self, msgtype: str, name: str) -> str:
         names = {f.name for f in dataclasses.fields(self.T[msgtype])}
@@ -134,10 +134,13 @@ class MessageFactory:
 
     def pose_stamped(self, t_s: float, frame_id: str, pose: Pose) -> Any:
         """``geometry_msgs/PoseStamped``."""
-        return self.T["geometry_msgs/msg/PoseStamped"](
+        # Python floats from tolist(), as float(v) per element (recorded at the control rate, per arm)
+        x, y, z = pose.position.tolist()
+        qx, qy, qz, qw = pose.quaternion.tolist()
+        return self._PoseStamped(
             header=self.header(t_s, frame_id),
-            pose=self.T["geometry_msgs/msg/Pose"](
-                position=self._point(pose.position), orientation=self._quat(pose.quaternion)),
+            pose=self._Pose(position=self._Point(x=x, y=y, z=z),
+                            orientation=self._Quaternion(x=qx, y=qy, z=qz, w=qw)),
         )
 
     def transform_stamped(self, t_s: float, parent: str, child: str, T: np.ndarray) -> Any:
