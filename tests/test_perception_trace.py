@@ -342,3 +342,22 @@ def test_resampled_paths_walk_the_unresampled_paths() -> None:
                 cross = (seg[:, 0] - xa[k, 0]) * d[1] - (seg[:, 1] - xa[k, 1]) * d[0]
                 assert np.abs(cross).max() <= 1e-6 * max(1.0, float(d @ d))
         assert len(b.edges) >= len(a.edges) and len(b.nodes_px) >= len(a.nodes_px)
+
+
+def test_trace_radii_are_the_kdtree_query_and_the_traversal_is_the_same_without_them() -> None:
+    """Trace.radius_px (the Voronoi nodes' radii, NaN on resampled nodes) is the k-d tree query, to the bit."""
+    from dataclasses import replace as dc_replace
+
+    from assistdlo.perception.traverse import traverse
+
+    for m in [*_random_masks(8, seed=5), draw(figure_eight(), 12, closed=True)]:
+        tr = extract_trace(m, PP)
+        if tr.is_empty:
+            continue
+        known = ~np.isnan(tr.radius_px)
+        assert known.sum() >= len(tr.nodes_px) // 2
+        ref, _ = cKDTree(tr.contour_px).query(tr.nodes_px[known])
+        assert tr.radius_px[known].tobytes() == ref.tobytes()
+        a, b = traverse(tr, PP), traverse(dc_replace(tr, radius_px=None), PP)
+        assert [p.tobytes() for p in a.paths] == [p.tobytes() for p in b.paths]
+        assert a.crossings == b.crossings and a.width_px == b.width_px

@@ -38,10 +38,18 @@ def voxel_downsample(points: np.ndarray, voxel_m: float) -> np.ndarray:
     pts = as_points("points", points)
     if len(pts) == 0 or voxel_m <= 0:
         return pts.copy()
+    return _voxel_downsample(pts, voxel_m)
+
+
+def _voxel_downsample(pts: np.ndarray, voxel_m: float) -> np.ndarray:
+    """:func:`voxel_downsample` of points (N >= 1, 3) already checked finite, ``voxel_m > 0``."""
     o3d = open3d()
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
     out = np.asarray(cloud.voxel_down_sample(float(voxel_m)).points, dtype=np.float64)
-    order = np.lexsort((out[:, 2], out[:, 1], out[:, 0]))
+    order = out[:, 0].argsort(kind="stable")
+    x = out[order, 0]
+    if (x[1:] == x[:-1]).any():  # a repeated x: sort by y and z too
+        order = np.lexsort((out[:, 2], out[:, 1], out[:, 0]))
     return out[order]
 
 
@@ -86,6 +94,13 @@ class RopeFusion:
             self.memory.update(stamp, pts, None if implausible else view)
             self._version += 1
 
+    @staticmethod
+    def _downsample(union: np.ndarray, voxel_m: float) -> np.ndarray:
+        """:func:`voxel_downsample` of the union of stored clouds (each checked by :meth:`add`)."""
+        if len(union) == 0 or voxel_m <= 0:
+            return union.copy()
+        return _voxel_downsample(union, voxel_m)
+
     def reset(self) -> None:
         """Forget every cloud."""
         self._clouds.clear()
@@ -117,13 +132,13 @@ class RopeFusion:
         union = np.concatenate([p for _, p in fresh.values()])
         stamp = max(s for s, _ in fresh.values())
         sources = {c: s for c, (s, _) in fresh.items()}
-        coarse = voxel_downsample(union, self.pp.voxel_coarse_m)
+        coarse = self._downsample(union, self.pp.voxel_coarse_m)
         rem, age = self.memory.remembered(now, coarse)
         extra = {c: self._extra.get(c, ((), False)) for c in fresh}
         state = RopeState(
             stamp,
             coarse,
-            voxel_downsample(union, self.pp.voxel_fine_m),
+            self._downsample(union, self.pp.voxel_fine_m),
             sources,
             remembered=rem,
             remembered_age_s=age,

@@ -84,6 +84,10 @@ class Trace:
         One ordered path per traced component, longest first.
     contour_px : ndarray, shape (C, 2), float64
         The sparse contour samples fed to Voronoi (for overlays).
+    radius_px : ndarray, shape (K,), float64, or None
+        Each node's inscribed radius (its distance to the nearest contour sample, pixels)
+        where :func:`medial_graph` knew it: NaN for the nodes inserted by resampling, None
+        for a trace built without radii (the traversal then queries them).
     """
 
     nodes_px: np.ndarray
@@ -91,6 +95,7 @@ class Trace:
     path: np.ndarray
     paths: tuple[np.ndarray, ...] = ()
     contour_px: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    radius_px: np.ndarray | None = None
 
     @classmethod
     def empty(cls, contour_px: np.ndarray | None = None) -> Trace:
@@ -450,20 +455,26 @@ def trace_graph(
         return Trace.empty(contour)
     n = len(nodes)
     G = _symmetric(n, edges, lengths)
-    # G is symmetric: its strong components are the undirected ones, without scipy's transpose
-    n_comp, comp = connected_components(G, directed=True, connection="strong")
-    comp_nodes = np.bincount(comp, minlength=n_comp)
-    edge_comp = comp[edges[:, 0]]
-    comp_edges = np.bincount(edge_comp, minlength=n_comp)
-    comp_len = np.bincount(edge_comp, weights=lengths, minlength=n_comp)
+    # G is symmetric, so directed=True gives the undirected distances without scipy's extra transpose
+    d_first = dijkstra(G, directed=True, indices=[0])  # (1, n)
+    if np.isfinite(d_first).all():  # one component (node 0 reaches every node): no labelling needed
+        n_comp, comp = 1, np.zeros(n, dtype=np.int32)
+        comp_nodes, comp_edges = np.array([n]), np.array([len(edges)])
+        comp_len = lengths.cumsum()[-1:]  # summed in edge order, as bincount does
+    else:
+        # G is symmetric: its strong components are the undirected ones, without scipy's transpose
+        n_comp, comp = connected_components(G, directed=True, connection="strong")
+        comp_nodes = np.bincount(comp, minlength=n_comp)
+        edge_comp = comp[edges[:, 0]]
+        comp_edges = np.bincount(edge_comp, minlength=n_comp)
+        comp_len = np.bincount(edge_comp, weights=lengths, minlength=n_comp)
     first = np.full(n_comp, -1, dtype=np.int64)
     first[comp[::-1]] = np.arange(n)[::-1]  # lowest node index of each component
     comps: list[tuple[float, list[int]]] = []
     cand = ((comp_nodes >= 2) & (comp_len >= pp.min_trace_px)).nonzero()[0]
     if len(cand):
-        # double sweep, all components at once (one Dijkstra call per sweep); G is symmetric,
-        # so directed=True gives the undirected distances without scipy's extra transpose
-        d0 = dijkstra(G, directed=True, indices=first[cand])
+        # double sweep, all components at once (one Dijkstra call per sweep)
+        d0 = d_first if n_comp == 1 else dijkstra(G, directed=True, indices=first[cand])
         a = _argmax_finite(d0)
         d1, p1 = dijkstra(G, directed=True, indices=a, return_predecessors=True)
         b = _argmax_finite(d1)
@@ -496,9 +507,10 @@ def trace_graph(
             radius = radius_px[main]
         min_branch = max(min_branch, pp.min_branch_widths * 2.0 * _median(radius))
     alive = prune_graph(n, edges, protected, lengths, min_branch, G)
-    traced = np.zeros(n_comp, dtype=bool)
-    traced[[comp[p[0]] for _, p in comps]] = True
-    alive &= traced[comp]
+    if n_comp > 1:
+        traced = np.zeros(n_comp, dtype=bool)
+        traced[[comp[p[0]] for _, p in comps]] = True
+        alive &= traced[comp]
     # order: path nodes first (in order), then the remaining survivors (loops)
     on_path = np.zeros(n, dtype=bool)
     path_nodes = np.fromiter(chain.from_iterable(p for _, p in comps), dtype=np.int64)
@@ -508,23 +520,26 @@ def trace_graph(
     new_id[order] = np.arange(len(order))
     keep_e = alive[edges[:, 0]] & alive[edges[:, 1]]
     e = new_id[edges[keep_e]]
-    return _resample(nodes[order], e, [len(p) for _, p in comps], pp.node_spacing_px, contour)
+    radius = None if radius_px is None else radius_px[order]
+    return _resample(nodes[order], e, [len(p) for _, p in comps], pp.node_spacing_px, contour, radius)
 
 
 def _resample(
-    nodes: np.ndarray, edges: np.ndarray, path_lens: list[int], spacing: float, contour: np.ndarray
+    nodes: np.ndarray, edges: np.ndarray, path_lens: list[int], spacing: float, contour: np.ndarray,
+    radius: np.ndarray | None = None,
 ) -> Trace:
     """Insert nodes on edges longer than ``spacing`` and splice them into the paths (vectorised).
 
     The paths are consecutive runs of ``nodes``: path k is the next ``path_lens[k]`` nodes, in
     walking order, and each step between two of them is one of ``edges``; the other nodes follow.
     The output lists every path with the nodes inserted on its steps (in walking order), then the
-    other nodes, then the nodes inserted on the other edges (in edge order).
+    other nodes, then the nodes inserted on the other edges (in edge order). ``radius`` (N,), the
+    nodes' inscribed radii, goes with them (NaN for the inserted nodes).
     """
     ends = np.cumsum(path_lens).tolist()
     paths = [np.arange(e - ln, e) for e, ln in zip(ends, path_lens, strict=True)]
     if spacing <= 0 or len(edges) == 0:
-        return Trace(nodes, edges, paths[0], tuple(paths), contour)
+        return Trace(nodes, edges, paths[0], tuple(paths), contour, radius)
     n, n_edges, n_path = len(nodes), len(edges), ends[-1]
     ei, ej = edges[:, 0], edges[:, 1]
     a = nodes[ei]
@@ -533,7 +548,7 @@ def _resample(
     extra = np.maximum(np.ceil(length / spacing - 1e-9).astype(np.int64) - 1, 0)  # new nodes per edge
     n_new = int(extra.sum())
     if n_new == 0:
-        return Trace(nodes, edges, paths[0], tuple(paths), contour)
+        return Trace(nodes, edges, paths[0], tuple(paths), contour, radius)
     start = extra.cumsum() - extra
     edge_of = np.repeat(np.arange(n_edges), extra)
     k = np.arange(n_new) - start[edge_of]  # 0..extra-1 within each edge, from ei towards ej
@@ -580,4 +595,8 @@ def _resample(
     first = pos[np.asarray(ends) - np.asarray(path_lens)].tolist()
     last = pos[np.asarray(ends) - 1].tolist()
     out_paths = tuple(np.arange(f, la + 1) for f, la in zip(first, last, strict=True))
-    return Trace(out, out_edges, out_paths[0], out_paths, contour)
+    out_radius = None
+    if radius is not None:
+        out_radius = np.full(len(out), np.nan)
+        out_radius[pos_orig] = radius
+    return Trace(out, out_edges, out_paths[0], out_paths, contour, out_radius)

@@ -144,21 +144,28 @@ class _Adjacency(NamedTuple):
     indptr: list[int]  # (N + 1,): node v's neighbours are cols[indptr[v]:indptr[v + 1]], ascending
     cols: list[int]
     deg: np.ndarray  # (N,) int, the number of distinct neighbours
-    first_nb: np.ndarray  # (N,) int, each node's first neighbour in edge order (-1: none)
+    edges: np.ndarray  # (E', 2) int, the edges without self-loops, in their order
 
 
 def _adjacency(edges: np.ndarray, n: int) -> _Adjacency:
     """Neighbour lists of the graph of ``edges`` (E, 2) on ``n`` nodes."""
     e = edges[edges[:, 0] != edges[:, 1]]
-    ij = np.stack([e, e[:, ::-1]], axis=1).reshape(-1, 2)  # (2E', 2): both directions, edge by edge
-    key = ij[:, 0] * n + ij[:, 1]
-    uniq = np.unique(key)  # sorted: by node, then by neighbour
-    deg = np.bincount(uniq // n, minlength=n)
+    key = np.concatenate([e[:, 0] * n + e[:, 1], e[:, 1] * n + e[:, 0]])  # both directions
+    key.sort()  # by node, then by neighbour
+    distinct = np.ones(len(key), dtype=bool)
+    np.not_equal(key[1:], key[:-1], out=distinct[1:])
+    row, col = np.divmod(key[distinct], n)
+    deg = np.bincount(row, minlength=n)
     indptr = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(deg, out=indptr[1:])
-    first_nb = np.full(n, -1, dtype=np.int64)
-    first_nb[ij[::-1, 0]] = ij[::-1, 1]  # the last write wins: the earliest edge of each node
-    return _Adjacency(indptr.tolist(), (uniq % n).tolist(), deg, first_nb)
+    return _Adjacency(indptr.tolist(), col.tolist(), deg, e)
+
+
+def _first_neighbour(adj: _Adjacency, v: int) -> int:
+    """``v``'s neighbour on its first edge in edge order (the first in networkx's adjacency)."""
+    e = adj.edges
+    row = int(((e[:, 0] == v) | (e[:, 1] == v)).nonzero()[0][0])
+    return int(e[row, 1] if e[row, 0] == v else e[row, 0])
 
 
 def _segments(adj: _Adjacency) -> list[list[int]]:
@@ -194,7 +201,7 @@ def _segments(adj: _Adjacency) -> list[list[int]]:
     for c0 in ((adj.deg == 2) & ~on_chain).nonzero()[0].tolist():  # pure cycles, by lowest node
         if on_chain[c0]:
             continue
-        cyc, prev, cur = [c0], c0, int(adj.first_nb[c0])
+        cyc, prev, cur = [c0], c0, _first_neighbour(adj, c0)
         while cur != c0:
             cyc.append(cur)
             a = cols[indptr[cur]]
@@ -524,13 +531,23 @@ def _pass_position(pair: tuple[tuple[int, int], tuple[int, int]], where: dict) -
 
 
 def _radii(trace: Trace) -> np.ndarray:
-    """Inscribed radius (N,) of each trace node: its distance to the nearest contour sample, pixels."""
+    """Inscribed radius (N,) of each trace node: its distance to the nearest contour sample, pixels.
+
+    The trace's own radii where it has them (its Voronoi nodes: the same value, to the bit);
+    a k-d tree query of the contour samples for the rest.
+    """
     from scipy.spatial import cKDTree
 
     if len(trace.contour_px) < 2 or len(trace.nodes_px) == 0:
         return np.full(len(trace.nodes_px), 0.5)
-    r, _ = cKDTree(trace.contour_px).query(trace.nodes_px)
-    return np.asarray(r, dtype=np.float64)
+    if trace.radius_px is None or len(trace.radius_px) != len(trace.nodes_px):
+        r, _ = cKDTree(trace.contour_px).query(trace.nodes_px)
+        return np.asarray(r, dtype=np.float64)
+    r = trace.radius_px.copy()
+    miss = np.isnan(r)
+    if miss.any():
+        r[miss] = cKDTree(trace.contour_px).query(trace.nodes_px[miss])[0]
+    return r
 
 
 def crossing_over(
