@@ -8,7 +8,10 @@ simulated seconds (default 90 s: about the mean simulated length of the bundled
 report's trials). Baseline in the same run: the oracle, reported as the ratio
 rendered / oracle; and the oracle under the first session's settings (10 Hz cameras,
 5 ms physics step), the baseline of the default design's speed choices. The
-configurations alternate trial by trial.
+configurations alternate trial by trial. Then the study's own hot spot, the
+planner's crossing count of one strand's candidates (every grasp joint x every
+carry of the default design, on its start layouts): the midpoint broad phase
+against the all-pairs test it must equal (checked here too), alternating.
 
 Run: ``MUJOCO_GL=osmesa .venv/bin/python benchmarks/study.py [--runs N] [--sim-s S]``
 """
@@ -28,9 +31,48 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from assistdlo.params import load_params  # noqa: E402
 from assistdlo.ropes import data_dir  # noqa: E402
+from assistdlo.study import planner  # noqa: E402
 from assistdlo.study.design import load_design, trial_specs  # noqa: E402
+from assistdlo.study.layout import crossings, layout_points  # noqa: E402
 from assistdlo.study.trial import run_trial  # noqa: E402
+
+_RADIUS_M = 0.005  # about the study ropes' radius (m): it lifts the layouts' crossings, sets the neighbour rule
+
+
+def planner_candidates(design_overrides: dict, n_layouts: int = 4) -> list[np.ndarray]:
+    """One strand's candidate ropes (J*K, N, 2) per crossing of the default design's start layouts."""
+    p = load_params(overrides=design_overrides)
+    ins, on = p.insilico, p.online
+    carry = np.linspace(ins.plan_carry_min_m, ins.plan_carry_max_m, ins.plan_carry_steps)
+    ang = np.arange(ins.plan_directions) * (2.0 * np.pi / ins.plan_directions)
+    carries = (carry[:, None, None] * np.stack([np.cos(ang), np.sin(ang)], axis=1)[None]).reshape(-1, 2)
+    centre = np.array([on.sim_rope_centre_x_m, on.sim_rope_centre_y_m])
+    out = []
+    for seed in range(n_layouts):
+        pts = layout_points(on.sim_rope_segments, on.sim_rope_length_m, _RADIUS_M, centre, seed, 3)
+        xy = pts[:, :2]
+        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
+        for seg, _under in crossings(pts, _RADIUS_M):
+            joints = np.flatnonzero(np.abs(s - 0.5 * (s[seg] + s[seg + 1])) <= ins.plan_reach_m)
+            out.append(planner.drag_many(xy, joints, carries).reshape(-1, *xy.shape))
+    return out
+
+
+def bench_crossing_count(batches: list[np.ndarray], rounds: int = 5) -> tuple[float, float]:
+    """Median CPU ms per strand: (broad phase, all pairs), alternating; the counts must be equal."""
+    fast, full = [], []
+    for _ in range(rounds):
+        for fn, acc in ((planner.count_crossings_batch, fast), (planner.count_crossings_all_pairs, full)):
+            c0 = time.process_time()
+            for b in batches:
+                fn(b)
+            acc.append((time.process_time() - c0) / len(batches) * 1e3)
+    for b in batches:
+        if not np.array_equal(planner.count_crossings_batch(b), planner.count_crossings_all_pairs(b)):
+            raise SystemExit("the broad-phase crossing count differs from the all-pairs test")
+    return float(np.median(fast)), float(np.median(full))
 
 
 def main() -> None:
@@ -74,6 +116,11 @@ def main() -> None:
         print(f"  {label:34s} median {med:.3f} CPU s per simulated s; "
               f"{3600.0 / (med * args.trial_s):6.1f} trials of {args.trial_s:g} s per core-hour; "
               f"ratio to oracle {med / base:.2f}")
+    batches = planner_candidates(specs[0]["overrides"])
+    fast, full = bench_crossing_count(batches)
+    print(f"planner crossing count, one strand's {len(batches[0])} candidate ropes (median of {len(batches)} strands):"
+          f"\n  broad phase {fast:.2f} ms; all pairs {full:.2f} ms; ratio all pairs / broad phase {full / fast:.1f}"
+          f" (equal counts)")
 
 
 if __name__ == "__main__":

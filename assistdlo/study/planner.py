@@ -27,7 +27,7 @@ from functools import lru_cache
 
 import numpy as np
 
-__all__ = ["Move", "count_crossings_batch", "drag", "drag_many", "plan_move"]
+__all__ = ["Move", "count_crossings_all_pairs", "count_crossings_batch", "drag", "drag_many", "plan_move"]
 
 #: |r x w| (m^2) at or below which two segments count as parallel (they do not cross)
 _PARALLEL_M2 = 1e-15
@@ -131,8 +131,9 @@ def _segment_hits(p: np.ndarray, r: np.ndarray, q: np.ndarray, w: np.ndarray) ->
     return (np.abs(den) > _PARALLEL_M2) & (ta >= 0) & (ta < 1) & (tb >= 0) & (tb < 1)
 
 
-def _all_pairs(xy: np.ndarray) -> np.ndarray:
-    """The exact test on every pair (the reference, and the fallback of the broad phase), (C,)."""
+def count_crossings_all_pairs(xy: np.ndarray) -> np.ndarray:
+    """The exact test on every pair, (C,) for (C, N, 2): the reference and the fallback of
+    :func:`count_crossings_batch` (the same counts, ten times the work)."""
     i, j = _pairs(xy.shape[1] - 1)
     p, q = xy[:, i], xy[:, j]
     return _segment_hits(p, xy[:, i + 1] - p, q, xy[:, j + 1] - q).sum(axis=1)
@@ -184,7 +185,7 @@ def count_crossings_batch(xy: np.ndarray) -> np.ndarray:
     n_poly, n = xy.shape[0], xy.shape[1] - 1
     reach = _midpoint_reach(xy) if n_poly and n > 2 else None
     if reach is None:
-        return _all_pairs(xy)
+        return count_crossings_all_pairs(xy)
     return np.concatenate([_near_pairs_count(xy[b:b + _BATCH], reach) for b in range(0, n_poly, _BATCH)])
 
 
