@@ -27,7 +27,8 @@ from functools import lru_cache
 
 import numpy as np
 
-__all__ = ["Move", "count_crossings_all_pairs", "count_crossings_batch", "drag", "drag_many", "plan_move"]
+__all__ = ["Move", "count_crossings_all_pairs", "count_crossings_batch", "drag", "drag_many", "midpoint_reach",
+           "plan_move", "segment_hits"]
 
 #: |r x w| (m^2) at or below which two segments count as parallel (they do not cross)
 _PARALLEL_M2 = 1e-15
@@ -121,7 +122,7 @@ def _pairs(n_segments: int) -> tuple[np.ndarray, np.ndarray]:
     return i, j
 
 
-def _segment_hits(p: np.ndarray, r: np.ndarray, q: np.ndarray, w: np.ndarray) -> np.ndarray:
+def segment_hits(p: np.ndarray, r: np.ndarray, q: np.ndarray, w: np.ndarray) -> np.ndarray:
     """Whether segments ``p + ta r`` and ``q + tb w`` (``ta, tb`` in [0, 1)) cross, (...,) bool."""
     den = r[..., 0] * w[..., 1] - r[..., 1] * w[..., 0]
     qp = q - p
@@ -136,10 +137,10 @@ def count_crossings_all_pairs(xy: np.ndarray) -> np.ndarray:
     :func:`count_crossings_batch` (the same counts, ten times the work)."""
     i, j = _pairs(xy.shape[1] - 1)
     p, q = xy[:, i], xy[:, j]
-    return _segment_hits(p, xy[:, i + 1] - p, q, xy[:, j + 1] - q).sum(axis=1)
+    return segment_hits(p, xy[:, i + 1] - p, q, xy[:, j + 1] - q).sum(axis=1)
 
 
-def _midpoint_reach(xy: np.ndarray) -> float | None:
+def midpoint_reach(xy: np.ndarray) -> float | None:
     """Midpoint distance beyond which the exact test provably finds no crossing (None: no bound).
 
     With ``u`` the unit roundoff and ``L`` the longest segment, the computed cross
@@ -170,7 +171,7 @@ def count_crossings_batch(xy: np.ndarray) -> np.ndarray:
 
     Each pair of non-neighbouring segments is tested exactly (the line parameters of
     their intersection in [0, 1), not parallel), but only the pairs whose midpoints
-    lie within :func:`_midpoint_reach`: the other pairs provably fail the test, so
+    lie within :func:`midpoint_reach`: the other pairs provably fail the test, so
     the counts equal the all-pairs test's bit for bit, at a tenth of its cost.
 
     Parameters
@@ -183,7 +184,7 @@ def count_crossings_batch(xy: np.ndarray) -> np.ndarray:
     """
     xy = np.asarray(xy, dtype=float)
     n_poly, n = xy.shape[0], xy.shape[1] - 1
-    reach = _midpoint_reach(xy) if n_poly and n > 2 else None
+    reach = midpoint_reach(xy) if n_poly and n > 2 else None
     if reach is None:
         return count_crossings_all_pairs(xy)
     return np.concatenate([_near_pairs_count(xy[b:b + _BATCH], reach) for b in range(0, n_poly, _BATCH)])
@@ -198,7 +199,7 @@ def _near_pairs_count(xy: np.ndarray, reach: float) -> np.ndarray:
     pair, c = np.nonzero(dx * dx + dy * dy <= reach * reach)
     i, j = i[pair], j[pair]
     p, q = xy[c, i], xy[c, j]
-    hit = _segment_hits(p, xy[c, i + 1] - p, q, xy[c, j + 1] - q)
+    hit = segment_hits(p, xy[c, i + 1] - p, q, xy[c, j + 1] - q)
     return np.bincount(c[hit], minlength=len(xy))
 
 
