@@ -17,7 +17,7 @@ All candidates of a strand (every grasp joint, every carry) are predicted at onc
 (arrays of shape (J, C, N, 2)) and their crossings counted in one batch: a
 broad phase on segment midpoints that provably keeps every pair the exact test
 could count (:func:`count_crossings_batch`), then the exact test on those pairs
-only; a few milliseconds per plan for a 37-joint rope and three crossings.
+only; 30-70 ms per plan for a 37-joint rope and three crossings (all pairs: 80-290 ms).
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ __all__ = ["Move", "count_crossings_all_pairs", "count_crossings_batch", "drag",
 _PARALLEL_M2 = 1e-15
 _ROUNDOFF = float(np.finfo(np.float64).eps) / 2.0  # unit roundoff u of float64
 #: polylines per broad-phase batch: its (pairs, polylines) arrays stay in the CPU caches (a batch of
-#: 1680 candidates took twice as long as the same candidates in batches of 224)
+#: 1680 candidates took up to twice as long as the same candidates in batches of 224)
 _BATCH = 224
 #: relative slack on the broad phase's reach: covers the rounding of the midpoints, their
 #: distances and the longest segment (each a few u, u ~ 1e-16); costs nothing measurable
@@ -172,7 +172,7 @@ def count_crossings_batch(xy: np.ndarray) -> np.ndarray:
     Each pair of non-neighbouring segments is tested exactly (the line parameters of
     their intersection in [0, 1), not parallel), but only the pairs whose midpoints
     lie within :func:`midpoint_reach`: the other pairs provably fail the test, so
-    the counts equal the all-pairs test's bit for bit, at a tenth of its cost.
+    the counts equal the all-pairs test's bit for bit, at about an eighth of its cost.
 
     Parameters
     ----------
