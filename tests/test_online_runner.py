@@ -269,3 +269,25 @@ def test_a_tick_hands_its_events_to_the_recorder_in_the_order_replay_reads_them(
     assert len(ticks) == 40 and {2, 3} <= {r for rs in ticks.values() for r in rs}  # frames and results seen
     for tick_t, ranks in ticks.items():
         assert ranks == sorted(ranks), (tick_t, ranks)
+
+
+def test_a_session_that_perceives_no_camera_records_its_frames_and_flags_every_command():
+    # the in-silico study's PT and VA trials: nothing reads the rope, so perception is not run
+    params = load_params(overrides=OVERRIDES)
+    robot = SimRobot(params, cameras=("left", "right"), seed=2)
+    segs = prompted_segmenters(robot.reference_prompts(), params)
+    sent = []
+    runner = Runner(robot, params, "pt", core=make_core(params, "pt", segmenters=segs), perceive=(),
+                    on_tick=lambda r, t, cmds: sent.extend(cmds.values()))
+    stats = runner.run(0.5, handle_signals=False)
+    assert sum(stats.frames.values()) >= 2 * 5  # 10 Hz x 2 cameras x 0.5 s, every one received
+    assert not any(stats.perceived.values()) and not any(stats.dropped.values())
+    assert sent and all("rope_stale" in c.flags for c in sent)
+
+
+def test_perceive_names_only_cameras_with_a_pipeline():
+    params = load_params(overrides=OVERRIDES)
+    robot = SimRobot(params, cameras=("left", "right"), seed=2)
+    with pytest.raises(InputError, match=r"perceive names cameras without a pipeline: \['top'\]"):
+        Runner(robot, params, "pt", core=make_core(params, "pt"), perceive=("left", "top"))
+    robot.close()

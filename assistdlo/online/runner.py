@@ -52,7 +52,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Container, Iterator
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -106,6 +106,11 @@ class Runner:
         ``on_tick(runner, t, commands)`` after each tick (tests, scripted mode switches).
     trial : TrialEvents, optional
         The session's trial events and metadata (default: a trial from the first tick).
+    perceive : container of str, optional
+        Cameras whose frames go to perception (default: every pipeline's camera).
+        The others' frames are still recorded; a session whose mode never reads
+        the rope (the in-silico study's PT and VA trials) can pass ``()``, and
+        its rope state then stays empty (every command is flagged ``rope_stale``).
 
     The runner is the session's wiring: it keeps the whole :class:`Params`
     because a live change (:mod:`assistdlo.assist.live_params`) is validated
@@ -116,7 +121,7 @@ class Runner:
                  core: AssistLoop | None = None, pipelines: dict[str, CameraPipeline] | None = None,
                  recorder: Recorder | None = None, live: LiveView | None = None,
                  on_tick: Callable[[Runner, float, dict[str, ArmCommand]], None] | None = None,
-                 trial: TrialEvents | None = None) -> None:
+                 trial: TrialEvents | None = None, perceive: Container[str] | None = None) -> None:
         self._check_mode(mode)
         self.robot = robot
         self.params = params
@@ -126,6 +131,9 @@ class Runner:
         if not pipelines:
             raise InputError("Runner needs perception pipelines (pass pipelines= or a core with cameras)")
         self.pipelines = pipelines
+        if perceive is not None and not set(perceive) <= set(pipelines):
+            raise InputError(f"perceive names cameras without a pipeline: {sorted(set(perceive) - set(pipelines))} "
+                             f"(pipelines: {sorted(pipelines)})")
         self.recorder = recorder
         self.live = live
         self.on_tick = on_tick
@@ -144,7 +152,8 @@ class Runner:
                                                               params.online)
         #: the tick's state and event handlers
         self.session = ControlSession(
-            self.core, mode, self.perception, pipelines, WorkspaceBox(params.workspace),
+            self.core, mode, self.perception, pipelines if perceive is None else frozenset(perceive),
+            WorkspaceBox(params.workspace),
             human_input_timeout_s=params.control.human_input_timeout_s,
             rope_timeout_s=params.control.rope_timeout_s, trial=self.trial, stats=self.stats,
             recorder=recorder, live=live)
