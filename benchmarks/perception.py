@@ -37,6 +37,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUME
 
 import argparse  # noqa: E402
 import copy  # noqa: E402
+import gc  # noqa: E402
 import time  # noqa: E402
 from dataclasses import replace  # noqa: E402
 
@@ -81,14 +82,20 @@ def timed(fn, repeats: int) -> list[tuple[float, float]]:
 
     CPU time (``time.thread_time``: this thread only, one thread in use) is what
     the step costs on an otherwise idle core; wall time also counts waiting for
-    the core on a loaded machine.
+    the core on a loaded machine. As in ``timeit``, the garbage collector is off
+    while the calls run: a full collection of this process's large heap (tens of
+    ms) would otherwise land in whichever step happens to cross its threshold.
     """
     fn()
     ts = []
-    for _ in range(repeats):
-        c0, t0 = time.thread_time(), time.perf_counter()
-        fn()
-        ts.append(((time.perf_counter() - t0) * 1e3, (time.thread_time() - c0) * 1e3))
+    gc.disable()
+    try:
+        for _ in range(repeats):
+            c0, t0 = time.thread_time(), time.perf_counter()
+            fn()
+            ts.append(((time.perf_counter() - t0) * 1e3, (time.thread_time() - c0) * 1e3))
+    finally:
+        gc.enable()
     return ts
 
 

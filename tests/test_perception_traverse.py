@@ -190,3 +190,20 @@ def test_a_closed_loop_is_opened_at_its_lowest_node_like_networkx_find_cycle() -
         G.add_edges_from(edges.tolist())
         ref = [e[0] for e in nx.find_cycle(G, int(ids.min()))]
         assert _segments(_adjacency(edges, 40)) == [[*ref, ref[0]]]
+
+
+def test_nearest_junction_is_the_kdtree_query() -> None:
+    """The all-against-all nearest cluster node gives the tree's distances and clusters, ties included."""
+    from assistdlo.perception.traverse import _nearest
+
+    rng = np.random.default_rng(5)
+    for k in range(2000):
+        pts = rng.uniform(0, 40, (int(rng.integers(1, 20)), 2))
+        q = rng.uniform(0, 40, (int(rng.integers(1, 10)), 2))
+        if k % 2:  # half-pixel grids: exact ties
+            pts, q = np.round(pts * 2) / 2, np.round(q * 2) / 2
+        group = rng.integers(0, 4, len(pts))
+        d_ref, i_ref = cKDTree(pts).query(q)
+        d, i = _nearest(q, pts, group.tolist())
+        assert d.tobytes() == np.asarray(d_ref, dtype=np.float64).tobytes()
+        np.testing.assert_array_equal(group[i], group[i_ref])

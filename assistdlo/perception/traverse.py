@@ -325,10 +325,8 @@ def traverse(
     # a strand end just short of a cluster (a dark seam at the crossing cut the mask) joins it
     ends = (adj.deg == 1).nonzero()[0].tolist()
     if ends and cluster_of:
-        from scipy.spatial import cKDTree
-
         in_cluster = sorted(cluster_of)
-        dist, near = cKDTree(nodes[in_cluster]).query(nodes[ends])
+        dist, near = _nearest(nodes[ends], nodes[in_cluster], [cluster_of[n] for n in in_cluster])
         for e, d, j in zip(ends, dist.tolist(), near.tolist(), strict=True):
             if d <= pp.crossing_gap_widths * width:
                 cluster_of[e] = cluster_of[in_cluster[j]]
@@ -344,7 +342,8 @@ def traverse(
     max_bend = math.radians(pp.crossing_max_bend_deg)
     passes: dict[int, list[tuple[tuple[int, int], tuple[int, int]]]] = {}
     partner: dict[tuple[int, int], tuple[int, int]] = {}  # port -> the port it is paired with
-    seg_xy: dict[int, np.ndarray] = {}
+    seg_xy: dict[int, np.ndarray] = {}  # segment -> its nodes (K, 2) and radii (K,), from its first end
+    seg_r: dict[int, np.ndarray] = {}
     for ci, pl in ports.items():
         if len(pl) < 2:
             continue
@@ -352,7 +351,9 @@ def traverse(
         for k, end in pl:
             if k not in seg_xy:
                 seg_xy[k] = nodes[segs[k]]
-            xy, r = (seg_xy[k], radius[segs[k]]) if end == 0 else (seg_xy[k][::-1], radius[segs[k][::-1]])
+            if k not in seg_r:
+                seg_r[k] = radius[segs[k]]
+            xy, r = (seg_xy[k], seg_r[k]) if end == 0 else (seg_xy[k][::-1], seg_r[k][::-1])
             s_len = _seg_len(xy)
             window = _port_window(s_len, width, pp)
             dirs.append(_port_direction(xy, s_len, window))
@@ -522,6 +523,27 @@ def _walk_from(
         if cur == start:
             return walk
         pass_next = not pass_next
+
+
+def _nearest(q: np.ndarray, pts: np.ndarray, group: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """Distance to and index of the nearest of ``pts`` (P, 2) for each of ``q`` (Q, 2): a k-d tree query.
+
+    The few ends and junction nodes are compared all against all: the same distances,
+    ``sqrt(du**2 + dv**2)``, to the bit. Where two nearest points at exactly the same distance
+    have different ``group`` s (clusters), which one the tree returns matters, so the tree answers.
+    """
+    d = q[:, None, :] - pts[None, :, :]  # (Q, P, 2)
+    sq = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]
+    near = sq.argmin(axis=1)
+    best = sq[np.arange(len(q)), near]
+    tied = (sq == best[:, None]).sum(axis=1) > 1
+    g = np.asarray(group)
+    if tied.any() and any(len(set(g[sq[i] == best[i]].tolist())) > 1 for i in tied.nonzero()[0].tolist()):
+        from scipy.spatial import cKDTree
+
+        dist, idx = cKDTree(pts).query(q)
+        return np.asarray(dist, dtype=np.float64), np.asarray(idx)
+    return np.sqrt(best), near
 
 
 def _pass_position(pair: tuple[tuple[int, int], tuple[int, int]], where: dict) -> tuple[int, int]:
