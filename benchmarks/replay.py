@@ -17,7 +17,7 @@ Blocks and targets (2-core machine):
 
 1. sample trial, one core (``sched_setaffinity``): a 4-mode sweep
    (``--mode all``) <= 1.6x one SA-CBF replay; a cached SA-CBF replay >= 25x
-   real time (stretch 50x);
+   real time (stretch 50x; its median over at least ``CACHED_MIN_REPS`` replays);
 2. sample trial, both cores: 2 perception workers >= 1.4x faster than 1;
 3. CLI, a 40 s ``assistdlo sim record`` trial: cached <= 0.35x the uncached time;
 4. a realistic bag made by ``sim record`` (640x480, 15 Hz, two cameras, 30 s;
@@ -64,6 +64,9 @@ record_height_px = 480
 rate_hz = 15.0
 """
 ROWS: list[tuple[str, str, str, bool]] = []
+# a cached replay of the sample takes about 0.15 s: its median is taken over at least this many
+# replays, since on a shared machine a median of 3 follows one burst of other processes
+CACHED_MIN_REPS = 15
 
 
 def load() -> str:
@@ -136,9 +139,10 @@ def sample_blocks(tmp: Path, reps: int, params) -> None:
     show("uncached sa-cbf, 1 process (baseline)", *base, duration)
     sweep = median_run(lambda: replay_sweep(SAMPLE, tmp / "sweep", modes="all", params=params), reps)
     show("uncached 4-mode sweep (--mode all)", *sweep, duration)
+    n_hit = max(reps, CACHED_MIN_REPS)
     hit = median_run(lambda: replay_trial(SAMPLE, tmp / "hit", mode="sa-cbf", params=params, cache="use",
-                                          cache_folder=cache), reps)
-    show("cached sa-cbf", *hit, duration)
+                                          cache_folder=cache), n_hit)
+    show(f"cached sa-cbf ({n_hit} reps)", *hit, duration)
     target("sample: 4-mode sweep / one sa-cbf replay (wall)", sweep[0] / base[0], 1.6, "x", False)
     print(f"  (same ratio on cpu: {sweep[1] / base[1]:.2f}x)")
     target("sample: cached sa-cbf, one core (wall)", duration / hit[0], 25, "x rt", True)
