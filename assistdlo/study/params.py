@@ -93,8 +93,14 @@ class InsilicoParams:
     )
     judge_rate_hz: float = P(
         10.0, "Hz", "ours",
-        "the success judge counts the simulator's crossings at this rate (each count costs ~0.7 ms; "
+        "the success judge counts the simulator's crossings at this rate (each count costs ~0.2 ms; "
         "10 Hz: TCT resolution 0.1 s, the camera's), and at the end", gt=0,
+    )
+    perceive_unread: bool = P(
+        False, "-", "ours",
+        "run perception in trials whose mode never reads the rope (PT, VA; the operator's benefit from "
+        "VA's cloud is the frozen assumption visual_*): off, their frames are only recorded, and the "
+        "report's replay perceives them like every other trial's (a third of such a trial's CPU)",
     )
     participant_spread: float = P(
         0.3, "-", "ours", "between-participant spread: sigma of the log-normal factor on each group mean",

@@ -86,10 +86,15 @@ def _job(spec: dict, out_dir: str) -> dict[str, Any]:
 
 
 def _pool_init(parent: int) -> None:
+    import cv2
+
     from assistdlo.io.procs import die_with_parent
 
     os.environ.setdefault("MUJOCO_GL", "osmesa")
     os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+    # one worker per core: OpenCV's own threads only contend with the other workers (the mask
+    # step costs ~1.5x the CPU with two threads on two busy cores; same bytes either way)
+    cv2.setNumThreads(1)
     die_with_parent(parent)
 
 

@@ -147,6 +147,7 @@ def run_trial(spec: dict, out_dir: str | Path, *, keep_commands: bool = False) -
     keep_commands : bool
         Keep every command sent (tests: replay parity).
     """
+    from assistdlo.assist.modes import make_mode
     from assistdlo.online.record import SessionRecorder
     from assistdlo.online.runner import Runner, make_core
     from assistdlo.online.session import prompted_segmenters
@@ -210,7 +211,10 @@ def run_trial(spec: dict, out_dir: str | Path, *, keep_commands: bool = False) -
             elif t >= limit - 1e-9 and not judge.streak:
                 tr.request("failure")
 
-        runner = Runner(robot, params, spec["mode"], core=core, recorder=recorder, on_tick=hook, trial=trial)
+        reads_rope = make_mode(spec["mode"], "left", params).uses_rope
+        perceive = None if reads_rope or params.insilico.perceive_unread else ()  # () : record frames only
+        runner = Runner(robot, params, spec["mode"], core=core, recorder=recorder, on_tick=hook, trial=trial,
+                        perceive=perceive)
     except BaseException as err:
         robot.close()
         if recorder is not None:
