@@ -92,19 +92,41 @@ def _frame(k: int, rng: np.random.Generator) -> CameraFrame:
                        rng.uniform(0.3, 1.0, (180, 320)), K, np.eye(4))
 
 
-def test_recorder_flushes_chunks_while_it_runs(tmp_path):
+@pytest.mark.parametrize("threaded", [True, False])
+def test_recorder_flushes_chunks_while_it_runs(tmp_path, threaded):
     rng = np.random.default_rng(0)
     path = tmp_path / "s.mcap"
-    rec = SessionRecorder(path, flush_s=0.05)
+    rec = SessionRecorder(path, flush_s=0.05, threaded=threaded)
     assert rec.writing_path == partial_path(path) and final_path(rec.writing_path) == path
     for k in range(5):
         rec.frame(_frame(k, rng))
         time.sleep(0.15)  # > flush_s between frames: each one is on disk before the next
-    # the file on disk now, as a SIGKILL would leave it: every frame is there
-    assert scan(rec.writing_path).n_messages == rec.messages == 5 * 4
+    # the file on disk now, as a SIGKILL would leave it: the thread flushes on its timer, so every
+    # frame is there; unthreaded, the flush comes with the first write after flush_s, so the last
+    # frame's first message (its /tf) is on disk and its other three are not yet
+    assert scan(rec.writing_path).n_messages == rec.messages - (0 if threaded else 3) == 5 * 4 - (0 if threaded else 3)
     assert rec.flushes >= 4
     rec.close()
     assert path.exists() and not rec.writing_path.exists() and rec.error is None
+    assert scan(path).n_messages == 5 * 4
+
+
+def test_an_unthreaded_recording_holds_the_same_messages(tmp_path):
+    from mcap.reader import make_reader
+
+    rng = np.random.default_rng(1)
+    frames = [_frame(k, rng) for k in range(3)]
+    for threaded in (True, False):
+        rec = SessionRecorder(tmp_path / f"{threaded}.mcap", threaded=threaded)
+        for f in frames:
+            rec.frame(f)
+        rec.event(0.3, "success")
+        rec.close()
+    logs = []
+    for threaded in (True, False):
+        with open(tmp_path / f"{threaded}.mcap", "rb") as fh:
+            logs.append([(c.topic, m.log_time, m.data) for _, c, m in make_reader(fh).iter_messages()])
+    assert len(logs[0]) == 3 * 4 + 1 and logs[0] == logs[1]
 
 
 def test_abort_leaves_nothing(tmp_path):
@@ -123,7 +145,7 @@ _RECORD_TO_FULL_DISK = textwrap.dedent("""
     from assistdlo.types import CameraFrame
     rng = np.random.default_rng(0)
     K = np.array([[300.0, 0, 160], [0, 300.0, 90], [0, 0, 1]])
-    rec = SessionRecorder(sys.argv[1] + "/s.mcap", flush_s=0.01)
+    rec = SessionRecorder(sys.argv[1] + "/s.mcap", flush_s=0.01, threaded=sys.argv[2] == "threaded")
     for k in range(60):  # ~15 MB of incompressible frames into a 3 MB disk
         rec.frame(CameraFrame(0.1 * k, "left", rng.integers(0, 255, (180, 320, 3), dtype=np.uint8),
                               rng.uniform(0.3, 1.0, (180, 320)), K, np.eye(4)))
@@ -135,11 +157,12 @@ _RECORD_TO_FULL_DISK = textwrap.dedent("""
 """)
 
 
-def test_full_disk_during_a_recording_is_one_clear_error(tmp_path):
+@pytest.mark.parametrize("threaded", ["threaded", "unthreaded"])
+def test_full_disk_during_a_recording_is_one_clear_error(tmp_path, threaded):
     # case 3: `online` on a full disk printed "[Errno 28]", then "recorded: ..." that did not exist
     if shutil.which("unshare") is None or subprocess.run(["unshare", "-rm", "true"]).returncode:
         pytest.skip("no user/mount namespaces here")
-    cmd = (f"mount -t tmpfs -o size=3m none /mnt && {sys.executable} -c \"$0\" /mnt; ls -a /mnt")
+    cmd = (f"mount -t tmpfs -o size=3m none /mnt && {sys.executable} -c \"$0\" /mnt {threaded}; ls -a /mnt")
     r = subprocess.run(["unshare", "-rm", "sh", "-c", cmd, _RECORD_TO_FULL_DISK], capture_output=True,
                        text=True, timeout=300, env=ENV)
     assert "Traceback" not in r.stderr, r.stderr

@@ -163,12 +163,20 @@ class SessionRecorder:
     flush_s : float, optional
         MCAP: end a chunk and hand it to the OS at least this often (s; default
         ``recording.flush_s``); what a SIGKILL can lose at most, plus the queue.
+    threaded : bool
+        True (default): a background thread serialises and writes, so a slow
+        disk never delays a real-time control loop. False: every message is
+        written in the caller's thread (for sessions in simulated time, such as
+        the in-silico study's trials, where the hand-over between two threads
+        cost a fifth of a trial's CPU): the same messages, flushed at the first
+        write after ``flush_s`` (so a session that stops writing keeps its last
+        messages in memory until :meth:`close`).
     """
 
     def __init__(self, path: str | Path, topic_map: TopicMap | None = None,
                  depth_scale_m: float = 0.001,
                  prompts: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
-                 flush_s: float | None = None) -> None:
+                 flush_s: float | None = None, threaded: bool = True) -> None:
         self.path = final_path(path)
         self.fmt = format_of(self.path)
         self.flush_s = float(RecordingParams().flush_s if flush_s is None else flush_s)
@@ -201,8 +209,15 @@ class SessionRecorder:
         self._closed = False
         self.messages = 0
         self.flushes = 0
-        self._thread = threading.Thread(target=self._drain, name="recorder", daemon=True)
-        self._thread.start()
+        self.threaded = bool(threaded)
+        self._thread: threading.Thread | None = None
+        if self.threaded:
+            self._thread = threading.Thread(target=self._drain, name="recorder", daemon=True)
+            self._thread.start()
+        else:
+            self._flush = self._writer.flush if isinstance(self._writer, McapRosWriter) else None
+            self._last_flush = time.monotonic()
+            self._dirty = False
 
     # ------------------------------------------------------------------ plumbing
     def _drain(self) -> None:
@@ -234,11 +249,27 @@ class SessionRecorder:
                 self._error = err
 
     def _put(self, topic: str, msgtype: str, t: float, msg: Any, before: int = 0) -> None:
-        """Queue ``msg`` at log time ``t`` minus ``before`` nanoseconds."""
+        """Queue (or, unthreaded, write) ``msg`` at log time ``t`` minus ``before`` nanoseconds."""
         if self._closed:
             raise InputError(f"recorder {self.path} is closed")
-        self._queue.put((topic, msgtype, max(to_ns(t) - int(before), 0), msg))
+        item = (topic, msgtype, max(to_ns(t) - int(before), 0), msg)
         self.messages += 1
+        if self.threaded:
+            self._queue.put(item)
+        elif self._error is None:  # as the thread does: after a failure nothing more is written
+            self._write_now(item)
+
+    def _write_now(self, item: tuple) -> None:
+        """Unthreaded: write one message, and flush when ``flush_s`` has passed since the last flush."""
+        try:
+            self._writer.write(*item)
+            self._dirty = True
+            if self._flush is not None and time.monotonic() - self._last_flush >= self.flush_s:
+                self._flush()
+                self.flushes += 1
+                self._last_flush, self._dirty = time.monotonic(), False
+        except BaseException as err:
+            self._error = err
 
     # ------------------------------------------------------------------ content
     def frame(self, frame: CameraFrame, t_received: float | None = None) -> None:
@@ -319,8 +350,7 @@ class SessionRecorder:
         if self._closed:
             return
         self._closed = True
-        self._queue.put(None)
-        self._thread.join()
+        self._stop_thread()
         kept = self.writing_path if self.fmt == "mcap" else None
         if self._error is not None:
             err = self._error
@@ -338,6 +368,11 @@ class SessionRecorder:
         except OSError as err:
             self._fail(disk_error(self.path, err, kept), kept)
 
+    def _stop_thread(self) -> None:
+        if self._thread is not None:
+            self._queue.put(None)
+            self._thread.join()
+
     def _fail(self, err: BaseException, kept: Path | None) -> None:
         detail = str(err) if isinstance(err, InputError) else str(
             disk_error(self.path, err, kept) if isinstance(err, OSError) else err)
@@ -351,8 +386,7 @@ class SessionRecorder:
         if self._closed:
             return
         self._closed = True
-        self._queue.put(None)
-        self._thread.join()
+        self._stop_thread()
         try:
             self._writer.__exit__(type(err), err, None)
         finally:

@@ -177,8 +177,9 @@ def run_trial(spec: dict, out_dir: str | Path, *, keep_commands: bool = False) -
     try:
         prompts = robot.reference_prompts(("left", "right"))
         core = make_core(params, spec["mode"], segmenters=prompted_segmenters(prompts, params))
+        # simulated time: nothing to keep off the control loop, so the log is written in this thread
         recorder = SessionRecorder(out / f"{spec['name']}.mcap", depth_scale_m=params.sim.depth_scale_m,
-                                   prompts=prompts)
+                                   prompts=prompts, threaded=False)
 
         def hook(runner: Any, t: float, cmds: dict) -> None:
             if keep_commands:
