@@ -70,7 +70,8 @@ INSILICO_DESIGN ?= data/insilico/default.toml
 INSILICO_OUT ?= reports/insilico
 insilico: $(STAMP)
 	MUJOCO_GL=osmesa PYOPENGL_PLATFORM=osmesa $(VENV)/bin/assistdlo study simulate --design $(INSILICO_DESIGN) --out $(INSILICO_OUT)/runs --workers 2
-	MUJOCO_GL=osmesa PYOPENGL_PLATFORM=osmesa $(VENV)/bin/assistdlo study report $(INSILICO_OUT)/runs --out $(INSILICO_OUT)/report --workers 2
+	MUJOCO_GL=osmesa PYOPENGL_PLATFORM=osmesa $(VENV)/bin/assistdlo study report $(INSILICO_OUT)/runs --out $(INSILICO_OUT)/report --workers 2 \
+	   $(if $(wildcard docs/insilico/sensitivity.md),--sensitivity docs/insilico/sensitivity.md)
 	mkdir -p docs/insilico
 	cp $(INSILICO_OUT)/report/report.md $(INSILICO_OUT)/report/trials.csv $(INSILICO_OUT)/report/tables.csv \
 	   $(INSILICO_OUT)/report/directions.csv $(INSILICO_OUT)/report/disturbance.csv \

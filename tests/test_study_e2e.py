@@ -33,7 +33,9 @@ def test_tiny_design_end_to_end(tmp_path):
     rows = {r["log"]: r for r in read_manifest(runs / "manifest.csv")}
     assert len(rows) == 4 and all((runs / log).is_file() for log in rows)
 
-    make_report(runs, out)
+    sens = tmp_path / "sensitivity.md"
+    sens.write_text("Sensitivity (a test table).\n\n| assumption | factor |\n|---|---|\n| visual_depth_factor | x0.5 |\n")
+    make_report(runs, out, sensitivity=sens)
     trials = pd.read_csv(out / "trials.csv")
     # the table's rows are the logs, with the logs' metadata and outcomes
     assert sorted(trials["log"]) == sorted(rows)
@@ -51,6 +53,7 @@ def test_tiny_design_end_to_end(tmp_path):
     assert int(trials["participant"].nunique()) == 2
     report = (out / "report.md").read_text()
     assert "simulated participants" in report and "oracle" in report
+    assert "## Sensitivity to the frozen assumptions" in report and "| visual_depth_factor | x0.5 |" in report
     for f in ("fig_disturbance.png", "fig_success_tct.png", "tables.csv", "directions.csv", "disturbance.csv"):
         assert (out / f).stat().st_size > 0
     assert (out / "stats").is_dir() and any((out / "stats").iterdir())
@@ -104,3 +107,11 @@ def test_dask_runs_the_same_trials_as_this_process(tmp_path):
     drop = ("wall_s", "cpu_s")
     assert [{k: v for k, v in r.items() if k not in drop} for r in a] == \
         [{k: v for k, v in r.items() if k not in drop} for r in b]
+
+
+def test_a_missing_sensitivity_table_is_one_clear_error(tmp_path):
+    from assistdlo.errors import InputError
+    from assistdlo.study.report import make_report
+
+    with pytest.raises(InputError, match=r"--sensitivity '.*nothing\.md': cannot read it"):
+        make_report(tmp_path, tmp_path / "out", sensitivity=tmp_path / "nothing.md")

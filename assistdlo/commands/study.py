@@ -41,6 +41,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--out", required=True, metavar="DIR", help="report folder (report.md, trials.csv, ...)")
     r.add_argument("--design", metavar="TOML", help="design file (default: RUNS/design.toml)")
     r.add_argument("--workers", type=int, default=1, metavar="N", help="replay worker processes (default 1)")
+    r.add_argument("--sensitivity", metavar="MD", help="a sensitivity.md (python -m assistdlo.study.sensitivity) "
+                   "to include as the report's sensitivity section")
     r.set_defaults(func=run_report)
     p.set_defaults(func=lambda a: (p.print_help(), 2)[1])
 
@@ -76,7 +78,8 @@ def run_simulate(args: argparse.Namespace) -> int:
 def run_report(args: argparse.Namespace) -> int:
     from assistdlo.study.report import make_report
 
-    res = make_report(args.runs, args.out, design_path=args.design, workers=args.workers)
+    res = make_report(args.runs, args.out, design_path=args.design, workers=args.workers,
+                      sensitivity=args.sensitivity)
     print(f"report -> {Path(args.out) / 'report.md'}")
     d = res["directions"]
     print(f"effect directions agreeing with the paper: {(d.agrees == 'yes').sum()} of {(d.agrees != 'n/a').sum()}")

@@ -273,11 +273,22 @@ def _md_table(df: pd.DataFrame, floatfmt: str = ".3g") -> str:
 
 
 def make_report(runs: str | Path, out_dir: str | Path, *, design_path: str | Path | None = None,
-                workers: int = 1, extra_md: str = "") -> dict[str, Any]:
-    """Run the report pipeline on ``runs`` into ``out_dir``; returns the headline numbers."""
+                workers: int = 1, extra_md: str = "", sensitivity: str | Path | None = None) -> dict[str, Any]:
+    """Run the report pipeline on ``runs`` into ``out_dir``; returns the headline numbers.
+
+    ``sensitivity`` is a ``sensitivity.md`` written by :mod:`assistdlo.study.sensitivity`; its
+    table becomes the report's section on the frozen assumptions.
+    """
     from assistdlo.analysis.published import load_published
     from assistdlo.study.simulate import read_manifest
 
+    sens_md = ""
+    if sensitivity is not None:
+        try:
+            sens_md = Path(sensitivity).read_text(encoding="utf-8").strip()
+        except OSError as e:
+            raise InputError(f"--sensitivity {str(sensitivity)!r}: cannot read it ({e.strerror}); "
+                             "give the sensitivity.md that `python -m assistdlo.study.sensitivity` wrote") from e
     runs, out = Path(runs), Path(out_dir)
     dpath = Path(design_path) if design_path else runs / "design.toml"
     if not dpath.is_file():
@@ -326,6 +337,9 @@ def make_report(runs: str | Path, out_dir: str | Path, *, design_path: str | Pat
         cmp_table, verdict = against_best_fixed(trials, fixed, cand)
         atomic_write_text(out / f"{cand}_vs_fixed.csv", cmp_table.to_csv(index=False))
         extra_sections.append(_candidate_md(cand, fixed, cmp_table, verdict))
+    if sens_md:
+        extra_sections.append("## Sensitivity to the frozen assumptions (each halved and doubled)\n\n"
+                              + sens_md.replace("\n# ", "\n### "))
     md = _markdown(design, trials, table, dist, dirs, figs, codes, wall, "\n\n".join([*extra_sections, extra_md]))
     atomic_write_text(out / "report.md", md)
     return {"table": table, "directions": dirs, "disturbance": dist, "exit_codes": codes}
@@ -339,7 +353,8 @@ def _cost_md(wall: pd.Series, cpu: pd.Series, sim: pd.Series, timing: dict) -> s
                     f"CPU s per simulated s; {np.nansum(cpu) / 2 / 60:.1f} min on an idle 2-core machine)"
                     if cpu.notna().any() else "") + ".")
     lines.append(f"- Report: replay of {timing['logs']} logs (`--mode recorded`, perception cache 'use') "
-                 f"{timing['replay_s']:.0f} s wall; trial table and statistics {timing['table_and_stats_s']:.0f} s.")
+                 f"{timing['replay_s']:.0f} s wall (a rerun skips the logs whose replay is up to date); trial table "
+                 f"and statistics {timing['table_and_stats_s']:.0f} s.")
     return "\n".join(lines)
 
 
@@ -390,7 +405,7 @@ def _markdown(design: StudyDesign, trials: pd.DataFrame, table: pd.DataFrame, di
         f"({', '.join(design.modes)}) x {len(design.ropes)} ropes ({', '.join(design.ropes)}) x "
         f"{design.repeats} repeat(s) = {design.n_trials} trials; time limit {design.time_limit_s:g} s; "
         f"perception **{design.perception}**; seed {design.seed}; mode order {design.order}.",
-        f"Trials in the table: {len(trials)}. Simulation wall time: {np.nansum(wall):.0f} s of CPU "
+        f"Trials in the table: {len(trials)}. Simulation: {np.nansum(wall):.0f} s of worker wall time "
         f"(sum over trials). Pipeline exit codes (replay, trials, stats): {codes}.",
         "",
         "Success = zero crossings of the rope's top-down projection (simulator ground truth), held "
