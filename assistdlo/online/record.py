@@ -210,43 +210,46 @@ class SessionRecorder:
         self.messages = 0
         self.flushes = 0
         self.threaded = bool(threaded)
+        # what the writer (the thread, or unthreaded the caller) owns: bags are written at close
+        self._flush = self._writer.flush if isinstance(self._writer, McapRosWriter) else None
+        self._last_flush = time.monotonic()
+        self._dirty = False  # written since the last flush
         self._thread: threading.Thread | None = None
         if self.threaded:
             self._thread = threading.Thread(target=self._drain, name="recorder", daemon=True)
             self._thread.start()
-        else:
-            self._flush = self._writer.flush if isinstance(self._writer, McapRosWriter) else None
-            self._last_flush = time.monotonic()
-            self._dirty = False
 
     # ------------------------------------------------------------------ plumbing
     def _drain(self) -> None:
-        writer = self._writer
-        flush = writer.flush if isinstance(writer, McapRosWriter) else None  # bags are written at close
-        last_flush = time.monotonic()
-        dirty = False
         while True:
             timeout = None
-            if flush is not None and dirty:
-                timeout = max(0.0, last_flush + self.flush_s - time.monotonic())
+            if self._flush is not None and self._dirty:  # wake up for the next flush even if idle
+                timeout = max(0.0, self._last_flush + self.flush_s - time.monotonic())
             try:
                 item = self._queue.get(timeout=timeout)
             except queue.Empty:
                 item = ()
             if item is None:
                 return
-            if self._error is not None:
-                continue
-            try:
-                if item:
-                    self._writer.write(*item)
-                    dirty = True
-                if dirty and flush is not None and time.monotonic() - last_flush >= self.flush_s:
-                    flush()
-                    self.flushes += 1
-                    last_flush, dirty = time.monotonic(), False
-            except BaseException as err:
-                self._error = err
+            self._write_item(item)
+
+    def _write_item(self, item: tuple) -> None:
+        """Write one queued message (``()``: none), then flush if ``flush_s`` has passed since the last flush.
+
+        After a failure nothing more is written; :meth:`close` reports the error.
+        """
+        if self._error is not None:
+            return
+        try:
+            if item:
+                self._writer.write(*item)
+                self._dirty = True
+            if self._dirty and self._flush is not None and time.monotonic() - self._last_flush >= self.flush_s:
+                self._flush()
+                self.flushes += 1
+                self._last_flush, self._dirty = time.monotonic(), False
+        except BaseException as err:
+            self._error = err
 
     def _put(self, topic: str, msgtype: str, t: float, msg: Any, before: int = 0) -> None:
         """Queue (or, unthreaded, write) ``msg`` at log time ``t`` minus ``before`` nanoseconds."""
@@ -256,20 +259,8 @@ class SessionRecorder:
         self.messages += 1
         if self.threaded:
             self._queue.put(item)
-        elif self._error is None:  # as the thread does: after a failure nothing more is written
-            self._write_now(item)
-
-    def _write_now(self, item: tuple) -> None:
-        """Unthreaded: write one message, and flush when ``flush_s`` has passed since the last flush."""
-        try:
-            self._writer.write(*item)
-            self._dirty = True
-            if self._flush is not None and time.monotonic() - self._last_flush >= self.flush_s:
-                self._flush()
-                self.flushes += 1
-                self._last_flush, self._dirty = time.monotonic(), False
-        except BaseException as err:
-            self._error = err
+        else:
+            self._write_item(item)
 
     # ------------------------------------------------------------------ content
     def frame(self, frame: CameraFrame, t_received: float | None = None) -> None:

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from assistdlo.errors import InputError
 from assistdlo.online.trial import HeldJudge
 from assistdlo.params import Params, load_params
 
@@ -57,7 +58,7 @@ class Disturbance:
             self._close()
             return
         if rope is None:
-            raise ValueError("Disturbance.update: the rope is needed while an approach is on (aim given)")
+            raise InputError("Disturbance.update: the rope is needed while an approach is on (aim given)")
         if move_id != self._move:
             self._close()
             self._move = move_id
@@ -147,7 +148,7 @@ def run_trial(spec: dict, out_dir: str | Path, *, keep_commands: bool = False) -
     keep_commands : bool
         Keep every command sent (tests: replay parity).
     """
-    from assistdlo.assist.modes import make_mode
+    from assistdlo.assist.modes import mode_class
     from assistdlo.online.record import SessionRecorder
     from assistdlo.online.runner import Runner, make_core
     from assistdlo.online.session import prompted_segmenters
@@ -212,7 +213,7 @@ def run_trial(spec: dict, out_dir: str | Path, *, keep_commands: bool = False) -
             elif t >= limit - 1e-9 and not judge.streak:
                 tr.request("failure")
 
-        reads_rope = make_mode(spec["mode"], "left", params).uses_rope
+        reads_rope = mode_class(spec["mode"]).uses_rope  # a class attribute: no second mode object
         perceive = None if reads_rope or params.insilico.perceive_unread else ()  # () : record frames only
         runner = Runner(robot, params, spec["mode"], core=core, recorder=recorder, on_tick=hook, trial=trial,
                         perceive=perceive)
